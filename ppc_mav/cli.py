@@ -1,0 +1,72 @@
+"""The ``ppc-mav`` command line: it only wires the rings together."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _cmd_run(args) -> int:
+    from tqdm import tqdm
+
+    from .analysis.figures import write_figures
+    from .analysis.metrics import compute_metrics, summary_table
+    from .analysis.timeseries import save_timeseries
+    from .config import load_scenario
+    from .sim.closed_loop import simulate
+
+    scenario = load_scenario(args.config)
+    out = Path(args.out) if args.out else Path("runs") / scenario.run.name
+    out.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=scenario.run.steps, unit="step", desc=scenario.run.name, disable=args.quiet,
+              mininterval=0.5, file=sys.stderr) as bar:
+        def progress(done, total):
+            bar.update(done - bar.n)
+
+        result = simulate(scenario, progress=progress)
+    save_timeseries(out / "timeseries.npz", result.timeseries)
+    metrics = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s, wall_seconds=result.wall_seconds)
+    metrics["scenario"] = scenario.run.name
+    metrics["config"] = str(args.config)
+    metrics["controller"] = scenario.controller_kind
+    metrics["us_per_step"] = 1e6 * result.wall_seconds / max(result.steps, 1)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    figures = [] if args.no_figures else write_figures(result.timeseries, out, title=scenario.run.name)
+    print(summary_table(metrics))
+    print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ppc-mav", description=__doc__.splitlines()[0] if __doc__ else None)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="fly a scenario offline (one process, no sockets) and analyse it",
+                         description="Run controller and physics in one process; write metrics.json, "
+                                     "timeseries.npz and the paper's figures to --out.")
+    run.add_argument("config", help="scenario TOML file, e.g. configs/paper_case1.toml")
+    run.add_argument("--out", help="output folder (default: runs/<scenario name>)")
+    run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=_cmd_run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .config import ConfigError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"ppc-mav: configuration error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ppc-mav: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,218 @@
+"""A scenario: everything one closed-loop run needs, loaded from one TOML file.
+
+Tables (see ``configs/paper_case1.toml`` for a commented example)::
+
+    [run]            RunParams: duration, control rate, physics sub-steps, ...
+    [vehicle]        model = <sitl.dynamics.PLANTS name>; [vehicle.params]
+                     the controller's nominal model parameters
+    [plant]          the truth: initial_state, disturbance = <name>,
+                     [plant.disturbance_params], and [plant.params] with the
+                     fields where the true plant differs from the vehicle model
+    [reference]      kind = <ppc_mav.trajectories.REFERENCES name>; [reference.params]
+    [performance]    PerformanceParams: the prescribed bounds, used by the PPC
+                     law and by the analysis of any controller
+    [controller]     kind = "ppc" | "baseline"; [controller.ppc] or
+                     [controller.baseline] (only the table of the chosen kind)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from sitl.disturbances import DISTURBANCES
+from sitl.dynamics import PLANTS
+
+from ..control.baseline import BaselineParams, BaselineController
+from ..control.params import ObserverParams, PerformanceParams, PPCParams, SaturationParams
+from ..control.ppc import PPCController
+from ..trajectories import REFERENCES
+from .loader import ConfigError, Where, build, read_toml
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """How the run is integrated and recorded."""
+
+    name: str = field(metadata={"doc": "scenario name, used in titles and folder names"})
+    duration_s: float = field(metadata={"doc": "simulated time (s). Not given by the paper; its figures suggest tens of seconds."})
+    control_rate_hz: float = field(default=1000.0, metadata={"doc": "controller update rate (Hz), zero-order hold in between. Not given by the paper: 1 kHz."})
+    physics_substeps: int = field(default=1, metadata={"doc": "RK4 sub-steps per control period. Not given by the paper: 1 (RK4 at 1 kHz is converged for this model, see tests)."})
+    transient_s: float = field(default=5.0, metadata={"doc": "start of the window for steady-state metrics (s): about 4.5 time constants of the funnel (1/l = 1.1 s)."})
+    record_every: int = field(default=1, metadata={"doc": "keep every k-th control step in the time series"})
+
+    def __post_init__(self):
+        for name in ("duration_s", "control_rate_hz"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{name}: must be > 0, got {v!r}")
+        if not (math.isfinite(self.transient_s) and 0.0 <= self.transient_s < self.duration_s):
+            raise ValueError(f"transient_s: must be in [0, duration_s), got {self.transient_s!r}")
+        for name in ("physics_substeps", "record_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: must be >= 1, got {getattr(self, name)!r}")
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration_s * self.control_rate_hz))
+
+
+@dataclass(frozen=True)
+class PPCSection:
+    """[controller.ppc]: the PPC law without the performance spec (that is [performance])."""
+
+    gains: tuple[tuple[float, ...], ...]
+    observer: ObserverParams
+    saturation: SaturationParams = field(default_factory=SaturationParams)
+    law: Literal["projection", "inverse"] = "projection"
+    projection_threshold: float = 1e-6
+    max_dt_s: float = 0.02
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A loaded, validated scenario. ``make_*`` build fresh run-time objects."""
+
+    source: str
+    run: RunParams
+    vehicle_model: str
+    nominal_params: object
+    plant_params: object
+    disturbance: object
+    initial_state: tuple[float, ...]
+    reference: object
+    performance: PerformanceParams
+    controller_kind: str
+    controller_params: object
+
+    def make_model(self):
+        return PLANTS[self.vehicle_model].model(self.nominal_params)
+
+    def make_plant(self):
+        return PLANTS[self.vehicle_model].plant(self.plant_params, self.disturbance)
+
+    def make_controller(self):
+        cls = PPCController if self.controller_kind == "ppc" else BaselineController
+        return cls(self.controller_params, self.make_model())
+
+
+def _tagged(table: dict, where: Where, tag: str, registry: dict, params_key: str = "params"):
+    """Resolve ``tag = "name"`` against ``registry`` and build its params table."""
+    unknown = sorted(set(table) - {tag, params_key})
+    if unknown:
+        raise where.error(f"unknown key {unknown[0]!r}; expected {tag!r} and [{where.key(params_key)}]", unknown[0])
+    if tag not in table:
+        raise where.error(f"is required; one of: {', '.join(sorted(registry))}", tag)
+    name = table[tag]
+    if name not in registry:
+        raise where.error(f"unknown {tag} {name!r}; one of: {', '.join(sorted(registry))}", tag)
+    return name, table.get(params_key, {})  # the params table itself is optional
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; every error names the file and key."""
+    source = str(path)
+    doc = read_toml(path)
+    top = Where(source)
+    expected = {"run", "vehicle", "plant", "reference", "performance", "controller"}
+    for key in sorted(set(doc) - expected):
+        raise top.error(f"unknown table {key!r}; expected: {', '.join(sorted(expected))}", key)
+    for key in sorted(expected - set(doc)):
+        raise top.error("is required", key)
+
+    run = build(RunParams, doc["run"], top.child("run"))
+
+    vw = top.child("vehicle")
+    vehicle, vparams = _tagged(doc["vehicle"], vw, "model", PLANTS)
+    entry = PLANTS[vehicle]
+    nominal = build(entry.params, vparams, vw.child("params"))
+
+    pw = top.child("plant")
+    plant_doc = dict(doc["plant"])
+    allowed = {"initial_state", "disturbance", "disturbance_params", "params"}
+    for key in sorted(set(plant_doc) - allowed):
+        raise pw.error(f"unknown key {key!r}; expected one of: {', '.join(sorted(allowed))}", key)
+    overrides = plant_doc.get("params", {})
+    plant_params = build(entry.params, {**vparams, **overrides}, pw.child("params"))
+    dist_name = plant_doc.get("disturbance", "none")
+    if dist_name not in DISTURBANCES:
+        raise pw.error(f"unknown disturbance {dist_name!r}; one of: {', '.join(sorted(DISTURBANCES))}", "disturbance")
+    disturbance = build(DISTURBANCES[dist_name], plant_doc.get("disturbance_params", {}), pw.child("disturbance_params"))
+    if "initial_state" not in plant_doc:
+        raise pw.error("is required", "initial_state")
+    initial = _numbers(plant_doc["initial_state"], pw, "initial_state")
+
+    rw = top.child("reference")
+    ref_kind, ref_params = _tagged(doc["reference"], rw, "kind", REFERENCES)
+    reference = build(REFERENCES[ref_kind], ref_params, rw.child("params"))
+
+    performance = build(PerformanceParams, doc["performance"], top.child("performance"))
+
+    cw = top.child("controller")
+    ctrl = doc["controller"]
+    kind = ctrl.get("kind") if isinstance(ctrl, dict) else None
+    if kind not in ("ppc", "baseline"):
+        raise cw.error(f"must be 'ppc' or 'baseline', got {kind!r}", "kind")
+    extra = sorted(set(ctrl) - {"kind", kind})
+    if extra:
+        raise cw.error(f"unknown key {extra[0]!r} for kind {kind!r}", extra[0])
+    if kind not in ctrl:
+        raise cw.error("is required", kind)
+    if kind == "ppc":
+        section = build(PPCSection, ctrl["ppc"], cw.child("ppc"))
+        try:
+            ctrl_params = PPCParams(
+                gains=section.gains, performance=performance, observer=section.observer,
+                saturation=section.saturation, law=section.law,
+                projection_threshold=section.projection_threshold, max_dt_s=section.max_dt_s,
+            )
+        except ValueError as exc:
+            raise cw.child("ppc").error(str(exc)) from None
+    else:
+        ctrl_params = build(BaselineParams, ctrl["baseline"], cw.child("baseline"))
+
+    scenario = Scenario(
+        source=source, run=run, vehicle_model=vehicle, nominal_params=nominal,
+        plant_params=plant_params, disturbance=disturbance, initial_state=initial,
+        reference=reference, performance=performance, controller_kind=kind,
+        controller_params=ctrl_params,
+    )
+    _check_consistency(scenario, top)
+    return scenario
+
+
+def _numbers(value, where: Where, key: str) -> tuple[float, ...]:
+    if not isinstance(value, list) or not value:
+        raise where.error(f"must be a non-empty array of numbers, got {value!r}", key)
+    out = []
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise where.error(f"element {i} must be a finite number, got {v!r}", key)
+        out.append(float(v))
+    return tuple(out)
+
+
+def _check_consistency(s: Scenario, top: Where) -> None:
+    """Cross-table checks: sizes agree, the initial error is inside the funnel."""
+    model = s.make_model()
+    n, m = model.order, model.width
+    if len(s.initial_state) != n * m:
+        raise top.child("plant").error(f"needs {n * m} values (order {n} x width {m}), got {len(s.initial_state)}", "initial_state")
+    for name, obj in (("reference.params", s.reference), ("performance", s.performance), ("plant.disturbance_params", s.disturbance)):
+        if obj.width != m:
+            raise ConfigError(f"{s.source}: [{name}] has {obj.width} channels, the vehicle has {m}")
+    if s.controller_params.width != m:
+        raise ConfigError(f"{s.source}: [controller.{s.controller_kind}] has {s.controller_params.width} channels, the vehicle has {m}")
+    try:
+        x0 = np.reshape(s.initial_state, (n, m))
+        ref0 = s.reference.derivatives(0.0, n)
+        if s.controller_kind == "ppc":
+            s.make_controller().init(0.0, x0, ref0)
+        else:
+            s.make_controller()
+    except ValueError as exc:
+        raise ConfigError(f"{s.source}: [plant.initial_state] / [performance] {exc}") from None

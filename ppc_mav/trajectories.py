@@ -1,0 +1,107 @@
+"""Reference trajectories y_d(t) with analytic derivatives of any order.
+
+Every reference is a frozen dataclass with ``width`` and
+``derivatives(t, order) -> ndarray (order + 1, m)`` returning
+``[y_d, y_d', ..., y_d^(order)]`` at time ``t`` (s), in rad for attitude.
+Analytic derivatives are what the exact backstepping needs (Assumption 3).
+New references register in :data:`REFERENCES`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def _check(name: str, values, m: int | None = None):
+    if m is not None and len(values) != m:
+        raise ValueError(f"{name}: needs {m} values, got {len(values)}")
+    for v in values:
+        if not math.isfinite(v):
+            raise ValueError(f"{name}: must be finite, got {v!r}")
+
+
+def _sine_derivatives(t, amplitude, frequency, phase, order):
+    """d^k/dt^k a sin(w t + p) = a w^k sin(w t + p + k pi/2), rows k = 0..order."""
+    k = np.arange(order + 1).reshape((-1,) + (1,) * np.ndim(amplitude))
+    return amplitude * frequency**k * np.sin(frequency * t + phase + k * (math.pi / 2.0))
+
+
+@dataclass(frozen=True)
+class SumOfSines:
+    """y_d,j = offset_j + sum_h a_jh sin(w_jh t + p_jh).
+
+    ``amplitude``, ``frequency_rad_s``, ``phase_rad``: one row per channel,
+    each row a tuple of harmonics (rows padded with zero amplitude).
+    """
+
+    amplitude: tuple[tuple[float, ...], ...] = field(metadata={"doc": "rad, per channel and harmonic"})
+    frequency_rad_s: tuple[tuple[float, ...], ...] = field(metadata={"doc": "rad/s"})
+    phase_rad: tuple[tuple[float, ...], ...] = field(default=(), metadata={"doc": "rad; empty means zeros"})
+    offset: tuple[float, ...] = field(default=(), metadata={"doc": "rad; empty means zeros"})
+
+    def __post_init__(self):
+        m = len(self.amplitude)
+        if m == 0:
+            raise ValueError("amplitude: needs at least one channel")
+        if len(self.frequency_rad_s) != m:
+            raise ValueError(f"frequency_rad_s: needs {m} rows, got {len(self.frequency_rad_s)}")
+        for j in range(m):
+            if len(self.frequency_rad_s[j]) != len(self.amplitude[j]):
+                raise ValueError(f"frequency_rad_s[{j}]: needs {len(self.amplitude[j])} values")
+            _check(f"amplitude[{j}]", self.amplitude[j])
+            _check(f"frequency_rad_s[{j}]", self.frequency_rad_s[j])
+        if self.phase_rad:
+            if len(self.phase_rad) != m or any(len(p) != len(a) for p, a in zip(self.phase_rad, self.amplitude)):
+                raise ValueError("phase_rad: needs the shape of amplitude")
+        if self.offset:
+            _check("offset", self.offset, m)
+        h = max(len(a) for a in self.amplitude)
+        pad = lambda rows: np.array([list(r) + [0.0] * (h - len(r)) for r in rows], dtype=float)
+        object.__setattr__(self, "_a", pad(self.amplitude))
+        object.__setattr__(self, "_w", pad(self.frequency_rad_s))
+        object.__setattr__(self, "_p", pad(self.phase_rad) if self.phase_rad else np.zeros((m, h)))
+        object.__setattr__(self, "_c", np.array(self.offset, dtype=float) if self.offset else np.zeros(m))
+
+    @property
+    def width(self) -> int:
+        return len(self.amplitude)
+
+    def derivatives(self, t: float, order: int) -> np.ndarray:
+        out = _sine_derivatives(t, self._a, self._w, self._p, order).sum(axis=-1)
+        out[0] += self._c
+        return out
+
+
+def paper_reference() -> SumOfSines:
+    """Sec. 5: y_d = [0.25 sin t, 0.25 sin t, sin t + 0.5 sin(10 t / 7)] rad."""
+    return SumOfSines(
+        amplitude=((0.25,), (0.25,), (1.0, 0.5)),
+        frequency_rad_s=((1.0,), (1.0,), (1.0, 10.0 / 7.0)),
+    )
+
+
+@dataclass(frozen=True)
+class Hold:
+    """A constant attitude (a step when it differs from the initial state)."""
+
+    value: tuple[float, ...] = field(metadata={"doc": "rad, per channel"})
+
+    def __post_init__(self):
+        if not self.value:
+            raise ValueError("value: needs at least one channel")
+        _check("value", self.value)
+
+    @property
+    def width(self) -> int:
+        return len(self.value)
+
+    def derivatives(self, t: float, order: int) -> np.ndarray:
+        out = np.zeros((order + 1, len(self.value)))
+        out[0] = self.value
+        return out
+
+
+REFERENCES = {"sum_of_sines": SumOfSines, "hold": Hold}

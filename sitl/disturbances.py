@@ -1,0 +1,166 @@
+"""External disturbance models d(t, x), added at the acceleration level.
+
+Each model is a frozen dataclass holding its parameters; calling it,
+``d(t, x) -> ndarray (m,)``, gives the disturbance in rad/s^2 (m = ``width``,
+one entry per controlled axis) at time ``t`` (s) and plant state ``x``. The
+models below depend on ``t`` only; ``x`` is part of the signature so that
+state-dependent models fit the same slot.
+
+Tuple fields accept any sequence of real numbers and are stored as tuples of
+floats; ``__post_init__`` checks they are finite and of agreeing lengths.
+
+``DISTURBANCES`` maps a configuration name to the class.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+__all__ = [
+    "NoDisturbance",
+    "PaperDisturbance",
+    "ConstantDisturbance",
+    "SinusoidDisturbance",
+    "DISTURBANCES",
+]
+
+
+def _float_tuple(obj: object, name: str) -> tuple[float, ...]:
+    """Validate field ``name`` as a non-empty sequence of finite reals; store it as a tuple."""
+    value = getattr(obj, name)
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ValueError(f"{name} must be a sequence of finite floats, got {value!r}") from None
+    if not items:
+        raise ValueError(f"{name} must not be empty, got {value!r}")
+    for v in items:
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+            raise ValueError(f"{name} must contain finite floats, got {value!r}")
+    out = tuple(float(v) for v in items)
+    object.__setattr__(obj, name, out)
+    return out
+
+
+def _same_length(obj: object, names: tuple[str, ...]) -> None:
+    lengths = {n: len(getattr(obj, n)) for n in names}
+    if len(set(lengths.values())) != 1:
+        raise ValueError(f"{', '.join(names)} must have the same length, got lengths {lengths}")
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class NoDisturbance:
+    """d(t, x) = 0 in R^m, m = ``width``."""
+
+    width: int = 3
+
+    def __post_init__(self) -> None:
+        w = self.width
+        if isinstance(w, bool) or not isinstance(w, numbers.Integral) or w < 1:
+            raise ValueError(f"width must be an integer >= 1, got {w!r}")
+        object.__setattr__(self, "width", int(w))
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        return np.zeros(self.width)
+
+
+@dataclass(frozen=True)
+class PaperDisturbance:
+    """The disturbance of the paper's simulation (Wang, Wang, Sun, FITEE 2021, eq. 74).
+
+        d21(t) = a1 cos(w1 t),  d22(t) = a2 sin(w2 t),  d23(t) = a3 cos(w3 t)   [rad/s^2]
+
+    cos on roll, sin on pitch, cos on yaw, as printed; defaults a = (-0.1, 0.05, -0.4),
+    w = (1/60, 1/60, 1/50) rad/s. Width 3 (the attitude axes phi, theta, psi).
+    """
+
+    amplitude: tuple[float, float, float] = (-0.1, 0.05, -0.4)
+    frequency_rad_s: tuple[float, float, float] = (1.0 / 60.0, 1.0 / 60.0, 1.0 / 50.0)
+
+    def __post_init__(self) -> None:
+        for name in ("amplitude", "frequency_rad_s"):
+            if len(_float_tuple(self, name)) != 3:
+                # The cos/sin/cos pattern is defined for the three attitude axes only.
+                raise ValueError(f"{name} must have 3 entries, got {getattr(self, name)!r}")
+
+    @property
+    def width(self) -> int:
+        return 3
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        """d(t) in rad/s^2, shape (3,); ``t`` a scalar in s."""
+        a1, a2, a3 = self.amplitude
+        w1, w2, w3 = self.frequency_rad_s
+        # Scalar math beats three numpy ufunc calls on a 3-vector in the hot path.
+        return np.array((a1 * math.cos(w1 * t), a2 * math.sin(w2 * t), a3 * math.cos(w3 * t)))
+
+
+@dataclass(frozen=True)
+class ConstantDisturbance:
+    """d(t, x) = c (rad/s^2), constant; width = len(value)."""
+
+    value: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        _float_tuple(self, "value")
+
+    @property
+    def width(self) -> int:
+        return len(self.value)
+
+    @cached_property
+    def _value(self) -> np.ndarray:
+        return _readonly(np.array(self.value))
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        # A copy, so a caller adding into the result cannot alter the model.
+        return self._value.copy()
+
+
+@dataclass(frozen=True)
+class SinusoidDisturbance:
+    """d_j(t) = a_j sin(w_j t + p_j) (rad/s^2), j = 1..m; a, w (rad/s), p (rad) of length m."""
+
+    amplitude: tuple[float, ...]
+    frequency_rad_s: tuple[float, ...]
+    phase_rad: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        names = ("amplitude", "frequency_rad_s", "phase_rad")
+        for name in names:
+            _float_tuple(self, name)
+        _same_length(self, names)
+
+    @property
+    def width(self) -> int:
+        return len(self.amplitude)
+
+    @cached_property
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return (
+            _readonly(np.array(self.amplitude)),
+            _readonly(np.array(self.frequency_rad_s)),
+            _readonly(np.array(self.phase_rad)),
+        )
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        a, w, p = self._arrays
+        return a * np.sin(w * t + p)
+
+
+DISTURBANCES: dict[str, type] = {
+    "none": NoDisturbance,
+    "paper": PaperDisturbance,
+    "constant": ConstantDisturbance,
+    "sinusoid": SinusoidDisturbance,
+}

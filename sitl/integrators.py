@@ -1,0 +1,100 @@
+"""Fixed-step integrators for the SITL plant (the hot path: ~1000 steps per simulated second).
+
+Both integrators advance x' = f(t, x, u) with the input u held constant over the
+step (zero-order hold, as a flight controller's actuator command is between two
+control ticks).
+
+The right-hand side ``f(t, x, u) -> ndarray`` must return a new array of the
+same shape as ``x`` (seconds, state units per second); its result is only read.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from typing import Callable
+
+import numpy as np
+
+RightHandSide = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
+
+__all__ = ["RightHandSide", "rk4_step", "zoh_step"]
+
+
+def rk4_step(f: RightHandSide, t: float, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+    """One classical 4th-order Runge-Kutta step of x' = f(t, x, u), u constant.
+
+        k1 = f(t, x),            k2 = f(t + h/2, x + h/2 k1),
+        k3 = f(t + h/2, x + h/2 k2),  k4 = f(t + h, x + h k3),
+        x(t + h) ~= x + h/6 (k1 + 2 k2 + 2 k3 + k4)
+
+    Local error O(h^5), global error O(h^4).
+
+    Args:
+        f: right-hand side, ``f(t, x, u) -> ndarray`` shaped like ``x``.
+        t: time at the start of the step, s.
+        x: state at ``t``, ndarray of any shape (not modified).
+        u: input held over the step.
+        dt: step h, s (not validated here: see :func:`zoh_step`).
+
+    Returns:
+        A new ndarray, the state at ``t + dt``.
+    """
+    half = 0.5 * dt
+    k1 = f(t, x, u)
+    k2 = f(t + half, x + half * k1, u)
+    k3 = f(t + half, x + half * k2, u)
+    k4 = f(t + dt, x + dt * k3, u)
+    # Accumulate in one fresh buffer; the k's are left untouched because f may
+    # hand back arrays it still owns.
+    acc = k2 + k3
+    acc *= 2.0
+    acc += k1
+    acc += k4
+    acc *= dt / 6.0
+    acc += x
+    return acc
+
+
+def zoh_step(
+    f: RightHandSide,
+    t: float,
+    x: np.ndarray,
+    u: np.ndarray,
+    dt: float,
+    substeps: int = 1,
+) -> np.ndarray:
+    """Advance x' = f(t, x, u) by ``dt`` under a zero-order hold on ``u``.
+
+    Runs ``substeps`` RK4 steps of h = dt / substeps; sub-step i starts at
+    t + i h (computed from ``t``, not accumulated, so no drift in time).
+
+    Args:
+        f: right-hand side, ``f(t, x, u) -> ndarray`` shaped like ``x``.
+        t: start time, s.
+        x: state at ``t`` (not modified).
+        u: input held over the whole interval.
+        dt: interval, s; finite and > 0.
+        substeps: number of RK4 sub-steps, integer >= 1.
+
+    Returns:
+        A new ndarray, the state at ``t + dt``.
+
+    Raises:
+        ValueError: if ``dt`` is not finite and positive or ``substeps`` is not
+            an integer >= 1.
+    """
+    if not (dt > 0.0 and math.isfinite(dt)):
+        raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+    if isinstance(substeps, bool):
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    try:
+        n = operator.index(substeps)
+    except TypeError:
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}") from None
+    if n < 1:
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    h = dt / n
+    for i in range(n):
+        x = rk4_step(f, t + i * h, x, u, h)
+    return x
