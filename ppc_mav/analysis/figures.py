@@ -128,8 +128,11 @@ def _fig_tracking_error(ts: Timeseries, out: Path, title: str) -> Path:
         pad = 0.05 * (hi - lo)
         lo, hi = lo - pad, hi + pad
         # Shade the forbidden region so a crossing is obvious at a glance.
-        tl, lb = decimate(ts.t, lo_b)
-        tu, ub = decimate(ts.t, hi_b)
+        # The bounds are smooth: a plain stride keeps them exact enough, while
+        # min/max bucketing would make fill_between zigzag across the funnel.
+        keep = np.unique(np.linspace(0, ts.t.size - 1, min(ts.t.size, 2000)).astype(int))
+        tl, lb = ts.t[keep], lo_b[keep]
+        tu, ub = ts.t[keep], hi_b[keep]
         ax.fill_between(tu, ub, hi, color="tab:red", alpha=0.12, linewidth=0)
         ax.fill_between(tl, lo, lb, color="tab:red", alpha=0.12, linewidth=0)
         ax.plot(tu, ub, color="tab:red", linewidth=1.0, label="chi_upper")
@@ -193,6 +196,17 @@ def _fig_disturbance(ts: Timeseries, out: Path, title: str, subs: list[int]) -> 
     return _finish(fig, axes, out / "fig06_disturbance.png")
 
 
+def _spike_scale(ax, x: np.ndarray) -> None:
+    """Symmetric-log y axis when an initial spike dwarfs the rest of the
+    signal (the high-gain start of the paper's laws), so both stay visible."""
+    a = np.abs(x[np.isfinite(x)])
+    if a.size == 0:
+        return
+    typical = float(np.percentile(a, 95))
+    if typical > 0.0 and a.max() > 50.0 * typical:
+        ax.set_yscale("symlog", linthresh=2.0 * typical)
+
+
 def _fig_control(ts: Timeseries, out: Path, title: str, unit: str) -> Path:
     sat = ts.saturated
     fig, axes = _new_figure(ts.n_axes, 1, f"{title}: control input" + (" (saturated)" if sat else ""))
@@ -205,6 +219,7 @@ def _fig_control(ts: Timeseries, out: Path, title: str, unit: str) -> Path:
             ax.axhline(-ts.u_bound, color="tab:red", linewidth=1.0, linestyle="--")
         else:
             _plot(ax, ts.t, ts.u[:, j], color="tab:blue", label="u")
+        _spike_scale(ax, ts.v[:, j] if sat else ts.u[:, j])
         ax.set_ylabel(f"u {name} [{unit}]")
     name = "fig08_control_saturated.png" if sat else "fig07_control.png"
     return _finish(fig, axes, out / name)

@@ -89,8 +89,8 @@ class Jet:
             return Jet(_pad(self.c, other.c, np.add))
         # A constant only moves the zeroth coefficient.
         other = np.asarray(other, dtype=float)
-        shape = (self.c.shape[0],) + np.broadcast_shapes(self.c.shape[1:], other.shape)
-        c = np.array(np.broadcast_to(self.c, shape))
+        c = np.array(_with_element_ndim(self.c, other.ndim))
+        c = c + np.zeros(other.shape)
         c[0] += other
         return Jet(c)
 
@@ -107,15 +107,16 @@ class Jet:
 
     def __mul__(self, other):
         if not isinstance(other, Jet):
-            return Jet(self.c * np.asarray(other, dtype=float))
-        a, b = _common_order(self.c, other.c)
-        return Jet(_cauchy(a, b))
+            other = np.asarray(other, dtype=float)
+            return Jet(_with_element_ndim(self.c, other.ndim) * other)
+        return Jet(_cauchy(*_align(self.c, other.c)))
 
     __rmul__ = __mul__
 
     def __truediv__(self, other):
         if not isinstance(other, Jet):
-            return Jet(self.c / np.asarray(other, dtype=float))
+            other = np.asarray(other, dtype=float)
+            return Jet(_with_element_ndim(self.c, other.ndim) / other)
         return self * other.reciprocal()
 
     def __rtruediv__(self, other):
@@ -175,20 +176,38 @@ def _as_jet(a, b) -> Jet:
     return Jet.constant(a, b.order)
 
 
-def _common_order(a: np.ndarray, b: np.ndarray):
+def _with_element_ndim(c: np.ndarray, ndim: int) -> np.ndarray:
+    """Coefficients viewed with at least ``ndim`` element axes (ones inserted
+    after the coefficient axis), so that numpy broadcasting lines elements up
+    and never mixes an element axis with the coefficient axis."""
+    missing = ndim - (c.ndim - 1)
+    if missing <= 0:
+        return c
+    return c.reshape((c.shape[0],) + (1,) * missing + c.shape[1:])
+
+
+def _align(a: np.ndarray, b: np.ndarray):
+    """Truncate to the common order and broadcast the element shapes, so that
+    coefficient axis 0 lines up (a scalar jet times a vector jet)."""
     k = min(a.shape[0], b.shape[0])
-    return a[:k], b[:k]
+    element = np.broadcast_shapes(a.shape[1:], b.shape[1:])
+    shape = (k,) + element
+
+    def lined_up(c):
+        c = c[:k]
+        return np.broadcast_to(c.reshape((k,) + (1,) * (len(element) - c.ndim + 1) + c.shape[1:]), shape)
+
+    return lined_up(a), lined_up(b)
 
 
 def _pad(a: np.ndarray, b: np.ndarray, op):
-    a, b = _common_order(a, b)
+    a, b = _align(a, b)
     return op(a, b)
 
 
 def _cauchy(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Coefficients of the product: c_k = sum_{j=0..k} a_j b_{k-j}."""
-    shape = (a.shape[0],) + np.broadcast_shapes(a.shape[1:], b.shape[1:])
-    c = np.zeros(shape)
+    c = np.empty(a.shape)
     for k in range(a.shape[0]):
         c[k] = np.sum(a[: k + 1] * b[k::-1], axis=0)
     return c

@@ -64,7 +64,7 @@ class Diagnostics(NamedTuple):
 class PPCController:
     """Prescribed-performance backstepping with the NN disturbance observer."""
 
-    def __init__(self, params: PPCParams, model):
+    def __init__(self, params: PPCParams, model, *, closed_form: bool = True):
         if model.order != params.order or model.width != params.width:
             raise ValueError(
                 f"model has order {model.order} and width {model.width}, "
@@ -92,6 +92,8 @@ class PPCController:
         self.u_bound = s.bound if s.enabled else np.inf
         self.gamma_in_error = s.enabled and s.gamma_in_error
         self.f1_zero = model.drift_is_zero(1)
+        # n = 2 has a closed-form step 1; the jet path is the reference for any n.
+        self.closed_form = closed_form and self.n == 2
 
     # ------------------------------------------------------------------
     def init(self, t: float, x, ref) -> PPCState:
@@ -130,21 +132,7 @@ class PPCController:
         gamma = state.gamma + dt * state.gamma_rate
 
         delta_hat, s_err, acts = self._estimate(x, x_hat, state.x_hat_rate, weights)
-        b = funnel.bounds(t - state.t0, self.rho0, self.rho_inf, self.decay, state.c_lower, state.c_upper)
-        if self.n == 2:
-            z_lead, alpha, alpha_dot, c_n = self._chain_two(b, x, ref, delta_hat)
-        else:
-            z_lead, alpha, alpha_dot, c_n = self.chain_jet(state.t0, state.c_lower, state.c_upper, t, x, ref, delta_hat)
-
-        # Last step (46)-(48), or (60)-(64) with saturation.
-        x_n = x[-1]
-        f_n = self.model.drift(self.n, x_n)
-        z_n = x_n - alpha - gamma if self.gamma_in_error else x_n - alpha
-        k_n = self.gains[-1]
-        w = -c_n - k_n * z_n - f_n - delta_hat[-1] + alpha_dot
-        if self.saturated:
-            w = w - gamma
-        v = bs.final_law(w, z_n, self.b_inv, self.b_sym, self.params.law, self.params.projection_threshold)
+        v, z, b = self.law(state, t, x, ref, delta_hat, gamma)
         u = saturation.saturate(v, self.u_bound) if self.saturated else v
 
         # Rates for the next propagation: observer (14), adaptive law (16), (61).
@@ -160,7 +148,6 @@ class PPCController:
             t=float(t), x_hat=x_hat, x_hat_rate=x_hat_rate, weights=weights,
             weight_rate=weight_rate, gamma=gamma, gamma_rate=gamma_rate,
         )
-        z = np.vstack([z_lead, z_n[None, :]])
         w_norm = np.full((self.n, self.m), np.nan)
         dh = np.full((self.n, self.m), np.nan)
         for i in self.observed:
@@ -171,6 +158,28 @@ class PPCController:
             w_norm=w_norm, v=v, u=u, gamma=gamma,
         )
         return u, new_state, diag
+
+    def law(self, state: PPCState, t: float, x, ref, delta_hat, gamma):
+        """The control law alone: ``(v, z, bounds)`` for given estimates.
+
+        ``delta_hat``: ``(n, m)`` disturbance estimates; ``gamma``: ``(m,)``
+        compensator state (ignored without saturation). Only ``t0``,
+        ``c_lower`` and ``c_upper`` of ``state`` are used. This is the map the
+        Lyapunov tests differentiate along the closed loop.
+        """
+        b = funnel.bounds(t - state.t0, self.rho0, self.rho_inf, self.decay, state.c_lower, state.c_upper)
+        if self.closed_form:
+            z_lead, alpha, alpha_dot, c_n = self._chain_two(b, x, ref, delta_hat)
+        else:
+            z_lead, alpha, alpha_dot, c_n = self.chain_jet(state.t0, state.c_lower, state.c_upper, t, x, ref, delta_hat)
+        # Last step (46)-(48), or (60)-(64) with saturation.
+        x_n = x[-1]
+        z_n = x_n - alpha - gamma if self.gamma_in_error else x_n - alpha
+        w = -c_n - self.gains[-1] * z_n - self.model.drift(self.n, x_n) - delta_hat[-1] + alpha_dot
+        if self.saturated:
+            w = w - gamma
+        v = bs.final_law(w, z_n, self.b_inv, self.b_sym, self.params.law, self.params.projection_threshold)
+        return v, np.vstack([z_lead, z_n[None, :]]), b
 
     # ------------------------------------------------------------------
     def _estimate(self, x, x_hat, x_hat_rate, weights):
