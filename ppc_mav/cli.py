@@ -31,6 +31,7 @@ def _cmd_run(args) -> int:
     metrics["scenario"] = scenario.run.name
     metrics["config"] = str(args.config)
     metrics["controller"] = scenario.controller_kind
+    metrics["diverged_at_s"] = result.diverged_at_s
     metrics["us_per_step"] = 1e6 * result.wall_seconds / max(result.steps, 1)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     figures = [] if args.no_figures else write_figures(result.timeseries, out, title=scenario.run.name)

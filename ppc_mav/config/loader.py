@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import types
 import typing
@@ -74,7 +75,17 @@ def build(cls, table, where: Where):
     except ConfigError:
         raise
     except (ValueError, TypeError) as exc:
-        raise where.error(str(exc)) from None
+        raise located(where, exc) from None
+
+
+def located(where: Where, exc: Exception) -> ConfigError:
+    """A dataclass's own check, ``"field: message"``, as an error at that key."""
+    text = str(exc)
+    # "field: message" or "field must ..." (the physics' parameter classes)
+    match = re.match(r"^([A-Za-z_][\w.\[\]]*)(?::\s+|\s+(?=must\b|needs\b))(.*)$", text, re.S)
+    if match:
+        return where.error(match.group(2), match.group(1))
+    return where.error(text)
 
 
 def convert(hint, value, where: Where, name: str):

@@ -31,7 +31,7 @@ from ..control.baseline import BaselineParams, BaselineController
 from ..control.params import ObserverParams, PerformanceParams, PPCParams, SaturationParams
 from ..control.ppc import PPCController
 from ..trajectories import REFERENCES
-from .loader import ConfigError, Where, build, read_toml
+from .loader import ConfigError, Where, build, located, read_toml
 
 
 @dataclass(frozen=True)
@@ -138,10 +138,15 @@ def load_scenario(path: str | Path) -> Scenario:
         raise pw.error(f"unknown key {key!r}; expected one of: {', '.join(sorted(allowed))}", key)
     overrides = plant_doc.get("params", {})
     plant_params = build(entry.params, {**vparams, **overrides}, pw.child("params"))
-    dist_name = plant_doc.get("disturbance", "none")
-    if dist_name not in DISTURBANCES:
-        raise pw.error(f"unknown disturbance {dist_name!r}; one of: {', '.join(sorted(DISTURBANCES))}", "disturbance")
-    disturbance = build(DISTURBANCES[dist_name], plant_doc.get("disturbance_params", {}), pw.child("disturbance_params"))
+    if "disturbance" in plant_doc:
+        dist_name = plant_doc["disturbance"]
+        if dist_name not in DISTURBANCES:
+            raise pw.error(f"unknown disturbance {dist_name!r}; one of: {', '.join(sorted(DISTURBANCES))}", "disturbance")
+        disturbance = build(DISTURBANCES[dist_name], plant_doc.get("disturbance_params", {}), pw.child("disturbance_params"))
+    elif "disturbance_params" in plant_doc:
+        raise pw.error("needs 'disturbance' to say which model the parameters are for", "disturbance_params")
+    else:
+        disturbance = DISTURBANCES["none"](width=entry.model(nominal).width)
     if "initial_state" not in plant_doc:
         raise pw.error("is required", "initial_state")
     initial = _numbers(plant_doc["initial_state"], pw, "initial_state")
@@ -151,6 +156,10 @@ def load_scenario(path: str | Path) -> Scenario:
     reference = build(REFERENCES[ref_kind], ref_params, rw.child("params"))
 
     performance = build(PerformanceParams, doc["performance"], top.child("performance"))
+
+    m = entry.model(nominal).width
+    if performance.width != m:
+        raise top.child("performance").error(f"has {performance.width} channels, the vehicle {vehicle!r} has {m}")
 
     cw = top.child("controller")
     ctrl = doc["controller"]
@@ -171,7 +180,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 projection_threshold=section.projection_threshold, max_dt_s=section.max_dt_s,
             )
         except ValueError as exc:
-            raise cw.child("ppc").error(str(exc)) from None
+            raise located(cw.child("ppc"), exc) from None
     else:
         ctrl_params = build(BaselineParams, ctrl["baseline"], cw.child("baseline"))
 

@@ -30,6 +30,7 @@ class RunResult:
     timeseries: Timeseries
     wall_seconds: float
     steps: int
+    diverged_at_s: float | None = None  #: time of the first non-finite command or state
 
 
 def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = None) -> RunResult:
@@ -57,11 +58,15 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
     report = max(1, steps // 100)
     wall0 = time.perf_counter()
     j = 0
+    diverged_at = None
     for k in range(steps + 1):
         t = k * dt
         xs = x.reshape(n, m)
         r = ref.derivatives(t, n)
         u, state, diag = ctrl.step(state, t, xs, r)
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(x))):
+            diverged_at = t  # keep what was recorded before; the metrics say so
+            break
         if k % every == 0:
             out["t"][j] = t
             out["x"][j] = xs
@@ -76,8 +81,6 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
             j += 1
         if k == steps:
             break
-        if not np.all(np.isfinite(u)):
-            break  # diverged: what was recorded up to here is kept; the analysis says so
         x = zoh_step(plant.derivative, t, x, u, dt, run.physics_substeps)
         if progress is not None and k % report == 0:
             progress(k, steps)
@@ -94,7 +97,7 @@ def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = N
         delta_hat=out["delta_hat"], delta_true=out["delta_true"], w_norm=out["w_norm"],
         axis_names=np.array(axis_names(m)),
     )
-    return RunResult(timeseries=ts, wall_seconds=wall, steps=j - 1)
+    return RunResult(timeseries=ts, wall_seconds=wall, steps=j - 1, diverged_at_s=diverged_at)
 
 
 def scenario_bounds(scenario: Scenario, t: np.ndarray, x0: np.ndarray):

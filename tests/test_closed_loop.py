@@ -1,0 +1,130 @@
+"""Closed-loop runs without sockets: the paper's cases, the n = 3 example and
+the baseline, each judged by the analysis of its recorded time series.
+
+The thresholds are physical statements (an estimate error well below the
+disturbance it estimates, an input that does not reverse at the loop rate),
+not values fitted to the runs; the measured figures are in
+docs/paper-decisions.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ppc_mav.analysis.metrics import compute_metrics
+from ppc_mav.config import load_scenario
+from ppc_mav.sim.closed_loop import simulate
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def run(name, **changes):
+    scenario = load_scenario(CONFIGS / name)
+    if changes:
+        scenario = dataclasses.replace(scenario, **changes)
+    result = simulate(scenario)
+    return scenario, result, compute_metrics(result.timeseries, transient_s=scenario.run.transient_s)
+
+
+def with_law(scenario_file, law):
+    s = load_scenario(CONFIGS / scenario_file)
+    return dataclasses.replace(s.controller_params, law=law)
+
+
+@pytest.fixture(scope="module")
+def case1():
+    return run("paper_case1.toml")
+
+
+@pytest.fixture(scope="module")
+def case2():
+    return run("paper_case2.toml")
+
+
+def test_case1_holds_the_prescribed_bounds(case1):
+    _, result, m = case1
+    assert m["funnel_held"] and m["first_violation_s"] is None
+    assert m["steps"] == 30000
+
+
+def test_case1_observer_converges(case1):
+    _, result, m = case1
+    ts = result.timeseries
+    # The lumped disturbance of subsystem 2 is of order 0.1-0.4 rad/s^2 (eq. 74);
+    # after the transient its estimate is within a few percent of that.
+    truth_rms = np.sqrt(np.mean(ts.delta_true[ts.t >= 5.0, 1] ** 2, axis=0))
+    for j, axis in enumerate(ts.axis_names):
+        assert m["observer_rms_error"][axis] < 0.1 * truth_rms[j]
+
+
+def test_case1_printed_law_chatters_at_the_loop_rate(case1):
+    """The paper's projection law (48) at 1 kHz reverses its input almost
+    every step (a period-2 cycle in the direction of z2): the "no chattering"
+    claim of Fig. 7 does not hold for it (docs/paper-decisions.md)."""
+    _, _, m = case1
+    assert min(m["input_reversals_per_s"].values()) > 100.0
+
+
+def test_case1_inverse_law_is_smooth_and_tracks():
+    scenario = load_scenario(CONFIGS / "paper_case1_inverse_law.toml")
+    result = simulate(scenario)
+    m = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s)
+    assert m["funnel_held"]
+    # The reference is a sum of sines near 1 rad/s: its own reversals are ~0.5/s.
+    assert max(m["input_reversals_per_s"].values()) < 5.0
+    assert max(m["rms_error_rad"].values()) < 1e-4
+
+
+def test_case2_holds_bounds_and_keeps_inputs_within_u_b(case2):
+    scenario, result, m = case2
+    assert m["funnel_held"]
+    bound = scenario.controller_params.saturation.bound
+    assert max(m["max_abs_u"].values()) <= bound
+    # the commanded v exceeds the bound: the saturation is really exercised
+    assert max(m["max_abs_v"].values()) > bound
+    assert m["saturation_fraction"] > 0.0
+
+
+def test_chain3_example_holds_bounds_and_observes():
+    scenario, result, m = run_short("chain3_mimo.toml", duration_s=8.0)
+    assert m["funnel_held"]
+    ts = result.timeseries
+    late = ts.t >= scenario.run.transient_s
+    for sub in (1, 2):  # subsystems 2 and 3 (0-based rows)
+        truth = np.sqrt(np.mean(ts.delta_true[late, sub] ** 2))
+        err = np.sqrt(np.mean((ts.delta_hat[late, sub] - ts.delta_true[late, sub]) ** 2))
+        assert err < 0.2 * truth
+
+
+def run_short(name, duration_s):
+    scenario = load_scenario(CONFIGS / name)
+    scenario = dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, duration_s=duration_s))
+    result = simulate(scenario)
+    return scenario, result, compute_metrics(result.timeseries, transient_s=scenario.run.transient_s)
+
+
+def test_baseline_flies_case1_with_the_same_interface():
+    scenario, result, m = run("paper_case1_baseline.toml")
+    assert m["funnel_held"]
+    assert m["observer_rms_error"] is None  # no observer
+    assert max(m["rms_error_rad"].values()) < 0.05
+
+
+def test_diverging_run_is_recorded_up_to_the_failure():
+    """A run that blows up stops at the first non-finite command and keeps
+    everything recorded before it, rather than crashing."""
+    scenario = load_scenario(CONFIGS / "paper_case1.toml")
+    # An absurd gain makes the discrete loop unstable within a few steps.
+    params = dataclasses.replace(scenario.controller_params, gains=((6e4, 6e4, 6e4), (6e5, 6e5, 6e5)))
+    scenario = dataclasses.replace(scenario, controller_params=params,
+                                   run=dataclasses.replace(scenario.run, duration_s=6.0))
+    with np.errstate(all="ignore"):
+        result = simulate(scenario)
+    ts = result.timeseries
+    assert 1 < ts.t.size < scenario.run.steps + 1
+    m = compute_metrics(ts, transient_s=0.0)
+    assert not m["funnel_held"]
