@@ -14,8 +14,9 @@ Decisions on the printed equations
       Delta_hat = W_hat^T S(varsigma) + nu tanh(s / theta) + k0 sig(s)^alpha
 
   with ``s = x - x_hat``. We implement that (:func:`estimate`). Read as a
-  derivative, ``s'' = -(nu tanh(s/theta) + k0 sig(s)^alpha)`` on a constant
-  disturbance, an undamped oscillator that never converges
+  derivative, a constant disturbance with the NN term at zero gives
+  ``s'' = -(nu tanh(s/theta) + k0 sig(s)^alpha)``, an undamped oscillator that
+  never converges
   (``tests/test_observer.py`` shows both).
 * NOTES point 3 -- ``s^alpha`` with ``alpha = a/b``, ``a < b`` odd: the real
   odd root, i.e. the signed power ``sign(s)|s|^alpha`` element-wise
