@@ -25,18 +25,32 @@ def _cmd_run(args) -> int:
         def progress(done, total):
             bar.update(done - bar.n)
 
-        result = simulate(scenario, progress=progress)
+        result = simulate(scenario, progress=progress, engine=args.engine)
     save_timeseries(out / "timeseries.npz", result.timeseries)
     metrics = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s, wall_seconds=result.wall_seconds)
     metrics["scenario"] = scenario.run.name
     metrics["config"] = str(args.config)
     metrics["controller"] = scenario.controller_kind
     metrics["diverged_at_s"] = result.diverged_at_s
+    metrics["engine"] = result.engine
     metrics["us_per_step"] = 1e6 * result.wall_seconds / max(result.steps, 1)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     figures = [] if args.no_figures else write_figures(result.timeseries, out, title=scenario.run.name)
     print(summary_table(metrics))
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from .bench import format_rows, run_benchmarks, write_report
+
+    rows = run_benchmarks(args.config, seconds=args.seconds)
+    print(format_rows(rows))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_report(rows, out / "bench.json")
+        print(f"wrote {out / 'bench.json'}")
     return 0
 
 
@@ -51,7 +65,18 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="output folder (default: runs/<scenario name>)")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--engine", choices=("auto", "numpy", "compiled"), default="auto",
+                     help="numpy: the reference loop; compiled: the numba loop for the paper's quadrotor "
+                          "case (the 'fast' extra); auto (default): compiled where it applies")
     run.set_defaults(func=_cmd_run)
+
+    bench = sub.add_parser("bench", help="measure the cost of one closed-loop step, per engine",
+                           description="Print the cost of one closed-loop step (controller, observer, physics) "
+                                       "and the real-time factor, for each engine, measured side by side.")
+    bench.add_argument("config", nargs="?", default="configs/paper_case1.toml", help="scenario (default: paper Case 1)")
+    bench.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per measurement")
+    bench.add_argument("--out", help="folder for bench.json")
+    bench.set_defaults(func=_cmd_bench)
     return parser
 
 

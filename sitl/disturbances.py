@@ -18,6 +18,7 @@ import math
 import numbers
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
@@ -58,6 +59,19 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+class Sinusoids(NamedTuple):
+    """A time-only disturbance as ``d_j(t) = c_j + sum_h a_jh sin(w_jh t + p_jh)``.
+
+    Models that can say so offer ``as_sinusoids()``; compiled engines use it
+    instead of calling Python. Shapes: ``offset`` (m,), the others (m, h).
+    """
+
+    offset: np.ndarray
+    amplitude: np.ndarray
+    frequency_rad_s: np.ndarray
+    phase_rad: np.ndarray
+
+
 @dataclass(frozen=True)
 class NoDisturbance:
     """d(t, x) = 0 in R^m, m = ``width``."""
@@ -69,6 +83,10 @@ class NoDisturbance:
         if isinstance(w, bool) or not isinstance(w, numbers.Integral) or w < 1:
             raise ValueError(f"width must be an integer >= 1, got {w!r}")
         object.__setattr__(self, "width", int(w))
+
+    def as_sinusoids(self) -> Sinusoids:
+        z = np.zeros((self.width, 1))
+        return Sinusoids(np.zeros(self.width), z, z.copy(), z.copy())
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         return np.zeros(self.width)
@@ -97,6 +115,13 @@ class PaperDisturbance:
     def width(self) -> int:
         return 3
 
+    def as_sinusoids(self) -> Sinusoids:
+        """cos on roll and yaw: cos(w t) = sin(w t + pi/2)."""
+        return Sinusoids(
+            np.zeros(3), np.array(self.amplitude)[:, None],
+            np.array(self.frequency_rad_s)[:, None], np.array([[math.pi / 2], [0.0], [math.pi / 2]]),
+        )
+
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         """d(t) in rad/s^2, shape (3,); ``t`` a scalar in s."""
         a1, a2, a3 = self.amplitude
@@ -121,6 +146,10 @@ class ConstantDisturbance:
     @cached_property
     def _value(self) -> np.ndarray:
         return _readonly(np.array(self.value))
+
+    def as_sinusoids(self) -> Sinusoids:
+        m = len(self.value)
+        return Sinusoids(np.array(self.value), np.zeros((m, 1)), np.zeros((m, 1)), np.zeros((m, 1)))
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         # A copy, so a caller adding into the result cannot alter the model.
@@ -152,6 +181,10 @@ class SinusoidDisturbance:
             _readonly(np.array(self.frequency_rad_s)),
             _readonly(np.array(self.phase_rad)),
         )
+
+    def as_sinusoids(self) -> Sinusoids:
+        a, w, p = self._arrays
+        return Sinusoids(np.zeros(a.size), a[:, None].copy(), w[:, None].copy(), p[:, None].copy())
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         a, w, p = self._arrays

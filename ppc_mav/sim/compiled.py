@@ -1,0 +1,374 @@
+"""A compiled closed loop for the paper's quadrotor case, N vehicles at once.
+
+The numpy path (:mod:`ppc_mav.control.ppc` with :mod:`sitl`) is the
+reference: readable, any order and width, jets for exact derivatives. It
+costs about 150 us per closed-loop step, most of it numpy's per-call overhead
+on 3-vectors. This module is the same computation for the case that matters
+most -- the attitude model (72)-(74), order 2, width 3, the observer on
+subsystem 2, either final law, optional saturation -- written as plain loops
+and compiled with numba, for one vehicle or a batch. ``tests/test_compiled.py``
+checks that it reproduces the reference trajectories.
+
+numba is an optional dependency (the ``fast`` extra). Without it, or for a
+scenario outside that case, :func:`pack` raises :class:`NotCompilable` with the
+reason and callers use the reference path.
+
+Every formula below is the one of the reference module named beside it; see
+those docstrings for the equations and the decisions on the printed forms.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+try:  # optional: the `fast` extra
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    numba = None
+
+from ..control import funnel
+from ..control.observer import rbf_centres
+from ..trajectories import Hold, SumOfSines
+
+
+class NotCompilable(Exception):
+    """The scenario is outside what the compiled engine covers (says why)."""
+
+
+def available() -> bool:
+    return numba is not None
+
+
+@dataclass(frozen=True)
+class Packed:
+    """Per-vehicle parameters as arrays with a leading axis of N vehicles."""
+
+    arrays: dict
+    n_vehicles: int
+
+
+def _harmonics(rows_a, rows_w, rows_p, offset, m=3):
+    h = max(1, max(len(r) for r in rows_a))
+    a, w, p = np.zeros((m, h)), np.zeros((m, h)), np.zeros((m, h))
+    for j in range(m):
+        k = len(rows_a[j])
+        a[j, :k], w[j, :k] = rows_a[j], rows_w[j]
+        if rows_p is not None:
+            p[j, :k] = rows_p[j]
+    return np.asarray(offset, dtype=float), a, w, p
+
+
+def _reference_arrays(ref):
+    if isinstance(ref, SumOfSines):
+        return _harmonics(ref.amplitude, ref.frequency_rad_s, ref.phase_rad or None,
+                          ref.offset or np.zeros(ref.width))
+    if isinstance(ref, Hold):
+        z = np.zeros((3, 1))
+        return np.asarray(ref.value, dtype=float), z, z.copy(), z.copy()
+    raise NotCompilable(f"reference {type(ref).__name__} has no compiled form")
+
+
+def pack(scenarios) -> Packed:
+    """Arrays for the kernel from a list of scenarios (one per vehicle)."""
+    if numba is None:
+        raise NotCompilable("numba is not installed (pip install 'ppc-mav[fast]')")
+    cols: dict[str, list] = {}
+
+    def put(name, value):
+        cols.setdefault(name, []).append(np.asarray(value, dtype=float))
+
+    for s in scenarios:
+        if s.vehicle_model != "paper_attitude":
+            raise NotCompilable(f"vehicle model {s.vehicle_model!r}: only 'paper_attitude' is compiled")
+        if s.controller_kind != "ppc":
+            raise NotCompilable(f"controller {s.controller_kind!r}: only 'ppc' is compiled")
+        c = s.controller_params
+        if tuple(c.observer.observed) != (False, True):
+            raise NotCompilable("only the observer on subsystem 2 (observed = [false, true]) is compiled")
+        if not hasattr(s.disturbance, "as_sinusoids"):
+            raise NotCompilable(f"disturbance {type(s.disturbance).__name__} has no compiled form")
+        pp, pn = s.plant_params, s.nominal_params
+        put("p_gain", pp.input_gains)
+        put("p_drift", pp.drift_coefficients)
+        put("p_gyro", pp.gyro_coefficients)
+        put("m_gain", pn.input_gains)
+        put("m_drift", pn.drift_coefficients)
+        d = s.disturbance.as_sinusoids()
+        for name, v in zip(("d_off", "d_a", "d_w", "d_p"), d):
+            put(name, v)
+        for name, v in zip(("r_off", "r_a", "r_w", "r_p"), _reference_arrays(s.reference)):
+            put(name, v)
+        put("k1", c.gains[0])
+        put("k2", c.gains[1])
+        perf = s.performance
+        put("rho0", perf.rho0)
+        put("rho_inf", perf.rho_inf)
+        put("decay", perf.decay_per_s)
+        x0 = np.asarray(s.initial_state, dtype=float)
+        e0 = x0[:3] - s.reference.derivatives(0.0, 0)[0]
+        cl, cu = funnel.bound_scales(e0, np.asarray(perf.sigma_lower), np.asarray(perf.sigma_upper))
+        put("c_lower", cl)
+        put("c_upper", cu)
+        o = c.observer
+        put("nu", o.nu)
+        put("k0", o.k0)
+        put("learn", o.learning_rate)
+        put("kappa", o.sigma_mod)
+        put("centres", rbf_centres(o.centres, 2))
+        sat = c.saturation
+        put("scalars", [
+            o.alpha, o.tanh_width, o.centre_width,
+            1.0 if c.law == "projection" else 0.0, c.projection_threshold,
+            1.0 if sat.enabled else 0.0, sat.bound if sat.enabled else 1.0,
+            1.0 if (sat.enabled and sat.gamma_in_error) else 0.0, c.max_dt_s,
+        ])
+        put("x0", x0)
+    arrays = {}
+    for name, values in cols.items():
+        shapes = {v.shape for v in values}
+        if len(shapes) != 1:
+            # harmonics or grids of different sizes: pad with zeros
+            if name in ("d_a", "d_w", "d_p", "r_a", "r_w", "r_p"):
+                h = max(v.shape[1] for v in values)
+                values = [np.pad(v, ((0, 0), (0, h - v.shape[1]))) for v in values]
+            else:
+                raise NotCompilable(f"{name}: differs in shape between vehicles ({sorted(shapes)})")
+        arrays[name] = np.ascontiguousarray(np.stack(values))
+    return Packed(arrays=arrays, n_vehicles=len(scenarios))
+
+
+def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: int):
+    """Run the kernel; returns a dict of recorded arrays (leading axis N)."""
+    a = packed.arrays
+    n = packed.n_vehicles
+    nrec = steps // record_every + 1
+    out = {
+        "y": np.full((n, nrec, 3), np.nan), "yd": np.full((n, nrec, 3), np.nan),
+        "v": np.full((n, nrec, 3), np.nan), "u": np.full((n, nrec, 3), np.nan),
+        "z": np.full((n, nrec, 2, 3), np.nan), "delta_hat": np.full((n, nrec, 3), np.nan),
+        "w_norm": np.full((n, nrec, 3), np.nan), "delta_true": np.full((n, nrec, 3), np.nan),
+        "recorded": np.zeros(n, dtype=np.int64),
+    }
+    _kernel()(
+        a["p_gain"], a["p_drift"], a["p_gyro"], a["m_gain"], a["m_drift"],
+        a["d_off"], a["d_a"], a["d_w"], a["d_p"], a["r_off"], a["r_a"], a["r_w"], a["r_p"],
+        a["k1"], a["k2"], a["rho0"], a["rho_inf"], a["decay"], a["c_lower"], a["c_upper"],
+        a["nu"], a["k0"], a["learn"], a["kappa"], a["centres"], a["scalars"], a["x0"],
+        steps, dt, substeps, record_every,
+        out["y"], out["yd"], out["v"], out["u"], out["z"], out["delta_hat"], out["w_norm"],
+        out["delta_true"], out["recorded"],
+    )
+    out["t"] = np.arange(nrec) * (record_every * dt)
+    return out
+
+
+def _kernel():
+    return _batch
+
+
+if numba is not None:
+    _jit = numba.njit(cache=True, nogil=True)
+    _jit_parallel = numba.njit(cache=True, parallel=True)
+    _prange = numba.prange
+else:  # plain Python stand-ins; pack() refuses before they could be called
+    def _jit(f):
+        return f
+
+    _jit_parallel = _jit
+    _prange = range
+
+
+
+@_jit
+def plant_rate(t, x, u, pg, pd, py, doff, da, dw, dp, out):
+    # sitl.dynamics.paper_attitude.derivative, eq. (72)
+    r0, r1, r2 = x[3], x[4], x[5]
+    out[0], out[1], out[2] = r0, r1, r2
+    prod = (r1 * r2, r2 * r0, r0 * r1)
+    gyro = (r1, r0, r2)
+    for j in range(3):
+        d = doff[j]
+        for h in range(da.shape[1]):
+            d += da[j, h] * math.sin(dw[j, h] * t + dp[j, h])
+        out[3 + j] = pg[j] * u[j] + prod[j] * pd[j] + gyro[j] * py[j] + d
+
+
+@_jit
+def rk4(t, x, u, h, pg, pd, py, doff, da, dw, dp, k1, k2, k3, k4, tmp):
+    # sitl.integrators.rk4_step
+    plant_rate(t, x, u, pg, pd, py, doff, da, dw, dp, k1)
+    for i in range(6):
+        tmp[i] = x[i] + 0.5 * h * k1[i]
+    plant_rate(t + 0.5 * h, tmp, u, pg, pd, py, doff, da, dw, dp, k2)
+    for i in range(6):
+        tmp[i] = x[i] + 0.5 * h * k2[i]
+    plant_rate(t + 0.5 * h, tmp, u, pg, pd, py, doff, da, dw, dp, k3)
+    for i in range(6):
+        tmp[i] = x[i] + h * k3[i]
+    plant_rate(t + h, tmp, u, pg, pd, py, doff, da, dw, dp, k4)
+    for i in range(6):
+        x[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@_jit
+def vehicle(i, p_gain, p_drift, p_gyro, m_gain, m_drift, d_off, d_a, d_w, d_p,
+            r_off, r_a, r_w, r_p, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
+            nu, k0, learn, kappa, centres, scalars, x0, steps, dt, substeps, every,
+            oy, oyd, ov, ou, oz, odh, own, odt, orec):
+    alpha, theta, cw = scalars[i, 0], scalars[i, 1], scalars[i, 2]
+    proj, thr, sat, ub, gie, max_dt = (scalars[i, 3] > 0.5, scalars[i, 4], scalars[i, 5] > 0.5,
+                                       scalars[i, 6], scalars[i, 7] > 0.5, scalars[i, 8])
+    K = centres.shape[1]
+    cen = centres[i]
+    x = x0[i].copy()
+    xhat = x[3:6].copy()
+    xhat_rate = np.zeros(3)
+    W = np.zeros((3, K))
+    W_rate = np.zeros((3, K))
+    gam = np.zeros(3)
+    gam_rate = np.zeros(3)
+    S = np.zeros((3, K))
+    s = np.zeros(3)
+    dh = np.zeros(3)
+    v = np.zeros(3)
+    u = np.zeros(3)
+    z1 = np.zeros(3)
+    z2 = np.zeros(3)
+    w = np.zeros(3)
+    yd = np.zeros(3)
+    ka, kb, kc, kd, tmp = np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6)
+    t_prev = 0.0
+    j = 0
+    hstep = dt / substeps
+    for k in range(steps + 1):
+        t = k * dt
+        dtc = min(max(t - t_prev, 0.0), max_dt)
+        for a in range(3):
+            xhat[a] += dtc * xhat_rate[a]
+            gam[a] += dtc * gam_rate[a]
+            for q in range(K):
+                W[a, q] += dtc * W_rate[a, q]
+        # observer estimate, control.observer.estimate (eq. 14 read as 15)
+        for a in range(3):
+            s[a] = x[3 + a] - xhat[a]
+            acc = 0.0
+            for q in range(K):
+                dx0 = x[3 + a] - cen[q, 0]
+                dx1 = xhat_rate[a] - cen[q, 1]
+                S[a, q] = math.exp(-(dx0 * dx0 + dx1 * dx1) / (cw * cw))
+                acc += W[a, q] * S[a, q]
+            sa = s[a]
+            sig = 0.0
+            if sa > 0.0:
+                sig = sa ** alpha
+            elif sa < 0.0:
+                sig = -((-sa) ** alpha)
+            dh[a] = acc + nu[i, a] * math.tanh(sa / theta) + k0[i, a] * sig
+        # law: PPCController._chain_two and law
+        tau = t
+        zz = 0.0
+        zw = 0.0
+        zbz = 0.0
+        for a in range(3):
+            yv = r_off[i, a]
+            yv1 = 0.0
+            yv2 = 0.0
+            for h in range(r_a.shape[2]):
+                amp, om, ph = r_a[i, a, h], r_w[i, a, h], r_p[i, a, h]
+                arg = om * tau + ph
+                yv += amp * math.sin(arg)
+                yv1 += amp * om * math.cos(arg)
+                yv2 -= amp * om * om * math.sin(arg)
+            yd[a] = yv
+            dec = math.exp(-decay[i, a] * tau)
+            gap = (rho0[i, a] - rho_inf[i, a]) * dec
+            rho = gap + rho_inf[i, a]
+            rho_d = -decay[i, a] * gap
+            rho_dd = decay[i, a] * decay[i, a] * gap
+            lo, hi = c_lower[i, a] * rho, c_upper[i, a] * rho
+            lo_d, hi_d = c_lower[i, a] * rho_d, c_upper[i, a] * rho_d
+            lo_dd, hi_dd = c_lower[i, a] * rho_dd, c_upper[i, a] * rho_dd
+            width = hi - lo
+            width_d = hi_d - lo_d
+            width_dd = hi_dd - lo_dd
+            e = x[a] - yv
+            zq = (2.0 * e - (lo + hi)) / width
+            z1[a] = zq
+            iota = (lo_d + hi_d) / width + ((2.0 * e - (lo + hi)) * (hi_d - lo_d)) / (width * width)
+            kk = k1g[i, a]
+            alpha1 = yv1 + 0.5 * width * (iota - kk * zq)
+            x1_rate = x[3 + a]
+            z1_rate = (2.0 * (x1_rate - yv1) - (lo_d + hi_d) - zq * width_d) / width
+            alpha1_rate = (yv2 + 0.5 * (lo_dd + hi_dd) + 0.5 * z1_rate * (width_d - kk * width)
+                           + 0.5 * zq * (width_dd - kk * width_d))
+            q = 2.0 * zq / (width * (1.0 - zq * zq))
+            xn = x[3 + a]
+            zn = xn - alpha1 - gam[a] if gie else xn - alpha1
+            z2[a] = zn
+            b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
+            fn = x[3 + b0] * x[3 + b1] * m_drift[i, a]
+            wa = -q - k2g[i, a] * zn - fn - dh[a] + alpha1_rate
+            if sat:
+                wa -= gam[a]
+            w[a] = wa
+            zz += zn * zn
+            zw += zn * wa
+            zbz += zn * m_gain[i, a] * zn
+        use_proj = proj and zz > thr * thr
+        for a in range(3):
+            v[a] = z2[a] * (zw / zbz) if use_proj else w[a] / m_gain[i, a]
+            u[a] = min(max(v[a], -ub), ub) if sat else v[a]
+        finite = True
+        for a in range(3):
+            if not (math.isfinite(u[a]) and math.isfinite(x[a]) and math.isfinite(x[3 + a])):
+                finite = False
+        if not finite:
+            break
+        # rates for the next propagation (observer 14, adaptive law 16, eq. 61)
+        for a in range(3):
+            b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
+            fn = x[3 + b0] * x[3 + b1] * m_drift[i, a]
+            xhat_rate[a] = m_gain[i, a] * u[a] + fn + dh[a]
+            for q in range(K):
+                W_rate[a, q] = learn[i, a] * (S[a, q] * s[a] - kappa[i, a] * W[a, q])
+            if sat:
+                gam_rate[a] = -gam[a] + m_gain[i, a] * (ub * math.tanh(v[a] / ub) - v[a])
+        t_prev = t
+        if k % every == 0:
+            plant_rate(t, x, u, p_gain[i], p_drift[i], p_gyro[i], d_off[i], d_a[i], d_w[i], d_p[i], ka)
+            for a in range(3):
+                oy[i, j, a] = x[a]
+                oyd[i, j, a] = yd[a]
+                ov[i, j, a] = v[a]
+                ou[i, j, a] = u[a]
+                oz[i, j, 0, a] = z1[a]
+                oz[i, j, 1, a] = z2[a]
+                odh[i, j, a] = dh[a]
+                acc = 0.0
+                for q in range(K):
+                    acc += W[a, q] * W[a, q]
+                own[i, j, a] = math.sqrt(acc)
+                b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
+                odt[i, j, a] = ka[3 + a] - (m_gain[i, a] * u[a] + x[3 + b0] * x[3 + b1] * m_drift[i, a])
+            j += 1
+        if k == steps:
+            break
+        for sub in range(substeps):
+            rk4(t + sub * hstep, x, u, hstep, p_gain[i], p_drift[i], p_gyro[i],
+                d_off[i], d_a[i], d_w[i], d_p[i], ka, kb, kc, kd, tmp)
+    orec[i] = j
+
+
+@_jit_parallel
+def _batch(p_gain, p_drift, p_gyro, m_gain, m_drift, d_off, d_a, d_w, d_p,
+           r_off, r_a, r_w, r_p, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
+           nu, k0, learn, kappa, centres, scalars, x0, steps, dt, substeps, every,
+           oy, oyd, ov, ou, oz, odh, own, odt, orec):
+    for i in _prange(x0.shape[0]):
+        vehicle(i, p_gain, p_drift, p_gyro, m_gain, m_drift, d_off, d_a, d_w, d_p,
+                r_off, r_a, r_w, r_p, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
+                nu, k0, learn, kappa, centres, scalars, x0, steps, dt, substeps, every,
+                oy, oyd, ov, ou, oz, odh, own, odt, orec)
