@@ -128,3 +128,16 @@ def test_diverging_run_is_recorded_up_to_the_failure():
     assert 1 < ts.t.size < scenario.run.steps + 1
     m = compute_metrics(ts, transient_s=0.0)
     assert not m["funnel_held"]
+
+
+def test_parametric_uncertainty_reaches_the_plant_and_the_bounds_hold():
+    scenario = load_scenario(CONFIGS / "paper_case1_uncertain.toml")
+    assert scenario.plant_params.inertia_kg_m2 != scenario.nominal_params.inertia_kg_m2
+    result = simulate(scenario, engine="auto")
+    m = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s)
+    assert m["funnel_held"]
+    # the mismatch shows up in the true lumped disturbance of subsystem 2 as
+    # (B_true - B_nom) u, which is large during the high-gain start
+    ts = result.timeseries
+    nominal = simulate(load_scenario(CONFIGS / "paper_case1_inverse_law.toml"), engine="auto").timeseries
+    assert np.abs(ts.delta_true[:100, 1]).max() > 10 * np.abs(nominal.delta_true[:100, 1]).max()
