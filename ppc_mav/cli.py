@@ -54,6 +54,66 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _scenario_for(args):
+    import dataclasses
+
+    from .config import load_scenario
+
+    scenario = load_scenario(args.config)
+    sitl = scenario.sitl
+    changes = {}
+    if getattr(args, "speed", None) is not None:
+        changes["speed"] = args.speed
+    if getattr(args, "no_lockstep", False):
+        changes["lockstep"] = False
+    if changes:
+        sitl = dataclasses.replace(sitl, **changes)
+    ap = scenario.autopilot
+    if getattr(args, "autostart", None):
+        ap = dataclasses.replace(ap, autostart=args.autostart)
+    return dataclasses.replace(scenario, sitl=sitl, autopilot=ap)
+
+
+def _cmd_autopilot(args) -> int:
+    from .autopilot.process import main as autopilot_main
+
+    scenario = _scenario_for(args)
+    return autopilot_main(scenario, scenario.autopilot.for_instance(args.instance))
+
+
+def _cmd_sim(args) -> int:
+    from sitl.server import main as sitl_main
+
+    scenario = _scenario_for(args)
+    ap = scenario.autopilot.for_instance(args.instance)
+    return sitl_main(scenario, scenario.sitl, ap.sim_remote_port, ap.sim_local_port, ap.system_id)
+
+
+def _cmd_sitl(args) -> int:
+    from .launch import run_pair
+
+    scenario = _scenario_for(args)  # validates the file before any process starts
+    extra = []
+    if args.speed is not None:
+        extra += ["--speed", str(args.speed)]
+    if args.no_lockstep:
+        extra += ["--no-lockstep"]
+    if args.count < 1:
+        raise SystemExit("ppc-mav sitl: --count must be >= 1")
+    extra_ap = ["--autostart", args.autostart] if args.autostart else []
+    return run_pair(args.config, scenario, args.instance, args.count, extra, extra_ap)
+
+
+def _add_pair_options(p, sim: bool = True, autopilot: bool = True):
+    p.add_argument("config", help="scenario TOML file, e.g. configs/paper_case1.toml")
+    p.add_argument("--instance", type=int, default=0, help="instance N adds N to every port and to the system id")
+    if sim:
+        p.add_argument("--speed", type=float, help="simulated seconds per wall second; 0 = as fast as possible (default: [sitl] speed, 1)")
+        p.add_argument("--no-lockstep", action="store_true", help="free-running physics (latency studies)")
+    if autopilot:
+        p.add_argument("--autostart", choices=("none", "mission", "stabilized"), help="arm and enter this mode at the first state")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ppc-mav", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -77,6 +137,21 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per measurement")
     bench.add_argument("--out", help="folder for bench.json")
     bench.set_defaults(func=_cmd_bench)
+
+    sitl = sub.add_parser("sitl", help="launch the autopilot and the SITL as separate processes",
+                          description="Start the autopilot and the quadrotor SITL (one pair per vehicle), print the "
+                                      "ports, and stop both cleanly on Ctrl-C or SIGTERM.")
+    _add_pair_options(sitl)
+    sitl.add_argument("--count", type=int, default=1, help="start K vehicles (instances N..N+K-1)")
+    sitl.set_defaults(func=_cmd_sitl)
+
+    ap = sub.add_parser("autopilot", help="run the autopilot process alone")
+    _add_pair_options(ap, sim=False)
+    ap.set_defaults(func=_cmd_autopilot)
+
+    sim = sub.add_parser("sim", help="run the SITL physics process alone")
+    _add_pair_options(sim, autopilot=False)
+    sim.set_defaults(func=_cmd_sim)
     return parser
 
 

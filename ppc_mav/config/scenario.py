@@ -13,6 +13,8 @@ Tables (see ``configs/paper_case1.toml`` for a commented example)::
                      law and by the analysis of any controller
     [controller]     kind = "ppc" | "baseline"; [controller.ppc] or
                      [controller.baseline] (only the table of the chosen kind)
+    [autopilot]      optional, AutopilotConfig: ports, telemetry rates, timeouts
+    [sitl]           optional, SitlConfig: pacing, lockstep, noise, delay
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy as np
 from sitl.disturbances import DISTURBANCES
 from sitl.dynamics import PLANTS
 
+from ..autopilot.config import AutopilotConfig, SitlConfig
 from ..control.baseline import BaselineParams, BaselineController
 from ..control.params import ObserverParams, PerformanceParams, PPCParams, SaturationParams
 from ..control.ppc import PPCController
@@ -88,6 +91,8 @@ class Scenario:
     performance: PerformanceParams
     controller_kind: str
     controller_params: object
+    autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
+    sitl: SitlConfig = field(default_factory=SitlConfig)
 
     def make_model(self):
         return PLANTS[self.vehicle_model].model(self.nominal_params)
@@ -119,10 +124,13 @@ def load_scenario(path: str | Path) -> Scenario:
     doc = read_toml(path)
     top = Where(source)
     expected = {"run", "vehicle", "plant", "reference", "performance", "controller"}
-    for key in sorted(set(doc) - expected):
-        raise top.error(f"unknown table {key!r}; expected: {', '.join(sorted(expected))}", key)
+    optional = {"autopilot", "sitl"}
+    for key in sorted(set(doc) - expected - optional):
+        raise top.error(f"unknown table {key!r}; expected: {', '.join(sorted(expected | optional))}", key)
     for key in sorted(expected - set(doc)):
         raise top.error("is required", key)
+    autopilot = build(AutopilotConfig, doc.get("autopilot", {}), top.child("autopilot"))
+    sitl = build(SitlConfig, doc.get("sitl", {}), top.child("sitl"))
 
     run = build(RunParams, doc["run"], top.child("run"))
 
@@ -188,7 +196,7 @@ def load_scenario(path: str | Path) -> Scenario:
         source=source, run=run, vehicle_model=vehicle, nominal_params=nominal,
         plant_params=plant_params, disturbance=disturbance, initial_state=initial,
         reference=reference, performance=performance, controller_kind=kind,
-        controller_params=ctrl_params,
+        controller_params=ctrl_params, autopilot=autopilot, sitl=sitl,
     )
     _check_consistency(scenario, top)
     return scenario

@@ -79,6 +79,10 @@ class BaselineController:
         x = np.asarray(x, dtype=float)
         return BaselineState(t=float(t), integral=np.zeros(self.params.width), rate=x[1].copy())
 
+    def restart_funnel(self, state: BaselineState, t: float, x, ref) -> BaselineState:
+        """The baseline has no funnel; its integrator carries on."""
+        return state
+
     def step(self, state: BaselineState, t: float, x, ref):
         x = np.asarray(x, dtype=float)
         ref = np.asarray(ref, dtype=float)

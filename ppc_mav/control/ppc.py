@@ -121,6 +121,13 @@ class PPCController:
             gamma=np.zeros(self.m), gamma_rate=np.zeros(self.m),
         )
 
+    def restart_funnel(self, state: PPCState, t: float, x, ref) -> PPCState:
+        """A new funnel from the error at ``t`` (a new reference source, say),
+        keeping the observer and compensator: their estimates stay valid.
+        Raises ValueError, like :meth:`init`, if the error is outside rho0."""
+        fresh = self.init(t, x, ref)
+        return state._replace(t0=fresh.t0, c_lower=fresh.c_lower, c_upper=fresh.c_upper)
+
     # ------------------------------------------------------------------
     def step(self, state: PPCState, t: float, x, ref):
         """One control update; see the module docstring."""

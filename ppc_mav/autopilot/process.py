@@ -1,0 +1,90 @@
+"""The autopilot process: the vehicle state machine behind three UDP links.
+
+``gcs``  local 18570+i, telemetry to 14550+i (ground stations)
+``api``  local 14580+i, telemetry to 14540+i (MAVSDK and other offboard APIs)
+``sim``  local 4561+10i, to the SITL at 4560+10i
+
+The loop sleeps in ``select`` until a datagram arrives or the wall-clock duty
+(noticing that the SITL went quiet) is due; each SITL state is answered
+before anything else is read, which is what keeps lockstep fast.
+"""
+
+from __future__ import annotations
+
+import select
+import signal
+import sys
+import time
+
+from ..mavlink.udp import UdpEndpoint
+from .config import AutopilotConfig
+from .vehicle import Vehicle
+
+
+class Autopilot:
+    def __init__(self, scenario, cfg: AutopilotConfig):
+        self.cfg = cfg
+        self.vehicle = Vehicle(scenario, cfg)
+        host = cfg.remote_host
+        self.links = {
+            "gcs": UdpEndpoint(("127.0.0.1", cfg.gcs_local_port), (host, cfg.gcs_remote_port), name="gcs"),
+            "api": UdpEndpoint(("127.0.0.1", cfg.api_local_port), (host, cfg.api_remote_port), name="api"),
+            "sim": UdpEndpoint(("127.0.0.1", cfg.sim_local_port), ("127.0.0.1", cfg.sim_remote_port), name="sim"),
+        }
+        self.running = True
+
+    def describe(self) -> str:
+        c = self.cfg
+        return (f"autopilot sysid {c.system_id}: ground station udp:{c.remote_host}:{c.gcs_remote_port} "
+                f"(local {c.gcs_local_port}), offboard API udp:{c.remote_host}:{c.api_remote_port} "
+                f"(local {c.api_local_port}), SITL link {c.sim_local_port} <-> {c.sim_remote_port}")
+
+    def flush(self) -> None:
+        for link, data in self.vehicle.take_outgoing():
+            self.links[link].send(data)
+
+    def run(self) -> None:
+        sim, gcs, api = self.links["sim"], self.links["gcs"], self.links["api"]
+        socks = [sim.sock, gcs.sock, api.sock]
+        next_wall = time.monotonic() + 0.1
+        while self.running:
+            timeout = max(0.0, next_wall - time.monotonic())
+            try:
+                ready, _, _ = select.select(socks, [], [], timeout)
+            except InterruptedError:
+                continue
+            now = time.monotonic()
+            if sim.sock in ready:
+                for data, _ in sim.receive():
+                    self.vehicle.on_sim_datagram(data, now)
+                    self.flush()
+            for name, link in (("gcs", gcs), ("api", api)):
+                if link.sock in ready:
+                    for data, _ in link.receive():
+                        self.vehicle.on_ground_datagram(name, data, now)
+                    self.flush()
+            if now >= next_wall:
+                self.vehicle.on_wall_tick(now)
+                self.flush()
+                next_wall = now + min(0.1, self.cfg.sim_timeout_s / 2)
+
+    def close(self) -> None:
+        for link in self.links.values():
+            link.close()
+
+
+def main(scenario, cfg: AutopilotConfig) -> int:
+    ap = Autopilot(scenario, cfg)
+
+    def stop(signum, frame):
+        ap.running = False
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    print(ap.describe(), flush=True)
+    try:
+        ap.run()
+    finally:
+        ap.close()
+        print("autopilot stopped", file=sys.stderr, flush=True)
+    return 0

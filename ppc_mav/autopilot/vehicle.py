@@ -1,0 +1,687 @@
+"""The vehicle: a sans-I/O state machine that a PX4-minded ground tool accepts.
+
+Inputs are datagrams (from a ground link or from the SITL) with the wall time
+they arrived; outputs are pulled with :meth:`Vehicle.take_outgoing` as
+``(link, bytes)`` pairs, ``link`` one of ``"gcs"``, ``"api"`` or ``"sim"``.
+Everything that has a time -- the control step, the setpoint timeout, the
+telemetry schedule -- runs on the simulation clock carried by the SITL's state
+messages. The only wall-clock duty is noticing that those messages stopped.
+
+Identity: MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, component 1, PX4's
+custom-mode encoding (see :mod:`.modes`). Modes: STABILIZED (level, hold
+yaw), OFFBOARD (SET_ATTITUDE_TARGET), AUTO.LOITER (HOLD: level, hold yaw; the
+setpoint-loss failsafe goes here), AUTO.MISSION (fly the scenario's own
+reference, from the moment the mode is entered).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import Counter, deque
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl.dynamics.frames import (
+    body_rates_to_euler_rates,
+    euler_rates_to_body_rates,
+    euler_to_quat,
+    unwrap_angle,
+    wrap_pi,
+)
+
+from ..control.baseline import BaselineController, BaselineParams
+from ..control.ppc import PPCController
+from ..mavlink.codec import Codec
+from . import ctrlparams, modes
+from .config import AutopilotConfig
+from .params import INT32, REAL32, ParamError, ParamSpec, ParamTable, decode_value
+from .setpoint import IGNORE_ATTITUDE, ReferenceFilter, euler_rate_setpoint, setpoint_from_message
+from .telemetry import INTERNALS, INTERNALS_SIZE, MSG, Schedule, default_intervals, statustext_chunks
+
+M = mavlink
+RESULT = {k: getattr(M, f"MAV_RESULT_{k}") for k in ("ACCEPTED", "DENIED", "UNSUPPORTED", "FAILED", "TEMPORARILY_REJECTED")}
+FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink spec)
+MISSION = modes.custom_mode(modes.AUTO, modes.AUTO_MISSION)
+FLYABLE = {**modes.MODES, "AUTO.MISSION": MISSION}
+TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
+
+#: default baseline used as the fallback when the scenario flies the PPC law
+FALLBACK_BASELINE = BaselineParams(
+    angle_p=(6.5, 6.5, 2.8), rate_p=(40.0, 40.0, 20.0), rate_i=(80.0, 80.0, 40.0), rate_d=(0.0, 0.0, 0.0),
+    integrator_limit=(5.0, 5.0, 5.0), rate_limit_rad_s=(3.84, 3.84, 3.49),
+)
+
+
+class Vehicle:
+    """See the module docstring. ``scenario`` gives the controller and model."""
+
+    def __init__(self, scenario, cfg: AutopilotConfig):
+        self.scenario = scenario
+        self.cfg = cfg
+        self.sysid = cfg.system_id
+        self.codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1)
+        self.mav = self.codec.mav
+        self.model = scenario.make_model()
+        if self.model.order != 2 or self.model.width != 3:
+            raise ValueError("the autopilot flies attitude models: order 2, width 3")
+        self.kind = scenario.controller_kind
+        self.ctrl_params = scenario.controller_params
+        self.baseline_params = self.ctrl_params if self.kind == "baseline" else FALLBACK_BASELINE
+        self.params = ParamTable(self._param_specs(), on_change=self._param_changed)
+        self.schedule = Schedule(default_intervals(cfg.rates, has_position=False))
+        self.filter = ReferenceFilter(3, cfg.ref_filter_rad_s)
+        self.counters = Counter()
+        self.outgoing: list[tuple[str, bytes]] = []
+        # vehicle state
+        self.armed = False
+        self.mode = modes.MODES["STABILIZED"]
+        self.t = None  # simulation time of the last state, s
+        self.t_wall = None  # wall time it arrived
+        self.euler = np.zeros(3)  # unwrapped
+        self.euler_rates = np.zeros(3)
+        self.body_rates = np.zeros(3)
+        self.setpoint = None
+        self.setpoint_times: deque = deque(maxlen=8)
+        self.mission_t0 = 0.0
+        self.yaw_hold = 0.0
+        self.active = None  # "ppc" | "baseline" while armed
+        self.ctrl = self.ctrl_state = None
+        self.u = np.zeros(3)
+        self.diag = None
+        self.next_control_t = 0.0
+        self.sim_lost_announced = False
+        self.last_wall_heartbeat = -math.inf
+        self.last_stamp = None  # time_usec of the last state answered
+        self.last_actuator = None
+        self._build_controllers()
+
+    # ------------------------------------------------------------------ params
+    def _param_specs(self) -> list[ParamSpec]:
+        specs = [
+            ParamSpec("MAV_SYS_ID", INT32, self.sysid, 1, 250, "MAVLink system id (read only here)"),
+            ParamSpec("PPC_CTRL", INT32, 0 if self.kind == "ppc" else 1, 0, 1, "attitude law: 0 PPC (the paper), 1 baseline PID"),
+            ParamSpec("PPC_RATE_HZ", REAL32, self.scenario.run.control_rate_hz, 1.0, 10000.0, "control rate", "Hz"),
+            ParamSpec("COM_OF_LOSS_T", REAL32, self.cfg.offboard_loss_timeout_s, 0.05, 60.0, "offboard setpoint loss timeout", "s"),
+            ParamSpec("REF_FILT_W", REAL32, self.cfg.ref_filter_rad_s, 0.1, 500.0, "setpoint filter bandwidth", "rad/s"),
+        ]
+        if self.kind == "ppc":
+            specs += ctrlparams.ppc_specs(self.ctrl_params)
+        specs += ctrlparams.baseline_specs(self.baseline_params)
+        return specs
+
+    def _param_changed(self, name: str, value) -> None:
+        """Apply a parameter live; ValueError refuses it (the table rolls back)."""
+        if name == "MAV_SYS_ID":
+            raise ValueError("the system id is fixed for the life of the process")
+        if name == "REF_FILT_W":
+            self.filter.bandwidth = float(value)
+        elif name == "PPC_CTRL":
+            if value == 0 and self.kind != "ppc":
+                raise ValueError("this scenario has no PPC configuration")
+        elif name.startswith("PPC_") and name not in ("PPC_RATE_HZ",):
+            self.ctrl_params = ctrlparams.apply_ppc(self.ctrl_params, name, value)
+            self._build_controllers(keep_state=True)
+        elif name.startswith("BL_"):
+            self.baseline_params = ctrlparams.apply_baseline(self.baseline_params, name, value)
+            self._build_controllers(keep_state=True)
+
+    def _build_controllers(self, keep_state: bool = False) -> None:
+        ppc = PPCController(self.ctrl_params, self.model) if self.kind == "ppc" else None
+        base = BaselineController(self.baseline_params, self.model)
+        self.controllers = {"ppc": ppc, "baseline": base}
+        if keep_state and self.active is not None:
+            self.ctrl = self.controllers[self.active]
+
+    # ------------------------------------------------------------------ output
+    def _send(self, link: str, msg) -> None:
+        self.outgoing.append((link, self.codec.encode(msg)))
+
+    def _broadcast(self, msg) -> None:
+        frame = self.codec.encode(msg)
+        self.outgoing.append(("gcs", frame))
+        self.outgoing.append(("api", frame))
+
+    def take_outgoing(self) -> list[tuple[str, bytes]]:
+        out, self.outgoing = self.outgoing, []
+        return out
+
+    def statustext(self, severity: int, text: str) -> None:
+        for chunk in statustext_chunks(text):
+            self._broadcast(self.mav.statustext_encode(severity, chunk))
+
+    # ------------------------------------------------------------------ ground links
+    def on_ground_datagram(self, link: str, data: bytes, now_wall: float) -> None:
+        for msg in self.codec.parse_datagram(data):
+            try:
+                self._handle(link, msg)
+            except Exception as exc:  # a handler bug must not take the vehicle down
+                self.counters[f"handler_error:{msg.get_type()}"] += 1
+                self.statustext(M.MAV_SEVERITY_ERROR, f"handler error {msg.get_type()}: {type(exc).__name__}")
+
+    def _for_us(self, msg, comp_field: str | None = "target_component") -> bool:
+        target = getattr(msg, "target_system", 0)
+        comp = getattr(msg, comp_field, 0) if comp_field else 0
+        return target in (0, self.sysid) and comp in (0, M.MAV_COMP_ID_AUTOPILOT1)
+
+    def _handle(self, link: str, msg) -> None:
+        kind = msg.get_type()
+        self.counters[f"rx:{kind}"] += 1
+        if kind == "HEARTBEAT":
+            return
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if self._for_us(msg):
+                self._command(link, msg)
+            return
+        if kind == "SET_MODE":
+            if msg.target_system in (0, self.sysid):
+                result, why = self._set_mode(int(msg.base_mode), int(msg.custom_mode))
+                if why:
+                    self.statustext(M.MAV_SEVERITY_WARNING, why)
+            return
+        if kind == "PARAM_REQUEST_LIST":
+            if self._for_us(msg):
+                for spec in self.params.specs:
+                    self._send(link, self.params.value_message(self.mav, spec.name))
+            return
+        if kind == "PARAM_REQUEST_READ":
+            if self._for_us(msg):
+                self._param_read(link, msg)
+            return
+        if kind == "PARAM_SET":
+            if self._for_us(msg):
+                self._param_set(link, msg)
+            return
+        if kind == "SET_ATTITUDE_TARGET":
+            self._set_attitude_target(msg)
+            return
+        if kind == "TIMESYNC":
+            if msg.tc1 == 0:
+                now_ns = int(round((self.t or 0.0) * 1e9))
+                self._send(link, self.mav.timesync_encode(now_ns, msg.ts1))
+            return
+        if kind == "FILE_TRANSFER_PROTOCOL":
+            self._ftp_nak(link, msg)
+            return
+        if kind == "REQUEST_DATA_STREAM":
+            return  # MAVProxy asks; streams are set by SET_MESSAGE_INTERVAL, as on PX4
+        self.counters[f"ignored:{kind}"] += 1
+
+    # ------------------------------------------------------------------ commands
+    def _ack(self, link, msg, result: str, param2: int = 0) -> None:
+        self._send(link, self.mav.command_ack_encode(
+            msg.command, RESULT[result], 0, param2, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _command(self, link: str, msg) -> None:
+        cmd = int(msg.command)
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            ok, why = self.arm(p[0] > 0.5, force=int(p[1]) == FORCE_ARM_MAGIC) if math.isfinite(p[0]) else (False, "arm: param1 is NaN")
+            if why:
+                self.statustext(M.MAV_SEVERITY_CRITICAL if not ok else M.MAV_SEVERITY_INFO, why)
+            self._ack(link, msg, "ACCEPTED" if ok else "DENIED")
+        elif cmd == M.MAV_CMD_DO_SET_MODE:
+            base = int(p[0]) if math.isfinite(p[0]) else 0
+            main = int(p[1]) if math.isfinite(p[1]) else 0
+            sub = int(p[2]) if math.isfinite(p[2]) else 0
+            result, why = self._set_mode(base, modes.custom_mode(main, sub))
+            if why:
+                self.statustext(M.MAV_SEVERITY_WARNING, why)
+            self._ack(link, msg, result)
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            ok = math.isfinite(p[0]) and math.isfinite(p[1]) and self.schedule.set_interval(int(p[0]), p[1])
+            self._ack(link, msg, "ACCEPTED" if ok else "DENIED")
+        elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            mid = int(p[0]) if math.isfinite(p[0]) else -1
+            self._ack(link, msg, "ACCEPTED")
+            self._send(link, self.mav.message_interval_encode(mid, int(self.schedule.interval_us(mid))))
+        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            mid = int(p[0]) if math.isfinite(p[0]) else -1
+            reply = self._one_off(mid)
+            self._ack(link, msg, "ACCEPTED" if reply is not None else "UNSUPPORTED")
+            if reply is not None:
+                self._send(link, reply)
+        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(link, msg, "ACCEPTED")
+            self._send(link, self._autopilot_version())
+        elif cmd == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            self._ack(link, msg, "ACCEPTED")
+            self._send(link, self.mav.protocol_version_encode(200, 100, 200, [0] * 8, [0] * 8))
+        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
+            self._ack(link, msg, "ACCEPTED")
+            self._send(link, self._home_position())
+        else:
+            self.counters[f"unsupported_command:{cmd}"] += 1
+            self._ack(link, msg, "UNSUPPORTED")
+
+    def _one_off(self, mid: int):
+        if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self._autopilot_version()
+        if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
+            return self._home_position()
+        if mid == M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            return self.mav.protocol_version_encode(200, 100, 200, [0] * 8, [0] * 8)
+        if mid in MSG.values() and self.t is not None:
+            return self._stream_message(mid)
+        return None
+
+    # ------------------------------------------------------------------ arming and modes
+    def prearm_failure(self) -> str | None:
+        if self.t is None:
+            return "no state from the SITL yet"
+        if not (np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates))):
+            return "attitude state is not finite"
+        if abs(wrap_pi(self.euler[1])) > math.radians(89.0) and self.scenario.vehicle_model != "paper_attitude":
+            return "pitch near 90 deg: Euler rates undefined"
+        return None
+
+    def arm(self, arm: bool, force: bool = False) -> tuple[bool, str]:
+        if not arm:
+            if not self.armed:
+                return True, ""
+            self.armed = False
+            self.active = None
+            self.u = np.zeros(3)
+            self._heartbeat_now()
+            return True, "Disarmed"
+        if self.armed:
+            return True, ""
+        why = None if force else self.prearm_failure()
+        if why:
+            return False, f"PreArm: {why}"
+        try:
+            self._engage(self.kind)
+        except ValueError as exc:
+            return False, f"PreArm: {exc}"[:50]
+        self.armed = True
+        self.yaw_hold = float(self.euler[2])
+        self.filter.reset(self._hold_reference())
+        self._heartbeat_now()
+        return True, "Armed" + (" (forced)" if force else "")
+
+    def _hold_reference(self):
+        return np.array([0.0, 0.0, self.yaw_hold])
+
+    def _engage(self, which: str) -> None:
+        """Start ``which`` controller from the current state and reference."""
+        ctrl = self.controllers[which]
+        ref = self._reference(peek=True)
+        self.ctrl_state = ctrl.init(self.t, self._x(), ref)
+        self.ctrl = ctrl
+        self.active = which
+        self.next_control_t = self.t
+
+    def _set_mode(self, base_mode: int, custom: int) -> tuple[str, str]:
+        if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return "DENIED", "mode change needs the custom-mode flag"
+        if custom not in FLYABLE.values():
+            return "DENIED", f"mode {modes.name(custom)} is not supported"
+        if custom == self.mode:
+            return "ACCEPTED", ""
+        if custom == modes.MODES["OFFBOARD"] and not self._setpoint_stream_running():
+            return "DENIED", "OFFBOARD needs a running setpoint stream"
+        self._enter_mode(custom)
+        return "ACCEPTED", ""
+
+    def _enter_mode(self, custom: int) -> None:
+        previous = self.mode
+        self.mode = custom
+        if self.t is not None:
+            self.yaw_hold = float(self.euler[2])
+            if custom == MISSION:
+                self.mission_t0 = self.t
+            else:
+                # continue smoothly from wherever the reference was
+                start = self.filter.state[0].copy() if previous != MISSION else self._reference(peek=True)[0]
+                self.filter.reset(start)
+            if self.armed and self.active is not None:
+                try:
+                    self.ctrl_state = self.ctrl.restart_funnel(self.ctrl_state, self.t, self._x(), self._reference(peek=True))
+                except ValueError as exc:
+                    self._fallback(f"funnel restart failed: {exc}")
+        self._heartbeat_now()
+        self.statustext(M.MAV_SEVERITY_INFO, f"Mode {modes.name(previous)} -> {modes.name(custom)}"[:50])
+
+    def _setpoint_stream_running(self) -> bool:
+        if self.t is None or len(self.setpoint_times) < 2:
+            return False
+        recent = [t for t in self.setpoint_times if self.t - t <= 1.0]
+        if len(recent) < 2:
+            return False
+        span = self.setpoint_times[-1] - self.setpoint_times[0]
+        rate = (len(self.setpoint_times) - 1) / span if span > 0 else math.inf
+        return rate >= self.cfg.setpoint_min_rate_hz and self.t - self.setpoint_times[-1] <= self.params["COM_OF_LOSS_T"]
+
+    # ------------------------------------------------------------------ setpoints
+    def _set_attitude_target(self, msg) -> None:
+        if not self._for_us(msg):
+            self.counters["setpoint_rejected:target"] += 1
+            return
+        values = list(msg.q) + [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust]
+        if not all(math.isfinite(v) for v in values):
+            self.counters["setpoint_rejected:not_finite"] += 1
+            return
+        if not msg.type_mask & IGNORE_ATTITUDE:
+            norm = math.sqrt(sum(v * v for v in msg.q))
+            if abs(norm - 1.0) > 1e-3:
+                self.counters["setpoint_rejected:quaternion"] += 1
+                return
+        t = self.t if self.t is not None else 0.0
+        self.setpoint = setpoint_from_message(msg, t)
+        self.setpoint_times.append(t)
+
+    # ------------------------------------------------------------------ parameters
+    def _param_read(self, link: str, msg) -> None:
+        if msg.param_index >= 0:
+            if msg.param_index >= len(self.params):
+                self.counters["param_read_rejected"] += 1
+                return
+            name = self.params.specs[msg.param_index].name
+        else:
+            name = _param_name(msg.param_id)
+            if name not in self.params.index:
+                self.counters["param_read_rejected"] += 1
+                return
+        self._send(link, self.params.value_message(self.mav, name))
+
+    def _param_set(self, link: str, msg) -> None:
+        name = _param_name(msg.param_id)
+        if name not in self.params.index:
+            self.counters["param_set_rejected:unknown"] += 1
+            self.statustext(M.MAV_SEVERITY_WARNING, f"param {name[:16]!r} unknown")
+            return
+        spec = self.params.spec(name)
+        try:
+            if msg.param_type not in (INT32, REAL32):
+                raise ParamError(f"{name}: type {msg.param_type} not supported")
+            value = decode_value(msg.param_value, spec.param_type if msg.param_type == spec.param_type else msg.param_type)
+            self.params.set(name, value, param_type=int(msg.param_type))
+        except ParamError as exc:
+            self.counters["param_set_rejected"] += 1
+            self.statustext(M.MAV_SEVERITY_WARNING, str(exc)[:50])
+        self._send(link, self.params.value_message(self.mav, name))
+
+    def _ftp_nak(self, link: str, msg) -> None:
+        """MAVFTP is not offered: NAK with 'unknown command' so that MAVProxy
+        and QGroundControl fall back to the parameter protocol at once."""
+        payload = list(msg.payload)
+        reply = [0] * 251
+        reply[0:2] = payload[0:2]  # sequence: echoed; the client expects seq + 1
+        seq = (payload[0] | payload[1] << 8) + 1
+        reply[0], reply[1] = seq & 0xFF, (seq >> 8) & 0xFF
+        reply[2] = payload[2]  # session
+        reply[3] = 129  # RspNak
+        reply[4] = 1  # size of data
+        reply[5] = payload[3]  # the opcode refused
+        reply[12] = 9  # MAV_FTP_ERR_UNKNOWNCOMMAND
+        self._send(link, self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), reply))
+
+    # ------------------------------------------------------------------ the control step
+    def _x(self) -> np.ndarray:
+        return np.vstack([self.euler, self.euler_rates])
+
+    def _reference(self, peek: bool = False) -> np.ndarray:
+        """[yd, yd', yd''] for the current mode (rad)."""
+        if self.mode == MISSION:
+            return self.scenario.reference.derivatives(self.t - self.mission_t0, 2)
+        return self.filter.derivatives(2)
+
+    def on_sim_state(self, t: float, euler, body_rates, now_wall: float) -> np.ndarray:
+        """One state from the SITL at simulation time ``t``; returns the
+        actuator controls for it (the rig's torques; zeros when disarmed)."""
+        first = self.t is None
+        dt = 0.0 if first else max(t - self.t, 0.0)
+        if first:
+            self.euler = np.array(euler, dtype=float)
+        else:
+            self.euler = np.array([unwrap_angle(self.euler[i], euler[i]) for i in range(3)])
+        self.body_rates = np.array(body_rates, dtype=float)
+        self.euler_rates = np.array(body_rates_to_euler_rates(tuple(self.euler), tuple(self.body_rates)))
+        self.t, self.t_wall = t, now_wall
+        if self.sim_lost_announced:
+            self.sim_lost_announced = False
+            self.statustext(M.MAV_SEVERITY_NOTICE, "SITL link regained")
+        if first:
+            self.yaw_hold = float(self.euler[2])
+            self.filter.reset(self._hold_reference())
+            self._autostart()
+        self._update_reference(dt)
+        if self.armed and t + 1e-9 >= self.next_control_t:
+            self._control_step()
+            self.next_control_t = t + 1.0 / self.params["PPC_RATE_HZ"]
+        elif not self.armed:
+            self.u = np.zeros(3)
+        for mid in self.schedule.take_due(t):
+            msg = self._stream_message(mid)
+            if msg is not None:
+                self._broadcast(msg)
+            if mid == MSG["DEBUG_FLOAT_ARRAY"]:
+                for name, value in self._headlines():
+                    self._broadcast(self.mav.named_value_float_encode(int(t * 1000) & 0xFFFFFFFF, name, value))
+        return self.u
+
+    def _headlines(self):
+        d = self.diag
+        active = 1.0 if (self.armed and self.active == "ppc") else 0.0
+        out = [(b"PPC_ACTIVE", active)]
+        if d is not None and self.armed and self.active == "ppc":
+            out.append((b"PPC_MARGIN", float(np.min(1.0 - np.abs(d.z[0])))))
+            sat = self.ctrl_params.saturation
+            frac = float(np.mean(np.abs(d.v) >= sat.bound)) if sat.enabled else 0.0
+            out.append((b"PPC_SAT", frac))
+            for axis, lo, hi in zip("RPY", d.lower, d.upper):
+                out.append((f"PPC_RHO_{axis}".encode(), float(hi - lo) / 2.0))
+        return out
+
+    # ------------------------------------------------------------------ the SITL link
+    def on_sim_datagram(self, data: bytes, now_wall: float) -> None:
+        """State from the SITL: ATTITUDE and SYSTEM_TIME (the step's time in
+        microseconds, in time_unix_usec) in one datagram; ground truth in
+        datagrams of its own, forwarded unchanged to the ground-station link.
+        Answers with HIL_ACTUATOR_CONTROLS stamped with the state's time."""
+        msgs = self.codec.parse_datagram(data)
+        if msgs and all(m.get_srcComponent() == TRUTH_COMPONENT for m in msgs):
+            self.outgoing.append(("gcs", bytes(data)))
+            return
+        att = stamp = None
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "ATTITUDE":
+                att = m
+            elif kind == "SYSTEM_TIME":
+                stamp = m.time_unix_usec
+        if att is None or stamp is None:
+            self.counters["sim_rejected:incomplete"] += 1
+            return
+        values = (att.roll, att.pitch, att.yaw, att.rollspeed, att.pitchspeed, att.yawspeed)
+        if not all(math.isfinite(v) for v in values):
+            self.counters["sim_rejected:not_finite"] += 1
+            return
+        if stamp == self.last_stamp and self.last_actuator is not None:
+            # The SITL repeats a state whose answer it did not get: answer
+            # again, without stepping the controller twice.
+            self.counters["sim_repeat"] += 1
+            self.outgoing.append(("sim", self.last_actuator))
+            return
+        if self.last_stamp is not None and stamp < self.last_stamp:
+            self.counters["sim_rejected:old"] += 1
+            return
+        u = self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
+        controls = [0.0] * 16
+        controls[:3] = [float(v) for v in u]
+        self.last_stamp = stamp
+        self.last_actuator = self.codec.encode(self.mav.hil_actuator_controls_encode(stamp, controls, self._base_mode(), 0))
+        self.outgoing.append(("sim", self.last_actuator))
+
+    def _autostart(self) -> None:
+        target = self.cfg.autostart
+        if target == "none":
+            return
+        ok, why = self.arm(True)
+        if not ok:
+            self.statustext(M.MAV_SEVERITY_CRITICAL, f"autostart: {why}"[:50])
+            return
+        self._enter_mode(MISSION if target == "mission" else modes.MODES["STABILIZED"])
+
+    def _update_reference(self, dt: float) -> None:
+        if self.mode == MISSION:
+            return
+        offboard = modes.MODES["OFFBOARD"]
+        if self.mode == offboard:
+            sp = self.setpoint
+            if sp is None or self.t - sp.t_sim > self.params["COM_OF_LOSS_T"]:
+                self._enter_mode(modes.MODES["AUTO.LOITER"])
+                self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard setpoints lost, HOLD")
+                self.filter.set_command(self._hold_reference())
+            elif sp.euler is not None:
+                self.filter.set_command(sp.euler)
+            else:
+                self.filter.integrate_rates(euler_rate_setpoint(sp, self.euler), dt)
+        else:
+            self.filter.set_command(self._hold_reference())
+        self.filter.advance(dt)
+
+    def _control_step(self) -> None:
+        ref = self._reference()
+        with np.errstate(all="ignore"):
+            u, state, diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), ref)
+        fault = None
+        if not np.all(np.isfinite(u)):
+            fault = "non-finite command"
+        elif self.active == "ppc" and not np.all(np.abs(diag.z[0]) < 1.0):
+            fault = "error left the prescribed bounds"
+        if fault:
+            self._fallback(fault)
+            return
+        self.u, self.ctrl_state, self.diag = u, state, diag
+
+    def _fallback(self, why: str) -> None:
+        """Controller fault: the baseline flies from here; the command is never NaN."""
+        self.counters["controller_fault"] += 1
+        self.statustext(M.MAV_SEVERITY_CRITICAL, f"PPC fault: {why}; baseline engaged"[:50])
+        self._engage("baseline")
+        u, self.ctrl_state, self.diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), self._reference())
+        self.u = u if np.all(np.isfinite(u)) else np.zeros(3)
+
+    def on_wall_tick(self, now_wall: float) -> None:
+        """Without states from the SITL the sim clock stops; say so on the wall clock."""
+        if self.t_wall is None or now_wall - self.t_wall < self.cfg.sim_timeout_s:
+            return
+        if not self.sim_lost_announced:
+            self.sim_lost_announced = True
+            self.last_wall_heartbeat = -math.inf
+            self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL link lost: no state")
+        if now_wall - self.last_wall_heartbeat >= 1.0:
+            self.last_wall_heartbeat = now_wall
+            self._broadcast(self._heartbeat())
+            self._broadcast(self._sys_status())
+
+    # ------------------------------------------------------------------ messages
+    def _base_mode(self) -> int:
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode == modes.MODES["OFFBOARD"]:
+            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        elif modes.decode(self.mode)[0] == modes.AUTO:
+            base |= M.MAV_MODE_FLAG_AUTO_ENABLED
+        return base
+
+    def _system_status(self) -> int:
+        if self.t is None:
+            return M.MAV_STATE_BOOT
+        if self.sim_lost_announced or (self.armed and self.active == "baseline" and self.kind == "ppc"):
+            return M.MAV_STATE_CRITICAL
+        return M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
+
+    def _heartbeat(self):
+        return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, self._base_mode(),
+                                         self.mode, self._system_status())
+
+    def _heartbeat_now(self) -> None:
+        self._broadcast(self._heartbeat())
+
+    def _sys_status(self):
+        sensors = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS
+                   | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                   | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_PREARM_CHECK)
+        health = sensors
+        if self.t is None or self.sim_lost_announced:
+            health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS)
+        if self.prearm_failure() is not None:
+            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+        if self.armed and self.active == "baseline" and self.kind == "ppc":
+            health &= ~M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+        enabled = sensors if self.armed else sensors & ~(M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+        errors = sum(self.codec.rejected.values())
+        return self.mav.sys_status_encode(sensors, enabled, health, 0, 0, -1, -1, 0, min(errors, 65535), 0, 0, 0, 0)
+
+    def _autopilot_version(self):
+        caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        version = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+        return self.mav.autopilot_version_encode(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                                 0x5050434D41560000 + self.sysid)
+
+    def _home_position(self):
+        return self.mav.home_position_encode(0, 0, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+                                             int((self.t or 0.0) * 1e6))
+
+    def _stream_message(self, mid: int):
+        ms = int((self.t or 0.0) * 1000) & 0xFFFFFFFF
+        us = int((self.t or 0.0) * 1e6)
+        wrapped = [wrap_pi(a) for a in self.euler]
+        if mid == MSG["HEARTBEAT"]:
+            return self._heartbeat()
+        if mid == MSG["SYS_STATUS"]:
+            return self._sys_status()
+        if mid == MSG["EXTENDED_SYS_STATE"]:
+            landed = M.MAV_LANDED_STATE_IN_AIR if self.armed else M.MAV_LANDED_STATE_ON_GROUND
+            return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
+        if mid == MSG["ATTITUDE"]:
+            return self.mav.attitude_encode(ms, *wrapped, *self.body_rates)
+        if mid == MSG["ATTITUDE_QUATERNION"]:
+            return self.mav.attitude_quaternion_encode(ms, *euler_to_quat(*wrapped), *self.body_rates)
+        if mid == MSG["ATTITUDE_TARGET"]:
+            ref = self._reference()
+            q = euler_to_quat(*[wrap_pi(a) for a in ref[0]])
+            rates = euler_rates_to_body_rates(tuple(ref[0]), tuple(ref[1]))
+            thrust = self.setpoint.thrust if (self.setpoint is not None and self.setpoint.thrust is not None) else 0.0
+            return self.mav.attitude_target_encode(ms, 0, q, *rates, thrust)
+        if mid == MSG["ACTUATOR_OUTPUT_STATUS"]:
+            act = [0.0] * 32
+            act[:3] = [float(v) for v in self.u]
+            return self.mav.actuator_output_status_encode(us, 0b111, act)
+        if mid == MSG["DEBUG_FLOAT_ARRAY"]:
+            return self.mav.debug_float_array_encode(us, b"PPC", 0, self._internals())
+        if mid == MSG["SYSTEM_TIME"]:
+            return self.mav.system_time_encode(0, ms)
+        return None
+
+    def _internals(self) -> list[float]:
+        data = [math.nan] * 58
+        ref = self._reference()
+        put = lambda key, values: data.__setitem__(slice(*INTERNALS[key]), [float(v) for v in values])
+        put("y", self.euler)
+        put("yd", ref[0])
+        put("e", self.euler - ref[0])
+        put("x2", self.euler_rates)
+        put("u", self.u)
+        d = self.diag
+        if d is not None and self.armed:
+            put("chi_lower", d.lower)
+            put("chi_upper", d.upper)
+            put("z1", d.z[0])
+            put("z2", d.z[1])
+            put("delta_hat", d.delta_hat[1])
+            put("w_norm", d.w_norm[1])
+            put("v", d.v)
+            put("gamma", d.gamma)
+        return data[:INTERNALS_SIZE] + [math.nan] * (58 - INTERNALS_SIZE)
+
+
+def _param_name(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]

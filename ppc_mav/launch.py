@@ -1,0 +1,68 @@
+"""``ppc-mav sitl``: the autopilot and the SITL as separate processes.
+
+Each vehicle is two child processes (``ppc-mav autopilot`` and ``ppc-mav
+sim``) started with the same scenario and instance number. Ctrl-C or SIGTERM
+stops them all (SIGTERM, then SIGKILL after a grace period); if one child
+dies, the others are stopped too and the exit code says so.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+
+def child_commands(config: str, instance: int, extra_sim: list[str], extra_ap: list[str] = ()) -> list[list[str]]:
+    base = [sys.executable, "-m", "ppc_mav.cli"]
+    return [
+        base + ["autopilot", config, "--instance", str(instance)] + list(extra_ap),
+        base + ["sim", config, "--instance", str(instance)] + extra_sim,
+    ]
+
+
+def describe(scenario, instance: int) -> str:
+    ap = scenario.autopilot.for_instance(instance)
+    return (f"vehicle {instance}: sysid {ap.system_id}; connect a ground station to udp:{ap.remote_host}:{ap.gcs_remote_port} "
+            f"(e.g. mavproxy.py --master=udpin:0.0.0.0:{ap.gcs_remote_port}), MAVSDK to udpin://0.0.0.0:{ap.api_remote_port}; "
+            f"SITL link {ap.sim_remote_port} <-> {ap.sim_local_port}")
+
+
+def run_pair(config: str, scenario, instance: int, count: int, extra_sim: list[str], extra_ap: list[str] = (),
+             grace_s: float = 3.0) -> int:
+    procs: list[subprocess.Popen] = []
+    stopping = {"flag": False}
+
+    def stop(signum, frame):
+        stopping["flag"] = True
+
+    old_int = signal.signal(signal.SIGINT, stop)
+    old_term = signal.signal(signal.SIGTERM, stop)
+    code = 0
+    try:
+        for i in range(instance, instance + count):
+            print(describe(scenario, i), flush=True)
+            for cmd in child_commands(config, i, extra_sim, extra_ap):
+                procs.append(subprocess.Popen(cmd))
+        while not stopping["flag"]:
+            dead = [p for p in procs if p.poll() is not None]
+            if dead:
+                code = next((p.returncode for p in dead if p.returncode), 0) or 1
+                print(f"ppc-mav sitl: a child exited (code {dead[0].returncode}); stopping the rest", file=sys.stderr)
+                break
+            time.sleep(0.1)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for p in procs:
+            try:
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+    return code

@@ -1,0 +1,86 @@
+"""Sans-I/O MAVLink 2 codec: bytes in, messages out, and back.
+
+pymavlink's parser is a stream parser: a truncated frame leaves bytes in its
+buffer that then swallow the start of the next, good frame. Over UDP every
+datagram carries whole frames, so :meth:`Codec.parse_datagram` resets the
+parser at each datagram boundary: garbage can cost at most its own datagram.
+Frames that fail (bad CRC, unknown message id, truncated) are counted by kind
+and dropped, never raised.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink
+
+MAVLink = mavlink.MAVLink
+HEADER_LEN_V1 = mavlink.HEADER_LEN_V1
+
+
+class _NullFile:
+    """pymavlink wants a file to write to; encoding returns bytes instead."""
+
+    def write(self, data):  # pragma: no cover - never called by encode()
+        pass
+
+
+@dataclass
+class Codec:
+    """Encoder and per-datagram decoder for one MAVLink identity."""
+
+    system_id: int
+    component_id: int
+    rejected: Counter = field(default_factory=Counter)
+
+    def __post_init__(self):
+        self._tx = MAVLink(_NullFile(), srcSystem=self.system_id, srcComponent=self.component_id)
+        self._rx = MAVLink(_NullFile())
+        self._rx.robust_parsing = True
+
+    @property
+    def mav(self) -> MAVLink:
+        """The pymavlink object whose ``*_encode`` methods build messages."""
+        return self._tx
+
+    def encode(self, msg) -> bytes:
+        """One frame for ``msg`` (a pymavlink message), MAVLink 2, next sequence."""
+        frame = msg.pack(self._tx)
+        self._tx.seq = (self._tx.seq + 1) % 256
+        return bytes(frame)
+
+    def parse_datagram(self, data: bytes) -> list:
+        """All good messages in one datagram; the rest is counted in ``rejected``."""
+        rx = self._rx
+        rx.buf = bytearray()
+        rx.buf_index = 0
+        rx.expected_length = HEADER_LEN_V1 + 2
+        rx.have_prefix_error = False
+        try:
+            msgs = rx.parse_buffer(data) or []
+        except Exception as exc:  # pymavlink raises a few kinds on hostile input
+            self.rejected[f"parse:{type(exc).__name__}"] += 1
+            return []
+        good = []
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                self.rejected[_bad_reason(m)] += 1
+            else:
+                good.append(m)
+        leftover = len(rx.buf) - rx.buf_index
+        if leftover > 0:
+            self.rejected["truncated"] += 1
+        return good
+
+
+def _bad_reason(msg) -> str:
+    reason = str(getattr(msg, "reason", "bad data")).lower()
+    if "crc" in reason:
+        return "bad_crc"
+    if "unknown" in reason:
+        return "unknown_msgid"
+    if "signature" in reason:
+        return "bad_signature"
+    return "bad_data"

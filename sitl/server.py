@@ -1,0 +1,185 @@
+"""The SITL process: physics behind a UDP link to the autopilot.
+
+Each physics step ``k`` (at the scenario's control rate) the SITL sends one
+datagram with ATTITUDE (Euler angles, body rates) and SYSTEM_TIME, whose
+``time_unix_usec`` carries the step's simulation time in microseconds
+(ATTITUDE's milliseconds are too coarse above 1 kHz). The autopilot answers
+with HIL_ACTUATOR_CONTROLS stamped with that time.
+
+Lockstep (default): step ``k`` is integrated only once the actuator message
+stamped ``t_k`` has arrived; the simulation clock is the autopilot's clock.
+A lost datagram is repaired by repeating the state (the autopilot answers a
+repeat without stepping twice). Pacing is separate: ``speed`` simulated
+seconds per wall second, or 0 for as fast as possible. With lockstep off the
+physics runs on the wall clock and applies whatever command arrived last.
+
+If the autopilot goes quiet the SITL says so on stderr and keeps its state;
+it never invents a command. Ground truth (the true state and the true lumped
+disturbance the observer estimates) goes out at ``truth_rate_hz`` as
+HIL_STATE_QUATERNION and DEBUG_FLOAT_ARRAY 'TRUTH' from component 200; the
+autopilot forwards it to the ground-station link. TRUTH.data: [0:3] true
+Delta2 (rad/s^2), [3:6] true Euler angles (rad), [6:9] true Euler-angle rates.
+
+The rig (the paper's attitude model) sends its Euler angles unwrapped: the
+model (72) has no wrapping and the paper starts at 4.5 rad.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import signal
+import sys
+import time
+
+import numpy as np
+
+from ppc_mav.mavlink.codec import Codec
+from ppc_mav.mavlink.udp import UdpEndpoint
+
+from .dynamics.frames import euler_rates_to_body_rates, euler_to_quat
+from .integrators import zoh_step
+from .sensors import RateNoise, TransportDelay
+
+TRUTH_COMPONENT = 200
+
+
+class Sitl:
+    def __init__(self, scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int):
+        if scenario.vehicle_model != "paper_attitude":
+            raise ValueError(f"the SITL flies 'paper_attitude' (the rig); got {scenario.vehicle_model!r}")
+        self.scenario = scenario
+        self.cfg = sitl_cfg
+        self.plant = scenario.make_plant()
+        self.model = scenario.make_model()
+        self.dt = 1.0 / scenario.run.control_rate_hz
+        self.substeps = scenario.run.physics_substeps
+        self.x = np.array(scenario.initial_state, dtype=float)
+        self.k = 0
+        self.u = np.zeros(3)
+        self.link = UdpEndpoint(("127.0.0.1", local_port), ("127.0.0.1", autopilot_port), name="sitl")
+        self.codec = Codec(system_id, 1)
+        self.truth_codec = Codec(system_id, TRUTH_COMPONENT)
+        self.noise = RateNoise(sitl_cfg.rate_noise_std_rad_s, sitl_cfg.noise_seed) if sitl_cfg.rate_noise_std_rad_s > 0 else None
+        self.delay = TransportDelay(sitl_cfg.transport_delay_steps) if sitl_cfg.transport_delay_steps > 0 else None
+        self.truth_every = max(1, int(round(scenario.run.control_rate_hz / sitl_cfg.truth_rate_hz)))
+        self.running = True
+        self.repeats = 0
+        self.quiet_reported = False
+        self.actuator_log = []  # the applied commands, for determinism checks
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    def t_us(self, k: int | None = None) -> int:
+        return int(round((self.k if k is None else k) * self.dt * 1e6))
+
+    # ------------------------------------------------------------------
+    def state_datagram(self) -> bytes:
+        euler = self.x[:3]
+        rates = np.array(euler_rates_to_body_rates(tuple(euler), tuple(self.x[3:])))
+        measured = np.concatenate([euler, rates])
+        if self.noise is not None:
+            measured[3:] += self.noise.sample(self.k)
+        if self.delay is not None:
+            measured = self.delay.push(measured)
+        mav = self.codec.mav
+        ms = int(self.t * 1000) & 0xFFFFFFFF
+        return (self.codec.encode(mav.attitude_encode(ms, *measured))
+                + self.codec.encode(mav.system_time_encode(self.t_us(), ms)))
+
+    def truth_datagram(self) -> bytes:
+        mav = self.truth_codec.mav
+        euler = self.x[:3]
+        rates = euler_rates_to_body_rates(tuple(euler), tuple(self.x[3:]))
+        q = euler_to_quat(*euler)
+        delta = self.plant.true_lumped(self.t, self.x, self.u, self.model)[1]
+        data = [float(v) for v in delta] + [float(v) for v in euler] + [float(v) for v in self.x[3:]]
+        data += [math.nan] * (58 - len(data))
+        return (self.truth_codec.encode(mav.hil_state_quaternion_encode(self.t_us(), q, *rates, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+                + self.truth_codec.encode(mav.debug_float_array_encode(self.t_us(), b"TRUTH", 1, data)))
+
+    def send_state(self) -> None:
+        self.link.send(self.state_datagram())
+        if self.k % self.truth_every == 0:
+            self.link.send(self.truth_datagram())
+
+    def actuator_for(self, stamp: int | None) -> np.ndarray | None:
+        """The newest actuator command in the socket (stamped ``stamp`` when given)."""
+        found = None
+        for data, _ in self.link.receive():
+            for m in self.codec.parse_datagram(data):
+                if m.get_type() != "HIL_ACTUATOR_CONTROLS":
+                    continue
+                if stamp is not None and m.time_usec != stamp:
+                    continue
+                u = np.array(m.controls[:3], dtype=float)
+                if np.all(np.isfinite(u)):
+                    found = u
+        return found
+
+    def advance(self, u: np.ndarray) -> None:
+        self.u = u
+        self.actuator_log.append(u.copy())
+        self.x = zoh_step(self.plant.derivative, self.t, self.x, u, self.dt, self.substeps)
+        self.k += 1
+
+    # ------------------------------------------------------------------
+    def run(self, max_steps: int | None = None) -> None:
+        wall0 = time.monotonic()
+        self.send_state()
+        waited_since = time.monotonic()
+        resend_every = 0.02
+        last_send = waited_since
+        while self.running and (max_steps is None or self.k < max_steps):
+            if self.cfg.lockstep:
+                ready, _, _ = select.select([self.link.sock], [], [], resend_every)
+                u = self.actuator_for(self.t_us()) if ready else None
+                now = time.monotonic()
+                if u is None:
+                    if now - last_send >= resend_every:
+                        self.link.send(self.state_datagram())  # repair a lost datagram
+                        self.repeats += 1
+                        last_send = now
+                    if now - waited_since > self.cfg.quiet_timeout_s and not self.quiet_reported:
+                        self.quiet_reported = True
+                        print(f"sitl: autopilot quiet for {now - waited_since:.1f} s; holding at t = {self.t:.3f} s",
+                              file=sys.stderr, flush=True)
+                    continue
+                if self.quiet_reported:
+                    self.quiet_reported = False
+                    print(f"sitl: autopilot back at t = {self.t:.3f} s", file=sys.stderr, flush=True)
+                self.advance(u)
+            else:
+                u = self.actuator_for(None)
+                self.advance(self.u if u is None else u)
+            if self.cfg.speed > 0:
+                lag = wall0 + self.t / self.cfg.speed - time.monotonic()
+                if lag > 0:
+                    time.sleep(lag)
+            self.send_state()
+            waited_since = last_send = time.monotonic()
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int) -> int:
+    sim = Sitl(scenario, sitl_cfg, local_port, autopilot_port, system_id)
+
+    def stop(signum, frame):
+        sim.running = False
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    mode = "lockstep" if sitl_cfg.lockstep else "free-running"
+    pace = "as fast as possible" if sitl_cfg.speed == 0 else f"{sitl_cfg.speed:g}x real time"
+    print(f"sitl: {scenario.vehicle_model} at {scenario.run.control_rate_hz:g} Hz, {mode}, {pace}; "
+          f"udp {local_port} <-> autopilot {autopilot_port}", flush=True)
+    try:
+        sim.run()
+    finally:
+        sim.close()
+        print(f"sitl stopped at t = {sim.t:.3f} s after {sim.k} steps", file=sys.stderr, flush=True)
+    return 0
