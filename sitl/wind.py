@@ -121,8 +121,8 @@ class SinusoidTorque:
         return 3
 
     def as_sinusoids(self) -> Sinusoids:
-        col = lambda v: np.array(v)[:, None]  # noqa: E731
-        return Sinusoids(np.zeros(3), col(self.amplitude_nm), col(self.frequency_rad_s), col(self.phase_rad))
+        a, w, p = (np.array(v)[:, None] for v in (self.amplitude_nm, self.frequency_rad_s, self.phase_rad))
+        return Sinusoids(np.zeros(3), a, w, p)
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         (a1, a2, a3), (w1, w2, w3), (p1, p2, p3) = self.amplitude_nm, self.frequency_rad_s, self.phase_rad

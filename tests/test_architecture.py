@@ -11,7 +11,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-INNER = sorted((ROOT / "ppc_mav" / "control").glob("*.py")) + sorted((ROOT / "sitl").rglob("*.py"))
+# sitl/server.py is the SITL's own thin I/O ring around the physics
+OUTER = {ROOT / "sitl" / "server.py"}
+INNER = sorted((ROOT / "ppc_mav" / "control").glob("*.py")) + sorted(
+    p for p in (ROOT / "sitl").rglob("*.py") if p not in OUTER)
 ALLOWED_THIRD_PARTY = {"numpy", "scipy"}
 FORBIDDEN_STDLIB = {"socket", "asyncio", "selectors", "threading", "subprocess", "multiprocessing",
                     "time", "random", "logging", "os", "io"}

@@ -140,7 +140,10 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 
 class _Coefficients(NamedTuple):
-    """Scalars of the hot path, derived once per parameter set."""
+    """Scalars of the hot path, derived once per parameter set.
+
+    :func:`derivative` unpacks these positionally: keep its unpack in this order.
+    """
 
     k_f: float
     w_max: float
@@ -320,10 +323,6 @@ def _floats(v) -> list:
     return v.tolist() if isinstance(v, np.ndarray) else [float(e) for e in v]
 
 
-def _clip01(c: float) -> float:
-    return 0.0 if c < 0.0 else (1.0 if c > 1.0 else c)
-
-
 def derivative(
     t: float,
     x: np.ndarray,
@@ -349,27 +348,28 @@ def derivative(
     c1, c2, c3, c4 = _floats(c)
     if not math.isfinite(c1 + c2 + c3 + c4):
         raise ValueError(f"motor commands must be finite, got {c!r}")
-    k = p._c
-    wm = k.w_max
-    inv_tau = k.inv_tau_m
-    kf = k.k_f
+    # Clip to [0, 1] inline: four helper calls would cost more than the rest of a line.
+    c1 = 0.0 if c1 < 0.0 else (1.0 if c1 > 1.0 else c1)
+    c2 = 0.0 if c2 < 0.0 else (1.0 if c2 > 1.0 else c2)
+    c3 = 0.0 if c3 < 0.0 else (1.0 if c3 > 1.0 else c3)
+    c4 = 0.0 if c4 < 0.0 else (1.0 if c4 > 1.0 else c4)
+    # One tuple unpack is cheaper than sixteen attribute look-ups.
+    (kf, wm, inv_tau, inv_mass, drag, g, d, kappa,
+     inv_jx, inv_jy, inv_jz, jy_jz, jz_jx, jx_jy, ground, damp) = p._c
     t1, t2, t3, t4 = kf * m1 * m1, kf * m2 * m2, kf * m3 * m3, kf * m4 * m4
 
     # Specific thrust -T/m along body z, rotated to NED by the third column of R(q).
-    f = -(t1 + t2 + t3 + t4) * k.inv_mass
-    drag = k.drag_per_mass
+    f = -(t1 + t2 + t3 + t4) * inv_mass
     an = f * 2.0 * (qx * qz + qw * qy) - drag * vn
     ae = f * 2.0 * (qy * qz - qw * qx) - drag * ve
-    ad = k.g + f * (1.0 - 2.0 * (qx * qx + qy * qy)) - drag * vd
+    ad = g + f * (1.0 - 2.0 * (qx * qx + qy * qy)) - drag * vd
 
-    if k.ground and pz >= 0.0 and vd >= 0.0 and ad >= 0.0:
+    if ground and pz >= 0.0 and vd >= 0.0 and ad >= 0.0:
         # Held by the ground: the normal force cancels a_z, friction and the
         # landing gear bleed off the rest (module docstring, "Ground contact").
-        damp = k.inv_tau_g
         an, ae, ad = -damp * vn, -damp * ve, 0.0
         dwx, dwy, dwz = -damp * wx, -damp * wy, -damp * wz
     else:
-        d, kappa = k.d, k.kappa
         tx = d * (-t1 + t2 + t3 - t4)
         ty = d * (t1 - t2 + t3 - t4)
         tz = kappa * (t1 + t2 - t3 - t4)
@@ -379,9 +379,9 @@ def derivative(
             ty += ey
             tz += ez
         # J omega' = tau - omega x J omega, J diagonal.
-        dwx = (tx + k.jy_minus_jz * wy * wz) * k.inv_jx
-        dwy = (ty + k.jz_minus_jx * wz * wx) * k.inv_jy
-        dwz = (tz + k.jx_minus_jy * wx * wy) * k.inv_jz
+        dwx = (tx + jy_jz * wy * wz) * inv_jx
+        dwy = (ty + jz_jx * wz * wx) * inv_jy
+        dwz = (tz + jx_jy * wx * wy) * inv_jz
 
     return np.array((
         vn, ve, vd,
@@ -392,10 +392,10 @@ def derivative(
         0.5 * (qw * wy + qz * wx - qx * wz),
         0.5 * (qw * wz + qx * wy - qy * wx),
         dwx, dwy, dwz,
-        (wm * _clip01(c1) - m1) * inv_tau,
-        (wm * _clip01(c2) - m2) * inv_tau,
-        (wm * _clip01(c3) - m3) * inv_tau,
-        (wm * _clip01(c4) - m4) * inv_tau,
+        (wm * c1 - m1) * inv_tau,
+        (wm * c2 - m2) * inv_tau,
+        (wm * c3 - m3) * inv_tau,
+        (wm * c4 - m4) * inv_tau,
     ))
 
 
