@@ -35,7 +35,8 @@ class TelemetryRates:
     attitude_target: float = 10.0
     local_position_ned: float = 30.0
     actuator_output_status: float = 10.0
-    internals: float = field(default=50.0, metadata={"doc": "DEBUG_FLOAT_ARRAY 'PPC' and the NAMED_VALUE_FLOATs"})
+    internals: float = field(default=50.0, metadata={"doc": "DEBUG_FLOAT_ARRAY 'PPC'"})
+    headlines: float = field(default=10.0, metadata={"doc": "the NAMED_VALUE_FLOAT headline values"})
     system_time: float = 1.0
 
     def __post_init__(self):

@@ -20,6 +20,7 @@ from ..mavlink.udp import UdpEndpoint
 from .config import AutopilotConfig
 from .vehicle import Vehicle
 
+MTU = 1400  # bytes per datagram: under the Ethernet MTU, as PX4's UDP link
 
 class Autopilot:
     def __init__(self, scenario, cfg: AutopilotConfig):
@@ -40,8 +41,20 @@ class Autopilot:
                 f"(local {c.api_local_port}), SITL link {c.sim_local_port} <-> {c.sim_remote_port}")
 
     def flush(self) -> None:
+        """Send what the vehicle produced, frames packed into datagrams of at
+        most MTU bytes per link, as PX4 does: a ground tool that reads slowly
+        then loses nothing to a full socket buffer, which counts datagrams
+        more than bytes."""
+        pending: dict[str, bytearray] = {}
         for link, data in self.vehicle.take_outgoing():
-            self.links[link].send(data)
+            buf = pending.setdefault(link, bytearray())
+            if buf and len(buf) + len(data) > MTU:
+                self.links[link].send(bytes(buf))
+                buf.clear()
+            buf += data
+        for link, buf in pending.items():
+            if buf:
+                self.links[link].send(bytes(buf))
 
     def run(self) -> None:
         sim, gcs, api = self.links["sim"], self.links["gcs"], self.links["api"]

@@ -48,6 +48,7 @@ MSG = {
     "ACTUATOR_OUTPUT_STATUS": mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
     "DEBUG_FLOAT_ARRAY": mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY,
     "SYSTEM_TIME": mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
+    "NAMED_VALUE_FLOAT": mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
 }
 
 
@@ -59,7 +60,7 @@ def default_intervals(rates, has_position: bool) -> dict[int, float]:
         "ATTITUDE_QUATERNION": rates.attitude_quaternion, "ATTITUDE_TARGET": rates.attitude_target,
         "LOCAL_POSITION_NED": rates.local_position_ned if has_position else 0.0,
         "ACTUATOR_OUTPUT_STATUS": rates.actuator_output_status, "DEBUG_FLOAT_ARRAY": rates.internals,
-        "SYSTEM_TIME": rates.system_time,
+        "SYSTEM_TIME": rates.system_time, "NAMED_VALUE_FLOAT": rates.headlines,
     }
     return {MSG[k]: (1.0 / hz if hz > 0 else math.inf) for k, hz in by_name.items()}
 

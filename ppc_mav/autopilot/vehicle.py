@@ -245,9 +245,6 @@ class Vehicle:
         elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(link, msg, "ACCEPTED")
             self._send(link, self._autopilot_version())
-        elif cmd == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            self._ack(link, msg, "ACCEPTED")
-            self._send(link, self.mav.protocol_version_encode(200, 100, 200, [0] * 8, [0] * 8))
         elif cmd == M.MAV_CMD_GET_HOME_POSITION:
             self._ack(link, msg, "ACCEPTED")
             self._send(link, self._home_position())
@@ -260,8 +257,6 @@ class Vehicle:
             return self._autopilot_version()
         if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
             return self._home_position()
-        if mid == M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
-            return self.mav.protocol_version_encode(200, 100, 200, [0] * 8, [0] * 8)
         if mid in MSG.values() and self.t is not None:
             return self._stream_message(mid)
         return None
@@ -456,7 +451,7 @@ class Vehicle:
             msg = self._stream_message(mid)
             if msg is not None:
                 self._broadcast(msg)
-            if mid == MSG["DEBUG_FLOAT_ARRAY"]:
+            if mid == MSG["NAMED_VALUE_FLOAT"]:
                 for name, value in self._headlines():
                     self._broadcast(self.mav.named_value_float_encode(int(t * 1000) & 0xFFFFFFFF, name, value))
         return self.u

@@ -1,0 +1,123 @@
+"""Start the real SITL pair (two processes) for a test and stop it after.
+
+Each test uses its own instance number, so its ports (14550 + i, 18570 + i,
+4560 + 10 i, ...) never collide with another test's or with a pair a
+developer left running on instance 0.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from pymavlink import mavutil
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIGS = ROOT / "configs"
+_instances = itertools.count(3 + (os.getpid() % 20) * 5)
+
+
+class Pair:
+    def __init__(self, config: str = "paper_case1_inverse_law.toml", *, speed: float = 1.0,
+                 autostart: str | None = None, extra: list[str] | None = None):
+        self.instance = next(_instances)
+        self.config = str(CONFIGS / config)
+        cmd = [sys.executable, "-m", "ppc_mav.cli", "sitl", self.config, "--instance", str(self.instance),
+               "--speed", str(speed)]
+        if autostart:
+            cmd += ["--autostart", autostart]
+        cmd += extra or []
+        self.cmd = cmd
+        self.proc = None
+        self.sysid = 1 + self.instance
+        self.gcs_port = 14550 + self.instance
+        self.api_port = 14540 + self.instance
+
+    def start(self):
+        self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     start_new_session=True)
+        return self
+
+    def connect(self, port: int | None = None, timeout: float = 20.0):
+        """A pymavlink connection that listens where the vehicle sends, after its first heartbeat."""
+        m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port or self.gcs_port}", source_system=255,
+                                       source_component=190, dialect="common")
+        hb = m.wait_heartbeat(timeout=timeout)
+        if hb is None:
+            raise TimeoutError(f"no heartbeat from instance {self.instance} in {timeout} s:\n{self.output()}")
+        m.target_system, m.target_component = hb.get_srcSystem(), hb.get_srcComponent()
+        return m
+
+    def output(self) -> str:
+        if self.proc is None or self.proc.poll() is None:
+            return "(still running)"
+        return self.proc.stdout.read()
+
+    def stop(self, timeout: float = 10.0) -> int:
+        if self.proc is None:
+            return 0
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
+            raise
+        return self.proc.returncode
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def _stash(conn) -> list:
+    if not hasattr(conn, "_stash"):
+        conn._stash = []
+    return conn._stash
+
+
+def wait_for(conn, kind: str, timeout: float = 5.0, cond=lambda m: True):
+    """The next ``kind`` message satisfying ``cond``, including those that
+    :func:`command` read past while it listened for duplicate ACKs."""
+    stash = _stash(conn)
+    for i, m in enumerate(stash):
+        if m.get_type() == kind and cond(m):
+            del stash[: i + 1]
+            return m
+    stash.clear()
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        m = conn.recv_match(type=kind, blocking=True, timeout=max(0.01, end - time.monotonic()))
+        if m is not None and cond(m):
+            return m
+    return None
+
+
+def command(conn, cmd: int, *params, timeout: float = 3.0):
+    """COMMAND_LONG and its COMMAND_ACK(s) within ``timeout`` (a list)."""
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(conn.target_system, conn.target_component, cmd, 0, *p)
+    acks = []
+    end = time.monotonic() + timeout
+    stash = _stash(conn)
+    stash.clear()
+    while time.monotonic() < end:
+        m = conn.recv_match(blocking=True, timeout=0.1)
+        if m is None:
+            continue
+        if m.get_type() == "COMMAND_ACK" and m.command == cmd:
+            acks.append(m)
+            if len(acks) == 1:
+                end = min(end, time.monotonic() + 0.5)  # listen on a little for duplicates
+        elif acks and m.get_type() not in ("ATTITUDE", "ATTITUDE_QUATERNION", "DEBUG_FLOAT_ARRAY",
+                                           "NAMED_VALUE_FLOAT", "HIL_STATE_QUATERNION"):
+            stash.append(m)  # a reply that came with the ACK: keep it for wait_for
+    return acks
