@@ -21,7 +21,11 @@ autopilot forwards it to the ground-station link. TRUTH.data: [0:3] true
 Delta2 (rad/s^2), [3:6] true Euler angles (rad), [6:9] true Euler-angle rates.
 
 The rig (the paper's attitude model) sends its Euler angles unwrapped: the
-model (72) has no wrapping and the paper starts at 4.5 rad.
+model (72) has no wrapping and the paper starts at 4.5 rad. While the
+autopilot reports itself disarmed (HIL_ACTUATOR_CONTROLS.mode without
+MAV_MODE_FLAG_SAFETY_ARMED) the rig is clamped at its state, as a vehicle
+sits on the ground: the disturbances of (74) would otherwise spin an
+unpowered rig up before anyone armed it. The clock runs on.
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from .integrators import zoh_step
 from .sensors import RateNoise, TransportDelay
 
 TRUTH_COMPONENT = 200
+SAFETY_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 
 
 class Sitl:
@@ -67,6 +72,7 @@ class Sitl:
         self.repeats = 0
         self.quiet_reported = False
         self.actuator_log = []  # the applied commands, for determinism checks
+        self.armed = False  # from the autopilot's actuator messages
 
     @property
     def t(self) -> float:
@@ -117,12 +123,14 @@ class Sitl:
                 u = np.array(m.controls[:3], dtype=float)
                 if np.all(np.isfinite(u)):
                     found = u
+                    self.armed = bool(m.mode & SAFETY_ARMED)
         return found
 
     def advance(self, u: np.ndarray) -> None:
         self.u = u
         self.actuator_log.append(u.copy())
-        self.x = zoh_step(self.plant.derivative, self.t, self.x, u, self.dt, self.substeps)
+        if self.armed:
+            self.x = zoh_step(self.plant.derivative, self.t, self.x, u, self.dt, self.substeps)
         self.k += 1
 
     # ------------------------------------------------------------------

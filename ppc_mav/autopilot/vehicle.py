@@ -217,27 +217,26 @@ class Vehicle:
         cmd = int(msg.command)
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            ok, why = self.arm(p[0] > 0.5, force=int(p[1]) == FORCE_ARM_MAGIC) if math.isfinite(p[0]) else (False, "arm: param1 is NaN")
+            ok, why = (self.arm(p[0] > 0.5, force=_int(p[1]) == FORCE_ARM_MAGIC) if math.isfinite(p[0])
+                       else (False, "arm: param1 is NaN"))
             if why:
                 self.statustext(M.MAV_SEVERITY_CRITICAL if not ok else M.MAV_SEVERITY_INFO, why)
             self._ack(link, msg, "ACCEPTED" if ok else "DENIED")
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            base = int(p[0]) if math.isfinite(p[0]) else 0
-            main = int(p[1]) if math.isfinite(p[1]) else 0
-            sub = int(p[2]) if math.isfinite(p[2]) else 0
+            base, main, sub = _int(p[0]), _int(p[1]), _int(p[2])
             result, why = self._set_mode(base, modes.custom_mode(main, sub))
             if why:
                 self.statustext(M.MAV_SEVERITY_WARNING, why)
             self._ack(link, msg, result)
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = math.isfinite(p[0]) and math.isfinite(p[1]) and self.schedule.set_interval(int(p[0]), p[1])
+            ok = math.isfinite(p[0]) and math.isfinite(p[1]) and self.schedule.set_interval(_int(p[0], -1), p[1])
             self._ack(link, msg, "ACCEPTED" if ok else "DENIED")
         elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = int(p[0]) if math.isfinite(p[0]) else -1
+            mid = _int(p[0], -1)
             self._ack(link, msg, "ACCEPTED")
             self._send(link, self.mav.message_interval_encode(mid, int(self.schedule.interval_us(mid))))
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            mid = int(p[0]) if math.isfinite(p[0]) else -1
+            mid = _int(p[0], -1)
             reply = self._one_off(mid)
             self._ack(link, msg, "ACCEPTED" if reply is not None else "UNSUPPORTED")
             if reply is not None:
@@ -339,14 +338,20 @@ class Vehicle:
         self.statustext(M.MAV_SEVERITY_INFO, f"Mode {modes.name(previous)} -> {modes.name(custom)}"[:50])
 
     def _setpoint_stream_running(self) -> bool:
-        if self.t is None or len(self.setpoint_times) < 2:
+        """A stream counts as running when its last setpoint is younger than
+        one period of the minimum rate (2 Hz: 0.5 s) and the recent ones came
+        at least that often. MAVSDK sends one setpoint and switches at once
+        (then streams at 20 Hz), which PX4 accepts, so one fresh setpoint is
+        enough to start."""
+        if self.t is None or not self.setpoint_times:
             return False
-        recent = [t for t in self.setpoint_times if self.t - t <= 1.0]
-        if len(recent) < 2:
+        period = 1.0 / self.cfg.setpoint_min_rate_hz
+        if self.t - self.setpoint_times[-1] > period:
             return False
-        span = self.setpoint_times[-1] - self.setpoint_times[0]
-        rate = (len(self.setpoint_times) - 1) / span if span > 0 else math.inf
-        return rate >= self.cfg.setpoint_min_rate_hz and self.t - self.setpoint_times[-1] <= self.params["COM_OF_LOSS_T"]
+        recent = [t for t in self.setpoint_times if self.t - t <= 4 * period]
+        if len(recent) >= 2 and (recent[-1] - recent[0]) / (len(recent) - 1) > period:
+            return False
+        return True
 
     # ------------------------------------------------------------------ setpoints
     def _set_attitude_target(self, msg) -> None:
@@ -674,6 +679,14 @@ class Vehicle:
             put("v", d.v)
             put("gamma", d.gamma)
         return data[:INTERNALS_SIZE] + [math.nan] * (58 - INTERNALS_SIZE)
+
+
+def _int(value: float, default: int = 0) -> int:
+    """A command parameter as an integer; NaN (unused, per the spec) and
+    absurd values give ``default``."""
+    if not math.isfinite(value) or abs(value) > 2**31:
+        return default
+    return int(value)
 
 
 def _param_name(raw) -> str:
