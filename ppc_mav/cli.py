@@ -86,7 +86,8 @@ def _cmd_sim(args) -> int:
 
     scenario = _scenario_for(args)
     ap = scenario.autopilot.for_instance(args.instance)
-    return sitl_main(scenario, scenario.sitl, ap.sim_remote_port, ap.sim_local_port, ap.system_id)
+    return sitl_main(scenario, scenario.sitl, ap.sim_remote_port, ap.sim_local_port, ap.system_id,
+                     duration_s=args.duration, record=args.record)
 
 
 def _cmd_sitl(args) -> int:
@@ -98,6 +99,12 @@ def _cmd_sitl(args) -> int:
         extra += ["--speed", str(args.speed)]
     if args.no_lockstep:
         extra += ["--no-lockstep"]
+    if args.duration is not None:
+        extra += ["--duration", str(args.duration)]
+    if args.record:
+        if args.count != 1:
+            raise SystemExit("ppc-mav sitl: --record takes one vehicle (--count 1)")
+        extra += ["--record", args.record]
     if args.count < 1:
         raise SystemExit("ppc-mav sitl: --count must be >= 1")
     extra_ap = ["--autostart", args.autostart] if args.autostart else []
@@ -110,6 +117,8 @@ def _add_pair_options(p, sim: bool = True, autopilot: bool = True):
     if sim:
         p.add_argument("--speed", type=float, help="simulated seconds per wall second; 0 = as fast as possible (default: [sitl] speed, 1)")
         p.add_argument("--no-lockstep", action="store_true", help="free-running physics (latency studies)")
+        p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+        p.add_argument("--record", help="write the SITL's states and applied commands to this .npz at exit")
     if autopilot:
         p.add_argument("--autostart", choices=("none", "mission", "stabilized"), help="arm and enter this mode at the first state")
 

@@ -48,8 +48,10 @@ def run_pair(config: str, scenario, instance: int, count: int, extra_sim: list[s
         while not stopping["flag"]:
             dead = [p for p in procs if p.poll() is not None]
             if dead:
-                code = next((p.returncode for p in dead if p.returncode), 0) or 1
-                print(f"ppc-mav sitl: a child exited (code {dead[0].returncode}); stopping the rest", file=sys.stderr)
+                # A SITL that ran its --duration exits 0: a normal end of the run.
+                code = next((p.returncode for p in dead if p.returncode), 0)
+                if code:
+                    print(f"ppc-mav sitl: a child exited with code {code}; stopping the rest", file=sys.stderr)
                 break
             time.sleep(0.1)
     finally:

@@ -72,6 +72,7 @@ class Sitl:
         self.repeats = 0
         self.quiet_reported = False
         self.actuator_log = []  # the applied commands, for determinism checks
+        self.state_log = []
         self.armed = False  # from the autopilot's actuator messages
 
     @property
@@ -129,6 +130,7 @@ class Sitl:
     def advance(self, u: np.ndarray) -> None:
         self.u = u
         self.actuator_log.append(u.copy())
+        self.state_log.append(self.x.copy())
         if self.armed:
             self.x = zoh_step(self.plant.derivative, self.t, self.x, u, self.dt, self.substeps)
         self.k += 1
@@ -172,8 +174,20 @@ class Sitl:
     def close(self) -> None:
         self.link.close()
 
+    def record(self, path) -> str:
+        """Write the applied commands and the states they were applied to;
+        returns the SHA-256 of the command sequence (float64 bytes)."""
+        import hashlib
 
-def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int) -> int:
+        u = np.array(self.actuator_log, dtype=float).reshape(-1, 3)
+        x = np.array(self.state_log, dtype=float).reshape(-1, self.x.size)
+        digest = hashlib.sha256(u.tobytes()).hexdigest()
+        np.savez_compressed(path, t=np.arange(len(u)) * self.dt, u=u, x=x, actuator_sha256=np.array(digest))
+        return digest
+
+
+def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int,
+         duration_s: float | None = None, record: str | None = None) -> int:
     sim = Sitl(scenario, sitl_cfg, local_port, autopilot_port, system_id)
 
     def stop(signum, frame):
@@ -185,9 +199,14 @@ def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: in
     pace = "as fast as possible" if sitl_cfg.speed == 0 else f"{sitl_cfg.speed:g}x real time"
     print(f"sitl: {scenario.vehicle_model} at {scenario.run.control_rate_hz:g} Hz, {mode}, {pace}; "
           f"udp {local_port} <-> autopilot {autopilot_port}", flush=True)
+    steps = None if duration_s is None else int(round(duration_s * scenario.run.control_rate_hz))
     try:
-        sim.run()
+        sim.run(max_steps=steps)
     finally:
         sim.close()
-        print(f"sitl stopped at t = {sim.t:.3f} s after {sim.k} steps", file=sys.stderr, flush=True)
+        if record:
+            digest = sim.record(record)
+            print(f"sitl: wrote {record} (actuator sha256 {digest})", flush=True)
+        print(f"sitl stopped at t = {sim.t:.3f} s after {sim.k} steps ({sim.repeats} repeated states)",
+              file=sys.stderr, flush=True)
     return 0
