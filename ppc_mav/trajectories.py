@@ -70,6 +70,16 @@ class SumOfSines:
         return len(self.amplitude)
 
     def derivatives(self, t: float, order: int) -> np.ndarray:
+        if order <= 3:
+            # The autopilot asks for this every control step: two trig calls
+            # and the rotation by k pi/2 written out, instead of 4 (order+1) sines.
+            arg = self._w * t + self._p
+            sn, cs = np.sin(arg), np.cos(arg)
+            a, w = self._a, self._w
+            rows = [a * sn, a * w * cs, -a * w * w * sn, -a * w * w * w * cs][: order + 1]
+            out = np.array([r.sum(axis=-1) for r in rows])
+            out[0] += self._c
+            return out
         out = _sine_derivatives(t, self._a, self._w, self._p, order).sum(axis=-1)
         out[0] += self._c
         return out

@@ -137,7 +137,7 @@ class Sitl:
 
     # ------------------------------------------------------------------
     def run(self, max_steps: int | None = None) -> None:
-        wall0 = time.monotonic()
+        wall0 = self.wall0 = time.monotonic()
         self.send_state()
         waited_since = time.monotonic()
         resend_every = 0.02
@@ -207,6 +207,9 @@ def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: in
         if record:
             digest = sim.record(record)
             print(f"sitl: wrote {record} (actuator sha256 {digest})", flush=True)
-        print(f"sitl stopped at t = {sim.t:.3f} s after {sim.k} steps ({sim.repeats} repeated states)",
+        wall = time.monotonic() - getattr(sim, "wall0", time.monotonic())
+        rate = sim.k / wall if wall > 0 else 0.0
+        print(f"sitl stopped at t = {sim.t:.3f} s after {sim.k} steps in {wall:.3f} s wall "
+              f"({rate:.0f} steps/s, {sim.t / wall if wall > 0 else 0:.2f}x real time; {sim.repeats} repeated states)",
               file=sys.stderr, flush=True)
     return 0

@@ -122,3 +122,31 @@ def test_bench_smoke():
     assert [r["engine"] for r in rows] == ["numpy", "compiled"]
     assert all(r["us_per_step"] > 0 and r["real_time_factor"] > 0 for r in rows)
     assert "speed-up" in format_rows(rows)
+
+
+def test_compiled_controller_step_matches_the_reference_step():
+    from ppc_mav.control.ppc import PPCController
+    from ppc_mav.sim.compiled import CompiledPPC
+
+    for name in ("paper_case1.toml", "paper_case2.toml"):
+        s = load_scenario(CONFIGS / name)
+        model = s.make_model()
+        ref_ctrl, fast = PPCController(s.controller_params, model), CompiledPPC(s.controller_params, model)
+        x = np.array(s.initial_state).reshape(2, 3)
+        r0 = s.reference.derivatives(0.0, 2)
+        sa, sb = ref_ctrl.init(0.0, x, r0), fast.init(0.0, x, r0)
+        rng = np.random.default_rng(0)
+        for k in range(300):
+            t = k * 1e-3
+            xx = x + rng.normal(0.0, 0.01, size=(2, 3))
+            r = s.reference.derivatives(t, 2)
+            ua, sa, da = ref_ctrl.step(sa, t, xx, r)
+            ub, sb, db = fast.step(sb, t, xx, r)
+            scale = max(1.0, float(np.abs(ua).max()))
+            assert np.abs(ua - ub).max() <= 1e-12 * scale, (name, k)
+            np.testing.assert_allclose(da.z, db.z, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(da.delta_hat[1], db.delta_hat[1], rtol=1e-10, atol=1e-12)
+        # the step is pure: the old state still gives the same answer
+        u1, _, _ = fast.step(sb, 0.3, x, r0)
+        u2, _, _ = fast.step(sb, 0.3, x, r0)
+        assert np.array_equal(u1, u2)

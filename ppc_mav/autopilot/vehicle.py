@@ -34,6 +34,7 @@ from sitl.dynamics.frames import (
 from ..control.baseline import BaselineController, BaselineParams
 from ..control.ppc import PPCController
 from ..mavlink.codec import Codec
+from ..sim import compiled
 from . import ctrlparams, modes
 from .config import AutopilotConfig
 from .params import INT32, REAL32, ParamError, ParamSpec, ParamTable, decode_value
@@ -128,7 +129,12 @@ class Vehicle:
             self._build_controllers(keep_state=True)
 
     def _build_controllers(self, keep_state: bool = False) -> None:
-        ppc = PPCController(self.ctrl_params, self.model) if self.kind == "ppc" else None
+        ppc = None
+        if self.kind == "ppc":
+            try:  # the compiled twin where it covers the case; the reference otherwise
+                ppc = compiled.CompiledPPC(self.ctrl_params, self.model)
+            except compiled.NotCompilable:
+                ppc = PPCController(self.ctrl_params, self.model)
         base = BaselineController(self.baseline_params, self.model)
         self.controllers = {"ppc": ppc, "baseline": base}
         if keep_state and self.active is not None:
@@ -419,7 +425,7 @@ class Vehicle:
 
     # ------------------------------------------------------------------ the control step
     def _x(self) -> np.ndarray:
-        return np.vstack([self.euler, self.euler_rates])
+        return np.array([self.euler, self.euler_rates])
 
     def _reference(self, peek: bool = False) -> np.ndarray:
         """[yd, yd', yd''] for the current mode (rad)."""
@@ -435,7 +441,9 @@ class Vehicle:
         if first:
             self.euler = np.array(euler, dtype=float)
         else:
-            self.euler = np.array([unwrap_angle(self.euler[i], euler[i]) for i in range(3)])
+            prev = self.euler
+            self.euler = np.array([unwrap_angle(prev[0], euler[0]), unwrap_angle(prev[1], euler[1]),
+                                   unwrap_angle(prev[2], euler[2])])
         self.body_rates = np.array(body_rates, dtype=float)
         self.euler_rates = np.array(body_rates_to_euler_rates(tuple(self.euler), tuple(self.body_rates)))
         self.t, self.t_wall = t, now_wall

@@ -214,15 +214,126 @@ def rk4(t, x, u, h, pg, pd, py, doff, da, dw, dp, k1, k2, k3, k4, tmp):
 
 
 @_jit
-def vehicle(i, p_gain, p_drift, p_gyro, m_gain, m_drift, d_off, d_a, d_w, d_p,
-            r_off, r_a, r_w, r_p, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
-            nu, k0, learn, kappa, centres, scalars, x0, steps, dt, substeps, every,
-            oy, oyd, ov, ou, oz, odh, own, odt, orec):
+def ppc_step(i, m_gain, m_drift, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
+             nu, k0, learn, kappa, centres, scalars, t0, t, x, yd, yd1, yd2,
+             xhat, xhat_rate, W, W_rate, gam, gam_rate, t_prev, S, s, dh, v, u, z1, z2, w, lo_out, hi_out):
+    """One PPC update for vehicle ``i``: PPCController.step, in place.
+
+    State (updated): ``xhat, xhat_rate, W, W_rate, gam, gam_rate`` and
+    ``t_prev[0]``. Outputs: ``v, u, z1, z2, dh, lo_out, hi_out``; ``S, s, w``
+    are scratch. Returns False (and changes no state) if the command or the
+    state is not finite.
+    """
     alpha, theta, cw = scalars[i, 0], scalars[i, 1], scalars[i, 2]
     proj, thr, sat, ub, gie, max_dt = (scalars[i, 3] > 0.5, scalars[i, 4], scalars[i, 5] > 0.5,
                                        scalars[i, 6], scalars[i, 7] > 0.5, scalars[i, 8])
     K = centres.shape[1]
     cen = centres[i]
+    dtc = min(max(t - t_prev[0], 0.0), max_dt)
+    for a in range(3):
+        xhat[a] += dtc * xhat_rate[a]
+        gam[a] += dtc * gam_rate[a]
+        for q in range(K):
+            W[a, q] += dtc * W_rate[a, q]
+    # observer estimate, control.observer.estimate (eq. 14 read as 15)
+    for a in range(3):
+        s[a] = x[3 + a] - xhat[a]
+        acc = 0.0
+        for q in range(K):
+            dx0 = x[3 + a] - cen[q, 0]
+            dx1 = xhat_rate[a] - cen[q, 1]
+            S[a, q] = math.exp(-(dx0 * dx0 + dx1 * dx1) / (cw * cw))
+            acc += W[a, q] * S[a, q]
+        sa = s[a]
+        sig = 0.0
+        if sa > 0.0:
+            sig = sa ** alpha
+        elif sa < 0.0:
+            sig = -((-sa) ** alpha)
+        dh[a] = acc + nu[i, a] * math.tanh(sa / theta) + k0[i, a] * sig
+    # law: PPCController._chain_two and law
+    tau = t - t0
+    zz = 0.0
+    zw = 0.0
+    zbz = 0.0
+    for a in range(3):
+        dec = math.exp(-decay[i, a] * tau)
+        gap = (rho0[i, a] - rho_inf[i, a]) * dec
+        rho = gap + rho_inf[i, a]
+        rho_d = -decay[i, a] * gap
+        rho_dd = decay[i, a] * decay[i, a] * gap
+        lo, hi = c_lower[i, a] * rho, c_upper[i, a] * rho
+        lo_d, hi_d = c_lower[i, a] * rho_d, c_upper[i, a] * rho_d
+        lo_dd, hi_dd = c_lower[i, a] * rho_dd, c_upper[i, a] * rho_dd
+        lo_out[a], hi_out[a] = lo, hi
+        width = hi - lo
+        width_d = hi_d - lo_d
+        width_dd = hi_dd - lo_dd
+        e = x[a] - yd[a]
+        zq = (2.0 * e - (lo + hi)) / width
+        z1[a] = zq
+        iota = (lo_d + hi_d) / width + ((2.0 * e - (lo + hi)) * (hi_d - lo_d)) / (width * width)
+        kk = k1g[i, a]
+        alpha1 = yd1[a] + 0.5 * width * (iota - kk * zq)
+        x1_rate = x[3 + a]
+        z1_rate = (2.0 * (x1_rate - yd1[a]) - (lo_d + hi_d) - zq * width_d) / width
+        alpha1_rate = (yd2[a] + 0.5 * (lo_dd + hi_dd) + 0.5 * z1_rate * (width_d - kk * width)
+                       + 0.5 * zq * (width_dd - kk * width_d))
+        qc = 2.0 * zq / (width * (1.0 - zq * zq))
+        xn = x[3 + a]
+        zn = xn - alpha1 - gam[a] if gie else xn - alpha1
+        z2[a] = zn
+        b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
+        fn = x[3 + b0] * x[3 + b1] * m_drift[i, a]
+        wa = -qc - k2g[i, a] * zn - fn - dh[a] + alpha1_rate
+        if sat:
+            wa -= gam[a]
+        w[a] = wa
+        zz += zn * zn
+        zw += zn * wa
+        zbz += zn * m_gain[i, a] * zn
+    use_proj = proj and zz > thr * thr
+    for a in range(3):
+        v[a] = z2[a] * (zw / zbz) if use_proj else w[a] / m_gain[i, a]
+        u[a] = min(max(v[a], -ub), ub) if sat else v[a]
+    for a in range(3):
+        if not (math.isfinite(u[a]) and math.isfinite(x[a]) and math.isfinite(x[3 + a])):
+            return False
+    # rates for the next propagation (observer 14, adaptive law 16, eq. 61)
+    for a in range(3):
+        b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
+        fn = x[3 + b0] * x[3 + b1] * m_drift[i, a]
+        xhat_rate[a] = m_gain[i, a] * u[a] + fn + dh[a]
+        for q in range(K):
+            W_rate[a, q] = learn[i, a] * (S[a, q] * s[a] - kappa[i, a] * W[a, q])
+        if sat:
+            gam_rate[a] = -gam[a] + m_gain[i, a] * (ub * math.tanh(v[a] / ub) - v[a])
+    t_prev[0] = t
+    return True
+
+
+@_jit
+def reference(i, r_off, r_a, r_w, r_p, t, yd, yd1, yd2):
+    """ppc_mav.trajectories.SumOfSines.derivatives up to order 2."""
+    for a in range(3):
+        yv = r_off[i, a]
+        yv1 = 0.0
+        yv2 = 0.0
+        for h in range(r_a.shape[2]):
+            amp, om, ph = r_a[i, a, h], r_w[i, a, h], r_p[i, a, h]
+            arg = om * t + ph
+            yv += amp * math.sin(arg)
+            yv1 += amp * om * math.cos(arg)
+            yv2 -= amp * om * om * math.sin(arg)
+        yd[a], yd1[a], yd2[a] = yv, yv1, yv2
+
+
+@_jit
+def vehicle(i, p_gain, p_drift, p_gyro, m_gain, m_drift, d_off, d_a, d_w, d_p,
+            r_off, r_a, r_w, r_p, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
+            nu, k0, learn, kappa, centres, scalars, x0, steps, dt, substeps, every,
+            oy, oyd, ov, ou, oz, odh, own, odt, orec):
+    K = centres.shape[1]
     x = x0[i].copy()
     xhat = x[3:6].copy()
     xhat_rate = np.zeros(3)
@@ -230,113 +341,23 @@ def vehicle(i, p_gain, p_drift, p_gyro, m_gain, m_drift, d_off, d_a, d_w, d_p,
     W_rate = np.zeros((3, K))
     gam = np.zeros(3)
     gam_rate = np.zeros(3)
+    t_prev = np.zeros(1)
     S = np.zeros((3, K))
-    s = np.zeros(3)
-    dh = np.zeros(3)
-    v = np.zeros(3)
-    u = np.zeros(3)
-    z1 = np.zeros(3)
-    z2 = np.zeros(3)
-    w = np.zeros(3)
-    yd = np.zeros(3)
+    s, dh, v, u = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+    z1, z2, w = np.zeros(3), np.zeros(3), np.zeros(3)
+    lo, hi = np.zeros(3), np.zeros(3)
+    yd, yd1, yd2 = np.zeros(3), np.zeros(3), np.zeros(3)
     ka, kb, kc, kd, tmp = np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6)
-    t_prev = 0.0
     j = 0
     hstep = dt / substeps
     for k in range(steps + 1):
         t = k * dt
-        dtc = min(max(t - t_prev, 0.0), max_dt)
-        for a in range(3):
-            xhat[a] += dtc * xhat_rate[a]
-            gam[a] += dtc * gam_rate[a]
-            for q in range(K):
-                W[a, q] += dtc * W_rate[a, q]
-        # observer estimate, control.observer.estimate (eq. 14 read as 15)
-        for a in range(3):
-            s[a] = x[3 + a] - xhat[a]
-            acc = 0.0
-            for q in range(K):
-                dx0 = x[3 + a] - cen[q, 0]
-                dx1 = xhat_rate[a] - cen[q, 1]
-                S[a, q] = math.exp(-(dx0 * dx0 + dx1 * dx1) / (cw * cw))
-                acc += W[a, q] * S[a, q]
-            sa = s[a]
-            sig = 0.0
-            if sa > 0.0:
-                sig = sa ** alpha
-            elif sa < 0.0:
-                sig = -((-sa) ** alpha)
-            dh[a] = acc + nu[i, a] * math.tanh(sa / theta) + k0[i, a] * sig
-        # law: PPCController._chain_two and law
-        tau = t
-        zz = 0.0
-        zw = 0.0
-        zbz = 0.0
-        for a in range(3):
-            yv = r_off[i, a]
-            yv1 = 0.0
-            yv2 = 0.0
-            for h in range(r_a.shape[2]):
-                amp, om, ph = r_a[i, a, h], r_w[i, a, h], r_p[i, a, h]
-                arg = om * tau + ph
-                yv += amp * math.sin(arg)
-                yv1 += amp * om * math.cos(arg)
-                yv2 -= amp * om * om * math.sin(arg)
-            yd[a] = yv
-            dec = math.exp(-decay[i, a] * tau)
-            gap = (rho0[i, a] - rho_inf[i, a]) * dec
-            rho = gap + rho_inf[i, a]
-            rho_d = -decay[i, a] * gap
-            rho_dd = decay[i, a] * decay[i, a] * gap
-            lo, hi = c_lower[i, a] * rho, c_upper[i, a] * rho
-            lo_d, hi_d = c_lower[i, a] * rho_d, c_upper[i, a] * rho_d
-            lo_dd, hi_dd = c_lower[i, a] * rho_dd, c_upper[i, a] * rho_dd
-            width = hi - lo
-            width_d = hi_d - lo_d
-            width_dd = hi_dd - lo_dd
-            e = x[a] - yv
-            zq = (2.0 * e - (lo + hi)) / width
-            z1[a] = zq
-            iota = (lo_d + hi_d) / width + ((2.0 * e - (lo + hi)) * (hi_d - lo_d)) / (width * width)
-            kk = k1g[i, a]
-            alpha1 = yv1 + 0.5 * width * (iota - kk * zq)
-            x1_rate = x[3 + a]
-            z1_rate = (2.0 * (x1_rate - yv1) - (lo_d + hi_d) - zq * width_d) / width
-            alpha1_rate = (yv2 + 0.5 * (lo_dd + hi_dd) + 0.5 * z1_rate * (width_d - kk * width)
-                           + 0.5 * zq * (width_dd - kk * width_d))
-            q = 2.0 * zq / (width * (1.0 - zq * zq))
-            xn = x[3 + a]
-            zn = xn - alpha1 - gam[a] if gie else xn - alpha1
-            z2[a] = zn
-            b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
-            fn = x[3 + b0] * x[3 + b1] * m_drift[i, a]
-            wa = -q - k2g[i, a] * zn - fn - dh[a] + alpha1_rate
-            if sat:
-                wa -= gam[a]
-            w[a] = wa
-            zz += zn * zn
-            zw += zn * wa
-            zbz += zn * m_gain[i, a] * zn
-        use_proj = proj and zz > thr * thr
-        for a in range(3):
-            v[a] = z2[a] * (zw / zbz) if use_proj else w[a] / m_gain[i, a]
-            u[a] = min(max(v[a], -ub), ub) if sat else v[a]
-        finite = True
-        for a in range(3):
-            if not (math.isfinite(u[a]) and math.isfinite(x[a]) and math.isfinite(x[3 + a])):
-                finite = False
-        if not finite:
+        reference(i, r_off, r_a, r_w, r_p, t, yd, yd1, yd2)
+        ok = ppc_step(i, m_gain, m_drift, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
+                      nu, k0, learn, kappa, centres, scalars, 0.0, t, x, yd, yd1, yd2,
+                      xhat, xhat_rate, W, W_rate, gam, gam_rate, t_prev, S, s, dh, v, u, z1, z2, w, lo, hi)
+        if not ok:
             break
-        # rates for the next propagation (observer 14, adaptive law 16, eq. 61)
-        for a in range(3):
-            b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
-            fn = x[3 + b0] * x[3 + b1] * m_drift[i, a]
-            xhat_rate[a] = m_gain[i, a] * u[a] + fn + dh[a]
-            for q in range(K):
-                W_rate[a, q] = learn[i, a] * (S[a, q] * s[a] - kappa[i, a] * W[a, q])
-            if sat:
-                gam_rate[a] = -gam[a] + m_gain[i, a] * (ub * math.tanh(v[a] / ub) - v[a])
-        t_prev = t
         if k % every == 0:
             plant_rate(t, x, u, p_gain[i], p_drift[i], p_gyro[i], d_off[i], d_a[i], d_w[i], d_p[i], ka)
             for a in range(3):
@@ -372,3 +393,92 @@ def _batch(p_gain, p_drift, p_gyro, m_gain, m_drift, d_off, d_a, d_w, d_p,
                 r_off, r_a, r_w, r_p, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
                 nu, k0, learn, kappa, centres, scalars, x0, steps, dt, substeps, every,
                 oy, oyd, ov, ou, oz, odh, own, odt, orec)
+
+
+class CompiledPPCState:
+    """The state of :class:`CompiledPPC`: the arrays :func:`ppc_step` updates."""
+
+    __slots__ = ("t0", "c_lower", "c_upper", "xhat", "xhat_rate", "W", "W_rate", "gam", "gam_rate", "t_prev")
+
+    def copy(self) -> "CompiledPPCState":
+        new = CompiledPPCState()
+        for name in self.__slots__:
+            value = getattr(self, name)
+            setattr(new, name, value.copy() if isinstance(value, np.ndarray) else value)
+        return new
+
+
+class CompiledPPC:
+    """:class:`~ppc_mav.control.ppc.PPCController` for the attitude case
+    (order 2, width 3, observer on subsystem 2), compiled: the autopilot's
+    hot path. Same ``init / restart_funnel / step`` interface and results;
+    ``tests/test_compiled.py`` holds it to the reference."""
+
+    def __init__(self, params, model):
+        if numba is None:
+            raise NotCompilable("numba is not installed (pip install 'ppc-mav[fast]')")
+        if tuple(params.observer.observed) != (False, True) or params.order != 2 or params.width != 3:
+            raise NotCompilable("only order 2, width 3, observer on subsystem 2 is compiled")
+        if not (hasattr(model, "params") and hasattr(model.params, "input_gains")):
+            raise NotCompilable(f"model {type(model).__name__} has no compiled form")
+        from ..control.ppc import Diagnostics, PPCController
+
+        self._Diagnostics = Diagnostics
+        self.reference_controller = PPCController(params, model)  # validation, init, c_lower/c_upper
+        self.params = params
+        self.model = model
+        o, f, sat = params.observer, params.performance, params.saturation
+        row = lambda v: np.ascontiguousarray(np.asarray(v, dtype=float)[None, :])
+        self.m_gain, self.m_drift = row(model.params.input_gains), row(model.params.drift_coefficients)
+        self.k1, self.k2 = row(params.gains[0]), row(params.gains[1])
+        self.rho0, self.rho_inf, self.decay = row(f.rho0), row(f.rho_inf), row(f.decay_per_s)
+        self.nu, self.k0, self.learn, self.kappa = row(o.nu), row(o.k0), row(o.learning_rate), row(o.sigma_mod)
+        self.centres = np.ascontiguousarray(rbf_centres(o.centres, 2)[None, :, :])
+        self.scalars = np.array([[o.alpha, o.tanh_width, o.centre_width,
+                                  1.0 if params.law == "projection" else 0.0, params.projection_threshold,
+                                  1.0 if sat.enabled else 0.0, sat.bound if sat.enabled else 1.0,
+                                  1.0 if (sat.enabled and sat.gamma_in_error) else 0.0, params.max_dt_s]])
+        k = self.centres.shape[1]
+        self._scratch = [np.zeros((3, k))] + [np.zeros(3) for _ in range(9)]
+
+    def init(self, t, x, ref) -> CompiledPPCState:
+        ref_state = self.reference_controller.init(t, x, ref)
+        st = CompiledPPCState()
+        st.t0 = float(t)
+        st.c_lower = np.ascontiguousarray(ref_state.c_lower[None, :], dtype=float)
+        st.c_upper = np.ascontiguousarray(ref_state.c_upper[None, :], dtype=float)
+        st.xhat = np.array(np.asarray(x, dtype=float)[1])
+        st.xhat_rate = np.zeros(3)
+        st.W = np.zeros((3, self.centres.shape[1]))
+        st.W_rate = np.zeros_like(st.W)
+        st.gam, st.gam_rate = np.zeros(3), np.zeros(3)
+        st.t_prev = np.array([float(t)])
+        return st
+
+    def restart_funnel(self, state: CompiledPPCState, t, x, ref) -> CompiledPPCState:
+        fresh = self.init(t, x, ref)
+        new = state.copy()
+        new.t0, new.c_lower, new.c_upper = fresh.t0, fresh.c_lower, fresh.c_upper
+        return new
+
+    def step(self, state: CompiledPPCState, t, x, ref):
+        st = state.copy()
+        xs = np.asarray(x, dtype=float).reshape(6)
+        ref = np.ascontiguousarray(ref, dtype=float)
+        S, s, dh, v, u, z1, z2, w, lo, hi = self._scratch
+        ok = ppc_step(0, self.m_gain, self.m_drift, self.k1, self.k2, self.rho0, self.rho_inf, self.decay,
+                      st.c_lower, st.c_upper, self.nu, self.k0, self.learn, self.kappa, self.centres, self.scalars,
+                      st.t0, float(t), xs, ref[0], ref[1], ref[2], st.xhat, st.xhat_rate, st.W, st.W_rate,
+                      st.gam, st.gam_rate, st.t_prev, S, s, dh, v, u, z1, z2, w, lo, hi)
+        nan_row = np.full(3, np.nan)
+        if not ok:
+            return nan_row, state, self._Diagnostics(
+                e=xs[:3] - ref[0], lower=lo.copy(), upper=hi.copy(), z=np.full((2, 3), np.nan),
+                delta_hat=np.full((2, 3), np.nan), w_norm=np.full((2, 3), np.nan), v=nan_row, u=nan_row,
+                gamma=st.gam.copy())
+        diag = self._Diagnostics(
+            e=xs[:3] - ref[0], lower=lo.copy(), upper=hi.copy(), z=np.array([z1, z2]),
+            delta_hat=np.array([nan_row, dh]), w_norm=np.array([nan_row, np.sqrt((st.W * st.W).sum(axis=1))]),
+            v=v.copy(), u=u.copy(), gamma=st.gam.copy(),
+        )
+        return diag.u, st, diag
