@@ -18,7 +18,9 @@ it never invents a command. Ground truth (the true state and the true lumped
 disturbance the observer estimates) goes out at ``truth_rate_hz`` as
 HIL_STATE_QUATERNION and DEBUG_FLOAT_ARRAY 'TRUTH' from component 200; the
 autopilot forwards it to the ground-station link. TRUTH.data: [0:3] true
-Delta2 (rad/s^2), [3:6] true Euler angles (rad), [6:9] true Euler-angle rates.
+Delta2 (rad/s^2), [3:6] true Euler angles (rad), [6:9] true Euler-angle rates,
+[9:12] NED position (m), [12:15] NED velocity (m/s). The quadrotor also sends
+LOCAL_POSITION_NED in each state datagram.
 
 The rig (the paper's attitude model) sends its Euler angles unwrapped: the
 model (72) has no wrapping and the paper starts at 4.5 rad. While the
@@ -41,8 +43,7 @@ import numpy as np
 from ppc_mav.mavlink.codec import Codec
 from ppc_mav.mavlink.udp import UdpEndpoint
 
-from .dynamics.frames import euler_rates_to_body_rates, euler_to_quat
-from .integrators import zoh_step
+from .airframes import Quadrotor, Rig
 from .sensors import RateNoise, TransportDelay
 
 TRUTH_COMPONENT = 200
@@ -52,16 +53,19 @@ SAFETY_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 class Sitl:
     def __init__(self, scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int):
         if scenario.vehicle_model != "paper_attitude":
-            raise ValueError(f"the SITL flies 'paper_attitude' (the rig); got {scenario.vehicle_model!r}")
+            raise ValueError(f"the SITL flies attitude models ('paper_attitude'); got {scenario.vehicle_model!r}")
         self.scenario = scenario
         self.cfg = sitl_cfg
-        self.plant = scenario.make_plant()
         self.model = scenario.make_model()
+        if sitl_cfg.airframe == "quadrotor":
+            self.air = Quadrotor(sitl_cfg.quadrotor, self.model, tuple(scenario.initial_state[:3]),
+                                 sitl_cfg.initial_position_ned_m, scenario.wind)
+        else:
+            self.air = Rig(scenario.make_plant(), self.model, scenario.initial_state)
         self.dt = 1.0 / scenario.run.control_rate_hz
         self.substeps = scenario.run.physics_substeps
-        self.x = np.array(scenario.initial_state, dtype=float)
         self.k = 0
-        self.u = np.zeros(3)
+        self.u = np.zeros(self.air.inputs)
         self.link = UdpEndpoint(("127.0.0.1", local_port), ("127.0.0.1", autopilot_port), name="sitl")
         self.codec = Codec(system_id, 1)
         self.truth_codec = Codec(system_id, TRUTH_COMPONENT)
@@ -84,8 +88,7 @@ class Sitl:
 
     # ------------------------------------------------------------------
     def state_datagram(self) -> bytes:
-        euler = self.x[:3]
-        rates = np.array(euler_rates_to_body_rates(tuple(euler), tuple(self.x[3:])))
+        euler, rates = self.air.attitude()
         measured = np.concatenate([euler, rates])
         if self.noise is not None:
             measured[3:] += self.noise.sample(self.k)
@@ -93,18 +96,23 @@ class Sitl:
             measured = self.delay.push(measured)
         mav = self.codec.mav
         ms = int(self.t * 1000) & 0xFFFFFFFF
-        return (self.codec.encode(mav.attitude_encode(ms, *measured))
-                + self.codec.encode(mav.system_time_encode(self.t_us(), ms)))
+        frames = (self.codec.encode(mav.attitude_encode(ms, *measured))
+                  + self.codec.encode(mav.system_time_encode(self.t_us(), ms)))
+        pos = self.air.position()
+        if pos is not None:
+            frames += self.codec.encode(mav.local_position_ned_encode(ms, *pos[0], *pos[1]))
+        return frames
 
     def truth_datagram(self) -> bytes:
         mav = self.truth_codec.mav
-        euler = self.x[:3]
-        rates = euler_rates_to_body_rates(tuple(euler), tuple(self.x[3:]))
-        q = euler_to_quat(*euler)
-        delta = self.plant.true_lumped(self.t, self.x, self.u, self.model)[1]
-        data = [float(v) for v in delta] + [float(v) for v in euler] + [float(v) for v in self.x[3:]]
+        tr = self.air.truth(self.t, self.u)
+        data = [float(v) for v in tr["delta2"]] + [float(v) for v in tr["euler"]] + [float(v) for v in tr["euler_rates"]]
+        data += [float(v) for v in tr["position"]] + [float(v) for v in tr["velocity"]]
         data += [math.nan] * (58 - len(data))
-        return (self.truth_codec.encode(mav.hil_state_quaternion_encode(self.t_us(), q, *rates, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+        vel_cm = [int(max(-32767, min(32767, round(100 * v)))) for v in tr["velocity"]]
+        return (self.truth_codec.encode(mav.hil_state_quaternion_encode(
+                    self.t_us(), [float(v) for v in tr["q"]], *tr["body_rates"], 0, 0,
+                    int(round(-1000 * tr["position"][2])), *vel_cm, 0, 0, 0, 0, 0))
                 + self.truth_codec.encode(mav.debug_float_array_encode(self.t_us(), b"TRUTH", 1, data)))
 
     def send_state(self) -> None:
@@ -121,7 +129,7 @@ class Sitl:
                     continue
                 if stamp is not None and m.time_usec != stamp:
                     continue
-                u = np.array(m.controls[:3], dtype=float)
+                u = np.array(m.controls[: self.air.inputs], dtype=float)
                 if np.all(np.isfinite(u)):
                     found = u
                     self.armed = bool(m.mode & SAFETY_ARMED)
@@ -130,9 +138,8 @@ class Sitl:
     def advance(self, u: np.ndarray) -> None:
         self.u = u
         self.actuator_log.append(u.copy())
-        self.state_log.append(self.x.copy())
-        if self.armed:
-            self.x = zoh_step(self.plant.derivative, self.t, self.x, u, self.dt, self.substeps)
+        self.state_log.append(self.air.state())
+        self.air.advance(self.t, u, self.dt, self.substeps, self.armed)
         self.k += 1
 
     # ------------------------------------------------------------------
@@ -179,8 +186,8 @@ class Sitl:
         returns the SHA-256 of the command sequence (float64 bytes)."""
         import hashlib
 
-        u = np.array(self.actuator_log, dtype=float).reshape(-1, 3)
-        x = np.array(self.state_log, dtype=float).reshape(-1, self.x.size)
+        u = np.array(self.actuator_log, dtype=float).reshape(-1, self.air.inputs)
+        x = np.array(self.state_log, dtype=float).reshape(len(u), -1)
         digest = hashlib.sha256(u.tobytes()).hexdigest()
         np.savez_compressed(path, t=np.arange(len(u)) * self.dt, u=u, x=x, actuator_sha256=np.array(digest))
         return digest
@@ -197,7 +204,7 @@ def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: in
     signal.signal(signal.SIGINT, stop)
     mode = "lockstep" if sitl_cfg.lockstep else "free-running"
     pace = "as fast as possible" if sitl_cfg.speed == 0 else f"{sitl_cfg.speed:g}x real time"
-    print(f"sitl: {scenario.vehicle_model} at {scenario.run.control_rate_hz:g} Hz, {mode}, {pace}; "
+    print(f"sitl: {sitl_cfg.airframe} at {scenario.run.control_rate_hz:g} Hz, {mode}, {pace}; "
           f"udp {local_port} <-> autopilot {autopilot_port}", flush=True)
     steps = None if duration_s is None else int(round(duration_s * scenario.run.control_rate_hz))
     try:

@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+from sitl.dynamics.quadrotor import QuadrotorParams
+
 
 def _positive(name, value):
     if not (math.isfinite(value) and value > 0.0):
@@ -95,6 +97,10 @@ class SitlConfig:
     transport_delay_steps: int = field(default=0, metadata={"doc": "delay of the state sent to the autopilot, in physics steps"})
     truth_rate_hz: float = field(default=50.0, metadata={"doc": "rate of the ground-truth messages"})
     quiet_timeout_s: float = field(default=1.0, metadata={"doc": "wall time without actuator messages before the SITL reports the autopilot quiet"})
+    airframe: Literal["rig", "quadrotor"] = field(default="rig", metadata={"doc": "rig: the paper's attitude model (72), torques in; quadrotor: the 6-DOF model with four motors, normalised motor commands in"})
+    quadrotor: QuadrotorParams = field(default_factory=QuadrotorParams, metadata={"doc": "the 6-DOF airframe (sitl/dynamics/quadrotor.py); the autopilot's mixer uses the same geometry"})
+    initial_position_ned_m: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"doc": "quadrotor start position; z = 0 is on the ground"})
+    wind: str = field(default="none", metadata={"doc": "torque disturbance on the quadrotor: none, or a sitl.wind.WIND name with [sitl.wind_params]"})
 
     def __post_init__(self):
         if not (math.isfinite(self.speed) and self.speed >= 0.0):
@@ -104,4 +110,6 @@ class SitlConfig:
         if self.transport_delay_steps < 0:
             raise ValueError(f"transport_delay_steps: must be >= 0, got {self.transport_delay_steps!r}")
         _positive("truth_rate_hz", self.truth_rate_hz)
+        if self.initial_position_ned_m[2] > 0.0:
+            raise ValueError(f"initial_position_ned_m: z must be <= 0 (NED: up is negative), got {self.initial_position_ned_m[2]}")
         _positive("quiet_timeout_s", self.quiet_timeout_s)

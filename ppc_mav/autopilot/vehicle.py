@@ -36,6 +36,7 @@ from ..control.ppc import PPCController
 from ..mavlink.codec import Codec
 from ..sim import compiled
 from . import ctrlparams, modes
+from .mixer import QuadMixer, RigMixer
 from .config import AutopilotConfig
 from .params import INT32, REAL32, ParamError, ParamSpec, ParamTable, decode_value
 from .setpoint import IGNORE_ATTITUDE, ReferenceFilter, euler_rate_setpoint, setpoint_from_message
@@ -71,7 +72,12 @@ class Vehicle:
         self.ctrl_params = scenario.controller_params
         self.baseline_params = self.ctrl_params if self.kind == "baseline" else FALLBACK_BASELINE
         self.params = ParamTable(self._param_specs(), on_change=self._param_changed)
-        self.schedule = Schedule(default_intervals(cfg.rates, has_position=False))
+        self.airframe = scenario.sitl.airframe
+        self.mixer = QuadMixer(scenario.sitl.quadrotor) if self.airframe == "quadrotor" else RigMixer()
+        self.outputs = np.zeros(self.mixer.outputs)
+        self.position = np.zeros(3)
+        self.velocity = np.zeros(3)
+        self.schedule = Schedule(default_intervals(cfg.rates, has_position=self.airframe == "quadrotor"))
         self.filter = ReferenceFilter(3, cfg.ref_filter_rad_s)
         self.counters = Counter()
         self.outgoing: list[tuple[str, bytes]] = []
@@ -272,7 +278,7 @@ class Vehicle:
             return "no state from the SITL yet"
         if not (np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates))):
             return "attitude state is not finite"
-        if abs(wrap_pi(self.euler[1])) > math.radians(89.0) and self.scenario.vehicle_model != "paper_attitude":
+        if abs(wrap_pi(self.euler[1])) > math.radians(89.0) and self.airframe == "quadrotor":
             return "pitch near 90 deg: Euler rates undefined"
         return None
 
@@ -435,7 +441,8 @@ class Vehicle:
 
     def on_sim_state(self, t: float, euler, body_rates, now_wall: float) -> np.ndarray:
         """One state from the SITL at simulation time ``t``; returns the
-        actuator controls for it (the rig's torques; zeros when disarmed)."""
+        actuator outputs for it (the rig's torques or the quadrotor's motor
+        commands; zeros when disarmed)."""
         first = self.t is None
         dt = 0.0 if first else max(t - self.t, 0.0)
         if first:
@@ -458,8 +465,10 @@ class Vehicle:
         if self.armed and t + 1e-9 >= self.next_control_t:
             self._control_step()
             self.next_control_t = t + 1.0 / self.params["PPC_RATE_HZ"]
+            self.outputs = self.mixer.mix(self.u, self._thrust())
         elif not self.armed:
             self.u = np.zeros(3)
+            self.outputs = np.zeros(self.mixer.outputs)
         for mid in self.schedule.take_due(t):
             msg = self._stream_message(mid)
             if msg is not None:
@@ -467,7 +476,7 @@ class Vehicle:
             if mid == MSG["NAMED_VALUE_FLOAT"]:
                 for name, value in self._headlines():
                     self._broadcast(self.mav.named_value_float_encode(int(t * 1000) & 0xFFFFFFFF, name, value))
-        return self.u
+        return self.outputs
 
     def _headlines(self):
         d = self.diag
@@ -499,6 +508,9 @@ class Vehicle:
                 att = m
             elif kind == "SYSTEM_TIME":
                 stamp = m.time_unix_usec
+            elif kind == "LOCAL_POSITION_NED":
+                self.position = np.array([m.x, m.y, m.z])
+                self.velocity = np.array([m.vx, m.vy, m.vz])
         if att is None or stamp is None:
             self.counters["sim_rejected:incomplete"] += 1
             return
@@ -515,12 +527,22 @@ class Vehicle:
         if self.last_stamp is not None and stamp < self.last_stamp:
             self.counters["sim_rejected:old"] += 1
             return
-        u = self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
+        self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
         controls = [0.0] * 16
-        controls[:3] = [float(v) for v in u]
+        controls[: len(self.outputs)] = [float(v) for v in self.outputs]
         self.last_stamp = stamp
         self.last_actuator = self.codec.encode(self.mav.hil_actuator_controls_encode(stamp, controls, self._base_mode(), 0))
         self.outgoing.append(("sim", self.last_actuator))
+
+    def _thrust(self) -> float:
+        """Collective thrust (fraction of the maximum): the offboard setpoint's
+        when it has one, otherwise the tilt-compensated hover thrust."""
+        sp = self.setpoint
+        if self.mode == modes.MODES["OFFBOARD"] and sp is not None and sp.thrust is not None:
+            return sp.thrust
+        if isinstance(self.mixer, QuadMixer):
+            return self.mixer.level_thrust(self.euler[0], self.euler[1])
+        return 0.0
 
     def _autostart(self) -> None:
         target = self.cfg.autostart
@@ -645,7 +667,11 @@ class Vehicle:
         if mid == MSG["SYS_STATUS"]:
             return self._sys_status()
         if mid == MSG["EXTENDED_SYS_STATE"]:
-            landed = M.MAV_LANDED_STATE_IN_AIR if self.armed else M.MAV_LANDED_STATE_ON_GROUND
+            if self.airframe == "quadrotor":
+                airborne = self.position[2] < -0.05 or abs(self.velocity[2]) > 0.1
+            else:
+                airborne = self.armed
+            landed = M.MAV_LANDED_STATE_IN_AIR if airborne else M.MAV_LANDED_STATE_ON_GROUND
             return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
         if mid == MSG["ATTITUDE"]:
             return self.mav.attitude_encode(ms, *wrapped, *self.body_rates)
@@ -659,8 +685,10 @@ class Vehicle:
             return self.mav.attitude_target_encode(ms, 0, q, *rates, thrust)
         if mid == MSG["ACTUATOR_OUTPUT_STATUS"]:
             act = [0.0] * 32
-            act[:3] = [float(v) for v in self.u]
-            return self.mav.actuator_output_status_encode(us, 0b111, act)
+            act[: len(self.outputs)] = [float(v) for v in self.outputs]
+            return self.mav.actuator_output_status_encode(us, (1 << len(self.outputs)) - 1, act)
+        if mid == MSG["LOCAL_POSITION_NED"]:
+            return self.mav.local_position_ned_encode(ms, *self.position, *self.velocity)
         if mid == MSG["DEBUG_FLOAT_ARRAY"]:
             return self.mav.debug_float_array_encode(us, b"PPC", 0, self._internals())
         if mid == MSG["SYSTEM_TIME"]:

@@ -28,6 +28,7 @@ import numpy as np
 
 from sitl.disturbances import DISTURBANCES
 from sitl.dynamics import PLANTS
+from sitl.wind import WIND
 
 from ..autopilot.config import AutopilotConfig, SitlConfig
 from ..control.baseline import BaselineParams, BaselineController
@@ -93,6 +94,7 @@ class Scenario:
     controller_params: object
     autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
     sitl: SitlConfig = field(default_factory=SitlConfig)
+    wind: object = None  #: the quadrotor's torque disturbance (sitl.wind), or None
 
     def make_model(self):
         return PLANTS[self.vehicle_model].model(self.nominal_params)
@@ -130,7 +132,12 @@ def load_scenario(path: str | Path) -> Scenario:
     for key in sorted(expected - set(doc)):
         raise top.error("is required", key)
     autopilot = build(AutopilotConfig, doc.get("autopilot", {}), top.child("autopilot"))
-    sitl = build(SitlConfig, doc.get("sitl", {}), top.child("sitl"))
+    sitl_doc = dict(doc.get("sitl", {}))
+    wind_params = sitl_doc.pop("wind_params", {})
+    sitl = build(SitlConfig, sitl_doc, top.child("sitl"))
+    if sitl.wind != "none" and sitl.wind not in WIND:
+        raise top.child("sitl").error(f"unknown wind {sitl.wind!r}; one of: none, {', '.join(sorted(WIND))}", "wind")
+    wind = None if sitl.wind == "none" else build(WIND[sitl.wind], wind_params, top.child("sitl").child("wind_params"))
 
     run = build(RunParams, doc["run"], top.child("run"))
 
@@ -196,7 +203,7 @@ def load_scenario(path: str | Path) -> Scenario:
         source=source, run=run, vehicle_model=vehicle, nominal_params=nominal,
         plant_params=plant_params, disturbance=disturbance, initial_state=initial,
         reference=reference, performance=performance, controller_kind=kind,
-        controller_params=ctrl_params, autopilot=autopilot, sitl=sitl,
+        controller_params=ctrl_params, autopilot=autopilot, sitl=sitl, wind=wind,
     )
     _check_consistency(scenario, top)
     return scenario

@@ -1,0 +1,106 @@
+"""What the SITL flies: the paper's rig or the 6-DOF quadrotor, behind one
+small interface the SITL process steps and reads.
+
+* ``inputs``: how many HIL_ACTUATOR_CONTROLS channels it takes (3 torques for
+  the rig, 4 normalised motor commands for the quadrotor).
+* ``advance(t, u, dt, substeps, armed)``: one physics step with ``u`` held.
+* ``attitude()``: Euler angles (rad) and FRD body rates (rad/s), what
+  ATTITUDE carries; ``position()``: NED position and velocity, or None.
+* ``truth(t, u)``: the true state and the true lumped disturbance Delta2 of the
+  controller's nominal attitude model, for analysis.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .dynamics import quadrotor as quad
+from .dynamics.frames import body_rates_to_euler_rates, euler_rates_to_body_rates, euler_to_quat
+from .integrators import zoh_step
+
+
+class Rig:
+    """The paper's attitude model (72)-(74) as a rotation-only test rig.
+
+    Its state is the Euler angles and their rates, unwrapped. While disarmed it
+    is clamped (a vehicle on the ground does not spin up in the wind).
+    """
+
+    inputs = 3
+
+    def __init__(self, plant, model, initial_state):
+        self.plant, self.model = plant, model
+        self.x = np.array(initial_state, dtype=float)
+
+    def advance(self, t, u, dt, substeps, armed):
+        if armed:
+            self.x = zoh_step(self.plant.derivative, t, self.x, np.asarray(u[:3], dtype=float), dt, substeps)
+
+    def attitude(self):
+        euler = self.x[:3]
+        return euler, np.array(euler_rates_to_body_rates(tuple(euler), tuple(self.x[3:])))
+
+    def position(self):
+        return None
+
+    def truth(self, t, u):
+        euler = self.x[:3]
+        delta = self.plant.true_lumped(t, self.x, np.asarray(u[:3], dtype=float), self.model)[1]
+        rates = euler_rates_to_body_rates(tuple(euler), tuple(self.x[3:]))
+        return {"q": euler_to_quat(*euler), "body_rates": rates, "euler": euler, "euler_rates": self.x[3:],
+                "delta2": delta, "position": np.zeros(3), "velocity": np.zeros(3)}
+
+    def state(self):
+        return self.x.copy()
+
+
+class Quadrotor:
+    """The 6-DOF quadrotor (sitl/dynamics/quadrotor.py) with a torque disturbance.
+
+    The true Delta2 it reports is relative to the controller's nominal Euler
+    model: the Euler-angle acceleration over the last step (a difference of
+    Euler rates, so at the step's resolution) minus ``B_nom tau + f2_nom``,
+    with ``tau`` the torque the motors actually produced over that step.
+    """
+
+    inputs = 4
+
+    def __init__(self, params: quad.QuadrotorParams, model, euler0, position0, wind=None):
+        self.p = params
+        self.model = model
+        self.plant = quad.QuadrotorPlant(params, wind)
+        self.alloc = quad.allocation_matrix(params)
+        on_ground = position0[2] >= 0.0
+        self.x = quad.initial_state(params, position=position0, euler=euler0, on_ground=on_ground)
+        self._last_euler_rates = np.array(self.euler_rates())
+        self._delta2 = np.zeros(3)
+
+    def euler_rates(self):
+        euler = quad.QuadrotorPlant.euler(self.x)
+        return body_rates_to_euler_rates(euler, tuple(quad.QuadrotorPlant.body_rates(self.x)))
+
+    def advance(self, t, u, dt, substeps, armed):
+        c = np.clip(np.asarray(u[:4], dtype=float), 0.0, 1.0) if armed else np.zeros(4)
+        before = np.array(self.euler_rates())
+        h = dt / substeps
+        for i in range(substeps):
+            self.x = self.plant.normalise(zoh_step(self.plant.derivative, t + i * h, self.x, c, h, 1))
+        after = np.array(self.euler_rates())
+        torque = (self.alloc @ quad.motor_thrusts(self.x, self.p))[1:]
+        nominal = self.model.input_matrix() @ torque + self.model.drift(2, after)
+        self._delta2 = (after - before) / dt - nominal
+
+    def attitude(self):
+        return np.array(quad.QuadrotorPlant.euler(self.x)), np.array(quad.QuadrotorPlant.body_rates(self.x))
+
+    def position(self):
+        return np.array(quad.QuadrotorPlant.position_ned(self.x)), np.array(quad.QuadrotorPlant.velocity_ned(self.x))
+
+    def truth(self, t, u):
+        euler, rates = self.attitude()
+        pos, vel = self.position()
+        return {"q": np.array(quad.QuadrotorPlant.quaternion(self.x)), "body_rates": rates, "euler": euler,
+                "euler_rates": np.array(self.euler_rates()), "delta2": self._delta2, "position": pos, "velocity": vel}
+
+    def state(self):
+        return self.x.copy()

@@ -1,0 +1,39 @@
+"""The 6-DOF quadrotor through the pair: it sits on the ground disarmed,
+takes off on an offboard thrust, and holds the commanded attitude."""
+
+import math
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from ppc_mav.autopilot import modes
+
+from .pair import Pair, command, wait_for
+from .test_pymavlink import send_setpoint
+
+M = mavutil.mavlink
+pytestmark = pytest.mark.timeout(120)
+
+
+def test_quadrotor_takes_off_and_holds_the_offboard_attitude():
+    with Pair("quad_x_ppc.toml") as pair:
+        gcs = pair.connect()
+        pos = wait_for(gcs, "LOCAL_POSITION_NED", 3.0)
+        assert pos is not None and abs(pos.z) < 1e-6  # on the ground
+        assert wait_for(gcs, "EXTENDED_SYS_STATE", 3.0).landed_state == M.MAV_LANDED_STATE_ON_GROUND
+        assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
+        for _ in range(10):
+            send_setpoint(gcs, thrust=0.6)
+            time.sleep(0.05)
+        assert command(gcs, M.MAV_CMD_DO_SET_MODE, 129, modes.OFFBOARD, timeout=1.0)[0].result == M.MAV_RESULT_ACCEPTED
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            send_setpoint(gcs, roll=0.1, yaw=0.3, thrust=0.56)
+            pos = wait_for(gcs, "LOCAL_POSITION_NED", 0.05) or pos
+        att = wait_for(gcs, "ATTITUDE", 1.0)
+        assert pos.z < -1.0  # climbed (NED: up is negative)
+        assert abs(att.roll - 0.1) < 0.02 and abs(att.pitch) < 0.02 and abs(att.yaw - 0.3) < 0.02
+        motors = wait_for(gcs, "ACTUATOR_OUTPUT_STATUS", 1.0)
+        assert motors.active == 0b1111 and all(0.0 < c <= 1.0 for c in motors.actuator[:4])
+        assert wait_for(gcs, "EXTENDED_SYS_STATE", 2.0).landed_state == M.MAV_LANDED_STATE_IN_AIR
