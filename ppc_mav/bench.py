@@ -51,7 +51,7 @@ def format_rows(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_report(rows: list[dict], path: Path) -> None:
+def write_report(rows: list[dict], path: Path, pair: dict | None = None) -> None:
     report = {"machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
-              "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "step_cost": rows}
+              "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "step_cost": rows, "pair": pair}
     path.write_text(json.dumps(report, indent=2) + "\n")

@@ -46,10 +46,18 @@ def _cmd_bench(args) -> int:
 
     rows = run_benchmarks(args.config, seconds=args.seconds)
     print(format_rows(rows))
+    pair_report = None
+    if args.pair:
+        from .bench_pair import format_report, run as run_pair_bench
+
+        pair_report = run_pair_bench(args.pair_config, seconds=args.pair_seconds)
+        print()
+        print(f"lockstep through the SITL pair ({args.pair_config}, 1 kHz) against the bare pymavlink ping-pong:")
+        print(format_report(pair_report))
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        write_report(rows, out / "bench.json")
+        write_report(rows, out / "bench.json", pair=pair_report)
         print(f"wrote {out / 'bench.json'}")
     return 0
 
@@ -71,6 +79,9 @@ def _scenario_for(args):
     ap = scenario.autopilot
     if getattr(args, "autostart", None):
         ap = dataclasses.replace(ap, autostart=args.autostart)
+    if getattr(args, "no_spin", False):
+        ap = dataclasses.replace(ap, spin_us=0.0)
+        sitl = dataclasses.replace(sitl, spin_us=0.0)
     return dataclasses.replace(scenario, sitl=sitl, autopilot=ap)
 
 
@@ -108,6 +119,9 @@ def _cmd_sitl(args) -> int:
     if args.count < 1:
         raise SystemExit("ppc-mav sitl: --count must be >= 1")
     extra_ap = ["--autostart", args.autostart] if args.autostart else []
+    if args.no_spin:
+        extra += ["--no-spin"]
+        extra_ap += ["--no-spin"]
     return run_pair(args.config, scenario, args.instance, args.count, extra, extra_ap)
 
 
@@ -121,6 +135,8 @@ def _add_pair_options(p, sim: bool = True, autopilot: bool = True):
         p.add_argument("--record", help="write the SITL's states and applied commands to this .npz at exit")
     if autopilot:
         p.add_argument("--autostart", choices=("none", "mission", "stabilized"), help="arm and enter this mode at the first state")
+    if p.prog.split()[-1] in ("autopilot", "sim"):
+        p.add_argument("--no-spin", action="store_true", help="block in select instead of busy-polling when running fast")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -145,12 +161,16 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("config", nargs="?", default="configs/paper_case1.toml", help="scenario (default: paper Case 1)")
     bench.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per measurement")
     bench.add_argument("--out", help="folder for bench.json")
+    bench.add_argument("--pair", action="store_true", help="also measure lockstep through the SITL pair against the floor")
+    bench.add_argument("--pair-config", default="configs/paper_case1_inverse_law.toml")
+    bench.add_argument("--pair-seconds", type=float, default=10.0, help="simulated seconds per pair measurement")
     bench.set_defaults(func=_cmd_bench)
 
     sitl = sub.add_parser("sitl", help="launch the autopilot and the SITL as separate processes",
                           description="Start the autopilot and the quadrotor SITL (one pair per vehicle), print the "
                                       "ports, and stop both cleanly on Ctrl-C or SIGTERM.")
     _add_pair_options(sitl)
+    sitl.add_argument("--no-spin", action="store_true", help="both processes block in select instead of busy-polling when running fast")
     sitl.add_argument("--count", type=int, default=1, help="start K vehicles (instances N..N+K-1)")
     sitl.set_defaults(func=_cmd_sitl)
 

@@ -48,6 +48,7 @@ from .sensors import RateNoise, TransportDelay
 
 TRUTH_COMPONENT = 200
 SAFETY_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+DIVERGED = 1e6  # a state component beyond this is a diverged simulation, not a flight
 
 
 class Sitl:
@@ -77,6 +78,7 @@ class Sitl:
         self.quiet_reported = False
         self.actuator_log = []  # the applied commands, for determinism checks
         self.state_log = []
+        self.diverged_at = None
         self.armed = False  # from the autopilot's actuator messages
 
     @property
@@ -135,11 +137,29 @@ class Sitl:
                     self.armed = bool(m.mode & SAFETY_ARMED)
         return found
 
+    def _spin_for(self, stamp: int, spin_s: float):
+        """Busy-poll for the answer up to ``spin_s`` (see AutopilotConfig.spin_us)."""
+        end = time.perf_counter() + spin_s
+        while time.perf_counter() < end:
+            u = self.actuator_for(stamp)
+            if u is not None:
+                return u
+        return None
+
     def advance(self, u: np.ndarray) -> None:
         self.u = u
         self.actuator_log.append(u.copy())
         self.state_log.append(self.air.state())
-        self.air.advance(self.t, u, self.dt, self.substeps, self.armed)
+        if self.diverged_at is None:
+            before = self.air.state()
+            self.air.advance(self.t, u, self.dt, self.substeps, self.armed)
+            state = self.air.state()
+            if not (np.all(np.isfinite(state)) and np.abs(state).max() < DIVERGED):
+                # Keep the last sane state rather than send garbage or crash.
+                self.air.x = before
+                self.diverged_at = self.t
+                print(f"sitl: the physics diverged at t = {self.t:.3f} s (|state| > {DIVERGED:g}); "
+                      "holding the last finite state", file=sys.stderr, flush=True)
         self.k += 1
 
     # ------------------------------------------------------------------
@@ -149,10 +169,13 @@ class Sitl:
         waited_since = time.monotonic()
         resend_every = 0.02
         last_send = waited_since
+        spin_s = self.cfg.spin_us * 1e-6 if self.cfg.spin_us >= 0 else (1e-3 if self.cfg.speed == 0 else 0.0)
         while self.running and (max_steps is None or self.k < max_steps):
             if self.cfg.lockstep:
-                ready, _, _ = select.select([self.link.sock], [], [], resend_every)
-                u = self.actuator_for(self.t_us()) if ready else None
+                u = self._spin_for(self.t_us(), spin_s) if spin_s > 0 else None
+                if u is None:
+                    ready, _, _ = select.select([self.link.sock], [], [], resend_every)
+                    u = self.actuator_for(self.t_us()) if ready else None
                 now = time.monotonic()
                 if u is None:
                     if now - last_send >= resend_every:

@@ -65,6 +65,7 @@ class AutopilotConfig:
     ref_filter_rad_s: float = field(default=10.0, metadata={"doc": "REF_FILT_W: bandwidth of the setpoint smoothing filter"})
     autostart: Literal["none", "mission", "stabilized"] = field(default="none", metadata={"doc": "arm and enter this mode at the first state from the SITL (for scripted runs)"})
     sim_timeout_s: float = field(default=0.2, metadata={"doc": "wall time without a state from the SITL before the link counts as lost"})
+    spin_us: float = field(default=300.0, metadata={"doc": "busy-poll the SITL link this long after each step when the SITL runs fast (0 = always block in select)"})
     rates: TelemetryRates = field(default_factory=TelemetryRates)
 
     def __post_init__(self):
@@ -101,6 +102,7 @@ class SitlConfig:
     quadrotor: QuadrotorParams = field(default_factory=QuadrotorParams, metadata={"doc": "the 6-DOF airframe (sitl/dynamics/quadrotor.py); the autopilot's mixer uses the same geometry"})
     initial_position_ned_m: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"doc": "quadrotor start position; z = 0 is on the ground"})
     wind: str = field(default="none", metadata={"doc": "torque disturbance on the quadrotor: none, or a sitl.wind.WIND name with [sitl.wind_params]"})
+    spin_us: float = field(default=-1.0, metadata={"doc": "busy-poll for the actuator message this long before blocking; -1 = 1000 when running as fast as possible, else 0"})
 
     def __post_init__(self):
         if not (math.isfinite(self.speed) and self.speed >= 0.0):

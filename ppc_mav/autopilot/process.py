@@ -21,6 +21,7 @@ from .config import AutopilotConfig
 from .vehicle import Vehicle
 
 MTU = 1400  # bytes per datagram: under the Ethernet MTU, as PX4's UDP link
+FAST_STREAM_S = 0.0005  # SITL states closer than this: the pair runs faster than 2x real time at 1 kHz
 
 class Autopilot:
     def __init__(self, scenario, cfg: AutopilotConfig):
@@ -57,10 +58,30 @@ class Autopilot:
                 self.links[link].send(bytes(buf))
 
     def run(self) -> None:
+        """Wait in ``select``; but while the SITL runs faster than real time
+        (states closer than ``FAST_STREAM_S`` apart), busy-poll the SITL socket
+        for up to ``spin_us`` after each answer before blocking again: on 2
+        cores a blocked process takes tens of microseconds to wake, longer
+        than the whole step (``ppc-mav bench --pair`` measures both)."""
         sim, gcs, api = self.links["sim"], self.links["gcs"], self.links["api"]
         socks = [sim.sock, gcs.sock, api.sock]
         next_wall = time.monotonic() + 0.1
+        last_sim = -1.0
+        fast = False
+        spin_s = self.cfg.spin_us * 1e-6
         while self.running:
+            if fast and spin_s > 0:
+                got = self._spin(sim, spin_s)
+                if got:
+                    now = time.monotonic()
+                    fast = now - last_sim < FAST_STREAM_S
+                    last_sim = now
+                    if now >= next_wall:  # the ground links and the wall clock still get their turn
+                        self._poll_ground(now)
+                        self.vehicle.on_wall_tick(now)
+                        self.flush()
+                        next_wall = now + min(0.01, self.cfg.sim_timeout_s / 2)
+                    continue
             timeout = max(0.0, next_wall - time.monotonic())
             try:
                 ready, _, _ = select.select(socks, [], [], timeout)
@@ -71,15 +92,34 @@ class Autopilot:
                 for data, _ in sim.receive():
                     self.vehicle.on_sim_datagram(data, now)
                     self.flush()
-            for name, link in (("gcs", gcs), ("api", api)):
-                if link.sock in ready:
-                    for data, _ in link.receive():
-                        self.vehicle.on_ground_datagram(name, data, now)
-                    self.flush()
+                fast = now - last_sim < FAST_STREAM_S
+                last_sim = now
+            if gcs.sock in ready or api.sock in ready:
+                self._poll_ground(now)
             if now >= next_wall:
                 self.vehicle.on_wall_tick(now)
                 self.flush()
                 next_wall = now + min(0.1, self.cfg.sim_timeout_s / 2)
+
+    def _spin(self, sim, spin_s: float) -> bool:
+        end = time.perf_counter() + spin_s
+        recv = sim.sock.recvfrom
+        while time.perf_counter() < end:
+            try:
+                data, _ = recv(65535)
+            except BlockingIOError:
+                continue
+            sim.received += 1
+            self.vehicle.on_sim_datagram(data, time.monotonic())
+            self.flush()
+            return True
+        return False
+
+    def _poll_ground(self, now: float) -> None:
+        for name in ("gcs", "api"):
+            for data, _ in self.links[name].receive():
+                self.vehicle.on_ground_datagram(name, data, now)
+        self.flush()
 
     def close(self) -> None:
         for link in self.links.values():

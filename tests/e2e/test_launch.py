@@ -1,0 +1,93 @@
+"""Launching: several vehicles, clean shutdown on Ctrl-C and SIGTERM, the
+free-running mode, and a SITL that reports a quiet autopilot."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from .pair import CONFIGS, Pair, _instances, wait_for
+
+pytestmark = pytest.mark.timeout(120)
+CLI = [sys.executable, "-m", "ppc_mav.cli"]
+
+
+def test_count_starts_vehicles_with_offset_ports_and_ids():
+    first = next(_instances)
+    next(_instances)
+    proc = subprocess.Popen(CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(first),
+                                   "--count", "2"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        seen = {}
+        for i in (first, first + 1):
+            conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14550 + i}", source_system=255)
+            hb = conn.wait_heartbeat(timeout=20)
+            assert hb is not None, f"instance {i} sent no heartbeat"
+            seen[i] = hb.get_srcSystem()
+            conn.close()
+        assert seen == {first: 1 + first, first + 1: 2 + first}
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=15)
+    assert proc.returncode == 0, out
+    assert out.count("autopilot stopped") == 2 and out.count("sitl stopped") == 2, out
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_every_process(sig):
+    pair = Pair().start()
+    pair.connect()
+    pair.proc.send_signal(sig)
+    pair.proc.wait(timeout=15)
+    out = pair.proc.stdout.read()
+    assert pair.proc.returncode == 0, out
+    assert "autopilot stopped" in out and "sitl stopped" in out, out
+    # nothing left behind: the ports are free again
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{pair.gcs_port}", source_system=255)
+    assert conn.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0) is None
+    conn.close()
+
+
+def free_run(tmp_path, config):
+    out = tmp_path / "free.npz"
+    cmd = CLI + ["sitl", str(CONFIGS / config), "--instance", str(next(_instances)),
+                 "--no-lockstep", "--autostart", "mission", "--duration", "3", "--record", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return np.load(out), proc.stderr
+
+
+def test_free_running_mode_flies_the_baseline(tmp_path):
+    rec, _ = free_run(tmp_path, "paper_case1_baseline.toml")
+    # paced on the wall clock, commands applied whenever they arrive (a step
+    # late or more): the PID still brings the 4.5 rad error down
+    assert rec["u"].shape[0] == 3000
+    assert np.abs(rec["x"][-1, :3]).max() < 1.0 < np.abs(rec["x"][0, :3]).max()
+
+
+def test_free_running_paper_gains_diverge_and_the_sitl_says_so(tmp_path):
+    """With k2 = 600 at 1 kHz, a command applied a step late destabilises the
+    loop (docs/sitl.md); the SITL holds its last finite state and says when."""
+    rec, err = free_run(tmp_path, "paper_case1_inverse_law.toml")
+    assert "the physics diverged at t =" in err
+    assert np.all(np.isfinite(rec["x"]))
+
+
+def test_sitl_reports_a_quiet_autopilot_and_holds_its_state():
+    instance = next(_instances)
+    sim = subprocess.Popen(CLI + ["sim", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(instance)],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        time.sleep(2.5)  # no autopilot at all
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        out, _ = sim.communicate(timeout=10)
+    assert "autopilot quiet" in out, out
+    assert "sitl stopped at t = 0.000 s after 0 steps" in out, out
