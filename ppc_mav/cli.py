@@ -62,6 +62,46 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_analyze(args) -> int:
+    from .analysis.figures import write_figures
+    from .analysis.from_log import LogError, read_log
+    from .analysis.metrics import compute_metrics, summary_table
+    from .analysis.timeseries import save_timeseries
+
+    try:
+        ts, info = read_log(args.log)
+    except LogError as exc:
+        print(f"ppc-mav analyze: {exc}", file=sys.stderr)
+        return 1
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    window = info.first_armed_s + args.transient
+    if window >= info.last_s:
+        window = info.first_armed_s + 0.5 * (info.last_s - info.first_armed_s)
+        print(f"note: the flight is shorter than the {args.transient:g} s transient; "
+              f"steady-state metrics from t = {window:.2f} s", file=sys.stderr)
+    metrics = compute_metrics(ts, transient_s=window)
+    metrics.update({"log": str(args.log), "messages": info.messages, "ppc_samples": info.ppc_samples,
+                    "truth_samples": info.truth_samples, "first_armed_s": info.first_armed_s,
+                    "torn_tail": info.torn_tail, "transient_after_arming_s": args.transient})
+    if info.torn_tail:
+        print("note: the log's last record is torn (a recorder killed mid-write); read up to the last whole one",
+              file=sys.stderr)
+    save_timeseries(out / "timeseries.npz", ts)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    figures = [] if args.no_figures else write_figures(ts, out, title=Path(args.log).stem)
+    print(summary_table(metrics))
+    print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from .demo import run_demo
+
+    return run_demo(Path(args.out), instance=args.instance, speed=args.speed, seconds=args.seconds,
+                    only=args.only, quiet=args.quiet)
+
+
 def _scenario_for(args):
     import dataclasses
 
@@ -165,6 +205,31 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--pair-config", default="configs/paper_case1_inverse_law.toml")
     bench.add_argument("--pair-seconds", type=float, default=10.0, help="simulated seconds per pair measurement")
     bench.set_defaults(func=_cmd_bench)
+
+    demo = sub.add_parser("demo", help="launch the pair, fly two scenarios, record, analyse",
+                          description="Launch the SITL pair, fly the paper's Case 1 reference and a step with a wind "
+                                      "gust on the 6-DOF quadrotor, record each with 'ppc-mav log', analyse the logs, "
+                                      "and print where the figures and metrics are.")
+    demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
+    demo.add_argument("--instance", type=int, default=0, help="vehicle instance (ports)")
+    demo.add_argument("--speed", type=float, default=0.0, help="pacing; 0 = as fast as possible (default)")
+    demo.add_argument("--seconds", type=float, help="simulated seconds per flight (default: each scenario's duration)")
+    demo.add_argument("--only", choices=("paper_case1", "quad_step_gust"), help="fly one of the two")
+    demo.add_argument("--quiet", action="store_true", help="no progress bars")
+    demo.set_defaults(func=_cmd_demo)
+
+    from .gcs.recorder import add_parser as add_log_parser
+
+    add_log_parser(sub)
+
+    an = sub.add_parser("analyze", help="metrics and figures from a flight log (.tlog) alone",
+                        description="Read a .tlog recorded on the vehicle's ground link and write the same "
+                                    "metrics.json and figures as 'ppc-mav run'.")
+    an.add_argument("log", help="FLIGHT.tlog")
+    an.add_argument("--out", required=True, help="output folder")
+    an.add_argument("--transient", type=float, default=5.0, help="steady-state window starts this long after arming (s)")
+    an.add_argument("--no-figures", action="store_true")
+    an.set_defaults(func=_cmd_analyze)
 
     sitl = sub.add_parser("sitl", help="launch the autopilot and the SITL as separate processes",
                           description="Start the autopilot and the quadrotor SITL (one pair per vehicle), print the "

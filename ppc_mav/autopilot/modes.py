@@ -26,6 +26,7 @@ MODES = {
     "STABILIZED": custom_mode(STABILIZED),
     "OFFBOARD": custom_mode(OFFBOARD),
     "AUTO.LOITER": custom_mode(AUTO, AUTO_LOITER),
+    "AUTO.MISSION": custom_mode(AUTO, AUTO_MISSION),
 }
 NAMES = {v: k for k, v in MODES.items()}
 

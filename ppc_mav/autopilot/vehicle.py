@@ -45,8 +45,8 @@ from .telemetry import INTERNALS, INTERNALS_SIZE, MSG, Schedule, default_interva
 M = mavlink
 RESULT = {k: getattr(M, f"MAV_RESULT_{k}") for k in ("ACCEPTED", "DENIED", "UNSUPPORTED", "FAILED", "TEMPORARILY_REJECTED")}
 FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink spec)
-MISSION = modes.custom_mode(modes.AUTO, modes.AUTO_MISSION)
-FLYABLE = {**modes.MODES, "AUTO.MISSION": MISSION}
+MISSION = modes.MODES["AUTO.MISSION"]
+FLYABLE = modes.MODES
 TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
 
 #: default baseline used as the fallback when the scenario flies the PPC law
@@ -139,6 +139,7 @@ class Vehicle:
         if self.kind == "ppc":
             try:  # the compiled twin where it covers the case; the reference otherwise
                 ppc = compiled.CompiledPPC(self.ctrl_params, self.model)
+                ppc.warm_up()  # compile (or load) now, not in the middle of arming
             except compiled.NotCompilable:
                 ppc = PPCController(self.ctrl_params, self.model)
         base = BaselineController(self.baseline_params, self.model)

@@ -441,6 +441,16 @@ class CompiledPPC:
         k = self.centres.shape[1]
         self._scratch = [np.zeros((3, k))] + [np.zeros(3) for _ in range(9)]
 
+    def warm_up(self) -> None:
+        """One step on a harmless state, so numba compiles (or loads its
+        cache) before the first real step needs it."""
+        x = np.zeros((2, 3))
+        ref = np.zeros((3, 3))
+        try:
+            self.step(self.init(0.0, x, ref), 0.001, x, ref)
+        except ValueError:
+            pass  # an initial bound that excludes zero error: nothing to warm
+
     def init(self, t, x, ref) -> CompiledPPCState:
         ref_state = self.reference_controller.init(t, x, ref)
         st = CompiledPPCState()

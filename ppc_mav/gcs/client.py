@@ -1,0 +1,482 @@
+"""A small synchronous MAVLink ground client for one PX4-style vehicle.
+
+``Vehicle.connect(url)`` listens on a pymavlink URL (``udpin:0.0.0.0:14550``)
+until a HEARTBEAT from an autopilot (component 1) arrives, then talks to that
+system: commands with COMMAND_ACK and retries, flight modes by PX4 name,
+the parameter protocol with PX4's byte-wise INT32 encoding, and attitude
+setpoints. Failures are typed exceptions carrying the call and its
+arguments (as MAVSDK-Python does), so a caller can tell "no vehicle" from
+"denied" from "refused" without parsing text.
+
+Beside another ground station: each UDP port has one listener. Binding a
+port that MAVProxy or QGroundControl already holds would (with pymavlink's
+SO_REUSEADDR) silently take its traffic, so :meth:`Vehicle.connect` refuses
+a port in use (:class:`PortInUse`); use the offboard API port 14540 + i or
+a port MAVProxy forwards to (``--out udp:127.0.0.1:14551``).
+
+Everything is synchronous: every wait reads (and keeps track of) whatever
+the vehicle sends meanwhile, so the socket never backs up while a caller
+streams setpoints or waits for an answer.
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+import socket
+import struct
+import time
+from collections import deque
+from dataclasses import dataclass
+
+from pymavlink import mavutil
+
+from ppc_mav.autopilot import modes
+from ppc_mav.autopilot.params import INT32, REAL32, decode_value, encode_value
+from sitl.dynamics.frames import euler_to_quat
+
+M = mavutil.mavlink
+
+SOURCE_SYSTEM = 255  #: the ground station's system id, as QGroundControl and MAVProxy use
+SOURCE_COMPONENT = M.MAV_COMP_ID_MISSIONPLANNER  #: 190, a ground station component
+AUTOPILOT_COMPONENT = M.MAV_COMP_ID_AUTOPILOT1
+
+#: flight modes by the names people type, as (main, sub) of PX4's custom mode
+MODES = {
+    "STABILIZED": (modes.STABILIZED, 0),
+    "OFFBOARD": (modes.OFFBOARD, 0),
+    "AUTO.LOITER": (modes.AUTO, modes.AUTO_LOITER),
+    "HOLD": (modes.AUTO, modes.AUTO_LOITER),
+    "AUTO.MISSION": (modes.AUTO, modes.AUTO_MISSION),
+    "MISSION": (modes.AUTO, modes.AUTO_MISSION),
+}
+
+#: MAV_RESULT in words (the numbers are MAVLink's; 6 is CANCELLED in current common.xml)
+RESULT_WORDS = {
+    M.MAV_RESULT_ACCEPTED: "accepted",
+    M.MAV_RESULT_TEMPORARILY_REJECTED: "temporarily rejected",
+    M.MAV_RESULT_DENIED: "denied",
+    M.MAV_RESULT_UNSUPPORTED: "unsupported",
+    M.MAV_RESULT_FAILED: "failed",
+    M.MAV_RESULT_IN_PROGRESS: "in progress",
+    6: "cancelled",
+    7: "accepted only as COMMAND_LONG",
+    8: "accepted only as COMMAND_INT",
+    9: "unsupported frame",
+}
+
+#: SET_ATTITUDE_TARGET.type_mask bits (MAVLink ATTITUDE_TARGET_TYPEMASK)
+IGNORE_BODY_RATES = 0b111
+IGNORE_THRUST = 64
+
+
+def ack_text(result: int) -> str:
+    """A MAV_RESULT in words: "accepted", "denied", "temporarily rejected", ..."""
+    return RESULT_WORDS.get(int(result), f"result {int(result)}")
+
+
+def command_name(cmd: int) -> str:
+    """MAV_CMD_COMPONENT_ARM_DISARM for 400; the number itself when MAVLink has no name for it."""
+    entry = M.enums["MAV_CMD"].get(int(cmd))
+    return entry.name if entry is not None else str(int(cmd))
+
+
+# ---------------------------------------------------------------------- failures
+class GcsError(Exception):
+    """Anything the vehicle or the link did not do; the message is one line for a person."""
+
+
+class NoVehicle(GcsError):
+    def __init__(self, url: str, timeout_s: float):
+        self.url, self.timeout_s = url, timeout_s
+        super().__init__(f"no vehicle on {url}: no HEARTBEAT from an autopilot (component 1) in {timeout_s:g} s")
+
+
+class PortInUse(GcsError):
+    def __init__(self, url: str):
+        self.url = url
+        super().__init__(f"{url}: the port is already in use (another ground station?); connect to a different "
+                         "one: the offboard API port 14540+N, or a port MAVProxy forwards to with --out")
+
+
+class UnknownMode(GcsError, ValueError):
+    def __init__(self, name: str):
+        self.name = name
+        super().__init__(f"unknown mode {name!r}: one of {', '.join(MODES)}")
+
+
+class CommandDenied(GcsError):
+    """A COMMAND_ACK whose result is not ACCEPTED."""
+
+    def __init__(self, command_name: str, result: int, args: tuple):
+        self.command_name, self.result, self.result_name, self.args = command_name, result, ack_text(result), args
+        super().__init__(f"{command_name}{_fmt_args(args)}: {self.result_name}")
+
+
+class CommandTimeout(GcsError):
+    def __init__(self, command_name: str, args: tuple, attempts: int, timeout_s: float):
+        self.command_name, self.args, self.attempts, self.timeout_s = command_name, args, attempts, timeout_s
+        super().__init__(f"{command_name}{_fmt_args(args)}: no COMMAND_ACK after {attempts} attempts "
+                         f"of {timeout_s:g} s")
+
+
+class ParamError(GcsError):
+    """Base of the parameter failures; ``name`` is the parameter."""
+
+
+class ParamTimeout(ParamError):
+    def __init__(self, name: str, attempts: int):
+        self.name, self.attempts = name, attempts
+        super().__init__(f"parameter {name}: no PARAM_VALUE after {attempts} requests (unknown to the vehicle?)")
+
+
+class ParamListIncomplete(ParamError):
+    def __init__(self, received: int, count: int | None, timeout_s: float):
+        self.name, self.received, self.count = "", received, count
+        of = f"{count}" if count is not None else "an unknown number"
+        super().__init__(f"parameter list: {received} of {of} parameters in {timeout_s:g} s")
+
+
+class ParamRefused(ParamError):
+    """The vehicle answered a PARAM_SET with a value other than the one set: it kept ``kept``."""
+
+    def __init__(self, name: str, requested, kept, reason: str = ""):
+        self.name, self.requested, self.kept, self.reason = name, requested, kept, reason
+        why = f" ({reason})" if reason else ""
+        super().__init__(f"parameter {name}: the vehicle refused {requested!r} and kept {kept!r}{why}")
+
+
+def _fmt_args(args) -> str:
+    return "(" + ", ".join(f"{a:g}" if isinstance(a, float) else repr(a) for a in args) + ")"
+
+
+def _port_in_use(url: str) -> bool:
+    """For ``udpin:HOST:PORT``: is a socket already bound there? pymavlink binds
+    with SO_REUSEADDR, which lets two listeners share a port while only one of
+    them gets the datagrams; a probe bind without it fails if anyone is there."""
+    if not url.startswith("udpin:"):
+        return False
+    host, _, port = url[len("udpin:"):].rpartition(":")
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host, int(port)))
+        return False
+    except ValueError:
+        return False  # not HOST:PORT; pymavlink says so when it opens the URL
+    except OSError as exc:
+        return exc.errno == errno.EADDRINUSE
+    finally:
+        probe.close()
+
+
+def _float32(value: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", float(value)))[0]
+
+
+@dataclass(frozen=True)
+class Attitude:
+    """The vehicle's last ATTITUDE: Euler angles in rad (MAVLink's, roll and yaw wrapped to +-pi)."""
+
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    time_boot_ms: int
+
+
+# ---------------------------------------------------------------------- the vehicle
+class Vehicle:
+    """One vehicle seen through one pymavlink connection. Use :meth:`connect`."""
+
+    def __init__(self, conn, url: str, heartbeat):
+        self.conn = conn
+        self.url = url
+        self.system_id = heartbeat.get_srcSystem()
+        self.component_id = heartbeat.get_srcComponent()
+        self.heartbeat = heartbeat
+        self.attitude: Attitude | None = None
+        self.statustexts: deque[str] = deque(maxlen=50)  #: the vehicle's recent STATUSTEXTs
+        self._param_types: dict[str, int] = {}
+        self._next_gcs_heartbeat = 0.0
+        self._statustext_count = 0
+
+    # -------------------------------------------------------------- connection
+    @classmethod
+    def connect(cls, url: str, timeout_s: float = 10.0) -> "Vehicle":
+        """Listen on ``url`` until an autopilot's HEARTBEAT arrives; :class:`NoVehicle` after ``timeout_s``."""
+        if _port_in_use(url):
+            raise PortInUse(url)
+        try:
+            conn = mavutil.mavlink_connection(url, source_system=SOURCE_SYSTEM, source_component=SOURCE_COMPONENT,
+                                              dialect="common")
+        except (OSError, ValueError) as exc:
+            raise GcsError(f"cannot open {url}: {exc}") from None
+        end = time.monotonic() + timeout_s
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                conn.close()
+                raise NoVehicle(url, timeout_s)
+            hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=min(left, 0.5))
+            if (hb is not None and hb.get_srcComponent() == AUTOPILOT_COMPONENT
+                    and hb.autopilot != M.MAV_AUTOPILOT_INVALID):
+                conn.target_system, conn.target_component = hb.get_srcSystem(), hb.get_srcComponent()
+                return cls(conn, url, hb)
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -------------------------------------------------------------- state from telemetry
+    @property
+    def armed(self) -> bool:
+        return bool(self.heartbeat.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def custom_mode(self) -> int:
+        return int(self.heartbeat.custom_mode)
+
+    @property
+    def mode(self) -> str:
+        """The flight mode by PX4 name (AUTO.LOITER, OFFBOARD, ...), from the last HEARTBEAT."""
+        return "AUTO.MISSION" if self.custom_mode == modes.custom_mode(*MODES["AUTO.MISSION"]) \
+            else modes.name(self.custom_mode)
+
+    def _recv(self, deadline: float):
+        """The next message from the vehicle, waiting until ``deadline`` (monotonic) at most; None
+        when nothing came. Keeps :attr:`heartbeat`, :attr:`attitude` and :attr:`statustexts`."""
+        while True:
+            now = time.monotonic()
+            if now >= self._next_gcs_heartbeat:
+                # PX4 counts a ground station as present while its heartbeats arrive
+                self._next_gcs_heartbeat = now + 1.0
+                self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+            m = self.conn.recv_match(blocking=False)
+            if m is None:
+                left = deadline - now
+                if left <= 0:
+                    return None
+                m = self.conn.recv_match(blocking=True, timeout=min(left, 0.5))
+                if m is None:
+                    continue
+            if m.get_type() == "BAD_DATA" or m.get_srcSystem() != self.system_id:
+                continue
+            kind = m.get_type()
+            if m.get_srcComponent() == self.component_id:
+                if kind == "HEARTBEAT":
+                    self.heartbeat = m
+                elif kind == "ATTITUDE":
+                    self.attitude = Attitude(m.roll, m.pitch, m.yaw, m.time_boot_ms)
+                elif kind == "STATUSTEXT":
+                    self.statustexts.append(m.text)
+                    self._statustext_count += 1
+            return m
+
+    def poll(self, seconds: float) -> None:
+        """Read what the vehicle sends for ``seconds`` (keeps :attr:`attitude`, :attr:`mode`, ... fresh)."""
+        deadline = time.monotonic() + seconds
+        while self._recv(deadline) is not None:
+            pass
+
+    def wait_for(self, kind: str, cond=lambda m: True, timeout_s: float = 3.0):
+        """The next ``kind`` message from the vehicle satisfying ``cond``, or None after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while (m := self._recv(deadline)) is not None:
+            if m.get_type() == kind and cond(m):
+                return m
+        return None
+
+    def _drain(self) -> None:
+        """Read what is already queued, so that an answer waited for next is a fresh one."""
+        self.poll(0.0)
+
+    # -------------------------------------------------------------- commands
+    def command(self, cmd: int, *params: float, retries: int = 3, timeout_s: float = 1.0):
+        """COMMAND_LONG ``cmd`` with up to 7 params; the COMMAND_ACK.
+
+        MAVLink's command protocol: without an ACK within ``timeout_s`` the
+        command is sent again with ``confirmation`` incremented, ``retries``
+        times in all; MAV_RESULT_IN_PROGRESS extends the wait.
+
+        Raises:
+            CommandDenied: the result is not ACCEPTED.
+            CommandTimeout: no ACK after ``retries`` attempts.
+        """
+        name = command_name(cmd)
+        if len(params) > 7:
+            raise ValueError(f"{name}: at most 7 parameters, got {len(params)}")
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self._drain()
+        for confirmation in range(max(retries, 1)):
+            self.conn.mav.command_long_send(self.system_id, self.component_id, cmd, confirmation, *p)
+            deadline = time.monotonic() + timeout_s
+            while (m := self._recv(deadline)) is not None:
+                if (m.get_type() != "COMMAND_ACK" or m.command != cmd
+                        or m.get_srcComponent() != self.component_id
+                        or m.target_system not in (0, SOURCE_SYSTEM)
+                        or m.target_component not in (0, SOURCE_COMPONENT)):
+                    continue
+                if m.result == M.MAV_RESULT_IN_PROGRESS:
+                    deadline = time.monotonic() + timeout_s
+                    continue
+                if m.result != M.MAV_RESULT_ACCEPTED:
+                    raise CommandDenied(name, int(m.result), tuple(params))
+                return m
+        raise CommandTimeout(name, tuple(params), max(retries, 1), timeout_s)
+
+    def arm(self, force: bool = False):
+        """MAV_CMD_COMPONENT_ARM_DISARM(1); ``force`` skips the pre-arm checks (param2 = 21196)."""
+        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196 if force else 0)
+
+    def disarm(self, force: bool = False):
+        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
+
+    def set_mode(self, name: str):
+        """MAV_CMD_DO_SET_MODE to a PX4 mode by name (STABILIZED, OFFBOARD, HOLD/AUTO.LOITER,
+        MISSION/AUTO.MISSION; any case).
+
+        param1 is the base mode: MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, plus
+        SAFETY_ARMED while armed (129, as MAVSDK sends); param2/3 PX4's main
+        and sub mode. OFFBOARD is accepted only while setpoints stream
+        (PX4: at 2 Hz or more, started before the switch).
+        """
+        key = name.strip().upper()
+        if key not in MODES:
+            raise UnknownMode(name)
+        main, sub = MODES[key]
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        return self.command(M.MAV_CMD_DO_SET_MODE, base, main, sub)
+
+    # -------------------------------------------------------------- parameters
+    def _value_of(self, m):
+        self._param_types[m.param_id] = int(m.param_type)
+        return decode_value(m.param_value, m.param_type)
+
+    def _read(self, name: str, retries: int, timeout_s: float):
+        for _ in range(max(retries, 1)):
+            self.conn.mav.param_request_read_send(self.system_id, self.component_id, name.encode("ascii"), -1)
+            m = self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
+            if m is not None:
+                return m
+        raise ParamTimeout(name, max(retries, 1))
+
+    def get_param(self, name: str, retries: int = 3, timeout_s: float = 1.0):
+        """The value of parameter ``name``: an int for INT32 (byte-wise decoded), else a float."""
+        _check_name(name)
+        return self._value_of(self._read(name, retries, timeout_s))
+
+    def param_type(self, name: str) -> int:
+        """MAV_PARAM_TYPE the vehicle reports for ``name`` (read once, then remembered)."""
+        if name not in self._param_types:
+            self.get_param(name)
+        return self._param_types[name]
+
+    def set_param(self, name: str, value, retries: int = 3, timeout_s: float = 1.0):
+        """Set ``name`` to ``value`` in the type the vehicle reports for it; returns the value it now holds.
+
+        Sent until a PARAM_VALUE for ``name`` answers (the parameter protocol
+        has no ACK; the answer is the value the vehicle kept).
+
+        Raises:
+            ParamRefused: the answer holds another value (``kept``), e.g. out of range.
+            ParamTimeout: no answer after ``retries`` sends.
+            ValueError: ``value`` is not an integer for an INT32 parameter.
+        """
+        _check_name(name)
+        ptype = self.param_type(name)
+        if ptype == INT32:
+            if float(value) != int(float(value)):
+                raise ValueError(f"parameter {name} is an integer (INT32), got {value!r}")
+            value = int(float(value))
+        elif ptype == REAL32:
+            value = float(value)
+        else:
+            raise ParamError(f"parameter {name}: type {ptype} is not supported (only INT32 and REAL32)")
+        self._drain()
+        seen = self._statustext_count
+        answer = None
+        for _ in range(max(retries, 1)):
+            self.conn.mav.param_set_send(self.system_id, self.component_id, name.encode("ascii"),
+                                         encode_value(value, ptype), ptype)
+            answer = self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
+            if answer is not None:
+                break
+        if answer is None:
+            raise ParamTimeout(name, max(retries, 1))
+        kept = self._value_of(answer)
+        wanted = value if ptype == INT32 else _float32(value)
+        if kept != wanted:
+            # the vehicle says why in a STATUSTEXT sent just before the PARAM_VALUE
+            new = min(self._statustext_count - seen, len(self.statustexts))
+            texts = list(self.statustexts)[len(self.statustexts) - new:]
+            reason = next((t for t in reversed(texts) if t.startswith(name)), "")
+            raise ParamRefused(name, value, kept, reason)
+        return kept
+
+    def list_params(self, timeout_s: float = 10.0, gap_s: float = 0.5) -> dict:
+        """Every parameter, name -> value (ints for INT32), in the vehicle's index order.
+
+        PARAM_REQUEST_LIST, then PARAM_VALUEs are collected until
+        ``param_count`` are in; after a silence of ``gap_s`` the missing
+        indices are requested one by one (PARAM_REQUEST_READ by index).
+
+        Raises:
+            ParamTimeout: not all arrived within ``timeout_s`` (``name`` says how many).
+        """
+        self._drain()
+        self.conn.mav.param_request_list_send(self.system_id, self.component_id)
+        got: dict[int, tuple[str, object]] = {}
+        count = None
+        end = time.monotonic() + timeout_s
+        while count is None or len(got) < count:
+            now = time.monotonic()
+            if now >= end:
+                raise ParamListIncomplete(len(got), count, timeout_s)
+            m = self.wait_for("PARAM_VALUE", timeout_s=min(gap_s, end - now))
+            if m is not None:
+                count = int(m.param_count)
+                if 0 <= m.param_index < count:
+                    got[int(m.param_index)] = (m.param_id, self._value_of(m))
+                continue
+            if count is None:
+                self.conn.mav.param_request_list_send(self.system_id, self.component_id)
+            else:
+                for i in sorted(set(range(count)) - set(got)):
+                    self.conn.mav.param_request_read_send(self.system_id, self.component_id, b"", i)
+        return dict(got[i] for i in sorted(got))
+
+    # -------------------------------------------------------------- setpoints
+    def send_attitude(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float | None = None,
+                      body_rates_rad_s=None) -> None:
+        """One SET_ATTITUDE_TARGET: the attitude as Euler angles (rad, 3-2-1), thrust normalised [0, 1].
+
+        ``thrust=None`` sets the ignore-thrust bit (the vehicle applies its
+        hover thrust); ``body_rates_rad_s`` (FRD, rad/s) are sent when given,
+        otherwise ignored (type_mask 7). MAVLink's rule: stream setpoints at
+        2 Hz or more, or the vehicle leaves OFFBOARD (PX4's COM_OF_LOSS_T).
+        """
+        q = [float(v) for v in euler_to_quat(roll_rad, pitch_rad, yaw_rad)]
+        mask = 0
+        rates = [0.0, 0.0, 0.0]
+        if body_rates_rad_s is None:
+            mask |= IGNORE_BODY_RATES
+        else:
+            rates = [float(v) for v in body_rates_rad_s]
+            if len(rates) != 3:
+                raise ValueError(f"body_rates_rad_s: needs 3 values, got {len(rates)}")
+        if thrust is None:
+            mask |= IGNORE_THRUST
+        elif not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+            raise ValueError(f"thrust must be in [0, 1], got {thrust!r}")
+        ms = int(time.monotonic() * 1000) & 0xFFFFFFFF
+        self.conn.mav.set_attitude_target_send(ms, self.system_id, self.component_id, mask, q, *rates,
+                                               0.0 if thrust is None else float(thrust))
+
+
+def _check_name(name: str) -> None:
+    if not 1 <= len(name) <= 16 or not name.isascii():
+        raise ValueError(f"parameter name {name!r}: 1-16 ASCII characters")
