@@ -198,6 +198,8 @@ class Vehicle:
         self._param_types: dict[str, int] = {}
         self._next_gcs_heartbeat = 0.0
         self._statustext_count = 0
+        self.heartbeats_received = 0  #: HEARTBEATs from the vehicle since connect
+        self._stream = None  # (send, period_s, next_t) while a setpoint stream runs
 
     # -------------------------------------------------------------- connection
     @classmethod
@@ -255,12 +257,21 @@ class Vehicle:
                 # PX4 counts a ground station as present while its heartbeats arrive
                 self._next_gcs_heartbeat = now + 1.0
                 self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+            wake = deadline
+            if self._stream is not None:
+                send, period, next_t = self._stream
+                if now >= next_t:
+                    send()
+                    # on schedule, but never a burst to catch up after a stall
+                    next_t = max(next_t + period, now)
+                    self._stream = (send, period, next_t)
+                wake = min(wake, next_t)
             m = self.conn.recv_match(blocking=False)
             if m is None:
                 left = deadline - now
                 if left <= 0:
                     return None
-                m = self.conn.recv_match(blocking=True, timeout=min(left, 0.5))
+                m = self.conn.recv_match(blocking=True, timeout=max(0.0, min(wake - now, 0.5)))
                 if m is None:
                     continue
             if m.get_type() == "BAD_DATA" or m.get_srcSystem() != self.system_id:
@@ -269,6 +280,7 @@ class Vehicle:
             if m.get_srcComponent() == self.component_id:
                 if kind == "HEARTBEAT":
                     self.heartbeat = m
+                    self.heartbeats_received += 1
                 elif kind == "ATTITUDE":
                     self.attitude = Attitude(m.roll, m.pitch, m.yaw, m.time_boot_ms)
                 elif kind == "STATUSTEXT":
@@ -450,6 +462,17 @@ class Vehicle:
         return dict(got[i] for i in sorted(got))
 
     # -------------------------------------------------------------- setpoints
+    def start_stream(self, send, rate_hz: float) -> None:
+        """Call ``send()`` (which sends one setpoint) every 1 / ``rate_hz`` s from now on, during every
+        wait of this client -- also while a command waits for its ACK, so a mode change does not
+        interrupt the stream OFFBOARD depends on. MAVLink's rule: at least 2 Hz."""
+        if not (math.isfinite(rate_hz) and rate_hz >= 2.0):
+            raise ValueError(f"rate_hz: setpoints must stream at 2 Hz or more to keep OFFBOARD, got {rate_hz!r}")
+        self._stream = (send, 1.0 / rate_hz, time.monotonic())
+
+    def stop_stream(self) -> None:
+        self._stream = None
+
     def send_attitude(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float | None = None,
                       body_rates_rad_s=None) -> None:
         """One SET_ATTITUDE_TARGET: the attitude as Euler angles (rad, 3-2-1), thrust normalised [0, 1].
