@@ -57,7 +57,7 @@ class RecordSummary:
 
 @dataclass
 class _ParamRequest:
-    target: tuple[int, int]
+    target: tuple[str, int]  # where the heartbeat came from
     sent_s: float = 0.0
     attempts: int = 0
     answered: bool = False
