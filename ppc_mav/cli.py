@@ -218,8 +218,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.set_defaults(func=_cmd_demo)
 
+    from .gcs.cli import add_parser as add_gcs_parser
     from .gcs.recorder import add_parser as add_log_parser
 
+    add_gcs_parser(sub)
     add_log_parser(sub)
 
     an = sub.add_parser("analyze", help="metrics and figures from a flight log (.tlog) alone",

@@ -106,17 +106,19 @@ class UnknownMode(GcsError, ValueError):
 
 
 class CommandDenied(GcsError):
-    """A COMMAND_ACK whose result is not ACCEPTED."""
+    """A COMMAND_ACK whose result is not ACCEPTED: the command, its params (as called) and the result.
 
-    def __init__(self, command_name: str, result: int, args: tuple):
-        self.command_name, self.result, self.result_name, self.args = command_name, result, ack_text(result), args
-        super().__init__(f"{command_name}{_fmt_args(args)}: {self.result_name}")
+    (``params``, not ``args``: ``Exception.args`` is the message.)"""
+
+    def __init__(self, command_name: str, result: int, params: tuple):
+        self.command_name, self.result, self.result_name, self.params = command_name, result, ack_text(result), params
+        super().__init__(f"{command_name}{_fmt_args(params)}: {self.result_name}")
 
 
 class CommandTimeout(GcsError):
-    def __init__(self, command_name: str, args: tuple, attempts: int, timeout_s: float):
-        self.command_name, self.args, self.attempts, self.timeout_s = command_name, args, attempts, timeout_s
-        super().__init__(f"{command_name}{_fmt_args(args)}: no COMMAND_ACK after {attempts} attempts "
+    def __init__(self, command_name: str, params: tuple, attempts: int, timeout_s: float):
+        self.command_name, self.params, self.attempts, self.timeout_s = command_name, params, attempts, timeout_s
+        super().__init__(f"{command_name}{_fmt_args(params)}: no COMMAND_ACK after {attempts} attempts "
                          f"of {timeout_s:g} s")
 
 
@@ -143,11 +145,16 @@ class ParamRefused(ParamError):
     def __init__(self, name: str, requested, kept, reason: str = ""):
         self.name, self.requested, self.kept, self.reason = name, requested, kept, reason
         why = f" ({reason})" if reason else ""
-        super().__init__(f"parameter {name}: the vehicle refused {requested!r} and kept {kept!r}{why}")
+        super().__init__(f"parameter {name}: the vehicle refused {_fmt_value(requested)} and kept "
+                         f"{_fmt_value(kept)}{why}")
+
+
+def _fmt_value(v) -> str:
+    return f"{v:.7g}" if isinstance(v, float) else str(v)
 
 
 def _fmt_args(args) -> str:
-    return "(" + ", ".join(f"{a:g}" if isinstance(a, float) else repr(a) for a in args) + ")"
+    return "(" + ", ".join(_fmt_value(a) for a in args) + ")"
 
 
 def _port_in_use(url: str) -> bool:
@@ -197,7 +204,7 @@ class Vehicle:
         self.statustexts: deque[str] = deque(maxlen=50)  #: the vehicle's recent STATUSTEXTs
         self._param_types: dict[str, int] = {}
         self._next_gcs_heartbeat = 0.0
-        self._statustext_count = 0
+        self.statustexts_received = 0  #: STATUSTEXTs from the vehicle since connect
         self.heartbeats_received = 0  #: HEARTBEATs from the vehicle since connect
         self._stream = None  # (send, period_s, next_t) while a setpoint stream runs
 
@@ -285,8 +292,13 @@ class Vehicle:
                     self.attitude = Attitude(m.roll, m.pitch, m.yaw, m.time_boot_ms)
                 elif kind == "STATUSTEXT":
                     self.statustexts.append(m.text)
-                    self._statustext_count += 1
+                    self.statustexts_received += 1
             return m
+
+    def statustexts_since(self, count: int) -> list[str]:
+        """The STATUSTEXTs that arrived after the ``count``-th (of :attr:`statustexts_received`)."""
+        new = min(self.statustexts_received - count, len(self.statustexts))
+        return list(self.statustexts)[len(self.statustexts) - new:] if new > 0 else []
 
     def poll(self, seconds: float) -> None:
         """Read what the vehicle sends for ``seconds`` (keeps :attr:`attitude`, :attr:`mode`, ... fresh)."""
@@ -409,7 +421,7 @@ class Vehicle:
         else:
             raise ParamError(f"parameter {name}: type {ptype} is not supported (only INT32 and REAL32)")
         self._drain()
-        seen = self._statustext_count
+        seen = self.statustexts_received
         answer = None
         for _ in range(max(retries, 1)):
             self.conn.mav.param_set_send(self.system_id, self.component_id, name.encode("ascii"),
@@ -423,9 +435,7 @@ class Vehicle:
         wanted = value if ptype == INT32 else _float32(value)
         if kept != wanted:
             # the vehicle says why in a STATUSTEXT sent just before the PARAM_VALUE
-            new = min(self._statustext_count - seen, len(self.statustexts))
-            texts = list(self.statustexts)[len(self.statustexts) - new:]
-            reason = next((t for t in reversed(texts) if t.startswith(name)), "")
+            reason = next((t for t in reversed(self.statustexts_since(seen)) if t.startswith(name)), "")
             raise ParamRefused(name, value, kept, reason)
         return kept
 

@@ -94,20 +94,24 @@ def paper(thrust: float | None = None) -> ReferenceStream:
     return ReferenceStream(paper_reference(), thrust)
 
 
-def sine(amplitude_rad, frequency_hz, thrust: float | None = None) -> ReferenceStream:
-    """y_j(t) = a_j sin(2 pi f_j t) per axis j = roll, pitch, yaw.
+def sine(amplitude_rad, frequency_hz, thrust: float | None = None, offset_rad=(0.0, 0.0, 0.0)) -> ReferenceStream:
+    """y_j(t) = c_j + a_j sin(2 pi f_j t) per axis j = roll, pitch, yaw.
 
     Args:
-        amplitude_rad: (3,) amplitudes, rad.
-        frequency_hz: (3,) frequencies, Hz (cycles per second, not rad/s).
+        amplitude_rad: (3,) amplitudes a_j, rad.
+        frequency_hz: (3,) frequencies f_j, Hz (cycles per second, not rad/s).
+        offset_rad: (3,) centres c_j, rad (the CLI centres yaw on the current heading).
     """
     a = tuple(float(v) for v in amplitude_rad)
     f = tuple(float(v) for v in frequency_hz)
+    c = tuple(float(v) for v in offset_rad)
     _check_angles("amplitude_rad", a)
     _check_angles("frequency_hz", f)
+    _check_angles("offset_rad", c)
     if any(v < 0.0 for v in f):
         raise ValueError(f"frequency_hz: must be >= 0, got {f}")
-    ref = SumOfSines(amplitude=tuple((v,) for v in a), frequency_rad_s=tuple((2.0 * math.pi * v,) for v in f))
+    ref = SumOfSines(amplitude=tuple((v,) for v in a), frequency_rad_s=tuple((2.0 * math.pi * v,) for v in f),
+                     offset=c)
     return ReferenceStream(ref, thrust)
 
 
