@@ -72,12 +72,26 @@ def test_free_running_mode_flies_the_baseline(tmp_path):
     assert np.abs(rec["x"][-1, :3]).max() < 1.0 < np.abs(rec["x"][0, :3]).max()
 
 
-def test_free_running_paper_gains_diverge_and_the_sitl_says_so(tmp_path):
-    """With k2 = 600 at 1 kHz, a command applied a step late destabilises the
-    loop (docs/sitl.md); the SITL holds its last finite state and says when."""
-    rec, err = free_run(tmp_path, "paper_case1_inverse_law.toml")
-    assert "the physics diverged at t =" in err
-    assert np.all(np.isfinite(rec["x"]))
+def test_a_diverging_simulation_is_held_and_reported(capsys):
+    """In-process (the free-running divergence of the paper's gains depends on
+    wall-clock timing, so it is no test): the SITL keeps its last finite state
+    and says when the physics left any sane range."""
+    from ppc_mav.config import load_scenario
+    from sitl.server import Sitl
+
+    scenario = load_scenario(CONFIGS / "paper_case1_inverse_law.toml")
+    port = 4560 + 10 * next(_instances)
+    sim = Sitl(scenario, scenario.sitl, port, port + 1, 1)
+    try:
+        sim.armed = True
+        for _ in range(2000):
+            sim.advance(np.array([1e12, 0.0, 0.0]))  # an absurd torque
+        assert sim.diverged_at is not None
+        assert np.all(np.isfinite(sim.air.state())) and np.abs(sim.air.state()).max() < 1e6
+        assert "the physics diverged at t =" in capsys.readouterr().err
+        sim.state_datagram()  # still encodable: no float32 overflow
+    finally:
+        sim.close()
 
 
 def test_sitl_reports_a_quiet_autopilot_and_holds_its_state():
