@@ -22,6 +22,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .checks import readonly
+
 __all__ = [
     "NoDisturbance",
     "PaperDisturbance",
@@ -54,9 +56,6 @@ def _same_length(obj: object, names: tuple[str, ...]) -> None:
         raise ValueError(f"{', '.join(names)} must have the same length, got lengths {lengths}")
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 class Sinusoids(NamedTuple):
@@ -145,7 +144,7 @@ class ConstantDisturbance:
 
     @cached_property
     def _value(self) -> np.ndarray:
-        return _readonly(np.array(self.value))
+        return readonly(np.array(self.value))
 
     def as_sinusoids(self) -> Sinusoids:
         m = len(self.value)
@@ -177,9 +176,9 @@ class SinusoidDisturbance:
     @cached_property
     def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return (
-            _readonly(np.array(self.amplitude)),
-            _readonly(np.array(self.frequency_rad_s)),
-            _readonly(np.array(self.phase_rad)),
+            readonly(np.array(self.amplitude)),
+            readonly(np.array(self.frequency_rad_s)),
+            readonly(np.array(self.phase_rad)),
         )
 
     def as_sinusoids(self) -> Sinusoids:

@@ -23,6 +23,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .checks import readonly
+
 from .disturbances import Sinusoids
 
 __all__ = ["ConstantTorque", "SinusoidTorque", "GustTorque", "TurbulenceTorque", "WIND"]
@@ -63,9 +65,6 @@ def _integer(obj: object, name: str, minimum: int) -> int:
     return out
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -87,7 +86,7 @@ class ConstantTorque:
 
     @cached_property
     def _value(self) -> np.ndarray:
-        return _readonly(np.array(self.torque_nm))
+        return readonly(np.array(self.torque_nm))
 
     def as_sinusoids(self) -> Sinusoids:
         z = np.zeros((3, 1))
@@ -238,7 +237,7 @@ class TurbulenceTorque:
         freq[:, 0] = np.maximum(freq[:, 0], 1e-9 * bw)
         spectrum = 1.0 / (1.0 + (freq / w_c) ** 2)
         amp = np.sqrt(2.0 * spectrum / spectrum.sum(axis=1, keepdims=True)) * np.array(self.rms_nm)[:, None]
-        return _readonly(amp), _readonly(freq), _readonly(phase)
+        return readonly(amp), readonly(freq), readonly(phase)
 
     def as_sinusoids(self) -> Sinusoids:
         a, w, p = self._arrays

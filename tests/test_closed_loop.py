@@ -125,7 +125,7 @@ def test_diverging_run_is_recorded_up_to_the_failure():
     with np.errstate(all="ignore"):
         result = simulate(scenario)
     ts = result.timeseries
-    assert 1 < ts.t.size < scenario.run.steps + 1
+    assert ts.t.size > 1 and ts.t.size < scenario.run.steps + 1
     m = compute_metrics(ts, transient_s=0.0)
     assert not m["funnel_held"]
 

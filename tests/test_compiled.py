@@ -113,7 +113,7 @@ def test_compiled_run_stops_at_divergence_and_keeps_the_record():
     s = scenario("paper_case1.toml", seconds=6.0, gains=((6e4, 6e4, 6e4), (6e5, 6e5, 6e5)))
     r = simulate(s, engine="compiled")
     assert r.diverged_at_s is not None
-    assert 1 < r.timeseries.t.size < s.run.steps + 1
+    assert r.timeseries.t.size > 1 and r.timeseries.t.size < s.run.steps + 1
     assert np.all(np.isfinite(r.timeseries.u))
 
 

@@ -61,7 +61,8 @@ def test_defaults_are_the_documented_vehicle():
     assert (P.arm_length_m, P.thrust_coefficient, P.moment_ratio_m) == (0.25, 5.84e-6, 0.016)
     assert P.moment_coefficient == pytest.approx(0.016 * 5.84e-6, rel=1e-15)
     # ~1.9 thrust-to-weight, hover at ~72 % command.
-    assert 1.8 < P.max_total_thrust_n / (P.mass_kg * P.gravity_m_s2) < 2.0
+    ratio = P.max_total_thrust_n / (P.mass_kg * P.gravity_m_s2)
+    assert ratio > 1.8 and ratio < 2.0
     assert hover_command(P) == pytest.approx(math.sqrt(1.5 * 9.80665 / (4 * 5.84e-6)) / 1100.0, rel=1e-15)
 
 

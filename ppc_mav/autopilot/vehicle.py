@@ -16,7 +16,6 @@ reference, from the moment the mode is entered).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import Counter, deque
 

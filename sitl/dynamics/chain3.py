@@ -38,15 +38,14 @@ from functools import cached_property
 
 import numpy as np
 
+from ..checks import readonly
+
 from ..disturbances import NoDisturbance
 from .paper_attitude import Disturbance, strict_feedback_residual
 
 __all__ = ["Chain3Params", "known_drift", "Chain3Model", "Chain3Plant"]
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -85,7 +84,7 @@ class Chain3Params:
     @cached_property
     def b_matrix(self) -> np.ndarray:
         """b as a read-only (2, 2) ndarray."""
-        return _readonly(np.array(self.b))
+        return readonly(np.array(self.b))
 
 
 def _f1(x1):

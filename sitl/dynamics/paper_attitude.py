@@ -21,13 +21,13 @@ Taylor-series jet objects as well as plain vectors.
 
 from __future__ import annotations
 
-import math
-import numbers
 from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Callable
 
 import numpy as np
+
+from ..checks import positive_triple, readonly, real
 
 from ..disturbances import NoDisturbance
 
@@ -46,28 +46,10 @@ __all__ = [
 Disturbance = Callable[[float, np.ndarray], np.ndarray]
 
 
-def _real(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite float, got {value!r}")
-    return float(value)
 
 
-def _positive_triple(name: str, value: object) -> tuple[float, float, float]:
-    try:
-        items = tuple(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise ValueError(f"{name} must be a sequence of 3 floats, got {value!r}") from None
-    if len(items) != 3:
-        raise ValueError(f"{name} must have 3 entries, got {value!r}")
-    out = tuple(_real(name, v) for v in items)
-    if min(out) <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    return out  # type: ignore[return-value]
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -89,14 +71,14 @@ class AttitudeParams:
     rotor_speed_sum_rad_s: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "inertia_kg_m2", _positive_triple("inertia_kg_m2", self.inertia_kg_m2))
-        arm = _real("arm_length_m", self.arm_length_m)
+        object.__setattr__(self, "inertia_kg_m2", positive_triple("inertia_kg_m2", self.inertia_kg_m2))
+        arm = real("arm_length_m", self.arm_length_m)
         if arm <= 0.0:
             raise ValueError(f"arm_length_m must be > 0, got {self.arm_length_m!r}")
-        jr = _real("rotor_inertia_kg_m2", self.rotor_inertia_kg_m2)
+        jr = real("rotor_inertia_kg_m2", self.rotor_inertia_kg_m2)
         if jr < 0.0:
             raise ValueError(f"rotor_inertia_kg_m2 must be >= 0, got {self.rotor_inertia_kg_m2!r}")
-        omega = _real("rotor_speed_sum_rad_s", self.rotor_speed_sum_rad_s)
+        omega = real("rotor_speed_sum_rad_s", self.rotor_speed_sum_rad_s)
         object.__setattr__(self, "arm_length_m", arm)
         object.__setattr__(self, "rotor_inertia_kg_m2", jr)
         object.__setattr__(self, "rotor_speed_sum_rad_s", omega)
@@ -107,7 +89,7 @@ class AttitudeParams:
         Used to give the controller's model different inertias from the plant
         (parametric uncertainty).
         """
-        s = _positive_triple("inertia_scale", inertia_scale)
+        s = positive_triple("inertia_scale", inertia_scale)
         return replace(self, inertia_kg_m2=tuple(i * k for i, k in zip(self.inertia_kg_m2, s)))
 
     # Derived coefficient vectors, read-only and cached: the plant evaluates
@@ -117,25 +99,25 @@ class AttitudeParams:
         """diag(B) = [l/Ix, l/Iy, 1/Iz], shape (3,), 1/(kg m) resp. 1/(kg m^2)."""
         ix, iy, iz = self.inertia_kg_m2
         l = self.arm_length_m
-        return _readonly(np.array([l / ix, l / iy, 1.0 / iz]))
+        return readonly(np.array([l / ix, l / iy, 1.0 / iz]))
 
     @cached_property
     def drift_coefficients(self) -> np.ndarray:
         """[(Iy-Iz)/Ix, (Iz-Ix)/Iy, (Ix-Iy)/Iz], shape (3,), dimensionless."""
         ix, iy, iz = self.inertia_kg_m2
-        return _readonly(np.array([(iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz]))
+        return readonly(np.array([(iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz]))
 
     @cached_property
     def gyro_coefficients(self) -> np.ndarray:
         """[Jr Omega/Ix, Jr Omega/Iy, 0], shape (3,), 1/s."""
         ix, iy, _ = self.inertia_kg_m2
         jw = self.rotor_inertia_kg_m2 * self.rotor_speed_sum_rad_s
-        return _readonly(np.array([jw / ix, jw / iy, 0.0]))
+        return readonly(np.array([jw / ix, jw / iy, 0.0]))
 
 
-_I120 = _readonly(np.array([1, 2, 0]))
-_I201 = _readonly(np.array([2, 0, 1]))
-_I102 = _readonly(np.array([1, 0, 2]))
+_I120 = readonly(np.array([1, 2, 0]))
+_I201 = readonly(np.array([2, 0, 1]))
+_I102 = readonly(np.array([1, 0, 2]))
 
 
 def control_matrix(p: AttitudeParams) -> np.ndarray:
@@ -215,7 +197,7 @@ class PaperAttitudeModel:
         if not isinstance(params, AttitudeParams):
             raise TypeError(f"params must be AttitudeParams, got {type(params).__name__}")
         self.params = params
-        self._b = _readonly(control_matrix(params))
+        self._b = readonly(control_matrix(params))
 
     def drift(self, i: int, x_i):
         """f_i(x_i): i = 1 -> 0 (as ``x_i * 0.0``, so jets stay jets), i = 2 -> f2(x2)."""

@@ -64,12 +64,13 @@ exactly, and lift-off happens as soon as thrust exceeds weight (a_z < 0).
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable, NamedTuple
 
 import numpy as np
+
+from ..checks import non_negative, positive, positive_triple, readonly
 
 from ..disturbances import NoDisturbance
 from .frames import euler_to_quat, quat_to_euler
@@ -104,39 +105,14 @@ HOVER_MARGIN = 1.2
 """Required ratio of maximum total thrust to weight (below it the vehicle cannot manoeuvre)."""
 
 
-def _real(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite float, got {value!r}")
-    return float(value)
 
 
-def _positive(name: str, value: object) -> float:
-    v = _real(name, value)
-    if v <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    return v
 
 
-def _non_negative(name: str, value: object) -> float:
-    v = _real(name, value)
-    if v < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return v
 
 
-def _positive_triple(name: str, value: object) -> tuple[float, float, float]:
-    try:
-        items = tuple(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise ValueError(f"{name} must be a sequence of 3 floats, got {value!r}") from None
-    if len(items) != 3:
-        raise ValueError(f"{name} must have 3 entries, got {value!r}")
-    return tuple(_positive(name, v) for v in items)  # type: ignore[return-value]
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 class _Coefficients(NamedTuple):
@@ -214,18 +190,18 @@ class QuadrotorParams:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "mass_kg", _positive("mass_kg", self.mass_kg))
-        s(self, "inertia_kg_m2", _positive_triple("inertia_kg_m2", self.inertia_kg_m2))
-        s(self, "arm_length_m", _positive("arm_length_m", self.arm_length_m))
-        s(self, "thrust_coefficient", _positive("thrust_coefficient", self.thrust_coefficient))
-        s(self, "moment_ratio_m", _non_negative("moment_ratio_m", self.moment_ratio_m))
-        s(self, "max_motor_speed_rad_s", _positive("max_motor_speed_rad_s", self.max_motor_speed_rad_s))
-        s(self, "motor_time_constant_s", _positive("motor_time_constant_s", self.motor_time_constant_s))
-        s(self, "linear_drag_n_s_m", _non_negative("linear_drag_n_s_m", self.linear_drag_n_s_m))
-        s(self, "gravity_m_s2", _non_negative("gravity_m_s2", self.gravity_m_s2))
+        s(self, "mass_kg", positive("mass_kg", self.mass_kg))
+        s(self, "inertia_kg_m2", positive_triple("inertia_kg_m2", self.inertia_kg_m2))
+        s(self, "arm_length_m", positive("arm_length_m", self.arm_length_m))
+        s(self, "thrust_coefficient", positive("thrust_coefficient", self.thrust_coefficient))
+        s(self, "moment_ratio_m", non_negative("moment_ratio_m", self.moment_ratio_m))
+        s(self, "max_motor_speed_rad_s", positive("max_motor_speed_rad_s", self.max_motor_speed_rad_s))
+        s(self, "motor_time_constant_s", positive("motor_time_constant_s", self.motor_time_constant_s))
+        s(self, "linear_drag_n_s_m", non_negative("linear_drag_n_s_m", self.linear_drag_n_s_m))
+        s(self, "gravity_m_s2", non_negative("gravity_m_s2", self.gravity_m_s2))
         if not isinstance(self.ground_contact, bool):
             raise ValueError(f"ground_contact must be a bool, got {self.ground_contact!r}")
-        s(self, "ground_damping_s", _positive("ground_damping_s", self.ground_damping_s))
+        s(self, "ground_damping_s", positive("ground_damping_s", self.ground_damping_s))
         weight = self.mass_kg * self.gravity_m_s2
         if self.max_total_thrust_n <= HOVER_MARGIN * weight:
             raise ValueError(
@@ -473,8 +449,8 @@ class QuadrotorModel:
         if not isinstance(params, QuadrotorParams):
             raise TypeError(f"params must be QuadrotorParams, got {type(params).__name__}")
         self.params = params
-        self._j = _readonly(np.diag(params.inertia_kg_m2))
-        self._a = _readonly(allocation_matrix(params))
+        self._j = readonly(np.diag(params.inertia_kg_m2))
+        self._a = readonly(allocation_matrix(params))
 
     def inertia(self) -> np.ndarray:
         """J = diag(Jx, Jy, Jz), (3, 3), kg m^2, read-only and cached."""

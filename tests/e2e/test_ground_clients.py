@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import os
 import subprocess
 import sys
 import time
@@ -91,7 +90,6 @@ def test_mavsdk_connects_reads_sets_arms_and_flies_offboard_attitude():
             assert await tel.flight_mode() == FlightMode.OFFBOARD
             await asyncio.sleep(4.0)
             e = await tel.attitude_euler()
-            internals = None
             await off.stop()
             await act.disarm()
             return e

@@ -3,7 +3,6 @@ free-running mode, and a SITL that reports a quiet autopilot."""
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -13,7 +12,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from .pair import CONFIGS, Pair, _instances, wait_for
+from .pair import CONFIGS, Pair, _instances
 
 pytestmark = pytest.mark.timeout(120)
 CLI = [sys.executable, "-m", "ppc_mav.cli"]

@@ -1,7 +1,6 @@
 """The 6-DOF quadrotor through the pair: it sits on the ground disarmed,
 takes off on an offboard thrust, and holds the commanded attitude."""
 
-import math
 import time
 
 import pytest
