@@ -61,6 +61,8 @@ class AutopilotConfig:
     sim_remote_port: int = field(default=4560, metadata={"doc": "the SITL's port"})
     remote_host: str = field(default="127.0.0.1", metadata={"doc": "where telemetry goes"})
     offboard_loss_timeout_s: float = field(default=1.0, metadata={"doc": "COM_OF_LOSS_T: setpoints older than this end OFFBOARD (PX4 default 1 s)"})
+    gcs_loss_timeout_s: float = field(default=5.0, metadata={"doc": "COM_DL_LOSS_T: armed and no ground-station heartbeat for this long -> HOLD (ArduPilot FS_GCS_TIMEOUT default 5 s)"})
+    gcs_loss_action: int = field(default=0, metadata={"doc": "NAV_DLL_ACT: 0 warn only (PX4's default), 1 HOLD"})
     setpoint_min_rate_hz: float = field(default=2.0, metadata={"doc": "a setpoint stream slower than this does not count as running (PX4: 2 Hz)"})
     ref_filter_rad_s: float = field(default=10.0, metadata={"doc": "REF_FILT_W: bandwidth of the setpoint smoothing filter"})
     autostart: Literal["none", "mission", "stabilized"] = field(default="none", metadata={"doc": "arm and enter this mode at the first state from the SITL (for scripted runs)"})
@@ -71,9 +73,11 @@ class AutopilotConfig:
     def __post_init__(self):
         for name in ("gcs_local_port", "gcs_remote_port", "api_local_port", "api_remote_port", "sim_local_port", "sim_remote_port"):
             _port(name, getattr(self, name))
+        if self.gcs_loss_action not in (0, 1):
+            raise ValueError(f"gcs_loss_action: must be 0 (warn) or 1 (HOLD), got {self.gcs_loss_action}")
         if not 1 <= self.system_id <= 250:
             raise ValueError(f"system_id: must be 1-250, got {self.system_id}")
-        for name in ("offboard_loss_timeout_s", "setpoint_min_rate_hz", "ref_filter_rad_s", "sim_timeout_s"):
+        for name in ("offboard_loss_timeout_s", "gcs_loss_timeout_s", "setpoint_min_rate_hz", "ref_filter_rad_s", "sim_timeout_s"):
             _positive(name, getattr(self, name))
 
     def for_instance(self, i: int) -> "AutopilotConfig":

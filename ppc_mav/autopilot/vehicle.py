@@ -38,7 +38,7 @@ from . import ctrlparams, modes
 from .mixer import QuadMixer, RigMixer
 from .config import AutopilotConfig
 from .params import INT32, REAL32, ParamError, ParamSpec, ParamTable, decode_value
-from .setpoint import IGNORE_ATTITUDE, ReferenceFilter, euler_rate_setpoint, setpoint_from_message
+from .setpoint import IGNORE_ATTITUDE, IGNORE_THRUST, ReferenceFilter, euler_rate_setpoint, setpoint_from_message
 from .telemetry import INTERNALS, INTERNALS_SIZE, MSG, Schedule, default_intervals, statustext_chunks
 
 M = mavlink
@@ -99,6 +99,9 @@ class Vehicle:
         self.next_control_t = 0.0
         self.sim_lost_announced = False
         self.last_wall_heartbeat = -math.inf
+        self._last_warning: dict[str, float] = {}
+        self.gcs_seen: dict[int, float] = {}  # ground-station system id -> sim time of its last heartbeat
+        self.gcs_lost = False
         self.last_stamp = None  # time_usec of the last state answered
         self.last_actuator = None
         self._build_controllers()
@@ -110,6 +113,8 @@ class Vehicle:
             ParamSpec("PPC_CTRL", INT32, 0 if self.kind == "ppc" else 1, 0, 1, "attitude law: 0 PPC (the paper), 1 baseline PID"),
             ParamSpec("PPC_RATE_HZ", REAL32, self.scenario.run.control_rate_hz, 1.0, 10000.0, "control rate", "Hz"),
             ParamSpec("COM_OF_LOSS_T", REAL32, self.cfg.offboard_loss_timeout_s, 0.05, 60.0, "offboard setpoint loss timeout", "s"),
+            ParamSpec("COM_DL_LOSS_T", REAL32, self.cfg.gcs_loss_timeout_s, 0.5, 300.0, "ground-station heartbeat loss timeout", "s"),
+            ParamSpec("NAV_DLL_ACT", INT32, self.cfg.gcs_loss_action, 0, 1, "ground-station loss action: 0 warn only (PX4's default), 1 HOLD"),
             ParamSpec("REF_FILT_W", REAL32, self.cfg.ref_filter_rad_s, 0.1, 500.0, "setpoint filter bandwidth", "rad/s"),
         ]
         if self.kind == "ppc":
@@ -181,6 +186,11 @@ class Vehicle:
         kind = msg.get_type()
         self.counters[f"rx:{kind}"] += 1
         if kind == "HEARTBEAT":
+            if msg.type == M.MAV_TYPE_GCS:
+                self.gcs_seen[msg.get_srcSystem()] = self.t if self.t is not None else 0.0
+                if self.gcs_lost:
+                    self.gcs_lost = False
+                    self.statustext(M.MAV_SEVERITY_NOTICE, "Ground station regained")
             return
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             if self._for_us(msg):
@@ -367,21 +377,29 @@ class Vehicle:
 
     # ------------------------------------------------------------------ setpoints
     def _set_attitude_target(self, msg) -> None:
-        if not self._for_us(msg):
-            self.counters["setpoint_rejected:target"] += 1
-            return
-        values = list(msg.q) + [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust]
+        """Accept a setpoint only if it is for us and makes sense: finite,
+        a unit quaternion (within 1e-3, then normalised), thrust in [0, 1].
+        Anything else is counted and warned about (at most once a second)."""
+        if msg.target_system != self.sysid or msg.target_component not in (0, M.MAV_COMP_ID_AUTOPILOT1):
+            return self._reject_setpoint("target", f"setpoint for system {msg.target_system}, not {self.sysid}")
+        q = [float(v) for v in msg.q]
+        values = q + [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust]
         if not all(math.isfinite(v) for v in values):
-            self.counters["setpoint_rejected:not_finite"] += 1
-            return
+            return self._reject_setpoint("not_finite", "setpoint rejected: NaN or infinite value")
         if not msg.type_mask & IGNORE_ATTITUDE:
-            norm = math.sqrt(sum(v * v for v in msg.q))
+            norm = math.sqrt(sum(v * v for v in q))
             if abs(norm - 1.0) > 1e-3:
-                self.counters["setpoint_rejected:quaternion"] += 1
-                return
+                return self._reject_setpoint("quaternion", f"setpoint rejected: |q| = {norm:.4g}, not 1")
+            msg.q = [v / norm for v in q]
+        if not msg.type_mask & IGNORE_THRUST and not 0.0 <= msg.thrust <= 1.0:
+            return self._reject_setpoint("thrust", f"setpoint rejected: thrust {msg.thrust:.4g} outside [0, 1]")
         t = self.t if self.t is not None else 0.0
         self.setpoint = setpoint_from_message(msg, t)
         self.setpoint_times.append(t)
+
+    def _reject_setpoint(self, why: str, text: str) -> None:
+        self.counters[f"setpoint_rejected:{why}"] += 1
+        self._warn(f"setpoint_{why}", text[:50])
 
     # ------------------------------------------------------------------ parameters
     def _param_read(self, link: str, msg) -> None:
@@ -398,21 +416,43 @@ class Vehicle:
         self._send(link, self.params.value_message(self.mav, name))
 
     def _param_set(self, link: str, msg) -> None:
-        name = _param_name(msg.param_id)
+        """Set a parameter; always answer. A refused set is answered with the
+        unchanged PARAM_VALUE and a PARAM_ERROR saying why; an unknown name
+        (no value to send) with PARAM_ERROR alone."""
+        raw = msg.param_id
+        name = _param_name(raw)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
         if name not in self.params.index:
             self.counters["param_set_rejected:unknown"] += 1
-            self.statustext(M.MAV_SEVERITY_WARNING, f"param {name[:16]!r} unknown")
+            self._warn("param_unknown", f"param {name[:16]!r} unknown")
+            self._send(link, self.mav.param_error_encode(*src, _param_id_bytes(raw), -1,
+                                                         M.MAV_PARAM_ERROR_DOES_NOT_EXIST))
             return
         spec = self.params.spec(name)
+        error = None
         try:
-            if msg.param_type not in (INT32, REAL32):
-                raise ParamError(f"{name}: type {msg.param_type} not supported")
-            value = decode_value(msg.param_value, spec.param_type if msg.param_type == spec.param_type else msg.param_type)
-            self.params.set(name, value, param_type=int(msg.param_type))
+            if name == "MAV_SYS_ID":
+                error = M.MAV_PARAM_ERROR_READ_ONLY
+                raise ParamError(f"{name}: read only")
+            if msg.param_type != spec.param_type:
+                raise ParamError(f"{name}: type {msg.param_type}, the parameter is type {spec.param_type}")
+            self.params.set(name, decode_value(msg.param_value, spec.param_type), param_type=int(msg.param_type))
         except ParamError as exc:
             self.counters["param_set_rejected"] += 1
-            self.statustext(M.MAV_SEVERITY_WARNING, str(exc)[:50])
+            self._warn("param_refused", str(exc)[:50])
+            self._send(link, self.mav.param_error_encode(
+                *src, name.encode("ascii"), self.params.index[name],
+                error if error is not None else M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE))
         self._send(link, self.params.value_message(self.mav, name))
+
+    def _warn(self, key: str, text: str, every_s: float = 1.0) -> None:
+        """A STATUSTEXT warning, at most once per ``every_s`` of simulation
+        time per kind, so a flood of bad input cannot flood the link."""
+        now = self.t if self.t is not None else 0.0
+        last = self._last_warning.get(key)
+        if last is None or now - last >= every_s:
+            self._last_warning[key] = now
+            self.statustext(M.MAV_SEVERITY_WARNING, text)
 
     def _ftp_nak(self, link: str, msg) -> None:
         """MAVFTP is not offered: NAK with 'unknown command' so that MAVProxy
@@ -558,9 +598,10 @@ class Vehicle:
         if self.mode == MISSION:
             return
         offboard = modes.MODES["OFFBOARD"]
+        self._check_ground_station()
         if self.mode == offboard:
             sp = self.setpoint
-            if sp is None or self.t - sp.t_sim > self.params["COM_OF_LOSS_T"]:
+            if sp is None or self.t - sp.t_sim > self.params["COM_OF_LOSS_T"] or self._stream_too_slow():
                 self._enter_mode(modes.MODES["AUTO.LOITER"])
                 self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard setpoints lost, HOLD")
                 self.filter.set_command(self._hold_reference())
@@ -571,6 +612,32 @@ class Vehicle:
         else:
             self.filter.set_command(self._hold_reference())
         self.filter.advance(dt)
+
+    def _stream_too_slow(self) -> bool:
+        """A stream whose recent setpoints came slower than the minimum rate
+        (2 Hz) counts as lost, even before COM_OF_LOSS_T runs out."""
+        recent = [t for t in self.setpoint_times if self.t - t <= 2.0]
+        if len(recent) < 3:
+            return False
+        return (recent[-1] - recent[0]) / (len(recent) - 1) > 1.0 / self.cfg.setpoint_min_rate_hz
+
+    def _check_ground_station(self) -> None:
+        """Ground-station loss (as ArduPilot's FS_GCS_TIMEOUT): armed, some
+        ground station was heard before, and none for COM_DL_LOSS_T. Only
+        heartbeats of MAV_TYPE_GCS count. With NAV_DLL_ACT = 1 the vehicle
+        holds; by default (0, as PX4) it only says so. Recovery is announced
+        and does not restore the old mode."""
+        if not self.armed or not self.gcs_seen or self.gcs_lost:
+            return
+        if self.t - max(self.gcs_seen.values()) > self.params["COM_DL_LOSS_T"]:
+            self.gcs_lost = True
+            self.counters["failsafe:gcs_lost"] += 1
+            if self.params["NAV_DLL_ACT"] == 0:
+                self.statustext(M.MAV_SEVERITY_WARNING, "Connection to ground station lost")
+                return
+            self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: ground station lost, HOLD")
+            if self.mode != modes.MODES["AUTO.LOITER"]:
+                self._enter_mode(modes.MODES["AUTO.LOITER"])
 
     def _control_step(self) -> None:
         ref = self._reference()
@@ -723,6 +790,12 @@ def _int(value: float, default: int = 0) -> int:
     if not math.isfinite(value) or abs(value) > 2**31:
         return default
     return int(value)
+
+
+def _param_id_bytes(raw) -> bytes:
+    if isinstance(raw, bytes):
+        return raw.split(b"\x00", 1)[0][:16]
+    return str(raw).split("\x00", 1)[0].encode("ascii", "replace")[:16]
 
 
 def _param_name(raw) -> str:
