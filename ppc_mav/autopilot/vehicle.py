@@ -47,6 +47,7 @@ FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink s
 MISSION = modes.MODES["AUTO.MISSION"]
 FLYABLE = modes.MODES
 TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
+SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 
 #: default baseline used as the fallback when the scenario flies the PPC law
 FALLBACK_BASELINE = BaselineParams(
@@ -286,6 +287,8 @@ class Vehicle:
     def prearm_failure(self) -> str | None:
         if self.t is None:
             return "no state from the SITL yet"
+        if self.sim_lost_announced:
+            return "SITL link lost"
         if not (np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates))):
             return "attitude state is not finite"
         if abs(wrap_pi(self.euler[1])) > math.radians(89.0) and self.airframe == "quadrotor":
@@ -558,6 +561,9 @@ class Vehicle:
         if not all(math.isfinite(v) for v in values):
             self.counters["sim_rejected:not_finite"] += 1
             return
+        if max(abs(v) for v in values) > SANE_STATE:
+            self.counters["sim_rejected:out_of_range"] += 1
+            return
         if stamp == self.last_stamp and self.last_actuator is not None:
             # The SITL repeats a state whose answer it did not get: answer
             # again, without stepping the controller twice.
@@ -668,7 +674,7 @@ class Vehicle:
         if not self.sim_lost_announced:
             self.sim_lost_announced = True
             self.last_wall_heartbeat = -math.inf
-            self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL link lost: no state")
+            self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL link lost: no new state")
         if now_wall - self.last_wall_heartbeat >= 1.0:
             self.last_wall_heartbeat = now_wall
             self._broadcast(self._heartbeat())
