@@ -68,6 +68,8 @@ class AutopilotConfig:
     autostart: Literal["none", "mission", "stabilized"] = field(default="none", metadata={"doc": "arm and enter this mode at the first state from the SITL (for scripted runs)"})
     sim_timeout_s: float = field(default=0.2, metadata={"doc": "wall time without a state from the SITL before the link counts as lost"})
     spin_us: float = field(default=300.0, metadata={"doc": "busy-poll the SITL link this long after each step when the SITL runs fast (0 = always block in select)"})
+    signing_key_file: str = field(default="", metadata={"doc": "32-byte MAVLink 2 signing key for the ground links; empty = no signing"})
+    signing_required: bool = field(default=True, metadata={"doc": "with a key: reject unsigned and MAVLink 1 frames (else accept them, verify signed ones)"})
     rates: TelemetryRates = field(default_factory=TelemetryRates)
 
     def __post_init__(self):

@@ -33,6 +33,7 @@ from sitl.dynamics.frames import (
 from ..control.baseline import BaselineController, BaselineParams
 from ..control.ppc import PPCController
 from ..mavlink.codec import Codec
+from ..mavlink.signing import Verifier, load_key
 from ..sim import compiled
 from . import ctrlparams, modes
 from .mixer import QuadMixer, RigMixer
@@ -63,7 +64,12 @@ class Vehicle:
         self.scenario = scenario
         self.cfg = cfg
         self.sysid = cfg.system_id
-        self.codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1)
+        key = load_key(cfg.signing_key_file) if cfg.signing_key_file else None
+        verifier = Verifier(key, require=cfg.signing_required) if key else None
+        # Ground links are signed when a key is given; the SITL link (loopback,
+        # its own process pair) has its own codec and is not.
+        self.codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1, verifier=verifier, sign_key=key)
+        self.sim_codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1)
         self.mav = self.codec.mav
         self.model = scenario.make_model()
         if self.model.order != 2 or self.model.width != 3:
@@ -171,7 +177,12 @@ class Vehicle:
 
     # ------------------------------------------------------------------ ground links
     def on_ground_datagram(self, link: str, data: bytes, now_wall: float) -> None:
-        for msg in self.codec.parse_datagram(data):
+        before = self.codec.rejected["signing"]
+        msgs = self.codec.parse_datagram(data)
+        if self.codec.rejected["signing"] > before:
+            reasons = ", ".join(f"{k} {n}" for k, n in sorted(self.codec.verifier.rejected.items()))
+            self._warn("signing", f"signing: rejected {reasons}"[:50], every_s=5.0)
+        for msg in msgs:
             try:
                 self._handle(link, msg)
             except Exception as exc:  # a handler bug must not take the vehicle down
@@ -540,7 +551,7 @@ class Vehicle:
         microseconds, in time_unix_usec) in one datagram; ground truth in
         datagrams of its own, forwarded unchanged to the ground-station link.
         Answers with HIL_ACTUATOR_CONTROLS stamped with the state's time."""
-        msgs = self.codec.parse_datagram(data)
+        msgs = self.sim_codec.parse_datagram(data)
         if msgs and all(m.get_srcComponent() == TRUTH_COMPONENT for m in msgs):
             self.outgoing.append(("gcs", bytes(data)))
             return
@@ -577,7 +588,8 @@ class Vehicle:
         controls = [0.0] * 16
         controls[: len(self.outputs)] = [float(v) for v in self.outputs]
         self.last_stamp = stamp
-        self.last_actuator = self.codec.encode(self.mav.hil_actuator_controls_encode(stamp, controls, self._base_mode(), 0))
+        self.last_actuator = self.sim_codec.encode(
+            self.sim_codec.mav.hil_actuator_controls_encode(stamp, controls, self._base_mode(), 0))
         self.outgoing.append(("sim", self.last_actuator))
 
     def _thrust(self) -> float:

@@ -87,6 +87,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--url", help="pymavlink URL to listen on (default: udpin:0.0.0.0:14550+N)")
     p.add_argument("--instance", type=int, help="vehicle instance N: listen on the ground port 14550+N (default 0)")
     p.add_argument("--timeout", type=_positive, default=10.0, help="seconds to wait for the vehicle's heartbeat")
+    p.add_argument("--signing-key", metavar="FILE", help="sign everything sent with this 32-byte MAVLink 2 key")
     actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     actions.add_parser("arm", help="arm (MAV_CMD_COMPONENT_ARM_DISARM 1)")
     actions.add_parser("disarm", help="disarm")
@@ -293,7 +294,15 @@ def _run(args) -> int:
     url = args.url or default_url(args.instance)
     if args.action in ("hold", "fly"):
         stream = build_stream(args)  # a malformed file or option is reported before any MAVLink
-    with Vehicle.connect(url, args.timeout) as v:
+    key = None
+    if getattr(args, "signing_key", None):
+        from ..mavlink.signing import load_key
+
+        try:
+            key = load_key(args.signing_key)
+        except ValueError as exc:
+            raise GcsError(str(exc)) from None
+    with Vehicle.connect(url, args.timeout, signing_key=key) as v:
         s = _Session(v)
         if args.action == "arm":
             s.do("arm", v.arm)

@@ -210,8 +210,11 @@ class Vehicle:
 
     # -------------------------------------------------------------- connection
     @classmethod
-    def connect(cls, url: str, timeout_s: float = 10.0) -> "Vehicle":
-        """Listen on ``url`` until an autopilot's HEARTBEAT arrives; :class:`NoVehicle` after ``timeout_s``."""
+    def connect(cls, url: str, timeout_s: float = 10.0, signing_key: bytes | None = None) -> "Vehicle":
+        """Listen on ``url`` until an autopilot's HEARTBEAT arrives; :class:`NoVehicle` after ``timeout_s``.
+
+        With ``signing_key`` (32 bytes) everything sent is MAVLink 2 signed, as
+        a vehicle that requires signing expects."""
         if _port_in_use(url):
             raise PortInUse(url)
         try:
@@ -219,6 +222,10 @@ class Vehicle:
                                               dialect="common")
         except (OSError, ValueError) as exc:
             raise GcsError(f"cannot open {url}: {exc}") from None
+        if signing_key is not None:
+            from ..mavlink.signing import enable_signing
+
+            enable_signing(conn.mav, signing_key)
         end = time.monotonic() + timeout_s
         while True:
             left = end - time.monotonic()

@@ -65,7 +65,7 @@ class _ParamRequest:
 
 def record(url_listen: tuple[str, int], path, append: bool = False, duration_s: float | None = None,
            request_params: bool = True, stop=lambda: False, *, status_every_s: float = 5.0,
-           flush_interval_s: float = 1.0, out=sys.stderr) -> RecordSummary:
+           flush_interval_s: float = 1.0, out=sys.stderr, signing_key: bytes | None = None) -> RecordSummary:
     """Record until ``stop()`` is true or ``duration_s`` wall seconds have passed.
 
     Binds UDP ``url_listen`` first (so a port in use fails before an existing
@@ -84,7 +84,7 @@ def record(url_listen: tuple[str, int], path, append: bool = False, duration_s: 
         link.close()
         raise
     summary = RecordSummary(Path(path), kept_records=writer.kept_records, truncated_bytes=writer.truncated_bytes)
-    codec = Codec(GCS_SYSTEM_ID, GCS_COMPONENT_ID)
+    codec = Codec(GCS_SYSTEM_ID, GCS_COMPONENT_ID, sign_key=signing_key)  # signs its parameter requests
     requests: dict[int, _ParamRequest] = {}
     kept = f", kept {writer.kept_records} records" if append else ""
     cut = f", cut a torn tail of {writer.truncated_bytes} bytes" if writer.truncated_bytes else ""
@@ -160,6 +160,7 @@ def _add_options(p: argparse.ArgumentParser) -> None:
                    help="keep an existing log and add to it (a torn last record is cut off first)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S wall-clock seconds")
     p.add_argument("--no-params", action="store_true", help="do not request the parameter list")
+    p.add_argument("--signing-key", metavar="FILE", help="sign the parameter requests with this 32-byte MAVLink 2 key")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -184,10 +185,19 @@ def _cmd_log(args) -> int:
     def on_signal(signum, frame):
         stopping.append(signum)
 
+    key = None
+    if getattr(args, "signing_key", None):
+        from ..mavlink.signing import load_key
+
+        try:
+            key = load_key(args.signing_key)
+        except ValueError as exc:
+            print(f"ppc-mav log: {exc}", file=sys.stderr)
+            return 2
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         summary = record((host, port), args.out, append=args.append, duration_s=args.duration,
-                         request_params=not args.no_params, stop=lambda: bool(stopping))
+                         request_params=not args.no_params, stop=lambda: bool(stopping), signing_key=key)
     except (OSError, ValueError) as exc:
         print(f"ppc-mav log: {exc}", file=sys.stderr)
         return 2

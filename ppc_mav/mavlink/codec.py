@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from .frames import split_frames
+
 MAVLink = mavlink.MAVLink
 HEADER_LEN_V1 = mavlink.HEADER_LEN_V1
 
@@ -28,16 +30,27 @@ class _NullFile:
 
 @dataclass
 class Codec:
-    """Encoder and per-datagram decoder for one MAVLink identity."""
+    """Encoder and per-datagram decoder for one MAVLink identity.
+
+    With ``verifier`` (a :class:`~ppc_mav.mavlink.signing.Verifier`) every
+    frame's signature is checked on its raw bytes before pymavlink decodes it;
+    with ``sign_key`` every frame sent is signed.
+    """
 
     system_id: int
     component_id: int
     rejected: Counter = field(default_factory=Counter)
+    verifier: object = None
+    sign_key: bytes | None = None
 
     def __post_init__(self):
         self._tx = MAVLink(_NullFile(), srcSystem=self.system_id, srcComponent=self.component_id)
         self._rx = MAVLink(_NullFile())
         self._rx.robust_parsing = True
+        if self.sign_key is not None:
+            from .signing import enable_signing
+
+            enable_signing(self._tx, self.sign_key)
 
     @property
     def mav(self) -> MAVLink:
@@ -52,6 +65,16 @@ class Codec:
 
     def parse_datagram(self, data: bytes) -> list:
         """All good messages in one datagram; the rest is counted in ``rejected``."""
+        if self.verifier is not None:
+            kept = []
+            for frame in split_frames(data):
+                if self.verifier.accept(frame):
+                    kept.append(frame)
+                else:
+                    self.rejected["signing"] += 1
+            data = b"".join(kept)
+            if not data:
+                return []
         rx = self._rx
         rx.buf = bytearray()
         rx.buf_index = 0
