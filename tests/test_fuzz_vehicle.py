@@ -5,7 +5,6 @@ every actuator output stays finite."""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np

@@ -5,7 +5,6 @@ timestamp before it verifies the signature)."""
 from __future__ import annotations
 
 import dataclasses
-import os
 from pathlib import Path
 
 import pytest

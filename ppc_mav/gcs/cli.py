@@ -287,7 +287,7 @@ def _fly(session: _Session, stream, seconds: float, rate_hz: float, arm: bool) -
 
 
 def _run(args) -> int:
-    from .client import Vehicle
+    from .client import GcsError, Vehicle
 
     if args.url is not None and args.instance is not None:
         raise UsageError("give --url or --instance, not both")

@@ -4,7 +4,6 @@ count and time; the figures are printed."""
 
 from __future__ import annotations
 
-import os
 import random
 import re
 import socket
