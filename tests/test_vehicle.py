@@ -175,3 +175,21 @@ def test_autopilot_heartbeats_do_not_count_as_a_ground_station():
     h.v.on_ground_datagram("gcs", codec.encode(codec.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4,
                                                                           0, 0, 0)), 0.0)
     assert h.v.gcs_seen == {}
+
+
+def test_a_duplicated_command_acts_once_and_is_acked_again():
+    h = Harness()
+    h.states(0.01)
+    arm = h.gcs.encode(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                     1, 0, 0, 0, 0, 0, 0))
+    h.v.on_ground_datagram("gcs", arm, 0.0)
+    h.v.on_ground_datagram("gcs", arm, 0.0)  # the network delivered it twice
+    h._collect()
+    acks = h.take("COMMAND_ACK")
+    assert [a.result for a in acks] == [M.MAV_RESULT_ACCEPTED] * 2
+    assert h.v.counters["command_duplicate"] == 1
+    assert sum(1 for t in h.texts() if t == "Armed") == 1  # acted once
+    # a retransmission (new confirmation number) is a new request
+    retry = h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, 0, 0, 0, 0, 0, 0)
+    h.send(retry)
+    assert not h.v.armed

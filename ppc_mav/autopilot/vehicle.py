@@ -48,6 +48,7 @@ FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink s
 MISSION = modes.MODES["AUTO.MISSION"]
 FLYABLE = modes.MODES
 TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
+DUPLICATE_WINDOW_S = 1.0  # a copy of a command within this (sim) time is a network duplicate
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 
 #: default baseline used as the fallback when the scenario flies the PPC law
@@ -107,6 +108,7 @@ class Vehicle:
         self.sim_lost_announced = False
         self.last_wall_heartbeat = -math.inf
         self._last_warning: dict[str, float] = {}
+        self._recent_commands: dict = {}
         self.gcs_seen: dict[int, float] = {}  # ground-station system id -> sim time of its last heartbeat
         self.gcs_lost = False
         self.last_stamp = None  # time_usec of the last state answered
@@ -248,6 +250,30 @@ class Vehicle:
             msg.command, RESULT[result], 0, param2, msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _command(self, link: str, msg) -> None:
+        """Handle a command once. A byte-identical copy (same sender, command,
+        confirmation and parameters, a network duplicate) within
+        DUPLICATE_WINDOW_S gets the same ACK again and does nothing more; a
+        retransmission carries a new confirmation number and is handled."""
+        params = tuple(getattr(msg, f"param{i}", 0.0) for i in range(1, 8)) if msg.get_type() == "COMMAND_LONG" else (
+            msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), int(msg.command), getattr(msg, "confirmation", -1),
+               tuple(repr(p) for p in params))
+        now = self.t if self.t is not None else 0.0
+        self._recent_commands = {k: v for k, v in self._recent_commands.items() if now - v[0] <= DUPLICATE_WINDOW_S}
+        if key in self._recent_commands:
+            self.counters["command_duplicate"] += 1
+            for frame in self._recent_commands[key][1]:
+                self.outgoing.append((link, frame))
+            return
+        mark = len(self.outgoing)
+        self._command_once(link, msg)
+        acks = [frame for lk, frame in self.outgoing[mark:] if lk == link and _is_ack(frame)]
+        self._recent_commands[key] = (now, acks)
+        if len(self._recent_commands) > 256:  # bounded, whatever a flood sends
+            oldest = min(self._recent_commands, key=lambda k: self._recent_commands[k][0])
+            del self._recent_commands[oldest]
+
+    def _command_once(self, link: str, msg) -> None:
         cmd = int(msg.command)
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -800,6 +826,11 @@ class Vehicle:
             put("v", d.v)
             put("gamma", d.gamma)
         return data[:INTERNALS_SIZE] + [math.nan] * (58 - INTERNALS_SIZE)
+
+
+def _is_ack(frame: bytes) -> bool:
+    """Whether an encoded MAVLink 2 frame is a COMMAND_ACK (message id 77)."""
+    return len(frame) > 10 and frame[0] == 0xFD and frame[7] == 77 and frame[8] == 0 and frame[9] == 0
 
 
 def _int(value: float, default: int = 0) -> int:

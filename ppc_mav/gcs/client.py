@@ -313,11 +313,13 @@ class Vehicle:
         while self._recv(deadline) is not None:
             pass
 
-    def wait_for(self, kind: str, cond=lambda m: True, timeout_s: float = 3.0):
-        """The next ``kind`` message from the vehicle satisfying ``cond``, or None after ``timeout_s``."""
+    def wait_for(self, kind, cond=lambda m: True, timeout_s: float = 3.0):
+        """The next message of type ``kind`` (a name or a list of names) from
+        the vehicle satisfying ``cond``, or None after ``timeout_s``."""
+        kinds = {kind} if isinstance(kind, str) else set(kind)
         deadline = time.monotonic() + timeout_s
         while (m := self._recv(deadline)) is not None:
-            if m.get_type() == kind and cond(m):
+            if m.get_type() in kinds and cond(m):
                 return m
         return None
 
@@ -429,18 +431,31 @@ class Vehicle:
             raise ParamError(f"parameter {name}: type {ptype} is not supported (only INT32 and REAL32)")
         self._drain()
         seen = self.statustexts_received
+        wanted = value if ptype == INT32 else _float32(value)
         answer = None
+        refused = False
         for _ in range(max(retries, 1)):
             self.conn.mav.param_set_send(self.system_id, self.component_id, name.encode("ascii"),
                                          encode_value(value, ptype), ptype)
-            answer = self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
-            if answer is not None:
+            # PARAM_VALUE is the answer; PARAM_ERROR for this name, where the
+            # vehicle sends it, is a definite refusal. On a link that reorders,
+            # an older PARAM_VALUE can arrive first: a mismatch is only final
+            # once retried, or once the vehicle said PARAM_ERROR.
+            m = self.wait_for(["PARAM_VALUE", "PARAM_ERROR"],
+                              lambda m: _param_id(m) == name, timeout_s)
+            if m is None:
+                continue
+            if m.get_type() == "PARAM_ERROR":
+                refused = True
+                answer = self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s) or answer
                 break
-        if answer is None:
+            answer = m
+            if self._value_of(answer) == wanted:
+                break
+        if answer is None and not refused:
             raise ParamTimeout(name, max(retries, 1))
-        kept = self._value_of(answer)
-        wanted = value if ptype == INT32 else _float32(value)
-        if kept != wanted:
+        kept = self._value_of(answer) if answer is not None else None
+        if refused or kept != wanted:
             # the vehicle says why in a STATUSTEXT sent just before the PARAM_VALUE
             reason = next((t for t in reversed(self.statustexts_since(seen)) if t.startswith(name)), "")
             raise ParamRefused(name, value, kept, reason)
@@ -515,6 +530,13 @@ class Vehicle:
         ms = int(time.monotonic() * 1000) & 0xFFFFFFFF
         self.conn.mav.set_attitude_target_send(ms, self.system_id, self.component_id, mask, q, *rates,
                                                0.0 if thrust is None else float(thrust))
+
+
+def _param_id(m) -> str:
+    raw = m.param_id
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]
 
 
 def _check_name(name: str) -> None:
