@@ -136,7 +136,8 @@ def test_setpoint_loss_reacts_within_com_of_loss_t():
     stop = h.v.setpoint.t_sim  # the last setpoint
     while h.v.mode == modes.MODES["OFFBOARD"] and h.t - stop < 5.0:
         h.states(0.001)
-    assert 1.0 <= h.t - stop <= 1.0 + 0.002  # COM_OF_LOSS_T = 1 s on the simulation clock
+    elapsed = h.t - stop
+    assert elapsed >= 1.0 and elapsed <= 1.002  # COM_OF_LOSS_T = 1 s on the simulation clock
 
 
 def gcs_heartbeat(h, sysid=255):

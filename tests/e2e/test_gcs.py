@@ -16,28 +16,11 @@ from pymavlink import mavutil
 
 from ppc_mav.autopilot import modes
 
-from .pair import Pair, command
+from .pair import command
 
 M = mavutil.mavlink
 pytestmark = pytest.mark.timeout(120)
 GCS = "from ppc_mav.gcs.cli import main; import sys; sys.exit(main(sys.argv[1:]))"
-
-
-@pytest.fixture(scope="module")
-def pair():
-    p = Pair().start()
-    try:
-        yield p
-    finally:
-        p.stop()
-
-
-@pytest.fixture(scope="module")
-def ground(pair):
-    """The ground-station link, heard beside the gcs command (which talks on the API link)."""
-    conn = pair.connect()
-    yield conn
-    conn.close()
 
 
 def gcs_argv(pair, *args, url=None):

@@ -12,26 +12,15 @@ from pymavlink import mavutil
 
 from ppc_mav.autopilot import modes
 
-from .pair import Pair, command, wait_for
+from .pair import command, wait_for
 
 M = mavutil.mavlink
 pytestmark = pytest.mark.timeout(120)
 
 
 @pytest.fixture(scope="module")
-def pair():
-    p = Pair().start()
-    try:
-        yield p
-    finally:
-        p.stop()
-
-
-@pytest.fixture(scope="module")
-def gcs(pair):
-    conn = pair.connect()
-    yield conn
-    conn.close()
+def gcs(ground):
+    return ground
 
 
 def heartbeat(gcs, cond=lambda m: True, timeout=3.0):
