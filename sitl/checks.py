@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import operator
 
 import numpy as np
 
@@ -48,3 +49,33 @@ def readonly(a: np.ndarray) -> np.ndarray:
     """``a`` made read-only, so a cached array cannot be changed by a caller."""
     a.setflags(write=False)
     return a
+
+
+def integer(name: str, value: object, minimum: int, maximum: int | None = None) -> int:
+    """An integer (not a bool) with ``minimum <= value`` (``< maximum`` when given)."""
+    span = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum})"
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be an integer {span}, got {value!r}")
+    try:
+        n = operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be an integer {span}, got {value!r}") from None
+    if n < minimum or (maximum is not None and n >= maximum):
+        raise ValueError(f"{name} must be an integer {span}, got {value!r}")
+    return n
+
+
+def floats(name: str, value: object, length: int | None = None, what: str = "") -> tuple[float, ...]:
+    """A non-empty sequence of finite reals (of ``length`` when given) as a tuple of floats."""
+    try:
+        items = tuple(value)  # type: ignore[arg-type]
+    except TypeError:
+        raise ValueError(f"{name} must be a sequence of finite floats, got {value!r}") from None
+    if not items:
+        raise ValueError(f"{name} must not be empty, got {value!r}")
+    if length is not None and len(items) != length:
+        raise ValueError(f"{name} must have {length} entries{what}, got {value!r}")
+    for v in items:
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+            raise ValueError(f"{name} must contain finite floats, got {value!r}")
+    return tuple(float(v) for v in items)

@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .checks import readonly
+from .checks import floats, readonly
 
 __all__ = [
     "NoDisturbance",
@@ -35,17 +35,7 @@ __all__ = [
 
 def _float_tuple(obj: object, name: str) -> tuple[float, ...]:
     """Validate field ``name`` as a non-empty sequence of finite reals; store it as a tuple."""
-    value = getattr(obj, name)
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ValueError(f"{name} must be a sequence of finite floats, got {value!r}") from None
-    if not items:
-        raise ValueError(f"{name} must not be empty, got {value!r}")
-    for v in items:
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-            raise ValueError(f"{name} must contain finite floats, got {value!r}")
-    out = tuple(float(v) for v in items)
+    out = floats(name, getattr(obj, name))
     object.__setattr__(obj, name, out)
     return out
 

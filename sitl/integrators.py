@@ -11,10 +11,11 @@ same shape as ``x`` (seconds, state units per second); its result is only read.
 from __future__ import annotations
 
 import math
-import operator
 from typing import Callable
 
 import numpy as np
+
+from .checks import integer
 
 RightHandSide = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 
@@ -86,14 +87,7 @@ def zoh_step(
     """
     if not (dt > 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt must be finite and > 0, got {dt!r}")
-    if isinstance(substeps, bool):
-        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-    try:
-        n = operator.index(substeps)
-    except TypeError:
-        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}") from None
-    if n < 1:
-        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    n = integer("substeps", substeps, 1)
     h = dt / n
     for i in range(n):
         x = rk4_step(f, t + i * h, x, u, h)

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import math
 import numbers
-import operator
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+
+from .checks import integer
 
 __all__ = ["RateNoise", "TransportDelay"]
 
@@ -53,14 +54,7 @@ class RateNoise:
 
     def sample(self, step_index: int) -> np.ndarray:
         """Noise of control step ``step_index`` (integer >= 0), a new (3,) ndarray, rad/s (~9 us)."""
-        if isinstance(step_index, bool):
-            raise ValueError(f"step_index must be an integer >= 0, got {step_index!r}")
-        try:
-            k = operator.index(step_index)
-        except TypeError:
-            raise ValueError(f"step_index must be an integer >= 0, got {step_index!r}") from None
-        if not 0 <= k < 2**64:
-            raise ValueError(f"step_index must be an integer in [0, 2**64), got {step_index!r}")
+        k = integer("step_index", step_index, 0, 2**64)
         bits = np.random.Philox(key=self._key, counter=np.array([0, k, 0, 0], dtype=np.uint64))
         out = np.random.Generator(bits).standard_normal(3)
         out *= self.std_rad_s

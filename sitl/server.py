@@ -76,7 +76,10 @@ class Sitl:
         self.running = True
         self.repeats = 0
         self.quiet_reported = False
-        self.actuator_log = []  # the applied commands, for determinism checks
+        # the applied commands and states, kept only when a record is asked for:
+        # an open-ended real-time session must not grow without bound
+        self.keep_log = False
+        self.actuator_log = []
         self.state_log = []
         self.diverged_at = None
         self.armed = False  # from the autopilot's actuator messages
@@ -148,8 +151,9 @@ class Sitl:
 
     def advance(self, u: np.ndarray) -> None:
         self.u = u
-        self.actuator_log.append(u.copy())
-        self.state_log.append(self.air.state())
+        if self.keep_log:
+            self.actuator_log.append(u.copy())
+            self.state_log.append(self.air.state())
         if self.diverged_at is None:
             before = self.air.state()
             self.air.advance(self.t, u, self.dt, self.substeps, self.armed)
@@ -219,6 +223,7 @@ class Sitl:
 def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int,
          duration_s: float | None = None, record: str | None = None) -> int:
     sim = Sitl(scenario, sitl_cfg, local_port, autopilot_port, system_id)
+    sim.keep_log = bool(record)
 
     def stop(signum, frame):
         sim.running = False

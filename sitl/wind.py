@@ -23,7 +23,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .checks import readonly
+from .checks import floats, readonly
 
 from .disturbances import Sinusoids
 
@@ -32,17 +32,7 @@ __all__ = ["ConstantTorque", "SinusoidTorque", "GustTorque", "TurbulenceTorque",
 
 def _triple(obj: object, name: str) -> tuple[float, float, float]:
     """Validate field ``name`` as 3 finite reals (one per body axis); store it as a tuple."""
-    value = getattr(obj, name)
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ValueError(f"{name} must be a sequence of 3 finite floats, got {value!r}") from None
-    if len(items) != 3:
-        raise ValueError(f"{name} must have 3 entries (body x, y, z), got {value!r}")
-    for v in items:
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-            raise ValueError(f"{name} must contain finite floats, got {value!r}")
-    out = tuple(float(v) for v in items)
+    out = floats(name, getattr(obj, name), 3, " (body x, y, z)")
     object.__setattr__(obj, name, out)
     return out  # type: ignore[return-value]
 

@@ -103,12 +103,14 @@ class Vehicle:
         self.active = None  # "ppc" | "baseline" while armed
         self.ctrl = self.ctrl_state = None
         self.u = np.zeros(3)
+        self.ref = np.zeros((3, 3))  # [yd, yd', yd''] of the current step
         self.diag = None
         self.next_control_t = 0.0
         self.sim_lost_announced = False
         self.last_wall_heartbeat = -math.inf
         self._last_warning: dict[str, float] = {}
         self._recent_commands: dict = {}
+        self._acks_sent: list[bytes] = []
         self.gcs_seen: dict[int, float] = {}  # ground-station system id -> sim time of its last heartbeat
         self.gcs_lost = False
         self.last_stamp = None  # time_usec of the last state answered
@@ -246,8 +248,10 @@ class Vehicle:
 
     # ------------------------------------------------------------------ commands
     def _ack(self, link, msg, result: str, param2: int = 0) -> None:
-        self._send(link, self.mav.command_ack_encode(
+        frame = self.codec.encode(self.mav.command_ack_encode(
             msg.command, RESULT[result], 0, param2, msg.get_srcSystem(), msg.get_srcComponent()))
+        self.outgoing.append((link, frame))
+        self._acks_sent.append(frame)
 
     def _command(self, link: str, msg) -> None:
         """Handle a command once. A byte-identical copy (same sender, command,
@@ -265,10 +269,9 @@ class Vehicle:
             for frame in self._recent_commands[key][1]:
                 self.outgoing.append((link, frame))
             return
-        mark = len(self.outgoing)
+        self._acks_sent = []
         self._command_once(link, msg)
-        acks = [frame for lk, frame in self.outgoing[mark:] if lk == link and _is_ack(frame)]
-        self._recent_commands[key] = (now, acks)
+        self._recent_commands[key] = (now, self._acks_sent)
         if len(self._recent_commands) > 256:  # bounded, whatever a flood sends
             oldest = min(self._recent_commands, key=lambda k: self._recent_commands[k][0])
             del self._recent_commands[oldest]
@@ -362,7 +365,7 @@ class Vehicle:
     def _engage(self, which: str) -> None:
         """Start ``which`` controller from the current state and reference."""
         ctrl = self.controllers[which]
-        ref = self._reference(peek=True)
+        ref = self._reference()
         self.ctrl_state = ctrl.init(self.t, self._x(), ref)
         self.ctrl = ctrl
         self.active = which
@@ -389,11 +392,11 @@ class Vehicle:
                 self.mission_t0 = self.t
             else:
                 # continue smoothly from wherever the reference was
-                start = self.filter.state[0].copy() if previous != MISSION else self._reference(peek=True)[0]
+                start = self.filter.state[0].copy() if previous != MISSION else self._reference()[0]
                 self.filter.reset(start)
             if self.armed and self.active is not None:
                 try:
-                    self.ctrl_state = self.ctrl.restart_funnel(self.ctrl_state, self.t, self._x(), self._reference(peek=True))
+                    self.ctrl_state = self.ctrl.restart_funnel(self.ctrl_state, self.t, self._x(), self._reference())
                 except ValueError as exc:
                     self._fallback(f"funnel restart failed: {exc}")
         self._heartbeat_now()
@@ -513,8 +516,9 @@ class Vehicle:
     def _x(self) -> np.ndarray:
         return np.array([self.euler, self.euler_rates])
 
-    def _reference(self, peek: bool = False) -> np.ndarray:
-        """[yd, yd', yd''] for the current mode (rad)."""
+    def _reference(self) -> np.ndarray:
+        """[yd, yd', yd''] for the current mode (rad), computed now; the
+        control step and the telemetry of a step share ``self.ref``."""
         if self.mode == MISSION:
             return self.scenario.reference.derivatives(self.t - self.mission_t0, 2)
         return self.filter.derivatives(2)
@@ -542,6 +546,7 @@ class Vehicle:
             self.filter.reset(self._hold_reference())
             self._autostart()
         self._update_reference(dt)
+        self.ref = self._reference()  # once per step: the law and the telemetry read it
         if self.armed and t + 1e-9 >= self.next_control_t:
             self._control_step()
             self.next_control_t = t + 1.0 / self.params["PPC_RATE_HZ"]
@@ -684,7 +689,7 @@ class Vehicle:
                 self._enter_mode(modes.MODES["AUTO.LOITER"])
 
     def _control_step(self) -> None:
-        ref = self._reference()
+        ref = self.ref
         with np.errstate(all="ignore"):
             u, state, diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), ref)
         fault = None
@@ -702,7 +707,7 @@ class Vehicle:
         self.counters["controller_fault"] += 1
         self.statustext(M.MAV_SEVERITY_CRITICAL, f"PPC fault: {why}; baseline engaged"[:50])
         self._engage("baseline")
-        u, self.ctrl_state, self.diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), self._reference())
+        u, self.ctrl_state, self.diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), self.ref)
         self.u = u if np.all(np.isfinite(u)) else np.zeros(3)
 
     def on_wall_tick(self, now_wall: float) -> None:
@@ -789,7 +794,7 @@ class Vehicle:
         if mid == MSG["ATTITUDE_QUATERNION"]:
             return self.mav.attitude_quaternion_encode(ms, *euler_to_quat(*wrapped), *self.body_rates)
         if mid == MSG["ATTITUDE_TARGET"]:
-            ref = self._reference()
+            ref = self.ref
             q = euler_to_quat(*[wrap_pi(a) for a in ref[0]])
             rates = euler_rates_to_body_rates(tuple(ref[0]), tuple(ref[1]))
             thrust = self.setpoint.thrust if (self.setpoint is not None and self.setpoint.thrust is not None) else 0.0
@@ -808,7 +813,7 @@ class Vehicle:
 
     def _internals(self) -> list[float]:
         data = [math.nan] * 58
-        ref = self._reference()
+        ref = self.ref
         put = lambda key, values: data.__setitem__(slice(*INTERNALS[key]), [float(v) for v in values])
         put("y", self.euler)
         put("yd", ref[0])
@@ -826,11 +831,6 @@ class Vehicle:
             put("v", d.v)
             put("gamma", d.gamma)
         return data[:INTERNALS_SIZE] + [math.nan] * (58 - INTERNALS_SIZE)
-
-
-def _is_ack(frame: bytes) -> bool:
-    """Whether an encoded MAVLink 2 frame is a COMMAND_ACK (message id 77)."""
-    return len(frame) > 10 and frame[0] == 0xFD and frame[7] == 77 and frame[8] == 0 and frame[9] == 0
 
 
 def _int(value: float, default: int = 0) -> int:

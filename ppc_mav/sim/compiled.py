@@ -152,7 +152,7 @@ def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: i
         "w_norm": np.full((n, nrec, 3), np.nan), "delta_true": np.full((n, nrec, 3), np.nan),
         "recorded": np.zeros(n, dtype=np.int64),
     }
-    _kernel()(
+    _batch(
         a["p_gain"], a["p_drift"], a["p_gyro"], a["m_gain"], a["m_drift"],
         a["d_off"], a["d_a"], a["d_w"], a["d_p"], a["r_off"], a["r_a"], a["r_w"], a["r_p"],
         a["k1"], a["k2"], a["rho0"], a["rho_inf"], a["decay"], a["c_lower"], a["c_upper"],
@@ -163,10 +163,6 @@ def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: i
     )
     out["t"] = np.arange(nrec) * (record_every * dt)
     return out
-
-
-def _kernel():
-    return _batch
 
 
 if numba is not None:
