@@ -6,8 +6,11 @@ costs about 150 us per closed-loop step, most of it numpy's per-call overhead
 on 3-vectors. This module is the same computation for the case that matters
 most -- the attitude model (72)-(74), order 2, width 3, the observer on
 subsystem 2, either final law, optional saturation -- written as plain loops
-and compiled with numba, for one vehicle or a batch. ``tests/test_compiled.py``
-checks that it reproduces the reference trajectories.
+and compiled with numba: :func:`pack` and :func:`run` fly a batch in the
+SIMD kernel of :mod:`ppc_mav.sim.lanes`; :func:`ppc_step` and
+:class:`CompiledPPC` are one controller update, the autopilot's hot path.
+``tests/test_compiled.py`` and ``tests/test_lanes.py`` check that they
+reproduce the reference trajectories.
 
 numba is an optional dependency (the ``fast`` extra). Without it, or for a
 scenario outside that case, :func:`pack` raises :class:`NotCompilable` with the
@@ -140,73 +143,90 @@ def pack(scenarios) -> Packed:
     return Packed(arrays=arrays, n_vehicles=len(scenarios))
 
 
-def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: int):
-    """Run the kernel; returns a dict of recorded arrays (leading axis N)."""
+#: Sine tables larger than this (bytes) are not built; the kernel then
+#: evaluates the sines per vehicle, as it must when every vehicle has its own.
+TABLE_BYTES = 256 * 2**20
+
+
+def _groups(*arrays):
+    """Index of each vehicle's row among the distinct rows of ``arrays``."""
+    key = np.concatenate([a.reshape(a.shape[0], -1) for a in arrays], axis=1)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    return first, np.ascontiguousarray(inverse.reshape(-1), dtype=np.int64)
+
+
+def _grid_axes(centres):
+    """The two axes of each vehicle's centre grid (``observer.rbf_centres``, ij order)."""
+    k = centres.shape[1]
+    side = round(math.sqrt(k))
+    c0 = np.ascontiguousarray(centres[:, ::side, 0][:, :side])
+    c1 = np.ascontiguousarray(centres[:, :side, 1])
+    rebuilt = np.stack([np.repeat(c0, side, axis=1), np.tile(c1, (1, side))], axis=-1)
+    if side * side != k or not np.array_equal(rebuilt, centres):
+        raise NotCompilable("the observer's centres are not a square grid")
+    return c0, c1
+
+
+def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: int,
+        record: bool = True, transient_s: float = 0.0):
+    """Fly the packed vehicles in the batch kernel (:mod:`ppc_mav.sim.lanes`).
+
+    Returns a dict of arrays with a leading axis of N: the time series
+    (``y, yd, v, u, z, delta_hat, w_norm, delta_true``, NaN after a vehicle
+    diverged; empty when ``record`` is False), ``recorded`` (samples each
+    vehicle recorded), ``t``, and the metric accumulators ``metrics_scalar``
+    / ``metrics_axis`` (see :func:`metrics_rows`) over the samples, the
+    window starting at ``transient_s``.
+    """
+    from . import lanes
+
     a = packed.arrays
     n = packed.n_vehicles
     nrec = steps // record_every + 1
+    kept = nrec if record else 0
     out = {
-        "y": np.full((n, nrec, 3), np.nan), "yd": np.full((n, nrec, 3), np.nan),
-        "v": np.full((n, nrec, 3), np.nan), "u": np.full((n, nrec, 3), np.nan),
-        "z": np.full((n, nrec, 2, 3), np.nan), "delta_hat": np.full((n, nrec, 3), np.nan),
-        "w_norm": np.full((n, nrec, 3), np.nan), "delta_true": np.full((n, nrec, 3), np.nan),
+        "y": np.full((n, kept, 3), np.nan), "yd": np.full((n, kept, 3), np.nan),
+        "v": np.full((n, kept, 3), np.nan), "u": np.full((n, kept, 3), np.nan),
+        "z": np.full((n, kept, 2, 3), np.nan), "delta_hat": np.full((n, kept, 3), np.nan),
+        "w_norm": np.full((n, kept, 3), np.nan), "delta_true": np.full((n, kept, 3), np.nan),
         "recorded": np.zeros(n, dtype=np.int64),
     }
-    _batch(
-        a["p_gain"], a["p_drift"], a["p_gyro"], a["m_gain"], a["m_drift"],
-        a["d_off"], a["d_a"], a["d_w"], a["d_p"], a["r_off"], a["r_a"], a["r_w"], a["r_p"],
-        a["k1"], a["k2"], a["rho0"], a["rho_inf"], a["decay"], a["c_lower"], a["c_upper"],
-        a["nu"], a["k0"], a["learn"], a["kappa"], a["centres"], a["scalars"], a["x0"],
-        steps, dt, substeps, record_every,
-        out["y"], out["yd"], out["v"], out["u"], out["z"], out["delta_hat"], out["w_norm"],
-        out["delta_true"], out["recorded"],
-    )
+    P = np.ascontiguousarray(np.stack([a[name] for name in lanes.P_ROWS], axis=1))
+    c0, c1 = _grid_axes(a["centres"])
+    r_first, r_group = _groups(a["r_w"], a["r_p"])
+    d_first, d_group = _groups(a["d_w"], a["d_p"])
+    hr, hd = a["r_w"].shape[2], a["d_w"].shape[2]
+    if 2 * 8 * r_first.size * (steps + 1) * 3 * hr > TABLE_BYTES:
+        r_first = r_first[:0]
+    if 8 * d_first.size * (steps + 1) * substeps * 9 * hd > TABLE_BYTES:
+        d_first = d_first[:0]
+    rsn = np.zeros((r_first.size, steps + 1, 3, hr))
+    rcs = np.zeros_like(rsn)
+    dsn = np.zeros((d_first.size, steps + 1, substeps, 3, 3, hd))
+    lanes.sine_tables(np.ascontiguousarray(a["r_w"][r_first]), np.ascontiguousarray(a["r_p"][r_first]),
+                      np.ascontiguousarray(a["d_w"][d_first]), np.ascontiguousarray(a["d_p"][d_first]),
+                      steps, dt, substeps, rsn, rcs, dsn)
+    mf = np.zeros((n, lanes.M_SCALARS))
+    mf[:, [lanes.M_FIRST_VIOLATION, lanes.M_WINDOW_T0, lanes.M_WINDOW_T1, lanes.M_DIVERGED]] = np.nan
+    ma = np.zeros((n, 3, lanes.A_COLUMNS))
+    ma[:, :, lanes.A_MARGIN] = np.inf
+    ma[:, :, lanes.A_LAST_U] = np.nan
+    lanes.fly(P, a["scalars"], c0, c1, a["x0"], a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs,
+              a["d_a"], a["d_w"], a["d_p"], d_group, dsn, steps, dt, substeps, record_every, float(transient_s),
+              out["y"], out["yd"], out["v"], out["u"], out["z"], out["delta_hat"], out["w_norm"],
+              out["delta_true"], out["recorded"], mf, ma)
     out["t"] = np.arange(nrec) * (record_every * dt)
+    out["metrics_scalar"], out["metrics_axis"] = mf, ma
     return out
 
 
 if numba is not None:
     _jit = numba.njit(cache=True, nogil=True)
-    _jit_parallel = numba.njit(cache=True, parallel=True)
-    _prange = numba.prange
 else:  # plain Python stand-ins; pack() refuses before they could be called
     def _jit(f):
         return f
 
-    _jit_parallel = _jit
-    _prange = range
 
-
-
-@_jit
-def plant_rate(t, x, u, pg, pd, py, doff, da, dw, dp, out):
-    # sitl.dynamics.paper_attitude.derivative, eq. (72)
-    r0, r1, r2 = x[3], x[4], x[5]
-    out[0], out[1], out[2] = r0, r1, r2
-    prod = (r1 * r2, r2 * r0, r0 * r1)
-    gyro = (r1, r0, r2)
-    for j in range(3):
-        d = doff[j]
-        for h in range(da.shape[1]):
-            d += da[j, h] * math.sin(dw[j, h] * t + dp[j, h])
-        out[3 + j] = pg[j] * u[j] + prod[j] * pd[j] + gyro[j] * py[j] + d
-
-
-@_jit
-def rk4(t, x, u, h, pg, pd, py, doff, da, dw, dp, k1, k2, k3, k4, tmp):
-    # sitl.integrators.rk4_step
-    plant_rate(t, x, u, pg, pd, py, doff, da, dw, dp, k1)
-    for i in range(6):
-        tmp[i] = x[i] + 0.5 * h * k1[i]
-    plant_rate(t + 0.5 * h, tmp, u, pg, pd, py, doff, da, dw, dp, k2)
-    for i in range(6):
-        tmp[i] = x[i] + 0.5 * h * k2[i]
-    plant_rate(t + 0.5 * h, tmp, u, pg, pd, py, doff, da, dw, dp, k3)
-    for i in range(6):
-        tmp[i] = x[i] + h * k3[i]
-    plant_rate(t + h, tmp, u, pg, pd, py, doff, da, dw, dp, k4)
-    for i in range(6):
-        x[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
 @_jit
@@ -308,107 +328,85 @@ def ppc_step(i, m_gain, m_drift, k1g, k2g, rho0, rho_inf, decay, c_lower, c_uppe
     return True
 
 
-@_jit
-def reference(i, r_off, r_a, r_w, r_p, t, yd, yd1, yd2):
-    """ppc_mav.trajectories.SumOfSines.derivatives up to order 2."""
-    for a in range(3):
-        yv = r_off[i, a]
-        yv1 = 0.0
-        yv2 = 0.0
-        for h in range(r_a.shape[2]):
-            amp, om, ph = r_a[i, a, h], r_w[i, a, h], r_p[i, a, h]
-            arg = om * t + ph
-            yv += amp * math.sin(arg)
-            yv1 += amp * om * math.cos(arg)
-            yv2 -= amp * om * om * math.sin(arg)
-        yd[a], yd1[a], yd2[a] = yv, yv1, yv2
-
-
-@_jit
-def vehicle(i, p_gain, p_drift, p_gyro, m_gain, m_drift, d_off, d_a, d_w, d_p,
-            r_off, r_a, r_w, r_p, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
-            nu, k0, learn, kappa, centres, scalars, x0, steps, dt, substeps, every,
-            oy, oyd, ov, ou, oz, odh, own, odt, orec):
-    K = centres.shape[1]
-    x = x0[i].copy()
-    xhat = x[3:6].copy()
-    xhat_rate = np.zeros(3)
-    W = np.zeros((3, K))
-    W_rate = np.zeros((3, K))
-    gam = np.zeros(3)
-    gam_rate = np.zeros(3)
-    t_prev = np.zeros(1)
-    S = np.zeros((3, K))
-    s, dh, v, u = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
-    z1, z2, w = np.zeros(3), np.zeros(3), np.zeros(3)
-    lo, hi = np.zeros(3), np.zeros(3)
-    yd, yd1, yd2 = np.zeros(3), np.zeros(3), np.zeros(3)
-    ka, kb, kc, kd, tmp = np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6)
-    j = 0
-    hstep = dt / substeps
-    for k in range(steps + 1):
-        t = k * dt
-        reference(i, r_off, r_a, r_w, r_p, t, yd, yd1, yd2)
-        ok = ppc_step(i, m_gain, m_drift, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
-                      nu, k0, learn, kappa, centres, scalars, 0.0, t, x, yd, yd1, yd2,
-                      xhat, xhat_rate, W, W_rate, gam, gam_rate, t_prev, S, s, dh, v, u, z1, z2, w, lo, hi)
-        if not ok:
-            break
-        if k % every == 0:
-            plant_rate(t, x, u, p_gain[i], p_drift[i], p_gyro[i], d_off[i], d_a[i], d_w[i], d_p[i], ka)
-            for a in range(3):
-                oy[i, j, a] = x[a]
-                oyd[i, j, a] = yd[a]
-                ov[i, j, a] = v[a]
-                ou[i, j, a] = u[a]
-                oz[i, j, 0, a] = z1[a]
-                oz[i, j, 1, a] = z2[a]
-                odh[i, j, a] = dh[a]
-                acc = 0.0
-                for q in range(K):
-                    acc += W[a, q] * W[a, q]
-                own[i, j, a] = math.sqrt(acc)
-                b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
-                odt[i, j, a] = ka[3 + a] - (m_gain[i, a] * u[a] + x[3 + b0] * x[3 + b1] * m_drift[i, a])
-            j += 1
-        if k == steps:
-            break
-        for sub in range(substeps):
-            rk4(t + sub * hstep, x, u, hstep, p_gain[i], p_drift[i], p_gyro[i],
-                d_off[i], d_a[i], d_w[i], d_p[i], ka, kb, kc, kd, tmp)
-    orec[i] = j
-
-
-@_jit_parallel
-def _batch(p_gain, p_drift, p_gyro, m_gain, m_drift, d_off, d_a, d_w, d_p,
-           r_off, r_a, r_w, r_p, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
-           nu, k0, learn, kappa, centres, scalars, x0, steps, dt, substeps, every,
-           oy, oyd, ov, ou, oz, odh, own, odt, orec):
-    for i in _prange(x0.shape[0]):
-        vehicle(i, p_gain, p_drift, p_gyro, m_gain, m_drift, d_off, d_a, d_w, d_p,
-                r_off, r_a, r_w, r_p, k1g, k2g, rho0, rho_inf, decay, c_lower, c_upper,
-                nu, k0, learn, kappa, centres, scalars, x0, steps, dt, substeps, every,
-                oy, oyd, ov, ou, oz, odh, own, odt, orec)
-
-
 class CompiledPPCState:
-    """The state of :class:`CompiledPPC`: the arrays :func:`ppc_step` updates."""
+    """The state of :class:`CompiledPPC`: the arrays :func:`ppc_step` updates.
 
-    __slots__ = ("t0", "c_lower", "c_upper", "xhat", "xhat_rate", "W", "W_rate", "gam", "gam_rate", "t_prev")
+    ``xhat``, ``gam`` and ``W`` are views of one buffer, ``propagated``: they
+    are what :func:`ppc_step` moves forward before it knows whether the step
+    is finite, so :meth:`CompiledPPC.step_into` saves and restores them with
+    one copy each.
+    """
+
+    __slots__ = ("t0", "c_lower", "c_upper", "xhat", "xhat_rate", "W", "W_rate", "gam", "gam_rate", "t_prev",
+                 "propagated")
+
+    def _bind(self) -> None:
+        """Point ``xhat`` (3,), ``gam`` (3,) and ``W`` (3, K) into ``propagated`` (6 + 3 K,)."""
+        p = self.propagated
+        self.xhat, self.gam, self.W = p[0:3], p[3:6], p[6:].reshape(3, -1)
 
     def copy(self) -> "CompiledPPCState":
         new = CompiledPPCState()
-        for name in self.__slots__:
+        for name in ("t0", "c_lower", "c_upper", "xhat_rate", "W_rate", "gam_rate", "t_prev", "propagated"):
             value = getattr(self, name)
             setattr(new, name, value.copy() if isinstance(value, np.ndarray) else value)
+        new._bind()
         return new
+
+
+class CompiledDiagnostics:
+    """The :class:`~ppc_mav.control.ppc.Diagnostics` of one
+    :meth:`CompiledPPC.step_into`, from a copy of that step's outputs taken
+    when it is made; the arrays are built when a field is first read.
+
+    Building the ten arrays costs more than the compiled step itself, and the
+    autopilot reads them only when a telemetry message is due. ``u`` and
+    ``v`` are views of the copy, ready at once.
+    """
+
+    __slots__ = ("_rows", "_propagated", "_e", "_full", "u", "v")
+
+    def __init__(self, rows: np.ndarray, propagated: np.ndarray, e: np.ndarray):
+        self._rows, self._propagated, self._e = rows, propagated, e
+        self._full = None
+        self.v, self.u = rows[CompiledPPC.V], rows[CompiledPPC.U]
+
+    def full(self):
+        """All fields as a :class:`~ppc_mav.control.ppc.Diagnostics`."""
+        if self._full is None:
+            from ..control.ppc import Diagnostics
+
+            r = self._rows
+            w = self._propagated[6:].reshape(3, -1)
+            nan_row = np.full(3, np.nan)
+            self._full = Diagnostics(
+                e=self._e, lower=r[CompiledPPC.LOWER], upper=r[CompiledPPC.UPPER],
+                z=r[CompiledPPC.Z1:CompiledPPC.Z2 + 1], delta_hat=np.array([nan_row, r[CompiledPPC.DELTA_HAT]]),
+                w_norm=np.array([nan_row, np.sqrt((w * w).sum(axis=1))]), v=self.v, u=self.u,
+                gamma=self._propagated[3:6])
+        return self._full
+
+    e = property(lambda self: self.full().e)
+    lower = property(lambda self: self.full().lower)
+    upper = property(lambda self: self.full().upper)
+    z = property(lambda self: self.full().z)
+    delta_hat = property(lambda self: self.full().delta_hat)
+    w_norm = property(lambda self: self.full().w_norm)
+    gamma = property(lambda self: self.full().gamma)
 
 
 class CompiledPPC:
     """:class:`~ppc_mav.control.ppc.PPCController` for the attitude case
     (order 2, width 3, observer on subsystem 2), compiled: the autopilot's
     hot path. Same ``init / restart_funnel / step`` interface and results;
-    ``tests/test_compiled.py`` holds it to the reference."""
+    ``tests/test_compiled.py`` holds it to the reference.
+
+    :meth:`step_into` is the same step without the functional interface's
+    copies: it advances the state in place and leaves its outputs in
+    :attr:`out`, rows ``LOWER, UPPER, Z1, Z2, DELTA_HAT, V, U``.
+    """
+
+    LOWER, UPPER, Z1, Z2, DELTA_HAT, V, U = range(7)
 
     def __init__(self, params, model):
         if numba is None:
@@ -436,6 +434,11 @@ class CompiledPPC:
                                   1.0 if (sat.enabled and sat.gamma_in_error) else 0.0, params.max_dt_s]])
         k = self.centres.shape[1]
         self._scratch = [np.zeros((3, k))] + [np.zeros(3) for _ in range(9)]
+        #: outputs of the last step_into, rows LOWER .. U
+        self.out = np.zeros((7, 3))
+        self._out_rows = tuple(self.out)
+        self._step_scratch = (np.zeros((3, k)), np.zeros(3), np.zeros(3))  # S, s, w
+        self._saved = np.zeros(6 + 3 * k)
 
     def warm_up(self) -> None:
         """One step on a harmless state, so numba compiles (or loads its
@@ -453,11 +456,12 @@ class CompiledPPC:
         st.t0 = float(t)
         st.c_lower = np.ascontiguousarray(ref_state.c_lower[None, :], dtype=float)
         st.c_upper = np.ascontiguousarray(ref_state.c_upper[None, :], dtype=float)
-        st.xhat = np.array(np.asarray(x, dtype=float)[1])
+        st.propagated = np.zeros(6 + 3 * self.centres.shape[1])
+        st._bind()
+        st.xhat[:] = np.asarray(x, dtype=float)[1]
         st.xhat_rate = np.zeros(3)
-        st.W = np.zeros((3, self.centres.shape[1]))
         st.W_rate = np.zeros_like(st.W)
-        st.gam, st.gam_rate = np.zeros(3), np.zeros(3)
+        st.gam_rate = np.zeros(3)
         st.t_prev = np.array([float(t)])
         return st
 
@@ -488,3 +492,34 @@ class CompiledPPC:
             v=v.copy(), u=u.copy(), gamma=st.gam.copy(),
         )
         return diag.u, st, diag
+
+    def step_into(self, state: CompiledPPCState, t: float, x: np.ndarray, ref: np.ndarray) -> bool:
+        """:meth:`step` in place: ``state`` advances to ``t`` and the outputs
+        go to :attr:`out` (the same numbers as :meth:`step`, bit for bit).
+
+        ``x``: (6,) float64, contiguous, [angles (rad), their rates (rad/s)];
+        ``ref``: (3, 3) float64, contiguous, [yd, yd', yd''].
+
+        Returns False when the command or the state is not finite; ``state``
+        is then exactly as it was (the kernel moves the observer, the weights
+        and the compensator forward before it can tell, so they are saved
+        first and put back) and :attr:`out` holds no meaningful values.
+        """
+        if x.shape != (6,) or ref.shape != (3, 3):
+            raise ValueError(f"step_into takes x of shape (6,) and ref of shape (3, 3), got {x.shape} and {ref.shape}")
+        saved = self._saved
+        saved[:] = state.propagated
+        lo, hi, z1, z2, dh, v, u = self._out_rows
+        S, s, w = self._step_scratch
+        ok = ppc_step(0, self.m_gain, self.m_drift, self.k1, self.k2, self.rho0, self.rho_inf, self.decay,
+                      state.c_lower, state.c_upper, self.nu, self.k0, self.learn, self.kappa, self.centres,
+                      self.scalars, state.t0, float(t), x, ref[0], ref[1], ref[2], state.xhat, state.xhat_rate,
+                      state.W, state.W_rate, state.gam, state.gam_rate, state.t_prev, S, s, dh, v, u, z1, z2, w,
+                      lo, hi)
+        if not ok:
+            state.propagated[:] = saved
+        return ok
+
+    def snapshot(self, state: CompiledPPCState, x: np.ndarray, ref: np.ndarray) -> CompiledDiagnostics:
+        """The diagnostics of the last successful :meth:`step_into` with these ``state``, ``x``, ``ref``."""
+        return CompiledDiagnostics(self.out.copy(), state.propagated.copy(), x[:3] - ref[0])

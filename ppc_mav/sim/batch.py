@@ -1,0 +1,143 @@
+"""Fly many scenarios and keep only their metrics: what sweeps are made of.
+
+:func:`fly_metrics` takes a list of scenarios and returns one flat dict of
+scalar metrics per scenario, in order. Scenarios the compiled engine covers
+are flown together in its batch kernel; the rest go through the numpy
+reference one by one. Either way the numbers are those of
+:func:`ppc_mav.analysis.metrics.compute_metrics` on the run's time series,
+flattened to one level (``rms_error_rad.roll`` and so on), so a row of a
+sweep's table is the same whichever engine produced it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..analysis.metrics import compute_metrics
+from . import compiled, lanes
+from .closed_loop import axis_names, simulate
+
+#: The metrics a sweep row keeps, with per-axis entries expanded by axis name.
+SCALAR_KEYS = ("funnel_held", "min_funnel_margin", "first_violation_s", "violation_fraction",
+               "saturation_fraction")
+PER_AXIS_KEYS = ("rms_error_rad", "max_abs_error_rad", "max_abs_u", "input_total_variation_per_s",
+                 "min_funnel_margin_per_axis")
+
+
+def flatten(metrics: dict) -> dict:
+    """The sweep columns of a :func:`compute_metrics` result."""
+    row = {key: metrics[key] for key in SCALAR_KEYS}
+    for key in PER_AXIS_KEYS:
+        for axis, value in metrics[key].items():
+            row[f"{key}.{axis}"] = value
+    return row
+
+
+def _diverged_row(axis_names, diverged_at_s) -> dict:
+    row = {key: None for key in SCALAR_KEYS}
+    row.update(funnel_held=False, first_violation_s=diverged_at_s)
+    for key in PER_AXIS_KEYS:
+        for axis in axis_names:
+            row[f"{key}.{axis}"] = None
+    return row
+
+
+def _mark_diverged(row: dict, diverged_at_s) -> dict:
+    """A run that diverged did not hold its bounds, whatever it did before."""
+    row["diverged_at_s"] = diverged_at_s
+    if diverged_at_s is not None:
+        row["funnel_held"] = False
+        first = row.get("first_violation_s")
+        row["first_violation_s"] = diverged_at_s if first is None else min(first, diverged_at_s)
+    return row
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def kernel_rows(scenarios, out) -> list[dict]:
+    """Rows from the batch kernel's metric accumulators (``compiled.run``):
+    the same quantities :func:`compute_metrics` takes from a time series, on
+    the same samples."""
+    mf, ma = out["metrics_scalar"], out["metrics_axis"]
+    names = axis_names(3)
+    rows = []
+    for i, s in enumerate(scenarios):
+        diverged = _num(mf[i, lanes.M_DIVERGED])
+        samples, window = mf[i, lanes.M_SAMPLES], mf[i, lanes.M_WINDOW]
+        if window < 2:
+            row = _diverged_row(names, diverged)
+        else:
+            seconds = mf[i, lanes.M_WINDOW_T1] - mf[i, lanes.M_WINDOW_T0]
+            a = ma[i]
+            sat = s.controller_params.saturation.enabled
+            row = {
+                "funnel_held": bool(mf[i, lanes.M_VIOLATIONS] == 0),
+                "min_funnel_margin": _num(a[:, lanes.A_MARGIN].min()),
+                "first_violation_s": _num(mf[i, lanes.M_FIRST_VIOLATION]),
+                "violation_fraction": float(mf[i, lanes.M_VIOLATIONS] / samples),
+                "saturation_fraction": float(a[:, lanes.A_SATURATED].sum() / (3 * samples)) if sat else 0.0,
+            }
+            per_axis = {
+                "rms_error_rad": np.sqrt(a[:, lanes.A_SUM_E2] / window),
+                "max_abs_error_rad": a[:, lanes.A_MAX_E],
+                "max_abs_u": a[:, lanes.A_MAX_U],
+                "input_total_variation_per_s": a[:, lanes.A_TV] / seconds,
+                "min_funnel_margin_per_axis": a[:, lanes.A_MARGIN],
+            }
+            for key in PER_AXIS_KEYS:
+                for axis, value in zip(names, per_axis[key]):
+                    row[f"{key}.{axis}"] = _num(value)
+        row = _mark_diverged(row, diverged)
+        row["engine"] = "compiled"
+        rows.append(row)
+    return rows
+
+
+def fly_metrics(scenarios, *, engine: str = "auto") -> list[dict]:
+    """Flat metrics of each scenario (see :func:`flatten`), plus
+    ``diverged_at_s`` (None when the run finished) and ``engine``. A run that
+    diverged counts as not holding its bounds, from the time it diverged.
+
+    ``engine``: ``"auto"`` (compiled batch where it applies), ``"numpy"`` or
+    ``"compiled"`` (raises :class:`~ppc_mav.sim.compiled.NotCompilable`).
+    The compiled engine records no time series: its kernel folds each
+    sample into the metrics as it flies, so memory does not grow with the
+    length of the runs.
+    """
+    scenarios = list(scenarios)
+    if not scenarios:
+        return []
+    if engine in ("auto", "compiled"):
+        try:
+            return _fly_compiled(scenarios)
+        except compiled.NotCompilable:
+            if engine == "compiled":
+                raise
+    rows = []
+    for s in scenarios:
+        r = simulate(s, engine="numpy")
+        try:
+            row = flatten(compute_metrics(r.timeseries, transient_s=s.run.transient_s))
+        except ValueError:  # diverged before the metrics window had two samples
+            row = _diverged_row(r.timeseries.axis_names, r.diverged_at_s)
+        row = _mark_diverged(row, r.diverged_at_s)
+        row["engine"] = r.engine
+        rows.append(row)
+    return rows
+
+
+def _fly_compiled(scenarios) -> list[dict]:
+    packed = compiled.pack(scenarios)
+    runs = {(s.run.steps, s.run.control_rate_hz, s.run.physics_substeps, s.run.record_every, s.run.transient_s)
+            for s in scenarios}
+    if len(runs) != 1:
+        raise compiled.NotCompilable("a batch must share steps, control rate, sub-steps, record_every and transient_s")
+    steps, rate, substeps, every, transient = runs.pop()
+    out = compiled.run(packed, steps=steps, dt=1.0 / rate, substeps=substeps, record_every=every,
+                       record=False, transient_s=transient)
+    return kernel_rows(scenarios, out)

@@ -1,0 +1,144 @@
+"""exp, log, pow, tanh written in plain arithmetic, so loops over vehicles vectorise.
+
+The batch kernel (:mod:`ppc_mav.sim.lanes`) evaluates each operation for a
+block of vehicles in a loop over the block. LLVM turns such a loop into SIMD
+code only when every call in it has a vector form, and the C library's
+``exp`` has none in the numba this project installs (its SVML support needs a
+differently built llvmlite). These functions are range reduction plus a
+polynomial, branch-free, so the loop vectorises; on one core they cost a
+quarter of the library's ``exp``.
+
+Accuracy (``tests/test_lanemath.py`` measures it against ``math``): ``vexp``
+within 1 ulp on [-708, 709]; ``vlog`` within 1 ulp on normal numbers;
+``vpow(x, a) = vexp(a vlog x)`` within ``(1 + |a log x|)`` ulp; ``vtanh``
+within 2 ulp. Outside [-708, 709] ``vexp`` returns 0 below and the value at
+709 above (the kernel never asks for more: its arguments are negative
+Gaussians, funnel decays and fractional powers); NaN in gives NaN out.
+
+Every lane computes exactly the same operations whether it lands in a vector
+register or in the scalar remainder, so a vehicle's trajectory does not
+depend on its position in the batch.
+"""
+
+from __future__ import annotations
+
+import math
+
+try:
+    import numba
+    from numba import types
+    from numba.extending import intrinsic
+except ImportError:  # pragma: no cover - the compiled engine is then unavailable
+    numba = None
+
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e+00
+_MAGIC = 6755399441055744.0  # 1.5 * 2**52: adding it rounds to an integer held in the low mantissa bits
+_MAGIC_BITS = 0x4338000000000000
+_SQRT2 = 1.4142135623730951
+_TINY = 2.2250738585072014e-308  # smallest normal double
+_EXP_LO, _EXP_HI = -708.0, 709.0
+
+if numba is not None:
+    @intrinsic
+    def _i2f(typingctx, src):
+        """The float64 whose bits are the int64 ``src``."""
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], context.get_value_type(types.float64))
+        return types.float64(types.int64), codegen
+
+    @intrinsic
+    def _f2i(typingctx, src):
+        """The int64 holding the bits of the float64 ``src``."""
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], context.get_value_type(types.int64))
+        return types.int64(types.float64), codegen
+
+    _inline = numba.njit(inline="always", cache=True)
+else:  # pragma: no cover
+    def _inline(f):
+        return f
+
+    def _i2f(x):
+        raise RuntimeError("numba is not installed")
+
+    _f2i = _i2f
+
+
+@_inline
+def vexp(x):
+    xc = min(max(x, _EXP_LO), _EXP_HI)
+    kf = xc * _INV_LN2 + _MAGIC
+    n = kf - _MAGIC  # round(x / ln 2), exactly
+    r = (xc - n * _LN2_HI) - n * _LN2_LO  # |r| <= ln2 / 2
+    p = 1.0 + r * (1.0 + r * (0.5 + r * (1.6666666666666666e-01 + r * (4.1666666666666664e-02
+        + r * (8.3333333333333332e-03 + r * (1.3888888888888889e-03 + r * (1.9841269841269841e-04
+        + r * (2.4801587301587302e-05 + r * (2.7557319223985893e-06 + r * (2.7557319223985888e-07
+        + r * (2.5052108385441720e-08 + r * 2.0876756987868100e-09)))))))))))
+    y = p * _i2f((_f2i(kf) - _MAGIC_BITS + 1023) << 52)
+    y = 0.0 if x < _EXP_LO else y
+    return x if x != x else y  # noqa: PLR0124 - NaN test that vectorises
+
+
+@_inline
+def vlog(x):
+    """Natural log of ``x > 0``; NaN for negative or NaN, -inf for 0."""
+    small = x < _TINY
+    xs = x * 18014398509481984.0 if small else x  # 2**54 lifts subnormals into the normals
+    bits = _f2i(xs)
+    e = ((bits >> 52) & 0x7FF) - 1023
+    m = _i2f((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)  # mantissa in [1, 2)
+    big = m > _SQRT2
+    m = 0.5 * m if big else m
+    ef = float(e) + (1.0 if big else 0.0) - (54.0 if small else 0.0)
+    s = (m - 1.0) / (m + 1.0)  # |s| <= 0.1716
+    s2 = s * s
+    q = s2 * (1.0 / 3.0 + s2 * (1.0 / 5.0 + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0 + s2 * (1.0 / 11.0
+        + s2 * (1.0 / 13.0 + s2 * (1.0 / 15.0 + s2 * (1.0 / 17.0 + s2 * (1.0 / 19.0 + s2 * (1.0 / 21.0))))))))))
+    y = ef * _LN2_HI + (2.0 * s + (2.0 * s * q + ef * _LN2_LO))
+    y = -math.inf if x == 0.0 else y
+    y = math.nan if x < 0.0 else y
+    y = math.inf if x == math.inf else y
+    return x if x != x else y  # noqa: PLR0124 - NaN test that vectorises
+
+
+@_inline
+def vpow(x, a):
+    """``x ** a`` for ``x >= 0`` (0 at 0 for ``a > 0``)."""
+    y = vexp(a * vlog(x))
+    return 0.0 if x == 0.0 else y
+
+
+@_inline
+def vexpm1_small(y):
+    """``exp(y) - 1`` for ``|y| <= 1``, by the nested Taylor series (18 terms)."""
+    p = 1.0 + y * (1.0 / 18.0)
+    p = 1.0 + y * (1.0 / 17.0) * p
+    p = 1.0 + y * (1.0 / 16.0) * p
+    p = 1.0 + y * (1.0 / 15.0) * p
+    p = 1.0 + y * (1.0 / 14.0) * p
+    p = 1.0 + y * (1.0 / 13.0) * p
+    p = 1.0 + y * (1.0 / 12.0) * p
+    p = 1.0 + y * (1.0 / 11.0) * p
+    p = 1.0 + y * (1.0 / 10.0) * p
+    p = 1.0 + y * (1.0 / 9.0) * p
+    p = 1.0 + y * (1.0 / 8.0) * p
+    p = 1.0 + y * (1.0 / 7.0) * p
+    p = 1.0 + y * (1.0 / 6.0) * p
+    p = 1.0 + y * (1.0 / 5.0) * p
+    p = 1.0 + y * (1.0 / 4.0) * p
+    p = 1.0 + y * (1.0 / 3.0) * p
+    p = 1.0 + y * 0.5 * p
+    return y * p
+
+
+@_inline
+def vtanh(x):
+    ax = abs(x)
+    em1 = vexpm1_small(min(2.0 * ax, 1.0))
+    near = em1 / (em1 + 2.0)  # accurate where 1 - 2/(e + 1) would cancel
+    far = 1.0 - 2.0 / (vexp(2.0 * ax) + 1.0)
+    t = near if ax < 0.5 else far
+    t = -t if x < 0.0 else t
+    return x if x != x else t  # noqa: PLR0124 - NaN test that vectorises

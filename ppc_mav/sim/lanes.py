@@ -1,0 +1,444 @@
+"""The batch kernel: blocks of vehicles stepped together, one SIMD lane each.
+
+:mod:`ppc_mav.sim.compiled` packs N scenarios into arrays; this module flies
+them. Vehicles are taken ``LANES`` at a time; a block keeps every quantity as
+an array whose last axis is the lane, and each operation of the closed loop
+-- the observer's Gaussians, the law, the RK4 stages -- is a loop over the
+lanes that LLVM turns into vector instructions (hence :mod:`lanemath` for
+exp, log, pow and tanh, and ``error_model="numpy"`` so a division carries no
+Python zero check). Blocks run in parallel on every core.
+
+The computation is that of :func:`ppc_mav.sim.compiled.ppc_step` with two
+changes of evaluation order, neither of substance: the observer's Gaussians
+on the centre grid are products of one exponential per grid axis
+(``exp(-(a + b)) = exp(-a) exp(-b)``), and sines of time that every vehicle
+shares -- the reference's and the disturbance's, when their frequencies and
+phases agree -- are tabulated once per run instead of once per vehicle.
+``tests/test_compiled.py`` holds the result to the numpy reference, and a
+vehicle's trajectory does not depend on the batch it flies in.
+
+Besides optional time series, the kernel accumulates each vehicle's metrics
+as it flies (the funnel margin, violations, windowed RMS error, effort,
+saturation), so a sweep of thousands of runs records nothing per step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:
+    import numba
+except ImportError:  # pragma: no cover
+    numba = None
+
+from .lanemath import vexp, vpow, vtanh
+
+LANES = 32  #: vehicles per block: enough for LLVM's vector loops (4 doubles x 4 interleaved)
+
+#: Rows of the per-axis parameter block ``P[row, axis]`` of one vehicle.
+P_ROWS = ("m_gain", "m_drift", "p_gain", "k1", "k2", "rho0", "rho_inf", "decay", "c_lower", "c_upper",
+          "nu", "k0", "learn", "kappa", "p_drift", "p_gyro", "d_off", "r_off")
+
+# Columns of the per-vehicle metric accumulators.
+M_SAMPLES, M_VIOLATIONS, M_FIRST_VIOLATION, M_WINDOW, M_WINDOW_T0, M_WINDOW_T1, M_DIVERGED = range(7)
+M_SCALARS = 7
+A_MARGIN, A_SUM_E2, A_MAX_E, A_MAX_U, A_MAX_V, A_SATURATED, A_TV, A_LAST_U = range(8)
+A_COLUMNS = 8
+
+if numba is not None:
+    _kernel = numba.njit(cache=True, error_model="numpy", nogil=True)
+    _parallel = numba.njit(cache=True, error_model="numpy", parallel=True)
+    _prange = numba.prange
+else:  # pragma: no cover
+    def _kernel(f):
+        return f
+
+    _parallel = _kernel
+    _prange = range
+
+
+@_kernel
+def sine_tables(r_w, r_p, d_w, d_p, steps, dt, substeps, rsn, rcs, dsn):
+    """Sines shared by a group of vehicles: ``rsn/rcs[g, k, axis, h]`` of the
+    reference at ``t_k``; ``dsn[g, k, sub, stage, axis, h]`` of the
+    disturbance at the RK4 stage times of each sub-step. The time arguments
+    are formed exactly as the per-vehicle code forms them."""
+    hstep = dt / substeps
+    for g in range(rsn.shape[0]):
+        for k in range(steps + 1):
+            t = k * dt
+            for a in range(3):
+                for h in range(r_w.shape[2]):
+                    arg = r_w[g, a, h] * t + r_p[g, a, h]
+                    rsn[g, k, a, h] = math.sin(arg)
+                    rcs[g, k, a, h] = math.cos(arg)
+    for g in range(dsn.shape[0]):
+        for k in range(steps + 1):
+            t = k * dt
+            for sub in range(substeps):
+                ts = t + sub * hstep
+                for stage in range(3):
+                    tt = ts if stage == 0 else (ts + 0.5 * hstep if stage == 1 else ts + hstep)
+                    for a in range(3):
+                        for h in range(d_w.shape[2]):
+                            dsn[g, k, sub, stage, a, h] = math.sin(d_w[g, a, h] * tt + d_p[g, a, h])
+
+
+@_kernel
+def _disturbance(k, sub, stage, t, d_off, da, dw, dp, g, dsn, out):
+    """The disturbance of every lane at a stage time, into ``out[axis, lane]``:
+    from the shared sine table when the block shares one (``g >= 0``), else
+    each lane's own sines. ``da, dw, dp[axis, h, lane]``."""
+    nb = out.shape[1]
+    for a in range(3):
+        for b in range(nb):
+            out[a, b] = d_off[a, b]
+        for h in range(da.shape[1]):
+            if g >= 0:
+                sn = dsn[g, k, sub, stage, a, h]
+                for b in range(nb):
+                    out[a, b] += da[a, h, b] * sn
+            else:
+                for b in range(nb):
+                    out[a, b] += da[a, h, b] * math.sin(dw[a, h, b] * t + dp[a, h, b])
+
+
+@_kernel
+def _reference(k, t, r_off, ra, rw, rp, g, rsn, rcs, yd, yd1, yd2):
+    """y_d and its first two derivatives for every lane (``trajectories.SumOfSines.derivatives``),
+    from the shared sine table when the block shares one (``g >= 0``)."""
+    nb = yd.shape[1]
+    for a in range(3):
+        for b in range(nb):
+            yd[a, b] = r_off[a, b]
+            yd1[a, b] = 0.0
+            yd2[a, b] = 0.0
+        for h in range(ra.shape[1]):
+            if g >= 0:
+                sn, cs = rsn[g, k, a, h], rcs[g, k, a, h]
+                for b in range(nb):
+                    amp, om = ra[a, h, b], rw[a, h, b]
+                    yd[a, b] += amp * sn
+                    yd1[a, b] += amp * om * cs
+                    yd2[a, b] -= amp * om * om * sn
+            else:
+                for b in range(nb):
+                    amp, om = ra[a, h, b], rw[a, h, b]
+                    arg = om * t + rp[a, h, b]
+                    sn = math.sin(arg)
+                    yd[a, b] += amp * sn
+                    yd1[a, b] += amp * om * math.cos(arg)
+                    yd2[a, b] -= amp * om * om * sn
+
+
+@_kernel
+def _lanes_of(src, idx):
+    """``src[idx[b], axis, h]`` as ``out[axis, h, b]``."""
+    out = np.empty((src.shape[1], src.shape[2], idx.size))
+    for b in range(idx.size):
+        for a in range(src.shape[1]):
+            for h in range(src.shape[2]):
+                out[a, h, b] = src[idx[b], a, h]
+    return out
+
+
+@_kernel
+def _shared_group(groups, idx, table_rows):
+    """The table row every lane of the block uses, or -1 (no table, or mixed)."""
+    if table_rows == 0:
+        return -1
+    g = groups[idx[0]]
+    for b in range(idx.size):
+        if groups[idx[b]] != g:
+            return -1
+    return g
+
+
+@_kernel
+def _plant_rate(x, u, pg, pd, py, d, out):
+    """sitl.dynamics.paper_attitude.derivative, eq. (72), for every lane."""
+    for b in range(x.shape[1]):
+        r0, r1, r2 = x[3, b], x[4, b], x[5, b]
+        out[0, b], out[1, b], out[2, b] = r0, r1, r2
+        out[3, b] = pg[0, b] * u[0, b] + (r1 * r2) * pd[0, b] + r1 * py[0, b] + d[0, b]
+        out[4, b] = pg[1, b] * u[1, b] + (r2 * r0) * pd[1, b] + r0 * py[1, b] + d[1, b]
+        out[5, b] = pg[2, b] * u[2, b] + (r0 * r1) * pd[2, b] + r2 * py[2, b] + d[2, b]
+
+
+@_kernel
+def _rk4(x, u, h, pg, pd, py, d0, d1, d2, k1, k2, k3, k4, tmp):
+    """sitl.integrators.rk4_step with the input held, every lane; ``d0, d1,
+    d2`` the disturbance at the start, middle and end of the step."""
+    nb = x.shape[1]
+    _plant_rate(x, u, pg, pd, py, d0, k1)
+    for i in range(6):
+        for b in range(nb):
+            tmp[i, b] = x[i, b] + 0.5 * h * k1[i, b]
+    _plant_rate(tmp, u, pg, pd, py, d1, k2)
+    for i in range(6):
+        for b in range(nb):
+            tmp[i, b] = x[i, b] + 0.5 * h * k2[i, b]
+    _plant_rate(tmp, u, pg, pd, py, d1, k3)
+    for i in range(6):
+        for b in range(nb):
+            tmp[i, b] = x[i, b] + h * k3[i, b]
+    _plant_rate(tmp, u, pg, pd, py, d2, k4)
+    for i in range(6):
+        for b in range(nb):
+            x[i, b] = x[i, b] + (h / 6.0) * (k1[i, b] + 2.0 * k2[i, b] + 2.0 * k3[i, b] + k4[i, b])
+
+
+@_kernel
+def _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
+         g0, g1, s, dh, v, u, z1, z2, w, lo, hi, acc3, ratio):
+    """One PPC update for every lane: compiled.ppc_step, vectorised.
+
+    ``P[row, axis, lane]`` holds the per-axis parameters, rows as in
+    ``P_ROWS``; ``sc[row, lane]`` the scalars in the order of
+    ``compiled.pack``'s ``scalars``. A lane whose result is not finite is
+    the caller's to retire: nothing here stops on it."""
+    nb = x.shape[1]
+    L = c0.shape[0]
+    # propagate the observer and gamma to t (PPCController.step); the
+    # weights are propagated below, in the same pass that uses them
+    for b in range(nb):
+        tprev[b] = min(max(t - tprev[b], 0.0), sc[8, b])  # the step; tprev is set to t at the end
+    for a in range(3):
+        for b in range(nb):
+            xhat[a, b] += tprev[b] * xhr[a, b]
+            gam[a, b] += tprev[b] * gamr[a, b]
+            s[a, b] = x[3 + a, b] - xhat[a, b]
+    # observer estimate (eq. 14 read as 15), Gaussians separable on the grid;
+    # one pass over the weights: propagate, estimate, next rate (eq. 16)
+    for b in range(nb):
+        ratio[b] = -1.0 / (sc[2, b] * sc[2, b])  # reused below for the projection
+    for a in range(3):
+        for p in range(L):
+            for b in range(nb):
+                d = x[3 + a, b] - c0[p, b]
+                g0[p, b] = vexp((d * d) * ratio[b])
+                d = xhr[a, b] - c1[p, b]
+                g1[p, b] = vexp((d * d) * ratio[b])
+        for b in range(nb):
+            acc3[b] = 0.0
+        for p in range(L):
+            for r in range(L):
+                q = p * L + r
+                for b in range(nb):
+                    wq = W[a, q, b] + tprev[b] * Wr[a, q, b]
+                    sq = g0[p, b] * g1[r, b]
+                    W[a, q, b] = wq
+                    acc3[b] += wq * sq
+                    Wr[a, q, b] = P[12, a, b] * (sq * s[a, b] - P[13, a, b] * wq)
+        for b in range(nb):
+            sa = s[a, b]
+            sig = vpow(abs(sa), sc[0, b])
+            sig = -sig if sa < 0.0 else sig
+            dh[a, b] = acc3[b] + P[10, a, b] * vtanh(sa / sc[1, b]) + P[11, a, b] * sig
+    # the law: PPCController._chain_two and law, with the projection (48)
+    for a in range(3):
+        b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
+        for b in range(nb):
+            dec = vexp(-P[7, a, b] * t)
+            gap = (P[5, a, b] - P[6, a, b]) * dec
+            rho = gap + P[6, a, b]
+            rho_d = -P[7, a, b] * gap
+            rho_dd = P[7, a, b] * P[7, a, b] * gap
+            cl, cu = P[8, a, b], P[9, a, b]
+            lo_, hi_ = cl * rho, cu * rho
+            lo_d, hi_d = cl * rho_d, cu * rho_d
+            lo_dd, hi_dd = cl * rho_dd, cu * rho_dd
+            lo[a, b], hi[a, b] = lo_, hi_
+            width = hi_ - lo_
+            width_d = hi_d - lo_d
+            width_dd = hi_dd - lo_dd
+            e = x[a, b] - yd[a, b]
+            zq = (2.0 * e - (lo_ + hi_)) / width
+            z1[a, b] = zq
+            iota = (lo_d + hi_d) / width + ((2.0 * e - (lo_ + hi_)) * (hi_d - lo_d)) / (width * width)
+            kk = P[3, a, b]
+            alpha1 = yd1[a, b] + 0.5 * width * (iota - kk * zq)
+            z1_rate = (2.0 * (x[3 + a, b] - yd1[a, b]) - (lo_d + hi_d) - zq * width_d) / width
+            alpha1_rate = (yd2[a, b] + 0.5 * (lo_dd + hi_dd) + 0.5 * z1_rate * (width_d - kk * width)
+                           + 0.5 * zq * (width_dd - kk * width_d))
+            qc = 2.0 * zq / (width * (1.0 - zq * zq))
+            xn = x[3 + a, b]
+            zn = xn - alpha1 - gam[a, b] if sc[7, b] > 0.5 else xn - alpha1
+            z2[a, b] = zn
+            fn = x[3 + b0, b] * x[3 + b1, b] * P[1, a, b]
+            wa = -qc - P[4, a, b] * zn - fn - dh[a, b] + alpha1_rate
+            wa = wa - gam[a, b] if sc[5, b] > 0.5 else wa
+            w[a, b] = wa
+    for b in range(nb):
+        zz = z2[0, b] * z2[0, b] + z2[1, b] * z2[1, b] + z2[2, b] * z2[2, b]
+        zw = z2[0, b] * w[0, b] + z2[1, b] * w[1, b] + z2[2, b] * w[2, b]
+        zbz = (z2[0, b] * P[0, 0, b] * z2[0, b] + z2[1, b] * P[0, 1, b] * z2[1, b]
+               + z2[2, b] * P[0, 2, b] * z2[2, b])
+        acc3[b] = 1.0 if (sc[3, b] > 0.5 and zz > sc[4, b] * sc[4, b]) else 0.0
+        ratio[b] = zw / zbz
+    for a in range(3):
+        for b in range(nb):
+            va = z2[a, b] * ratio[b] if acc3[b] > 0.5 else w[a, b] / P[0, a, b]
+            v[a, b] = va
+            ub = sc[6, b]
+            u[a, b] = min(max(va, -ub), ub) if sc[5, b] > 0.5 else va
+    # rates for the next propagation (observer 14, adaptive law 16, eq. 61)
+    for a in range(3):
+        b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
+        for b in range(nb):
+            fn = x[3 + b0, b] * x[3 + b1, b] * P[1, a, b]
+            xhr[a, b] = P[0, a, b] * u[a, b] + fn + dh[a, b]
+            ub = sc[6, b]
+            gr = -gam[a, b] + P[0, a, b] * (ub * vtanh(v[a, b] / ub) - v[a, b])
+            gamr[a, b] = gr if sc[5, b] > 0.5 else gamr[a, b]
+    for b in range(nb):
+        tprev[b] = t
+
+
+@_kernel
+def _fly_block(blk, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
+               steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma):
+    n = X0.shape[0]
+    nb = min(LANES, n)
+    i0 = blk * nb
+    real = min(nb, n - i0)
+    idx = np.empty(nb, dtype=np.int64)
+    for b in range(nb):
+        idx[b] = min(i0 + b, n - 1)  # a short last block repeats its last vehicle in the spare lanes
+    L = C0.shape[1]
+    K = L * L
+    P = np.empty((Pall.shape[1], 3, nb))
+    sc = np.empty((SCall.shape[1], nb))
+    c0 = np.empty((L, nb))
+    c1 = np.empty((L, nb))
+    x = np.empty((6, nb))
+    for b in range(nb):
+        i = idx[b]
+        for r in range(Pall.shape[1]):
+            for a in range(3):
+                P[r, a, b] = Pall[i, r, a]
+        for r in range(SCall.shape[1]):
+            sc[r, b] = SCall[i, r]
+        for p in range(L):
+            c0[p, b] = C0[i, p]
+            c1[p, b] = C1[i, p]
+        for r in range(6):
+            x[r, b] = X0[i, r]
+    ra, rw, rp = _lanes_of(r_a, idx), _lanes_of(r_w, idx), _lanes_of(r_p, idx)
+    da, dw, dp = _lanes_of(d_a, idx), _lanes_of(d_w, idx), _lanes_of(d_p, idx)
+    rg = _shared_group(rgrp, idx, rsn.shape[0])
+    dg = _shared_group(dgrp, idx, dsn.shape[0])
+    xhat = x[3:6].copy()
+    xhr, gam, gamr = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
+    W, Wr = np.zeros((3, K, nb)), np.zeros((3, K, nb))
+    g0, g1 = np.zeros((L, nb)), np.zeros((L, nb))
+    tprev = np.zeros(nb)
+    s, dh, v, u = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
+    z1, z2, w = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
+    lo, hi = np.zeros((3, nb)), np.zeros((3, nb))
+    yd, yd1, yd2 = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
+    acc3, ratio = np.zeros(nb), np.zeros(nb)
+    k1, k2, k3, k4, tmp = (np.zeros((6, nb)), np.zeros((6, nb)), np.zeros((6, nb)), np.zeros((6, nb)),
+                           np.zeros((6, nb)))
+    d0, d1, d2 = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
+    alive = np.ones(nb, dtype=np.bool_)
+    pg, pd, py = P[2], P[14], P[15]
+    record = oy.shape[1] > 0
+    every_dt = every * dt
+    hstep = dt / substeps
+    j = 0
+    for k in range(steps + 1):
+        t = k * dt
+        _reference(k, t, P[17], ra, rw, rp, rg, rsn, rcs, yd, yd1, yd2)
+        _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
+             g0, g1, s, dh, v, u, z1, z2, w, lo, hi, acc3, ratio)
+        for b in range(real):
+            if alive[b]:
+                ok = True
+                for a in range(3):
+                    ok = ok and math.isfinite(u[a, b]) and math.isfinite(x[a, b]) and math.isfinite(x[3 + a, b])
+                if not ok:
+                    alive[b] = False
+                    orec[i0 + b] = j
+                    mf[i0 + b, M_DIVERGED] = t
+        if k % every == 0:
+            t_rec = j * every_dt
+            if record:
+                _disturbance(k, 0, 0, t, P[16], da, dw, dp, dg, dsn, d0)
+                _plant_rate(x, u, pg, pd, py, d0, k1)
+            for b in range(real):
+                if not alive[b]:
+                    continue
+                i = i0 + b
+                _metrics(i, b, t_rec, transient, x, yd, z1, u, v, sc, mf, ma)
+                if record:
+                    for a in range(3):
+                        oy[i, j, a] = x[a, b]
+                        oyd[i, j, a] = yd[a, b]
+                        ov[i, j, a] = v[a, b]
+                        ou[i, j, a] = u[a, b]
+                        oz[i, j, 0, a] = z1[a, b]
+                        oz[i, j, 1, a] = z2[a, b]
+                        odh[i, j, a] = dh[a, b]
+                        acc = 0.0
+                        for q in range(K):
+                            acc += W[a, q, b] * W[a, q, b]
+                        own[i, j, a] = math.sqrt(acc)
+                        b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
+                        odt[i, j, a] = k1[3 + a, b] - (P[0, a, b] * u[a, b] + x[3 + b0, b] * x[3 + b1, b] * P[1, a, b])
+            j += 1
+        if k == steps:
+            break
+        for sub in range(substeps):
+            ts = t + sub * hstep
+            _disturbance(k, sub, 0, ts, P[16], da, dw, dp, dg, dsn, d0)
+            _disturbance(k, sub, 1, ts + 0.5 * hstep, P[16], da, dw, dp, dg, dsn, d1)
+            _disturbance(k, sub, 2, ts + hstep, P[16], da, dw, dp, dg, dsn, d2)
+            _rk4(x, u, hstep, pg, pd, py, d0, d1, d2, k1, k2, k3, k4, tmp)
+    for b in range(real):
+        if alive[b]:
+            orec[i0 + b] = j
+
+
+@_kernel
+def _metrics(i, b, t, transient, x, yd, z1, u, v, sc, mf, ma):
+    """Fold one recorded sample of lane ``b`` (vehicle ``i``) into its
+    metrics, as ``analysis.metrics.compute_metrics`` reads a time series."""
+    mf[i, M_SAMPLES] += 1.0
+    violating = False
+    for a in range(3):
+        az = abs(z1[a, b])
+        violating = violating or az >= 1.0
+        ma[i, a, A_MARGIN] = min(ma[i, a, A_MARGIN], 1.0 - az)
+        ma[i, a, A_MAX_U] = max(ma[i, a, A_MAX_U], abs(u[a, b]))
+        ma[i, a, A_MAX_V] = max(ma[i, a, A_MAX_V], abs(v[a, b]))
+        if sc[5, b] > 0.5 and abs(v[a, b]) >= sc[6, b]:
+            ma[i, a, A_SATURATED] += 1.0
+    if violating:
+        mf[i, M_VIOLATIONS] += 1.0
+        if mf[i, M_FIRST_VIOLATION] != mf[i, M_FIRST_VIOLATION]:
+            mf[i, M_FIRST_VIOLATION] = t
+    if t >= transient:
+        mf[i, M_WINDOW] += 1.0
+        if mf[i, M_WINDOW] == 1.0:
+            mf[i, M_WINDOW_T0] = t
+        mf[i, M_WINDOW_T1] = t
+        for a in range(3):
+            e = x[a, b] - yd[a, b]
+            ma[i, a, A_SUM_E2] += e * e
+            ma[i, a, A_MAX_E] = max(ma[i, a, A_MAX_E], abs(e))
+            if mf[i, M_WINDOW] > 1.0:
+                ma[i, a, A_TV] += abs(u[a, b] - ma[i, a, A_LAST_U])
+            ma[i, a, A_LAST_U] = u[a, b]
+
+
+@_parallel
+def fly(Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
+        steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma):
+    """Fly every vehicle, ``LANES`` at a time, the blocks spread over the cores."""
+    blocks = (X0.shape[0] + LANES - 1) // LANES
+    for blk in _prange(blocks):
+        _fly_block(blk, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
+                   steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma)

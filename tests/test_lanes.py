@@ -1,0 +1,158 @@
+"""The batch kernel: its arithmetic, its independence of the batch, its metrics."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ppc_mav.analysis.metrics import compute_metrics
+from ppc_mav.config import load_scenario
+from ppc_mav.sim import compiled, lanes
+from ppc_mav.sim.batch import flatten, fly_metrics
+from ppc_mav.sim.closed_loop import simulate_compiled
+
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba (the fast extra) is not installed")
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def ulps(got, want):
+    spacing = np.spacing(np.abs(want))
+    spacing[spacing == 0] = np.finfo(float).smallest_subnormal
+    return float(np.max(np.abs(got - want) / spacing))
+
+
+def lane_function(name):
+    import numba
+
+    from ppc_mav.sim import lanemath
+
+    f = getattr(lanemath, name)
+
+    @numba.njit(error_model="numpy")
+    def apply(x, a, out):
+        for b in range(x.size):
+            out[b] = f(x[b], a) if name == "vpow" else f(x[b])
+    def call(x, a=0.0):
+        out = np.empty_like(x)
+        apply(x, a, out)
+        return out
+    return call
+
+
+RNG = np.random.default_rng(7)
+WIDE = np.concatenate([RNG.uniform(-708, 709, 20000), RNG.uniform(-1, 1, 20000), RNG.uniform(-1e-8, 1e-8, 2000)])
+
+
+def test_exp_log_tanh_pow_are_within_a_few_ulp_of_the_library():
+    assert ulps(lane_function("vexp")(WIDE), np.exp(WIDE)) <= 3
+    positive = np.abs(WIDE) * 10.0 ** RNG.uniform(-300, 300, WIDE.size)
+    assert ulps(lane_function("vlog")(positive), np.log(positive)) <= 2
+    assert ulps(lane_function("vtanh")(WIDE / 20), np.tanh(WIDE / 20)) <= 3
+    small = np.abs(RNG.uniform(-1, 1, 20000)) * 10.0 ** RNG.uniform(-12, 2, 20000)
+    # x ** a through exp(a log x): the error grows with |a log x| (28 here at most)
+    assert ulps(lane_function("vpow")(small, 9 / 11), small ** (9 / 11)) <= 40
+
+
+def test_special_values_behave_as_the_library_does():
+    x = np.array([np.nan, np.inf, -np.inf, 0.0, -800.0, 800.0])
+    e = lane_function("vexp")(x)
+    assert np.isnan(e[0]) and e[2] == 0.0 and e[3] == 1.0 and e[4] == 0.0 and np.isfinite(e[5])
+    t = lane_function("vtanh")(x)
+    assert np.isnan(t[0]) and t[1] == 1.0 and t[2] == -1.0 and t[3] == 0.0
+    lg = lane_function("vlog")(np.array([np.nan, -1.0, 0.0, np.inf, 5e-324]))
+    assert np.isnan(lg[0]) and np.isnan(lg[1]) and lg[2] == -np.inf and lg[3] == np.inf
+    assert abs(lg[4] - np.log(5e-324)) < 1e-12
+    p = lane_function("vpow")(np.array([0.0, np.nan]), 9 / 11)
+    assert p[0] == 0.0 and np.isnan(p[1])
+
+
+def scenario(name, seconds, **run):
+    s = load_scenario(CONFIGS / name)
+    return dataclasses.replace(s, run=dataclasses.replace(s.run, duration_s=seconds, transient_s=seconds / 2, **run))
+
+
+def varied(base, count, seed):
+    """Vehicles that differ in plant inertia, initial attitude and gains."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        x0 = np.array(base.initial_state)
+        x0[:3] *= rng.uniform(0.5, 1.0, size=3)
+        gains = tuple(tuple(g * rng.uniform(0.8, 1.2)) for g in np.array(base.controller_params.gains))
+        out.append(dataclasses.replace(
+            base, plant_params=base.nominal_params.scaled(tuple(rng.uniform(0.8, 1.2, size=3))),
+            initial_state=tuple(x0),
+            controller_params=dataclasses.replace(base.controller_params, gains=gains)))
+    return out
+
+
+def test_a_vehicle_flies_the_same_in_any_batch_at_any_position():
+    """Two full blocks and a short one; one vehicle with a disturbance of
+    another frequency makes its block evaluate sines per lane instead of
+    from the shared table. Every vehicle's record equals its run alone, bit
+    for bit."""
+    base = scenario("paper_case2.toml", 0.4)
+    batch = varied(base, 2 * lanes.LANES + 5, seed=11)
+    odd = batch[3]
+    assert odd.disturbance.as_sinusoids().frequency_rad_s.size, "the paper's disturbance is a sum of sines"
+    batch[3] = dataclasses.replace(odd, disturbance=dataclasses.replace(
+        odd.disturbance, frequency_rad_s=tuple(2.0 * np.asarray(odd.disturbance.frequency_rad_s))))
+    together = simulate_compiled(batch)
+    for k in (0, 3, 5, lanes.LANES, 2 * lanes.LANES + 4):
+        alone = simulate_compiled([batch[k]])[0]
+        for key in ("y", "u", "z", "delta_hat", "w_norm", "delta_true"):
+            assert np.array_equal(getattr(together[k].timeseries, key), getattr(alone.timeseries, key),
+                                  equal_nan=True), (k, key)
+    assert not np.allclose(together[0].timeseries.y, together[1].timeseries.y)
+
+
+def test_without_sine_tables_the_results_are_the_same(monkeypatch):
+    batch = varied(scenario("paper_case1_inverse_law.toml", 0.3), 3, seed=5)
+    tabulated = simulate_compiled(batch)
+    monkeypatch.setattr(compiled, "TABLE_BYTES", 0)
+    direct = simulate_compiled(batch)
+    for a, b in zip(tabulated, direct):
+        for key in ("y", "u", "yd", "delta_true"):
+            assert np.array_equal(getattr(a.timeseries, key), getattr(b.timeseries, key)), key
+
+
+@pytest.mark.parametrize("name,changes", [
+    ("paper_case1_inverse_law.toml", {}),
+    ("paper_case2.toml", {}),  # saturated: the saturation fraction is not zero
+    # a funnel too narrow for the initial transient: violations, a first violation time
+    ("paper_case1_inverse_law.toml", {"decay_per_s": (40.0, 40.0, 40.0), "rho_inf": (1e-4, 1e-4, 1e-4)}),
+])
+def test_the_kernels_metrics_are_those_of_the_recorded_series(name, changes):
+    s = scenario(name, 4.0, record_every=3)
+    if changes:
+        s = dataclasses.replace(s, performance=dataclasses.replace(s.performance, **changes))
+    folded = fly_metrics([s], engine="compiled")[0]
+    r = simulate_compiled([s])[0]
+    recorded = flatten(compute_metrics(r.timeseries, transient_s=s.run.transient_s))
+    assert folded["diverged_at_s"] is None
+    for key, want in recorded.items():
+        got = folded[key]
+        if isinstance(want, bool) or want is None:
+            assert got == want, key
+        else:
+            assert got == pytest.approx(want, rel=1e-9, abs=1e-300), key
+    if changes:
+        assert not folded["funnel_held"] and folded["first_violation_s"] is not None
+    if name == "paper_case2.toml":
+        assert folded["saturation_fraction"] > 0
+
+
+def test_a_diverged_run_does_not_hold_its_bounds():
+    s = scenario("paper_case1.toml", 6.0)
+    s = dataclasses.replace(s, controller_params=dataclasses.replace(
+        s.controller_params, gains=((6e4, 6e4, 6e4), (6e5, 6e5, 6e5))))
+    calm = scenario("paper_case1.toml", 6.0)
+    wild, good = fly_metrics([s, calm], engine="compiled")
+    assert wild["diverged_at_s"] is not None and wild["funnel_held"] is False
+    assert wild["first_violation_s"] <= wild["diverged_at_s"]
+    assert good["diverged_at_s"] is None and good["funnel_held"] is True
+    assert fly_metrics([calm], engine="compiled")[0] == good
