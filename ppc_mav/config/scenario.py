@@ -122,8 +122,16 @@ def _tagged(table: dict, where: Where, tag: str, registry: dict, params_key: str
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; every error names the file and key."""
-    source = str(path)
-    doc = read_toml(path)
+    return scenario_from_table(read_toml(path), str(path))
+
+
+def scenario_from_table(doc: dict, source: str) -> Scenario:
+    """Validate a scenario's parsed TOML table ``doc``; errors name ``source`` and the key.
+
+    The same checks as :func:`load_scenario`, for tables built in memory (a
+    sweep applies its parameter values to the base scenario's table and
+    validates the result here). ``doc`` is not modified.
+    """
     top = Where(source)
     expected = {"run", "vehicle", "plant", "reference", "performance", "controller"}
     optional = {"autopilot", "sitl"}
