@@ -42,22 +42,34 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from .bench import format_rows, run_benchmarks, write_report
+    from .bench import batch_throughput, format_batch, format_rows, run_benchmarks, write_report
 
-    rows = run_benchmarks(args.config, seconds=args.seconds)
+    smoke = args.smoke
+    seconds = 0.05 if smoke else args.seconds
+    rows = run_benchmarks(args.config, seconds=seconds, rotorpy_seconds=0.05 if smoke else 1.0)
+    print(f"one offline closed-loop step (controller, observer, physics), {args.config}:")
     print(format_rows(rows))
+    batch = None
+    if not args.no_batch:
+        sizes = (1, 64) if smoke else (1, 64, 1024, 4096)
+        batch = batch_throughput(args.config, sizes, vehicle_steps=2e4 if smoke else 4e6,
+                                 numpy_vehicle_steps=2e3 if smoke else 2e5, repeats=1 if smoke else 3)
+        print()
+        print("batch engines, N vehicles at once (vehicle-steps per second):")
+        print(format_batch(batch))
     pair_report = None
-    if args.pair:
+    if not args.no_pair:
         from .bench_pair import format_report, run as run_pair_bench
 
-        pair_report = run_pair_bench(args.pair_config, seconds=args.pair_seconds)
+        pair_report = run_pair_bench(args.pair_config, seconds=0.3 if smoke else args.pair_seconds,
+                                     **({"round_trips": 300} if smoke else {}))
         print()
         print(f"lockstep through the SITL pair ({args.pair_config}, 1 kHz) against the bare pymavlink ping-pong:")
         print(format_report(pair_report))
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        write_report(rows, out / "bench.json", pair=pair_report)
+        write_report(rows, out / "bench.json", pair=pair_report, batch=batch)
         print(f"wrote {out / 'bench.json'}")
     return 0
 
@@ -165,6 +177,25 @@ def _cmd_sitl(args) -> int:
     return run_pair(args.config, scenario, args.instance, args.count, extra, extra_ap)
 
 
+def _cmd_sweep(args) -> int:
+    from .sweep import EngineError, StoreError, run_sweep
+    from .sweep.summary import format_summary
+
+    try:
+        result = run_sweep(args.sweep, args.out, engine=args.engine, scheduler=args.scheduler, workers=args.workers,
+                           fmt=args.format, progress=not args.quiet, figures=not args.no_figures)
+    except (EngineError, StoreError) as exc:
+        print(f"ppc-mav sweep: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("ppc-mav sweep: interrupted; the runs written so far are kept: run the same command again "
+              "to fly the rest", file=sys.stderr)
+        return 130
+    print(format_summary(result.summary))
+    print(f"wrote {result.out / result.summary['table']}, summary.json and {len(result.figures)} figures in {result.out}/")
+    return 0
+
+
 def _add_pair_options(p, sim: bool = True, autopilot: bool = True):
     p.add_argument("config", help="scenario TOML file, e.g. configs/paper_case1.toml")
     p.add_argument("--instance", type=int, default=0, help="instance N adds N to every port and to the system id")
@@ -195,13 +226,15 @@ def build_parser() -> argparse.ArgumentParser:
                           "case (the 'fast' extra); auto (default): compiled where it applies")
     run.set_defaults(func=_cmd_run)
 
-    bench = sub.add_parser("bench", help="measure the cost of one closed-loop step, per engine",
+    bench = sub.add_parser("bench", help="measure step cost per engine, RotorPy's, the batch engines and the SITL pair",
                            description="Print the cost of one closed-loop step (controller, observer, physics) "
                                        "and the real-time factor, for each engine, measured side by side.")
     bench.add_argument("config", nargs="?", default="configs/paper_case1.toml", help="scenario (default: paper Case 1)")
     bench.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per measurement")
     bench.add_argument("--out", help="folder for bench.json")
-    bench.add_argument("--pair", action="store_true", help="also measure lockstep through the SITL pair against the floor")
+    bench.add_argument("--no-pair", action="store_true", help="skip lockstep through the SITL pair against the floor")
+    bench.add_argument("--no-batch", action="store_true", help="skip the batch engines at N = 1, 64, 1024, 4096")
+    bench.add_argument("--smoke", action="store_true", help="every measurement, tiny: checks the benchmarks run, not speed")
     bench.add_argument("--pair-config", default="configs/paper_case1_inverse_law.toml")
     bench.add_argument("--pair-seconds", type=float, default=10.0, help="simulated seconds per pair measurement")
     bench.set_defaults(func=_cmd_bench)
@@ -232,6 +265,24 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("--transient", type=float, default=5.0, help="steady-state window starts this long after arming (s)")
     an.add_argument("--no-figures", action="store_true")
     an.set_defaults(func=_cmd_analyze)
+
+    sweep = sub.add_parser("sweep", help="fly a Monte Carlo or grid sweep over a scenario's parameters",
+                           description="Fly every run of a sweep file (docs/sweeps.md) and write one row per run "
+                                       "(parameters and metrics) to --out, with summary.json, figures and a "
+                                       "printed summary. Run again with the same --out to fly only the runs "
+                                       "that are missing.")
+    sweep.add_argument("sweep", help="sweep TOML file, e.g. configs/sweep_case1_inertia.toml")
+    sweep.add_argument("--out", required=True, help="output folder (created; reused to resume)")
+    sweep.add_argument("--engine", choices=("embedded", "dask"), default="embedded",
+                       help="embedded (default): local worker processes; dask: an existing Dask cluster "
+                            "(the 'dask' extra) at --scheduler")
+    sweep.add_argument("--scheduler", help="the Dask scheduler's address, e.g. tcp://10.0.0.5:8786")
+    sweep.add_argument("--workers", type=int, help="local worker processes (default: one per core; 1: in this process)")
+    sweep.add_argument("--format", choices=("csv", "parquet"),
+                       help="table format of a new folder: csv (default) or parquet (needs pyarrow)")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    sweep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    sweep.set_defaults(func=_cmd_sweep)
 
     sitl = sub.add_parser("sitl", help="launch the autopilot and the SITL as separate processes",
                           description="Start the autopilot and the quadrotor SITL (one pair per vehicle), print the "

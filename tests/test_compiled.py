@@ -118,7 +118,7 @@ def test_compiled_run_stops_at_divergence_and_keeps_the_record():
 
 
 def test_bench_smoke():
-    rows = run_benchmarks(CONFIGS / "paper_case1.toml", seconds=0.05)
+    rows = run_benchmarks(CONFIGS / "paper_case1.toml", seconds=0.05, rotorpy_seconds=0)
     assert [r["engine"] for r in rows] == ["numpy", "compiled"]
     assert all(r["us_per_step"] > 0 and r["real_time_factor"] > 0 for r in rows)
     assert "speed-up" in format_rows(rows)
