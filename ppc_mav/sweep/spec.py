@@ -229,15 +229,17 @@ def load_sweep(path: str | Path) -> Plan:
 
 
 def auto_chunk(plan: Plan, workers: int) -> int:
-    """Runs per batch when the file does not say: small enough that a batch's
-    time series stay near 256 MB per worker (the batch engine keeps about
-    650 bytes per run per recorded step until the metrics are taken), and
-    at least four batches per worker so the pool stays busy; at most 256."""
-    run = plan.scenario(0).run
-    recorded = run.steps // run.record_every + 1
-    by_memory = max(1, int(256e6 // (650 * recorded)))
+    """Runs per batch when the file does not say: at least four batches per
+    worker so the pool stays busy, in whole blocks of the batch kernel's
+    lanes, at most 1024. Memory does not set it: the compiled kernel folds
+    the metrics in as it flies and keeps no time series, and runs it does
+    not cover are flown one at a time."""
+    from ..sim.lanes import LANES
+
     by_balance = max(1, -(-plan.total // (4 * max(1, workers))))
-    return max(1, min(256, by_memory, by_balance))
+    if by_balance > LANES:
+        by_balance = -(-by_balance // LANES) * LANES
+    return max(1, min(1024, by_balance))
 
 
 # ------------------------------------------------------------------ parsing
