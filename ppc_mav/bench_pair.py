@@ -2,41 +2,87 @@
 
 The floor: two processes ping-ponging the same two messages the pair
 exchanges (ATTITUDE + SYSTEM_TIME one way, HIL_ACTUATOR_CONTROLS back) with
-pymavlink over loopback UDP, waiting in ``select`` as the pair does, with no
-physics and no controller. The pair: ``ppc-mav sitl`` as fast as possible in
-lockstep, its steps per second as the SITL measures them.
+pymavlink over loopback UDP, with no physics and no controller. The pair:
+the autopilot and the SITL as fast as possible in lockstep, its steps per
+second as the SITL measures them.
+
+Both are measured with each waiting strategy of :data:`WAITS`, floor then
+pair, one strategy after the other (on a shared machine the two numbers of a
+row are then close in time), and the whole round ``repeats`` times; the report
+gives the median of each and every value measured. The floor waits exactly as the pair does: the
+responder as the autopilot (busy-poll up to its ``spin_us``), the driver as
+the SITL (up to its ``spin_us``), then block in ``select``. One more floor,
+labelled as such, uses this project's fast codec instead of pymavlink: what
+the link costs with the codec the pair itself uses. Last, :func:`in_process`
+times each side's compute per step with no link at all.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import re
 import select
 import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from .mavlink.codec import Codec
+from .mavlink.fastcodec import LockstepCodec
+
+
+@dataclasses.dataclass(frozen=True)
+class Wait:
+    """How a process waits for the next datagram."""
+
+    name: str
+    autopilot_spin_us: float  #: busy-poll this long after each answer, then select (0: select at once)
+    sitl_spin_us: float  #: the same for the SITL waiting for the answer
+    spin_yield: bool  #: sched_yield after each empty poll
+
+
+#: the autopilot's and the SITL's defaults (AutopilotConfig.spin_us = 300, SitlConfig.spin_us = -1 -> 1000 as
+#: fast as possible) with and without yielding, and blocking alone
+WAITS = (
+    Wait("select", 0.0, 0.0, False),
+    Wait("spin", 300.0, 1000.0, False),
+    Wait("spin+yield", 300.0, 1000.0, True),
+)
+WAIT_BY_NAME = {w.name: w for w in WAITS}
 
 RESPONDER = r"""
-import select, socket, sys
+import os, select, socket, sys, time
 from ppc_mav.mavlink.codec import Codec
-port, peer, spin = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "spin"
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", port))
-s.setblocking(not spin)
+from ppc_mav.mavlink.fastcodec import LockstepCodec, SYSTEM_TIME
+port, peer, spin_s = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]) * 1e-6
+give_way, fast = sys.argv[4] == "1", sys.argv[5] == "1"
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", port)); s.setblocking(False)
 c = Codec(1, 1)
+f = LockstepCodec(c)
 controls = [0.0] * 16
+clock = time.perf_counter
+def wait():
+    end = clock() + spin_s
+    while True:
+        try:
+            return s.recvfrom(65535)[0]
+        except BlockingIOError:
+            pass
+        if clock() >= end:
+            select.select([s], [], [])
+        elif give_way:
+            os.sched_yield()
 while True:
-    if spin:
-        while True:
-            try:
-                data, _ = s.recvfrom(65535)
-                break
-            except BlockingIOError:
-                pass
-    else:
-        select.select([s], [], [])
-        data, _ = s.recvfrom(65535)
+    data = wait()
+    if fast:
+        frames = f.decode_fast(data)
+        if not frames:
+            break
+        stamp = [m for m in frames if m.msgid == SYSTEM_TIME][0].fields[0]
+        s.sendto(f.encode_hil_actuator_controls(stamp, controls, 129, 0), ("127.0.0.1", peer))
+        continue
     msgs = c.parse_datagram(data)
     if not msgs:
         break
@@ -45,27 +91,34 @@ while True:
 """
 
 
-def _wait(sock, spin: bool):
-    if spin:
-        while True:
-            try:
-                return sock.recvfrom(65535)[0]
-            except BlockingIOError:
-                pass
-    ready, _, _ = select.select([sock], [], [], 1.0)
-    if not ready:
-        raise TimeoutError("the floor responder did not answer")
-    return sock.recvfrom(65535)[0]
+def _wait(sock, spin_s: float, give_way: bool) -> bytes:
+    end = time.perf_counter() + spin_s
+    while True:
+        try:
+            return sock.recvfrom(65535)[0]
+        except BlockingIOError:
+            pass
+        if time.perf_counter() >= end:
+            ready, _, _ = select.select([sock], [], [], 1.0)
+            if not ready:
+                raise TimeoutError("the floor responder did not answer")
+        elif give_way:
+            os.sched_yield()
 
 
-def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select") -> dict:
-    """``wait``: "select" (block) or "spin" (busy-poll), on both sides."""
-    spin = wait == "spin"
-    child = subprocess.Popen([sys.executable, "-c", RESPONDER, str(port + 1), str(port), wait])
+def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_codec: bool = False) -> dict:
+    """Round trips per second of the bare ping-pong with waiting strategy
+    ``wait`` (a name in :data:`WAITS`); ``fast_codec`` swaps pymavlink for
+    :class:`~ppc_mav.mavlink.fastcodec.LockstepCodec` on both sides."""
+    w = WAIT_BY_NAME[wait]
+    child = subprocess.Popen([sys.executable, "-c", RESPONDER, str(port + 1), str(port), str(w.autopilot_spin_us),
+                              "1" if w.spin_yield else "0", "1" if fast_codec else "0"])
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", port))
-    sock.setblocking(not spin)
+    sock.setblocking(False)
     codec = Codec(1, 1)
+    fast = LockstepCodec(codec)
+    spin_s = w.sitl_spin_us * 1e-6
     time.sleep(0.5)
     try:
         t0 = None
@@ -73,47 +126,158 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select") -> di
             if k == 200:
                 t0 = time.perf_counter()  # after a warm-up
             t_us = k * 1000
-            frame = (codec.encode(codec.mav.attitude_encode(k, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03))
-                     + codec.encode(codec.mav.system_time_encode(t_us, k)))
+            if fast_codec:
+                frame = fast.encode_attitude(k, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03) + fast.encode_system_time(t_us, k)
+            else:
+                frame = (codec.encode(codec.mav.attitude_encode(k, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03))
+                         + codec.encode(codec.mav.system_time_encode(t_us, k)))
             sock.sendto(frame, ("127.0.0.1", port + 1))
             while True:
-                msgs = codec.parse_datagram(_wait(sock, spin))
-                if msgs and msgs[0].time_usec == t_us:
-                    break
+                data = _wait(sock, spin_s, w.spin_yield)
+                if fast_codec:
+                    frames = fast.decode_fast(data)
+                    if frames and frames[0].fields[0] == t_us:
+                        break
+                else:
+                    msgs = codec.parse_datagram(data)
+                    if msgs and msgs[0].time_usec == t_us:
+                        break
         wall = time.perf_counter() - t0
     finally:
         sock.sendto(b"x", ("127.0.0.1", port + 1))  # garbage: the responder stops
         child.wait(timeout=5)
         sock.close()
-    return {"wait": wait, "round_trips_per_s": round_trips / wall, "us_per_round_trip": 1e6 * wall / round_trips}
+    return {"wait": wait, "codec": "fast" if fast_codec else "pymavlink",
+            "round_trips_per_s": round_trips / wall, "us_per_round_trip": 1e6 * wall / round_trips}
 
 
-def pair(config: str, seconds: float = 10.0, instance: int = 60, spin: bool = True) -> dict:
-    """``spin`` False sets both processes to block in select (spin_us = 0)."""
-    cmd = [sys.executable, "-m", "ppc_mav.cli", "sitl", config, "--instance", str(instance), "--speed", "0",
-           "--autostart", "mission", "--duration", str(seconds)] + ([] if spin else ["--no-spin"])
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    m = re.search(r"after (\d+) steps in ([\d.]+) s wall \((\d+) steps/s", out.stderr)
-    if out.returncode != 0 or m is None:
-        raise RuntimeError(f"the pair did not run: {out.stdout}\n{out.stderr}")
-    return {"wait": "spin then select" if spin else "select", "steps": int(m.group(1)),
-            "wall_s": float(m.group(2)), "steps_per_s": int(m.group(3))}
+CHILD = r"""
+import dataclasses, sys
+from ppc_mav.config import load_scenario
+role, config, instance, seconds, ap_spin, sitl_spin, give_way = sys.argv[1:8]
+s = load_scenario(config)
+s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, autostart="mission", spin_us=float(ap_spin)),
+                        sitl=dataclasses.replace(s.sitl, speed=0.0, spin_us=float(sitl_spin)))
+ap = s.autopilot.for_instance(int(instance))
+if role == "autopilot":
+    from ppc_mav.autopilot.process import main
+    sys.exit(main(s, ap, spin_yield=give_way == "1"))
+from sitl.server import main
+sys.exit(main(s, s.sitl, ap.sim_remote_port, ap.sim_local_port, ap.system_id, duration_s=float(seconds),
+              spin_yield=give_way == "1"))
+"""
 
 
-def run(config: str, seconds: float = 10.0, round_trips: int = 5000) -> dict:
-    """Floor and pair with each waiting strategy, measured one after the other."""
-    floors = {w: floor(round_trips, wait=w) for w in ("select", "spin")}
-    pairs = {"select": pair(config, seconds, spin=False), "spin": pair(config, seconds, spin=True)}
+def pair(config: str, seconds: float = 10.0, instance: int = 60, wait: str = "spin+yield") -> dict:
+    """Steps per second of the autopilot and the SITL in lockstep, as fast as
+    possible, both waiting as ``wait`` says (a name in :data:`WAITS`)."""
+    w = WAIT_BY_NAME[wait]
+    args = [str(Path(config)), str(instance), str(seconds), str(w.autopilot_spin_us), str(w.sitl_spin_us),
+            "1" if w.spin_yield else "0"]
+    ap = subprocess.Popen([sys.executable, "-c", CHILD, "autopilot"] + args,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        sim = subprocess.run([sys.executable, "-c", CHILD, "sim"] + args, capture_output=True, text=True, timeout=600)
+    finally:
+        ap.terminate()
+        try:
+            _, ap_err = ap.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            ap.kill()
+            _, ap_err = ap.communicate()
+    m = re.search(r"after (\d+) steps in ([\d.]+) s wall \((\d+) steps/s", sim.stderr)
+    steady = re.search(r"steady (\d+) steps/s after the first answer", sim.stderr)
+    if sim.returncode != 0 or m is None or steady is None:
+        raise RuntimeError(f"the pair did not run ({wait}): {sim.stdout}\n{sim.stderr}\nautopilot: {ap_err}")
+    # steps_per_s counts from the autopilot's first answer: its start-up
+    # (imports, loading the compiled law) is not lockstep throughput
+    return {"wait": wait, "steps": int(m.group(1)), "wall_s": float(m.group(2)),
+            "steps_per_s": int(steady.group(1)), "steps_per_s_with_startup": int(m.group(3))}
+
+
+def in_process(config: str, steps: int = 5000) -> dict:
+    """Microseconds per lockstep step of each side's work, both in this one
+    process with the datagrams handed over in memory (no sockets, no
+    waiting): what the compute costs, apart from the link."""
+    from ppc_mav.autopilot.vehicle import Vehicle
+    from ppc_mav.config import load_scenario
+    from sitl.server import Sitl
+
+    s = load_scenario(config)
+    s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, autostart="mission"))
+    vehicle = Vehicle(s, s.autopilot)
+    sim = Sitl(s, s.sitl, 0, 0, s.autopilot.system_id)
+    clock = time.perf_counter
+    parts = dict.fromkeys(("sitl_state", "sitl_truth", "autopilot", "sitl_decode", "sitl_advance"), 0.0)
+    try:
+        for k in range(steps):
+            t0 = clock()
+            data = sim.state_datagram()
+            t1 = clock()
+            truth = sim.truth_datagram() if k % sim.truth_every == 0 else None
+            t2 = clock()
+            vehicle.on_sim_datagram(data, 0.0)
+            if truth is not None:
+                vehicle.on_sim_datagram(truth, 0.0)
+            answer = [d for link, d in vehicle.take_outgoing() if link == "sim"][-1]
+            t3 = clock()
+            u = sim.actuator_in(answer, sim.t_us())
+            t4 = clock()
+            sim.advance(u)
+            t5 = clock()
+            for key, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)):
+                parts[key] += dt
+    finally:
+        sim.close()
+    return {k: 1e6 * v / steps for k, v in parts.items()}
+
+
+def _median(values: list[float]) -> float:
+    v = sorted(values)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
+def run(config: str, seconds: float = 10.0, round_trips: int = 5000, waits: tuple[str, ...] | None = None,
+        repeats: int = 3) -> dict:
+    """Floor and pair for each waiting strategy, ``repeats`` rounds, and the
+    fast-codec floor with the default strategy (the last of :data:`WAITS`).
+    ``floor[w]`` and ``pair[w]`` hold the medians and, under ``all``, each
+    round's figure."""
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats!r}")
+    names = waits or tuple(w.name for w in WAITS)
+    floor_runs: dict[str, list] = {w: [] for w in names}
+    pair_runs: dict[str, list] = {w: [] for w in names}
+    fast_runs = []
+    for _ in range(repeats):
+        for name in names:
+            floor_runs[name].append(floor(round_trips, wait=name)["round_trips_per_s"])
+            pair_runs[name].append(pair(config, seconds, wait=name)["steps_per_s"])
+        fast_runs.append(floor(round_trips, wait=WAITS[-1].name, fast_codec=True)["round_trips_per_s"])
+    compute = in_process(config, steps=min(5000, max(200, int(seconds * 1000))))
+    floors = {w: {"wait": w, "round_trips_per_s": _median(floor_runs[w]), "all": floor_runs[w]} for w in names}
+    pairs = {w: {"wait": w, "steps_per_s": _median(pair_runs[w]), "all": pair_runs[w]} for w in names}
     return {
+        "repeats": repeats, "seconds": seconds, "in_process_us": compute,
         "floor": floors, "pair": pairs,
-        "pair_over_floor": {w: pairs[w]["steps_per_s"] / floors[w]["round_trips_per_s"] for w in floors},
-        "real_time_factor_at_1khz": {w: pairs[w]["steps_per_s"] / 1000.0 for w in pairs},
+        "floor_fast_codec": {"wait": WAITS[-1].name, "round_trips_per_s": _median(fast_runs), "all": fast_runs},
+        "pair_over_floor": {w: pairs[w]["steps_per_s"] / floors[w]["round_trips_per_s"] for w in names},
+        "real_time_factor_at_1khz": {w: pairs[w]["steps_per_s"] / 1000.0 for w in names},
     }
 
 
 def format_report(r: dict) -> str:
-    lines = [f"{'wait':8s} {'floor rt/s':>11s} {'pair steps/s':>13s} {'pair/floor':>11s} {'x real time':>12s}"]
-    for w in ("select", "spin"):
-        lines.append(f"{w:8s} {r['floor'][w]['round_trips_per_s']:11.0f} {r['pair'][w]['steps_per_s']:13d} "
-                     f"{r['pair_over_floor'][w]:11.2f} {r['real_time_factor_at_1khz'][w]:12.2f}")
+    lines = [f"medians of {r['repeats']} rounds; each round as floor/pair at the right",
+             f"{'wait':11s} {'floor rt/s':>11s} {'pair steps/s':>13s} {'pair/floor':>11s} {'x real time':>12s}"]
+    for w in r["pair"]:
+        every = ", ".join(f"{f:.0f}/{p:.0f}" for f, p in zip(r["floor"][w]["all"], r["pair"][w]["all"]))
+        lines.append(f"{w:11s} {r['floor'][w]['round_trips_per_s']:11.0f} {r['pair'][w]['steps_per_s']:13.0f} "
+                     f"{r['pair_over_floor'][w]:11.2f} {r['real_time_factor_at_1khz'][w]:12.2f}   {every}")
+    ff = r["floor_fast_codec"]
+    lines.append(f"(floor with the fast codec instead of pymavlink, {ff['wait']}: {ff['round_trips_per_s']:.0f} rt/s)")
+    c = r["in_process_us"]
+    lines.append("compute per step in one process, us: autopilot {autopilot:.1f} (truth forwarding included); SITL "
+                 "state {sitl_state:.1f}, truth {sitl_truth:.1f}, decode {sitl_decode:.1f}, physics {sitl_advance:.1f}"
+                 .format(**c))
     return "\n".join(lines)

@@ -12,8 +12,12 @@ small interface the SITL process steps and reads.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from .checks import integer
+from .dynamics import paper_attitude
 from .dynamics import quadrotor as quad
 from .dynamics.frames import body_rates_to_euler_rates, euler_rates_to_body_rates, euler_to_quat
 from .integrators import zoh_step
@@ -24,21 +28,42 @@ class Rig:
 
     Its state is the Euler angles and their rates, unwrapped. While disarmed it
     is clamped (a vehicle on the ground does not spin up in the wind).
+
+    ``step_kernel``: a compiled :func:`~sitl.dynamics.paper_attitude.rk4_zoh_kernel`
+    (the SITL passes numba's where numba is installed). It is used when the
+    plant's disturbance has a kernel form and gives the numpy path's numbers
+    bit for bit; otherwise, or without it, the numpy path steps the plant.
     """
 
     inputs = 3
 
-    def __init__(self, plant, model, initial_state):
+    def __init__(self, plant, model, initial_state, step_kernel=None):
         self.plant, self.model = plant, model
         self.x = np.array(initial_state, dtype=float)
+        coef = paper_attitude.kernel_coefficients(plant) if step_kernel is not None else None
+        self.step_kernel = step_kernel if coef is not None else None
+        self._coef, self._scratch = coef, np.zeros((5, 6))
+        self._checked = None  # the (dt, substeps) last validated
 
     def advance(self, t, u, dt, substeps, armed):
-        if armed:
-            self.x = zoh_step(self.plant.derivative, t, self.x, np.asarray(u[:3], dtype=float), dt, substeps)
+        if not armed:
+            return
+        u = np.asarray(u[:3], dtype=float)
+        if self.step_kernel is None:
+            self.x = zoh_step(self.plant.derivative, t, self.x, u, dt, substeps)
+            return
+        if self._checked != (dt, substeps):  # zoh_step's checks, once per value
+            if not (dt > 0.0 and math.isfinite(dt)):
+                raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+            integer("substeps", substeps, 1)
+            self._checked = (dt, substeps)
+        out = np.empty(6)
+        self.step_kernel(float(t), self.x, u, float(dt), int(substeps), self._coef, out, self._scratch)
+        self.x = out
 
     def attitude(self):
-        euler = self.x[:3]
-        return euler, np.array(euler_rates_to_body_rates(tuple(euler), tuple(self.x[3:])))
+        x = self.x.tolist()
+        return self.x[:3], euler_rates_to_body_rates(x[:3], x[3:])
 
     def position(self):
         return None

@@ -32,7 +32,9 @@ unpowered rig up before anyone armed it. The clock runs on.
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 import select
 import signal
 import sys
@@ -41,9 +43,11 @@ import time
 import numpy as np
 
 from ppc_mav.mavlink.codec import Codec
+from ppc_mav.mavlink.fastcodec import HIL_ACTUATOR_CONTROLS, LockstepCodec
 from ppc_mav.mavlink.udp import UdpEndpoint
 
 from .airframes import Quadrotor, Rig
+from .dynamics import paper_attitude
 from .sensors import RateNoise, TransportDelay
 
 TRUTH_COMPONENT = 200
@@ -51,24 +55,45 @@ SAFETY_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 DIVERGED = 1e6  # a state component beyond this is a diverged simulation, not a flight
 
 
+@functools.cache
+def compiled_rig_kernel():
+    """paper_attitude.rk4_zoh_kernel compiled by numba (the ``fast`` extra),
+    or None without numba: the rig then steps with numpy. Compiled here, in
+    the SITL's outer ring, because the physics modules import only numpy."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    return numba.njit(cache=True, nogil=True)(paper_attitude.rk4_zoh_kernel)
+
+
 class Sitl:
-    def __init__(self, scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int):
+    """``spin_yield``: give the core away after each empty poll while
+    busy-polling for the answer (see ``ppc_mav.autopilot.process.Autopilot``)."""
+
+    def __init__(self, scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int,
+                 spin_yield: bool = True):
+        self.spin_yield = spin_yield
         if scenario.vehicle_model != "paper_attitude":
             raise ValueError(f"the SITL flies attitude models ('paper_attitude'); got {scenario.vehicle_model!r}")
         self.scenario = scenario
         self.cfg = sitl_cfg
         self.model = scenario.make_model()
+        self.dt = 1.0 / scenario.run.control_rate_hz
+        self.substeps = scenario.run.physics_substeps
         if sitl_cfg.airframe == "quadrotor":
             self.air = Quadrotor(sitl_cfg.quadrotor, self.model, tuple(scenario.initial_state[:3]),
                                  sitl_cfg.initial_position_ned_m, scenario.wind)
         else:
-            self.air = Rig(scenario.make_plant(), self.model, scenario.initial_state)
-        self.dt = 1.0 / scenario.run.control_rate_hz
-        self.substeps = scenario.run.physics_substeps
+            self.air = Rig(scenario.make_plant(), self.model, scenario.initial_state, step_kernel=compiled_rig_kernel())
+            if self.air.step_kernel is not None:  # compile (or load the cache) now, not at the first step
+                Rig(scenario.make_plant(), self.model, scenario.initial_state,
+                    step_kernel=self.air.step_kernel).advance(0.0, np.zeros(3), self.dt, 1, True)
         self.k = 0
         self.u = np.zeros(self.air.inputs)
         self.link = UdpEndpoint(("127.0.0.1", local_port), ("127.0.0.1", autopilot_port), name="sitl")
         self.codec = Codec(system_id, 1)
+        self.fast = LockstepCodec(self.codec)  # the state and actuator messages; the rest through self.codec
         self.truth_codec = Codec(system_id, TRUTH_COMPONENT)
         self.noise = RateNoise(sitl_cfg.rate_noise_std_rad_s, sitl_cfg.noise_seed) if sitl_cfg.rate_noise_std_rad_s > 0 else None
         self.delay = TransportDelay(sitl_cfg.transport_delay_steps) if sitl_cfg.transport_delay_steps > 0 else None
@@ -83,6 +108,7 @@ class Sitl:
         self.state_log = []
         self.diverged_at = None
         self.armed = False  # from the autopilot's actuator messages
+        self.first_step_wall = None  # wall time of the first step, after the autopilot first answered
 
     @property
     def t(self) -> float:
@@ -94,18 +120,19 @@ class Sitl:
     # ------------------------------------------------------------------
     def state_datagram(self) -> bytes:
         euler, rates = self.air.attitude()
-        measured = np.concatenate([euler, rates])
-        if self.noise is not None:
-            measured[3:] += self.noise.sample(self.k)
-        if self.delay is not None:
-            measured = self.delay.push(measured)
-        mav = self.codec.mav
+        if self.noise is None and self.delay is None:
+            measured = euler.tolist() + rates.tolist()
+        else:
+            measured = np.concatenate([euler, rates])
+            if self.noise is not None:
+                measured[3:] += self.noise.sample(self.k)
+            if self.delay is not None:
+                measured = self.delay.push(measured)
         ms = int(self.t * 1000) & 0xFFFFFFFF
-        frames = (self.codec.encode(mav.attitude_encode(ms, *measured))
-                  + self.codec.encode(mav.system_time_encode(self.t_us(), ms)))
+        frames = self.fast.encode_attitude(ms, *measured) + self.fast.encode_system_time(self.t_us(), ms)
         pos = self.air.position()
         if pos is not None:
-            frames += self.codec.encode(mav.local_position_ned_encode(ms, *pos[0], *pos[1]))
+            frames += self.fast.encode_local_position_ned(ms, *pos[0], *pos[1])
         return frames
 
     def truth_datagram(self) -> bytes:
@@ -125,26 +152,50 @@ class Sitl:
         if self.k % self.truth_every == 0:
             self.link.send(self.truth_datagram())
 
+    def actuator_in(self, data: bytes, stamp: int | None) -> np.ndarray | None:
+        """The last finite HIL_ACTUATOR_CONTROLS command in one datagram
+        (stamped ``stamp`` when given), or None; its armed flag is taken over."""
+        found = None
+        n = self.air.inputs
+        for f in self.fast.parse_datagram(data)[0]:
+            if f.msgid != HIL_ACTUATOR_CONTROLS:
+                continue
+            time_usec, controls, mode, _ = f.fields
+            if stamp is not None and time_usec != stamp:
+                continue
+            if all(math.isfinite(c) for c in controls[:n]):
+                found = np.array(controls[:n], dtype=float)
+                self.armed = bool(mode & SAFETY_ARMED)
+        return found
+
     def actuator_for(self, stamp: int | None) -> np.ndarray | None:
         """The newest actuator command in the socket (stamped ``stamp`` when given)."""
         found = None
         for data, _ in self.link.receive():
-            for m in self.codec.parse_datagram(data):
-                if m.get_type() != "HIL_ACTUATOR_CONTROLS":
-                    continue
-                if stamp is not None and m.time_usec != stamp:
-                    continue
-                u = np.array(m.controls[: self.air.inputs], dtype=float)
-                if np.all(np.isfinite(u)):
-                    found = u
-                    self.armed = bool(m.mode & SAFETY_ARMED)
+            u = self.actuator_in(data, stamp)
+            if u is not None:
+                found = u
         return found
 
     def _spin_for(self, stamp: int, spin_s: float):
-        """Busy-poll for the answer up to ``spin_s`` (see AutopilotConfig.spin_us)."""
-        end = time.perf_counter() + spin_s
-        while time.perf_counter() < end:
-            u = self.actuator_for(stamp)
+        """Busy-poll for the answer up to ``spin_s`` (see AutopilotConfig.spin_us).
+
+        Returns at the first datagram that holds the answer: the autopilot
+        answers each state once (a repeated state with the same bytes), and
+        what is still queued is read, and skipped as old, at the next step."""
+        recv = self.link.sock.recvfrom
+        clock = time.perf_counter
+        give_way = os.sched_yield if self.spin_yield else None
+        end = clock() + spin_s
+        while clock() < end:
+            try:
+                data, _ = recv(65535)
+            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                if give_way is not None:
+                    give_way()
+                continue
+            self.link.received += 1
+            u = self.actuator_in(data, stamp)
             if u is not None:
                 return u
         return None
@@ -157,8 +208,8 @@ class Sitl:
         if self.diverged_at is None:
             before = self.air.state()
             self.air.advance(self.t, u, self.dt, self.substeps, self.armed)
-            state = self.air.state()
-            if not (np.all(np.isfinite(state)) and np.abs(state).max() < DIVERGED):
+            # False for NaN too: this also catches a non-finite state
+            if not all(abs(v) < DIVERGED for v in self.air.x.tolist()):
                 # Keep the last sane state rather than send garbage or crash.
                 self.air.x = before
                 self.diverged_at = self.t
@@ -194,6 +245,8 @@ class Sitl:
                 if self.quiet_reported:
                     self.quiet_reported = False
                     print(f"sitl: autopilot back at t = {self.t:.3f} s", file=sys.stderr, flush=True)
+                if self.first_step_wall is None:
+                    self.first_step_wall = time.monotonic()
                 self.advance(u)
             else:
                 u = self.actuator_for(None)
@@ -221,8 +274,8 @@ class Sitl:
 
 
 def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int,
-         duration_s: float | None = None, record: str | None = None) -> int:
-    sim = Sitl(scenario, sitl_cfg, local_port, autopilot_port, system_id)
+         duration_s: float | None = None, record: str | None = None, spin_yield: bool = True) -> int:
+    sim = Sitl(scenario, sitl_cfg, local_port, autopilot_port, system_id, spin_yield=spin_yield)
     sim.keep_log = bool(record)
 
     def stop(signum, frame):
@@ -242,9 +295,15 @@ def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: in
         if record:
             digest = sim.record(record)
             print(f"sitl: wrote {record} (actuator sha256 {digest})", flush=True)
-        wall = time.monotonic() - getattr(sim, "wall0", time.monotonic())
+        end = time.monotonic()
+        wall = end - getattr(sim, "wall0", end)
         rate = sim.k / wall if wall > 0 else 0.0
+        # The whole run includes waiting for the autopilot to start; the
+        # steady rate counts from its first answer.
+        steady = ""
+        if sim.first_step_wall is not None and sim.k > 1 and end > sim.first_step_wall:
+            steady = f"; steady {(sim.k - 1) / (end - sim.first_step_wall):.0f} steps/s after the first answer"
         print(f"sitl stopped at t = {sim.t:.3f} s after {sim.k} steps in {wall:.3f} s wall "
-              f"({rate:.0f} steps/s, {sim.t / wall if wall > 0 else 0:.2f}x real time; {sim.repeats} repeated states)",
-              file=sys.stderr, flush=True)
+              f"({rate:.0f} steps/s, {sim.t / wall if wall > 0 else 0:.2f}x real time; {sim.repeats} repeated states"
+              f"{steady})", file=sys.stderr, flush=True)
     return 0

@@ -82,11 +82,19 @@ class ReferenceFilter:
     def advance(self, dt: float) -> None:
         """Exact discretisation would be nicer; at the 1 kHz control step the
         filter poles (10-30 rad/s) make forward Euler accurate to 1e-3 per
-        time constant, and it keeps the filter trivially deterministic."""
+        time constant, and it keeps the filter trivially deterministic.
+
+        In plain floats (it runs every control step; numpy's per-call cost on
+        these 3-vectors was 7 us), with numpy's operations in numpy's order:
+        ``rddd = w^3 (cmd - r) - 3 w w rd - 3 w rdd``, then ``state + dt
+        [rd, rdd, rddd]``, so the numbers are the same bit for bit."""
         w = self.bandwidth
-        r, rd, rdd = self.state
-        rddd = w**3 * (self.command - r) - 3 * w * w * rd - 3 * w * rdd
-        self.state = self.state + dt * np.vstack([rd, rdd, rddd])
+        w3, k2, k1 = w**3, 3 * w * w, 3 * w
+        r, rd, rdd = self.state.tolist()
+        rddd = [w3 * (c - x) - k2 * v - k1 * a for c, x, v, a in zip(self.command.tolist(), r, rd, rdd)]
+        self.state = np.array([[x + dt * v for x, v in zip(r, rd)],
+                               [v + dt * a for v, a in zip(rd, rdd)],
+                               [a + dt * j for a, j in zip(rdd, rddd)]])
 
     def derivatives(self, order: int) -> np.ndarray:
         """[r, r', ..., r^(order)] with zeros beyond what the filter has."""
@@ -101,3 +109,52 @@ def euler_rate_setpoint(sp: Setpoint, euler_now) -> np.ndarray:
     rates = np.where(np.isfinite(sp.body_rates), sp.body_rates, 0.0)
     out = np.array(body_rates_to_euler_rates(tuple(euler_now), tuple(rates)))
     return np.where(np.isfinite(sp.body_rates), out, math.nan)
+
+
+class MissionReference:
+    """``reference.derivatives(t, 2)`` of a scenario's reference, for the
+    control step of AUTO.MISSION: [yd, yd', yd''], (3, m), rad.
+
+    A :class:`~ppc_mav.trajectories.SumOfSines` with fewer than 8 harmonics per
+    channel is evaluated here in plain floats: its numpy form costs about
+    10 us a step, nearly all per-call overhead on (m, h) arrays. The
+    expressions and their order are numpy's (each term as it writes it, and
+    sums of fewer than 8 terms added left to right from +0.0, as numpy's
+    reduction does), so the result is the same bit for bit;
+    ``tests/test_hot_path.py`` compares the two. Any other reference is asked
+    directly.
+    """
+
+    MAX_HARMONICS = 7  # numpy sums 8 or more terms pairwise, in another order
+
+    def __init__(self, reference):
+        from ..trajectories import SumOfSines
+
+        self.reference = reference
+        self._rows = None
+        if isinstance(reference, SumOfSines):
+            h = max(len(a) for a in reference.amplitude)
+            if h <= self.MAX_HARMONICS:
+                pad = lambda row: [float(v) for v in row] + [0.0] * (h - len(row))
+                phases = reference.phase_rad or [[0.0] * len(a) for a in reference.amplitude]
+                offsets = reference.offset or [0.0] * reference.width
+                self._rows = [(float(c), list(zip(pad(a), pad(w), pad(p))))
+                              for c, a, w, p in zip(offsets, reference.amplitude, reference.frequency_rad_s, phases)]
+
+    def derivatives2(self, t: float) -> np.ndarray:
+        if self._rows is None:
+            return self.reference.derivatives(t, 2)
+        y, y1, y2 = [], [], []
+        sin, cos = math.sin, math.cos
+        for c, harmonics in self._rows:
+            s0 = s1 = s2 = 0.0
+            for a, w, p in harmonics:
+                arg = w * t + p
+                sn = sin(arg)
+                s0 += a * sn
+                s1 += a * w * cos(arg)
+                s2 += -a * w * w * sn
+            y.append(s0 + c)
+            y1.append(s1)
+            y2.append(s2)
+        return np.array((y, y1, y2))

@@ -66,12 +66,21 @@ def default_intervals(rates, has_position: bool) -> dict[int, float]:
 
 
 class Schedule:
-    """Due times of the streams on the simulation clock."""
+    """Due times of the streams on the simulation clock.
+
+    :meth:`take_due` runs every control step and finds nothing due in nearly
+    all of them, so the earliest due time of a running stream is kept and
+    checked first. Change ``interval`` and ``due`` through :meth:`set_interval`.
+    """
 
     def __init__(self, defaults: dict[int, float]):
         self.defaults = dict(defaults)
         self.interval = dict(defaults)
         self.due = {k: 0.0 for k in defaults}
+        self._update_next()
+
+    def _update_next(self) -> None:
+        self._next = min((self.due[k] for k, i in self.interval.items() if i != math.inf), default=math.inf)
 
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """SET_MESSAGE_INTERVAL semantics; False for a message we cannot stream."""
@@ -86,9 +95,13 @@ class Schedule:
         else:
             return False
         self.due[msg_id] = 0.0
+        self._update_next()
         return True
 
     def take_due(self, t: float) -> list[int]:
+        """The streams due at ``t`` (s), each moved on to its next due time."""
+        if t + 1e-9 < self._next:
+            return []
         out = []
         for k, interval in self.interval.items():
             if interval != math.inf and t + 1e-9 >= self.due[k]:
@@ -96,6 +109,7 @@ class Schedule:
                 # Stay on the interval's grid; after a gap, restart from now.
                 nxt = self.due[k] + interval
                 self.due[k] = nxt if nxt > t else t + interval
+        self._update_next()
         return out
 
     def interval_us(self, msg_id: int) -> float:

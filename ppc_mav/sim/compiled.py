@@ -331,23 +331,26 @@ def ppc_step(i, m_gain, m_drift, k1g, k2g, rho0, rho_inf, decay, c_lower, c_uppe
 class CompiledPPCState:
     """The state of :class:`CompiledPPC`: the arrays :func:`ppc_step` updates.
 
-    ``xhat``, ``gam`` and ``W`` are views of one buffer, ``propagated``: they
-    are what :func:`ppc_step` moves forward before it knows whether the step
-    is finite, so :meth:`CompiledPPC.step_into` saves and restores them with
-    one copy each.
+    ``xhat``, ``gam`` and ``W`` are views of one buffer, ``propagated``, and
+    their rates of another, ``rates`` (both (6 + 3 K,): 3, 3, then 3 x K).
+    ``propagated`` is what :func:`ppc_step` moves forward before it knows
+    whether the step is finite, so :meth:`CompiledPPC.step_into` saves and
+    restores it with one copy; and two buffers pass to the kernel faster than
+    six arrays.
     """
 
     __slots__ = ("t0", "c_lower", "c_upper", "xhat", "xhat_rate", "W", "W_rate", "gam", "gam_rate", "t_prev",
-                 "propagated")
+                 "propagated", "rates")
 
     def _bind(self) -> None:
-        """Point ``xhat`` (3,), ``gam`` (3,) and ``W`` (3, K) into ``propagated`` (6 + 3 K,)."""
-        p = self.propagated
+        """Point ``xhat, gam, W`` into ``propagated`` and their rates into ``rates``."""
+        p, r = self.propagated, self.rates
         self.xhat, self.gam, self.W = p[0:3], p[3:6], p[6:].reshape(3, -1)
+        self.xhat_rate, self.gam_rate, self.W_rate = r[0:3], r[3:6], r[6:].reshape(3, -1)
 
     def copy(self) -> "CompiledPPCState":
         new = CompiledPPCState()
-        for name in ("t0", "c_lower", "c_upper", "xhat_rate", "W_rate", "gam_rate", "t_prev", "propagated"):
+        for name in ("t0", "c_lower", "c_upper", "t_prev", "propagated", "rates"):
             value = getattr(self, name)
             setattr(new, name, value.copy() if isinstance(value, np.ndarray) else value)
         new._bind()
@@ -408,6 +411,29 @@ class CompiledPPC:
 
     LOWER, UPPER, Z1, Z2, DELTA_HAT, V, U = range(7)
 
+    @staticmethod
+    @_jit
+    def _step_in_place(params, c_lower, c_upper, centres, scalars, t0, t, x, ref, propagated, rates, t_prev,
+                       S, sw, out, saved):
+        """:func:`ppc_step` on packed arguments (``params`` rows as in
+        ``__init__``), saving ``propagated`` first and restoring it when the
+        step is not finite. A numba call costs about 80 ns per array passed:
+        this passes 13 instead of 33."""
+        k = centres.shape[1]
+        n = propagated.shape[0]
+        for i in range(n):
+            saved[i] = propagated[i]
+        ok = ppc_step(0, params[0:1], params[1:2], params[2:3], params[3:4], params[4:5], params[5:6],
+                      params[6:7], c_lower, c_upper, params[7:8], params[8:9], params[9:10], params[10:11],
+                      centres, scalars, t0, t, x, ref[0], ref[1], ref[2],
+                      propagated[0:3], rates[0:3], propagated[6:].reshape(3, k), rates[6:].reshape(3, k),
+                      propagated[3:6], rates[3:6], t_prev, S, sw[0], out[4], out[5], out[6], out[2], out[3], sw[1],
+                      out[0], out[1])
+        if not ok:
+            for i in range(n):
+                propagated[i] = saved[i]
+        return ok
+
     def __init__(self, params, model):
         if numba is None:
             raise NotCompilable("numba is not installed (pip install 'ppc-mav[fast]')")
@@ -436,8 +462,11 @@ class CompiledPPC:
         self._scratch = [np.zeros((3, k))] + [np.zeros(3) for _ in range(9)]
         #: outputs of the last step_into, rows LOWER .. U
         self.out = np.zeros((7, 3))
-        self._out_rows = tuple(self.out)
-        self._step_scratch = (np.zeros((3, k)), np.zeros(3), np.zeros(3))  # S, s, w
+        # rows m_gain, m_drift, k1, k2, rho0, rho_inf, decay, nu, k0, learn, kappa (see _step_in_place)
+        self._params = np.ascontiguousarray(np.concatenate([
+            self.m_gain, self.m_drift, self.k1, self.k2, self.rho0, self.rho_inf, self.decay,
+            self.nu, self.k0, self.learn, self.kappa]))
+        self._step_scratch = (np.zeros((3, k)), np.zeros((2, 3)))  # S; s and w
         self._saved = np.zeros(6 + 3 * k)
 
     def warm_up(self) -> None:
@@ -457,11 +486,9 @@ class CompiledPPC:
         st.c_lower = np.ascontiguousarray(ref_state.c_lower[None, :], dtype=float)
         st.c_upper = np.ascontiguousarray(ref_state.c_upper[None, :], dtype=float)
         st.propagated = np.zeros(6 + 3 * self.centres.shape[1])
+        st.rates = np.zeros_like(st.propagated)
         st._bind()
         st.xhat[:] = np.asarray(x, dtype=float)[1]
-        st.xhat_rate = np.zeros(3)
-        st.W_rate = np.zeros_like(st.W)
-        st.gam_rate = np.zeros(3)
         st.t_prev = np.array([float(t)])
         return st
 
@@ -507,18 +534,10 @@ class CompiledPPC:
         """
         if x.shape != (6,) or ref.shape != (3, 3):
             raise ValueError(f"step_into takes x of shape (6,) and ref of shape (3, 3), got {x.shape} and {ref.shape}")
-        saved = self._saved
-        saved[:] = state.propagated
-        lo, hi, z1, z2, dh, v, u = self._out_rows
-        S, s, w = self._step_scratch
-        ok = ppc_step(0, self.m_gain, self.m_drift, self.k1, self.k2, self.rho0, self.rho_inf, self.decay,
-                      state.c_lower, state.c_upper, self.nu, self.k0, self.learn, self.kappa, self.centres,
-                      self.scalars, state.t0, float(t), x, ref[0], ref[1], ref[2], state.xhat, state.xhat_rate,
-                      state.W, state.W_rate, state.gam, state.gam_rate, state.t_prev, S, s, dh, v, u, z1, z2, w,
-                      lo, hi)
-        if not ok:
-            state.propagated[:] = saved
-        return ok
+        S, sw = self._step_scratch
+        return self._step_in_place(self._params, state.c_lower, state.c_upper, self.centres, self.scalars,
+                                   state.t0, float(t), x, ref, state.propagated, state.rates, state.t_prev,
+                                   S, sw, self.out, self._saved)
 
     def snapshot(self, state: CompiledPPCState, x: np.ndarray, ref: np.ndarray) -> CompiledDiagnostics:
         """The diagnostics of the last successful :meth:`step_into` with these ``state``, ``x``, ``ref``."""

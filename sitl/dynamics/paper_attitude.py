@@ -21,6 +21,7 @@ Taylor-series jet objects as well as plain vectors.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Callable
@@ -29,7 +30,7 @@ import numpy as np
 
 from ..checks import positive_triple, readonly, real
 
-from ..disturbances import NoDisturbance
+from ..disturbances import ConstantDisturbance, NoDisturbance, PaperDisturbance, SinusoidDisturbance
 
 __all__ = [
     "AttitudeParams",
@@ -276,3 +277,96 @@ class PaperAttitudePlant:
         with equal params it is the Delta2 of eq. (74).
         """
         return strict_feedback_residual(self, t, x, u, model)
+
+
+# ---------------------------------------------------------------- compiled RK4
+# The SITL steps this plant a thousand times per simulated second. The numpy
+# path (derivative + integrators.zoh_step) costs about 25 us a step, nearly
+# all of it numpy's per-call overhead on 6-vectors; the same arithmetic in
+# scalar loops, compiled by numba where it is installed (sitl/server.py does
+# that: this ring imports only numpy), costs about 1 us.
+
+DISTURBANCE_CONSTANT, DISTURBANCE_SIN_PHASE, DISTURBANCE_COS, DISTURBANCE_SIN = 0.0, 1.0, 2.0, 3.0
+KERNEL_ROWS = ("input_gains", "drift_coefficients", "gyro_coefficients", "disturbance_kind",
+               "disturbance_offset", "disturbance_amplitude", "disturbance_frequency_rad_s", "disturbance_phase_rad")
+
+
+def kernel_coefficients(plant) -> np.ndarray | None:
+    """The (8, 3) coefficient table of :func:`rk4_zoh_kernel` for ``plant``,
+    rows as :data:`KERNEL_ROWS`; None when its disturbance has no kernel form.
+
+    Per axis j the disturbance is ``offset_j`` (kind 0), ``a_j sin(w_j t +
+    p_j)`` (1), ``a_j cos(w_j t)`` (2) or ``a_j sin(w_j t)`` (3): each the
+    expression its class evaluates, so the kernel's numbers are the numpy
+    path's bit for bit.
+    """
+    if not isinstance(plant, PaperAttitudePlant):
+        return None
+    d = plant.disturbance
+    coef = np.zeros((8, 3))
+    coef[0], coef[1], coef[2] = plant.p.input_gains, plant.p.drift_coefficients, plant.p.gyro_coefficients
+    if isinstance(d, NoDisturbance) and d.width == 3:
+        pass  # kind 0, offset 0
+    elif isinstance(d, ConstantDisturbance) and d.width == 3:
+        coef[4] = d.value
+    elif isinstance(d, PaperDisturbance):
+        coef[3] = (DISTURBANCE_COS, DISTURBANCE_SIN, DISTURBANCE_COS)
+        coef[5], coef[6] = d.amplitude, d.frequency_rad_s
+    elif isinstance(d, SinusoidDisturbance) and d.width == 3:
+        coef[3] = DISTURBANCE_SIN_PHASE
+        coef[5], coef[6], coef[7] = d.amplitude, d.frequency_rad_s, d.phase_rad
+    else:
+        return None
+    return coef
+
+
+def rk4_zoh_kernel(t, x, u, dt, substeps, coef, out, k):
+    """``integrators.zoh_step(derivative, t, x, u, dt, substeps)`` for this
+    plant: ``out`` (6,) becomes the state at ``t + dt``; ``x`` is not changed.
+
+    ``coef`` from :func:`kernel_coefficients`; ``k`` (5, 6) is scratch (the
+    four RK4 slopes and the stage state). The operations and their order are
+    those of :func:`derivative` and ``integrators.rk4_step``, so the result is
+    theirs bit for bit (numba without fastmath does not reorder them). One
+    function with no calls, so that numba compiles it alone.
+    """
+    tmp = k[4]
+    for i in range(6):
+        out[i] = x[i]
+    h = dt / substeps
+    half = 0.5 * h
+    for n in range(substeps):
+        ti = t + n * h
+        for stage in range(4):
+            ts = ti if stage == 0 else (ti + h if stage == 3 else ti + half)
+            src = out if stage == 0 else tmp
+            rate = k[stage]
+            for j in range(3):
+                rate[j] = src[3 + j]
+            for j in range(3):
+                # derivative(): B u + x2[I120] x2[I201] drift + x2[I102] gyro + d, added in that order
+                if j == 0:
+                    a, b, g = 4, 5, 4
+                elif j == 1:
+                    a, b, g = 5, 3, 3
+                else:
+                    a, b, g = 3, 4, 5
+                acc = coef[0, j] * u[j]
+                acc += src[a] * src[b] * coef[1, j]
+                acc += src[g] * coef[2, j]
+                kind = coef[3, j]
+                if kind == DISTURBANCE_SIN_PHASE:
+                    acc += coef[5, j] * math.sin(coef[6, j] * ts + coef[7, j])
+                elif kind == DISTURBANCE_COS:
+                    acc += coef[5, j] * math.cos(coef[6, j] * ts)
+                elif kind == DISTURBANCE_SIN:
+                    acc += coef[5, j] * math.sin(coef[6, j] * ts)
+                else:
+                    acc += coef[4, j]
+                rate[3 + j] = acc
+            if stage < 3:
+                c = h if stage == 2 else half
+                for i in range(6):
+                    tmp[i] = out[i] + c * rate[i]
+        for i in range(6):
+            out[i] = (((k[1, i] + k[2, i]) * 2.0 + k[0, i]) + k[3, i]) * (h / 6.0) + out[i]

@@ -1,0 +1,237 @@
+"""Struct-level MAVLink 2 for the lockstep link's four messages.
+
+Every control step the SITL sends ATTITUDE and SYSTEM_TIME (and, for the
+quadrotor, LOCAL_POSITION_NED) and the autopilot answers with
+HIL_ACTUATOR_CONTROLS. pymavlink spends 4-5 us encoding and 5-10 us decoding
+each of these frames in Python object machinery; :class:`LockstepCodec` does
+the same framing with one ``struct`` call and one CRC call per frame.
+
+What it must do exactly as pymavlink (``tests/test_fastcodec.py`` compares
+the two on random fields and on damaged frames):
+
+* Encoding: the MAVLink 2 header (magic 0xFD, length, incompat 0, compat 0,
+  sequence, system, component, 24-bit message id), the payload in the
+  dialect's wire order with MAVLink 2's trailing zero bytes removed (at least
+  one byte kept), and the CRC-16/MCRF4XX (X.25) of everything after the magic
+  plus the message's ``crc_extra``. The sequence number is the wrapped
+  :class:`~ppc_mav.mavlink.codec.Codec`'s, so frames from both interleave
+  in order. Field orders, struct formats and ``crc_extra`` come from
+  pymavlink's generated dialect, not from this file.
+* Decoding: a datagram is decoded here only when it is nothing but whole,
+  unsigned MAVLink 2 frames of these four messages with incompat flags 0 and
+  good CRCs; pymavlink accepts each such frame (compat flags are ignored by
+  both), zero-extends a short payload and ignores bytes beyond the message's
+  size, and so does this. Any other datagram -- another message, a v1 frame,
+  a signed frame, an unknown incompat flag, a bad CRC or length, garbage, a
+  truncated frame -- goes whole through :meth:`Codec.parse_datagram`, so its
+  counters and rejection rules (and its reset of the parser at each datagram)
+  apply unchanged. A codec with a signature verifier decodes everything
+  there: the fast path checks no signatures.
+
+Decoded lockstep messages are :class:`Frame` tuples, not pymavlink objects:
+building those costs more than the decoding.
+"""
+
+from __future__ import annotations
+
+import struct
+from operator import itemgetter
+from typing import NamedTuple
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from .codec import Codec
+
+try:  # the CRC pymavlink itself uses when fastcrc is installed (a dependency)
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:  # pragma: no cover - fastcrc is a declared dependency
+    _mcrf4xx = None
+
+ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
+SYSTEM_TIME = mavlink.MAVLINK_MSG_ID_SYSTEM_TIME
+LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+
+MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
+HEADER_LEN = mavlink.HEADER_LEN_V2  # 10 bytes, magic included
+CRC_LEN = 2
+_HEADER = struct.Struct("<BBBBBBHB")  # the v2 header after the magic byte, as pymavlink packs it
+_CRC = struct.Struct("<H")
+
+
+class Frame(NamedTuple):
+    """One decoded lockstep message.
+
+    ``fields`` are in the dialect's field order (``fieldnames``, the order of
+    pymavlink's ``*_encode`` arguments and of the MAVLink XML), arrays as
+    tuples; e.g. ATTITUDE: (time_boot_ms, roll, pitch, yaw, rollspeed,
+    pitchspeed, yawspeed).
+    """
+
+    msgid: int
+    src_system: int
+    src_component: int
+    fields: tuple
+
+
+class _Spec:
+    """Layout of one message, read from its pymavlink class."""
+
+    def __init__(self, cls):
+        if any(t.startswith("char") for t in cls.fieldtypes):  # pymavlink strips their NULs: not done here
+            raise ValueError(f"{cls.msgname}: messages with char fields are not handled here")
+        self.msgid = cls.id
+        self.name = cls.msgname
+        self.crc_extra = bytes([cls.crc_extra])
+        self.struct = cls.unpacker
+        self.size = cls.unpacker.size
+        self.zeros = bytes(self.size)
+        # pymavlink's decode: field i of ``fieldnames`` is wire field
+        # orders[i], which starts at sum(lengths[:orders[i]]) in the unpacked
+        # tuple and spans lengths[orders[i]] values.
+        self.slices = []
+        for i in range(len(cls.fieldnames)):
+            order = cls.orders[i]
+            start = sum(cls.lengths[:order])
+            self.slices.append((start, cls.lengths[order]))
+        self.identity = all(n == 1 for n in cls.lengths) and list(cls.orders) == list(range(len(cls.orders)))
+        if len(self.slices) < 2:  # itemgetter of one item returns it bare, not in a tuple
+            raise ValueError(f"{cls.msgname}: a message of one field needs its own decoding here")
+        self._getter = itemgetter(*[a if n == 1 else slice(a, a + n) for a, n in self.slices])
+        # encoding: wire field j is argument fieldnames.index(ordered_fieldnames[j])
+        self.wire = [(cls.fieldnames.index(name), cls.lengths[j] > 1) for j, name in enumerate(cls.ordered_fieldnames)]
+        self.encoder = getattr(mavlink.MAVLink, f"{cls.msgname.lower()}_encode")
+
+    def fields(self, values: tuple) -> tuple:
+        """The unpacked wire values in ``fieldnames`` order, arrays as tuples."""
+        return values if self.identity else self._getter(values)
+
+    def wire_values(self, args: tuple) -> tuple:
+        """``*_encode`` arguments in wire order, arrays spread out, for ``struct``."""
+        if self.identity:
+            return args
+        out = []
+        for index, is_array in self.wire:
+            if is_array:
+                out.extend(args[index])
+            else:
+                out.append(args[index])
+        return tuple(out)
+
+
+SPECS = {s.msgid: s for s in map(_Spec, (mavlink.MAVLink_attitude_message, mavlink.MAVLink_system_time_message,
+                                           mavlink.MAVLink_local_position_ned_message,
+                                           mavlink.MAVLink_hil_actuator_controls_message))}
+_SPEC_ATT, _SPEC_TIME = SPECS[ATTITUDE], SPECS[SYSTEM_TIME]
+_SPEC_POS, _SPEC_HIL = SPECS[LOCAL_POSITION_NED], SPECS[HIL_ACTUATOR_CONTROLS]
+
+
+class LockstepCodec:
+    """Fast encode/decode of the lockstep messages around a :class:`Codec`.
+
+    ``fast_frames`` counts the frames decoded here, ``fallback_datagrams``
+    the datagrams handed to ``codec.parse_datagram``; ``codec.rejected`` keeps
+    counting what that rejects.
+    """
+
+    def __init__(self, codec: Codec):
+        self.codec = codec
+        self.fast_frames = 0
+        self.fallback_datagrams = 0
+        # MAV_IGNORE_CRC makes pymavlink accept bad CRCs; this path would not
+        self._decode_fast = _mcrf4xx is not None and not mavlink.MAVLINK_IGNORE_CRC
+
+    @property
+    def rejected(self):
+        return self.codec.rejected
+
+    # ------------------------------------------------------------------ encode
+    def _encode(self, spec: _Spec, args: tuple) -> bytes:
+        mav = self.codec.mav
+        if mav.signing.sign_outgoing or _mcrf4xx is None:
+            return self.codec.encode(spec.encoder(mav, *args))
+        payload = spec.struct.pack(*spec.wire_values(args))
+        if payload[-1] == 0:  # MAVLink 2 drops trailing zeros, keeping at least one byte
+            payload = payload.rstrip(b"\x00") or payload[:1]
+        seq = mav.seq
+        body = _HEADER.pack(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent,
+                            spec.msgid & 0xFFFF, spec.msgid >> 16) + payload
+        mav.seq = (seq + 1) % 256
+        return b"\xfd" + body + _CRC.pack(_mcrf4xx(body + spec.crc_extra))
+
+    def encode_attitude(self, time_boot_ms, roll, pitch, yaw, rollspeed, pitchspeed, yawspeed) -> bytes:
+        """ATTITUDE (30): ms, rad, rad/s; arguments as pymavlink's ``attitude_encode``."""
+        return self._encode(_SPEC_ATT, (time_boot_ms, roll, pitch, yaw, rollspeed, pitchspeed, yawspeed))
+
+    def encode_system_time(self, time_unix_usec, time_boot_ms) -> bytes:
+        """SYSTEM_TIME (2): us, ms."""
+        return self._encode(_SPEC_TIME, (time_unix_usec, time_boot_ms))
+
+    def encode_local_position_ned(self, time_boot_ms, x, y, z, vx, vy, vz) -> bytes:
+        """LOCAL_POSITION_NED (32): ms, m, m/s."""
+        return self._encode(_SPEC_POS, (time_boot_ms, x, y, z, vx, vy, vz))
+
+    def encode_hil_actuator_controls(self, time_usec, controls, mode, flags) -> bytes:
+        """HIL_ACTUATOR_CONTROLS (93): us, 16 controls, MAV_MODE_FLAG bits, flags."""
+        if len(controls) != 16:
+            raise ValueError(f"HIL_ACTUATOR_CONTROLS.controls: needs 16 values, got {len(controls)}")
+        return self._encode(_SPEC_HIL, (time_usec, controls, mode, flags))
+
+    # ------------------------------------------------------------------ decode
+    def decode_fast(self, data) -> list[Frame] | None:
+        """The datagram's frames if it is nothing but good lockstep frames
+        (see the module docstring), else None. Counts nothing."""
+        if not self._decode_fast or self.codec.verifier is not None:
+            return None
+        frames = []
+        i, end = 0, len(data)
+        while i < end:
+            if data[i] != MAGIC_V2 or i + HEADER_LEN > end or data[i + 2] != 0:
+                return None
+            plen = data[i + 1]
+            stop = i + HEADER_LEN + plen + CRC_LEN
+            if stop > end:
+                return None
+            spec = SPECS.get(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
+            if spec is None:
+                return None
+            crc_at = stop - CRC_LEN
+            if _mcrf4xx(data[i + 1:crc_at] + spec.crc_extra) != data[crc_at] | data[crc_at + 1] << 8:
+                return None
+            start = i + HEADER_LEN
+            if plen >= spec.size:
+                values = spec.struct.unpack_from(data, start)
+            else:
+                values = spec.struct.unpack(data[start:crc_at] + spec.zeros[plen:])
+            frames.append(Frame(spec.msgid, data[i + 5], data[i + 6], spec.fields(values)))
+            i = stop
+        return frames
+
+    def parse_datagram(self, data) -> tuple[list[Frame], list]:
+        """(lockstep frames, other pymavlink messages) of one datagram.
+
+        The fast path gives frames only; a datagram it does not take goes
+        through ``codec.parse_datagram``, whose lockstep messages are
+        converted to frames (so callers see one form) and whose other
+        messages come back as they are.
+        """
+        frames = self.decode_fast(data)
+        if frames is not None and frames:
+            self.fast_frames += len(frames)
+            return frames, []
+        self.fallback_datagrams += 1
+        frames, others = [], []
+        for m in self.codec.parse_datagram(data):
+            spec = SPECS.get(m.get_msgId())
+            if spec is None:
+                others.append(m)
+            else:
+                frames.append(frame_of(m))
+        return frames, others
+
+
+def frame_of(msg) -> Frame:
+    """A pymavlink message of one of the four lockstep kinds as a :class:`Frame`."""
+    fields = tuple(tuple(v) if isinstance(v, (list, tuple)) else v
+                   for v in (getattr(msg, name) for name in msg.fieldnames))
+    return Frame(msg.get_msgId(), msg.get_srcSystem(), msg.get_srcComponent(), fields)

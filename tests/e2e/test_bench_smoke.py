@@ -1,0 +1,32 @@
+"""``ppc-mav bench --smoke``: every benchmark runs, tiny, and reports its figures.
+
+The figures themselves are not judged here (the machines are shared and
+noisy); that they are measured, positive and written out is.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+
+def test_bench_smoke_runs_every_measurement_and_writes_them(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "bench", "--smoke", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = proc.stdout
+    for heading in ("one offline closed-loop step", "batch engines, N vehicles at once", "lockstep through the SITL pair"):
+        assert heading in text, text
+    report = json.loads((tmp_path / "bench.json").read_text())
+    engines = {r["engine"]: r for r in report["step_cost"]}
+    assert {"numpy", "compiled"} <= set(engines)
+    assert all(r["us_per_step"] > 0 and r["real_time_factor"] > 0 for r in engines.values())
+    sizes = [r["n_vehicles"] for r in report["batch"]]
+    assert sizes == [1, 64]
+    for r in report["batch"]:
+        assert r["compiled_vehicle_steps_per_s"] > 0 and r["numpy_vehicle_steps_per_s"] > 0
+    pair = report["pair"]
+    assert pair["pair_over_floor"] and all(v > 0 for v in pair["pair_over_floor"].values())
+    assert all(f["round_trips_per_s"] > 0 for f in pair["floor"].values())
+    assert "pair/floor" in text

@@ -1,0 +1,241 @@
+"""The lockstep fast codec against pymavlink: byte-identical frames for the
+same fields and sequence, the same decoded values, and, for anything damaged
+or foreign, exactly pymavlink's verdict and counters (the fast path hands such
+datagrams to the full parser)."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
+
+from ppc_mav.mavlink import fastcodec
+from ppc_mav.mavlink.codec import Codec
+from ppc_mav.mavlink.fastcodec import Frame, LockstepCodec
+
+F32 = st.floats(width=32)  # every float32, NaN, +-inf and -0.0 included
+F64 = st.floats()  # doubles, rounded to float32 on the wire (or too large for it)
+U8, U32, U64 = (st.integers(0, 2**n - 1) for n in (8, 32, 64))
+ANY_FLOAT = st.one_of(F32, F64, st.sampled_from([0.0, -0.0, math.nan, -math.nan, math.inf, -math.inf, 1e-45]))
+CONTROLS = st.lists(st.one_of(ANY_FLOAT, st.just(0.0)), min_size=16, max_size=16)
+
+MESSAGES = {
+    "attitude": (st.tuples(U32, *[ANY_FLOAT] * 6), mavlink.MAVLink.attitude_encode),
+    "system_time": (st.tuples(U64, U32), mavlink.MAVLink.system_time_encode),
+    "local_position_ned": (st.tuples(U32, *[ANY_FLOAT] * 6), mavlink.MAVLink.local_position_ned_encode),
+    "hil_actuator_controls": (st.tuples(U64, CONTROLS, U8, U64), mavlink.MAVLink.hil_actuator_controls_encode),
+}
+SETTINGS = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def message_strategy():
+    return st.sampled_from(sorted(MESSAGES)).flatmap(lambda k: st.tuples(st.just(k), MESSAGES[k][0]))
+
+
+def pair(sysid=1, compid=1, seq=0):
+    """A pymavlink codec and a fast codec (around its own Codec) with the same identity and sequence."""
+    ref, fast = Codec(sysid, compid), LockstepCodec(Codec(sysid, compid))
+    ref.mav.seq = fast.codec.mav.seq = seq
+    return ref, fast
+
+
+def encode_both(ref, fast, kind, args):
+    """(pymavlink bytes or its exception type, fast bytes or its exception type)."""
+    out = []
+    for f in (lambda: ref.encode(MESSAGES[kind][1](ref.mav, *args)), lambda: getattr(fast, f"encode_{kind}")(*args)):
+        try:
+            out.append(f())
+        except Exception as exc:  # noqa: BLE001 - the point is that both fail alike
+            out.append(type(exc))
+    return out
+
+
+def bits(v):
+    """A value with NaN made comparable: floats by their bit pattern."""
+    if isinstance(v, float):
+        return struct.pack("<d", v)
+    if isinstance(v, (list, tuple)):
+        return tuple(bits(x) for x in v)
+    return v
+
+
+def as_frames(msgs):
+    return [bits(fastcodec.frame_of(m)) for m in msgs if m.get_msgId() in fastcodec.SPECS]
+
+
+def assert_same_verdict(data):
+    """The fast codec's view of a datagram is the full parser's, counters included."""
+    ref = Codec(1, 1)
+    fast = LockstepCodec(Codec(1, 1))
+    expected = ref.parse_datagram(data)
+    frames, others = fast.parse_datagram(data)
+    assert [bits(f) for f in frames] == as_frames(expected)
+    assert [m.get_type() for m in others] == [m.get_type() for m in expected if m.get_msgId() not in fastcodec.SPECS]
+    assert fast.rejected == ref.rejected
+    if ref.rejected:  # anything pymavlink rejects never took the fast path
+        assert fast.decode_fast(data) is None
+    return frames, others
+
+
+def test_specs_come_from_the_dialect():
+    for cls in (mavlink.MAVLink_attitude_message, mavlink.MAVLink_system_time_message,
+                mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_hil_actuator_controls_message):
+        spec = fastcodec.SPECS[cls.id]
+        assert spec.crc_extra == bytes([cls.crc_extra])
+        assert spec.struct.format == cls.unpacker.format
+
+
+@SETTINGS
+@given(st.lists(message_strategy(), min_size=1, max_size=6), U8, U8, U8)
+def test_encoding_is_byte_identical_to_pymavlink(messages, sysid, compid, seq):
+    ref, fast = pair(sysid, compid, seq)
+    for kind, args in messages:
+        expected, got = encode_both(ref, fast, kind, args)
+        assert got == expected, (kind, args)
+        assert fast.codec.mav.seq == ref.mav.seq  # a failed encode uses no sequence number either
+
+
+@SETTINGS
+@given(st.lists(message_strategy(), min_size=1, max_size=4), U8)
+def test_decoding_gives_pymavlinks_values(messages, seq):
+    ref, fast = pair(7, 3, seq)
+    datagram = b""
+    for kind, args in messages:
+        expected, got = encode_both(ref, fast, kind, args)
+        if isinstance(got, bytes):
+            datagram += got
+    frames = fast.decode_fast(datagram)
+    assert frames is not None
+    assert [bits(f) for f in frames] == as_frames(Codec(1, 1).parse_datagram(datagram))
+    assert all(f.src_system == 7 and f.src_component == 3 for f in frames)
+
+
+def test_trailing_zeros_are_dropped_and_restored():
+    ref, fast = pair()
+    zero = fast.encode_hil_actuator_controls(0, [0.0] * 16, 0, 0)
+    assert zero == ref.encode(ref.mav.hil_actuator_controls_encode(0, [0.0] * 16, 0, 0))
+    assert zero[1] == 1  # one payload byte kept, as pymavlink
+    (frame,), _ = fast.parse_datagram(zero)
+    assert frame == Frame(fastcodec.HIL_ACTUATOR_CONTROLS, 1, 1, (0, (0.0,) * 16, 0, 0))
+    controls = [0.5] + [0.0] * 15
+    short = fast.encode_hil_actuator_controls(9, controls, 0, 0)
+    assert short[1] == 8 + 8 + 4  # time_usec, flags, controls[0]; the zeros after it are gone
+    (frame,), _ = fast.parse_datagram(short)
+    assert frame.fields == (9, tuple(controls), 0, 0)
+
+
+def frame_bytes(msg_id: int, payload: bytes, *, incompat=0, compat=0, seq=0, crc_extra=None, signature=b""):
+    """A v2 frame around any payload with a correct CRC (unless crc_extra is wrong on purpose)."""
+    extra = mavlink.mavlink_map[msg_id].crc_extra if crc_extra is None else crc_extra
+    header = bytes([0xFD, len(payload), incompat, compat, seq, 1, 1, msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16])
+    crc = mavlink.x25crc(header[1:] + payload)
+    crc.accumulate(bytes([extra]))
+    return header + payload + struct.pack("<H", crc.crc) + signature
+
+
+def test_longer_payload_than_the_message_is_read_as_pymavlink_reads_it():
+    payload = struct.pack("<QI", 123, 456) + b"\x01\x02\x03"  # extension bytes the dialect does not know
+    frames, _ = assert_same_verdict(frame_bytes(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, payload))
+    assert frames[0].fields == (123, 456)
+
+
+@pytest.mark.parametrize("case", ["bad_crc", "signed", "incompat_2", "compat_1", "v1", "garbage_before",
+                                  "garbage_between", "truncated", "statustext", "unknown_id", "empty", "length"])
+def test_damaged_or_foreign_datagrams_get_pymavlinks_verdict(case):
+    ref, fast = pair()
+    att = fast.encode_attitude(5, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+    tim = fast.encode_system_time(5000, 5)
+    payload = att[10:-2]
+    data = {
+        "bad_crc": att[:-1] + bytes([att[-1] ^ 1]) + tim,
+        "signed": frame_bytes(30, payload, incompat=1, signature=bytes(13)) + tim,
+        "incompat_2": frame_bytes(30, payload, incompat=2) + tim,
+        "compat_1": frame_bytes(30, payload, compat=1) + tim,
+        "v1": ref.mav.attitude_encode(5, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6).pack(ref.mav, force_mavlink1=True) + tim,
+        "garbage_before": b"\x00\x17junk" + att + tim,
+        "garbage_between": att + b"\x55" + tim,
+        "truncated": att + tim[:-3],
+        "statustext": att + ref.encode(ref.mav.statustext_encode(4, b"hello")) + tim,
+        "unknown_id": frame_bytes(30, payload)[:7] + bytes([0xEE, 0xEE, 0x00]) + att[10:] + tim,
+        "empty": b"",
+        "length": att[:1] + bytes([att[1] - 1]) + att[2:] + tim,
+    }[case]
+    frames, others = assert_same_verdict(data)
+    if case == "compat_1":  # pymavlink ignores compat flags, and so does the fast path
+        assert LockstepCodec(Codec(1, 1)).decode_fast(data) is not None
+    if case == "signed":  # accepted by pymavlink without a key, but never on the fast path
+        assert len(frames) == 2 and LockstepCodec(Codec(1, 1)).decode_fast(data) is None
+
+
+@SETTINGS
+@given(st.lists(message_strategy(), min_size=1, max_size=3), st.data())
+def test_mutated_datagrams_get_pymavlinks_verdict(messages, data):
+    ref, fast = pair()
+    datagram = bytearray()
+    for kind, args in messages:
+        _, got = encode_both(ref, fast, kind, args)
+        if isinstance(got, bytes):
+            datagram += got
+    if not datagram:
+        return
+    for _ in range(data.draw(st.integers(1, 3))):
+        op = data.draw(st.sampled_from(["flip", "cut", "insert", "drop"]))
+        i = data.draw(st.integers(0, len(datagram) - 1)) if datagram else 0
+        if op == "flip" and datagram:
+            datagram[i] ^= data.draw(st.integers(1, 255))
+        elif op == "cut":
+            del datagram[i:]
+        elif op == "insert":
+            datagram[i:i] = data.draw(st.binary(min_size=1, max_size=4))
+        elif op == "drop" and datagram:
+            del datagram[i]
+    assert_same_verdict(bytes(datagram))
+
+
+def test_a_truncated_datagram_cannot_swallow_the_next_one():
+    _, fast = pair()
+    good = fast.encode_attitude(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.1) + fast.encode_system_time(1000, 1)
+    assert fast.parse_datagram(good[:15]) == ([], [])
+    assert fast.rejected["truncated"] == 1
+    frames, _ = fast.parse_datagram(good)
+    assert [f.msgid for f in frames] == [fastcodec.ATTITUDE, fastcodec.SYSTEM_TIME]
+
+
+def test_sequence_is_shared_with_the_wrapped_codec():
+    ref, fast = pair(seq=254)
+    stream = [fast.encode_system_time(1, 1), fast.codec.encode(fast.codec.mav.heartbeat_encode(2, 12, 0, 0, 0)),
+              fast.encode_system_time(2, 2)]
+    expected = [ref.encode(ref.mav.system_time_encode(1, 1)), ref.encode(ref.mav.heartbeat_encode(2, 12, 0, 0, 0)),
+                ref.encode(ref.mav.system_time_encode(2, 2))]
+    assert stream == expected
+    assert [f[4] for f in stream] == [254, 255, 0]
+
+
+def test_hil_actuator_controls_needs_sixteen_controls():
+    _, fast = pair()
+    with pytest.raises(ValueError, match="HIL_ACTUATOR_CONTROLS.controls: needs 16 values, got 3"):
+        fast.encode_hil_actuator_controls(0, [0.0] * 3, 0, 0)
+
+
+def test_a_verifying_codec_never_takes_the_fast_path():
+    from ppc_mav.mavlink.signing import Verifier
+
+    key = bytes(range(32))
+    fast = LockstepCodec(Codec(1, 1, verifier=Verifier(key, require=True)))
+    unsigned = LockstepCodec(Codec(1, 1)).encode_attitude(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+    assert fast.parse_datagram(unsigned) == ([], [])
+    assert fast.rejected["signing"] == 1 and fast.fast_frames == 0
+
+
+def test_a_signing_codec_signs_the_fast_frames_too():
+    key = bytes(range(32))
+    fast = LockstepCodec(Codec(1, 1, sign_key=key))
+    frame = fast.encode_system_time(1, 1)
+    assert frame[2] & 0x01 and len(frame) == 10 + frame[1] + 2 + 13
+    from ppc_mav.mavlink.signing import Verifier
+
+    assert Verifier(key, require=True).accept(frame)
