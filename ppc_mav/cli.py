@@ -174,7 +174,9 @@ def _cmd_sitl(args) -> int:
     if args.no_spin:
         extra += ["--no-spin"]
         extra_ap += ["--no-spin"]
-    return run_pair(args.config, scenario, args.instance, args.count, extra, extra_ap)
+    # a recording SITL writes its record on the way out: give it time to finish
+    return run_pair(args.config, scenario, args.instance, args.count, extra, extra_ap,
+                    grace_s=120.0 if args.record else 3.0)
 
 
 def _cmd_sweep(args) -> int:

@@ -112,3 +112,50 @@ def test_vehicle_with_signing_required_ignores_unsigned_and_forged_commands(tmp_
     frames = [f for link, d in v.take_outgoing() if link == "gcs" for f in split_frames(d)]
     assert frames and all(check.accept(f) for f in frames)  # the ACK and the rest are signed
     assert all(KEY != p for p in map(str, v.params.values.values()))
+
+
+def test_rejections_are_reported_by_kind_at_once_when_new_and_counted_in_sys_status(tmp_path):
+    from ppc_mav.mavlink.codec import Codec
+
+    keyfile = tmp_path / "key"
+    keyfile.write_bytes(KEY)
+    s = load_scenario(CONFIGS / "paper_case1_inverse_law.toml")
+    s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, signing_key_file=str(keyfile)))
+    v = Vehicle(s, s.autopilot)
+    v.on_sim_state(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    reader = Codec(255, 190)
+
+    def texts_after(frame: bytes) -> list[str]:
+        v.take_outgoing()
+        v.on_ground_datagram("gcs", frame, 0.0)
+        return [m.text for link, d in v.take_outgoing() if link == "gcs"
+                for m in reader.parse_datagram(d) if m.get_type() == "STATUSTEXT"]
+
+    plain = mavlink.MAVLink(None, 255, 190)
+    good = sender()
+    captured = heartbeat(good)
+    assert texts_after(captured) == []
+    assert texts_after(heartbeat(plain)) == ["sig rejected: unsigned 1"]
+    assert texts_after(heartbeat(plain)) == []  # the same kind again: within 5 s, quiet
+    assert texts_after(heartbeat(sender(OTHER))) == ["sig rejected: badsig 1 unsigned 2"]
+    assert texts_after(captured) == ["sig rejected: badsig 1 replay 1 unsigned 2"]
+    v1 = bytes(plain.heartbeat_encode(6, 8, 0, 0, 0).pack(plain, force_mavlink1=True))
+    assert texts_after(v1) == ["sig rejected: badsig 1 replay 1 unsigned 2 v1 1"]
+    status = v._sys_status()
+    assert (status.errors_comm, status.errors_count1) == (5, 5)
+
+
+def test_a_long_lived_signer_keeps_its_timestamps_on_the_wall_clock():
+    """pymavlink adds one per frame: a vehicle up for long would fall minutes
+    behind, and a ground station that starts then (pymavlink's own check: a
+    new stream at most a minute behind its clock) would reject everything."""
+    from ppc_mav.mavlink.codec import Codec
+
+    vehicle = Codec(1, 1, sign_key=KEY)
+    vehicle.mav.signing.timestamp -= 10 * 60 * 100_000  # as if signing had started 10 min ago
+    frame = vehicle.encode(vehicle.mav.heartbeat_encode(2, 12, 0, 0, 0))
+    assert abs(int.from_bytes(frame[-12:-6], "little") - now_stamp()) < 100_000  # within 1 s
+    station = sender()  # a pymavlink station with the key, started now
+    assert station.check_signature(bytearray(frame), 1, 1)
+    later = vehicle.encode(vehicle.mav.heartbeat_encode(2, 12, 0, 0, 0))
+    assert int.from_bytes(later[-12:-6], "little") > int.from_bytes(frame[-12:-6], "little")

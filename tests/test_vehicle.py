@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
+
 import pytest
 from pymavlink.dialects.v20 import common as M
 
@@ -194,3 +196,218 @@ def test_a_duplicated_command_acts_once_and_is_acked_again():
     retry = h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, 0, 0, 0, 0, 0, 0)
     h.send(retry)
     assert not h.v.armed
+
+
+# -- arming: pre-arm checks, what force bypasses and what it cannot ----------------------------
+
+ARM, FORCE = M.MAV_CMD_COMPONENT_ARM_DISARM, 21196
+
+
+def arm_result(h, arm=1, force=False):
+    """(result of the one COMMAND_ACK, the STATUSTEXTs) of an arm/disarm command.
+    Each call is a new request (a new confirmation number), not a network
+    duplicate of the one before."""
+    h.take("COMMAND_ACK")
+    h.texts()
+    h.confirmation = getattr(h, "confirmation", -1) + 1
+    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, ARM, h.confirmation % 256, arm, FORCE if force else 0,
+                                         0, 0, 0, 0, 0))
+    acks = h.take("COMMAND_ACK")
+    assert len(acks) == 1, acks
+    return acks[0].result, h.texts()
+
+
+def param_set(h, name, value, kind=M.MAV_PARAM_TYPE_REAL32):
+    """(the value the vehicle answered with, its PARAM_ERRORs) for one PARAM_SET."""
+    from ppc_mav.autopilot.params import decode_value, encode_value
+
+    h.send(h.gcs.mav.param_set_encode(h.v.sysid, 1, name.encode(), encode_value(value, kind), kind))
+    values = h.take("PARAM_VALUE")
+    assert len(values) == 1, values
+    return decode_value(values[0].param_value, kind), h.take("PARAM_ERROR")
+
+
+def test_rules_between_parameters_are_checked_at_arm_time_so_a_file_loads_in_any_order():
+    h = Harness()
+    h.states(0.01)
+    # lowering both bounds in the table's (alphabetical) order passes through rho_inf > rho0
+    kept, errors = param_set(h, "PPC_RHO0_R", 0.25)
+    assert kept == pytest.approx(0.25) and errors == []
+    assert any("PPC_RHOINF_R 0.5 > PPC_RHO0_R 0.25" in t for t in h.texts())
+    for force in (False, True):  # a controller its parameters cannot build: not even forced
+        result, texts = arm_result(h, force=force)
+        assert result == M.MAV_RESULT_TEMPORARILY_REJECTED and not h.v.armed
+        assert texts == ["PreArm: PPC_RHOINF_R 0.5 > PPC_RHO0_R 0.25"]
+    status = h.v._sys_status()
+    assert not status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    kept, errors = param_set(h, "PPC_RHOINF_R", 0.1)
+    assert errors == [] and h.v.config_problem is None
+    assert h.v.ctrl_params.performance.rho0[0] == pytest.approx(0.25)
+    assert h.v.ctrl_params.performance.rho_inf[0] == pytest.approx(0.1)
+    # the power a/b: raising both, numerator first
+    assert param_set(h, "PPC_OBS_A", 13, M.MAV_PARAM_TYPE_INT32)[1] == []
+    assert h.v.config_problem == "PPC_OBS_A 13 >= PPC_OBS_B 11"
+    assert param_set(h, "PPC_OBS_B", 15, M.MAV_PARAM_TYPE_INT32)[1] == []
+    assert h.v.ctrl_params.observer.alpha == 13 / 15
+    assert arm_result(h)[0] == M.MAV_RESULT_ACCEPTED
+    # armed, the law in flight must stay valid: the same kind of set is refused
+    kept, errors = param_set(h, "PPC_RHOINF_R", 0.4)
+    assert kept == pytest.approx(0.1) and [e.error for e in errors] == [M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE]
+    assert h.v.armed and h.v.config_problem is None
+
+
+@pytest.mark.parametrize("name,value,kind", [
+    ("PPC_OBS_A", 8, M.MAV_PARAM_TYPE_INT32),  # even: the fractional power needs odd a and b
+    ("PPC_K2_P", 0.0, M.MAV_PARAM_TYPE_REAL32),  # a zero gain
+    ("PPC_SAT_UB", 0.0, M.MAV_PARAM_TYPE_REAL32),  # a saturation bound <= 0
+    ("PPC_RHO0_Y", -1.0, M.MAV_PARAM_TYPE_REAL32),
+    ("PPC_RATE_HZ", 0.0, M.MAV_PARAM_TYPE_REAL32),
+])
+def test_a_value_wrong_by_itself_is_refused_when_set(name, value, kind):
+    h = Harness()
+    h.states(0.01)
+    before = h.v.params[name]
+    kept, errors = param_set(h, name, value, kind)
+    assert kept == pytest.approx(before) and len(errors) == 1
+    assert h.v.params[name] == before and h.v.config_problem is None
+
+
+def test_a_control_rate_the_sitl_does_not_run_refuses_arming_unless_forced():
+    h = Harness()
+    h.states(0.05)  # the SITL steps at 1 kHz
+    param_set(h, "PPC_RATE_HZ", 1500.0)
+    assert arm_result(h) == (M.MAV_RESULT_TEMPORARILY_REJECTED, ["PreArm: PPC_RATE_HZ 1500 > SITL rate 1000 Hz"])
+    param_set(h, "PPC_RATE_HZ", 300.0)
+    assert arm_result(h) == (M.MAV_RESULT_TEMPORARILY_REJECTED, ["PreArm: PPC_RATE_HZ 300 is not 1000 Hz / n"])
+    param_set(h, "PPC_RATE_HZ", 250.0)
+    assert arm_result(h) == (M.MAV_RESULT_ACCEPTED, ["Armed"])
+    assert arm_result(h, arm=0) == (M.MAV_RESULT_ACCEPTED, ["Disarmed"])
+    param_set(h, "PPC_RATE_HZ", 1500.0)
+    assert arm_result(h, force=True) == (M.MAV_RESULT_ACCEPTED, ["Armed (forced)"])
+
+
+def sim_state(codec, t_us, position: bool) -> bytes:
+    mav = codec.mav
+    data = (codec.encode(mav.attitude_encode(t_us // 1000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            + codec.encode(mav.system_time_encode(t_us, t_us // 1000)))
+    if position:
+        data += codec.encode(mav.local_position_ned_encode(t_us // 1000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    return data
+
+
+@pytest.mark.parametrize("config,position,why", [
+    ("quad_x_ppc.toml", False, "PreArm: SITL is a rig, not a quadrotor"),
+    ("paper_case1_inverse_law.toml", True, "PreArm: SITL is a quadrotor, not a rig"),
+])
+def test_an_autopilot_and_a_sitl_of_different_airframes_refuse_to_arm(config, position, why):
+    s = load_scenario(CONFIGS / config)
+    v = Vehicle(s, s.autopilot)
+    sitl = Codec(v.sysid, 1)
+    for k in range(20):
+        v.on_sim_datagram(sim_state(sitl, 1000 * k, position), 0.0)
+    assert v.arm(True) == (False, why)
+    assert v.arm(True, force=True) == (True, "Armed (forced)")
+
+
+def test_force_cannot_arm_without_a_state_or_with_the_sitl_link_lost():
+    h = Harness()
+    assert arm_result(h, force=True) == (M.MAV_RESULT_TEMPORARILY_REJECTED, ["PreArm: no state from the SITL yet"])
+    h.states(0.01)  # the states arrive at wall time 0
+    h.v.on_wall_tick(1.0)  # ... and then none for 1 s
+    h._collect()
+    assert "SITL link lost: no new state" in h.texts()
+    assert arm_result(h, force=True) == (M.MAV_RESULT_TEMPORARILY_REJECTED, ["PreArm: SITL link lost"])
+    h.states(0.01)
+    assert "SITL link regained" in h.texts()
+    assert arm_result(h, force=True)[0] == M.MAV_RESULT_ACCEPTED
+
+
+def test_force_disarm_works_in_flight():
+    h = Harness()
+    h.states(0.01)
+    assert arm_result(h)[0] == M.MAV_RESULT_ACCEPTED
+    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, modes.AUTO, modes.AUTO_MISSION,
+                                         0, 0, 0, 0))
+    h.states(0.2)
+    assert h.v.active == "ppc" and abs(h.v.u).max() > 0
+    assert arm_result(h, arm=0, force=True) == (M.MAV_RESULT_ACCEPTED, ["Disarmed"])
+    h.states(0.01)
+    assert not h.v.armed and not h.v.outputs.any()
+
+
+def test_ground_station_loss_is_detected_in_mission_mode_too():
+    h = Harness(gcs_loss_action=1)
+    h.states(0.01)
+    arm_result(h)
+    gcs_heartbeat(h)
+    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, modes.AUTO, modes.AUTO_MISSION,
+                                         0, 0, 0, 0))
+    h.states(5.1)
+    assert h.v.gcs_lost and h.v.mode == modes.MODES["AUTO.LOITER"]
+
+
+def test_sys_status_counts_dropped_frames_by_kind():
+    from test_codec import UNKNOWN_ID, reframe
+
+    h = Harness()
+    h.states(0.01)
+    arm = h.gcs.encode(h.gcs.mav.command_long_encode(h.v.sysid, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    crafted = [reframe(arm, incompat=0x02), reframe(arm, incompat=0x40), reframe(arm, msgid=UNKNOWN_ID),
+               arm[:-1] + bytes([arm[-1] ^ 0xFF])]
+    for frame in crafted:
+        h.v.on_ground_datagram("gcs", frame, 0.0)
+    h._collect()
+    assert not h.v.armed and h.take("COMMAND_ACK") == []
+    s = h.v._sys_status()
+    assert (s.errors_comm, s.errors_count1, s.errors_count2, s.errors_count3, s.errors_count4) == (4, 0, 1, 2, 1)
+
+
+def test_ppc_ctrl_picks_the_law_at_arming():
+    h = Harness()
+    h.states(0.01)
+    assert param_set(h, "PPC_CTRL", 1, M.MAV_PARAM_TYPE_INT32)[0] == 1
+    assert arm_result(h)[0] == M.MAV_RESULT_ACCEPTED
+    h.states(0.01)
+    assert h.v.active == "baseline" and type(h.v.ctrl).__name__ == "BaselineController"
+    assert arm_result(h, arm=0)[0] == M.MAV_RESULT_ACCEPTED
+    assert param_set(h, "PPC_CTRL", 0, M.MAV_PARAM_TYPE_INT32)[0] == 0
+    assert arm_result(h)[0] == M.MAV_RESULT_ACCEPTED
+    assert h.v.active == "ppc"
+
+
+@pytest.mark.parametrize("action,mode,armed", [
+    (0, "STABILIZED", True),
+    (1, "AUTO.LOITER", True),
+    (2, "STABILIZED", False),
+])
+def test_sitl_link_loss_in_the_air_takes_sim_loss_act(action, mode, armed):
+    h = Harness()
+    h.states(0.01)
+    assert param_set(h, "SIM_LOSS_ACT", action, M.MAV_PARAM_TYPE_INT32)[0] == action
+    assert arm_result(h)[0] == M.MAV_RESULT_ACCEPTED
+    h.states(0.05)
+    assert modes.name(h.v.mode) == "STABILIZED"
+    h.v.on_wall_tick(0.1)  # the last state came at wall time 0: within sim_timeout_s (0.2 s)
+    assert h.v.armed and not h.v.sim_lost_announced
+    h.v.on_wall_tick(0.25)
+    h._collect()
+    texts = h.texts()
+    assert "SITL link lost: no new state" in texts
+    assert modes.name(h.v.mode) == mode and h.v.armed is armed
+    assert any("Failsafe" in t for t in texts) is (action != 0)
+    if not armed:  # once disarmed, the next answer to the SITL commands nothing
+        h.states(0.002)
+        assert not any(h.v.outputs)
+
+
+@pytest.mark.parametrize("pitch", [math.pi / 2, -math.pi / 2, math.pi / 2 + 1e-9, 3 * math.pi / 2])
+def test_a_state_at_gimbal_lock_is_flown_through_not_fatal(pitch):
+    h = Harness()
+    h.states(0.01)
+    assert arm_result(h)[0] == M.MAV_RESULT_ACCEPTED
+    for k in range(5):
+        out = h.v.on_sim_state(h.t, (0.0, pitch, 0.0), (0.1, 0.2, 0.3), 0.0)
+        h.t += 0.001
+        assert np.all(np.isfinite(out))
+    assert h.v.counters["sim_state:gimbal_lock"] == 5
+    assert np.all(np.isfinite(h.v.euler_rates))

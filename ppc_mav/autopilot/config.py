@@ -59,6 +59,7 @@ class AutopilotConfig:
     api_remote_port: int = field(default=14540, metadata={"doc": "telemetry to 127.0.0.1:14540 (MAVSDK, MAVROS)"})
     sim_local_port: int = field(default=4561, metadata={"doc": "local port of the link to the SITL"})
     sim_remote_port: int = field(default=4560, metadata={"doc": "the SITL's port"})
+    sim_state_port: int = field(default=0, metadata={"doc": "the only port states are taken from (0: sim_remote_port); set it when something, such as an impairment proxy, sits on the actuator path only"})
     remote_host: str = field(default="127.0.0.1", metadata={"doc": "where telemetry goes"})
     offboard_loss_timeout_s: float = field(default=1.0, metadata={"doc": "COM_OF_LOSS_T: setpoints older than this end OFFBOARD (PX4 default 1 s)"})
     gcs_loss_timeout_s: float = field(default=5.0, metadata={"doc": "COM_DL_LOSS_T: armed and no ground-station heartbeat for this long -> HOLD (ArduPilot FS_GCS_TIMEOUT default 5 s)"})
@@ -67,6 +68,7 @@ class AutopilotConfig:
     ref_filter_rad_s: float = field(default=10.0, metadata={"doc": "REF_FILT_W: bandwidth of the setpoint smoothing filter"})
     autostart: Literal["none", "mission", "stabilized"] = field(default="none", metadata={"doc": "arm and enter this mode at the first state from the SITL (for scripted runs)"})
     sim_timeout_s: float = field(default=0.2, metadata={"doc": "wall time without a state from the SITL before the link counts as lost"})
+    sim_loss_action: int = field(default=1, metadata={"doc": "SIM_LOSS_ACT, when the SITL link is lost while armed: 0 warn only, 1 HOLD (level, current yaw, from the first state back), 2 disarm (flight termination)"})
     spin_us: float = field(default=300.0, metadata={"doc": "busy-poll the SITL link this long after each step when the SITL runs fast (0 = always block in select)"})
     signing_key_file: str = field(default="", metadata={"doc": "32-byte MAVLink 2 signing key for the ground links; empty = no signing"})
     signing_required: bool = field(default=True, metadata={"doc": "with a key: reject unsigned and MAVLink 1 frames (else accept them, verify signed ones)"})
@@ -75,8 +77,12 @@ class AutopilotConfig:
     def __post_init__(self):
         for name in ("gcs_local_port", "gcs_remote_port", "api_local_port", "api_remote_port", "sim_local_port", "sim_remote_port"):
             _port(name, getattr(self, name))
+        if self.sim_state_port:
+            _port("sim_state_port", self.sim_state_port)
         if self.gcs_loss_action not in (0, 1):
             raise ValueError(f"gcs_loss_action: must be 0 (warn) or 1 (HOLD), got {self.gcs_loss_action}")
+        if self.sim_loss_action not in (0, 1, 2):
+            raise ValueError(f"sim_loss_action: must be 0 (warn), 1 (HOLD) or 2 (disarm), got {self.sim_loss_action}")
         if not 1 <= self.system_id <= 250:
             raise ValueError(f"system_id: must be 1-250, got {self.system_id}")
         for name in ("offboard_loss_timeout_s", "gcs_loss_timeout_s", "setpoint_min_rate_hz", "ref_filter_rad_s", "sim_timeout_s"):
@@ -90,6 +96,7 @@ class AutopilotConfig:
             gcs_remote_port=self.gcs_remote_port + i, api_local_port=self.api_local_port + i,
             api_remote_port=self.api_remote_port + i, sim_local_port=self.sim_local_port + 10 * i,
             sim_remote_port=self.sim_remote_port + 10 * i,
+            sim_state_port=self.sim_state_port + 10 * i if self.sim_state_port else 0,
         )
 
 

@@ -2,9 +2,13 @@
 parameter, and back.
 
 Names: ``PPC_<what>_<axis>`` with axis R, P, Y (roll, pitch, yaw), at most 16
-characters. Setting one rebuilds the frozen controller parameters with that
-one value changed; if the result is invalid (say, rho_inf above rho0) the set
-is refused and nothing changes.
+characters. Two kinds of rule. A value that is wrong by itself (outside its
+range, an even power, a zero gain) is refused when it is set
+(:func:`check_value` and the ranges of the specs). A rule between parameters
+(rho_inf <= rho0 per axis, a < b) is checked on the whole table
+(:func:`inconsistency`), so a parameter file loads in any order; the vehicle
+refuses to arm while it is broken. :func:`ppc_from_values` builds the frozen
+controller parameters from the whole table at once.
 """
 
 from __future__ import annotations
@@ -52,41 +56,55 @@ def ppc_specs(p: PPCParams) -> list[ParamSpec]:
     return specs
 
 
-def apply_ppc(p: PPCParams, name: str, value) -> PPCParams:
-    """``p`` with parameter ``name`` set to ``value`` (validated by the dataclasses)."""
-    prefix, _, axis = name.rpartition("_")
+def check_value(name: str, value) -> None:
+    """ValueError for a value that is invalid whatever the other parameters say."""
+    if name in ("PPC_OBS_A", "PPC_OBS_B") and int(value) % 2 == 0:
+        raise ValueError(f"{int(value)} is even; the fractional power a/b needs odd a and b, eq. (14)")
 
-    def with_axis(values):
-        values = list(values)
-        values[AXES.index(axis)] = float(value)
-        return tuple(values)
+
+def inconsistency(values) -> str | None:
+    """The first broken rule between parameters of ``values`` (the table:
+    name -> value), in parameter names, or None."""
+    for a in AXES:
+        lo, hi = values[f"PPC_RHOINF_{a}"], values[f"PPC_RHO0_{a}"]
+        if lo > hi:
+            return f"PPC_RHOINF_{a} {lo:g} > PPC_RHO0_{a} {hi:g}"
+    num, den = values["PPC_OBS_A"], values["PPC_OBS_B"]
+    if num >= den:
+        return f"PPC_OBS_A {num} >= PPC_OBS_B {den}"
+    return None
+
+
+def ppc_from_values(p: PPCParams, values) -> PPCParams:
+    """``p`` with every ``PPC_*`` value of ``values`` (the table) applied at
+    once and validated once: the result does not depend on the order the
+    values were set in. With saturation off the bound stays ``p``'s."""
+    def axes(prefix):
+        return tuple(float(values[f"{prefix}_{a}"]) for a in AXES)
 
     f, o, s = p.performance, p.observer, p.saturation
-    if prefix == "PPC_K1":
-        return dataclasses.replace(p, gains=(with_axis(p.gains[0]), p.gains[1]))
-    if prefix == "PPC_K2":
-        return dataclasses.replace(p, gains=(p.gains[0], with_axis(p.gains[1])))
-    perf = {"PPC_RHO0": "rho0", "PPC_RHOINF": "rho_inf", "PPC_DECAY": "decay_per_s",
-            "PPC_SIGLO": "sigma_lower", "PPC_SIGHI": "sigma_upper"}
-    if prefix in perf:
-        field = perf[prefix]
-        return dataclasses.replace(p, performance=dataclasses.replace(f, **{field: with_axis(getattr(f, field))}))
-    obs = {"PPC_OBS_NU": "nu", "PPC_OBS_K0": "k0", "PPC_OBS_GAM": "learning_rate", "PPC_OBS_KAP": "sigma_mod"}
-    if prefix in obs:
-        field = obs[prefix]
-        return dataclasses.replace(p, observer=dataclasses.replace(o, **{field: with_axis(getattr(o, field))}))
-    scalar_obs = {"PPC_OBS_THETA": ("tanh_width", float), "PPC_OBS_A": ("power_num", int), "PPC_OBS_B": ("power_den", int)}
-    if name in scalar_obs:
-        field, kind = scalar_obs[name]
-        return dataclasses.replace(p, observer=dataclasses.replace(o, **{field: kind(value)}))
-    if name == "PPC_SAT_EN":
-        bound = s.bound if s.enabled else 1.0
-        return dataclasses.replace(p, saturation=dataclasses.replace(s, enabled=bool(value), bound=bound))
-    if name == "PPC_SAT_UB":
-        return dataclasses.replace(p, saturation=dataclasses.replace(s, bound=float(value)))
-    if name == "PPC_LAW":
-        return dataclasses.replace(p, law="projection" if int(value) == 0 else "inverse")
-    raise KeyError(name)
+    sat_on = bool(values["PPC_SAT_EN"])
+    return dataclasses.replace(
+        p, gains=(axes("PPC_K1"), axes("PPC_K2")),
+        performance=dataclasses.replace(f, rho0=axes("PPC_RHO0"), rho_inf=axes("PPC_RHOINF"),
+                                        decay_per_s=axes("PPC_DECAY"), sigma_lower=axes("PPC_SIGLO"),
+                                        sigma_upper=axes("PPC_SIGHI")),
+        observer=dataclasses.replace(o, nu=axes("PPC_OBS_NU"), k0=axes("PPC_OBS_K0"),
+                                     learning_rate=axes("PPC_OBS_GAM"), sigma_mod=axes("PPC_OBS_KAP"),
+                                     tanh_width=float(values["PPC_OBS_THETA"]), power_num=int(values["PPC_OBS_A"]),
+                                     power_den=int(values["PPC_OBS_B"])),
+        saturation=dataclasses.replace(s, enabled=sat_on, bound=float(values["PPC_SAT_UB"]) if sat_on else s.bound),
+        law="projection" if int(values["PPC_LAW"]) == 0 else "inverse",
+    )
+
+
+def baseline_from_values(b: BaselineParams, values) -> BaselineParams:
+    """``b`` with every ``BL_*`` value of ``values`` applied at once."""
+    def axes(prefix):
+        return tuple(float(values[f"{prefix}_{a}"]) for a in AXES)
+
+    return dataclasses.replace(b, angle_p=axes("BL_ANG_P"), rate_p=axes("BL_RATE_P"), rate_i=axes("BL_RATE_I"),
+                               rate_d=axes("BL_RATE_D"), rate_limit_rad_s=axes("BL_RATE_MAX"))
 
 
 def baseline_specs(b: BaselineParams) -> list[ParamSpec]:
@@ -97,12 +115,3 @@ def baseline_specs(b: BaselineParams) -> list[ParamSpec]:
     specs += _per_axis("BL_RATE_D", b.rate_d, 0.0, 1e3, "baseline rate D")
     specs += _per_axis("BL_RATE_MAX", b.rate_limit_rad_s, 1e-6, 100.0, "baseline rate limit", "rad/s")
     return specs
-
-
-def apply_baseline(b: BaselineParams, name: str, value) -> BaselineParams:
-    prefix, _, axis = name.rpartition("_")
-    field = {"BL_ANG_P": "angle_p", "BL_RATE_P": "rate_p", "BL_RATE_I": "rate_i",
-             "BL_RATE_D": "rate_d", "BL_RATE_MAX": "rate_limit_rad_s"}[prefix]
-    values = list(getattr(b, field))
-    values[AXES.index(axis)] = float(value)
-    return dataclasses.replace(b, **{field: tuple(values)})

@@ -11,6 +11,7 @@ before anything else is read, which is what keeps lockstep fast.
 
 from __future__ import annotations
 
+import os
 import select
 import signal
 import sys
@@ -23,9 +24,17 @@ from .vehicle import Vehicle
 MTU = 1400  # bytes per datagram: under the Ethernet MTU, as PX4's UDP link
 FAST_STREAM_S = 0.0005  # SITL states closer than this: the pair runs faster than 2x real time at 1 kHz
 
+
 class Autopilot:
-    def __init__(self, scenario, cfg: AutopilotConfig):
+    """``spin_yield``: while busy-polling, give the core away (``sched_yield``)
+    after each empty poll. On an idle core that costs a system call per poll;
+    on a busy one it lets the other runnable process -- often the SITL -- run
+    instead of spinning out a whole time slice (``ppc-mav bench --pair``
+    measures both)."""
+
+    def __init__(self, scenario, cfg: AutopilotConfig, spin_yield: bool = True):
         self.cfg = cfg
+        self.spin_yield = spin_yield
         self.vehicle = Vehicle(scenario, cfg)
         host = cfg.remote_host
         self.links = {
@@ -33,6 +42,9 @@ class Autopilot:
             "api": UdpEndpoint(("127.0.0.1", cfg.api_local_port), (host, cfg.api_remote_port), name="api"),
             "sim": UdpEndpoint(("127.0.0.1", cfg.sim_local_port), ("127.0.0.1", cfg.sim_remote_port), name="sim"),
         }
+        # states are taken from the configured SITL only: anyone else on the
+        # machine could otherwise fly the vehicle by sending it attitudes
+        self.sim_peer = ("127.0.0.1", cfg.sim_state_port or cfg.sim_remote_port)
         self.running = True
 
     def describe(self) -> str:
@@ -46,8 +58,13 @@ class Autopilot:
         most MTU bytes per link, as PX4 does: a ground tool that reads slowly
         then loses nothing to a full socket buffer, which counts datagrams
         more than bytes."""
+        out = self.vehicle.take_outgoing()
+        if len(out) == 1:  # a lockstep step's answer alone: one frame, one datagram
+            link, data = out[0]
+            self.links[link].send(data)
+            return
         pending: dict[str, bytearray] = {}
-        for link, data in self.vehicle.take_outgoing():
+        for link, data in out:
             buf = pending.setdefault(link, bytearray())
             if buf and len(buf) + len(data) > MTU:
                 self.links[link].send(bytes(buf))
@@ -62,7 +79,10 @@ class Autopilot:
         (states closer than ``FAST_STREAM_S`` apart), busy-poll the SITL socket
         for up to ``spin_us`` after each answer before blocking again: on 2
         cores a blocked process takes tens of microseconds to wake, longer
-        than the whole step (``ppc-mav bench --pair`` measures both)."""
+        than the whole step. Each empty poll yields the core (``spin_yield``):
+        on an idle machine that costs little, and when a third process wants
+        the core it keeps the pair from spinning it away
+        (``ppc-mav bench --pair`` measures all three ways)."""
         sim, gcs, api = self.links["sim"], self.links["gcs"], self.links["api"]
         socks = [sim.sock, gcs.sock, api.sock]
         next_wall = time.monotonic() + 0.1
@@ -89,7 +109,10 @@ class Autopilot:
                 continue
             now = time.monotonic()
             if sim.sock in ready:
-                for data, _ in sim.receive():
+                for data, addr in sim.receive():
+                    if addr != self.sim_peer:
+                        self.vehicle.counters["sim_rejected:foreign"] += 1
+                        continue
                     self.vehicle.on_sim_datagram(data, now)
                     self.flush()
                 fast = now - last_sim < FAST_STREAM_S
@@ -102,14 +125,21 @@ class Autopilot:
                 next_wall = now + min(0.1, self.cfg.sim_timeout_s / 2)
 
     def _spin(self, sim, spin_s: float) -> bool:
-        end = time.perf_counter() + spin_s
+        clock = time.perf_counter
+        end = clock() + spin_s
         recv = sim.sock.recvfrom
-        while time.perf_counter() < end:
+        give_way = os.sched_yield if self.spin_yield else None
+        while clock() < end:
             try:
-                data, _ = recv(65535)
-            except BlockingIOError:
+                data, addr = recv(65535)
+            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                if give_way is not None:
+                    give_way()
                 continue
             sim.received += 1
+            if addr != self.sim_peer:
+                self.vehicle.counters["sim_rejected:foreign"] += 1
+                continue
             self.vehicle.on_sim_datagram(data, time.monotonic())
             self.flush()
             return True
@@ -126,8 +156,8 @@ class Autopilot:
             link.close()
 
 
-def main(scenario, cfg: AutopilotConfig) -> int:
-    ap = Autopilot(scenario, cfg)
+def main(scenario, cfg: AutopilotConfig, spin_yield: bool = True) -> int:
+    ap = Autopilot(scenario, cfg, spin_yield=spin_yield)
 
     def stop(signum, frame):
         ap.running = False

@@ -23,6 +23,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.dynamics.frames import (
+    SINGULARITY_TOLERANCE_RAD,
     body_rates_to_euler_rates,
     euler_rates_to_body_rates,
     euler_to_quat,
@@ -33,13 +34,15 @@ from sitl.dynamics.frames import (
 from ..control.baseline import BaselineController, BaselineParams
 from ..control.ppc import PPCController
 from ..mavlink.codec import Codec
+from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import Verifier, load_key
 from ..sim import compiled
 from . import ctrlparams, modes
 from .mixer import QuadMixer, RigMixer
 from .config import AutopilotConfig
 from .params import INT32, REAL32, ParamError, ParamSpec, ParamTable, decode_value
-from .setpoint import IGNORE_ATTITUDE, IGNORE_THRUST, ReferenceFilter, euler_rate_setpoint, setpoint_from_message
+from .setpoint import (IGNORE_ATTITUDE, IGNORE_THRUST, MissionReference, ReferenceFilter, euler_rate_setpoint,
+                       setpoint_from_message)
 from .telemetry import INTERNALS, INTERNALS_SIZE, MSG, Schedule, default_intervals, statustext_chunks
 
 M = mavlink
@@ -50,6 +53,10 @@ FLYABLE = modes.MODES
 TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
 DUPLICATE_WINDOW_S = 1.0  # a copy of a command within this (sim) time is a network duplicate
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
+_TWO_PI = 2.0 * math.pi
+#: the signing rejection kinds (ppc_mav.mavlink.signing.Verifier) as the STATUSTEXT names them
+SIGNING_LABEL = {"unsigned": "unsigned", "bad_signature": "badsig", "replay": "replay", "mavlink1": "v1",
+                 "stale_timestamp": "stale", "malformed": "malformed", "empty": "empty"}
 
 #: default baseline used as the fallback when the scenario flies the PPC law
 FALLBACK_BASELINE = BaselineParams(
@@ -71,6 +78,8 @@ class Vehicle:
         # its own process pair) has its own codec and is not.
         self.codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1, verifier=verifier, sign_key=key)
         self.sim_codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1)
+        self.sim_link = LockstepCodec(self.sim_codec)  # its state and actuator messages without pymavlink objects
+        self.mission_reference = MissionReference(scenario.reference)
         self.mav = self.codec.mav
         self.model = scenario.make_model()
         if self.model.order != 2 or self.model.width != 3:
@@ -115,17 +124,22 @@ class Vehicle:
         self.gcs_lost = False
         self.last_stamp = None  # time_usec of the last state answered
         self.last_actuator = None
+        self.config_problem: str | None = None  # a broken rule between controller parameters
+        self.sim_steps_s: deque = deque(maxlen=32)  # recent steps of the SITL's clock, s
+        self.sim_position_states = 0  # SITL states with LOCAL_POSITION_NED: only the quadrotor sends it
+        self._signing_kinds_reported: set[str] = set()
         self._build_controllers()
 
     # ------------------------------------------------------------------ params
     def _param_specs(self) -> list[ParamSpec]:
         specs = [
             ParamSpec("MAV_SYS_ID", INT32, self.sysid, 1, 250, "MAVLink system id (read only here)"),
-            ParamSpec("PPC_CTRL", INT32, 0 if self.kind == "ppc" else 1, 0, 1, "attitude law: 0 PPC (the paper), 1 baseline PID"),
+            ParamSpec("PPC_CTRL", INT32, 0 if self.kind == "ppc" else 1, 0, 1, "attitude law from the next arming: 0 PPC (the paper), 1 baseline PID"),
             ParamSpec("PPC_RATE_HZ", REAL32, self.scenario.run.control_rate_hz, 1.0, 10000.0, "control rate", "Hz"),
             ParamSpec("COM_OF_LOSS_T", REAL32, self.cfg.offboard_loss_timeout_s, 0.05, 60.0, "offboard setpoint loss timeout", "s"),
             ParamSpec("COM_DL_LOSS_T", REAL32, self.cfg.gcs_loss_timeout_s, 0.5, 300.0, "ground-station heartbeat loss timeout", "s"),
             ParamSpec("NAV_DLL_ACT", INT32, self.cfg.gcs_loss_action, 0, 1, "ground-station loss action: 0 warn only (PX4's default), 1 HOLD"),
+            ParamSpec("SIM_LOSS_ACT", INT32, self.cfg.sim_loss_action, 0, 2, "SITL link lost while armed: 0 warn only, 1 HOLD, 2 disarm"),
             ParamSpec("REF_FILT_W", REAL32, self.cfg.ref_filter_rad_s, 0.1, 500.0, "setpoint filter bandwidth", "rad/s"),
         ]
         if self.kind == "ppc":
@@ -142,12 +156,38 @@ class Vehicle:
         elif name == "PPC_CTRL":
             if value == 0 and self.kind != "ppc":
                 raise ValueError("this scenario has no PPC configuration")
-        elif name.startswith("PPC_") and name not in ("PPC_RATE_HZ",):
-            self.ctrl_params = ctrlparams.apply_ppc(self.ctrl_params, name, value)
-            self._build_controllers(keep_state=True)
-        elif name.startswith("BL_"):
-            self.baseline_params = ctrlparams.apply_baseline(self.baseline_params, name, value)
-            self._build_controllers(keep_state=True)
+        elif (name.startswith("PPC_") and name != "PPC_RATE_HZ") or name.startswith("BL_"):
+            ctrlparams.check_value(name, value)
+            self._apply_controller_params()
+
+    def _apply_controller_params(self) -> None:
+        """Rebuild the controllers from the whole parameter table.
+
+        A table that breaks a rule between parameters (rho_inf above rho0, a
+        not below b) is refused while armed -- the law in flight must stay
+        valid -- and kept while disarmed, with arming refused until it is
+        consistent again: a parameter file then loads in any order, as on
+        PX4, where such rules are pre-arm checks."""
+        values = self.params.values
+        problem = ctrlparams.inconsistency(values) if self.kind == "ppc" else None
+        ppc = base = None
+        if problem is None:
+            try:
+                ppc = ctrlparams.ppc_from_values(self.ctrl_params, values) if self.kind == "ppc" else None
+                base = ctrlparams.baseline_from_values(self.baseline_params, values)
+            except ValueError as exc:
+                problem = str(exc)
+        if problem is not None:
+            if self.armed:
+                raise ValueError(problem)
+            self.config_problem = problem
+            self._warn("config", f"{problem}: arming refused"[:50])
+            return
+        self.config_problem = None
+        if ppc is not None:
+            self.ctrl_params = ppc
+        self.baseline_params = base
+        self._build_controllers(keep_state=True)
 
     def _build_controllers(self, keep_state: bool = False) -> None:
         ppc = None
@@ -184,14 +224,36 @@ class Vehicle:
         before = self.codec.rejected["signing"]
         msgs = self.codec.parse_datagram(data)
         if self.codec.rejected["signing"] > before:
-            reasons = ", ".join(f"{k} {n}" for k, n in sorted(self.codec.verifier.rejected.items()))
-            self._warn("signing", f"signing: rejected {reasons}"[:50], every_s=5.0)
+            self._report_signing()
         for msg in msgs:
             try:
                 self._handle(link, msg)
             except Exception as exc:  # a handler bug must not take the vehicle down
                 self.counters[f"handler_error:{msg.get_type()}"] += 1
                 self.statustext(M.MAV_SEVERITY_ERROR, f"handler error {msg.get_type()}: {type(exc).__name__}")
+
+    def _report_signing(self) -> None:
+        """Signing rejections by kind, in STATUSTEXTs of at most 50
+        characters: at most every 5 s, and at once when a kind appears that
+        was not reported before."""
+        kinds = self.codec.verifier.rejected
+        new = set(kinds) - self._signing_kinds_reported
+        if new:
+            self._signing_kinds_reported |= new
+            self._last_warning.pop("signing", None)
+        now = self.t if self.t is not None else 0.0
+        last = self._last_warning.get("signing")
+        if last is not None and now - last < 5.0:
+            return
+        self._last_warning["signing"] = now
+        prefix = line = "sig rejected:"
+        for label, n in sorted((SIGNING_LABEL.get(kind, kind), n) for kind, n in kinds.items()):
+            item = f" {label} {n}"
+            if len(line) + len(item) > 50:
+                self.statustext(M.MAV_SEVERITY_WARNING, line)
+                line = prefix
+            line += item
+        self.statustext(M.MAV_SEVERITY_WARNING, line)
 
     def _for_us(self, msg, comp_field: str | None = "target_component") -> bool:
         target = getattr(msg, "target_system", 0)
@@ -280,11 +342,15 @@ class Vehicle:
         cmd = int(msg.command)
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            ok, why = (self.arm(p[0] > 0.5, force=_int(p[1]) == FORCE_ARM_MAGIC) if math.isfinite(p[0])
-                       else (False, "arm: param1 is NaN"))
+            # a refused arm is TEMPORARILY_REJECTED, as PX4 answers it: the state may change
+            if math.isfinite(p[0]):
+                ok, why = self.arm(p[0] > 0.5, force=_int(p[1]) == FORCE_ARM_MAGIC)
+                result = "ACCEPTED" if ok else "TEMPORARILY_REJECTED"
+            else:
+                ok, why, result = False, "arm: param1 is NaN", "DENIED"
             if why:
                 self.statustext(M.MAV_SEVERITY_CRITICAL if not ok else M.MAV_SEVERITY_INFO, why)
-            self._ack(link, msg, "ACCEPTED" if ok else "DENIED")
+            self._ack(link, msg, result)
         elif cmd == M.MAV_CMD_DO_SET_MODE:
             base, main, sub = _int(p[0]), _int(p[1]), _int(p[2])
             result, why = self._set_mode(base, modes.custom_mode(main, sub))
@@ -324,15 +390,47 @@ class Vehicle:
         return None
 
     # ------------------------------------------------------------------ arming and modes
-    def prearm_failure(self) -> str | None:
+    def arm_blocker(self) -> str | None:
+        """What even a forced arm (param2 = 21196) cannot bypass: without a
+        live, finite state and a controller its parameters can build there is
+        nothing to fly. (PX4 likewise refuses a forced arm while calibrating,
+        and without a simulator connection.)"""
         if self.t is None:
             return "no state from the SITL yet"
         if self.sim_lost_announced:
             return "SITL link lost"
         if not (np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates))):
             return "attitude state is not finite"
+        if self.config_problem is not None:
+            return self.config_problem
+        return None
+
+    def prearm_failure(self) -> str | None:
+        """The first failed pre-arm check, None when ready. A forced arm
+        skips all but those of :meth:`arm_blocker`."""
+        why = self.arm_blocker()
+        if why is not None:
+            return why
+        sitl_is_quad = self.sim_position_states > 0
+        if sitl_is_quad != (self.airframe == "quadrotor"):
+            return "SITL is a quadrotor, not a rig" if sitl_is_quad else "SITL is a rig, not a quadrotor"
         if abs(wrap_pi(self.euler[1])) > math.radians(89.0) and self.airframe == "quadrotor":
             return "pitch near 90 deg: Euler rates undefined"
+        return self._rate_problem()
+
+    def _rate_problem(self) -> str | None:
+        """PPC_RATE_HZ against the SITL's step: the law steps at most once per
+        state, so it runs at the rate it is set to only when that is the
+        SITL's rate divided by a whole number."""
+        steps = [d for d in self.sim_steps_s if d > 0.0]
+        if not steps:
+            return None
+        sim_hz = 1.0 / min(steps)
+        rate = self.params["PPC_RATE_HZ"]
+        if rate > sim_hz * (1.0 + 1e-6):
+            return f"PPC_RATE_HZ {rate:g} > SITL rate {sim_hz:.6g} Hz"
+        if abs(sim_hz / round(sim_hz / rate) - rate) > 1e-3 * rate:
+            return f"PPC_RATE_HZ {rate:g} is not {sim_hz:.6g} Hz / n"
         return None
 
     def arm(self, arm: bool, force: bool = False) -> tuple[bool, str]:
@@ -346,11 +444,12 @@ class Vehicle:
             return True, "Disarmed"
         if self.armed:
             return True, ""
-        why = None if force else self.prearm_failure()
+        why = self.arm_blocker() if force else self.prearm_failure()
         if why:
-            return False, f"PreArm: {why}"
+            return False, f"PreArm: {why}"[:50]
         try:
-            self._engage(self.kind)
+            # PPC_CTRL picks the law for the flight; it takes effect at arming
+            self._engage("ppc" if self.kind == "ppc" and self.params["PPC_CTRL"] == 0 else "baseline")
         except ValueError as exc:
             return False, f"PreArm: {exc}"[:50]
         self.armed = True
@@ -514,13 +613,14 @@ class Vehicle:
 
     # ------------------------------------------------------------------ the control step
     def _x(self) -> np.ndarray:
+        """The controller's measurement [angles; their rates], (2, 3), rad and rad/s (a new array)."""
         return np.array([self.euler, self.euler_rates])
 
     def _reference(self) -> np.ndarray:
         """[yd, yd', yd''] for the current mode (rad), computed now; the
         control step and the telemetry of a step share ``self.ref``."""
         if self.mode == MISSION:
-            return self.scenario.reference.derivatives(self.t - self.mission_t0, 2)
+            return self.mission_reference.derivatives2(self.t - self.mission_t0)
         return self.filter.derivatives(2)
 
     def on_sim_state(self, t: float, euler, body_rates, now_wall: float) -> np.ndarray:
@@ -529,14 +629,26 @@ class Vehicle:
         commands; zeros when disarmed)."""
         first = self.t is None
         dt = 0.0 if first else max(t - self.t, 0.0)
-        if first:
-            self.euler = np.array(euler, dtype=float)
-        else:
-            prev = self.euler
-            self.euler = np.array([unwrap_angle(prev[0], euler[0]), unwrap_angle(prev[1], euler[1]),
-                                   unwrap_angle(prev[2], euler[2])])
-        self.body_rates = np.array(body_rates, dtype=float)
-        self.euler_rates = np.array(body_rates_to_euler_rates(tuple(self.euler), tuple(self.body_rates)))
+        self.sim_steps_s.append(dt)
+        angles = (float(euler[0]), float(euler[1]), float(euler[2]))
+        if not first:
+            # unwrap_angle(prev, a) = prev + wrap_pi(a - prev), written out for
+            # plain floats: this runs every step (the library function checks
+            # its arguments and handles arrays, three times the cost)
+            unwrapped = []
+            for prev, a in zip(self.euler.tolist(), angles):
+                d = a - prev
+                if not math.isfinite(d):
+                    unwrapped.append(unwrap_angle(prev, a))  # raises, saying which angle is not finite
+                    continue
+                r = math.remainder(d, _TWO_PI)
+                unwrapped.append(prev + (r + _TWO_PI if r <= -math.pi else r))
+            angles = tuple(unwrapped)
+        rates = (float(body_rates[0]), float(body_rates[1]), float(body_rates[2]))
+        # one array for the state the law reads; euler and euler_rates are views of it
+        self._x6 = np.array(angles + self._euler_rates(angles, rates))
+        self.euler, self.euler_rates = self._x6[:3], self._x6[3:]
+        self.body_rates = np.array(rates)
         self.t, self.t_wall = t, now_wall
         if self.sim_lost_announced:
             self.sim_lost_announced = False
@@ -577,33 +689,50 @@ class Vehicle:
         return out
 
     # ------------------------------------------------------------------ the SITL link
+    def _euler_rates(self, angles, rates) -> tuple[float, float, float]:
+        """Euler-angle rates of a state; at pitch +-90 deg (gimbal lock) they
+        are undefined, so they are taken just short of it and the state
+        counted: the loop goes on (the law may fault and hand over to the
+        baseline) instead of the process failing."""
+        try:
+            return body_rates_to_euler_rates(angles, rates)
+        except ValueError:
+            self.counters["sim_state:gimbal_lock"] += 1
+            pitch = angles[1]
+            lock = math.pi / 2 + math.pi * math.floor((pitch - math.pi / 2) / math.pi + 0.5)
+            side = 1.0 if pitch >= lock else -1.0
+            return body_rates_to_euler_rates((angles[0], lock + side * 4 * SINGULARITY_TOLERANCE_RAD, angles[2]), rates)
+
     def on_sim_datagram(self, data: bytes, now_wall: float) -> None:
         """State from the SITL: ATTITUDE and SYSTEM_TIME (the step's time in
         microseconds, in time_unix_usec) in one datagram; ground truth in
         datagrams of its own, forwarded unchanged to the ground-station link.
         Answers with HIL_ACTUATOR_CONTROLS stamped with the state's time."""
-        msgs = self.sim_codec.parse_datagram(data)
-        if msgs and all(m.get_srcComponent() == TRUTH_COMPONENT for m in msgs):
+        frames, others = self.sim_link.parse_datagram(data)
+        if ((frames or others) and all(f.src_component == TRUTH_COMPONENT for f in frames)
+                and all(m.get_srcComponent() == TRUTH_COMPONENT for m in others)):
             self.outgoing.append(("gcs", bytes(data)))
             return
         att = stamp = None
-        for m in msgs:
-            kind = m.get_type()
-            if kind == "ATTITUDE":
-                att = m
-            elif kind == "SYSTEM_TIME":
-                stamp = m.time_unix_usec
-            elif kind == "LOCAL_POSITION_NED":
-                self.position = np.array([m.x, m.y, m.z])
-                self.velocity = np.array([m.vx, m.vy, m.vz])
+        for f in frames:
+            kind = f.msgid
+            if kind == ATTITUDE:
+                att = f.fields
+            elif kind == SYSTEM_TIME:
+                stamp = f.fields[0]  # time_unix_usec
+            elif kind == LOCAL_POSITION_NED:
+                self.sim_position_states += 1
+                self.position = np.array(f.fields[1:4])
+                self.velocity = np.array(f.fields[4:7])
         if att is None or stamp is None:
             self.counters["sim_rejected:incomplete"] += 1
             return
-        values = (att.roll, att.pitch, att.yaw, att.rollspeed, att.pitchspeed, att.yawspeed)
-        if not all(math.isfinite(v) for v in values):
+        values = att[1:7]  # roll, pitch, yaw, rollspeed, pitchspeed, yawspeed
+        # float32 fields: their sum cannot overflow, so it is finite exactly when all are
+        if not math.isfinite(sum(values)):
             self.counters["sim_rejected:not_finite"] += 1
             return
-        if max(abs(v) for v in values) > SANE_STATE:
+        if max(map(abs, values)) > SANE_STATE:
             self.counters["sim_rejected:out_of_range"] += 1
             return
         if stamp == self.last_stamp and self.last_actuator is not None:
@@ -616,11 +745,10 @@ class Vehicle:
             self.counters["sim_rejected:old"] += 1
             return
         self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
-        controls = [0.0] * 16
-        controls[: len(self.outputs)] = [float(v) for v in self.outputs]
+        controls = np.asarray(self.outputs, dtype=float).tolist()
+        controls += [0.0] * (16 - len(controls))
         self.last_stamp = stamp
-        self.last_actuator = self.sim_codec.encode(
-            self.sim_codec.mav.hil_actuator_controls_encode(stamp, controls, self._base_mode(), 0))
+        self.last_actuator = self.sim_link.encode_hil_actuator_controls(stamp, controls, self._base_mode(), 0)
         self.outgoing.append(("sim", self.last_actuator))
 
     def _thrust(self) -> float:
@@ -644,10 +772,10 @@ class Vehicle:
         self._enter_mode(MISSION if target == "mission" else modes.MODES["STABILIZED"])
 
     def _update_reference(self, dt: float) -> None:
+        self._check_ground_station()  # in every mode, AUTO.MISSION too (PX4's COM_DLL_EXCEPT = 0)
         if self.mode == MISSION:
             return
         offboard = modes.MODES["OFFBOARD"]
-        self._check_ground_station()
         if self.mode == offboard:
             sp = self.setpoint
             if sp is None or self.t - sp.t_sim > self.params["COM_OF_LOSS_T"] or self._stream_too_slow():
@@ -690,6 +818,22 @@ class Vehicle:
 
     def _control_step(self) -> None:
         ref = self.ref
+        ctrl = self.ctrl
+        if isinstance(ctrl, compiled.CompiledPPC):
+            # The compiled law steps in place (no copies of its state): a
+            # non-finite step leaves the state as it was, and after either
+            # fault the fallback starts the baseline from a state of its own.
+            x = self._x6
+            if not ctrl.step_into(self.ctrl_state, self.t, x, ref):
+                self._fallback("non-finite command")
+                return
+            z1 = ctrl.out[ctrl.Z1].tolist()
+            if not (abs(z1[0]) < 1.0 and abs(z1[1]) < 1.0 and abs(z1[2]) < 1.0):
+                self._fallback("error left the prescribed bounds")
+                return
+            self.diag = ctrl.snapshot(self.ctrl_state, x, ref)
+            self.u = self.diag.u
+            return
         with np.errstate(all="ignore"):
             u, state, diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), ref)
         fault = None
@@ -718,10 +862,27 @@ class Vehicle:
             self.sim_lost_announced = True
             self.last_wall_heartbeat = -math.inf
             self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL link lost: no new state")
+            if self.armed:
+                self._sim_loss_action()
         if now_wall - self.last_wall_heartbeat >= 1.0:
             self.last_wall_heartbeat = now_wall
             self._broadcast(self._heartbeat())
             self._broadcast(self._sys_status())
+
+    def _sim_loss_action(self) -> None:
+        """Armed with no usable state (none, frozen, garbage): the law flies
+        blind, so SIM_LOSS_ACT decides. HOLD takes effect from the first
+        good state back (level, the yaw then); disarm is flight termination,
+        as PX4 and ArduPilot offer for a lost attitude estimate."""
+        self.counters["failsafe:sim_lost"] += 1
+        action = self.params["SIM_LOSS_ACT"]
+        if action == 1:
+            self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: SITL link lost, HOLD")
+            if self.mode != modes.MODES["AUTO.LOITER"]:
+                self._enter_mode(modes.MODES["AUTO.LOITER"])
+        elif action == 2:
+            self.statustext(M.MAV_SEVERITY_EMERGENCY, "Failsafe: SITL link lost, disarming")
+            self.arm(False)
 
     # ------------------------------------------------------------------ messages
     def _base_mode(self) -> int:
@@ -760,8 +921,13 @@ class Vehicle:
         if self.armed and self.active == "baseline" and self.kind == "ppc":
             health &= ~M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
         enabled = sensors if self.armed else sensors & ~(M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
-        errors = sum(self.codec.rejected.values())
-        return self.mav.sys_status_encode(sensors, enabled, health, 0, 0, -1, -1, 0, min(errors, 65535), 0, 0, 0, 0)
+        # errors_comm: every frame the ground links dropped; errors_count1-4
+        # (autopilot-specific) by kind: signing, unknown message id, unknown
+        # incompatibility flag, bad CRC (docs/sitl.md)
+        rej = self.codec.rejected
+        counts = [min(n, 65535) for n in (sum(rej.values()), rej["signing"], rej["unknown_msgid"],
+                                          rej["incompat_flags"], rej["bad_crc"])]
+        return self.mav.sys_status_encode(sensors, enabled, health, 0, 0, -1, -1, 0, *counts)
 
     def _autopilot_version(self):
         caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE

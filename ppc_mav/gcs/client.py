@@ -214,7 +214,11 @@ class Vehicle:
         """Listen on ``url`` until an autopilot's HEARTBEAT arrives; :class:`NoVehicle` after ``timeout_s``.
 
         With ``signing_key`` (32 bytes) everything sent is MAVLink 2 signed, as
-        a vehicle that requires signing expects."""
+        a vehicle that requires signing expects, and frames received unsigned
+        or signed with another key are ignored. Signing is switched on once
+        the heartbeat is in: pymavlink starts a connection as MAVLink 1 and
+        replaces its protocol object at the first MAVLink 2 frame, settings
+        and all."""
         if _port_in_use(url):
             raise PortInUse(url)
         try:
@@ -222,10 +226,6 @@ class Vehicle:
                                               dialect="common")
         except (OSError, ValueError) as exc:
             raise GcsError(f"cannot open {url}: {exc}") from None
-        if signing_key is not None:
-            from ..mavlink.signing import enable_signing
-
-            enable_signing(conn.mav, signing_key)
         end = time.monotonic() + timeout_s
         while True:
             left = end - time.monotonic()
@@ -236,6 +236,13 @@ class Vehicle:
             if (hb is not None and hb.get_srcComponent() == AUTOPILOT_COMPONENT
                     and hb.autopilot != M.MAV_AUTOPILOT_INVALID):
                 conn.target_system, conn.target_component = hb.get_srcSystem(), hb.get_srcComponent()
+                if signing_key is not None:
+                    from ..mavlink.signing import enable_signing
+
+                    if conn.WIRE_PROTOCOL_VERSION != "2.0":
+                        conn.close()
+                        raise GcsError(f"{url}: the vehicle speaks MAVLink 1, which cannot be signed")
+                    enable_signing(conn.mav, signing_key)
                 return cls(conn, url, hb)
 
     def close(self) -> None:

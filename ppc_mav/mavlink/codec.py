@@ -4,8 +4,12 @@ pymavlink's parser is a stream parser: a truncated frame leaves bytes in its
 buffer that then swallow the start of the next, good frame. Over UDP every
 datagram carries whole frames, so :meth:`Codec.parse_datagram` resets the
 parser at each datagram boundary: garbage can cost at most its own datagram.
-Frames that fail (bad CRC, unknown message id, truncated) are counted by kind
-and dropped, never raised.
+Frames that fail are counted by kind in :attr:`Codec.rejected` and dropped,
+never raised: ``bad_crc``, ``unknown_msgid`` (a message id the dialect does
+not define: nothing can act on it), ``incompat_flags`` (a MAVLink 2 frame with
+an incompatibility flag other than 0x01, signed: the spec says a receiver that
+does not know a flag must drop the frame), ``truncated``, ``bad_data`` and,
+with a verifier, ``signing``.
 """
 
 from __future__ import annotations
@@ -15,10 +19,13 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .frames import split_frames
+from .frames import CRC_LEN, HEADER_LEN_V2, IFLAG_SIGNED, MAGIC_V2, SIGNATURE_LEN, frame_length
+from .signing import enable_signing, now_stamp
 
 MAVLink = mavlink.MAVLink
 HEADER_LEN_V1 = mavlink.HEADER_LEN_V1
+_BAD_DATA = mavlink.MAVLink_bad_data
+_UNKNOWN = mavlink.MAVLink_unknown
 
 
 class _NullFile:
@@ -48,8 +55,6 @@ class Codec:
         self._rx = MAVLink(_NullFile())
         self._rx.robust_parsing = True
         if self.sign_key is not None:
-            from .signing import enable_signing
-
             enable_signing(self._tx, self.sign_key)
 
     @property
@@ -58,7 +63,15 @@ class Codec:
         return self._tx
 
     def encode(self, msg) -> bytes:
-        """One frame for ``msg`` (a pymavlink message), MAVLink 2, next sequence."""
+        """One frame for ``msg`` (a pymavlink message), MAVLink 2, next sequence.
+
+        Signed, its timestamp is the wall clock's (or one past the last one,
+        if that is later): pymavlink only adds one per frame, so a long-lived
+        signer falls behind, and pymavlink on the other end rejects a new
+        stream more than a minute behind its own clock."""
+        if self.sign_key is not None:
+            signing = self._tx.signing
+            signing.timestamp = max(signing.timestamp, now_stamp())
         frame = msg.pack(self._tx)
         self._tx.seq = (self._tx.seq + 1) % 256
         return bytes(frame)
@@ -67,7 +80,7 @@ class Codec:
         """All good messages in one datagram; the rest is counted in ``rejected``."""
         if self.verifier is not None:
             kept = []
-            for frame in split_frames(data):
+            for frame in self._split(data):
                 if self.verifier.accept(frame):
                     kept.append(frame)
                 else:
@@ -87,9 +100,11 @@ class Codec:
             return []
         good = []
         for m in msgs:
-            kind = m.get_type()
-            if kind == "BAD_DATA":
+            kind = type(m)
+            if kind is _BAD_DATA:
                 self.rejected[_bad_reason(m)] += 1
+            elif kind is _UNKNOWN:
+                self.rejected["unknown_msgid"] += 1
             else:
                 good.append(m)
         leftover = len(rx.buf) - rx.buf_index
@@ -97,11 +112,34 @@ class Codec:
             self.rejected["truncated"] += 1
         return good
 
+    def _split(self, data: bytes) -> list[bytes]:
+        """The whole frames of ``data``, for the signature check. A MAVLink 2
+        frame with an unknown incompatibility flag is counted and skipped by
+        its declared length (as pymavlink skips it); bytes that start no frame
+        are skipped one at a time (see :func:`~ppc_mav.mavlink.frames.split_frames`)."""
+        frames = []
+        i, end = 0, len(data)
+        while i < end:
+            if data[i] == MAGIC_V2 and i + 3 <= end and data[i + 2] & ~IFLAG_SIGNED:
+                self.rejected["incompat_flags"] += 1
+                signed = SIGNATURE_LEN if data[i + 2] & IFLAG_SIGNED else 0
+                i += HEADER_LEN_V2 + data[i + 1] + CRC_LEN + signed
+                continue
+            n = frame_length(data, i)
+            if n is None:
+                i += 1
+                continue
+            frames.append(bytes(data[i:i + n]))
+            i += n
+        return frames
+
 
 def _bad_reason(msg) -> str:
     reason = str(getattr(msg, "reason", "bad data")).lower()
     if "crc" in reason:
         return "bad_crc"
+    if "incompat" in reason:
+        return "incompat_flags"
     if "unknown" in reason:
         return "unknown_msgid"
     if "signature" in reason:

@@ -8,6 +8,12 @@ listens on. Whatever the tool sends back to the proxy goes on to ``vehicle``
 is dropped with ``loss``, duplicated with ``duplicate``, and held for
 ``delay_s`` plus a uniform ``jitter_s`` (which reorders them). Decisions come
 from one ``random.Random(seed)``, so a run's impairments are reproducible.
+
+Between the autopilot and the SITL: give the autopilot ``[autopilot]
+sim_remote_port`` = the proxy's port, ``vehicle`` = the autopilot's SITL-link
+address (127.0.0.1:4561 + 10 i) and ``tool`` = the SITL's (127.0.0.1:4560 +
+10 i). The actuator messages then pass the proxy; the states go straight to
+the autopilot. ``python -m ppc_mav.mavlink.impair`` runs it as a process.
 """
 
 from __future__ import annotations
@@ -86,3 +92,45 @@ class Proxy:
                     self.imp.counts["out"] += 1
                 except OSError:
                     pass
+
+
+def _address(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    return host or "127.0.0.1", int(port)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m ppc_mav.mavlink.impair``: the proxy as a process of its own
+    (so its forwarding does not share an interpreter with whoever measures).
+    Stops on SIGINT or SIGTERM and prints the counts as one JSON line."""
+    import argparse
+    import json
+    import signal
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m ppc_mav.mavlink.impair", description=__doc__.splitlines()[0])
+    p.add_argument("--listen", type=int, required=True, metavar="PORT", help="the proxy's UDP port on 127.0.0.1")
+    p.add_argument("--vehicle", type=_address, required=True, metavar="HOST:PORT",
+                   help="datagrams from this address go to --tool; all others go here")
+    p.add_argument("--tool", type=_address, required=True, metavar="HOST:PORT")
+    p.add_argument("--loss", type=float, default=0.0)
+    p.add_argument("--duplicate", type=float, default=0.0)
+    p.add_argument("--delay", type=float, default=0.0, metavar="S")
+    p.add_argument("--jitter", type=float, default=0.0, metavar="S")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    imp = Impairment(args.loss, args.duplicate, args.delay, args.jitter, args.seed)
+    stop = threading.Event()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.set())
+    proxy = Proxy(args.listen, args.tool, args.vehicle, imp).start()
+    print(f"impair: listening on udp 127.0.0.1:{args.listen}, loss {args.loss:g}", file=sys.stderr, flush=True)
+    while not stop.wait(0.2):
+        pass
+    proxy.stop()
+    print(json.dumps(imp.counts), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -121,3 +121,83 @@ def command(conn, cmd: int, *params, timeout: float = 3.0):
                                            "NAMED_VALUE_FLOAT", "HIL_STATE_QUATERNION"):
             stash.append(m)  # a reply that came with the ACK: keep it for wait_for
     return acks
+
+
+def child_processes(pid: int) -> dict[int, str]:
+    """The live child processes of ``pid`` as {pid: command line}, from /proc."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+        except OSError:
+            continue  # gone meanwhile
+        fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) ": state, ppid, ...
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out[int(entry.name)] = cmdline
+    return out
+
+
+def alive(pid: int) -> bool:
+    """True while ``pid`` exists and is not a zombie."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rindex(")") + 2] != "Z"
+
+
+def config_with(tmp_path, base: str, toml: str) -> Path:
+    """A copy of ``configs/base`` with the TOML tables ``toml`` appended
+    (tables the base file does not have, e.g. ``[autopilot]``)."""
+    path = Path(tmp_path) / f"{Path(base).stem}_{abs(hash(toml)) % 10**8}.toml"
+    path.write_text((CONFIGS / base).read_text() + "\n" + toml)
+    return path
+
+
+def send_together(conn, *msgs) -> None:
+    """``msgs`` (pymavlink messages) packed by ``conn`` into ONE datagram, sent
+    where ``conn`` sends (the vehicle's ground link): the vehicle handles them
+    at the same simulation time."""
+    data = b""
+    for msg in msgs:
+        data += msg.pack(conn.mav)
+        conn.mav.seq = (conn.mav.seq + 1) % 256
+    conn.write(data)
+
+
+_confirmations = itertools.count(1)
+
+
+def drain(conn) -> None:
+    """Read and drop what is queued on ``conn``. Before a request whose reply
+    matters: a socket buffer left full while the test did something else
+    would drop the reply, which comes within a millisecond."""
+    while conn.recv_match(blocking=False) is not None:
+        pass
+    _stash(conn).clear()
+
+
+def answer(conn, cmd: int, *params, timeout: float = 3.0) -> tuple[list[int], list[str]]:
+    """(results of the COMMAND_ACKs, STATUSTEXTs) for one COMMAND_LONG. Each
+    call is a new request with its own confirmation number, so the vehicle
+    does not take it for a network duplicate of the last one. The vehicle's
+    STATUSTEXT about a command comes before its ACK; texts are collected
+    from the send until 0.3 s after the ACK."""
+    p = list(params) + [0.0] * (7 - len(params))
+    drain(conn)
+    conn.mav.command_long_send(conn.target_system, conn.target_component, cmd, next(_confirmations) % 256, *p)
+    acks, texts = [], []
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        m = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.1)
+        if m is None:
+            continue
+        if m.get_type() == "STATUSTEXT":
+            texts.append(m.text)
+        elif m.command == cmd:
+            acks.append(m.result)
+            end = min(end, time.monotonic() + 0.3)
+    return acks, texts
