@@ -72,7 +72,8 @@ BATCH_SIZES = (1, 64, 1024, 4096)
 def batch_throughput(config: str | Path, sizes=BATCH_SIZES, *, vehicle_steps: float = 4e6,
                      numpy_vehicle_steps: float = 2e5, repeats: int = 3) -> list[dict]:
     """Vehicle-steps per second of the batch engines for each N: the compiled
-    kernel (metrics folded in, no time series: how sweeps fly) and the plain
+    kernel (metrics folded in at every recorded step, no time series: how
+    sweeps fly) and the plain
     numpy batch, on N copies of ``config`` with the initial attitude spread
     so the vehicles differ. About ``vehicle_steps`` per measurement (fewer
     for numpy, which is slower), best of ``repeats``."""
@@ -90,12 +91,13 @@ def batch_throughput(config: str | Path, sizes=BATCH_SIZES, *, vehicle_steps: fl
         if compiled.available():
             packed = compiled.pack(scenarios)
             steps = max(20, int(vehicle_steps / n))
-            compiled.run(packed, steps=1, dt=dt, substeps=base.run.physics_substeps, record_every=steps, record=False)
+            every = base.run.record_every  # the metrics fold every recorded step, as in a sweep
+            compiled.run(packed, steps=1, dt=dt, substeps=base.run.physics_substeps, record_every=every, record=False)
             best = float("inf")
             for _ in range(repeats):
                 wall0 = time.perf_counter()
-                compiled.run(packed, steps=steps, dt=dt, substeps=base.run.physics_substeps, record_every=steps,
-                             record=False, transient_s=base.run.transient_s)
+                compiled.run(packed, steps=steps, dt=dt, substeps=base.run.physics_substeps, record_every=every,
+                             record=False, transient_s=min(base.run.transient_s, steps * dt / 2))
                 best = min(best, time.perf_counter() - wall0)
             row.update(compiled_steps=steps, compiled_vehicle_steps_per_s=n * steps / best)
             arrays = packed.arrays

@@ -35,7 +35,14 @@ except ImportError:  # pragma: no cover
 
 from .lanemath import vexp, vpow, vtanh
 
-LANES = 32  #: vehicles per block: enough for LLVM's vector loops (4 doubles x 4 interleaved)
+LANES = 64  #: vehicles per block at most: enough for LLVM's vector loops (4 doubles x 4 interleaved)
+
+
+def block_width(n: int, threads: int) -> int:
+    """Vehicles per block for a batch of ``n`` on ``threads`` cores: as wide
+    as ``LANES`` when there are vehicles enough to keep every core busy,
+    narrower when there are not. A vehicle's results do not depend on it."""
+    return max(1, min(LANES, -(-n // max(1, threads))))
 
 #: Rows of the per-axis parameter block ``P[row, axis]`` of one vehicle.
 P_ROWS = ("m_gain", "m_drift", "p_gain", "k1", "k2", "rho0", "rho_inf", "decay", "c_lower", "c_upper",
@@ -285,24 +292,29 @@ def _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
             ub = sc[6, b]
             u[a, b] = min(max(va, -ub), ub) if sc[5, b] > 0.5 else va
     # rates for the next propagation (observer 14, adaptive law 16, eq. 61)
+    saturating = False
+    for b in range(nb):
+        saturating = saturating or sc[5, b] > 0.5
     for a in range(3):
         b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
         for b in range(nb):
             fn = x[3 + b0, b] * x[3 + b1, b] * P[1, a, b]
             xhr[a, b] = P[0, a, b] * u[a, b] + fn + dh[a, b]
-            ub = sc[6, b]
-            gr = -gam[a, b] + P[0, a, b] * (ub * vtanh(v[a, b] / ub) - v[a, b])
-            gamr[a, b] = gr if sc[5, b] > 0.5 else gamr[a, b]
+        if saturating:  # a block without saturation keeps gamma at zero and skips its tanh
+            for b in range(nb):
+                ub = sc[6, b]
+                gr = -gam[a, b] + P[0, a, b] * (ub * vtanh(v[a, b] / ub) - v[a, b])
+                gamr[a, b] = gr if sc[5, b] > 0.5 else gamr[a, b]
     for b in range(nb):
         tprev[b] = t
 
 
 @_kernel
-def _fly_block(blk, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
+def _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
                steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma):
     n = X0.shape[0]
-    nb = min(LANES, n)
-    i0 = blk * nb
+    nb = min(width, n)
+    i0 = blk * width
     real = min(nb, n - i0)
     idx = np.empty(nb, dtype=np.int64)
     for b in range(nb):
@@ -343,7 +355,18 @@ def _fly_block(blk, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a,
     k1, k2, k3, k4, tmp = (np.zeros((6, nb)), np.zeros((6, nb)), np.zeros((6, nb)), np.zeros((6, nb)),
                            np.zeros((6, nb)))
     d0, d1, d2 = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
-    alive = np.ones(nb, dtype=np.bool_)
+    live = np.zeros(nb)  # 1.0 while the lane's vehicle flies; spare lanes of a short block never count
+    live[:real] = 1.0
+    check = np.zeros(nb)
+    mS = np.empty((M_SCALARS, nb))
+    mA = np.empty((A_COLUMNS, 3, nb))
+    for b in range(nb):
+        i = idx[b]
+        for c in range(M_SCALARS):
+            mS[c, b] = mf[i, c]
+        for a in range(3):
+            for c in range(A_COLUMNS):
+                mA[c, a, b] = ma[i, a, c]
     pg, pd, py = P[2], P[14], P[15]
     record = oy.shape[1] > 0
     every_dt = every * dt
@@ -354,25 +377,28 @@ def _fly_block(blk, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a,
         _reference(k, t, P[17], ra, rw, rp, rg, rsn, rcs, yd, yd1, yd2)
         _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
              g0, g1, s, dh, v, u, z1, z2, w, lo, hi, acc3, ratio)
+        # retire a lane whose command or state is not finite (x - x is NaN
+        # exactly for NaN and infinity, so one vector loop finds them)
+        for b in range(nb):
+            c = 0.0
+            for a in range(3):
+                c += (u[a, b] - u[a, b]) + (x[a, b] - x[a, b]) + (x[3 + a, b] - x[3 + a, b])
+            check[b] = c
         for b in range(real):
-            if alive[b]:
-                ok = True
-                for a in range(3):
-                    ok = ok and math.isfinite(u[a, b]) and math.isfinite(x[a, b]) and math.isfinite(x[3 + a, b])
-                if not ok:
-                    alive[b] = False
-                    orec[i0 + b] = j
-                    mf[i0 + b, M_DIVERGED] = t
+            if live[b] > 0.0 and check[b] != 0.0:
+                live[b] = 0.0
+                orec[i0 + b] = j
+                mS[M_DIVERGED, b] = t
         if k % every == 0:
             t_rec = j * every_dt
+            _metrics(t_rec, t_rec >= transient, live, x, yd, z1, u, v, sc, mS, mA)
             if record:
                 _disturbance(k, 0, 0, t, P[16], da, dw, dp, dg, dsn, d0)
                 _plant_rate(x, u, pg, pd, py, d0, k1)
             for b in range(real):
-                if not alive[b]:
+                if live[b] == 0.0:
                     continue
                 i = i0 + b
-                _metrics(i, b, t_rec, transient, x, yd, z1, u, v, sc, mf, ma)
                 if record:
                     for a in range(3):
                         oy[i, j, a] = x[a, b]
@@ -398,47 +424,57 @@ def _fly_block(blk, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a,
             _disturbance(k, sub, 2, ts + hstep, P[16], da, dw, dp, dg, dsn, d2)
             _rk4(x, u, hstep, pg, pd, py, d0, d1, d2, k1, k2, k3, k4, tmp)
     for b in range(real):
-        if alive[b]:
+        if live[b] > 0.0:
             orec[i0 + b] = j
+        for c in range(M_SCALARS):
+            mf[i0 + b, c] = mS[c, b]
+        for a in range(3):
+            for c in range(A_COLUMNS):
+                ma[i0 + b, a, c] = mA[c, a, b]
 
 
 @_kernel
-def _metrics(i, b, t, transient, x, yd, z1, u, v, sc, mf, ma):
-    """Fold one recorded sample of lane ``b`` (vehicle ``i``) into its
-    metrics, as ``analysis.metrics.compute_metrics`` reads a time series."""
-    mf[i, M_SAMPLES] += 1.0
-    violating = False
-    for a in range(3):
-        az = abs(z1[a, b])
-        violating = violating or az >= 1.0
-        ma[i, a, A_MARGIN] = min(ma[i, a, A_MARGIN], 1.0 - az)
-        ma[i, a, A_MAX_U] = max(ma[i, a, A_MAX_U], abs(u[a, b]))
-        ma[i, a, A_MAX_V] = max(ma[i, a, A_MAX_V], abs(v[a, b]))
-        if sc[5, b] > 0.5 and abs(v[a, b]) >= sc[6, b]:
-            ma[i, a, A_SATURATED] += 1.0
-    if violating:
-        mf[i, M_VIOLATIONS] += 1.0
-        if mf[i, M_FIRST_VIOLATION] != mf[i, M_FIRST_VIOLATION]:
-            mf[i, M_FIRST_VIOLATION] = t
-    if t >= transient:
-        mf[i, M_WINDOW] += 1.0
-        if mf[i, M_WINDOW] == 1.0:
-            mf[i, M_WINDOW_T0] = t
-        mf[i, M_WINDOW_T1] = t
+def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA):
+    """Fold one recorded sample into every live lane's metrics, as
+    ``analysis.metrics.compute_metrics`` reads a time series; lanes with
+    ``live`` 0 keep theirs. ``mS[column, lane]``, ``mA[column, axis, lane]``."""
+    nb = live.size
+    for b in range(nb):
+        lv = live[b] > 0.0
+        viol = 0.0
+        for a in range(3):
+            az = abs(z1[a, b])
+            viol = 1.0 if az >= 1.0 else viol
+            mA[A_MARGIN, a, b] = min(mA[A_MARGIN, a, b], 1.0 - az) if lv else mA[A_MARGIN, a, b]
+            mA[A_MAX_U, a, b] = max(mA[A_MAX_U, a, b], abs(u[a, b])) if lv else mA[A_MAX_U, a, b]
+            mA[A_MAX_V, a, b] = max(mA[A_MAX_V, a, b], abs(v[a, b])) if lv else mA[A_MAX_V, a, b]
+            sat = lv and sc[5, b] > 0.5 and abs(v[a, b]) >= sc[6, b]
+            mA[A_SATURATED, a, b] += 1.0 if sat else 0.0
+        mS[M_SAMPLES, b] += 1.0 if lv else 0.0
+        mS[M_VIOLATIONS, b] += viol if lv else 0.0
+        first = mS[M_FIRST_VIOLATION, b]
+        mS[M_FIRST_VIOLATION, b] = t if (lv and viol > 0.0 and first != first) else first  # noqa: PLR0124
+    if not in_window:
+        return
+    for b in range(nb):
+        lv = live[b] > 0.0
+        n = mS[M_WINDOW, b] + (1.0 if lv else 0.0)
+        mS[M_WINDOW_T0, b] = t if (lv and n == 1.0) else mS[M_WINDOW_T0, b]
+        mS[M_WINDOW_T1, b] = t if lv else mS[M_WINDOW_T1, b]
         for a in range(3):
             e = x[a, b] - yd[a, b]
-            ma[i, a, A_SUM_E2] += e * e
-            ma[i, a, A_MAX_E] = max(ma[i, a, A_MAX_E], abs(e))
-            if mf[i, M_WINDOW] > 1.0:
-                ma[i, a, A_TV] += abs(u[a, b] - ma[i, a, A_LAST_U])
-            ma[i, a, A_LAST_U] = u[a, b]
+            mA[A_SUM_E2, a, b] += e * e if lv else 0.0
+            mA[A_MAX_E, a, b] = max(mA[A_MAX_E, a, b], abs(e)) if lv else mA[A_MAX_E, a, b]
+            mA[A_TV, a, b] += abs(u[a, b] - mA[A_LAST_U, a, b]) if (lv and n > 1.0) else 0.0
+            mA[A_LAST_U, a, b] = u[a, b] if lv else mA[A_LAST_U, a, b]
+        mS[M_WINDOW, b] = n
 
 
 @_parallel
-def fly(Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
+def fly(width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
         steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma):
-    """Fly every vehicle, ``LANES`` at a time, the blocks spread over the cores."""
-    blocks = (X0.shape[0] + LANES - 1) // LANES
+    """Fly every vehicle, ``width`` at a time, the blocks spread over the cores."""
+    blocks = (X0.shape[0] + width - 1) // width
     for blk in _prange(blocks):
-        _fly_block(blk, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
+        _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
                    steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma)
