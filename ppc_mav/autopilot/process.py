@@ -29,7 +29,7 @@ class Autopilot:
     """``spin_yield``: while busy-polling, give the core away (``sched_yield``)
     after each empty poll. On an idle core that costs a system call per poll;
     on a busy one it lets the other runnable process -- often the SITL -- run
-    instead of spinning out a whole time slice (``ppc-mav bench --pair``
+    instead of spinning out a whole time slice (``ppc-mav bench``
     measures both)."""
 
     def __init__(self, scenario, cfg: AutopilotConfig, spin_yield: bool = True):
@@ -82,7 +82,7 @@ class Autopilot:
         than the whole step. Each empty poll yields the core (``spin_yield``):
         on an idle machine that costs little, and when a third process wants
         the core it keeps the pair from spinning it away
-        (``ppc-mav bench --pair`` measures all three ways)."""
+        (``ppc-mav bench`` measures all three ways)."""
         sim, gcs, api = self.links["sim"], self.links["gcs"], self.links["api"]
         socks = [sim.sock, gcs.sock, api.sock]
         next_wall = time.monotonic() + 0.1
