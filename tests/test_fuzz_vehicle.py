@@ -47,7 +47,7 @@ def check_invariants(v, params_before):
         assert isinstance(data, bytes) and link in ("gcs", "api", "sim")
 
 
-FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 @FUZZ
