@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .frames import CRC_LEN, HEADER_LEN_V2, IFLAG_SIGNED, MAGIC_V2, SIGNATURE_LEN, frame_length
+from .frames import split_frames
 from .signing import enable_signing, now_stamp
 
 MAVLink = mavlink.MAVLink
@@ -113,25 +113,13 @@ class Codec:
         return good
 
     def _split(self, data: bytes) -> list[bytes]:
-        """The whole frames of ``data``, for the signature check. A MAVLink 2
-        frame with an unknown incompatibility flag is counted and skipped by
-        its declared length (as pymavlink skips it); bytes that start no frame
-        are skipped one at a time (see :func:`~ppc_mav.mavlink.frames.split_frames`)."""
-        frames = []
-        i, end = 0, len(data)
-        while i < end:
-            if data[i] == MAGIC_V2 and i + 3 <= end and data[i + 2] & ~IFLAG_SIGNED:
-                self.rejected["incompat_flags"] += 1
-                signed = SIGNATURE_LEN if data[i + 2] & IFLAG_SIGNED else 0
-                i += HEADER_LEN_V2 + data[i + 1] + CRC_LEN + signed
-                continue
-            n = frame_length(data, i)
-            if n is None:
-                i += 1
-                continue
-            frames.append(bytes(data[i:i + n]))
-            i += n
-        return frames
+        """The whole frames of ``data``, for the signature check; a MAVLink 2
+        frame with an unknown incompatibility flag is counted and skipped
+        (:func:`~ppc_mav.mavlink.frames.split_frames`)."""
+        return split_frames(data, on_incompat=self._count_incompat)
+
+    def _count_incompat(self) -> None:
+        self.rejected["incompat_flags"] += 1
 
 
 def _bad_reason(msg) -> str:

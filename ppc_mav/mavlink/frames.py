@@ -44,7 +44,7 @@ def frame_length(buf: bytes, offset: int = 0) -> int | None:
     return n if offset + n <= end else None
 
 
-def split_frames(datagram: bytes) -> list[bytes]:
+def split_frames(datagram: bytes, on_incompat=None) -> list[bytes]:
     """The whole frames in one UDP datagram, in order.
 
     A datagram may carry several frames back to back (the autopilot packs up to
@@ -53,10 +53,20 @@ def split_frames(datagram: bytes) -> list[bytes]:
     truncated last frame is dropped. CRCs are not checked (see the module
     docstring): a stray 0xFE/0xFD in garbage can be taken for a frame start,
     which at worst logs a frame pymavlink will later report as bad data.
+
+    With ``on_incompat`` (called once per such frame), a MAVLink 2 frame
+    with an incompatibility flag other than signing is skipped whole by its
+    declared length, as pymavlink skips it, instead of being returned.
     """
     frames = []
     i, end = 0, len(datagram)
     while i < end:
+        if (on_incompat is not None and datagram[i] == MAGIC_V2 and i + 3 <= end
+                and datagram[i + 2] & ~IFLAG_SIGNED):
+            on_incompat()
+            signed = SIGNATURE_LEN if datagram[i + 2] & IFLAG_SIGNED else 0
+            i += HEADER_LEN_V2 + datagram[i + 1] + CRC_LEN + signed
+            continue
         n = frame_length(datagram, i)
         if n is None:
             i += 1

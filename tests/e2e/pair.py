@@ -201,3 +201,13 @@ def answer(conn, cmd: int, *params, timeout: float = 3.0) -> tuple[list[int], li
             acks.append(m.result)
             end = min(end, time.monotonic() + 0.3)
     return acks, texts
+
+
+def read_with_pymavlink(path) -> list:
+    """Every message of a tlog, read by pymavlink's own log reader."""
+    conn = mavutil.mavlink_connection(str(path), dialect="common")
+    msgs = []
+    while (m := conn.recv_match()) is not None:
+        msgs.append(m)
+    conn.close()
+    return msgs

@@ -14,11 +14,10 @@ import sys
 import time
 
 import pytest
-from pymavlink import mavutil
 
 from ppc_mav.gcs import recorder, tlog
 
-from .pair import Pair
+from .pair import Pair, read_with_pymavlink
 
 pytestmark = pytest.mark.timeout(120)
 # the main CLI has no ``log`` yet: run the recorder's own entry point
@@ -67,15 +66,6 @@ def wait_for_records(path, n: int, timeout: float = 20.0) -> None:
             return
         time.sleep(0.05)
     raise TimeoutError(f"fewer than {n} records in {path} after {timeout} s")
-
-
-def read_with_pymavlink(path) -> list:
-    conn = mavutil.mavlink_connection(str(path), dialect="common")
-    msgs = []
-    while (m := conn.recv_match()) is not None:
-        msgs.append(m)
-    conn.close()
-    return msgs
 
 
 def test_records_a_complete_readable_log(pair, tmp_path):

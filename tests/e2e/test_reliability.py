@@ -29,7 +29,18 @@ from ppc_mav.autopilot.params import INT32, REAL32, decode_value, encode_value
 from ppc_mav.gcs import tlog
 
 from . import failsafe_times
-from .pair import CONFIGS, Pair, _instances, alive, answer, child_processes, config_with, drain, wait_for
+from .pair import (
+    CONFIGS,
+    Pair,
+    _instances,
+    alive,
+    answer,
+    child_processes,
+    config_with,
+    drain,
+    read_with_pymavlink,
+    wait_for,
+)
 
 pytestmark = pytest.mark.timeout(120)
 CLI = [sys.executable, "-m", "ppc_mav.cli"]
@@ -53,15 +64,6 @@ def wait_records(path, n: int, kinds: set[int] = frozenset(), timeout: float = 2
                 return
         time.sleep(0.1)
     raise TimeoutError(f"{path}: fewer than {n} records with ids {sorted(kinds)} after {timeout} s")
-
-
-def pymavlink_read_all(path) -> list:
-    conn = mavutil.mavlink_connection(str(path), dialect="common")
-    msgs = []
-    while (m := conn.recv_match()) is not None:
-        msgs.append(m)
-    conn.close()
-    return msgs
 
 
 # -- a signal stops the recording pair and the recorder; every log is whole ------------------
@@ -106,7 +108,7 @@ def test_a_signal_stops_pair_and_recorder_and_leaves_complete_logs(tmp_path, how
     data = flight.read_bytes()
     records, good = tlog.scan(data)
     assert good == len(data), f"{len(data) - good} bytes of garbage after the last whole record"
-    msgs = pymavlink_read_all(flight)
+    msgs = read_with_pymavlink(flight)
     assert len(msgs) == len(records) > 300 and "BAD_DATA" not in {m.get_type() for m in msgs}
     assert {"HEARTBEAT", "PARAM_VALUE", "DEBUG_FLOAT_ARRAY"} <= {m.get_type() for m in msgs}
 
@@ -209,7 +211,7 @@ def fly_with_actuator_loss(tmp_path, loss: float, seconds: float, seed: int) -> 
     counts = json.loads(outs["proxy"].strip().splitlines()[-1])
     ts, info = read_log(flight)
     metrics = compute_metrics(ts, transient_s=float(ts.t[0]))
-    faults = [m.text for m in pymavlink_read_all(flight) if m.get_type() == "STATUSTEXT" and "PPC fault" in m.text]
+    faults = [m.text for m in read_with_pymavlink(flight) if m.get_type() == "STATUSTEXT" and "PPC fault" in m.text]
     # the scenario starts with the yaw error at 0.9 of its bound (9 rad of
     # rho0 = 10), so the first second sets the overall minimum; past it the
     # margin says how the law tracks, not where it began
