@@ -216,13 +216,7 @@ def run(arrays: dict, n_vehicles: int, *, steps: int, dt: float, substeps: int, 
     if wrong:
         raise ValueError(f"arrays {', '.join(wrong)}: leading axis must be n_vehicles = {n}")
     nrec = steps // every + 1
-    out = {
-        "y": np.full((n, nrec, 3), np.nan), "yd": np.full((n, nrec, 3), np.nan),
-        "v": np.full((n, nrec, 3), np.nan), "u": np.full((n, nrec, 3), np.nan),
-        "z": np.full((n, nrec, 2, 3), np.nan), "delta_hat": np.full((n, nrec, 3), np.nan),
-        "w_norm": np.full((n, nrec, 3), np.nan), "delta_true": np.full((n, nrec, 3), np.nan),
-        "recorded": np.zeros(n, dtype=np.int64),
-    }
+    out = compiled.empty_record(n, nrec)
     if n:
         with np.errstate(all="ignore"):  # a diverging vehicle overflows before it is dropped
             _fly(_constants(arrays), out, steps, float(dt), substeps, every)

@@ -167,6 +167,16 @@ def _grid_axes(centres):
     return c0, c1
 
 
+def empty_record(n: int, samples: int) -> dict:
+    """The time series of ``n`` vehicles, ``samples`` long, all NaN, and
+    ``recorded`` (samples each vehicle filled) at zero."""
+    shapes = {"y": (3,), "yd": (3,), "v": (3,), "u": (3,), "z": (2, 3), "delta_hat": (3,), "w_norm": (3,),
+              "delta_true": (3,)}
+    out = {key: np.full((n, samples, *shape), np.nan) for key, shape in shapes.items()}
+    out["recorded"] = np.zeros(n, dtype=np.int64)
+    return out
+
+
 def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: int,
         record: bool = True, transient_s: float = 0.0):
     """Fly the packed vehicles in the batch kernel (:mod:`ppc_mav.sim.lanes`).
@@ -184,13 +194,7 @@ def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: i
     n = packed.n_vehicles
     nrec = steps // record_every + 1
     kept = nrec if record else 0
-    out = {
-        "y": np.full((n, kept, 3), np.nan), "yd": np.full((n, kept, 3), np.nan),
-        "v": np.full((n, kept, 3), np.nan), "u": np.full((n, kept, 3), np.nan),
-        "z": np.full((n, kept, 2, 3), np.nan), "delta_hat": np.full((n, kept, 3), np.nan),
-        "w_norm": np.full((n, kept, 3), np.nan), "delta_true": np.full((n, kept, 3), np.nan),
-        "recorded": np.zeros(n, dtype=np.int64),
-    }
+    out = empty_record(n, kept)
     P = np.ascontiguousarray(np.stack([a[name] for name in lanes.P_ROWS], axis=1))
     c0, c1 = _grid_axes(a["centres"])
     r_first, r_group = _groups(a["r_w"], a["r_p"])
