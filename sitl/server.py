@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 import select
 import signal
 import sys
@@ -183,18 +182,12 @@ class Sitl:
         Returns at the first datagram that holds the answer: the autopilot
         answers each state once (a repeated state with the same bytes), and
         what is still queued is read, and skipped as old, at the next step."""
-        recv = self.link.sock.recvfrom
         clock = time.perf_counter
-        give_way = os.sched_yield if self.spin_yield else None
         end = clock() + spin_s
-        while clock() < end:
-            try:
-                data, _ = recv(65535)
-            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
-                if give_way is not None:
-                    give_way()
-                continue
-            self.link.received += 1
+        while (left := end - clock()) > 0:
+            data = self.link.spin_receive(left, self.spin_yield)
+            if data is None:
+                return None
             u = self.actuator_in(data, stamp)
             if u is not None:
                 return u

@@ -86,13 +86,19 @@ def test_key_file_must_hold_32_bytes(tmp_path):
         load_key(tmp_path / "none")
 
 
-def test_vehicle_with_signing_required_ignores_unsigned_and_forged_commands(tmp_path):
+def signing_vehicle(tmp_path) -> Vehicle:
+    """A vehicle that requires signing with KEY, with one state from the SITL."""
     keyfile = tmp_path / "key"
     keyfile.write_bytes(KEY)
     s = load_scenario(CONFIGS / "paper_case1_inverse_law.toml")
     s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, signing_key_file=str(keyfile)))
     v = Vehicle(s, s.autopilot)
     v.on_sim_state(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    return v
+
+
+def test_vehicle_with_signing_required_ignores_unsigned_and_forged_commands(tmp_path):
+    v = signing_vehicle(tmp_path)
     arm = lambda mav: bytes(mav.command_long_encode(v.sysid, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav))
     set_k1 = lambda mav: bytes(mav.param_set_encode(v.sysid, 1, b"PPC_K1_R", 50.0, 9).pack(mav))
     for mav in (mavlink.MAVLink(None, 255, 190), sender(OTHER)):  # unsigned, wrong key
@@ -117,12 +123,7 @@ def test_vehicle_with_signing_required_ignores_unsigned_and_forged_commands(tmp_
 def test_rejections_are_reported_by_kind_at_once_when_new_and_counted_in_sys_status(tmp_path):
     from ppc_mav.mavlink.codec import Codec
 
-    keyfile = tmp_path / "key"
-    keyfile.write_bytes(KEY)
-    s = load_scenario(CONFIGS / "paper_case1_inverse_law.toml")
-    s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, signing_key_file=str(keyfile)))
-    v = Vehicle(s, s.autopilot)
-    v.on_sim_state(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+    v = signing_vehicle(tmp_path)
     reader = Codec(255, 190)
 
     def texts_after(frame: bytes) -> list[str]:

@@ -11,7 +11,6 @@ before anything else is read, which is what keeps lockstep fast.
 
 from __future__ import annotations
 
-import os
 import select
 import signal
 import sys
@@ -40,11 +39,11 @@ class Autopilot:
         self.links = {
             "gcs": UdpEndpoint(("127.0.0.1", cfg.gcs_local_port), (host, cfg.gcs_remote_port), name="gcs"),
             "api": UdpEndpoint(("127.0.0.1", cfg.api_local_port), (host, cfg.api_remote_port), name="api"),
-            "sim": UdpEndpoint(("127.0.0.1", cfg.sim_local_port), ("127.0.0.1", cfg.sim_remote_port), name="sim"),
+            # states are taken from the configured SITL only: anyone else on
+            # the machine could otherwise fly the vehicle by sending it attitudes
+            "sim": UdpEndpoint(("127.0.0.1", cfg.sim_local_port), ("127.0.0.1", cfg.sim_remote_port), name="sim",
+                               accept_from=("127.0.0.1", cfg.sim_state_port or cfg.sim_remote_port)),
         }
-        # states are taken from the configured SITL only: anyone else on the
-        # machine could otherwise fly the vehicle by sending it attitudes
-        self.sim_peer = ("127.0.0.1", cfg.sim_state_port or cfg.sim_remote_port)
         self.running = True
 
     def describe(self) -> str:
@@ -109,10 +108,7 @@ class Autopilot:
                 continue
             now = time.monotonic()
             if sim.sock in ready:
-                for data, addr in sim.receive():
-                    if addr != self.sim_peer:
-                        self.vehicle.counters["sim_rejected:foreign"] += 1
-                        continue
+                for data, _ in sim.receive():
                     self.vehicle.on_sim_datagram(data, now)
                     self.flush()
                 fast = now - last_sim < FAST_STREAM_S
@@ -125,25 +121,12 @@ class Autopilot:
                 next_wall = now + min(0.1, self.cfg.sim_timeout_s / 2)
 
     def _spin(self, sim, spin_s: float) -> bool:
-        clock = time.perf_counter
-        end = clock() + spin_s
-        recv = sim.sock.recvfrom
-        give_way = os.sched_yield if self.spin_yield else None
-        while clock() < end:
-            try:
-                data, addr = recv(65535)
-            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
-                if give_way is not None:
-                    give_way()
-                continue
-            sim.received += 1
-            if addr != self.sim_peer:
-                self.vehicle.counters["sim_rejected:foreign"] += 1
-                continue
-            self.vehicle.on_sim_datagram(data, time.monotonic())
-            self.flush()
-            return True
-        return False
+        data = sim.spin_receive(spin_s, self.spin_yield)
+        if data is None:
+            return False
+        self.vehicle.on_sim_datagram(data, time.monotonic())
+        self.flush()
+        return True
 
     def _poll_ground(self, now: float) -> None:
         for name in ("gcs", "api"):

@@ -1,18 +1,26 @@
 """A UDP endpoint: one bound socket that sends to one configured address.
 
 Replies and telemetry go to the configured remote only; a datagram from any
-other address is read but never makes that address a destination.
+other address is read but never makes that address a destination. With
+``accept_from`` the endpoint also takes datagrams from that one address only
+(the others are read, counted in ``foreign`` and dropped): the SITL link,
+where a stranger's states would otherwise fly the vehicle.
 """
 
 from __future__ import annotations
 
+import os
 import socket
+import time
 
 
 class UdpEndpoint:
-    def __init__(self, local: tuple[str, int], remote: tuple[str, int] | None, *, name: str = ""):
+    def __init__(self, local: tuple[str, int], remote: tuple[str, int] | None, *, name: str = "",
+                 accept_from: tuple[str, int] | None = None):
         self.name = name or f"{local[0]}:{local[1]}"
         self.remote = remote
+        self.accept_from = accept_from
+        self.foreign = 0
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         try:
@@ -48,8 +56,35 @@ class UdpEndpoint:
             except ConnectionRefusedError:
                 continue  # an earlier send bounced; nothing to read
             self.received += 1
+            if self.accept_from is not None and addr != self.accept_from:
+                self.foreign += 1
+                continue
             out.append((data, addr))
         return out
+
+    def spin_receive(self, spin_s: float, give_way: bool = True) -> bytes | None:
+        """Busy-poll up to ``spin_s`` for the next datagram (from
+        ``accept_from`` when set); None when none came. With ``give_way`` the
+        process yields its core after each empty poll: within a few percent
+        of plain polling on an idle machine, close to blocking on a loaded
+        one (``ppc-mav bench`` measures the three)."""
+        recv = self.sock.recvfrom
+        clock = time.perf_counter
+        yield_core = os.sched_yield if give_way else None
+        end = clock() + spin_s
+        while clock() < end:
+            try:
+                data, addr = recv(65535)
+            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                if yield_core is not None:
+                    yield_core()
+                continue
+            self.received += 1
+            if self.accept_from is not None and addr != self.accept_from:
+                self.foreign += 1
+                continue
+            return data
+        return None
 
     def close(self) -> None:
         self.sock.close()
