@@ -1,0 +1,348 @@
+"""The position controller, in the style of PX4's ``PositionControl`` (mc_pos_control).
+
+Cascade, all in the local NED frame, one update every ``dt`` seconds:
+
+1. Position P: ``v_sp = v_ff + K_p (p_sp - p)`` per axis (NaN position
+   components add nothing). The horizontal part is limited to MPC_XY_VEL_MAX,
+   giving the position term priority over the feed-forward (PX4's
+   ``constrainXY``); the vertical to [-MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN].
+2. Velocity PID on acceleration: ``a_sp = a_ff + K_vp e_v + I - K_vd a``,
+   with ``e_v = v_sp - v``, ``a`` the measured (filtered) acceleration and
+   ``I' = K_vi e_v'`` an integrator with two anti-windups: vertically it stops
+   while the thrust is at its limit in the error's direction; horizontally it
+   is fed back the acceleration that saturation took away (tracking
+   anti-windup, gain 2 / K_vp; Rundqwist 1990, as PX4).
+3. Acceleration to attitude and thrust: the body z axis points along
+   ``(-a_x, -a_y, g)`` (normalised), limited to MPC_TILTMAX_AIR from
+   vertical; the collective thrust scales with the hover thrust ``T_h``,
+   ``T = (a_z T_h / g - T_h) / cos(tilt)`` (so ``a = 0`` gives ``T_h``
+   level), then saturated to [MPC_THR_MIN, MPC_THR_MAX] vertically and what
+   thrust is left horizontally.
+4. The thrust vector and the yaw setpoint give the attitude setpoint
+   (PX4's ``bodyzToAttitude``): body x is the yaw direction made orthogonal to
+   body z. It goes out as a quaternion and as ZYX Euler angles, which is what
+   the paper's attitude law tracks.
+
+The hover thrust ``T_h`` is estimated in flight (:func:`estimate_hover_thrust`,
+after PX4's ``mc_hover_thrust_estimator``: a one-state Kalman filter on the
+vertical acceleration), starting from MPC_THR_HOVER.
+
+Where this differs from PX4: no MPC_THR_XY_MARG (horizontal thrust margin when
+vertical thrust saturates), no MPC_ACC_DECOUPLE, no velocity low-pass or notch
+filters (the SITL's velocity is exact); the acceleration used for the D term is
+whatever the caller passes in ``VehicleLocalPosition.acceleration_ned_m_s2``
+(:class:`AccelerationFilter` gives PX4's MPC_VELD_LP first-order filter).
+
+Pure functions and explicit state: nothing here keeps time or does I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from sitl.dynamics.frames import quat_to_euler
+
+from .topics import TrajectorySetpoint, VehicleAttitudeSetpoint, VehicleLocalPosition
+
+G = 9.80665  #: PX4's CONSTANTS_ONE_G, m/s^2
+
+
+def _px4(name: str, doc: str):
+    return {"px4": name, "doc": doc}
+
+
+@dataclass(frozen=True)
+class PositionControlParams:
+    """Gains and limits. Defaults are PX4's (mc_pos_control parameter files)."""
+
+    xy_p_per_s: float = field(default=0.95, metadata=_px4("MPC_XY_P", "horizontal position gain, (m/s)/m"))
+    z_p_per_s: float = field(default=1.0, metadata=_px4("MPC_Z_P", "vertical position gain, (m/s)/m"))
+    xy_vel_p_per_s: float = field(default=1.8, metadata=_px4("MPC_XY_VEL_P_ACC", "horizontal velocity P, (m/s^2)/(m/s)"))
+    xy_vel_i_per_s2: float = field(default=0.4, metadata=_px4("MPC_XY_VEL_I_ACC", "horizontal velocity I, (m/s^2)/m"))
+    xy_vel_d: float = field(default=0.2, metadata=_px4("MPC_XY_VEL_D_ACC", "horizontal velocity D, (m/s^2)/(m/s^2)"))
+    z_vel_p_per_s: float = field(default=4.0, metadata=_px4("MPC_Z_VEL_P_ACC", "vertical velocity P, (m/s^2)/(m/s)"))
+    z_vel_i_per_s2: float = field(default=2.0, metadata=_px4("MPC_Z_VEL_I_ACC", "vertical velocity I, (m/s^2)/m"))
+    z_vel_d: float = field(default=0.0, metadata=_px4("MPC_Z_VEL_D_ACC", "vertical velocity D, (m/s^2)/(m/s^2)"))
+    xy_vel_max_m_s: float = field(default=12.0, metadata=_px4("MPC_XY_VEL_MAX", "horizontal speed limit, m/s"))
+    z_vel_max_up_m_s: float = field(default=3.0, metadata=_px4("MPC_Z_VEL_MAX_UP", "climb rate limit, m/s"))
+    z_vel_max_dn_m_s: float = field(default=1.5, metadata=_px4("MPC_Z_VEL_MAX_DN", "descent rate limit, m/s"))
+    tilt_max_rad: float = field(default=math.radians(45.0), metadata=_px4("MPC_TILTMAX_AIR", "tilt limit (PX4: deg), rad"))
+    thr_hover: float = field(default=0.5, metadata=_px4("MPC_THR_HOVER", "initial hover thrust, normalised"))
+    thr_min: float = field(default=0.12, metadata=_px4("MPC_THR_MIN", "minimum collective thrust, normalised"))
+    thr_max: float = field(default=1.0, metadata=_px4("MPC_THR_MAX", "maximum collective thrust, normalised"))
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{f.metadata['px4']} ({f.name}): must be finite and >= 0, got {v!r}")
+        if self.xy_vel_p_per_s <= 0.0:
+            raise ValueError(f"MPC_XY_VEL_P_ACC: must be > 0 (the anti-windup gain is 2 / it), got {self.xy_vel_p_per_s}")
+        if not 0.0 < self.tilt_max_rad < math.pi / 2:
+            raise ValueError(f"MPC_TILTMAX_AIR: must be within (0, 90) deg, got {math.degrees(self.tilt_max_rad):.6g} deg")
+        if not 0.0 < self.thr_min < self.thr_hover < self.thr_max <= 1.0:
+            raise ValueError(f"thrust: need 0 < MPC_THR_MIN ({self.thr_min}) < MPC_THR_HOVER ({self.thr_hover}) "
+                             f"< MPC_THR_MAX ({self.thr_max}) <= 1")
+
+    @classmethod
+    def px4_names(cls) -> dict[str, str]:
+        """PX4 parameter name -> field name."""
+        return {f.metadata["px4"]: f.name for f in fields(cls)}
+
+    def with_px4(self, **values) -> "PositionControlParams":
+        """A copy with some parameters set by their PX4 names (MPC_TILTMAX_AIR in degrees, as PX4)."""
+        names = self.px4_names()
+        changes = {}
+        for k, v in values.items():
+            if k not in names:
+                raise ValueError(f"unknown position-control parameter {k!r}; one of: {', '.join(sorted(names))}")
+            changes[names[k]] = math.radians(v) if k == "MPC_TILTMAX_AIR" else float(v)
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True, slots=True)
+class PositionControlState:
+    """What the controller carries between updates."""
+
+    vel_int: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: velocity integrator, m/s^2
+    hover_thrust: float = 0.5  #: current hover-thrust estimate, normalised
+
+
+@dataclass(frozen=True, slots=True)
+class PositionControlOutput:
+    """One update's internals, for telemetry and tests."""
+
+    velocity_sp_ned_m_s: tuple[float, float, float]
+    acceleration_sp_ned_m_s2: tuple[float, float, float]
+    thrust_sp_ned: tuple[float, float, float]  #: normalised thrust vector in NED (z < 0 is up)
+    saturated_z: bool
+    saturated_xy: bool
+
+
+def initial_state(params: PositionControlParams) -> PositionControlState:
+    return PositionControlState(hover_thrust=params.thr_hover)
+
+
+def _nan_to(a: np.ndarray, value: float = 0.0) -> np.ndarray:
+    return np.where(np.isfinite(a), a, value)
+
+
+def _add_if_finite(setpoint: np.ndarray, addition: np.ndarray) -> np.ndarray:
+    """PX4's addIfNotNan: a NaN setpoint takes the addition; a NaN addition adds nothing."""
+    return np.where(np.isfinite(setpoint), setpoint + _nan_to(addition), addition)
+
+
+def constrain_xy(v0: np.ndarray, v1: np.ndarray, limit: float) -> np.ndarray:
+    """``v0 + v1`` limited to ``|.| <= limit``, keeping as much of ``v0`` as fits.
+
+    Solves ``|v0 + s u1| = limit`` for ``s >= 0`` (``u1 = v1/|v1|``) when the
+    sum is too long but ``v0`` alone is not."""
+    total = v0 + v1
+    if np.linalg.norm(total) <= limit:
+        return total
+    n0 = float(np.linalg.norm(v0))
+    if n0 >= limit:
+        return v0 / n0 * limit
+    n1 = float(np.linalg.norm(v1))
+    if n0 < 1e-3:
+        return v1 / n1 * limit
+    u1 = v1 / n1
+    m = float(u1 @ v0)
+    s = -m + math.sqrt(m * m - (n0 * n0 - limit * limit))
+    return v0 + s * u1
+
+
+def limit_tilt(body_z: np.ndarray, tilt_max_rad: float) -> np.ndarray:
+    """Rotate the unit vector ``body_z`` towards (0, 0, 1) until it is within ``tilt_max_rad``."""
+    cos_tilt = float(np.clip(body_z[2], -1.0, 1.0))
+    if math.acos(cos_tilt) <= tilt_max_rad:
+        return body_z
+    horizontal = np.array([body_z[0], body_z[1], 0.0])
+    nh = float(np.linalg.norm(horizontal))
+    if nh < 1e-12:
+        return np.array([0.0, 0.0, 1.0])
+    h = horizontal / nh
+    return np.array([h[0] * math.sin(tilt_max_rad), h[1] * math.sin(tilt_max_rad), math.cos(tilt_max_rad)])
+
+
+def body_z_to_attitude(body_z, yaw_rad: float) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
+    """Attitude (quaternion w, x, y, z and ZYX Euler angles) with the body z
+    axis along ``body_z`` and the heading ``yaw_rad`` (PX4's bodyzToAttitude).
+
+    ``body_z`` is the FRD body z axis in NED coordinates, i.e. the opposite
+    of the thrust direction: (0, 0, 1) is level. Body x is the yaw direction
+    rotated by 90 deg (``y_C``) crossed with body z, so it lies in the vertical
+    plane of the heading; upside down it is flipped to keep the nose forward."""
+    z_b = np.asarray(body_z, dtype=float)
+    n = float(np.linalg.norm(z_b))
+    z_b = np.array([0.0, 0.0, 1.0]) if n < 1e-9 else z_b / n
+    y_c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
+    x_b = np.cross(y_c, z_b)
+    if z_b[2] < 0.0:
+        x_b = -x_b
+    if abs(z_b[2]) < 1e-6:
+        x_b = np.array([0.0, 0.0, 1.0])
+    x_b = x_b / np.linalg.norm(x_b)
+    y_b = np.cross(z_b, x_b)
+    r = np.column_stack([x_b, y_b, z_b])
+    q = _dcm_to_quat(r)
+    return q, quat_to_euler(q)
+
+
+def _dcm_to_quat(r: np.ndarray) -> tuple[float, float, float, float]:
+    """Quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd's method)."""
+    tr = r[0, 0] + r[1, 1] + r[2, 2]
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        q = (0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s)
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2.0
+        q = ((r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s)
+    elif r[1, 1] > r[2, 2]:
+        s = math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2.0
+        q = ((r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s)
+    else:
+        s = math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2.0
+        q = ((r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s)
+    if q[0] < 0.0:
+        q = tuple(-c for c in q)
+    return tuple(float(c) for c in q)
+
+
+def update(params: PositionControlParams, state: PositionControlState, lpos: VehicleLocalPosition,
+           sp: TrajectorySetpoint, dt: float):
+    """One update: ``(attitude setpoint, new state, output)``; see the module docstring.
+
+    Raises ValueError for a non-finite or negative ``dt`` or a setpoint that
+    controls nothing (every position, velocity and acceleration NaN)."""
+    if not (math.isfinite(dt) and dt >= 0.0):
+        raise ValueError(f"dt must be finite and >= 0, got {dt!r}")
+    pos = np.array(lpos.position_ned_m)
+    vel = np.array(lpos.velocity_ned_m_s)
+    acc_meas = np.array(lpos.acceleration_ned_m_s2)
+    pos_sp = np.array(sp.position_ned_m)
+    vel_ff = np.array(sp.velocity_ned_m_s)
+    acc_ff = np.array(sp.acceleration_ned_m_s2)
+    if not (np.any(np.isfinite(pos_sp)) or np.any(np.isfinite(vel_ff)) or np.any(np.isfinite(acc_ff))):
+        raise ValueError("trajectory setpoint controls nothing: position, velocity and acceleration are all NaN")
+    kp = np.array([params.xy_p_per_s, params.xy_p_per_s, params.z_p_per_s])
+    kvp = np.array([params.xy_vel_p_per_s, params.xy_vel_p_per_s, params.z_vel_p_per_s])
+    kvi = np.array([params.xy_vel_i_per_s2, params.xy_vel_i_per_s2, params.z_vel_i_per_s2])
+    kvd = np.array([params.xy_vel_d, params.xy_vel_d, params.z_vel_d])
+    hover = state.hover_thrust
+
+    # 1. position P, velocity limits
+    vel_from_pos = (pos_sp - pos) * kp  # NaN where the position is not controlled
+    vel_sp = _add_if_finite(vel_ff, vel_from_pos)
+    from_pos0 = _nan_to(vel_from_pos)
+    if np.all(np.isfinite(vel_sp[:2])):
+        vel_sp[:2] = constrain_xy(from_pos0[:2], vel_sp[:2] - from_pos0[:2], params.xy_vel_max_m_s)
+    if math.isfinite(vel_sp[2]):
+        vel_sp[2] = min(max(vel_sp[2], -params.z_vel_max_up_m_s), params.z_vel_max_dn_m_s)
+
+    # 2. velocity PID -> acceleration
+    vel_int = np.array(state.vel_int)
+    vel_err = vel_sp - vel  # NaN where the velocity is not controlled
+    acc_from_vel = vel_err * kvp + vel_int - acc_meas * kvd
+    acc_sp = _add_if_finite(acc_ff, acc_from_vel)
+    acc_sp = _nan_to(acc_sp)  # an axis controlled by nothing asks for no acceleration
+
+    # 3. acceleration -> thrust vector
+    body_z = np.array([-acc_sp[0], -acc_sp[1], G])
+    body_z = limit_tilt(body_z / np.linalg.norm(body_z), params.tilt_max_rad)
+    collective = (acc_sp[2] * hover / G - hover) / body_z[2]
+    thr = body_z * collective  # NED, z < 0 is up thrust
+
+    vel_err = _nan_to(vel_err)
+    if (thr[2] >= -params.thr_min and vel_err[2] >= 0.0) or (thr[2] <= -params.thr_max and vel_err[2] <= 0.0):
+        vel_err[2] = 0.0  # vertical anti-windup: the thrust is at its limit in the error's direction
+    saturated_z = not (-params.thr_max < thr[2] < -params.thr_min)
+    thr[2] = min(max(thr[2], -params.thr_max), -params.thr_min)
+    xy_max = math.sqrt(max(params.thr_max**2 - thr[2] ** 2, 0.0))
+    nxy = float(np.hypot(thr[0], thr[1]))
+    saturated_xy = nxy > xy_max
+    if saturated_xy:
+        thr[:2] *= xy_max / nxy
+    # horizontal tracking anti-windup: feed back what the saturation took away
+    acc_produced_xy = thr[:2] * (G / hover)
+    acc_wanted_xy = acc_sp[:2]
+    acc_limited_xy = acc_produced_xy if acc_wanted_xy @ acc_wanted_xy > acc_produced_xy @ acc_produced_xy else acc_wanted_xy
+    vel_err[:2] -= (2.0 / params.xy_vel_p_per_s) * (acc_wanted_xy - acc_limited_xy)
+    vel_int = vel_int + vel_err * kvi * dt
+    vel_int[2] = math.copysign(min(abs(vel_int[2]), G), vel_int[2])  # no more than one g of integral
+
+    # 4. attitude setpoint
+    yaw = sp.yaw_rad if math.isfinite(sp.yaw_rad) else lpos.heading_rad
+    q, (roll, pitch, yaw_e) = body_z_to_attitude(-thr, yaw)
+    att = VehicleAttitudeSetpoint(
+        timestamp_s=lpos.timestamp_s, q_d=q, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw_e,
+        thrust_body=(0.0, 0.0, -float(np.linalg.norm(thr))),
+        yaw_sp_move_rate_rad_s=sp.yawspeed_rad_s if math.isfinite(sp.yawspeed_rad_s) else 0.0,
+    )
+    out = PositionControlOutput(
+        velocity_sp_ned_m_s=tuple(_nan_to(vel_sp).tolist()), acceleration_sp_ned_m_s2=tuple(acc_sp.tolist()),
+        thrust_sp_ned=tuple(thr.tolist()), saturated_z=saturated_z, saturated_xy=saturated_xy,
+    )
+    return att, replace(state, vel_int=tuple(vel_int.tolist())), out
+
+
+# --------------------------------------------------------------------- estimators
+@dataclass(frozen=True)
+class HoverThrustParams:
+    """The hover-thrust Kalman filter's noise model (our values; PX4's HTE_* are
+    of the same kind: process noise, acceleration noise, an innovation gate)."""
+
+    process_noise_per_s: float = 0.0036  #: std of the hover thrust's random walk, 1/sqrt(s)
+    acc_noise_m_s2: float = 0.5  #: std of the vertical acceleration measurement, m/s^2
+    initial_std: float = 0.1  #: std of the initial MPC_THR_HOVER guess
+    gate_sigma: float = 3.0  #: innovations beyond this many sigma are not used
+    bounds: tuple[float, float] = (0.1, 0.9)  #: PX4's MPC_THR_HOVER range
+
+
+@dataclass(frozen=True, slots=True)
+class HoverThrustState:
+    hover_thrust: float
+    variance: float
+
+
+def hover_thrust_initial(params: PositionControlParams, hte: HoverThrustParams = HoverThrustParams()) -> HoverThrustState:
+    return HoverThrustState(params.thr_hover, hte.initial_std**2)
+
+
+def estimate_hover_thrust(hte: HoverThrustParams, s: HoverThrustState, thrust_vertical: float,
+                          acc_down_m_s2: float, dt: float) -> HoverThrustState:
+    """One Kalman step. Model: the vertical (NED, down) acceleration is
+    ``a = g - g T_v / T_h`` for a vertical thrust component ``T_v`` (the
+    collective times the cosine of the tilt). Linearised, ``H = g T_v / T_h^2``.
+    Run it in flight only (on the ground the ground holds the vehicle)."""
+    p = s.variance + hte.process_noise_per_s**2 * dt
+    th = s.hover_thrust
+    predicted = G - G * thrust_vertical / th
+    h = G * thrust_vertical / th**2
+    innov_var = h * p * h + hte.acc_noise_m_s2**2
+    innov = acc_down_m_s2 - predicted
+    if innov * innov > hte.gate_sigma**2 * innov_var:
+        return HoverThrustState(th, p)
+    k = p * h / innov_var
+    th = min(max(th + k * innov, hte.bounds[0]), hte.bounds[1])
+    return HoverThrustState(th, (1.0 - k * h) * p)
+
+
+@dataclass(frozen=True, slots=True)
+class AccelerationFilter:
+    """Velocity derivative through a first-order low-pass (PX4's MPC_VELD_LP, 5 Hz default)."""
+
+    cutoff_hz: float = 5.0
+    last_velocity: tuple[float, float, float] | None = None
+    acceleration: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def update(self, velocity, dt: float) -> "AccelerationFilter":
+        v = tuple(float(a) for a in velocity)
+        if self.last_velocity is None or dt <= 0.0:
+            return replace(self, last_velocity=v)
+        alpha = dt / (dt + 1.0 / (2.0 * math.pi * self.cutoff_hz))
+        acc = tuple(a + alpha * ((vn - vo) / dt - a) for a, vn, vo in zip(self.acceleration, v, self.last_velocity))
+        return replace(self, last_velocity=v, acceleration=acc)
