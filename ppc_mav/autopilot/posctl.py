@@ -289,6 +289,19 @@ def update(params: PositionControlParams, state: PositionControlState, lpos: Veh
     return att, replace(state, vel_int=tuple(vel_int.tolist())), out
 
 
+def wants_takeoff(sp: TrajectorySetpoint, lpos: VehicleLocalPosition, climb_m: float = 0.2,
+                  climb_rate_m_s: float = 0.3) -> bool:
+    """Whether a vehicle on the ground is asked to leave it: a position
+    setpoint more than ``climb_m`` above it, or a commanded climb faster than
+    ``climb_rate_m_s``. Until then PX4's takeoff state machine keeps the motors
+    at idle ("ready for takeoff") instead of running the position loop against
+    the ground, which would wind its integrators up. (The thresholds are ours;
+    PX4's Takeoff uses the same two kinds of test.)"""
+    z = lpos.position_ned_m[2]
+    z_sp, vz_sp = sp.position_ned_m[2], sp.velocity_ned_m_s[2]
+    return (math.isfinite(z_sp) and z_sp < z - climb_m) or (math.isfinite(vz_sp) and vz_sp < -climb_rate_m_s)
+
+
 # --------------------------------------------------------------------- estimators
 @dataclass(frozen=True)
 class HoverThrustParams:
