@@ -441,7 +441,8 @@ class _MissionTask:
             if nav.mission_seq >= len(nav.mission):
                 nav.mission_finished = True
                 nav.events.append(NavEvent("finished"))
-                nav.task = _Hold(nav.last_position_sp or lpos.position_ned_m, lpos.heading_rad)
+                # hold on the last item's point (PX4 loiters there) or, with none, here
+                nav.task = _Hold(self.target or lpos.position_ned_m, lpos.heading_rad)
                 return nav.task.step(nav, now, dt, lpos, landed)
             item = nav.mission[nav.mission_seq]
             if self.item_task is None:
