@@ -50,8 +50,9 @@ class Record:
 class Flight:
     """One vehicle on the ground at the origin, armed at t = 0."""
 
-    def __init__(self, config="configs/quad_x_ppc.toml", nav_params=NavigatorParams(),
-                 pos_params=posctl.PositionControlParams(), position_rate_hz=100.0):
+    def __init__(self, config="configs/quad_x_ppc.toml", nav_params=None, pos_params=None, position_rate_hz=100.0):
+        nav_params = nav_params or NavigatorParams()
+        pos_params = pos_params or posctl.PositionControlParams()
         self.scenario = s = load_scenario(config)
         self.dt = 1.0 / s.run.control_rate_hz
         self.pos_every = max(1, round(s.run.control_rate_hz / position_rate_hz))
@@ -134,7 +135,7 @@ class Flight:
 
     def run(self, seconds: float, until=None):
         """Fly ``seconds`` (or until ``until(flight)`` is true, checked at the position rate)."""
-        n = int(round(seconds / self.dt))
+        n = round(seconds / self.dt)
         for _ in range(n):
             x = self._x()
             if self.k % self.pos_every == 0:

@@ -8,8 +8,24 @@ import numpy as np
 import pytest
 
 from sitl import battery
-from sitl.geo import PX4_HOME_ALT_M, PX4_HOME_LAT_DEG, PX4_HOME_LON_DEG, RADIUS_OF_EARTH_M, MapProjection, distance_m
-from sitl.gnss import FIX_3D, FIX_NO_FIX, Barometer, BaroParams, Gnss, GnssParams, isa_altitude_m, isa_pressure_pa
+from sitl.geo import (
+    PX4_HOME_ALT_M,
+    PX4_HOME_LAT_DEG,
+    PX4_HOME_LON_DEG,
+    RADIUS_OF_EARTH_M,
+    MapProjection,
+    distance_m,
+)
+from sitl.gnss import (
+    FIX_3D,
+    FIX_NO_FIX,
+    Barometer,
+    BaroParams,
+    Gnss,
+    GnssParams,
+    isa_altitude_m,
+    isa_pressure_pa,
+)
 
 
 def test_default_home_is_px4_sitl_home():

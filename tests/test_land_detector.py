@@ -8,7 +8,11 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from ppc_mav.autopilot import land_detector as ld
-from ppc_mav.autopilot.topics import LandedState, VehicleLandDetected, VehicleLocalPosition
+from ppc_mav.autopilot.topics import (
+    LandedState,
+    VehicleLandDetected,
+    VehicleLocalPosition,
+)
 
 P = ld.LandDetectorParams()
 HOVER = 0.5
@@ -16,7 +20,7 @@ HOVER = 0.5
 
 def run(state, t0, seconds, *, vz=0.0, vxy=0.0, thrust=0.12, rates=0.0, sp_vz=0.7, armed=True, dt=0.01):
     out = None
-    n = int(round(seconds / dt))
+    n = round(seconds / dt)
     for k in range(n):
         t = t0 + k * dt
         lp = VehicleLocalPosition(t, (0.0, 0.0, 0.0), (vxy, 0.0, vz))
@@ -61,7 +65,7 @@ def test_no_ground_contact_while_moving_pushing_or_not_descending(kw):
 
 def test_rotation_blocks_maybe_landed_and_loss_of_a_condition_is_immediate():
     s, t = flying()
-    out, s2, t2 = run(s, t, 2.0, rates=math.radians(30))
+    out, _s2, _t2 = run(s, t, 2.0, rates=math.radians(30))
     assert out.ground_contact and not out.maybe_landed
     out, s3, t3 = run(s, t, 2.0)
     assert out.landed

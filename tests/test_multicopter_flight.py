@@ -13,9 +13,9 @@ import math
 
 import numpy as np
 import pytest
+from flight_harness import Flight
 from pymavlink.dialects.v20 import common as M
 
-from flight_harness import Flight
 from ppc_mav.autopilot.land_detector import landed_state
 from ppc_mav.autopilot.navigator import NavigatorParams
 from ppc_mav.autopilot.topics import LandedState, MissionItem
@@ -53,7 +53,7 @@ def flight():
 def test_every_waypoint_is_reached_within_its_acceptance_radius(flight):
     reached = {ev.seq: (t, p) for t, ev, p in flight.events if ev.kind == "reached"}
     assert sorted(reached) == [0, 1, 2, 3, 4, 5]  # takeoff, four waypoints, land
-    t_tko, p_tko = reached[0]
+    _t_tko, p_tko = reached[0]
     assert abs(-p_tko[2] - ALT_M) <= flight.nav.params.mc_alt_rad_m
     report = []
     for seq, (n, e) in enumerate(SQUARE, start=1):

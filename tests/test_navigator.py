@@ -24,7 +24,7 @@ class Follower:
         return VehicleLocalPosition(self.t, tuple(self.p), (0.0, 0.0, 0.0))
 
     def run(self, seconds, until=None):
-        for _ in range(int(round(seconds / DT))):
+        for _ in range(round(seconds / DT)):
             landed = self.p[2] >= 0.0
             sp = self.nav.step(self.t, self.lpos(), landed)
             self.setpoints.append(sp)
@@ -52,7 +52,7 @@ def test_line_accelerates_cruises_brakes_and_stops_on_the_target():
     line = Line((0, 0, 0), (20, 0, 0), xy_speed=5.0, up_speed=3.0, down_speed=1.5, accel=3.0)
     speeds, t = [], 0.0
     while not line.done:
-        pos, vel, acc = line.advance(0.01)
+        pos, vel, _acc = line.advance(0.01)
         speeds.append(vel[0])
         t += 0.01
         assert t < 10
@@ -180,7 +180,7 @@ def test_waypoint_acceptance_radius_and_hold_time():
     f.run(60.0, until=lambda fl: log.extend((fl.t, fl.p.copy(), e) for e in nav.take_events()) or nav.mission_finished)
     reached = [(t, p) for t, p, e in log if e.kind == "reached"]
     assert math.hypot(reached[0][1][0] - 10.0, reached[0][1][1]) <= 0.5
-    nxt = [t for t, _, e in log if e.kind == "current" and e.seq == 1][0]
+    nxt = next(t for t, _, e in log if e.kind == "current" and e.seq == 1)
     assert nxt - reached[0][0] == pytest.approx(2.0, abs=2 * DT)
     f.run(1.0)
     assert f.p == pytest.approx([10.0, 10.0, -5.0])  # after the last item: hold there

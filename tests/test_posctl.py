@@ -40,7 +40,7 @@ def test_bad_parameters_are_errors_naming_the_px4_parameter(kw, match):
 
 
 def test_at_the_setpoint_it_hovers_level_at_the_hover_thrust():
-    att, st, out = pc.update(P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(0, 0, -2), yaw_rad=0.3), 0.01)
+    att, st, _out = pc.update(P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(0, 0, -2), yaw_rad=0.3), 0.01)
     assert att.collective_thrust == pytest.approx(P.thr_hover)
     assert (att.roll_rad, att.pitch_rad, att.yaw_rad) == pytest.approx((0.0, 0.0, 0.3), abs=1e-12)
     assert st.vel_int == (0.0, 0.0, 0.0)
@@ -74,7 +74,7 @@ def test_the_attitude_setpoint_has_the_thrust_direction_and_the_yaw(yaw):
 
 
 def test_tilt_is_limited_to_mpc_tiltmax_air():
-    att, _, out = pc.update(P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(100, 100, -2), yaw_rad=0.0), 0.01)
+    att, _, _out = pc.update(P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(100, 100, -2), yaw_rad=0.0), 0.01)
     r = quat_to_dcm(att.q_d)
     assert math.acos(r[2, 2]) == pytest.approx(P.tilt_max_rad)
 

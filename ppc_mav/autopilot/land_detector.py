@@ -63,7 +63,7 @@ class _Hysteresis:
     state: bool = True
     since_s: float | None = None  #: when the condition last became true, while the state is still false
 
-    def update(self, condition: bool, now: float, delay: float) -> "_Hysteresis":
+    def update(self, condition: bool, now: float, delay: float) -> _Hysteresis:
         if not condition:
             return _Hysteresis(False, None)
         if self.state:

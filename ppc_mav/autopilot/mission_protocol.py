@@ -43,7 +43,13 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .navigator import DO_CHANGE_SPEED, GLOBAL_FRAMES, MISSION_FRAME, RELATIVE_FRAMES, SUPPORTED_COMMANDS
+from .navigator import (
+    DO_CHANGE_SPEED,
+    GLOBAL_FRAMES,
+    MISSION_FRAME,
+    RELATIVE_FRAMES,
+    SUPPORTED_COMMANDS,
+)
 from .topics import MissionItem
 
 M = mavlink

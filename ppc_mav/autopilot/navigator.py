@@ -48,7 +48,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.geo import PX4_HOME_ALT_M, PX4_HOME_LAT_DEG, PX4_HOME_LON_DEG, MapProjection
 
-from .topics import NAN, HomePosition, MissionItem, MissionResult, TrajectorySetpoint, VehicleLocalPosition
+from .topics import (
+    NAN,
+    HomePosition,
+    MissionItem,
+    MissionResult,
+    TrajectorySetpoint,
+    VehicleLocalPosition,
+)
 
 M = mavlink
 NAV_WAYPOINT = M.MAV_CMD_NAV_WAYPOINT
@@ -173,7 +180,7 @@ class _Goto:
 
     phase = None
 
-    def __init__(self, nav: "Navigator", lpos: VehicleLocalPosition, target, yaw=NAN, from_setpoint=True):
+    def __init__(self, nav: Navigator, lpos: VehicleLocalPosition, target, yaw=NAN, from_setpoint=True):
         start = nav.last_position_sp if (from_setpoint and nav.last_position_sp is not None) else lpos.position_ned_m
         p = nav.params
         self.line = Line(start, target, nav.cruise_m_s, p.z_v_auto_up_m_s, p.z_v_auto_dn_m_s, p.acc_hor_m_s2,
@@ -255,7 +262,7 @@ class _Sequence:
             self.task = None
 
 
-def _rtl(nav: "Navigator", lpos: VehicleLocalPosition):
+def _rtl(nav: Navigator, lpos: VehicleLocalPosition):
     p, home = nav.params, nav.home.position_ned_m
     return_z = min(lpos.position_ned_m[2], home[2] - p.rtl_return_alt_m)  # NED: higher is more negative
     descend_z = max(return_z, home[2] - p.rtl_descend_alt_m)

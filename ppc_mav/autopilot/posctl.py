@@ -92,7 +92,7 @@ class PositionControlParams:
         """PX4 parameter name -> field name."""
         return {f.metadata["px4"]: f.name for f in fields(cls)}
 
-    def with_px4(self, **values) -> "PositionControlParams":
+    def with_px4(self, **values) -> PositionControlParams:
         """A copy with some parameters set by their PX4 names (MPC_TILTMAX_AIR in degrees, as PX4)."""
         names = self.px4_names()
         changes = {}
@@ -352,7 +352,7 @@ class AccelerationFilter:
     last_velocity: tuple[float, float, float] | None = None
     acceleration: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
-    def update(self, velocity, dt: float) -> "AccelerationFilter":
+    def update(self, velocity, dt: float) -> AccelerationFilter:
         v = tuple(float(a) for a in velocity)
         if self.last_velocity is None or dt <= 0.0:
             return replace(self, last_velocity=v)
