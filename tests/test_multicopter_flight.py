@@ -116,3 +116,32 @@ def test_the_ppc_funnel_held_through_the_whole_flight(flight):
           f"max tilt setpoint {np.degrees(np.max(np.abs(sp[:, :2]))):.2f} deg")
     assert not flight.faults
     assert margin.min() > 0.0
+
+
+def test_return_to_launch_flies_home_and_lands_through_the_ppc_law():
+    """RTL on the real dynamics: climb to RTL_RETURN_ALT (5 m here: PX4's
+    default 60 m would make a long test), fly home, descend to RTL_DESCEND_ALT
+    (3 m), land. Starts hovering 8 m north, 6 m east of home at 2.5 m."""
+    f = Flight(nav_params=NavigatorParams(rtl_return_alt_m=5.0, rtl_descend_alt_m=3.0))
+    f.run(0.2)
+    f.nav.takeoff(f.local_position())
+    f.run(4.0)
+    f.nav.loiter(f.local_position(), position=(8.0, 6.0, -2.5))
+    f.run(8.0)
+    start = f.plant.position()[0].copy()
+    assert math.hypot(start[0] - 8.0, start[1] - 6.0) < 0.3
+    f.nav.rtl(f.local_position())
+    n0 = len(f.rec.t)
+    assert f.run(60.0, until=lambda fl: fl.detected.landed)
+    pos = np.array(f.rec.position[n0:])
+    moved = np.hypot(pos[:, 0] - start[0], pos[:, 1] - start[1]) > 0.5
+    alt_when_leaving = -pos[np.argmax(moved), 2]
+    p, _ = f.plant.position()
+    margin = min(f.rec.margin)
+    print(f"\nRTL: left at {alt_when_leaving:.2f} m, max alt {-pos[:, 2].min():.2f} m, landed at {p.round(3)} "
+          f"after {f.t - f.rec.t[n0]:.1f} s, min funnel margin {margin:.4f}")
+    assert alt_when_leaving > 5.0 - f.nav.params.mc_alt_rad_m  # it climbed before leaving
+    assert -pos[:, 2].min() < 5.0 + f.nav.params.mc_alt_rad_m
+    assert math.hypot(p[0], p[1]) < 0.5 and p[2] == pytest.approx(0.0, abs=0.02)
+    assert landed_state(f.detected, f.nav.phase) == LandedState.ON_GROUND
+    assert not f.faults and margin > 0.0
