@@ -59,10 +59,12 @@ class GnssParams:
     vertical_std_m: float = 0.5
     velocity_std_m_s: float = 0.05
     time_to_fix_s: float = 0.0
+    hdop: float = 0.8  #: dilution of precision the receiver reports (unitless)
+    vdop: float = 1.2
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("horizontal_std_m", "vertical_std_m", "velocity_std_m_s", "time_to_fix_s"):
+        for name in ("horizontal_std_m", "vertical_std_m", "velocity_std_m_s", "time_to_fix_s", "hdop", "vdop"):
             object.__setattr__(self, name, non_negative(name, getattr(self, name)))
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
             raise ValueError(f"rate_hz: must be finite and > 0, got {self.rate_hz!r}")
@@ -83,6 +85,8 @@ class GnssFix:
     velocity_ned_m_s: tuple[float, float, float]
     eph_m: float  #: horizontal 1-sigma, m
     epv_m: float  #: vertical 1-sigma, m
+    hdop: float = math.nan  #: dilution of precision (unitless); NaN without a fix
+    vdop: float = math.nan
 
     @property
     def ground_speed_m_s(self) -> float:
@@ -115,7 +119,7 @@ class Gnss:
         z += p.vertical_std_m * noise[2]
         lat, lon, alt = p.home.to_global((x, y, z))
         vel = tuple(float(v) + p.velocity_std_m_s * float(n) for v, n in zip(velocity_ned_m_s, noise[3:]))
-        return GnssFix(t, FIX_3D, p.satellites, lat, lon, alt, vel, p.horizontal_std_m, p.vertical_std_m)
+        return GnssFix(t, FIX_3D, p.satellites, lat, lon, alt, vel, p.horizontal_std_m, p.vertical_std_m, p.hdop, p.vdop)
 
 
 # --------------------------------------------------------------------- barometer

@@ -78,6 +78,35 @@ class VehicleGlobalPosition:
 
 
 @dataclass(frozen=True, slots=True)
+class SensorGps:
+    """PX4 ``sensor_gps``: one receiver fix as the autopilot gets it."""
+
+    timestamp_s: float
+    fix_type: int  #: GPS_FIX_TYPE
+    satellites_used: int
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  #: AMSL
+    velocity_ned_m_s: tuple[float, float, float]
+    eph_m: float  #: horizontal position accuracy, 1 sigma, m
+    epv_m: float  #: vertical, m
+    hdop: float = NAN  #: horizontal dilution of precision (unitless), NaN unknown
+    vdop: float = NAN
+
+
+@dataclass(frozen=True, slots=True)
+class BatteryStatus:
+    """PX4 ``battery_status`` (the parts BATTERY_STATUS and SYS_STATUS carry)."""
+
+    timestamp_s: float
+    voltage_v: float
+    current_a: float  #: NaN unknown
+    discharged_mah: float
+    remaining: float  #: 0..1, NaN unknown
+    cell_count: int = 0  #: 0: the cell voltages are not known
+
+
+@dataclass(frozen=True, slots=True)
 class HomePosition:
     """PX4 ``home_position``: where RTL returns and the local frame's origin.
 
