@@ -49,28 +49,28 @@ def _ms(t_s: float) -> int:
 
 
 def _e7(deg: float) -> int:
-    return int(round(deg * 1e7))
+    return round(deg * 1e7)
 
 
 def _cdeg_heading(rad: float) -> int:
     """Heading in centidegrees, [0, 35999]; UINT16_MAX when unknown."""
     if not math.isfinite(rad):
         return UINT16_MAX
-    return int(round(math.degrees(rad) * 100.0)) % 36000
+    return round(math.degrees(rad) * 100.0) % 36000
 
 
 def _u16(value: float, scale: float) -> int:
     """A uint16 field: value x scale, clamped below UINT16_MAX; UINT16_MAX when unknown."""
     if not math.isfinite(value):
         return UINT16_MAX
-    return max(0, min(int(round(value * scale)), UINT16_MAX - 1))
+    return max(0, min(round(value * scale), UINT16_MAX - 1))
 
 
 def global_position_int(gpos: VehicleGlobalPosition, lpos: VehicleLocalPosition):
-    vx, vy, vz = (int(round(v * 100.0)) for v in lpos.velocity_ned_m_s)
+    vx, vy, vz = (round(v * 100.0) for v in lpos.velocity_ned_m_s)
     return M.MAVLink_global_position_int_message(
-        _ms(gpos.timestamp_s), _e7(gpos.lat_deg), _e7(gpos.lon_deg), int(round(gpos.alt_m * 1000.0)),
-        int(round(gpos.relative_alt_m * 1000.0)), vx, vy, vz, _cdeg_heading(lpos.heading_rad))
+        _ms(gpos.timestamp_s), _e7(gpos.lat_deg), _e7(gpos.lon_deg), round(gpos.alt_m * 1000.0),
+        round(gpos.relative_alt_m * 1000.0), vx, vy, vz, _cdeg_heading(lpos.heading_rad))
 
 
 def local_position_ned(lpos: VehicleLocalPosition):
@@ -87,21 +87,21 @@ def gps_raw_int(gps: SensorGps):
     return M.MAVLink_gps_raw_int_message(
         int(gps.timestamp_s * 1e6), gps.fix_type,
         _e7(gps.lat_deg) if has_fix else 0, _e7(gps.lon_deg) if has_fix else 0,
-        int(round(gps.alt_m * 1000.0)) if has_fix else 0,
+        round(gps.alt_m * 1000.0) if has_fix else 0,
         _u16(gps.hdop, 100.0), _u16(gps.vdop, 100.0), _u16(speed, 100.0), _cdeg_heading(cog),
         gps.satellites_used if has_fix else 0, 0,
         _uint32_mm(gps.eph_m), _uint32_mm(gps.epv_m), 0, 0, 0)
 
 
 def _uint32_mm(m: float) -> int:
-    return int(round(m * 1000.0)) if math.isfinite(m) else 0
+    return round(m * 1000.0) if math.isfinite(m) else 0
 
 
 def home_position(home: HomePosition, t_s: float):
     x, y, z = home.position_ned_m
     cy, sy = math.cos(home.yaw_rad / 2.0), math.sin(home.yaw_rad / 2.0)
     return M.MAVLink_home_position_message(
-        _e7(home.lat_deg), _e7(home.lon_deg), int(round(home.alt_m * 1000.0)), x, y, z, [cy, 0.0, 0.0, sy],
+        _e7(home.lat_deg), _e7(home.lon_deg), round(home.alt_m * 1000.0), x, y, z, [cy, 0.0, 0.0, sy],
         0.0, 0.0, 0.0, int(t_s * 1e6))
 
 
@@ -120,17 +120,17 @@ def battery_status(bat: BatteryStatus, battery_id: int = 0):
         cells[0] = _u16(min(mv, UINT16_MAX - 1), 1.0)
         if mv > UINT16_MAX - 1:
             cells[1] = _u16(mv - (UINT16_MAX - 1), 1.0)
-    current = int(round(bat.current_a * 100.0)) if math.isfinite(bat.current_a) else -1
-    remaining = int(round(min(max(bat.remaining, 0.0), 1.0) * 100.0)) if math.isfinite(bat.remaining) else -1
+    current = round(bat.current_a * 100.0) if math.isfinite(bat.current_a) else -1
+    remaining = round(min(max(bat.remaining, 0.0), 1.0) * 100.0) if math.isfinite(bat.remaining) else -1
     return M.MAVLink_battery_status_message(
         battery_id, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, INT16_MAX, cells, current,
-        int(round(bat.discharged_mah)), -1, remaining)
+        round(bat.discharged_mah), -1, remaining)
 
 
 def vfr_hud(lpos: VehicleLocalPosition, gpos: VehicleGlobalPosition, thrust: float):
     vn, ve, vd = lpos.velocity_ned_m_s
-    heading = int(round(math.degrees(lpos.heading_rad))) % 360
-    throttle = int(round(min(max(thrust, 0.0), 1.0) * 100.0))
+    heading = round(math.degrees(lpos.heading_rad)) % 360
+    throttle = round(min(max(thrust, 0.0), 1.0) * 100.0)
     return M.MAVLink_vfr_hud_message(0.0, math.hypot(vn, ve), heading, throttle, gpos.alt_m, -vd)
 
 
