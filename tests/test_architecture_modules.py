@@ -60,4 +60,4 @@ def test_the_rule_sees_the_files_and_their_imports():
     for name in NO_MAVLINK + MAY_USE_PYMAVLINK:
         assert (AUTOPILOT / name).is_file(), name
     seen = {m for m, _ in full_imports(AUTOPILOT / "posctl.py")}
-    assert {"sitl.dynamics.frames", "ppc_mav.autopilot.topics", "numpy"} <= seen
+    assert {"sitl.dynamics.frames", "ppc_mav.autopilot.topics", "math"} <= seen

@@ -41,8 +41,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 
-import numpy as np
-
 from sitl.dynamics.frames import quat_to_euler
 
 from .topics import TrajectorySetpoint, VehicleAttitudeSetpoint, VehicleLocalPosition
@@ -126,46 +124,57 @@ def initial_state(params: PositionControlParams) -> PositionControlState:
     return PositionControlState(hover_thrust=params.thr_hover)
 
 
-def _nan_to(a: np.ndarray, value: float = 0.0) -> np.ndarray:
-    return np.where(np.isfinite(a), a, value)
+# The update runs in plain floats, not numpy: on these 2- and 3-vectors numpy's
+# per-call cost made one update about 230 us, against 1 ms of the attitude loop.
+_fin = math.isfinite
 
 
-def _add_if_finite(setpoint: np.ndarray, addition: np.ndarray) -> np.ndarray:
+def _or0(a: float) -> float:
+    return a if _fin(a) else 0.0
+
+
+def _add_if_finite(setpoint: float, addition: float) -> float:
     """PX4's addIfNotNan: a NaN setpoint takes the addition; a NaN addition adds nothing."""
-    return np.where(np.isfinite(setpoint), setpoint + _nan_to(addition), addition)
+    if _fin(setpoint):
+        return setpoint + addition if _fin(addition) else setpoint
+    return addition
 
 
-def constrain_xy(v0: np.ndarray, v1: np.ndarray, limit: float) -> np.ndarray:
-    """``v0 + v1`` limited to ``|.| <= limit``, keeping as much of ``v0`` as fits.
+def constrain_xy(v0, v1, limit: float) -> tuple[float, float]:
+    """``v0 + v1`` (2-vectors) limited to ``|.| <= limit``, keeping as much of ``v0`` as fits.
 
     Solves ``|v0 + s u1| = limit`` for ``s >= 0`` (``u1 = v1/|v1|``) when the
     sum is too long but ``v0`` alone is not."""
-    total = v0 + v1
-    if np.linalg.norm(total) <= limit:
-        return total
-    n0 = float(np.linalg.norm(v0))
+    a0, a1 = float(v0[0]), float(v0[1])
+    b0, b1 = float(v1[0]), float(v1[1])
+    if math.hypot(a0 + b0, a1 + b1) <= limit:
+        return a0 + b0, a1 + b1
+    n0 = math.hypot(a0, a1)
     if n0 >= limit:
-        return v0 / n0 * limit
-    n1 = float(np.linalg.norm(v1))
+        return a0 / n0 * limit, a1 / n0 * limit
+    n1 = math.hypot(b0, b1)
     if n0 < 1e-3:
-        return v1 / n1 * limit
-    u1 = v1 / n1
-    m = float(u1 @ v0)
+        return b0 / n1 * limit, b1 / n1 * limit
+    u0, u1 = b0 / n1, b1 / n1
+    m = u0 * a0 + u1 * a1
     s = -m + math.sqrt(m * m - (n0 * n0 - limit * limit))
-    return v0 + s * u1
+    return a0 + s * u0, a1 + s * u1
 
 
-def limit_tilt(body_z: np.ndarray, tilt_max_rad: float) -> np.ndarray:
+def limit_tilt(body_z, tilt_max_rad: float) -> tuple[float, float, float]:
     """Rotate the unit vector ``body_z`` towards (0, 0, 1) until it is within ``tilt_max_rad``."""
-    cos_tilt = float(np.clip(body_z[2], -1.0, 1.0))
-    if math.acos(cos_tilt) <= tilt_max_rad:
-        return body_z
-    horizontal = np.array([body_z[0], body_z[1], 0.0])
-    nh = float(np.linalg.norm(horizontal))
+    x, y, z = (float(c) for c in body_z)
+    if math.acos(min(max(z, -1.0), 1.0)) <= tilt_max_rad:
+        return x, y, z
+    nh = math.hypot(x, y)
     if nh < 1e-12:
-        return np.array([0.0, 0.0, 1.0])
-    h = horizontal / nh
-    return np.array([h[0] * math.sin(tilt_max_rad), h[1] * math.sin(tilt_max_rad), math.cos(tilt_max_rad)])
+        return 0.0, 0.0, 1.0
+    s = math.sin(tilt_max_rad) / nh
+    return x * s, y * s, math.cos(tilt_max_rad)
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 def body_z_to_attitude(body_z, yaw_rad: float) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
@@ -176,37 +185,38 @@ def body_z_to_attitude(body_z, yaw_rad: float) -> tuple[tuple[float, float, floa
     of the thrust direction: (0, 0, 1) is level. Body x is the yaw direction
     rotated by 90 deg (``y_C``) crossed with body z, so it lies in the vertical
     plane of the heading; upside down it is flipped to keep the nose forward."""
-    z_b = np.asarray(body_z, dtype=float)
-    n = float(np.linalg.norm(z_b))
-    z_b = np.array([0.0, 0.0, 1.0]) if n < 1e-9 else z_b / n
-    y_c = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
-    x_b = np.cross(y_c, z_b)
+    x, y, z = (float(c) for c in body_z)
+    n = math.sqrt(x * x + y * y + z * z)
+    z_b = (0.0, 0.0, 1.0) if n < 1e-9 else (x / n, y / n, z / n)
+    y_c = (-math.sin(yaw_rad), math.cos(yaw_rad), 0.0)
+    x_b = _cross(y_c, z_b)
     if z_b[2] < 0.0:
-        x_b = -x_b
+        x_b = (-x_b[0], -x_b[1], -x_b[2])
     if abs(z_b[2]) < 1e-6:
-        x_b = np.array([0.0, 0.0, 1.0])
-    x_b = x_b / np.linalg.norm(x_b)
-    y_b = np.cross(z_b, x_b)
-    r = np.column_stack([x_b, y_b, z_b])
+        x_b = (0.0, 0.0, 1.0)
+    nx = math.sqrt(x_b[0] ** 2 + x_b[1] ** 2 + x_b[2] ** 2)
+    x_b = (x_b[0] / nx, x_b[1] / nx, x_b[2] / nx)
+    y_b = _cross(z_b, x_b)
+    r = ((x_b[0], y_b[0], z_b[0]), (x_b[1], y_b[1], z_b[1]), (x_b[2], y_b[2], z_b[2]))
     q = _dcm_to_quat(r)
     return q, quat_to_euler(q)
 
 
-def _dcm_to_quat(r: np.ndarray) -> tuple[float, float, float, float]:
+def _dcm_to_quat(r) -> tuple[float, float, float, float]:
     """Quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd's method)."""
-    tr = r[0, 0] + r[1, 1] + r[2, 2]
+    tr = r[0][0] + r[1][1] + r[2][2]
     if tr > 0.0:
         s = math.sqrt(tr + 1.0) * 2.0
-        q = (0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s)
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2.0
-        q = ((r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s)
-    elif r[1, 1] > r[2, 2]:
-        s = math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2.0
-        q = ((r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s)
+        q = (0.25 * s, (r[2][1] - r[1][2]) / s, (r[0][2] - r[2][0]) / s, (r[1][0] - r[0][1]) / s)
+    elif r[0][0] > r[1][1] and r[0][0] > r[2][2]:
+        s = math.sqrt(1.0 + r[0][0] - r[1][1] - r[2][2]) * 2.0
+        q = ((r[2][1] - r[1][2]) / s, 0.25 * s, (r[0][1] + r[1][0]) / s, (r[0][2] + r[2][0]) / s)
+    elif r[1][1] > r[2][2]:
+        s = math.sqrt(1.0 + r[1][1] - r[0][0] - r[2][2]) * 2.0
+        q = ((r[0][2] - r[2][0]) / s, (r[0][1] + r[1][0]) / s, 0.25 * s, (r[1][2] + r[2][1]) / s)
     else:
-        s = math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2.0
-        q = ((r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s)
+        s = math.sqrt(1.0 + r[2][2] - r[0][0] - r[1][1]) * 2.0
+        q = ((r[1][0] - r[0][1]) / s, (r[0][2] + r[2][0]) / s, (r[1][2] + r[2][1]) / s, 0.25 * s)
     if q[0] < 0.0:
         q = tuple(-c for c in q)
     return tuple(float(c) for c in q)
@@ -218,75 +228,74 @@ def update(params: PositionControlParams, state: PositionControlState, lpos: Veh
 
     Raises ValueError for a non-finite or negative ``dt`` or a setpoint that
     controls nothing (every position, velocity and acceleration NaN)."""
-    if not (math.isfinite(dt) and dt >= 0.0):
+    if not (_fin(dt) and dt >= 0.0):
         raise ValueError(f"dt must be finite and >= 0, got {dt!r}")
-    pos = np.array(lpos.position_ned_m)
-    vel = np.array(lpos.velocity_ned_m_s)
-    acc_meas = np.array(lpos.acceleration_ned_m_s2)
-    pos_sp = np.array(sp.position_ned_m)
-    vel_ff = np.array(sp.velocity_ned_m_s)
-    acc_ff = np.array(sp.acceleration_ned_m_s2)
-    if not (np.any(np.isfinite(pos_sp)) or np.any(np.isfinite(vel_ff)) or np.any(np.isfinite(acc_ff))):
+    pos, vel, acc_meas = lpos.position_ned_m, lpos.velocity_ned_m_s, lpos.acceleration_ned_m_s2
+    pos_sp, vel_ff, acc_ff = sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2
+    if not any(_fin(a) for a in pos_sp + vel_ff + acc_ff):
         raise ValueError("trajectory setpoint controls nothing: position, velocity and acceleration are all NaN")
-    kp = np.array([params.xy_p_per_s, params.xy_p_per_s, params.z_p_per_s])
-    kvp = np.array([params.xy_vel_p_per_s, params.xy_vel_p_per_s, params.z_vel_p_per_s])
-    kvi = np.array([params.xy_vel_i_per_s2, params.xy_vel_i_per_s2, params.z_vel_i_per_s2])
-    kvd = np.array([params.xy_vel_d, params.xy_vel_d, params.z_vel_d])
+    p = params
+    kp = (p.xy_p_per_s, p.xy_p_per_s, p.z_p_per_s)
+    kvp = (p.xy_vel_p_per_s, p.xy_vel_p_per_s, p.z_vel_p_per_s)
+    kvi = (p.xy_vel_i_per_s2, p.xy_vel_i_per_s2, p.z_vel_i_per_s2)
+    kvd = (p.xy_vel_d, p.xy_vel_d, p.z_vel_d)
     hover = state.hover_thrust
 
-    # 1. position P, velocity limits
-    vel_from_pos = (pos_sp - pos) * kp  # NaN where the position is not controlled
-    vel_sp = _add_if_finite(vel_ff, vel_from_pos)
-    from_pos0 = _nan_to(vel_from_pos)
-    if np.all(np.isfinite(vel_sp[:2])):
-        vel_sp[:2] = constrain_xy(from_pos0[:2], vel_sp[:2] - from_pos0[:2], params.xy_vel_max_m_s)
-    if math.isfinite(vel_sp[2]):
-        vel_sp[2] = min(max(vel_sp[2], -params.z_vel_max_up_m_s), params.z_vel_max_dn_m_s)
+    # 1. position P, velocity limits (NaN where the position is not controlled)
+    from_pos = [(s - x) * k for s, x, k in zip(pos_sp, pos, kp)]
+    vel_sp = [_add_if_finite(f, a) for f, a in zip(vel_ff, from_pos)]
+    if _fin(vel_sp[0]) and _fin(vel_sp[1]):
+        f0, f1 = _or0(from_pos[0]), _or0(from_pos[1])
+        vel_sp[0], vel_sp[1] = constrain_xy((f0, f1), (vel_sp[0] - f0, vel_sp[1] - f1), p.xy_vel_max_m_s)
+    if _fin(vel_sp[2]):
+        vel_sp[2] = min(max(vel_sp[2], -p.z_vel_max_up_m_s), p.z_vel_max_dn_m_s)
 
-    # 2. velocity PID -> acceleration
-    vel_int = np.array(state.vel_int)
-    vel_err = vel_sp - vel  # NaN where the velocity is not controlled
-    acc_from_vel = vel_err * kvp + vel_int - acc_meas * kvd
-    acc_sp = _add_if_finite(acc_ff, acc_from_vel)
-    acc_sp = _nan_to(acc_sp)  # an axis controlled by nothing asks for no acceleration
+    # 2. velocity PID -> acceleration (an axis controlled by nothing asks for none)
+    vel_int = list(state.vel_int)
+    vel_err = [s - v for s, v in zip(vel_sp, vel)]
+    acc_sp = [_or0(_add_if_finite(f, e * kp_ + i - a * kd))
+              for f, e, kp_, i, a, kd in zip(acc_ff, vel_err, kvp, vel_int, acc_meas, kvd)]
 
-    # 3. acceleration -> thrust vector
-    body_z = np.array([-acc_sp[0], -acc_sp[1], G])
-    body_z = limit_tilt(body_z / np.linalg.norm(body_z), params.tilt_max_rad)
-    collective = (acc_sp[2] * hover / G - hover) / body_z[2]
-    thr = body_z * collective  # NED, z < 0 is up thrust
+    # 3. acceleration -> thrust vector (NED, z < 0 is up thrust)
+    bx, by, bz = -acc_sp[0], -acc_sp[1], G
+    n = math.sqrt(bx * bx + by * by + bz * bz)
+    bx, by, bz = limit_tilt((bx / n, by / n, bz / n), p.tilt_max_rad)
+    collective = (acc_sp[2] * hover / G - hover) / bz
+    tx, ty, tz = bx * collective, by * collective, bz * collective
 
-    vel_err = _nan_to(vel_err)
-    if (thr[2] >= -params.thr_min and vel_err[2] >= 0.0) or (thr[2] <= -params.thr_max and vel_err[2] <= 0.0):
+    vel_err = [_or0(e) for e in vel_err]
+    if (tz >= -p.thr_min and vel_err[2] >= 0.0) or (tz <= -p.thr_max and vel_err[2] <= 0.0):
         vel_err[2] = 0.0  # vertical anti-windup: the thrust is at its limit in the error's direction
-    saturated_z = not (-params.thr_max < thr[2] < -params.thr_min)
-    thr[2] = min(max(thr[2], -params.thr_max), -params.thr_min)
-    xy_max = math.sqrt(max(params.thr_max**2 - thr[2] ** 2, 0.0))
-    nxy = float(np.hypot(thr[0], thr[1]))
+    saturated_z = not (-p.thr_max < tz < -p.thr_min)
+    tz = min(max(tz, -p.thr_max), -p.thr_min)
+    xy_max = math.sqrt(max(p.thr_max**2 - tz * tz, 0.0))
+    nxy = math.hypot(tx, ty)
     saturated_xy = nxy > xy_max
     if saturated_xy:
-        thr[:2] *= xy_max / nxy
+        tx, ty = tx * xy_max / nxy, ty * xy_max / nxy
     # horizontal tracking anti-windup: feed back what the saturation took away
-    acc_produced_xy = thr[:2] * (G / hover)
-    acc_wanted_xy = acc_sp[:2]
-    acc_limited_xy = acc_produced_xy if acc_wanted_xy @ acc_wanted_xy > acc_produced_xy @ acc_produced_xy else acc_wanted_xy
-    vel_err[:2] -= (2.0 / params.xy_vel_p_per_s) * (acc_wanted_xy - acc_limited_xy)
-    vel_int = vel_int + vel_err * kvi * dt
+    gx, gy = tx * (G / hover), ty * (G / hover)
+    wx, wy = acc_sp[0], acc_sp[1]
+    if wx * wx + wy * wy > gx * gx + gy * gy:
+        arw = 2.0 / p.xy_vel_p_per_s
+        vel_err[0] -= arw * (wx - gx)
+        vel_err[1] -= arw * (wy - gy)
+    vel_int = [i + e * k * dt for i, e, k in zip(vel_int, vel_err, kvi)]
     vel_int[2] = math.copysign(min(abs(vel_int[2]), G), vel_int[2])  # no more than one g of integral
 
     # 4. attitude setpoint
-    yaw = sp.yaw_rad if math.isfinite(sp.yaw_rad) else lpos.heading_rad
-    q, (roll, pitch, yaw_e) = body_z_to_attitude(-thr, yaw)
+    yaw = sp.yaw_rad if _fin(sp.yaw_rad) else lpos.heading_rad
+    q, (roll, pitch, yaw_e) = body_z_to_attitude((-tx, -ty, -tz), yaw)
     att = VehicleAttitudeSetpoint(
         timestamp_s=lpos.timestamp_s, q_d=q, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw_e,
-        thrust_body=(0.0, 0.0, -float(np.linalg.norm(thr))),
-        yaw_sp_move_rate_rad_s=sp.yawspeed_rad_s if math.isfinite(sp.yawspeed_rad_s) else 0.0,
+        thrust_body=(0.0, 0.0, -math.sqrt(tx * tx + ty * ty + tz * tz)),
+        yaw_sp_move_rate_rad_s=sp.yawspeed_rad_s if _fin(sp.yawspeed_rad_s) else 0.0,
     )
     out = PositionControlOutput(
-        velocity_sp_ned_m_s=tuple(_nan_to(vel_sp).tolist()), acceleration_sp_ned_m_s2=tuple(acc_sp.tolist()),
-        thrust_sp_ned=tuple(thr.tolist()), saturated_z=saturated_z, saturated_xy=saturated_xy,
+        velocity_sp_ned_m_s=tuple(_or0(v) for v in vel_sp), acceleration_sp_ned_m_s2=tuple(acc_sp),
+        thrust_sp_ned=(tx, ty, tz), saturated_z=saturated_z, saturated_xy=saturated_xy,
     )
-    return att, replace(state, vel_int=tuple(vel_int.tolist())), out
+    return att, PositionControlState(tuple(vel_int), state.hover_thrust), out
 
 
 def wants_takeoff(sp: TrajectorySetpoint, lpos: VehicleLocalPosition, climb_m: float = 0.2,
