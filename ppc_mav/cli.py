@@ -27,11 +27,11 @@ def _cmd_run(args) -> int:
 
         result = simulate(scenario, progress=progress, engine=args.engine)
     save_timeseries(out / "timeseries.npz", result.timeseries)
-    metrics = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s, wall_seconds=result.wall_seconds)
+    metrics = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s, wall_seconds=result.wall_seconds,
+                              diverged_at_s=result.diverged_at_s)
     metrics["scenario"] = scenario.run.name
     metrics["config"] = str(args.config)
     metrics["controller"] = scenario.controller_kind
-    metrics["diverged_at_s"] = result.diverged_at_s
     metrics["engine"] = result.engine
     metrics["us_per_step"] = 1e6 * result.wall_seconds / max(result.steps, 1)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")

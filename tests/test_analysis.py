@@ -158,6 +158,34 @@ def test_transient_leaving_no_window_is_an_error():
         compute_metrics(_ts(), transient_s=100.0)
 
 
+def test_a_diverged_run_never_holds_even_when_its_record_does():
+    """The record stays inside the funnel everywhere (it is the well-behaved
+    one above); the run stopped at 10 s because it diverged. The verdict is
+    "not held", with the time, and a finished run with the same record holds."""
+    finished = compute_metrics(_ts(), transient_s=2.0)
+    assert finished["funnel_held"] and not finished["diverged"] and finished["diverged_at_s"] is None
+    met = compute_metrics(_ts(), transient_s=2.0, diverged_at_s=10.001)
+    assert met["funnel_held"] is False and met["diverged"] is True and met["diverged_at_s"] == 10.001
+    assert met["min_funnel_margin"] == finished["min_funnel_margin"]  # of the recorded part, as recorded
+    assert met["first_violation_s"] is None  # no sample violated: the divergence is its own fact
+    assert "diverged at t = 10.0010 s" in summary_table(met)
+    _assert_json_clean(met)
+
+
+def test_a_run_that_diverged_before_its_window_still_gets_a_verdict():
+    """A divergence at 3 s with the window from 5 s: no steady-state numbers
+    exist, so they are None; the verdict, margin and whole-run values stand."""
+    arrays = _arrays(3001)
+    met = compute_metrics(Timeseries.from_arrays(**arrays), transient_s=5.0, diverged_at_s=3.001)
+    assert met["funnel_held"] is False and met["diverged_at_s"] == 3.001
+    assert met["rms_error_rad"] == {"roll": None, "pitch": None, "yaw": None}
+    assert met["window_seconds"] == 0.0
+    assert met["max_abs_u"]["roll"] == pytest.approx(1.0)
+    assert met["min_funnel_margin"] == pytest.approx(1.0 - 0.5 / 1.0)
+    _assert_json_clean(met)
+    assert "diverged" in summary_table(met)
+
+
 # ---------------------------------------------------------------- input -----
 
 def test_saturation_fraction_of_clipped_sine():

@@ -141,3 +141,51 @@ def test_parametric_uncertainty_reaches_the_plant_and_the_bounds_hold():
     ts = result.timeseries
     nominal = simulate(load_scenario(CONFIGS / "paper_case1_inverse_law.toml"), engine="auto").timeseries
     assert np.abs(ts.delta_true[:100, 1]).max() > 10 * np.abs(nominal.delta_true[:100, 1]).max()
+
+
+def _at_250_hz_inverse(name):
+    """``name`` with the two changes of the report that crashed it: a 250 Hz
+    loop and u = b^-1 w."""
+    s = load_scenario(CONFIGS / name)
+    return dataclasses.replace(
+        s, run=dataclasses.replace(s.run, control_rate_hz=250.0, duration_s=12.0),
+        controller_params=dataclasses.replace(s.controller_params, law="inverse"))
+
+
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_an_infinite_command_under_saturation_is_a_divergence_not_a_crash(engine):
+    """Case 2 at 250 Hz: the commanded v becomes infinite while the applied
+    u stays clipped to u_b. The run stops there and gets a verdict (it used to
+    end in a ValueError about a non-finite 'v' in the recorded series)."""
+    s = _at_250_hz_inverse("paper_case2.toml")
+    with np.errstate(all="ignore"):
+        r = simulate(s, engine=engine)
+    assert r.diverged_at_s is not None and r.diverged_at_s < s.run.duration_s
+    ts = r.timeseries
+    assert np.all(np.isfinite(ts.v)) and np.max(np.abs(ts.u)) <= 0.3
+    m = compute_metrics(ts, transient_s=s.run.transient_s, diverged_at_s=r.diverged_at_s)
+    assert m["diverged"] and not m["funnel_held"] and m["diverged_at_s"] == r.diverged_at_s
+
+
+def test_run_writes_a_verdict_for_a_run_that_diverges_before_its_window(tmp_path):
+    """Case 1 at 250 Hz with u = b^-1 w diverges near 2.6 s, before the 5 s
+    metrics window: ``ppc-mav run`` still writes metrics.json, which says so."""
+    import json
+    import subprocess
+    import sys
+
+    cfg = (CONFIGS / "paper_case1.toml").read_text()
+    cfg = cfg.replace("control_rate_hz = 1000.0", "control_rate_hz = 250.0", 1)
+    cfg = cfg.replace('law = "projection"', 'law = "inverse"', 1)
+    assert "control_rate_hz = 250.0" in cfg and 'law = "inverse"' in cfg
+    path = tmp_path / "case1_250hz.toml"
+    path.write_text(cfg)
+    proc = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "run", str(path), "--out", str(tmp_path / "out"),
+                           "--quiet", "--engine", "numpy", "--no-figures"],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert m["diverged"] is True and m["funnel_held"] is False
+    assert 0.0 < m["diverged_at_s"] < m["transient_s"]
+    assert m["rms_error_rad"]["roll"] is None
+    assert "diverged at" in proc.stdout

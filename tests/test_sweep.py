@@ -267,6 +267,49 @@ def test_a_disturbance_beyond_the_control_authority_breaks_the_funnel(tmp_path):
     assert strong["saturation_fraction"] > 0.5
 
 
+def test_a_diverging_member_is_reported_as_failed(tmp_path):
+    """k2 = 6e5 1/s at a 1 kHz loop: the sampled z2 loop has a pole near
+    1 - k2 dt = -599, far outside the unit circle, so that run blows up within
+    the first tenth of a second; k2 = 600 gives 0.4 and flies. The sweep's row and summary
+    must both call the first failed and diverged, and the held fraction of its
+    bin must be 0."""
+    path = write(tmp_path, f'[sweep]\nbase = "{CASE1}"\n{SHORT}[[sweep.param]]\n'
+                           'key = "controller.ppc.gains[1][0]"\nname = "k2_roll"\n'
+                           'value = { grid = [600.0, 6e5] }\n')
+    result = run_sweep(path, tmp_path / "out", workers=1, progress=False, figures=False)
+    calm, wild = rows(tmp_path / "out")
+    assert calm["diverged"] is False and calm["funnel_held"] is True and calm["diverged_at_s"] is None
+    assert wild["diverged"] is True and wild["funnel_held"] is False and 0.0 < wild["diverged_at_s"] < 0.1
+    s = result.summary
+    assert (s["funnel_held"], s["diverged"]) == (1, 1)
+    assert s["held_vs_param"]["k2_roll"]["held_fraction"] == [1.0, 0.0]
+    assert s["worst_run"]["run"] == 1 and s["worst_run"]["diverged_at_s"] == wild["diverged_at_s"]
+
+
+def test_the_summary_never_counts_a_diverged_row_as_held():
+    """A row whose recorded part held (a table written before the flag, or
+    any producer that forgot it) but that carries a divergence time is not
+    held, and its margin does not enter the quantiles."""
+    from types import SimpleNamespace
+
+    from ppc_mav.sweep.summary import summarise
+
+    table = [
+        {"run": 0, "funnel_held": True, "min_funnel_margin": 0.4, "first_violation_s": None, "diverged_at_s": None},
+        {"run": 1, "funnel_held": True, "min_funnel_margin": 0.9, "first_violation_s": None, "diverged_at_s": 2.5},
+    ]
+
+    class Store:  # in memory: only the streaming interface summarise reads
+        def rows(self, columns):
+            return ({c: r[c] for c in columns} for r in table)
+
+    plan = SimpleNamespace(name="fake", total=2, params=[], param_columns=[])
+    s = summarise(Store(), plan)
+    assert (s["funnel_held"], s["diverged"], s["held_fraction"]) == (0 + 1, 1, 0.5)
+    assert s["min_funnel_margin"]["max"] == 0.4
+    assert s["worst_run"]["run"] == 1
+
+
 def test_resume_flies_only_the_missing_runs(tmp_path, counted):
     path = small(tmp_path, chunk=4)
     clean = run_sweep(path, tmp_path / "clean", workers=1, progress=False, figures=False)

@@ -80,16 +80,23 @@ def _observer_metrics(ts: Timeseries, window: np.ndarray) -> tuple[dict | None, 
 
 
 def compute_metrics(ts: Timeseries, *, transient_s: float,
-                    wall_seconds: float | None = None) -> dict[str, Any]:
+                    wall_seconds: float | None = None,
+                    diverged_at_s: float | None = None) -> dict[str, Any]:
     """Metrics of a run. See the module docstring for the NaN/None convention.
 
     `transient_s` (s, absolute on the `t` axis) starts the steady-state window
-    t >= transient_s used by the windowed metrics; it must leave at least two
-    samples. `wall_seconds` is the wall-clock time the run took, passed through.
+    t >= transient_s used by the windowed metrics; for a run that finished it
+    must leave at least two samples. `wall_seconds` is the wall-clock time the
+    run took, passed through. `diverged_at_s` is the time a run stopped early
+    because its command or state stopped being finite (None: it finished).
+    A diverged run never holds its bounds, whatever the recorded part shows,
+    and when it stopped before the window had two samples the windowed
+    metrics are None instead of an error.
 
     Keys (per-axis values are dicts keyed by axis name):
 
-    - funnel: ``funnel_held`` (|z1| < 1 everywhere), ``min_funnel_margin``
+    - verdict: ``diverged`` (bool), ``diverged_at_s`` (None when it finished);
+    - funnel: ``funnel_held`` (|z1| < 1 everywhere and not diverged), ``min_funnel_margin``
       (min of 1 - |z1|), ``min_funnel_margin_per_axis``, ``first_violation_s``
       (first t with |z1| >= 1 on any axis, or None), ``violation_fraction``
       (fraction of samples with any axis violating);
@@ -114,10 +121,18 @@ def compute_metrics(ts: Timeseries, *, transient_s: float,
         wall_seconds = float(wall_seconds)
         if not math.isfinite(wall_seconds):
             raise ValueError(f"wall_seconds must be finite or None, got {wall_seconds!r}")
+    if diverged_at_s is not None:
+        diverged_at_s = float(diverged_at_s)
+        if not math.isfinite(diverged_at_s):
+            raise ValueError(f"diverged_at_s must be finite or None, got {diverged_at_s!r}")
+    diverged = diverged_at_s is not None
 
     names = ts.axis_names
     t = ts.t
     window = t >= transient_s
+    if np.count_nonzero(window) < 2 and diverged:
+        # it stopped before the steady state: the verdict stands, the window metrics do not exist
+        return _metrics_without_window(ts, transient_s, wall_seconds, diverged_at_s)
     if np.count_nonzero(window) < 2:
         raise ValueError(f"transient_s={transient_s} s leaves {np.count_nonzero(window)} "
                          f"sample(s); the run spans t=[{t[0]}, {t[-1]}] s and the window "
@@ -125,11 +140,7 @@ def compute_metrics(ts: Timeseries, *, transient_s: float,
     t_win = t[window]
     window_seconds = float(t_win[-1] - t_win[0])
 
-    # Funnel, on the whole run: a violation during the transient still counts.
-    abs_z1 = np.abs(transformed_error(ts))
-    violating = np.any(abs_z1 >= 1.0, axis=1)
-    margin_per_axis = np.min(1.0 - abs_z1, axis=0)
-    first_violation = float(t[np.argmax(violating)]) if violating.any() else None
+    funnel = _funnel_metrics(ts, diverged)
 
     e = ts.e
     e_win = e[window]
@@ -155,11 +166,8 @@ def compute_metrics(ts: Timeseries, *, transient_s: float,
 
     return {
         "axis_names": list(names),
-        "funnel_held": bool(not violating.any()),
-        "min_funnel_margin": _num(np.min(margin_per_axis)),
-        "min_funnel_margin_per_axis": _per_axis(names, margin_per_axis),
-        "first_violation_s": first_violation,
-        "violation_fraction": float(violating.mean()),
+        **funnel,
+        "diverged_at_s": diverged_at_s,
         "transient_s": transient_s,
         "window_seconds": window_seconds,
         "rms_error_rad": _per_axis(names, _rms(e_win)),
@@ -177,6 +185,54 @@ def compute_metrics(ts: Timeseries, *, transient_s: float,
         "observed_subsystems": observed,
         "steps": ts.n_samples - 1,
         "sim_seconds": float(t[-1] - t[0]),
+        "wall_seconds": wall_seconds,
+    }
+
+
+def _funnel_metrics(ts: Timeseries, diverged: bool) -> dict[str, Any]:
+    """The funnel verdict on the whole run: a violation during the transient
+    still counts, and so does a divergence (``diverged``)."""
+    abs_z1 = np.abs(transformed_error(ts))
+    violating = np.any(abs_z1 >= 1.0, axis=1)
+    margin_per_axis = np.min(1.0 - abs_z1, axis=0)
+    return {
+        "diverged": diverged,
+        "funnel_held": bool(not violating.any() and not diverged),
+        "min_funnel_margin": _num(np.min(margin_per_axis)),
+        "min_funnel_margin_per_axis": _per_axis(ts.axis_names, margin_per_axis),
+        "first_violation_s": float(ts.t[np.argmax(violating)]) if violating.any() else None,
+        "violation_fraction": float(violating.mean()),
+    }
+
+
+def _metrics_without_window(ts: Timeseries, transient_s: float, wall_seconds: float | None,
+                            diverged_at_s: float) -> dict[str, Any]:
+    """`compute_metrics` of a run that diverged before its window: the verdict
+    and the whole-run values, None for every windowed one."""
+    names = ts.axis_names
+    none = {name: None for name in names}
+    return {
+        "axis_names": list(names),
+        **_funnel_metrics(ts, True),
+        "diverged_at_s": diverged_at_s,
+        "transient_s": transient_s,
+        "window_seconds": 0.0,
+        "rms_error_rad": dict(none),
+        "max_abs_error_rad": dict(none),
+        "rms_error_rad_full": _per_axis(names, _rms(ts.e)),
+        "max_abs_u": _per_axis(names, np.max(np.abs(ts.u), axis=0)),
+        "max_abs_v": _per_axis(names, np.max(np.abs(ts.v), axis=0)),
+        "u_bound": _num(ts.u_bound),
+        "saturation_fraction": float((np.abs(ts.v) >= ts.u_bound).mean()) if ts.saturated else 0.0,
+        "saturation_fraction_per_axis": _per_axis(
+            names, (np.abs(ts.v) >= ts.u_bound).mean(axis=0) if ts.saturated else np.zeros(ts.n_axes)),
+        "input_total_variation_per_s": dict(none),
+        "input_reversals_per_s": dict(none),
+        "observer_rms_error": None,
+        "observer_rms_error_by_subsystem": None,
+        "observed_subsystems": [],
+        "steps": ts.n_samples - 1,
+        "sim_seconds": float(ts.t[-1] - ts.t[0]),
         "wall_seconds": wall_seconds,
     }
 
@@ -214,7 +270,11 @@ def summary_table(metrics: Mapping[str, Any]) -> str:
         lines.append(f"{name:<10} {_fmt(rms[name]):>12} {_fmt(emax[name]):>13} "
                      f"{_fmt(margin[name], '.3f'):>9} {_fmt(umax[name]):>10} {_fmt(obs_val):>10}")
 
-    if _require(metrics, "funnel_held"):
+    if metrics.get("diverged"):
+        lines.append(f"funnel held: NO (diverged at t = {_fmt(metrics.get('diverged_at_s'), '.4f')} s"
+                     + (f"; first violation at t = {_fmt(metrics['first_violation_s'], '.4f')} s)"
+                        if metrics.get("first_violation_s") is not None else ")"))
+    elif _require(metrics, "funnel_held"):
         lines.append(f"funnel held: yes (min margin {_fmt(_require(metrics, 'min_funnel_margin'), '.3f')})")
     else:
         lines.append(f"funnel held: NO (first violation at t = "

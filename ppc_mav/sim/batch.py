@@ -20,7 +20,7 @@ from . import compiled, lanes
 from .closed_loop import axis_names, simulate
 
 #: The metrics a sweep row keeps, with per-axis entries expanded by axis name.
-SCALAR_KEYS = ("funnel_held", "min_funnel_margin", "first_violation_s", "violation_fraction",
+SCALAR_KEYS = ("funnel_held", "diverged", "min_funnel_margin", "first_violation_s", "violation_fraction",
                "saturation_fraction")
 PER_AXIS_KEYS = ("rms_error_rad", "max_abs_error_rad", "max_abs_u", "input_total_variation_per_s",
                  "min_funnel_margin_per_axis")
@@ -37,7 +37,7 @@ def flatten(metrics: dict) -> dict:
 
 def _diverged_row(axis_names, diverged_at_s) -> dict:
     row = {key: None for key in SCALAR_KEYS}
-    row.update(funnel_held=False, first_violation_s=diverged_at_s)
+    row.update(funnel_held=False, diverged=diverged_at_s is not None, first_violation_s=diverged_at_s)
     for key in PER_AXIS_KEYS:
         for axis in axis_names:
             row[f"{key}.{axis}"] = None
@@ -47,6 +47,7 @@ def _diverged_row(axis_names, diverged_at_s) -> dict:
 def _mark_diverged(row: dict, diverged_at_s) -> dict:
     """A run that diverged did not hold its bounds, whatever it did before."""
     row["diverged_at_s"] = diverged_at_s
+    row["diverged"] = diverged_at_s is not None
     if diverged_at_s is not None:
         row["funnel_held"] = False
         first = row.get("first_violation_s")
@@ -77,6 +78,7 @@ def kernel_rows(scenarios, out) -> list[dict]:
             sat = s.controller_params.saturation.enabled
             row = {
                 "funnel_held": bool(mf[i, lanes.M_VIOLATIONS] == 0),
+                "diverged": diverged is not None,
                 "min_funnel_margin": _num(a[:, lanes.A_MARGIN].min()),
                 "first_violation_s": _num(mf[i, lanes.M_FIRST_VIOLATION]),
                 "violation_fraction": float(mf[i, lanes.M_VIOLATIONS] / samples),
@@ -121,10 +123,7 @@ def fly_metrics(scenarios, *, engine: str = "auto") -> list[dict]:
     rows = []
     for s in scenarios:
         r = simulate(s, engine="numpy")
-        try:
-            row = flatten(compute_metrics(r.timeseries, transient_s=s.run.transient_s))
-        except ValueError:  # diverged before the metrics window had two samples
-            row = _diverged_row(r.timeseries.axis_names, r.diverged_at_s)
+        row = flatten(compute_metrics(r.timeseries, transient_s=s.run.transient_s, diverged_at_s=r.diverged_at_s))
         row = _mark_diverged(row, r.diverged_at_s)
         row["engine"] = r.engine
         rows.append(row)

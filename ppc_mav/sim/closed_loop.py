@@ -91,7 +91,8 @@ def _simulate_numpy(scenario: Scenario, progress) -> RunResult:
         xs = x.reshape(n, m)
         r = ref.derivatives(t, n)
         u, state, diag = ctrl.step(state, t, xs, r)
-        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(x))):
+        # v as well as u: under saturation the command can be infinite while u is clipped
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(diag.v)) and np.all(np.isfinite(x))):
             diverged_at = t  # keep what was recorded before; the metrics say so
             break
         if k % every == 0:

@@ -378,11 +378,13 @@ def _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rc
         _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
              g0, g1, s, dh, v, u, z1, z2, w, lo, hi, acc3, ratio)
         # retire a lane whose command or state is not finite (x - x is NaN
-        # exactly for NaN and infinity, so one vector loop finds them)
+        # exactly for NaN and infinity, so one vector loop finds them); the
+        # commanded v too: under saturation it can be infinite while u is not
         for b in range(nb):
             c = 0.0
             for a in range(3):
-                c += (u[a, b] - u[a, b]) + (x[a, b] - x[a, b]) + (x[3 + a, b] - x[3 + a, b])
+                c += ((u[a, b] - u[a, b]) + (v[a, b] - v[a, b]) + (x[a, b] - x[a, b])
+                      + (x[3 + a, b] - x[3 + a, b]))
             check[b] = c
         for b in range(real):
             if live[b] > 0.0 and check[b] != 0.0:

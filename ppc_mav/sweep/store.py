@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 #: Metric columns that are not floats; every other metric is a float (or None).
-METRIC_TYPES = {"funnel_held": "bool", "engine": "str"}
+METRIC_TYPES = {"funnel_held": "bool", "diverged": "bool", "engine": "str"}
 
 
 class StoreError(Exception):

@@ -56,13 +56,13 @@ def summarise(store, plan) -> dict:
     hi = {c: -math.inf for c in plan.param_columns}
     for row in store.rows(cols):
         n += 1
-        held += bool(row["funnel_held"])
+        gone = row["diverged_at_s"] is not None  # a diverged run never holds, whatever its row says
+        held += bool(row["funnel_held"]) and not gone
+        diverged += gone
         m = row["min_funnel_margin"]
-        if m is None:
-            diverged += 1
-        else:
+        if m is not None and not gone:  # a diverged run's margin is that of its recorded part only
             margins.append(m)
-        rank = -math.inf if m is None else m
+        rank = -math.inf if (m is None or gone) else m
         if worst is None or rank < worst[0]:
             worst = (rank, row)
         for c in plan.param_columns:
@@ -86,8 +86,8 @@ def summarise(store, plan) -> dict:
                 tables[c] = {"bins": [[float(a), float(b)] for a, b in pairwise(e)],
                              "runs": [0] * BINS, "held": [0] * BINS}
     if tables:
-        for row in store.rows(["funnel_held", *tables]):
-            ok = bool(row["funnel_held"])
+        for row in store.rows(["funnel_held", "diverged_at_s", *tables]):
+            ok = bool(row["funnel_held"]) and row["diverged_at_s"] is None
             for c, t in tables.items():
                 v = row[c]
                 if c in edges:
@@ -212,9 +212,9 @@ def write_figures(s: dict, plan, store, out: Path) -> list[Path]:
         lo, hi = q["min"], q["max"]
         edges = np.linspace(lo, hi if hi > lo else lo + 1e-9, 41)
         counts = np.zeros(40, dtype=int)
-        for row in store.rows(["min_funnel_margin"]):
+        for row in store.rows(["min_funnel_margin", "diverged_at_s"]):
             m = row["min_funnel_margin"]
-            if m is not None:
+            if m is not None and row["diverged_at_s"] is None:
                 counts[int(np.clip(np.searchsorted(edges, m, side="right") - 1, 0, 39))] += 1
         ax.stairs(counts, edges, fill=True, alpha=0.7)
         if lo < 0.0 < hi or lo == 0.0:
