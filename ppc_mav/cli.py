@@ -35,7 +35,9 @@ def _cmd_run(args) -> int:
     metrics["engine"] = result.engine
     metrics["us_per_step"] = 1e6 * result.wall_seconds / max(result.steps, 1)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    figures = [] if args.no_figures else write_figures(result.timeseries, out, title=scenario.run.name)
+    units = getattr(scenario.make_model(), "input_units", "-")  # the model's own units of u
+    figures = [] if args.no_figures else write_figures(result.timeseries, out, title=scenario.run.name,
+                                                       input_unit=units, steady_from_s=scenario.run.transient_s)
     print(summary_table(metrics))
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
     return 0

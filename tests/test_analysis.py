@@ -426,11 +426,16 @@ def test_write_figures_saturated_names_fig08(tmp_path):
     arrays = _arrays(t.size)
     v = 2.0 * np.tile(np.sin(t)[:, None], (1, 3))
     arrays.update(v=v, u=np.clip(v, -1.0, 1.0), u_bound=1.0)
-    paths = write_figures(Timeseries.from_arrays(**arrays), tmp_path, title="saturated")
+    paths = write_figures(Timeseries.from_arrays(**arrays), tmp_path, title="saturated",
+                          input_unit=("N", "N", "N m"), steady_from_s=5.0)
     names = {p.name for p in paths}
-    assert "fig08_control_saturated.png" in names
-    assert "fig07_control.png" not in names
+    # the paper's Case 2 figures: Fig. 8 (inputs), Figs. 9 and 10 (attitude, error)
+    assert {"fig08_control_saturated.png", "fig09_attitude_saturated.png",
+            "fig10_tracking_error_saturated.png"} <= names
+    assert not names & {"fig07_control.png", "fig02_attitude.png", "fig03_tracking_error.png"}
     assert (tmp_path / "fig08_control_saturated.png").stat().st_size > 1000
+    with pytest.raises(ValueError, match="2 units for 3 axes"):
+        write_figures(Timeseries.from_arrays(**arrays), tmp_path, title="x", input_unit=("N", "N"))
 
 
 @pytest.mark.bench

@@ -1,4 +1,4 @@
-"""The paper's figures (Figs. 2-8 of Wang, Wang, Sun, FITEE 2021) from a Timeseries.
+"""The paper's figures (Figs. 2-10 of Wang, Wang, Sun, FITEE 2021) from a Timeseries.
 
 Rendered off-screen with the Agg backend to PNG files, one per figure. Long
 records are reduced to at most about `MAX_POINTS` points per line with a
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from os import PathLike
 from pathlib import Path
+from collections.abc import Sequence
 
 import matplotlib
 
@@ -27,6 +28,11 @@ from ppc_mav.analysis.metrics import transformed_error  # noqa: E402
 from ppc_mav.analysis.timeseries import Timeseries  # noqa: E402
 
 MAX_POINTS = 5000
+#: Seconds shown by the "start" columns: the paper's transients (the yaw
+#: funnel's tightest point, the high-gain input spike) last about 0.1-0.3 s.
+ZOOM_S = 0.5
+#: Seconds shown by the "steady state" columns, at the end of the run.
+LAST_S = 10.0
 DPI = 110
 _ROW_HEIGHT_IN = 2.2
 _WIDTH_IN = 8.0
@@ -70,7 +76,7 @@ def _new_figure(rows: int, cols: int, title: str):
     return fig, axes
 
 
-def _finish(fig, axes, path: Path) -> Path:
+def _finish(fig, axes, path: Path, legend_axes=None) -> Path:
     """Label, lay out, save at `DPI` and close `fig`; returns `path`.
 
     Every panel of a row carries the same series, so one legend per row (one
@@ -86,7 +92,8 @@ def _finish(fig, axes, path: Path) -> Path:
         # widen the labels after the resize and clip the y-labels).
         ax.xaxis.set_major_locator(MaxNLocator(nbins=_NBINS, steps=_STEPS))
         ax.yaxis.set_major_locator(MaxNLocator(nbins=_NBINS, steps=_STEPS))
-    legend_axes = axes[:1, 0] if axes.shape[1] == 1 else axes[:, 0]
+    if legend_axes is None:
+        legend_axes = axes[:1, 0] if axes.shape[1] == 1 else axes[:, 0]
     for ax in legend_axes:
         ax.legend(loc="upper right", fontsize="small" if axes.shape[1] == 1 else "x-small")
     fig.tight_layout()
@@ -108,39 +115,96 @@ def _observed(arr: np.ndarray | None) -> list[int]:
 
 
 def _fig_attitude(ts: Timeseries, out: Path, title: str) -> Path:
-    fig, axes = _new_figure(ts.n_axes, 1, f"{title}: attitude tracking")
+    """Paper Fig. 2 (Fig. 9 under saturation): output against reference."""
+    sat = ts.saturated
+    fig, axes = _new_figure(ts.n_axes, 1, f"{title}: attitude tracking"
+                            + (" under saturation (paper Fig. 9)" if sat else " (paper Fig. 2)"))
     for j, name in enumerate(ts.axis_names):
         ax = axes[j, 0]
         _plot(ax, ts.t, ts.y[:, j], label="y (output)")
         _plot(ax, ts.t, ts.yd[:, j], "--", label="y_d (reference)")
         ax.set_ylabel(f"{name} [rad]")
-    return _finish(fig, axes, out / "fig02_attitude.png")
+    return _finish(fig, axes, out / ("fig09_attitude_saturated.png" if sat else "fig02_attitude.png"))
 
 
-def _fig_tracking_error(ts: Timeseries, out: Path, title: str) -> Path:
-    fig, axes = _new_figure(ts.n_axes, 1, f"{title}: tracking error and prescribed bounds")
+def _zoom_s(ts: Timeseries) -> float:
+    """Length of the "start" column: the first `ZOOM_S` s, or a tenth of a short run."""
+    return min(ZOOM_S, 0.1 * float(ts.t[-1] - ts.t[0])) or float(ts.t[-1] - ts.t[0])
+
+
+def _steady_from(ts: Timeseries, steady_from_s: float | None) -> float:
+    """Start of the "steady state" column: the last `LAST_S` seconds, not
+    before `steady_from_s` (the metrics window) when that leaves samples, and
+    never more than the record's last half. (Case 2's window from 5 s still
+    holds its slow saturated transient, 100 times the later error.)"""
+    t0, t1 = float(ts.t[0]), float(ts.t[-1])
+    start = max(t1 - LAST_S, t0 + 0.5 * (t1 - t0))
+    if steady_from_s is not None and t0 <= steady_from_s < t1:
+        start = max(start, float(steady_from_s))
+    return start
+
+
+def _span(ax, t, x, lo_t, hi_t, *, floor: float = 0.0, pad: float = 0.08) -> None:
+    """y-limits of `ax` to the finite values of `x` on lo_t <= t <= hi_t, padded."""
+    sel = (t >= lo_t) & (t <= hi_t)
+    vals = np.concatenate([np.ravel(v[sel]) for v in x]) if isinstance(x, (list, tuple)) else x[sel]
+    vals = vals[np.isfinite(vals)]
+    if vals.size == 0:
+        return
+    lo, hi = float(vals.min()), float(vals.max())
+    half = max(0.5 * (hi - lo), floor, 1e-300)
+    mid = 0.5 * (hi + lo)
+    ax.set_ylim(mid - (1 + pad) * half, mid + (1 + pad) * half)
+
+
+def _fig_tracking_error(ts: Timeseries, out: Path, title: str, steady_from_s: float | None) -> Path:
+    """Paper Fig. 3 (Fig. 10 under saturation): e against the prescribed
+    bounds, at three time scales per axis -- the whole run, the first
+    `_zoom_s` seconds (where the funnel is tightest relative to the error)
+    and the steady state on the error's own scale (about 1e-5 rad against
+    bounds of 0.5 rad in the paper's cases, invisible at the full scale).
+    The allowed region between the bounds is shaded."""
+    sat = ts.saturated
+    name = "fig10_tracking_error_saturated.png" if sat else "fig03_tracking_error.png"
+    zoom = _zoom_s(ts)
+    steady = _steady_from(ts, steady_from_s)
+    fig, axes = plt.subplots(ts.n_axes, 3, squeeze=False, sharex="col",
+                             figsize=(12.0, _ROW_HEIGHT_IN * ts.n_axes + 0.8))
+    fig.suptitle(f"{title}: tracking error and prescribed bounds"
+                 + (" under saturation (paper Fig. 10)" if sat else " (paper Fig. 3)"))
     e = ts.e
-    for j, name in enumerate(ts.axis_names):
-        ax = axes[j, 0]
+    t = ts.t
+    # The bounds are smooth: a plain stride keeps them exact enough, while
+    # min/max bucketing would make fill_between zigzag across the funnel.
+    keep = np.unique(np.concatenate([np.linspace(0, t.size - 1, min(t.size, 2000)).astype(int),
+                                     np.flatnonzero(t <= t[0] + zoom)]))
+    for j, axis in enumerate(ts.axis_names):
         lo_b, hi_b = ts.chi_lower[:, j], ts.chi_upper[:, j]
-        lo = min(lo_b.min(), e[:, j].min())
-        hi = max(hi_b.max(), e[:, j].max())
-        pad = 0.05 * (hi - lo)
-        lo, hi = lo - pad, hi + pad
-        # Shade the forbidden region so a crossing is obvious at a glance.
-        # The bounds are smooth: a plain stride keeps them exact enough, while
-        # min/max bucketing would make fill_between zigzag across the funnel.
-        keep = np.unique(np.linspace(0, ts.t.size - 1, min(ts.t.size, 2000)).astype(int))
-        tl, lb = ts.t[keep], lo_b[keep]
-        tu, ub = ts.t[keep], hi_b[keep]
-        ax.fill_between(tu, ub, hi, color="tab:red", alpha=0.12, linewidth=0)
-        ax.fill_between(tl, lo, lb, color="tab:red", alpha=0.12, linewidth=0)
-        ax.plot(tu, ub, color="tab:red", linewidth=1.0, label="chi_upper")
-        ax.plot(tl, lb, color="tab:red", linewidth=1.0, linestyle="--", label="chi_lower")
-        _plot(ax, ts.t, e[:, j], color="tab:blue", label="e = y - y_d")
-        ax.set_ylim(lo, hi)
-        ax.set_ylabel(f"e {name} [rad]")
-    return _finish(fig, axes, out / "fig03_tracking_error.png")
+        for c, ax in enumerate(axes[j]):
+            ax.fill_between(t[keep], lo_b[keep], hi_b[keep], color="tab:green", alpha=0.10, linewidth=0,
+                            label="allowed: chi_lower < e < chi_upper")
+            ax.plot(t[keep], hi_b[keep], color="tab:red", linewidth=1.0, label="chi_upper")
+            ax.plot(t[keep], lo_b[keep], color="tab:red", linewidth=1.0, linestyle="--", label="chi_lower")
+            if c == 1:
+                sel = t <= t[0] + zoom
+                ax.plot(t[sel], e[sel, j], color="tab:blue", label="e = y - y_d")
+                ax.set_xlim(t[0], t[0] + zoom)
+                _span(ax, t, [lo_b, hi_b, e[:, j]], t[0], t[0] + zoom)
+            else:
+                _plot(ax, t, e[:, j], color="tab:blue", label="e = y - y_d")
+            if c == 0:
+                _span(ax, t, [lo_b, hi_b, e[:, j]], t[0], t[-1])
+                ax.set_ylabel(f"e {axis} [rad]")
+            if c == 2:
+                ax.set_xlim(steady, t[-1])
+                _span(ax, t, e[:, j], steady, t[-1], floor=1e-9)
+                bound = float(np.min(hi_b[t >= steady]))
+                ax.text(0.02, 0.04, f"bounds +-{bound:.3g} rad, off this scale" if bound > ax.get_ylim()[1]
+                        else "", transform=ax.transAxes, fontsize="x-small", color="tab:red")
+            if j == 0:
+                ax.set_title(("whole run", f"first {zoom:g} s", f"t >= {steady:g} s, on the error's own scale")[c],
+                             fontsize="small")
+    return _finish(fig, axes, out / name, legend_axes=axes[:1, 0])
 
 
 def _fig_transformed_error(ts: Timeseries, out: Path, title: str) -> Path:
@@ -196,51 +260,78 @@ def _fig_disturbance(ts: Timeseries, out: Path, title: str, subs: list[int]) -> 
     return _finish(fig, axes, out / "fig06_disturbance.png")
 
 
-def _spike_scale(ax, x: np.ndarray) -> None:
-    """Symmetric-log y axis when an initial spike dwarfs the rest of the
-    signal (the high-gain start of the paper's laws), so both stay visible."""
-    a = np.abs(x[np.isfinite(x)])
-    if a.size == 0:
-        return
-    typical = float(np.percentile(a, 95))
-    if typical > 0.0 and a.max() > 50.0 * typical:
-        ax.set_yscale("symlog", linthresh=2.0 * typical)
-
-
-def _fig_control(ts: Timeseries, out: Path, title: str, unit: str) -> Path:
+def _fig_control(ts: Timeseries, out: Path, title: str, units: tuple[str, ...],
+                 steady_from_s: float | None) -> Path:
+    """Paper Fig. 7 (Fig. 8 under saturation): the input, in two columns per
+    axis on linear scales -- the first `_zoom_s` seconds, which hold the
+    high-gain start (thousands against a steady input of order 1), and the
+    whole run with the y-range of the steady state, the start's peak written
+    on the panel. (A symmetric-log axis would show both at once but prints
+    unreadable, overlapping tick labels.) Under saturation both the commanded
+    v and the applied u are drawn, with the bound."""
     sat = ts.saturated
-    fig, axes = _new_figure(ts.n_axes, 1, f"{title}: control input" + (" (saturated)" if sat else ""))
-    for j, name in enumerate(ts.axis_names):
-        ax = axes[j, 0]
-        if sat:
-            _plot(ax, ts.t, ts.v[:, j], color="tab:orange", label="v (commanded)")
-            _plot(ax, ts.t, ts.u[:, j], color="tab:blue", label="u (applied)")
-            ax.axhline(ts.u_bound, color="tab:red", linewidth=1.0, linestyle="--", label="+-u_bound")
-            ax.axhline(-ts.u_bound, color="tab:red", linewidth=1.0, linestyle="--")
-        else:
-            _plot(ax, ts.t, ts.u[:, j], color="tab:blue", label="u")
-        _spike_scale(ax, ts.v[:, j] if sat else ts.u[:, j])
-        ax.set_ylabel(f"u {name} [{unit}]")
+    zoom = _zoom_s(ts)
+    steady = _steady_from(ts, steady_from_s)
+    fig, axes = plt.subplots(ts.n_axes, 2, squeeze=False, sharex="col",
+                             figsize=(12.0, _ROW_HEIGHT_IN * ts.n_axes + 0.8))
+    fig.suptitle(f"{title}: control input" + (" v and saturated u (paper Fig. 8)" if sat else " u (paper Fig. 7)"))
+    t = ts.t
+    first = t <= t[0] + zoom
+    for j, axis in enumerate(ts.axis_names):
+        for c, ax in enumerate(axes[j]):
+            if c == 0:
+                sel = first
+                if sat:
+                    ax.plot(t[sel], ts.v[sel, j], color="tab:orange", label="v (commanded)")
+                ax.plot(t[sel], ts.u[sel, j], color="tab:blue", label="u (applied)" if sat else "u")
+                ax.set_xlim(t[0], t[0] + zoom)
+            else:
+                if sat:
+                    _plot(ax, t, ts.v[:, j], color="tab:orange", label="v (commanded)")
+                _plot(ax, t, ts.u[:, j], color="tab:blue", label="u (applied)" if sat else "u")
+                shown = [ts.u[:, j]] + ([ts.v[:, j]] if sat else [])
+                _span(ax, t, shown, steady, t[-1], floor=(1.2 * ts.u_bound if sat else 0.0))
+                peak = np.abs(shown[-1])
+                k = int(np.nanargmax(peak))
+                if peak[k] > ax.get_ylim()[1]:
+                    ax.text(0.98, 0.04, f"peak |{'v' if sat else 'u'}| = {peak[k]:.4g} {units[j]} "
+                            f"at t = {t[k]:.3g} s (left column)", transform=ax.transAxes,
+                            ha="right", fontsize="x-small")
+            if sat:
+                ax.axhline(ts.u_bound, color="tab:red", linewidth=1.0, linestyle="--", label="+-u_bound")
+                ax.axhline(-ts.u_bound, color="tab:red", linewidth=1.0, linestyle="--")
+            if c == 0:
+                ax.set_ylabel(f"{'v, u' if sat else 'u'} {axis} [{units[j]}]")
+            if j == 0:
+                ax.set_title((f"first {zoom:g} s", "whole run, the steady state's scale")[c], fontsize="small")
     name = "fig08_control_saturated.png" if sat else "fig07_control.png"
-    return _finish(fig, axes, out / name)
+    return _finish(fig, axes, out / name, legend_axes=axes[:1, 0])
 
 
 def write_figures(ts: Timeseries, out_dir: str | PathLike[str], *, title: str,
-                  input_unit: str = "N m") -> list[Path]:
+                  input_unit: str | Sequence[str] = "N m", steady_from_s: float | None = None) -> list[Path]:
     """Write the paper's figures for `ts` as PNGs into `out_dir` (created if needed).
 
     Always: fig02_attitude, fig03_tracking_error, fig04_transformed_error, and
-    fig07_control (fig08_control_saturated instead when `ts.u_bound` is finite).
+    fig07_control; under saturation (`ts.u_bound` finite) they carry the
+    paper's numbers of its Case 2, fig09_attitude_saturated,
+    fig10_tracking_error_saturated and fig08_control_saturated.
     When the data exist: fig04b_transformed_errors_all (`z` has finite data),
     fig05_nn_weights (`w_norm` observed), fig06_disturbance (`delta_hat`
     observed; `delta_true` drawn when present). `title` heads every figure;
-    `input_unit` labels the input axis. Returns the written paths in order.
+    `input_unit` labels the input axes, one string for all or one per axis
+    (the paper's attitude model takes N, N, N m: l u is the roll and pitch
+    torque). `steady_from_s` starts the steady-state panels (the metrics
+    window; default the last half). Returns the written paths in order.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    units = (input_unit,) * ts.n_axes if isinstance(input_unit, str) else tuple(input_unit)
+    if len(units) != ts.n_axes:
+        raise ValueError(f"input_unit: {len(units)} units for {ts.n_axes} axes")
     paths = [
         _fig_attitude(ts, out, title),
-        _fig_tracking_error(ts, out, title),
+        _fig_tracking_error(ts, out, title, steady_from_s),
         _fig_transformed_error(ts, out, title),
     ]
     z_subs = _observed(ts.z)
@@ -252,5 +343,5 @@ def write_figures(ts: Timeseries, out_dir: str | PathLike[str], *, title: str,
     d_subs = _observed(ts.delta_hat)
     if d_subs:
         paths.append(_fig_disturbance(ts, out, title, d_subs))
-    paths.append(_fig_control(ts, out, title, input_unit))
+    paths.append(_fig_control(ts, out, title, units, steady_from_s))
     return paths

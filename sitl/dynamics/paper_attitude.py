@@ -193,6 +193,9 @@ class PaperAttitudeModel:
 
     order = 2
     width = 3
+    #: Units of u_phi, u_theta, u_psi in (72): forces for roll and pitch
+    #: (l u is the torque), a torque for yaw.
+    input_units = ("N", "N", "N m")
 
     def __init__(self, params: AttitudeParams = AttitudeParams()) -> None:
         if not isinstance(params, AttitudeParams):
