@@ -116,7 +116,15 @@ def fly_metrics(scenarios, *, engine: str = "auto") -> list[dict]:
         return []
     if engine in ("auto", "compiled"):
         try:
-            return _fly_compiled(scenarios)
+            # one kernel batch per set of run settings (a sweep over the control rate mixes them)
+            groups: dict[tuple, list[int]] = {}
+            for i, s in enumerate(scenarios):
+                groups.setdefault(_run_key(s), []).append(i)
+            rows: list = [None] * len(scenarios)
+            for members in groups.values():
+                for i, row in zip(members, _fly_compiled([scenarios[i] for i in members])):
+                    rows[i] = row
+            return rows
         except compiled.NotCompilable:
             if engine == "compiled":
                 raise
@@ -130,10 +138,14 @@ def fly_metrics(scenarios, *, engine: str = "auto") -> list[dict]:
     return rows
 
 
+def _run_key(s) -> tuple:
+    """The run settings a kernel batch must share."""
+    return (s.run.steps, s.run.control_rate_hz, s.run.physics_substeps, s.run.record_every, s.run.transient_s)
+
+
 def _fly_compiled(scenarios) -> list[dict]:
     packed = compiled.pack(scenarios)
-    runs = {(s.run.steps, s.run.control_rate_hz, s.run.physics_substeps, s.run.record_every, s.run.transient_s)
-            for s in scenarios}
+    runs = {_run_key(s) for s in scenarios}
     if len(runs) != 1:
         raise compiled.NotCompilable("a batch must share steps, control rate, sub-steps, record_every and transient_s")
     steps, rate, substeps, every, transient = runs.pop()

@@ -7,7 +7,8 @@ input u = [u_phi, u_theta, u_psi] (u_phi, u_theta in N, as l u is the torque; u_
     theta_dd = (Iz - Ix)/Iy psi_d phi_d   + l/Iy u_theta + Jr/Iy Omega phi_d   + d22(t)
     psi_dd   = (Ix - Iy)/Iz phi_d theta_d + 1/Iz u_psi                         + d23(t)   (72)
 
-(both gyroscopic terms with a plus sign, as printed). Strict-feedback form (73)-(74):
+(both gyroscopic terms with a plus sign, as printed; ``AttitudeParams.gyroscopic_signs``
+= (-1, +1) gives the physical signs instead). Strict-feedback form (73)-(74):
 
     x1' = x2 + f1 + Delta1,           f1 = 0, Delta1 = 0
     x2' = B u + f2(x2) + Delta2,      B = diag(l/Ix, l/Iy, 1/Iz)
@@ -64,12 +65,20 @@ class AttitudeParams:
         rotor_speed_sum_rad_s: Omega, the signed rotor-speed combination
             (Omega2 + Omega4 - Omega1 - Omega3 in the usual convention), rad/s;
             0.0 here, the configuration supplies the flight value.
+        gyroscopic_signs: signs of the roll and pitch gyroscopic terms,
+            each +1 or -1. (+1, +1) is (72) as printed, which couples the
+            roll and pitch rates into a real, unstable eigenvalue pair
+            +-Jr Omega / Ix; (-1, +1) is the physical rotor gyroscopic
+            torque (-Jr Omega theta_d on roll, +Jr Omega phi_d on pitch, as in
+            the standard rigid-body quadrotor model), a rotation of the rate
+            vector, eigenvalues +-i Jr Omega / Ix.
     """
 
     inertia_kg_m2: tuple[float, float, float] = (7.78e-3, 7.78e-3, 1.44e-2)
     arm_length_m: float = 0.33
     rotor_inertia_kg_m2: float = 6e-3
     rotor_speed_sum_rad_s: float = 0.0
+    gyroscopic_signs: tuple[float, float] = (1.0, 1.0)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "inertia_kg_m2", positive_triple("inertia_kg_m2", self.inertia_kg_m2))
@@ -83,6 +92,10 @@ class AttitudeParams:
         object.__setattr__(self, "arm_length_m", arm)
         object.__setattr__(self, "rotor_inertia_kg_m2", jr)
         object.__setattr__(self, "rotor_speed_sum_rad_s", omega)
+        signs = tuple(float(x) for x in self.gyroscopic_signs)
+        if len(signs) != 2 or any(x not in (-1.0, 1.0) for x in signs):
+            raise ValueError(f"gyroscopic_signs must be two of +1 or -1, got {self.gyroscopic_signs!r}")
+        object.__setattr__(self, "gyroscopic_signs", signs)
 
     def scaled(self, inertia_scale: tuple[float, float, float]) -> AttitudeParams:
         """Copy with (Ix, Iy, Iz) multiplied elementwise by ``inertia_scale`` (each > 0).
@@ -110,10 +123,11 @@ class AttitudeParams:
 
     @cached_property
     def gyro_coefficients(self) -> np.ndarray:
-        """[Jr Omega/Ix, Jr Omega/Iy, 0], shape (3,), 1/s."""
+        """[s1 Jr Omega/Ix, s2 Jr Omega/Iy, 0], shape (3,), 1/s (s: ``gyroscopic_signs``)."""
         ix, iy, _ = self.inertia_kg_m2
         jw = self.rotor_inertia_kg_m2 * self.rotor_speed_sum_rad_s
-        return readonly(np.array([jw / ix, jw / iy, 0.0]))
+        s1, s2 = self.gyroscopic_signs
+        return readonly(np.array([s1 * jw / ix, s2 * jw / iy, 0.0]))
 
 
 _I120 = readonly(np.array([1, 2, 0]))
@@ -136,7 +150,8 @@ def known_drift(x2, p: AttitudeParams):
 
 
 def gyroscopic(x2, p: AttitudeParams):
-    """Gyroscopic part of Delta2, eq. (74): [Jr/Ix Omega x22, Jr/Iy Omega x21, 0], rad/s^2.
+    """Gyroscopic part of Delta2, eq. (74): [s1 Jr/Ix Omega x22, s2 Jr/Iy Omega x21, 0], rad/s^2,
+    with (s1, s2) = ``p.gyroscopic_signs`` ((+1, +1) as printed).
 
     ``x2``: rates (..., 3) in rad/s, an ndarray or a jet.
     """
