@@ -215,3 +215,93 @@ def test_closed_form_and_jets_agree_for_n2():
         v2, z2, _ = slow.law(state, t, X, r, delta, gamma)
         np.testing.assert_allclose(v1, v2, rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(z1, z2, rtol=1e-10, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# The terms the proofs drop. (49)/(51) are written with Delta_hat = Delta; with
+# an observer error eps_i = Delta_i - Delta_i_hat the exact rate gains
+#   Q^T eps_1 + z_2^T (eps_2 - (d alpha_1 / d x_1) eps_1)        (n = 2)
+# where Q = 2 z1 / (D (1 - z1^2)) (step 1 sees 2 eps_1 / D in dz1/dt) and
+# d alpha_1 / d x_1 = diag(D'/D - k1) (alpha_1' is computed along the model
+# flow x_1' = x_2 + f_1 + Delta_1_hat, not the true one). Neither term has a
+# sign, so (51)'s bound needs the observer error bounded as well (Theorem 2).
+
+def _rate_with_observer_error(ctrl, ref, state, consts, t, X, eps):
+    """dV/dt along the true flow (Delta) when the law is given Delta - eps."""
+    def flow(s, dX=None):
+        tt = t + s
+        XX = X if dX is None else X + s * dX
+        delta = lumped(ctrl.n, ctrl.m, tt, XX, consts)
+        v, z, _ = ctrl.law(state, tt, XX, ref.derivatives(tt, ctrl.n), delta - eps, np.zeros(ctrl.m))
+        out = np.empty_like(XX)
+        for i in range(ctrl.n - 1):
+            out[i] = XX[i + 1] + ctrl.model.drift(i + 1, XX[i]) + delta[i]
+        out[-1] = ctrl.b @ v + ctrl.model.drift(ctrl.n, XX[-1]) + delta[-1]
+        return out, z
+
+    dX, z = flow(0.0)
+    rate = (bs.barrier_lyapunov(flow(H, dX)[1]) - bs.barrier_lyapunov(flow(-H, dX)[1])) / (2 * H)
+    return rate, z
+
+
+@pytest.mark.parametrize("which", ["eps2", "eps1", "both"])
+def test_the_observer_error_terms_that_49_and_51_drop(which):
+    ctrl, ref = make_controller(2, law="inverse", closed_form=False)
+    rng = np.random.default_rng(77)
+    worst_with = worst_without = 0.0
+    for _ in range(12):
+        state, t, X, _, consts = random_point(ctrl, ref, rng)
+        eps = np.zeros((2, 3))
+        if which in ("eps1", "both"):
+            eps[0] = rng.normal(0.0, 0.3, size=3)
+        if which in ("eps2", "both"):
+            eps[1] = rng.normal(0.0, 0.3, size=3)
+        measured, z = _rate_with_observer_error(ctrl, ref, state, consts, t, X, eps)
+        b = funnel.bounds(t, ctrl.rho0, ctrl.rho_inf, ctrl.decay, state.c_lower, state.c_upper)
+        width, width_d = b.upper - b.lower, b.upper_dot - b.lower_dot
+        k1 = np.asarray(ctrl.gains[0])
+        printed = bs.lyapunov_rate_bound(z, ctrl.gains)  # (49) as the paper writes it
+        dropped = (bs.first_step_coupling(z[0], width) @ eps[0]
+                   + z[1] @ (eps[1] - (width_d / width - k1) * eps[0]))
+        scale = max(1.0, abs(printed + dropped))
+        worst_with = max(worst_with, abs(measured - printed - dropped) / scale)
+        worst_without = max(worst_without, abs(measured - printed) / scale)
+    assert worst_with < 1e-5  # the identity with the dropped terms is exact
+    assert worst_without > 1e-2  # and without them it is not
+
+
+def test_the_set_of_55_needs_plus_c_over_rho():
+    """A V that meets dV/dt = -rho V + C with equality (the worst case Lemma 4
+    allows), started below C/rho: V rises to C/rho, and z1 with it. The
+    corrected (55) contains that z1 at every time; the printed V(0) - C/rho
+    gives no real bound at all, and with V(0) just above C/rho it gives one
+    that the same trajectory breaks."""
+    rho, c = 2.0, 1.0
+    t = np.linspace(0.0, 10.0, 2001)
+    for v0 in (0.1, 0.6):
+        v = (v0 - c / rho) * np.exp(-rho * t) + c / rho
+        z1 = np.sqrt(1.0 - np.exp(-2.0 * v))  # the z1 with V = (1/2) ln(1/(1 - z1^2))
+        assert np.all(z1 <= bs.z1_ultimate_bound(v0, c, rho) + 1e-15)
+        with np.errstate(invalid="ignore"):
+            printed = np.sqrt(1.0 - np.exp(-2.0 * (v0 - c / rho)))
+        assert np.isnan(printed) if v0 < c / rho else np.max(z1) > printed
+
+
+@pytest.mark.parametrize("e0_sign", [1.0, -1.0])
+@pytest.mark.parametrize("sigma", [(0.5, 1.5), (1.5, 0.5), (1.0, 1.0)])
+def test_the_printed_33_term_is_the_derived_one_scaled_by_r(sigma, e0_sign):
+    """What exactly is wrong with (33)'s ``+k1 z1 (chi1 + chi2)/2``: it is the
+    derived ``-k1 z1 (chi2 - chi1)/2`` times r = (sigma_1 - sigma_2)/(sigma_1 +
+    sigma_2) sign(e0); |r| < 1 always, and r > 0 (the stabilising sign) only
+    for one ordering of sigma_1, sigma_2 given sign(e0)."""
+    s1, s2 = sigma
+    c_lower, c_upper = funnel.bound_scales(np.array([e0_sign]), np.array([s1]), np.array([s2]))
+    b = funnel.bounds(0.7, np.array([2.0]), np.array([0.3]), np.array([0.8]), c_lower, c_upper)
+    k1, z1 = 3.0, 0.4
+    zero = np.zeros(1)
+    derived = bs.virtual_control_first(zero, zero, zero, z1, zero, b.upper - b.lower, k1) - \
+        bs.virtual_control_first(zero, zero, zero, 0.0, zero, b.upper - b.lower, k1)  # its k1 term alone
+    printed = 0.5 * k1 * z1 * (b.lower + b.upper)
+    r = (s1 - s2) / (s1 + s2) * e0_sign
+    np.testing.assert_allclose(printed, r * derived, rtol=1e-12, atol=1e-15)
+    assert abs(r) < 1.0

@@ -16,8 +16,14 @@ Decisions on the printed equations
 
       alpha1 = -f1 - Delta1_hat + yd' + (D/2)(iota - k1 z1)
 
-  The printed ``+ k1 z1 (chi1 + chi2)/2`` is zero for symmetric bounds (Sec. 5
-  has sigma_i1 = sigma_i2) and has the wrong sign otherwise.
+  The printed ``+ k1 z1 (chi1 + chi2)/2`` stands where the derivation needs
+  ``-k1 z1 (chi2 - chi1)/2``: it is that term times
+  ``r = -(chi1 + chi2)/(chi2 - chi1)``, which by (25) is
+  ``(sigma_1 - sigma_2)/(sigma_1 + sigma_2)`` for e0 >= 0 and its negative for
+  e0 < 0. So its magnitude is wrong in every case (``|r| < 1``: zero for the
+  symmetric bounds of Sec. 5, sigma_i1 = sigma_i2), and its sign is right or
+  wrong depending on sigma_1 vs sigma_2 and on sign(e0); it never gives the
+  ``-k1 z1^2/(1 - z1^2)`` of (35), only ``-r k1 z1^2/(1 - z1^2)``.
 * NOTES point 8 -- coupling term Q (39). The cross term of (35) is
   ``sum 2 z1 z2 / (D (1 - z1^2))``, so ``Q_i = 2 z1_i / (D_i (1 - z1_i^2))``:
   (39) misses the factor 2. Q enters the step that follows step 1: alpha2 of
@@ -99,3 +105,16 @@ def final_law(w, z_n, b_inv, b_sym, law: str, threshold: float):
         if zz > threshold * threshold:
             return z_n * (float(z_n @ w) / float(z_n @ b_sym @ z_n))
     return b_inv @ w
+
+
+def z1_ultimate_bound(v0, c, rho):
+    """The set (55)/(71) that z1 stays in when dV/dt <= -rho V + C, corrected.
+
+    Lemma 4 gives V(t) <= V(0) e^{-rho t} + (C/rho)(1 - e^{-rho t}) <=
+    V(0) + C/rho, and V >= (1/2) ln(1/(1 - z1^2)) then gives
+    |z1| <= sqrt(1 - exp(-2 (V(0) + C/rho))). The paper prints
+    ``V(0) - C/rho``, which is not a bound (it is imaginary once C/rho >
+    V(0)). In (68)-(69) the same step is taken with C_s containing
+    g_bar ||z_n^T b||, a state, so there it holds only once z_n is bounded.
+    """
+    return np.sqrt(1.0 - np.exp(-2.0 * (np.asarray(v0) + np.asarray(c) / np.asarray(rho))))
