@@ -2,6 +2,7 @@
 
     python -m ppc_mav.docs_figures            # measure, print the blocks
     python -m ppc_mav.docs_figures --write    # ... and rewrite docs/figures.json, the blocks and docs/figures/*.png
+    python -m ppc_mav.docs_figures --render   # only re-render the blocks from docs/figures.json
 
 The page's measured tables and paragraphs live between markers
 ``<!-- BEGIN docs_figures:NAME -->`` and ``<!-- END docs_figures:NAME -->``;
@@ -559,13 +560,19 @@ def _clean(x):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m ppc_mav.docs_figures", description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help="rewrite docs/figures.json, the page's blocks and figures")
+    ap.add_argument("--render", action="store_true",
+                    help="measure nothing: rewrite the page's blocks from the stored docs/figures.json")
     args = ap.parse_args(argv)
-    data = _clean(measure(figures=FIGURES if args.write else None))
-    blocks = render(data)
-    for name, text in blocks.items():
-        print(f"--- {name}\n{text}\n")
+    if args.render:
+        PAGE.write_text(rewrite(PAGE.read_text(), render(json.loads(STORE.read_text()))))
+        print(f"rendered {PAGE.relative_to(ROOT)} from {STORE.relative_to(ROOT)}", file=sys.stderr)
+        return 0
+    text = json.dumps(_clean(measure(figures=FIGURES if args.write else None)), indent=1, sort_keys=True) + "\n"
+    blocks = render(json.loads(text))  # what the stored file renders to, exactly
+    for name, block in blocks.items():
+        print(f"--- {name}\n{block}\n")
     if args.write:
-        STORE.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+        STORE.write_text(text)
         PAGE.write_text(rewrite(PAGE.read_text(), blocks))
         print(f"wrote {STORE.relative_to(ROOT)}, {PAGE.relative_to(ROOT)} and {FIGURES.relative_to(ROOT)}/",
               file=sys.stderr)

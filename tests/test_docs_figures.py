@@ -1,0 +1,99 @@
+"""The measured numbers of docs/paper-decisions.md are the code's.
+
+Three layers, cheapest first:
+
+* the page's generated blocks are exactly what ``docs/figures.json``
+  renders to (no hand edit, no stale paste);
+* the cheap part of ``figures.json`` -- the compiled runs marked cheap and
+  the feasibility bound, a few seconds -- is re-measured now and must agree
+  within :data:`ppc_mav.docs_figures.TOLERANCE`;
+* ``-m bench``: every number re-measured (about a minute: numpy-engine runs
+  and two sweeps).
+
+A failure means the code's behaviour changed: rerun
+``python -m ppc_mav.docs_figures --write`` and read the diff of the page.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from ppc_mav import docs_figures as df
+
+
+def stored() -> dict:
+    return json.loads(df.STORE.read_text())
+
+
+def test_the_page_holds_what_the_stored_numbers_render_to():
+    page = df.page_blocks(df.PAGE.read_text())
+    rendered = df.render(stored())
+    assert set(page) == set(rendered), "blocks on the page and blocks the script renders differ"
+    for name, text in rendered.items():
+        assert page[name] == text, f"block {name!r} of {df.PAGE.name} is not what the script renders"
+
+
+def test_every_figure_the_page_shows_is_one_the_script_writes():
+    text = df.PAGE.read_text()
+    for name in ("case2_yaw_cap.png", "case2_breaks.png"):
+        assert f"figures/{name}" in text
+        assert (df.FIGURES / name).stat().st_size > 5000, name
+
+
+def _projection(key: str) -> bool:
+    row = next((r for r in df.ROWS if r.key == key), None)
+    if row is None:
+        return False
+    s = row.scenario()
+    return getattr(s.controller_params, "law", None) == "projection"
+
+
+def _close(path: str, got, want, projection: bool) -> None:
+    if isinstance(want, (bool, str)) or want is None:
+        assert got == want, path
+        return
+    if isinstance(want, dict):
+        assert set(got) == set(want), path
+        for k in want:
+            _close(f"{path}.{k}", got[k], want[k], projection)
+        return
+    tol = df.TOLERANCE
+    if projection:
+        # the rounding-sensitive law: margins to the rounding batch's spread, the rest loosely
+        if "margin" in path and "axis" not in path:
+            assert abs(got - want) <= tol["projection_abs_margin"], (path, got, want)
+        elif not path.endswith("_t_s"):
+            assert math.isclose(got, want, rel_tol=tol["projection_rel"], abs_tol=1e-9), (path, got, want)
+        return
+    assert math.isclose(got, want, rel_tol=tol["exact_rel"], abs_tol=1e-12), (path, got, want)
+
+
+def _compare(fresh: dict, want: dict) -> None:
+    for key, row in fresh["rows"].items():
+        got = df._clean(row)
+        got.pop("engine")
+        ref = dict(want["rows"][key])
+        ref.pop("engine")
+        _close(f"rows.{key}", got, ref, _projection(key))
+    _close("cap", df._clean(fresh["cap"]), want["cap"], False)
+
+
+def test_the_cheap_numbers_regenerate():
+    """A few seconds: the compiled rows marked cheap and the yaw cap."""
+    _compare(df.measure(cheap_only=True), stored())
+
+
+@pytest.mark.bench
+def test_every_number_regenerates():
+    """About a minute on 2 cores: all rows (numpy ones too), the rounding batch, both sweeps."""
+    fresh = df._clean(df.measure())
+    want = stored()
+    _compare(fresh, want)
+    assert fresh["breaks"] == want["breaks"]
+    assert fresh["gyro"] == want["gyro"]
+    for law in ("projection", "inverse"):
+        for k in ("min", "median", "max"):
+            assert abs(fresh["rounding"][law][k] - want["rounding"][law][k]) <= df.TOLERANCE["projection_abs_margin"]
