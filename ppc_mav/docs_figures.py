@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 DOCS = ROOT / "docs"
 PAGE = DOCS / "paper-decisions.md"
+SWEEPS_PAGE = DOCS / "sweeps.md"
 STORE = DOCS / "figures.json"
 FIGURES = DOCS / "figures"
 
@@ -248,6 +249,14 @@ def measure_sweeps(figures: Path | None) -> dict:
         key = f"{r['roll_gyro_sign']:+g}|{r['rotor_inertia_kg_m2']:g}|{r['controller.ppc.law']}"
         grid.setdefault(key, {})[f"{r['omega_rad_s']:g}"] = r["funnel_held"]
     out["gyro"] = grid
+    with tempfile.TemporaryDirectory() as tmp:
+        example = _sweep("sweep_case1_inertia.toml", Path(tmp))
+    s = example["summary"]
+    worst = s["worst_run"]
+    out["sweep_example"] = {k: s[k] for k in ("sweep", "runs_total", "runs_done", "funnel_held", "diverged",
+                                              "min_funnel_margin")}
+    out["sweep_example"]["worst_run"] = worst
+    out["sweep_example"]["worst_yaw_margin_at_t0"] = 1.0 - abs(worst["params"]["initial_yaw_rad"]) / 10.0
     if figures is not None:
         _figure_breaks(out["breaks"], figures / "case2_breaks.png")
     return out
@@ -519,15 +528,47 @@ def render_prose(d: dict) -> str:
     )
 
 
+def render_sweep_example(d: dict) -> str:
+    s = d["sweep_example"]
+    q, w = s["min_funnel_margin"], s["worst_run"]
+    params = ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}" for k, v in w["params"].items())
+    held = s["funnel_held"]
+    return (
+        "```\n"
+        f"sweep {s['sweep']}: {s['runs_done']}/{s['runs_total']} runs (...)\n"
+        f"funnel held: {held}/{s['runs_done']} runs ({100 * held / s['runs_done']:.1f} %)"
+        + (f", {s['diverged']} diverged" if s["diverged"] else "") + "\n"
+        f"min funnel margin: min {q['min']:.3f}, 5 % {q['p05']:.3f}, median {q['median']:.3f}\n"
+        f"worst run {w['run']}: margin {w['min_funnel_margin']:.3f}; {params}\n"
+        "wall time ... s, ... runs/s\n"
+        "```\n\n"
+        f"({s['runs_done']} runs of 10 s; the engine, worker count and wall time, elided here, depend on the "
+        f"machine. {'Every run held' if held == s['runs_done'] else f'{held} runs held'}: within +-20 % on each "
+        f"axis of the plant's inertia and from initial errors up to 75 % (roll, pitch) and 80 % (yaw) of the "
+        f"initial bound. The smallest margin, {w['min_funnel_margin']:.3f}, is "
+        + ("the one its initial yaw error leaves at t = 0" if abs(w["min_funnel_margin"] - s["worst_yaw_margin_at_t0"])
+           < 1e-3 else "reached after t = 0")
+        + f" (1 - |psi0|/rho0 = {s['worst_yaw_margin_at_t0']:.3f}).)"
+    )
+
+
 BLOCKS = {"claims": render_claims, "steady": render_steady, "prose": render_prose, "margin": render_margin,
           "theorem3": render_theorem3, "breaks": render_breaks, "gyro": render_gyro}
+#: Blocks that live on another page than docs/paper-decisions.md.
+OTHER_PAGES = {"sweep_example": (SWEEPS_PAGE, render_sweep_example)}
 
 
-def render(d: dict) -> dict[str, str]:
-    return {name: f(d) for name, f in BLOCKS.items()}
+def render(d: dict, page: Path = PAGE) -> dict[str, str]:
+    """The blocks of ``page`` rendered from the stored numbers ``d``."""
+    if page == PAGE:
+        return {name: f(d) for name, f in BLOCKS.items()}
+    return {name: f(d) for name, (p, f) in OTHER_PAGES.items() if p == page}
 
 
-_BLOCK = re.compile(r"(<!-- BEGIN docs_figures:(\w+) -->\n)(.*?)(<!-- END docs_figures:\2 -->)", re.S)
+PAGES = (PAGE, SWEEPS_PAGE)
+
+
+_BLOCK = re.compile(r"(<!-- BEGIN docs_figures:(\w+) -->\n)(.*?)(<!-- END docs_figures:\2 -->)", re.DOTALL)
 
 
 def page_blocks(text: str) -> dict[str, str]:
@@ -538,7 +579,7 @@ def page_blocks(text: str) -> dict[str, str]:
 def rewrite(text: str, blocks: dict[str, str]) -> str:
     missing = set(blocks) - set(page_blocks(text))
     if missing:
-        raise ValueError(f"{PAGE.name}: no markers for block(s) {', '.join(sorted(missing))}")
+        raise ValueError(f"no markers for block(s) {', '.join(sorted(missing))}")
     return _BLOCK.sub(lambda m: m.group(1) + blocks[m.group(2)] + "\n" + m.group(4), text)
 
 
@@ -564,16 +605,22 @@ def main(argv=None) -> int:
                     help="measure nothing: rewrite the page's blocks from the stored docs/figures.json")
     args = ap.parse_args(argv)
     if args.render:
-        PAGE.write_text(rewrite(PAGE.read_text(), render(json.loads(STORE.read_text()))))
-        print(f"rendered {PAGE.relative_to(ROOT)} from {STORE.relative_to(ROOT)}", file=sys.stderr)
+        data = json.loads(STORE.read_text())
+        for page in PAGES:
+            page.write_text(rewrite(page.read_text(), render(data, page)))
+        print(f"rendered {', '.join(str(p.relative_to(ROOT)) for p in PAGES)} from {STORE.relative_to(ROOT)}",
+              file=sys.stderr)
         return 0
     text = json.dumps(_clean(measure(figures=FIGURES if args.write else None)), indent=1, sort_keys=True) + "\n"
-    blocks = render(json.loads(text))  # what the stored file renders to, exactly
-    for name, block in blocks.items():
-        print(f"--- {name}\n{block}\n")
+    data = json.loads(text)  # render what the stored file renders to, exactly
+    for page in PAGES:
+        blocks = render(data, page)
+        for name, block in blocks.items():
+            print(f"--- {name}\n{block}\n")
+        if args.write:
+            page.write_text(rewrite(page.read_text(), blocks))
     if args.write:
         STORE.write_text(text)
-        PAGE.write_text(rewrite(PAGE.read_text(), blocks))
         print(f"wrote {STORE.relative_to(ROOT)}, {PAGE.relative_to(ROOT)} and {FIGURES.relative_to(ROOT)}/",
               file=sys.stderr)
     return 0

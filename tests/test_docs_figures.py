@@ -28,12 +28,13 @@ def stored() -> dict:
     return json.loads(df.STORE.read_text())
 
 
-def test_the_page_holds_what_the_stored_numbers_render_to():
-    page = df.page_blocks(df.PAGE.read_text())
-    rendered = df.render(stored())
-    assert set(page) == set(rendered), "blocks on the page and blocks the script renders differ"
+@pytest.mark.parametrize("page", df.PAGES, ids=lambda p: p.name)
+def test_the_page_holds_what_the_stored_numbers_render_to(page):
+    blocks = df.page_blocks(page.read_text())
+    rendered = df.render(stored(), page)
+    assert rendered and set(blocks) == set(rendered), "blocks on the page and blocks the script renders differ"
     for name, text in rendered.items():
-        assert page[name] == text, f"block {name!r} of {df.PAGE.name} is not what the script renders"
+        assert blocks[name] == text, f"block {name!r} of {page.name} is not what the script renders"
 
 
 def test_every_figure_the_page_shows_is_one_the_script_writes():
@@ -94,6 +95,9 @@ def test_every_number_regenerates():
     _compare(fresh, want)
     assert fresh["breaks"] == want["breaks"]
     assert fresh["gyro"] == want["gyro"]
+    assert fresh["sweep_example"]["funnel_held"] == want["sweep_example"]["funnel_held"]
+    assert abs(fresh["sweep_example"]["min_funnel_margin"]["min"]
+               - want["sweep_example"]["min_funnel_margin"]["min"]) < 1e-6
     for law in ("projection", "inverse"):
         for k in ("min", "median", "max"):
             assert abs(fresh["rounding"][law][k] - want["rounding"][law][k]) <= df.TOLERANCE["projection_abs_margin"]
