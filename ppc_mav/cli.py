@@ -103,7 +103,12 @@ def _cmd_analyze(args) -> int:
               file=sys.stderr)
     save_timeseries(out / "timeseries.npz", ts)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    figures = [] if args.no_figures else write_figures(ts, out, title=Path(args.log).stem)
+    # the autopilot's law acts on the paper's attitude model (72): its u is in N, N, N m
+    from sitl.dynamics.paper_attitude import PaperAttitudeModel
+
+    units = PaperAttitudeModel.input_units if ts.n_axes == 3 else "-"
+    figures = [] if args.no_figures else write_figures(ts, out, title=Path(args.log).stem, input_unit=units,
+                                                       steady_from_s=window)
     print(summary_table(metrics))
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
     return 0

@@ -90,7 +90,8 @@ def fly_and_analyse(flight: DemoFlight, out: Path, instance: int, speed: float, 
                     "messages": info.messages, "torn_tail": info.torn_tail})
     save_timeseries(out / "timeseries.npz", ts)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    figures = write_figures(ts, out, title=flight.name)
+    figures = write_figures(ts, out, title=flight.name, input_unit=getattr(scenario.make_model(), "input_units", "-"),
+                            steady_from_s=window)
     print(f"\n{flight.name}: {flight.what}")
     print(summary_table(metrics))
     return {"name": flight.name, "out": str(out), "figures": [str(f) for f in figures], "metrics": metrics}

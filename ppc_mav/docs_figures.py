@@ -243,6 +243,13 @@ def measure_sweeps(figures: Path | None) -> dict:
                         r["control_rate_hz"], r["plant_inertia"]) == (1.0, 4.5, 4.5, 9.0, 1000.0, 1.0)},
         "plus_yaw_by_law_rate": _held_table(breaks["rows"], lambda r: r["initial_yaw_rad"] > 0,
                                             ("controller.ppc.law", "control_rate_hz")),
+        # the paper's setting but for one quantity at a time
+        "paper_by_rate": _held_table(breaks["rows"], lambda r: (
+            r["omega_rad_s"], r["initial_roll_rad"], r["initial_pitch_rad"], r["initial_yaw_rad"],
+            r["plant_inertia"]) == (1.0, 4.5, 4.5, 9.0, 1.0), ("controller.ppc.law", "control_rate_hz")),
+        "mirrored_pitch_by_omega": _held_table(breaks["rows"], lambda r: (
+            r["initial_roll_rad"], r["initial_pitch_rad"], r["initial_yaw_rad"], r["control_rate_hz"],
+            r["plant_inertia"]) == (4.5, -4.5, 9.0, 1000.0, 1.0), ("controller.ppc.law", "omega_rad_s")),
     }
     grid = {}
     for r in gyro["rows"]:
@@ -472,6 +479,21 @@ def render_breaks(d: dict) -> str:
     for k, (h, n) in sorted(b["plus_yaw_by_law_rate"].items()):
         law, rate = k.split("|")
         lines.append(f"| {law}, {rate} Hz | {h}/{n} |")
+
+    def held(table, law, x):
+        h, n = table.get(f"{law}|{x}", (0, 0))
+        return "held" if n and h == n else "**fails**"
+
+    rates = sorted({float(k.split("|")[1]) for k in b["paper_by_rate"]})
+    omegas = sorted({float(k.split("|")[1]) for k in b["mirrored_pitch_by_omega"]})
+    lines += ["", "The paper's setting with one quantity changed: the control rate (left), and Omega from "
+              "errors [4.5, -4.5, 9] at 1 kHz (right):", "",
+              "| law | " + " | ".join(f"{r:g} Hz" for r in rates) + " | "
+              + " | ".join(f"[4.5, -4.5, 9], Omega = {o:g}" for o in omegas) + " |",
+              "|" + "---|" * (1 + len(rates) + len(omegas))]
+    for law in ("projection", "inverse"):
+        lines.append(f"| {law} | " + " | ".join(held(b["paper_by_rate"], law, f"{r:g}") for r in rates) + " | "
+                     + " | ".join(held(b["mirrored_pitch_by_omega"], law, f"{o:g}") for o in omegas) + " |")
     return "\n".join(lines)
 
 
