@@ -474,7 +474,10 @@ def render_breaks(d: dict) -> str:
         cells = ", ".join(f"{v:g}: {h}/{n}" if isinstance(v, float) else f"{v}: {h}/{n}"
                           for v, h, n in zip(t["values"], t["held"], t["runs"]))
         lines.append(f"| `{c}` | {cells} |")
-    lines += ["", "With psi0 = +9 only (psi0 = -9 never holds), by law and control rate:", "",
+    yaw = b["by_param"]["initial_yaw_rad"]
+    minus = dict(zip(yaw["values"], yaw["held"])).get(-9.0)
+    lines += ["", "With psi0 = +9 only" + (" (psi0 = -9 never holds)" if minus == 0 else "")
+              + ", by law and control rate:", "",
               "| law, control rate | runs held / runs |", "|---|---|"]
     for k, (h, n) in sorted(b["plus_yaw_by_law_rate"].items()):
         law, rate = k.split("|")
