@@ -208,15 +208,29 @@ def _fig_tracking_error(ts: Timeseries, out: Path, title: str, steady_from_s: fl
 
 
 def _fig_transformed_error(ts: Timeseries, out: Path, title: str) -> Path:
-    fig, axes = _new_figure(ts.n_axes, 1, f"{title}: transformed error z1 (recomputed, eq. 26)")
+    """Paper Fig. 4: z1 recomputed from e and the bounds, against |z1| = 1,
+    over the first `_zoom_s` seconds (where the paper's cases come closest to
+    the bound) and over the whole run."""
+    zoom = _zoom_s(ts)
+    fig, axes = plt.subplots(ts.n_axes, 2, squeeze=False, sharex="col",
+                             figsize=(12.0, _ROW_HEIGHT_IN * ts.n_axes + 0.8))
+    fig.suptitle(f"{title}: transformed error z1 (recomputed, eq. 26; paper Fig. 4)")
     z1 = transformed_error(ts)
+    t = ts.t
+    first = t <= t[0] + zoom
     for j, name in enumerate(ts.axis_names):
-        ax = axes[j, 0]
-        _plot(ax, ts.t, z1[:, j], label="z1 from e and bounds")
-        ax.axhline(1.0, color="tab:red", linewidth=1.0, label="|z1| = 1")
-        ax.axhline(-1.0, color="tab:red", linewidth=1.0)
-        ax.set_ylabel(f"z1 {name} [-]")
-    return _finish(fig, axes, out / "fig04_transformed_error.png")
+        for c, ax in enumerate(axes[j]):
+            if c == 0:
+                ax.plot(t[first], z1[first, j], label="z1 from e and bounds")
+                ax.set_xlim(t[0], t[0] + zoom)
+                ax.set_ylabel(f"z1 {name} [-]")
+            else:
+                _plot(ax, t, z1[:, j], label="z1 from e and bounds")
+            ax.axhline(1.0, color="tab:red", linewidth=1.0, label="|z1| = 1")
+            ax.axhline(-1.0, color="tab:red", linewidth=1.0)
+            if j == 0:
+                ax.set_title((f"first {zoom:g} s", "whole run")[c], fontsize="small")
+    return _finish(fig, axes, out / "fig04_transformed_error.png", legend_axes=axes[:1, 0])
 
 
 def _fig_transformed_all(ts: Timeseries, out: Path, title: str, subs: list[int]) -> Path:
