@@ -7,7 +7,7 @@ Three layers, cheapest first:
 * the cheap part of ``figures.json`` -- the compiled runs marked cheap and
   the feasibility bound, a few seconds -- is re-measured now and must agree
   within :data:`ppc_mav.docs_figures.TOLERANCE`;
-* ``-m bench``: every number re-measured (about a minute: numpy-engine runs
+* ``-m bench``: every number re-measured (minutes: numpy-engine runs
   and two sweeps).
 
 A failure means the code's behaviour changed: rerun
@@ -89,7 +89,7 @@ def test_the_cheap_numbers_regenerate():
 
 @pytest.mark.bench
 def test_every_number_regenerates():
-    """About a minute on 2 cores: all rows (numpy ones too), the rounding batch, both sweeps."""
+    """Minutes on 2 cores: all rows (numpy ones too), the rounding batch, the sweeps."""
     fresh = df._clean(df.measure())
     want = stored()
     _compare(fresh, want)
