@@ -196,7 +196,8 @@ def measure_cap() -> dict:
     ub = base.controller_params.saturation.bound
     authority = ub / p.inertia_kg_m2[2]
     out = {"authority_rad_s2": authority, "roll_authority_rad_s2": ub * p.arm_length_m / p.inertia_kg_m2[0],
-           "gyro_rate_per_omega": p.rotor_inertia_kg_m2 / p.inertia_kg_m2[0]}
+           "gyro_rate_per_omega": p.rotor_inertia_kg_m2 / p.inertia_kg_m2[0],
+           "k2": list(base.controller_params.gains[1])}
     for name, psi0 in (("plus", 9.0), ("minus", -9.0)):
         x0 = list(base.initial_state)
         x0[2] = psi0
@@ -489,6 +490,14 @@ def render_breaks(d: dict) -> str:
 
     rates = sorted({float(k.split("|")[1]) for k in b["paper_by_rate"]})
     omegas = sorted({float(k.split("|")[1]) for k in b["mirrored_pitch_by_omega"]})
+    k2 = d["cap"]["k2"]
+    poles = ", ".join(f"{1.0 - k * 4e-3:.2f}" for k in k2)
+    lines += ["", f"The control rate: with the command held over a step, `z_2` of `u = b^-1 w` obeys "
+              f"`z_2(k+1) ~ (1 - k2 dt) z_2(k)`, so the paper's k2 = {', '.join(f'{k:g}' for k in k2)} need "
+              f"`dt < 2/k2`, a loop faster than {max(k2) / 2:g} Hz. At 250 Hz the factors are {poles} (roll, "
+              f"pitch, yaw): roll and pitch grow by |1 - k2 dt| per step until the command overflows, which "
+              f"under saturation (u stays clipped, the plant stays finite) takes the same number of steps "
+              f"whatever Omega or the inertia, hence the same divergence time in every such run."]
     lines += ["", "The paper's setting with one quantity changed: the control rate (left), and Omega from "
               "errors [4.5, -4.5, 9] at 1 kHz (right):", "",
               "| law | " + " | ".join(f"{r:g} Hz" for r in rates) + " | "
