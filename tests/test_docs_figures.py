@@ -61,6 +61,11 @@ def _close(path: str, got, want, projection: bool) -> None:
         for k in want:
             _close(f"{path}.{k}", got[k], want[k], projection)
         return
+    if isinstance(want, list):
+        assert len(got) == len(want), path
+        for i, (g, w) in enumerate(zip(got, want)):
+            _close(f"{path}[{i}]", g, w, projection)
+        return
     tol = df.TOLERANCE
     if projection:
         # the rounding-sensitive law: margins to the rounding batch's spread, the rest loosely
