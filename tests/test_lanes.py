@@ -156,3 +156,25 @@ def test_a_diverged_run_does_not_hold_its_bounds():
     assert wild["first_violation_s"] <= wild["diverged_at_s"]
     assert good["diverged_at_s"] is None and good["funnel_held"] is True
     assert fly_metrics([calm], engine="compiled")[0] == good
+
+
+def test_a_run_that_diverges_before_its_window_gives_the_same_row_in_both_engines():
+    """Case 1 at 250 Hz with u = b^-1 w diverges near 2.6 s, before a window
+    from 3 s: the kernel's row has the whole-run metrics of the numpy row
+    (margin, violations, effort) and None for the windowed ones, as
+    compute_metrics gives them."""
+    s = scenario("paper_case1_inverse_law.toml", 6.0, control_rate_hz=250.0)
+    with np.errstate(all="ignore"):
+        folded = fly_metrics([s], engine="compiled")[0]
+        reference = fly_metrics([s], engine="numpy")[0]
+    assert folded["diverged"] and reference["diverged"]
+    assert folded["diverged_at_s"] == reference["diverged_at_s"] < s.run.transient_s
+    for key, want in reference.items():
+        got = folded[key]
+        if key == "engine":
+            continue
+        if isinstance(want, bool) or want is None:
+            assert got == want, key
+        else:
+            assert got == pytest.approx(want, rel=1e-6), key
+    assert folded["rms_error_rad.roll"] is None and folded["min_funnel_margin"] is not None

@@ -70,9 +70,12 @@ def kernel_rows(scenarios, out) -> list[dict]:
     for i, s in enumerate(scenarios):
         diverged = _num(mf[i, lanes.M_DIVERGED])
         samples, window = mf[i, lanes.M_SAMPLES], mf[i, lanes.M_WINDOW]
-        if window < 2:
+        if samples < 2:
             row = _diverged_row(names, diverged)
         else:
+            # a run that diverged before its window has whole-run metrics but no windowed ones,
+            # as compute_metrics gives it
+            gone = np.full(3, np.nan) if window < 2 else None
             seconds = mf[i, lanes.M_WINDOW_T1] - mf[i, lanes.M_WINDOW_T0]
             a = ma[i]
             sat = s.controller_params.saturation.enabled
@@ -85,10 +88,10 @@ def kernel_rows(scenarios, out) -> list[dict]:
                 "saturation_fraction": float(a[:, lanes.A_SATURATED].sum() / (3 * samples)) if sat else 0.0,
             }
             per_axis = {
-                "rms_error_rad": np.sqrt(a[:, lanes.A_SUM_E2] / window),
-                "max_abs_error_rad": a[:, lanes.A_MAX_E],
+                "rms_error_rad": gone if gone is not None else np.sqrt(a[:, lanes.A_SUM_E2] / window),
+                "max_abs_error_rad": gone if gone is not None else a[:, lanes.A_MAX_E],
                 "max_abs_u": a[:, lanes.A_MAX_U],
-                "input_total_variation_per_s": a[:, lanes.A_TV] / seconds,
+                "input_total_variation_per_s": gone if gone is not None else a[:, lanes.A_TV] / seconds,
                 "min_funnel_margin_per_axis": a[:, lanes.A_MARGIN],
             }
             for key in PER_AXIS_KEYS:
