@@ -27,15 +27,17 @@ def _cmd_run(args) -> int:
 
         result = simulate(scenario, progress=progress, engine=args.engine)
     save_timeseries(out / "timeseries.npz", result.timeseries)
-    metrics = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s, wall_seconds=result.wall_seconds)
+    metrics = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s, wall_seconds=result.wall_seconds,
+                              diverged_at_s=result.diverged_at_s)
     metrics["scenario"] = scenario.run.name
     metrics["config"] = str(args.config)
     metrics["controller"] = scenario.controller_kind
-    metrics["diverged_at_s"] = result.diverged_at_s
     metrics["engine"] = result.engine
     metrics["us_per_step"] = 1e6 * result.wall_seconds / max(result.steps, 1)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    figures = [] if args.no_figures else write_figures(result.timeseries, out, title=scenario.run.name)
+    units = getattr(scenario.make_model(), "input_units", "-")  # the model's own units of u
+    figures = [] if args.no_figures else write_figures(result.timeseries, out, title=scenario.run.name,
+                                                       input_unit=units, steady_from_s=scenario.run.transient_s)
     print(summary_table(metrics))
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
     return 0
@@ -101,7 +103,12 @@ def _cmd_analyze(args) -> int:
               file=sys.stderr)
     save_timeseries(out / "timeseries.npz", ts)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    figures = [] if args.no_figures else write_figures(ts, out, title=Path(args.log).stem)
+    # the autopilot's law acts on the paper's attitude model (72): its u is in N, N, N m
+    from sitl.dynamics.paper_attitude import PaperAttitudeModel
+
+    units = PaperAttitudeModel.input_units if ts.n_axes == 3 else "-"
+    figures = [] if args.no_figures else write_figures(ts, out, title=Path(args.log).stem, input_unit=units,
+                                                       steady_from_s=window)
     print(summary_table(metrics))
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
     return 0

@@ -20,7 +20,7 @@ from . import compiled, lanes
 from .closed_loop import axis_names, simulate
 
 #: The metrics a sweep row keeps, with per-axis entries expanded by axis name.
-SCALAR_KEYS = ("funnel_held", "min_funnel_margin", "first_violation_s", "violation_fraction",
+SCALAR_KEYS = ("funnel_held", "diverged", "min_funnel_margin", "first_violation_s", "violation_fraction",
                "saturation_fraction")
 PER_AXIS_KEYS = ("rms_error_rad", "max_abs_error_rad", "max_abs_u", "input_total_variation_per_s",
                  "min_funnel_margin_per_axis")
@@ -37,7 +37,7 @@ def flatten(metrics: dict) -> dict:
 
 def _diverged_row(axis_names, diverged_at_s) -> dict:
     row = {key: None for key in SCALAR_KEYS}
-    row.update(funnel_held=False, first_violation_s=diverged_at_s)
+    row.update(funnel_held=False, diverged=diverged_at_s is not None, first_violation_s=diverged_at_s)
     for key in PER_AXIS_KEYS:
         for axis in axis_names:
             row[f"{key}.{axis}"] = None
@@ -47,6 +47,7 @@ def _diverged_row(axis_names, diverged_at_s) -> dict:
 def _mark_diverged(row: dict, diverged_at_s) -> dict:
     """A run that diverged did not hold its bounds, whatever it did before."""
     row["diverged_at_s"] = diverged_at_s
+    row["diverged"] = diverged_at_s is not None
     if diverged_at_s is not None:
         row["funnel_held"] = False
         first = row.get("first_violation_s")
@@ -69,24 +70,28 @@ def kernel_rows(scenarios, out) -> list[dict]:
     for i, s in enumerate(scenarios):
         diverged = _num(mf[i, lanes.M_DIVERGED])
         samples, window = mf[i, lanes.M_SAMPLES], mf[i, lanes.M_WINDOW]
-        if window < 2:
+        if samples < 2:
             row = _diverged_row(names, diverged)
         else:
+            # a run that diverged before its window has whole-run metrics but no windowed ones,
+            # as compute_metrics gives it
+            gone = np.full(3, np.nan) if window < 2 else None
             seconds = mf[i, lanes.M_WINDOW_T1] - mf[i, lanes.M_WINDOW_T0]
             a = ma[i]
             sat = s.controller_params.saturation.enabled
             row = {
                 "funnel_held": bool(mf[i, lanes.M_VIOLATIONS] == 0),
+                "diverged": diverged is not None,
                 "min_funnel_margin": _num(a[:, lanes.A_MARGIN].min()),
                 "first_violation_s": _num(mf[i, lanes.M_FIRST_VIOLATION]),
                 "violation_fraction": float(mf[i, lanes.M_VIOLATIONS] / samples),
                 "saturation_fraction": float(a[:, lanes.A_SATURATED].sum() / (3 * samples)) if sat else 0.0,
             }
             per_axis = {
-                "rms_error_rad": np.sqrt(a[:, lanes.A_SUM_E2] / window),
-                "max_abs_error_rad": a[:, lanes.A_MAX_E],
+                "rms_error_rad": gone if gone is not None else np.sqrt(a[:, lanes.A_SUM_E2] / window),
+                "max_abs_error_rad": gone if gone is not None else a[:, lanes.A_MAX_E],
                 "max_abs_u": a[:, lanes.A_MAX_U],
-                "input_total_variation_per_s": a[:, lanes.A_TV] / seconds,
+                "input_total_variation_per_s": gone if gone is not None else a[:, lanes.A_TV] / seconds,
                 "min_funnel_margin_per_axis": a[:, lanes.A_MARGIN],
             }
             for key in PER_AXIS_KEYS:
@@ -114,27 +119,36 @@ def fly_metrics(scenarios, *, engine: str = "auto") -> list[dict]:
         return []
     if engine in ("auto", "compiled"):
         try:
-            return _fly_compiled(scenarios)
+            # one kernel batch per set of run settings (a sweep over the control rate mixes them)
+            groups: dict[tuple, list[int]] = {}
+            for i, s in enumerate(scenarios):
+                groups.setdefault(_run_key(s), []).append(i)
+            rows: list = [None] * len(scenarios)
+            for members in groups.values():
+                for i, row in zip(members, _fly_compiled([scenarios[i] for i in members])):
+                    rows[i] = row
+            return rows
         except compiled.NotCompilable:
             if engine == "compiled":
                 raise
     rows = []
     for s in scenarios:
         r = simulate(s, engine="numpy")
-        try:
-            row = flatten(compute_metrics(r.timeseries, transient_s=s.run.transient_s))
-        except ValueError:  # diverged before the metrics window had two samples
-            row = _diverged_row(r.timeseries.axis_names, r.diverged_at_s)
+        row = flatten(compute_metrics(r.timeseries, transient_s=s.run.transient_s, diverged_at_s=r.diverged_at_s))
         row = _mark_diverged(row, r.diverged_at_s)
         row["engine"] = r.engine
         rows.append(row)
     return rows
 
 
+def _run_key(s) -> tuple:
+    """The run settings a kernel batch must share."""
+    return (s.run.steps, s.run.control_rate_hz, s.run.physics_substeps, s.run.record_every, s.run.transient_s)
+
+
 def _fly_compiled(scenarios) -> list[dict]:
     packed = compiled.pack(scenarios)
-    runs = {(s.run.steps, s.run.control_rate_hz, s.run.physics_substeps, s.run.record_every, s.run.transient_s)
-            for s in scenarios}
+    runs = {_run_key(s) for s in scenarios}
     if len(runs) != 1:
         raise compiled.NotCompilable("a batch must share steps, control rate, sub-steps, record_every and transient_s")
     steps, rate, substeps, every, transient = runs.pop()
