@@ -1,0 +1,386 @@
+"""The onboard logger: the vehicle's flight as a PX4 ULog file, at the control rate.
+
+It takes plain records (time in s on the simulation clock, numpy arrays, the
+controller's :class:`~ppc_mav.control.ppc.Diagnostics` as the law returns
+them) and writes them as ULog topics (:mod:`ppc_mav.ulog`). Topics and field
+names follow PX4's ``msg/*.msg`` where PX4 has the same thing; the paper's
+internals are our own topic ``ppc_internals`` (:func:`internals_format`).
+
+=========================  ============================================================
+topic                      fields (PX4 names; units SI, quaternions w, x, y, z)
+=========================  ============================================================
+vehicle_attitude           timestamp, timestamp_sample, q[4] (body FRD to NED)
+vehicle_angular_velocity   timestamp, timestamp_sample, xyz[3] (body rates, rad/s)
+vehicle_attitude_setpoint  timestamp, roll_body, pitch_body, yaw_body (rad), q_d[4],
+                           thrust_body[3] (normalised, z up negative)
+actuator_outputs           timestamp, noutputs, output[16] (the mixer's outputs)
+vehicle_status             timestamp, armed_time, arming_state (1 disarmed, 2 armed),
+                           nav_state (PX4 NAVIGATION_STATE_*), failsafe, system_id,
+                           component_id  -- written when any of them changes
+ppc_internals              see :func:`internals_format`, every control step
+=========================  ============================================================
+
+Parameters: every parameter at the start of the file ('P', with the defaults
+as 'Q'), each change during the flight as a 'P' in the data section (pyulog's
+``changed_parameters``). STATUSTEXTs go in as logged strings ('L') with the
+MAVLink severity as the syslog level (the two scales are the same).
+
+When logging runs is PX4's ``SDLOG_MODE`` (src/modules/logger/params.c):
+-1 never, 0 from arming to disarming (the default; one file per arming), 1
+from boot to the first disarming, 2 from boot to shutdown. Files go to
+``<root>/YYYY-MM-DD/HH_MM_SS.ulg`` in UTC, as PX4 names them when it has a
+clock; two files started in the same wall second (a lockstep flight at a
+high speed-up) get ``_1``, ``_2`` ... appended, where PX4 would overwrite.
+
+Writing never stalls the step: a record costs one pack and a list append; a
+writer thread moves the bytes to disk (:mod:`ppc_mav.ulog.sink`). When the
+buffer overflows, samples are dropped and the gap is marked by a dropout
+message ('O') with its length in ms.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import time
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from sitl.dynamics.frames import euler_to_quat
+
+from ..ulog import encoder as ul
+from ..ulog.encoder import Field, Format, UlogEncoder
+from ..ulog.sink import UlogFile
+from . import modes
+from .params import INT32, ParamSpec
+
+#: SDLOG_MODE values, PX4's numbering
+DISABLED, ARMED_TO_DISARM, BOOT_TO_DISARM, BOOT_TO_SHUTDOWN = -1, 0, 1, 2
+
+#: SDLOG_MODE for the vehicle's parameter table (PX4's name, values and default)
+SDLOG_MODE_SPEC = ParamSpec("SDLOG_MODE", INT32, ARMED_TO_DISARM, DISABLED, BOOT_TO_SHUTDOWN,
+                            "when the onboard ULog is written: -1 never, 0 arming to disarming, "
+                            "1 boot to disarming, 2 boot to shutdown")
+
+#: PX4 vehicle_status.nav_state for the modes this vehicle flies
+NAV_STATE = {
+    modes.MODES["STABILIZED"]: 15, modes.MODES["OFFBOARD"]: 14,
+    modes.MODES["AUTO.LOITER"]: 4, modes.MODES["AUTO.MISSION"]: 3,
+}
+ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
+MAX_OUTPUTS = 16  #: actuator_outputs.output[16] in PX4
+
+
+def _f(t, name, n=0):
+    return Field(t, name, n)
+
+
+TS = _f("uint64_t", "timestamp")
+
+VEHICLE_ATTITUDE = Format("vehicle_attitude", (TS, _f("uint64_t", "timestamp_sample"), _f("float", "q", 4)))
+VEHICLE_ANGULAR_VELOCITY = Format("vehicle_angular_velocity",
+                                  (TS, _f("uint64_t", "timestamp_sample"), _f("float", "xyz", 3)))
+VEHICLE_ATTITUDE_SETPOINT = Format("vehicle_attitude_setpoint", (
+    TS, _f("float", "roll_body"), _f("float", "pitch_body"), _f("float", "yaw_body"),
+    _f("float", "q_d", 4), _f("float", "thrust_body", 3)))
+ACTUATOR_OUTPUTS = Format("actuator_outputs", (TS, _f("uint32_t", "noutputs"), _f("float", "output", MAX_OUTPUTS)))
+VEHICLE_STATUS = Format("vehicle_status", (
+    TS, _f("uint64_t", "armed_time"), _f("uint8_t", "arming_state"), _f("uint8_t", "nav_state"),
+    _f("bool", "failsafe"), _f("uint8_t", "system_id"), _f("uint8_t", "component_id")))
+
+
+def internals_format(order: int, width: int) -> Format:
+    """``ppc_internals`` for a law of ``order`` n and ``width`` m (the attitude law: 2, 3).
+
+    Every field is ``double[m]`` (per axis roll, pitch, yaw) except
+    ``timestamp`` (us) and ``active``; doubles, not PX4's usual floats,
+    because the analysis recomputes ``e = y - yd`` and ``z1`` from them and a
+    float32 attitude would lose the small steady-state error to cancellation.
+
+    ``t_s`` (double) is the time the law was given, s; ``active`` 1 while the
+    PPC law flies, 0 while the baseline does (the funnel fields are NaN then);
+    ``y``, ``yd``, ``e`` output, reference, error (rad); ``chi_lower``,
+    ``chi_upper`` the prescribed bounds (25); ``z1``..``zn`` the transformed
+    errors (26); ``x2``..``xn`` the rest of the state the law read (x2: Euler
+    rates, rad/s); ``delta_hat1``..``n`` the observer's estimates and
+    ``w_norm1``..``n`` the NN weight norms (NaN for a subsystem not
+    observed); ``v`` the commanded and ``u`` the applied input; ``gamma`` the
+    saturation compensator (61).
+    """
+    d = "double"
+    fields = [TS, _f(d, "t_s"), _f("uint8_t", "active"),
+              _f(d, "y", width), _f(d, "yd", width), _f(d, "e", width),
+              _f(d, "chi_lower", width), _f(d, "chi_upper", width)]
+    fields += [_f(d, f"z{k}", width) for k in range(1, order + 1)]
+    fields += [_f(d, f"x{k}", width) for k in range(2, order + 1)]
+    fields += [_f(d, f"delta_hat{k}", width) for k in range(1, order + 1)]
+    fields += [_f(d, f"w_norm{k}", width) for k in range(1, order + 1)]
+    fields += [_f(d, "v", width), _f(d, "u", width), _f(d, "gamma", width)]
+    return Format("ppc_internals", tuple(fields))
+
+
+@dataclass(frozen=True)
+class LoggerConfig:
+    """Where and when the onboard log is written."""
+
+    root: Path = Path("log")
+    """the log folder; files go to ``root/YYYY-MM-DD/HH_MM_SS.ulg`` (PX4: ``<sd>/log``)"""
+    mode: int = ARMED_TO_DISARM
+    """SDLOG_MODE: -1 never, 0 arming to disarming, 1 boot to disarming, 2 boot to shutdown"""
+    flush_interval_s: float = 0.2
+    """wall time between hand-overs of the buffer to the kernel: what a kill -9 can lose"""
+    max_buffer_bytes: int = 16 * 1024 * 1024
+    """beyond this the disk is not keeping up: samples are dropped and a dropout marked"""
+    threaded: bool = True
+    """a writer thread (the vehicle); False writes on the caller's thread (offline tools)"""
+
+    def __post_init__(self):
+        if self.mode not in (DISABLED, ARMED_TO_DISARM, BOOT_TO_DISARM, BOOT_TO_SHUTDOWN):
+            raise ValueError(f"SDLOG_MODE must be -1, 0, 1 or 2, got {self.mode!r}")
+
+
+@dataclass(frozen=True)
+class ControlRecord:
+    """What one control step hands the logger (the vehicle's or an offline loop's).
+
+    ``x`` (n, m) the state the law read (x[0] the Euler angles, rad), ``yd``
+    (m,) the reference, ``u`` (m,) the applied input, ``diag`` the law's
+    Diagnostics or None when the baseline flies. The PX4 topics take ``q``
+    (4,) the attitude (derived from x[0] when None), ``body_rates`` (3,)
+    rad/s, ``q_d`` (4,) the attitude setpoint (derived from yd when None),
+    ``thrust_body`` (3,), ``outputs`` the mixer's outputs; any of these may be
+    None and its topic is then skipped for the step.
+    """
+
+    t: float
+    x: np.ndarray
+    yd: np.ndarray
+    u: np.ndarray
+    diag: object | None = None
+    gamma: np.ndarray | None = None
+    q: np.ndarray | None = None
+    body_rates: np.ndarray | None = None
+    q_d: np.ndarray | None = None
+    thrust_body: np.ndarray | None = None
+    outputs: np.ndarray | None = None
+
+
+def _version() -> str:
+    try:
+        return metadata.version("ppc-mav")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _us(t: float) -> int:
+    return int(round(t * 1e6))
+
+
+def log_path(root: Path, utc: _dt.datetime) -> Path:
+    """PX4's name for a log started at ``utc``, made unique with ``_1``, ``_2`` ..."""
+    folder = Path(root) / utc.strftime("%Y-%m-%d")
+    base = utc.strftime("%H_%M_%S")
+    path = folder / f"{base}.ulg"
+    k = 1
+    while path.exists():
+        path = folder / f"{base}_{k}.ulg"
+        k += 1
+    return path
+
+
+class OnboardLogger:
+    """One vehicle's logger. Feed it events and records; it opens and closes files per SDLOG_MODE.
+
+    ``params`` the parameter table's current values (name -> int or float),
+    ``defaults`` their defaults, ``info`` extra 'I' values (e.g. the scenario
+    name). ``wall_utc`` gives the wall clock for file names and
+    ``time_ref_utc`` (injectable for tests).
+    """
+
+    def __init__(self, config: LoggerConfig, order: int, width: int, params: dict, defaults: dict | None = None,
+                 info: dict | None = None, system_id: int = 1, component_id: int = 1, wall_utc=time.time):
+        self.config = config
+        self.order, self.width = order, width
+        self.params = dict(params)
+        self.defaults = dict(defaults or {})
+        self.extra_info = dict(info or {})
+        self.system_id, self.component_id = system_id, component_id
+        self.wall_utc = wall_utc
+        self.internals = internals_format(order, width)
+        self._internals_dtype = self.internals.dtype
+        self._row = np.zeros((), dtype=self._internals_dtype)
+        self.file: UlogFile | None = None
+        self.files: list[Path] = []
+        self.armed = False
+        self.armed_time_us = 0
+        self.nav_state = 0
+        self.failsafe = False
+        self.has_disarmed = False
+        self._status_key = None
+        self._dropped_since: float | None = None
+        self.dropped_samples = 0
+        self.t = 0.0
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def logging(self) -> bool:
+        return self.file is not None
+
+    def boot(self, t: float) -> None:
+        """The vehicle's first state: SDLOG_MODE 1 and 2 start here."""
+        self.t = t
+        if self.config.mode in (BOOT_TO_DISARM, BOOT_TO_SHUTDOWN):
+            self._start(t)
+
+    def arming(self, t: float, armed: bool) -> None:
+        """An arming or disarming at ``t``: starts or stops the file per SDLOG_MODE."""
+        self.t = t
+        if armed and not self.armed:
+            self.armed_time_us = _us(t)
+        self.armed = armed
+        mode = self.config.mode
+        if armed and mode == ARMED_TO_DISARM and not self.logging:
+            self._start(t)
+        self._status(t)
+        if not armed:
+            if mode == ARMED_TO_DISARM or (mode == BOOT_TO_DISARM and not self.has_disarmed):
+                self._stop()
+            self.has_disarmed = True
+
+    def vehicle_status(self, t: float, custom_mode: int, failsafe: bool = False) -> None:
+        """Mode and failsafe as the vehicle reports them; written when they change."""
+        self.t = t
+        self.nav_state = NAV_STATE.get(custom_mode, 0)
+        self.failsafe = bool(failsafe)
+        self._status(t)
+
+    def shutdown(self) -> None:
+        self._stop()
+
+    close = shutdown
+
+    # ------------------------------------------------------------------ records
+    def control_step(self, rec: ControlRecord) -> None:
+        """One control step: ppc_internals and the PX4 topics, at ``rec.t``."""
+        if self.file is None:
+            return
+        ts = _us(rec.t)
+        self.t = rec.t
+        enc, out = self._enc, []
+        row = self._row
+        x = np.asarray(rec.x, dtype=float).reshape(self.order, self.width)
+        yd = np.asarray(rec.yd, dtype=float)
+        row["timestamp"] = ts
+        row["t_s"] = rec.t
+        row["y"] = x[0]
+        row["yd"] = yd
+        row["e"] = x[0] - yd
+        for k in range(2, self.order + 1):
+            row[f"x{k}"] = x[k - 1]
+        row["u"] = rec.u
+        d = rec.diag
+        if d is not None:
+            row["active"] = 1
+            row["chi_lower"] = d.lower
+            row["chi_upper"] = d.upper
+            for k in range(self.order):
+                row[f"z{k + 1}"] = d.z[k]
+                row[f"delta_hat{k + 1}"] = d.delta_hat[k]
+                row[f"w_norm{k + 1}"] = d.w_norm[k]
+            row["v"] = d.v
+            row["gamma"] = d.gamma
+        else:
+            row["active"] = 0
+            nan = math.nan
+            for name in ("chi_lower", "chi_upper", "gamma") + tuple(
+                    f"{p}{k}" for p in ("z", "delta_hat", "w_norm") for k in range(1, self.order + 1)):
+                row[name] = nan
+            row["v"] = rec.u
+        out.append(enc.data_raw(self._ids["ppc_internals"], row.tobytes()))
+        q = rec.q if rec.q is not None else (euler_to_quat(*x[0]) if self.width == 3 else None)
+        if q is not None:
+            out.append(enc.data(self._ids["vehicle_attitude"], ts, ts, *q))
+        if rec.body_rates is not None:
+            out.append(enc.data(self._ids["vehicle_angular_velocity"], ts, ts, *rec.body_rates))
+        if self.width == 3:
+            q_d = rec.q_d if rec.q_d is not None else euler_to_quat(*yd)
+            thrust = rec.thrust_body if rec.thrust_body is not None else (math.nan, math.nan, math.nan)
+            out.append(enc.data(self._ids["vehicle_attitude_setpoint"], ts, yd[0], yd[1], yd[2], *q_d, *thrust))
+        if rec.outputs is not None:
+            o = list(rec.outputs)[:MAX_OUTPUTS]
+            out.append(enc.data(self._ids["actuator_outputs"], ts, len(o), *(o + [math.nan] * (MAX_OUTPUTS - len(o)))))
+        self._write(b"".join(out), rec.t)
+
+    def parameter(self, t: float, name: str, value) -> None:
+        """A parameter changed (logged while a file is open; the table is kept for the next file)."""
+        self.params[name] = value
+        if self.file is not None:
+            self.t = t
+            self._write(ul.parameter(name, value), t)
+
+    def statustext(self, t: float, severity: int, text: str) -> None:
+        """A STATUSTEXT (MAV_SEVERITY 0..7) as a logged string."""
+        if self.file is not None:
+            self._write(ul.logging(int(severity), _us(t), text), t)
+
+    # ------------------------------------------------------------------ inside
+    def _write(self, data: bytes, t: float) -> None:
+        f = self.file
+        if self._dropped_since is not None:
+            gap = ul.dropout(round((t - self._dropped_since) * 1000.0))
+            if f.write(gap):
+                self._dropped_since = None
+            else:
+                self.dropped_samples += 1
+                return
+        if not f.write(data):
+            self.dropped_samples += 1
+            self._dropped_since = t
+
+    def _status(self, t: float) -> None:
+        if self.file is None:
+            return
+        key = (self.armed, self.nav_state, self.failsafe)
+        if key == self._status_key:
+            return
+        self._status_key = key
+        self._write(self._enc.data(self._ids["vehicle_status"], _us(t), self.armed_time_us,
+                                   ARMING_STATE_ARMED if self.armed else ARMING_STATE_DISARMED, self.nav_state,
+                                   self.failsafe, self.system_id, self.component_id), t)
+
+    def _start(self, t: float) -> None:
+        if self.config.mode == DISABLED or self.file is not None:
+            return
+        wall = self.wall_utc()
+        utc = _dt.datetime.fromtimestamp(wall, tz=_dt.timezone.utc)
+        path = log_path(self.config.root, utc)
+        enc = UlogEncoder()
+        formats = [VEHICLE_ATTITUDE, VEHICLE_ANGULAR_VELOCITY, VEHICLE_ATTITUDE_SETPOINT, ACTUATOR_OUTPUTS,
+                   VEHICLE_STATUS, self.internals]
+        info = {"sys_name": "PX4", "ver_hw": "PPC_MAV_SITL", "ver_sw": f"ppc-mav {_version()}",
+                "sys_os_name": "Linux", "sys_toolchain": "CPython",
+                "time_ref_utc": 0, "ppc_order": self.order, "ppc_width": self.width,
+                "log_start_utc_s": int(wall)}
+        info.update(self.extra_info)
+        head = enc.begin(_us(t), formats, info, self.params, self.defaults)
+        ids = {}
+        subs = []
+        for fmt in formats:
+            ids[fmt.name], a = enc.subscribe(fmt.name)
+            subs.append(a)
+        self._enc, self._ids = enc, ids
+        self.file = UlogFile(path, flush_interval_s=self.config.flush_interval_s,
+                             max_buffer_bytes=self.config.max_buffer_bytes,
+                             threaded=self.config.threaded).open(head + b"".join(subs))
+        self.files.append(path)
+        self._status_key = None
+        self._status(t)
+
+    def _stop(self) -> None:
+        if self.file is not None:
+            self.file.write(ul.sync())
+            self.file.close()
+            self.file = None
