@@ -80,6 +80,10 @@ def _cmd_analyze(args) -> int:
     from .analysis.metrics import compute_metrics, summary_table
     from .analysis.timeseries import save_timeseries
 
+    if str(args.log).endswith(".ulg"):  # the onboard log: every control step
+        from .analysis.analyze_ulog import run as analyze_ulog
+
+        return analyze_ulog(args)
     try:
         ts, info = read_log(args.log)
     except LogError as exc:
@@ -262,10 +266,12 @@ def build_parser() -> argparse.ArgumentParser:
     an = sub.add_parser("analyze", help="metrics and figures from a flight log (.tlog) alone",
                         description="Read a .tlog recorded on the vehicle's ground link and write the same "
                                     "metrics.json and figures as 'ppc-mav run'.")
-    an.add_argument("log", help="FLIGHT.tlog")
+    an.add_argument("log", help="FLIGHT.tlog (ground link) or FLIGHT.ulg (onboard log, every control step)")
     an.add_argument("--out", required=True, help="output folder")
     an.add_argument("--transient", type=float, default=5.0, help="steady-state window starts this long after arming (s)")
     an.add_argument("--no-figures", action="store_true")
+    an.add_argument("--csv", action="store_true", help="FLIGHT.ulg: also every topic as CSV in OUT/tables/")
+    an.add_argument("--parquet", action="store_true", help="FLIGHT.ulg: also every topic as Parquet (needs pyarrow)")
     an.set_defaults(func=_cmd_analyze)
 
     sweep = sub.add_parser("sweep", help="fly a Monte Carlo or grid sweep over a scenario's parameters",

@@ -1,0 +1,179 @@
+"""The onboard logger fed an offline closed loop step by step, as the vehicle feeds it;
+``ppc-mav analyze FILE.ulg`` must give the offline run's metrics to rounding."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pyulog import ULog
+
+from ppc_mav.analysis.metrics import compute_metrics
+from ppc_mav.autopilot import ctrlparams, logger as lg, modes
+from ppc_mav.cli import main as cli_main
+from ppc_mav.config import load_scenario
+from ppc_mav.sim.closed_loop import simulate
+from sitl.integrators import zoh_step
+
+ROOT = Path(__file__).resolve().parent.parent
+WALL = 1_765_000_000.0  # a fixed wall clock for file names: 2025-12-06 05:46:40 UTC
+
+
+def _scenario(name: str, seconds: float):
+    s = load_scenario(ROOT / "configs" / name)
+    return dataclasses.replace(s, run=dataclasses.replace(s.run, duration_s=seconds, record_every=1,
+                                                       transient_s=min(s.run.transient_s, seconds / 2)))
+
+
+def _params(scenario) -> dict:
+    """The vehicle's PPC_* table for this scenario, as the autopilot builds it (ctrlparams)."""
+    specs = ctrlparams.ppc_specs(scenario.controller_params)
+    return {s.name: (int(s.default) if s.param_type == ctrlparams.INT32 else float(s.default)) for s in specs}
+
+
+def fly_with_logger(scenario, root: Path, mode: int = lg.ARMED_TO_DISARM) -> lg.OnboardLogger:
+    """The numpy engine's loop (ppc_mav.sim.closed_loop), handing every step's records to the logger."""
+    run = scenario.run
+    model, plant, ctrl = scenario.make_model(), scenario.make_plant(), scenario.make_controller()
+    n, m = model.order, model.width
+    dt = 1.0 / run.control_rate_hz
+    params = _params(scenario)
+    log = lg.OnboardLogger(lg.LoggerConfig(root=root, mode=mode, threaded=True), n, m, params,
+                           defaults=params, info={"scenario": run.name}, wall_utc=lambda: WALL)
+    ref = scenario.reference
+    x = np.array(scenario.initial_state, dtype=float)
+    state = ctrl.init(0.0, x.reshape(n, m), ref.derivatives(0.0, n))
+    log.boot(0.0)
+    log.vehicle_status(0.0, modes.MODES["OFFBOARD"])
+    log.arming(0.0, True)
+    for k in range(run.steps + 1):
+        t = k * dt
+        xs = x.reshape(n, m)
+        r = ref.derivatives(t, n)
+        u, state, diag = ctrl.step(state, t, xs, r)
+        log.control_step(lg.ControlRecord(t=t, x=xs, yd=r[0], u=u, diag=diag, body_rates=xs[1]))
+        if k == 1000:
+            log.statustext(t, 4, "half-way warning")
+            log.parameter(t, "PPC_K1_R", params["PPC_K1_R"])  # a set to the same value is still a change event
+        if k == run.steps:
+            break
+        x = zoh_step(plant.derivative, t, x, u, dt, run.physics_substeps)
+    log.arming(t, False)
+    log.shutdown()
+    return log
+
+
+KEYS = ("funnel_held", "min_funnel_margin", "max_abs_u", "rms_error_rad", "max_abs_error_rad", "rms_error_rad_full",
+        "max_abs_v", "min_funnel_margin_per_axis", "input_total_variation_per_s", "steps", "sim_seconds")
+
+
+def _close(a, b, rel=1e-6):
+    if isinstance(a, dict):
+        return all(_close(a[k], b[k], rel) for k in a)
+    if isinstance(a, bool) or a is None:
+        return a == b
+    return abs(a - b) <= rel * max(abs(a), abs(b), 1e-300)
+
+
+@pytest.mark.parametrize("config, seconds", [("paper_case1.toml", 7.0), ("paper_case2.toml", 7.0)])
+def test_analyze_of_the_onboard_log_equals_the_offline_run(tmp_path, config, seconds):
+    scenario = _scenario(config, seconds)
+    log = fly_with_logger(scenario, tmp_path / "log")
+    [path] = log.files
+    assert path == tmp_path / "log" / "2025-12-06" / "05_46_40.ulg"  # PX4's naming, UTC
+    offline = simulate(scenario, engine="numpy")
+    want = compute_metrics(offline.timeseries, transient_s=scenario.run.transient_s)
+
+    out = tmp_path / "analysis"
+    assert cli_main(["analyze", str(path), "--out", str(out), "--transient", str(scenario.run.transient_s),
+                     "--no-figures", "--csv"]) == 0
+    got = json.loads((out / "metrics.json").read_text())
+    for key in KEYS:
+        assert _close(want[key], got[key]), (key, want[key], got[key])
+    assert got["funnel_held"] == want["funnel_held"]
+    assert got["u_bound"] == pytest.approx(want["u_bound"], rel=1e-7) if want["u_bound"] else got["u_bound"] is None
+    assert got["samples"] == scenario.run.steps + 1 and got["dropouts"] == 0
+    # the tables for pandas: one per topic, every step
+    csv = (out / "tables" / "ppc_internals.csv").read_text().splitlines()
+    assert len(csv) == scenario.run.steps + 2 and "chi_lower[0]" in csv[0]
+
+
+def test_pyulog_sees_the_px4_topics_params_and_strings(tmp_path):
+    scenario = _scenario("paper_case1.toml", 1.5)
+    log = fly_with_logger(scenario, tmp_path / "log")
+    ulog = ULog(str(log.files[0]))
+    assert not ulog.file_corruption
+    names = {d.name for d in ulog.data_list}
+    assert names >= {"vehicle_attitude", "vehicle_angular_velocity", "vehicle_attitude_setpoint", "vehicle_status",
+                     "ppc_internals"}
+    att = ulog.get_dataset("vehicle_attitude").data
+    assert len(att["timestamp"]) == 1501 and att["timestamp"][1] - att["timestamp"][0] == 1000  # 1 kHz, us
+    q = np.stack([att[f"q[{i}]"] for i in range(4)], axis=1)
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
+    status = ulog.get_dataset("vehicle_status").data
+    assert list(status["arming_state"]) == [lg.ARMING_STATE_ARMED, lg.ARMING_STATE_DISARMED]
+    assert set(status["nav_state"]) == {14}  # NAVIGATION_STATE_OFFBOARD
+    assert ulog.msg_info_dict["sys_name"] == "PX4" and ulog.msg_info_dict["scenario"] == "paper_case1"
+    assert set(_params(scenario)) <= set(ulog.initial_parameters)
+    assert [p[1] for p in ulog.changed_parameters] == ["PPC_K1_R"]
+    assert [m.message for m in ulog.logged_messages] == ["half-way warning"]
+    internals = ulog.get_dataset("ppc_internals").data
+    assert internals["y[0]"].dtype == np.float64 and set(internals["active"]) == {1}
+
+
+def test_sdlog_mode_decides_when_files_open(tmp_path):
+    def events(mode):
+        log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path / str(mode), mode=mode, threaded=False), 2, 3, {},
+                               wall_utc=lambda: WALL)
+        log.boot(0.0)
+        seen = [log.logging]
+        for t, armed in ((1.0, True), (2.0, False), (3.0, True), (4.0, False)):
+            log.arming(t, armed)
+            seen.append(log.logging)
+        log.shutdown()
+        return seen, len(log.files)
+
+    assert events(lg.DISABLED) == ([False] * 5, 0)
+    assert events(lg.ARMED_TO_DISARM) == ([False, True, False, True, False], 2)  # one file per arming
+    assert events(lg.BOOT_TO_DISARM) == ([True, True, False, False, False], 1)
+    assert events(lg.BOOT_TO_SHUTDOWN) == ([True] * 5, 1)
+    # two files in the same wall second: PX4's name, made unique
+    assert sorted(p.name for p in (tmp_path / "0" / "2025-12-06").iterdir()) == ["05_46_40.ulg", "05_46_40_1.ulg"]
+    with pytest.raises(ValueError, match="SDLOG_MODE"):
+        lg.LoggerConfig(mode=3)
+
+
+def test_a_full_buffer_drops_samples_and_marks_the_gap(tmp_path):
+    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, threaded=False, max_buffer_bytes=1 << 20), 2, 3, {},
+                           wall_utc=lambda: WALL)
+    log.arming(0.0, True)
+    f = log.file
+    z = np.zeros(3)
+    rec = lambda t: lg.ControlRecord(t=t, x=np.zeros((2, 3)), yd=z, u=z)
+    log.control_step(rec(0.0))
+    f.max_buffer_bytes = 0  # the disk stops keeping up
+    for k in range(1, 40):
+        log.control_step(rec(k * 1e-3))
+    assert log.dropped_samples == 39
+    f.max_buffer_bytes = 1 << 20
+    log.control_step(rec(0.040))
+    log.shutdown()
+    ulog = ULog(str(log.files[0]))
+    assert [d.duration for d in ulog.dropouts] == [39]
+    assert list(ulog.get_dataset("ppc_internals").data["timestamp"]) == [0, 40_000]
+
+
+def test_analyze_refuses_a_log_without_a_ppc_flight(tmp_path, capsys):
+    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, mode=lg.BOOT_TO_SHUTDOWN, threaded=False), 2, 3, {},
+                           wall_utc=lambda: WALL)
+    log.boot(0.0)
+    log.shutdown()
+    assert cli_main(["analyze", str(log.files[0]), "--out", str(tmp_path / "o")]) == 1
+    assert "no ppc_internals samples" in capsys.readouterr().err
+    bad = tmp_path / "bad.ulg"
+    bad.write_bytes(b"not a ulog at all")
+    assert cli_main(["analyze", str(bad), "--out", str(tmp_path / "o")]) == 1
+    assert "not a ULog" in capsys.readouterr().err
