@@ -124,6 +124,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     put.add_argument("value")
     pa.add_parser("list", help="print every parameter")
 
+    from .logs import add_parser as add_logs_parser
+
+    add_logs_parser(actions)
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``gcs`` subcommand to ``ppc-mav``'s subparsers; it runs :func:`run`."""
@@ -320,6 +324,10 @@ def _run(args) -> int:
                 duration = getattr(stream, "duration_s", None)
                 seconds = duration if duration else (5.0 if args.action == "hold" else DEFAULT_SECONDS)
             _fly(s, stream, seconds, args.rate_hz, arm=not args.no_arm)
+        elif args.action == "logs":
+            from .logs import run as run_logs
+
+            return run_logs(v, args)
         elif args.action == "param":
             if args.param_action == "get":
                 print(f"{args.name} = {_fmt_value(v.get_param(args.name))}")
