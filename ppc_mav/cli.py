@@ -263,6 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_gcs_parser(sub)
     add_log_parser(sub)
 
+    from .gcs.watch import add_parser as add_watch_parser
+
+    add_watch_parser(sub)
+
     an = sub.add_parser("analyze", help="metrics and figures from a flight log (.tlog) alone",
                         description="Read a .tlog recorded on the vehicle's ground link and write the same "
                                     "metrics.json and figures as 'ppc-mav run'.")
