@@ -12,7 +12,8 @@ import pytest
 from pyulog import ULog
 
 from ppc_mav.analysis.metrics import compute_metrics
-from ppc_mav.autopilot import ctrlparams, logger as lg, modes
+from ppc_mav.autopilot import ctrlparams, modes
+from ppc_mav.autopilot import logger as lg
 from ppc_mav.cli import main as cli_main
 from ppc_mav.config import load_scenario
 from ppc_mav.sim.closed_loop import simulate

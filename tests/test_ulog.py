@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import random
 import signal
@@ -135,33 +134,35 @@ def test_the_writer_thread_flushes_within_its_interval(tmp_path):
 
 WRITER = r"""
 import sys, time
-from ppc_mav.ulog.encoder import Field, Format, UlogEncoder
-from ppc_mav.ulog.sink import UlogFile
-fmt = Format("sample", (Field("uint64_t", "timestamp"), Field("double", "x", 8)))
-enc = UlogEncoder()
-head = enc.begin(0, [fmt], {"sys_name": "PX4"}, {"P1": 1.0})
-mid, a = enc.subscribe("sample")
-f = UlogFile(sys.argv[1], flush_interval_s=float(sys.argv[2])).open(head + a)
-print("ready", flush=True)
+import numpy as np
+from ppc_mav.autopilot import logger as lg
+cfg = lg.LoggerConfig(root=sys.argv[1], mode=lg.ARMED_TO_DISARM, flush_interval_s=float(sys.argv[2]))
+log = lg.OnboardLogger(cfg, 2, 3, {"P1": 1.0})
+log.arming(0.0, True)
+print(log.files[0], flush=True)
 k = 0
 t0 = time.monotonic()
 while True:
+    t = k * 1e-3
+    x = np.array([[t, -t, 2 * t], [1.0, -1.0, 2.0]])
+    log.control_step(lg.ControlRecord(t=t, x=x, yd=x[0] * 0.5, u=x[0], body_rates=x[1]))
     k += 1
-    f.write(enc.data(mid, k, *([k * 1.0] * 8)))
-    if k % 100 == 0:  # about 1 kHz of steps, like the control loop
+    if k % 100 == 0:  # 1 kHz of wall time, like the control loop in real time
         time.sleep(max(0.0, t0 + k * 1e-3 - time.monotonic()))
         print(k, flush=True)
 """
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_kill_9_leaves_a_readable_log_missing_at_most_the_last_flush(tmp_path, seed):
+def test_kill_9_of_a_logging_process_leaves_a_readable_log(tmp_path, seed):
+    """The onboard logger in a process of its own, killed at a seeded random moment:
+    what is on disk reads with pyulog, every sample whole and in order, and at most
+    the last flush interval (plus scheduling slack) is lost."""
     rnd = random.Random(seed)
-    path = tmp_path / "k.ulg"
     flush = 0.2
-    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path), str(flush)], stdout=subprocess.PIPE, text=True,
-                            cwd=ROOT)
-    assert proc.stdout.readline().strip() == "ready"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(tmp_path), str(flush)], stdout=subprocess.PIPE,
+                            text=True, cwd=ROOT)
+    path = Path(proc.stdout.readline().strip())
     time.sleep(rnd.uniform(0.3, 1.5))
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
@@ -169,11 +170,12 @@ def test_kill_9_leaves_a_readable_log_missing_at_most_the_last_flush(tmp_path, s
     for line in proc.stdout.read().split():
         last_reported = max(last_reported, int(line))
     log = ULog(str(path))
-    x = log.get_dataset("sample").data["x[0]"]
-    n = len(x)
-    assert np.array_equal(x, np.arange(1, n + 1, dtype=float))  # every sample on disk is whole and in order
+    t = log.get_dataset("ppc_internals").data["t_s"]
+    n = len(t)
+    assert n > 0 and np.array_equal(t, np.arange(n) * 1e-3)  # whole samples, none skipped, in order
+    assert len(log.get_dataset("vehicle_attitude").data["timestamp"]) in (n, n + 1)
     assert log.initial_parameters == {"P1": 1.0}
-    # lost: at most what was written in the last flush interval (at 1 kHz), plus scheduling slack under load
+    # lost: at most what one flush interval holds at 1 kHz, plus scheduling slack under load
     assert last_reported - n <= 2 * flush * 1000 + 200, (n, last_reported)
 
 

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import struct
 import time
 from dataclasses import dataclass
 from importlib import metadata
@@ -90,6 +91,10 @@ ACTUATOR_OUTPUTS = Format("actuator_outputs", (TS, _f("uint32_t", "noutputs"), _
 VEHICLE_STATUS = Format("vehicle_status", (
     TS, _f("uint64_t", "armed_time"), _f("uint8_t", "arming_state"), _f("uint8_t", "nav_state"),
     _f("bool", "failsafe"), _f("uint8_t", "system_id"), _f("uint8_t", "component_id")))
+
+
+_INTERNALS_HEAD = struct.Struct("<QdB")  #: timestamp, t_s, active: the fields before the doubles
+_NAN3 = (math.nan, math.nan, math.nan)
 
 
 def internals_format(order: int, width: int) -> Format:
@@ -175,8 +180,12 @@ def _version() -> str:
         return "unknown"
 
 
+def _floats(a) -> list:
+    return a.tolist() if isinstance(a, np.ndarray) else [float(v) for v in a]
+
+
 def _us(t: float) -> int:
-    return int(round(t * 1e6))
+    return round(t * 1e6)
 
 
 def log_path(root: Path, utc: _dt.datetime) -> Path:
@@ -210,8 +219,8 @@ class OnboardLogger:
         self.system_id, self.component_id = system_id, component_id
         self.wall_utc = wall_utc
         self.internals = internals_format(order, width)
-        self._internals_dtype = self.internals.dtype
-        self._row = np.zeros((), dtype=self._internals_dtype)
+        self._nan_m = np.full(width, math.nan)
+        self._nan_nm = np.full(order * width, math.nan)
         self.file: UlogFile | None = None
         self.files: list[Path] = []
         self.armed = False
@@ -269,48 +278,38 @@ class OnboardLogger:
             return
         ts = _us(rec.t)
         self.t = rec.t
-        enc, out = self._enc, []
-        row = self._row
-        x = np.asarray(rec.x, dtype=float).reshape(self.order, self.width)
+        enc = self._enc
+        n, m = self.order, self.width
+        x = np.asarray(rec.x, dtype=float).reshape(n, m)
         yd = np.asarray(rec.yd, dtype=float)
-        row["timestamp"] = ts
-        row["t_s"] = rec.t
-        row["y"] = x[0]
-        row["yd"] = yd
-        row["e"] = x[0] - yd
-        for k in range(2, self.order + 1):
-            row[f"x{k}"] = x[k - 1]
-        row["u"] = rec.u
+        y = x[0]
         d = rec.diag
+        # one concatenation in the field order of internals_format, packed at once:
+        # a field-by-field fill of a numpy record costs ten times as much
         if d is not None:
-            row["active"] = 1
-            row["chi_lower"] = d.lower
-            row["chi_upper"] = d.upper
-            for k in range(self.order):
-                row[f"z{k + 1}"] = d.z[k]
-                row[f"delta_hat{k + 1}"] = d.delta_hat[k]
-                row[f"w_norm{k + 1}"] = d.w_norm[k]
-            row["v"] = d.v
-            row["gamma"] = d.gamma
+            body = np.concatenate((y, yd, y - yd, d.lower, d.upper, d.z.ravel(), x[1:].ravel(),
+                                   d.delta_hat.ravel(), d.w_norm.ravel(), d.v, rec.u, d.gamma))
+            active = 1
         else:
-            row["active"] = 0
-            nan = math.nan
-            for name in ("chi_lower", "chi_upper", "gamma") + tuple(
-                    f"{p}{k}" for p in ("z", "delta_hat", "w_norm") for k in range(1, self.order + 1)):
-                row[name] = nan
-            row["v"] = rec.u
-        out.append(enc.data_raw(self._ids["ppc_internals"], row.tobytes()))
-        q = rec.q if rec.q is not None else (euler_to_quat(*x[0]) if self.width == 3 else None)
+            nan_m, nan_nm = self._nan_m, self._nan_nm
+            body = np.concatenate((y, yd, y - yd, nan_m, nan_m, nan_nm, x[1:].ravel(), nan_nm, nan_nm,
+                                   rec.u, rec.u, nan_m))
+            active = 0
+        out = [enc.data_raw(self._ids["ppc_internals"],
+                            _INTERNALS_HEAD.pack(ts, rec.t, active) + body.astype("<f8", copy=False).tobytes())]
+        # struct packs plain floats several times faster than numpy scalars: .tolist() first
+        yl, ydl = y.tolist(), yd.tolist()
+        q = rec.q if rec.q is not None else (euler_to_quat(*yl) if m == 3 else None)
         if q is not None:
-            out.append(enc.data(self._ids["vehicle_attitude"], ts, ts, *q))
+            out.append(enc.data(self._ids["vehicle_attitude"], ts, ts, *_floats(q)))
         if rec.body_rates is not None:
-            out.append(enc.data(self._ids["vehicle_angular_velocity"], ts, ts, *rec.body_rates))
-        if self.width == 3:
-            q_d = rec.q_d if rec.q_d is not None else euler_to_quat(*yd)
-            thrust = rec.thrust_body if rec.thrust_body is not None else (math.nan, math.nan, math.nan)
-            out.append(enc.data(self._ids["vehicle_attitude_setpoint"], ts, yd[0], yd[1], yd[2], *q_d, *thrust))
+            out.append(enc.data(self._ids["vehicle_angular_velocity"], ts, ts, *_floats(rec.body_rates)))
+        if m == 3:
+            q_d = rec.q_d if rec.q_d is not None else euler_to_quat(*ydl)
+            thrust = _NAN3 if rec.thrust_body is None else _floats(rec.thrust_body)
+            out.append(enc.data(self._ids["vehicle_attitude_setpoint"], ts, *ydl, *_floats(q_d), *thrust))
         if rec.outputs is not None:
-            o = list(rec.outputs)[:MAX_OUTPUTS]
+            o = _floats(rec.outputs)[:MAX_OUTPUTS]
             out.append(enc.data(self._ids["actuator_outputs"], ts, len(o), *(o + [math.nan] * (MAX_OUTPUTS - len(o)))))
         self._write(b"".join(out), rec.t)
 
@@ -355,7 +354,7 @@ class OnboardLogger:
         if self.config.mode == DISABLED or self.file is not None:
             return
         wall = self.wall_utc()
-        utc = _dt.datetime.fromtimestamp(wall, tz=_dt.timezone.utc)
+        utc = _dt.datetime.fromtimestamp(wall, tz=_dt.UTC)
         path = log_path(self.config.root, utc)
         enc = UlogEncoder()
         formats = [VEHICLE_ATTITUDE, VEHICLE_ANGULAR_VELOCITY, VEHICLE_ATTITUDE_SETPOINT, ACTUATOR_OUTPUTS,

@@ -32,9 +32,9 @@ from __future__ import annotations
 
 import os
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -121,12 +121,12 @@ class LogServer:
         entry = self.entries[log_id]
         if ofs >= entry.size:
             self._send = None
-            self._end_of_log = (log_id, entry.size if ofs > entry.size else ofs)
+            self._end_of_log = (log_id, min(ofs, entry.size))
             return
         if self._fh_id != log_id:
             self._close_file()
             try:
-                self._fh = open(entry.path, "rb")
+                self._fh = open(entry.path, "rb")  # noqa: SIM115 -- kept open across polls, closed in _close_file
             except OSError:
                 self.ignored["data for a log that is gone"] += 1
                 return

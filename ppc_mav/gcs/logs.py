@@ -45,7 +45,7 @@ class LogEntry:
     def date(self) -> str:
         if not self.time_utc:
             return "-"
-        return _dt.datetime.fromtimestamp(self.time_utc, tz=_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+        return _dt.datetime.fromtimestamp(self.time_utc, tz=_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def _target(v):

@@ -110,7 +110,7 @@ def chart(samples, axis: int, width: int, height: int) -> list[str]:
     lo, hi = lo - pad, hi + pad
 
     def row_of(v):
-        return min(height - 1, max(0, int(round((hi - v) / (hi - lo) * (height - 1)))))
+        return min(height - 1, max(0, round((hi - v) / (hi - lo) * (height - 1))))
 
     for s in pts:
         c = min(width - 1, int((s.t - t0) / span * (width - 1)))

@@ -149,7 +149,7 @@ def _typed_value(key: str, value) -> tuple[str, bytes]:
     if isinstance(value, str):
         raw = _ascii(value, f"info {key!r} value") if value.isascii() else value.encode("utf-8")
         return f"char[{len(raw)}]", raw
-    if isinstance(value, bool) or isinstance(value, (int, np.integer)):
+    if isinstance(value, (bool, int, np.integer)):
         v = int(value)
         if not -(2 ** 31) <= v < 2 ** 31:
             if 0 <= v < 2 ** 32:

@@ -46,7 +46,7 @@ class UlogFile:
         self.refused_messages = 0
         self.write_error: str | None = None
 
-    def open(self, definitions: bytes) -> "UlogFile":
+    def open(self, definitions: bytes) -> UlogFile:
         """Create the file (and its folder), write ``definitions`` through, start the writer."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o644)

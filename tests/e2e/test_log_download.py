@@ -57,7 +57,7 @@ class Server:
 def _gcs(server: Server, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "ppc_mav.cli", "gcs", "--url", f"udpin:127.0.0.1:{server.port}",
                            "--timeout", "10", "logs", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout)
+                          timeout=timeout, check=False)
 
 
 @pytest.mark.parametrize("drop", [0, 20], ids=["clean link", "every 20th LOG_DATA lost"])
@@ -138,6 +138,6 @@ def test_mavsdk_log_files_downloads_the_same_bytes(tmp_path):
     finally:
         server.stop()
     assert last == LogFilesResult.SUCCESS
-    mtime = datetime.datetime.fromtimestamp(int(path.stat().st_mtime), tz=datetime.timezone.utc)
+    mtime = datetime.datetime.fromtimestamp(int(path.stat().st_mtime), tz=datetime.UTC)
     assert entries[0].date == mtime.strftime("%Y-%m-%dT%H:%M:%SZ")  # time_utc: the file's mtime, as PX4
     assert out.read_bytes() == path.read_bytes()

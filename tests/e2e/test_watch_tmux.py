@@ -16,7 +16,8 @@ pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux
 
 
 def _capture(session: str) -> str:
-    return subprocess.run(["tmux", "capture-pane", "-p", "-t", session], capture_output=True, text=True).stdout
+    return subprocess.run(["tmux", "capture-pane", "-p", "-t", session], capture_output=True, text=True,
+                          check=False).stdout
 
 
 def test_watch_shows_the_funnel_of_a_flying_vehicle(tmp_path):
@@ -39,7 +40,7 @@ def test_watch_shows_the_funnel_of_a_flying_vehicle(tmp_path):
                 if whole and time.monotonic() - seen_at > 2.0:  # a couple of seconds of chart scrolled in
                     break
         finally:
-            subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)
+            subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True, check=False)
     lines = screen.splitlines()
     assert "mode AUTO.MISSION" in screen and " ARMED" in screen and "status ACTIVE" in screen, \
         (screen, err.read_text() if err.exists() else "")
