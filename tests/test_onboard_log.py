@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -178,3 +181,34 @@ def test_analyze_refuses_a_log_without_a_ppc_flight(tmp_path, capsys):
     bad.write_bytes(b"not a ulog at all")
     assert cli_main(["analyze", str(bad), "--out", str(tmp_path / "o")]) == 1
     assert "not a ULog" in capsys.readouterr().err
+
+
+def test_a_fast_lockstep_flight_is_flushed_by_simulated_time_too(tmp_path):
+    """At a large speed-up a wall-clock flush alone would let many simulated seconds wait in memory."""
+    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, flush_interval_s=60.0, flush_sim_s=0.2), 2, 3, {},
+                           wall_utc=lambda: WALL)
+    log.arming(0.0, True)
+    path = log.files[0]
+    head = path.stat().st_size
+    z = np.zeros(3)
+    for k in range(260):  # 0.26 simulated s, in a few wall milliseconds
+        log.control_step(lg.ControlRecord(t=k * 1e-3, x=np.zeros((2, 3)), yd=z, u=z))
+    deadline = time.monotonic() + 5.0
+    while path.stat().st_size == head and time.monotonic() < deadline:
+        time.sleep(0.01)
+    on_disk = ULog(str(path)).get_dataset("ppc_internals").data["t_s"]
+    assert on_disk[-1] >= 0.2  # everything up to the kick at t = 0.2 s is on disk, 60 s of wall flush or not
+    log.shutdown()
+
+
+def test_pyulog_tools_read_a_logger_file(tmp_path):
+    scenario = _scenario("paper_case2.toml", 0.5)
+    path = fly_with_logger(scenario, tmp_path / "log").files[0]
+    bindir = Path(sys.executable).parent
+    info = subprocess.run([bindir / "ulog_info", str(path)], capture_output=True, text=True, check=True).stdout
+    assert "ppc_internals" in info and "vehicle_attitude" in info
+    params = subprocess.run([bindir / "ulog_params", str(path)], capture_output=True, text=True, check=True).stdout
+    assert "PPC_SAT_UB" in params
+    subprocess.run([bindir / "ulog2csv", "-o", str(tmp_path / "csv"), str(path)], check=True, capture_output=True)
+    assert {p.name.split(path.stem + "_")[1] for p in (tmp_path / "csv").iterdir()} >= {
+        "ppc_internals_0.csv", "vehicle_attitude_0.csv", "vehicle_status_0.csv"}

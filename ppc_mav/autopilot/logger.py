@@ -137,12 +137,18 @@ class LoggerConfig:
     """SDLOG_MODE: -1 never, 0 arming to disarming, 1 boot to disarming, 2 boot to shutdown"""
     flush_interval_s: float = 0.2
     """wall time between hand-overs of the buffer to the kernel: what a kill -9 can lose"""
+    flush_sim_s: float = 0.2
+    """simulated time between hand-overs too, so a lockstep flight faster than real time
+    loses no more than this of simulated time either"""
     max_buffer_bytes: int = 16 * 1024 * 1024
     """beyond this the disk is not keeping up: samples are dropped and a dropout marked"""
     threaded: bool = True
     """a writer thread (the vehicle); False writes on the caller's thread (offline tools)"""
 
     def __post_init__(self):
+        for name in ("flush_interval_s", "flush_sim_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.mode not in (DISABLED, ARMED_TO_DISARM, BOOT_TO_DISARM, BOOT_TO_SHUTDOWN):
             raise ValueError(f"SDLOG_MODE must be -1, 0, 1 or 2, got {self.mode!r}")
 
@@ -231,6 +237,7 @@ class OnboardLogger:
         self._status_key = None
         self._dropped_since: float | None = None
         self.dropped_samples = 0
+        self._next_kick = math.inf
         self.t = 0.0
 
     # ------------------------------------------------------------------ lifecycle
@@ -312,6 +319,9 @@ class OnboardLogger:
             o = _floats(rec.outputs)[:MAX_OUTPUTS]
             out.append(enc.data(self._ids["actuator_outputs"], ts, len(o), *(o + [math.nan] * (MAX_OUTPUTS - len(o)))))
         self._write(b"".join(out), rec.t)
+        if rec.t >= self._next_kick:
+            self._next_kick = rec.t + self.config.flush_sim_s
+            self.file.kick()
 
     def parameter(self, t: float, name: str, value) -> None:
         """A parameter changed (logged while a file is open; the table is kept for the next file)."""
@@ -375,6 +385,7 @@ class OnboardLogger:
                              max_buffer_bytes=self.config.max_buffer_bytes,
                              threaded=self.config.threaded).open(head + b"".join(subs))
         self.files.append(path)
+        self._next_kick = t + self.config.flush_sim_s
         self._status_key = None
         self._status(t)
 

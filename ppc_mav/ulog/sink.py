@@ -73,6 +73,13 @@ class UlogFile:
             self.flush()
         return True
 
+    def kick(self) -> None:
+        """Ask the writer to flush now (cheap: sets an event; no system call on the caller's thread)."""
+        if self.threaded:
+            self._wake.set()
+        else:
+            self.flush()
+
     @property
     def buffered_bytes(self) -> int:
         return self._buffered
@@ -115,6 +122,7 @@ class UlogFile:
     def _run(self) -> None:
         while not self._closed:
             self._wake.wait(self.flush_interval_s)
+            self._wake.clear()
             self.flush()
 
     def __enter__(self):
