@@ -246,7 +246,7 @@ class UlogEncoder:
 
     def __init__(self):
         self._formats: dict[str, Format] = {}
-        self._structs: dict[int, struct.Struct] = {}
+        self._structs: dict[int, tuple[struct.Struct, int]] = {}
         self._sizes: dict[int, int] = {}
         self._next_id = 0
         self._begun = False
@@ -279,14 +279,15 @@ class UlogEncoder:
         st = fmt.struct
         if st.size + 2 > READER_MAX_PAYLOAD:
             raise UlogError(f"format {name!r} is {st.size} bytes a sample: more than a reader accepts")
-        self._structs[msg_id] = st
+        # the 'D' header (size, type, msg_id) packed together with the fields: one pack per sample
+        self._structs[msg_id] = (struct.Struct("<HBH" + st.format[1:]), st.size + 2)
         self._sizes[msg_id] = st.size
         return msg_id, add_logged(msg_id, name, multi_id)
 
     def data(self, msg_id: int, *values) -> bytes:
         """'D' for one sample: ``values`` flattened in the format's field order."""
-        st = self._structs[msg_id]
-        return struct.pack("<HBH", st.size + 2, 0x44, msg_id) + st.pack(*values)
+        st, size = self._structs[msg_id]
+        return st.pack(size, 0x44, msg_id, *values)
 
     def data_raw(self, msg_id: int, packed: bytes) -> bytes:
         """'D' around an already packed sample (e.g. a numpy record's bytes)."""
