@@ -212,3 +212,47 @@ def test_pyulog_tools_read_a_logger_file(tmp_path):
     subprocess.run([bindir / "ulog2csv", "-o", str(tmp_path / "csv"), str(path)], check=True, capture_output=True)
     assert {p.name.split(path.stem + "_")[1] for p in (tmp_path / "csv").iterdir()} >= {
         "ppc_internals_0.csv", "vehicle_attitude_0.csv", "vehicle_status_0.csv"}
+
+
+def test_analyze_reads_a_torn_log_and_exports_parquet(tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    scenario = _scenario("paper_case1.toml", 1.0)
+    path = fly_with_logger(scenario, tmp_path / "log").files[0]
+    whole = path.read_bytes()
+    torn = tmp_path / "torn.ulg"
+    torn.write_bytes(whole[: len(whole) * 2 // 3 + 17])  # cut inside a message, as a kill -9 leaves it
+    out = tmp_path / "a"
+    assert cli_main(["analyze", str(torn), "--out", str(out), "--transient", "0.2", "--no-figures",
+                     "--parquet"]) == 0
+    got = json.loads((out / "metrics.json").read_text())
+    assert 0 < got["samples"] < scenario.run.steps + 1
+    table = pq.read_table(out / "tables" / "ppc_internals.parquet")
+    assert table.num_rows == got["samples"] and table.column("t_s")[0].as_py() == 0.0
+    assert "e[2]" in table.column_names
+
+
+@pytest.mark.bench
+def test_bench_logger_cost_against_the_control_step(tmp_path):
+    """Cost of one logged control step beside the vehicle's compiled PPC step (best of 7):
+    ``python -m pytest -m bench tests/test_onboard_log.py -s``."""
+    import timeit
+
+    from ppc_mav.sim import compiled
+
+    scenario = _scenario("paper_case1_inverse_law.toml", 1.0)
+    ctrl = compiled.CompiledPPC(scenario.controller_params, scenario.make_model())
+    ctrl.warm_up()
+    x = np.array(scenario.initial_state, float).reshape(2, 3)
+    r = scenario.reference.derivatives(0.0, 2)
+    state = ctrl.init(0.0, x, r)
+    u, _, diag = ctrl.step(state, 1e-3, x, r)
+    rec = lg.ControlRecord(t=0.0, x=x, yd=r[0], u=u, diag=diag, body_rates=x[1], outputs=np.full(4, 0.5))
+    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path), 2, 3, _params(scenario), wall_utc=lambda: WALL)
+    log.arming(0.0, True)
+    n = 2000
+    logged = min(timeit.repeat(lambda: log.control_step(rec), number=n, repeat=7)) / n
+    step = min(timeit.repeat(lambda: ctrl.step(state, 1e-3, x, r), number=n, repeat=7)) / n
+    log.shutdown()
+    print(f"\nlogger.control_step {logged * 1e6:.1f} us; compiled PPC step {step * 1e6:.1f} us "
+          f"(logging adds {100 * logged / step:.0f} % to the law's own cost)")
