@@ -151,8 +151,9 @@ def test_sdlog_mode_decides_when_files_open(tmp_path):
 
 
 def test_a_full_buffer_drops_samples_and_marks_the_gap(tmp_path):
-    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, threaded=False, max_buffer_bytes=1 << 20), 2, 3, {},
-                           wall_utc=lambda: WALL)
+    # flush_sim_s of one step: each step is handed to the file at once, so each is refused on its own
+    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, threaded=False, max_buffer_bytes=1 << 20,
+                                           flush_sim_s=1e-3), 2, 3, {}, wall_utc=lambda: WALL)
     log.arming(0.0, True)
     f = log.file
     z = np.zeros(3)
@@ -161,13 +162,14 @@ def test_a_full_buffer_drops_samples_and_marks_the_gap(tmp_path):
     f.max_buffer_bytes = 0  # the disk stops keeping up
     for k in range(1, 40):
         log.control_step(rec(k * 1e-3))
-    assert log.dropped_samples == 39
+    # the step at t = 0 was still in memory with the one at 1 ms when the file refused them
+    assert log.dropped_samples == 40
     f.max_buffer_bytes = 1 << 20
     log.control_step(rec(0.040))
     log.shutdown()
     ulog = ULog(str(log.files[0]))
-    assert [d.duration for d in ulog.dropouts] == [39]
-    assert list(ulog.get_dataset("ppc_internals").data["timestamp"]) == [0, 40_000]
+    assert [d.duration for d in ulog.dropouts] == [40]  # from the first lost sample to the next written
+    assert list(ulog.get_dataset("ppc_internals").data["timestamp"]) == [40_000]
 
 
 def test_analyze_refuses_a_log_without_a_ppc_flight(tmp_path, capsys):
@@ -191,13 +193,14 @@ def test_a_fast_lockstep_flight_is_flushed_by_simulated_time_too(tmp_path):
     path = log.files[0]
     head = path.stat().st_size
     z = np.zeros(3)
-    for k in range(260):  # 0.26 simulated s, in a few wall milliseconds
+    for k in range(1001):  # 1 simulated s, in a fraction of a wall second
         log.control_step(lg.ControlRecord(t=k * 1e-3, x=np.zeros((2, 3)), yd=z, u=z))
     deadline = time.monotonic() + 5.0
     while path.stat().st_size == head and time.monotonic() < deadline:
         time.sleep(0.01)
     on_disk = ULog(str(path)).get_dataset("ppc_internals").data["t_s"]
-    assert on_disk[-1] >= 0.2  # everything up to the kick at t = 0.2 s is on disk, 60 s of wall flush or not
+    # what waits in memory is less than flush_sim_s of simulated time, 60 s of wall flush or not
+    assert on_disk[-1] > 1.0 - 0.2, on_disk[-1]
     log.shutdown()
 
 

@@ -32,17 +32,18 @@ from boot to the first disarming, 2 from boot to shutdown. Files go to
 clock; two files started in the same wall second (a lockstep flight at a
 high speed-up) get ``_1``, ``_2`` ... appended, where PX4 would overwrite.
 
-Writing never stalls the step: a record costs one pack and a list append; a
-writer thread moves the bytes to disk (:mod:`ppc_mav.ulog.sink`). When the
-buffer overflows, samples are dropped and the gap is marked by a dropout
-message ('O') with its length in ms.
+Writing never waits for the disk: a record is copied into preallocated
+per-topic arrays; every :data:`BATCH` steps, ``flush_sim_s`` of simulated or
+``flush_interval_s`` of wall time they become bytes, one ``tobytes`` per
+topic, and a writer thread moves them to disk (:mod:`ppc_mav.ulog.sink`).
+When the buffer overflows, samples are dropped and the gap is marked by a
+dropout message ('O') with its length in ms.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
 import math
-import struct
 import time
 from dataclasses import dataclass
 from importlib import metadata
@@ -93,8 +94,9 @@ VEHICLE_STATUS = Format("vehicle_status", (
     _f("bool", "failsafe"), _f("uint8_t", "system_id"), _f("uint8_t", "component_id")))
 
 
-_INTERNALS_HEAD = struct.Struct("<QdB")  #: timestamp, t_s, active: the fields before the doubles
+BATCH = 200  #: control steps kept in memory at most before they become bytes (0.2 s at 1 kHz)
 _NAN3 = (math.nan, math.nan, math.nan)
+_NAN16 = np.full(MAX_OUTPUTS, math.nan)
 
 
 def internals_format(order: int, width: int) -> Format:
@@ -238,6 +240,8 @@ class OnboardLogger:
         self._dropped_since: float | None = None
         self.dropped_samples = 0
         self._next_kick = math.inf
+        self._next_wall = math.inf
+        self._batch = _Batch({})
         self.t = 0.0
 
     # ------------------------------------------------------------------ lifecycle
@@ -280,48 +284,52 @@ class OnboardLogger:
 
     # ------------------------------------------------------------------ records
     def control_step(self, rec: ControlRecord) -> None:
-        """One control step: ppc_internals and the PX4 topics, at ``rec.t``."""
+        """One control step: ppc_internals and the PX4 topics, at ``rec.t``.
+
+        The step's values are copied into preallocated per-topic arrays; every
+        ``BATCH`` steps, ``flush_sim_s`` of simulated or ``flush_interval_s``
+        of wall time (whichever comes first) they become ULog bytes in one
+        ``tobytes`` per topic: a pack per sample and topic costs three times
+        as much on the control thread.
+        """
         if self.file is None:
             return
         ts = _us(rec.t)
         self.t = rec.t
-        enc = self._enc
+        b = self._batch
         n, m = self.order, self.width
         x = np.asarray(rec.x, dtype=float).reshape(n, m)
         yd = np.asarray(rec.yd, dtype=float)
         y = x[0]
         d = rec.diag
-        # one concatenation in the field order of internals_format, packed at once:
-        # a field-by-field fill of a numpy record costs ten times as much
+        k = b.n["ppc_internals"]
+        b.head_ts[k] = ts
+        b.head_t[k] = rec.t
         if d is not None:
-            body = np.concatenate((y, yd, y - yd, d.lower, d.upper, d.z.ravel(), x[1:].ravel(),
-                                   d.delta_hat.ravel(), d.w_norm.ravel(), d.v, rec.u, d.gamma))
-            active = 1
+            b.head_active[k] = 1
+            # a new array then one copy: concatenate's out= into the unaligned row is slower
+            b.body[k] = np.concatenate((y, yd, y - yd, d.lower, d.upper, d.z.ravel(), x[1:].ravel(),
+                                        d.delta_hat.ravel(), d.w_norm.ravel(), d.v, rec.u, d.gamma))
         else:
+            b.head_active[k] = 0
             nan_m, nan_nm = self._nan_m, self._nan_nm
-            body = np.concatenate((y, yd, y - yd, nan_m, nan_m, nan_nm, x[1:].ravel(), nan_nm, nan_nm,
-                                   rec.u, rec.u, nan_m))
-            active = 0
-        out = [enc.data_raw(self._ids["ppc_internals"],
-                            _INTERNALS_HEAD.pack(ts, rec.t, active) + body.astype("<f8", copy=False).tobytes())]
-        # struct packs plain floats several times faster than numpy scalars: .tolist() first
-        yl, ydl = y.tolist(), yd.tolist()
-        q = rec.q if rec.q is not None else (euler_to_quat(*yl) if m == 3 else None)
-        if q is not None:
-            out.append(enc.data(self._ids["vehicle_attitude"], ts, ts, *_floats(q)))
-        if rec.body_rates is not None:
-            out.append(enc.data(self._ids["vehicle_angular_velocity"], ts, ts, *_floats(rec.body_rates)))
+            b.body[k] = np.concatenate((y, yd, y - yd, nan_m, nan_m, nan_nm, x[1:].ravel(), nan_nm, nan_nm,
+                                        rec.u, rec.u, nan_m))
+        b.n["ppc_internals"] = k + 1
         if m == 3:
-            q_d = rec.q_d if rec.q_d is not None else euler_to_quat(*ydl)
-            thrust = _NAN3 if rec.thrust_body is None else _floats(rec.thrust_body)
-            out.append(enc.data(self._ids["vehicle_attitude_setpoint"], ts, *ydl, *_floats(q_d), *thrust))
+            q = rec.q if rec.q is not None else euler_to_quat(*y.tolist())
+            b.add("vehicle_attitude", ts, ts, q)
+            q_d = rec.q_d if rec.q_d is not None else euler_to_quat(*yd.tolist())
+            b.add("vehicle_attitude_setpoint", ts, yd[0], yd[1], yd[2], q_d,
+                  _NAN3 if rec.thrust_body is None else rec.thrust_body)
+        if rec.body_rates is not None:
+            b.add("vehicle_angular_velocity", ts, ts, rec.body_rates)
         if rec.outputs is not None:
-            o = _floats(rec.outputs)[:MAX_OUTPUTS]
-            out.append(enc.data(self._ids["actuator_outputs"], ts, len(o), *(o + [math.nan] * (MAX_OUTPUTS - len(o)))))
-        self._write(b"".join(out), rec.t)
-        if rec.t >= self._next_kick:
-            self._next_kick = rec.t + self.config.flush_sim_s
-            self.file.kick()
+            used = min(len(rec.outputs), MAX_OUTPUTS)
+            b.add("actuator_outputs", ts, used, rec.outputs[:used] if used == MAX_OUTPUTS
+                  else np.concatenate((rec.outputs[:used], _NAN16[used:])))
+        if k + 1 >= BATCH or rec.t >= self._next_kick or time.monotonic() >= self._next_wall:
+            self._flush_batch(rec.t)
 
     def parameter(self, t: float, name: str, value) -> None:
         """A parameter changed (logged while a file is open; the table is kept for the next file)."""
@@ -336,18 +344,34 @@ class OnboardLogger:
             self._write(ul.logging(int(severity), _us(t), text), t)
 
     # ------------------------------------------------------------------ inside
-    def _write(self, data: bytes, t: float) -> None:
+    def _flush_batch(self, t: float) -> None:
+        """The batched samples to the file (before anything else is written, so the file stays in time order)."""
+        b = self._batch
+        first_t = float(b.head_t[0]) if b.n.get("ppc_internals") else t
+        data = b.take(self._enc, self._ids)
+        self._next_kick = t + self.config.flush_sim_s
+        self._next_wall = time.monotonic() + self.config.flush_interval_s
+        if data:
+            self._write(data, t, samples=b.last_count, since=first_t)
+            self.file.kick()
+
+    def _write(self, data: bytes, t: float, samples: int = 1, since: float | None = None) -> None:
+        """Hand ``data`` (``samples`` control steps' worth, the first at ``since``) to the file; when
+        the file refuses it, count the samples and mark the gap from ``since`` with a dropout."""
+        if samples == 1 and self._batch.pending:
+            self._flush_batch(t)
         f = self.file
         if self._dropped_since is not None:
             gap = ul.dropout(round((t - self._dropped_since) * 1000.0))
             if f.write(gap):
                 self._dropped_since = None
             else:
-                self.dropped_samples += 1
+                self.dropped_samples += samples
                 return
         if not f.write(data):
-            self.dropped_samples += 1
-            self._dropped_since = t
+            self.dropped_samples += samples
+            if self._dropped_since is None:
+                self._dropped_since = t if since is None else since
 
     def _status(self, t: float) -> None:
         if self.file is None:
@@ -385,12 +409,59 @@ class OnboardLogger:
                              max_buffer_bytes=self.config.max_buffer_bytes,
                              threaded=self.config.threaded).open(head + b"".join(subs))
         self.files.append(path)
+        self._batch = _Batch({f.name: f for f in formats})
         self._next_kick = t + self.config.flush_sim_s
+        self._next_wall = time.monotonic() + self.config.flush_interval_s
         self._status_key = None
         self._status(t)
 
     def _stop(self) -> None:
         if self.file is not None:
+            self._flush_batch(self.t)
             self.file.write(ul.sync())
             self.file.close()
             self.file = None
+
+
+class _Batch:
+    """Preallocated sample arrays per topic, turned into 'D' messages a block at a time.
+
+    ``ppc_internals`` is also seen as (timestamp, t_s, active, body[...]): its
+    doubles are contiguous in the format, so one ``np.concatenate(out=...)``
+    fills a step's row.
+    """
+
+    def __init__(self, formats: dict):
+        self.formats = formats
+        self.rows = {name: np.zeros(BATCH, dtype=f.dtype) for name, f in formats.items()}
+        self.n = dict.fromkeys(formats, 0)
+        self.last_count = 0
+        internals = formats.get("ppc_internals")
+        if internals is not None:
+            doubles = sum(f.count for f in internals.fields[3:])
+            alt = np.dtype([("timestamp", "<u8"), ("t_s", "<f8"), ("active", "u1"), ("body", "<f8", (doubles,))])
+            assert alt.itemsize == internals.dtype.itemsize
+            view = self.rows["ppc_internals"].view(alt)
+            self.head_ts, self.head_t, self.head_active, self.body = (
+                view["timestamp"], view["t_s"], view["active"], view["body"])
+        # a field view of a structured array is made once: making it each step costs more than the copy
+        self._cols = {name: [self.rows[name][fl.name] for fl in f.fields] for name, f in formats.items()}
+
+    @property
+    def pending(self) -> bool:
+        return any(self.n.values())
+
+    def add(self, topic: str, *values) -> None:
+        k = self.n[topic]
+        for col, v in zip(self._cols[topic], values):
+            col[k] = v
+        self.n[topic] = k + 1
+
+    def take(self, enc, ids) -> bytes:
+        out = []
+        self.last_count = self.n.get("ppc_internals", 0)
+        for topic, k in self.n.items():
+            if k:
+                out.append(enc.data_block(ids[topic], self.rows[topic][:k]))
+                self.n[topic] = 0
+        return b"".join(out)

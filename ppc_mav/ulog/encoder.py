@@ -295,5 +295,19 @@ class UlogEncoder:
             raise UlogError(f"msg_id {msg_id}: sample of {len(packed)} bytes, the format has {self._sizes[msg_id]}")
         return struct.pack("<HBH", len(packed) + 2, 0x44, msg_id) + packed
 
+    def data_block(self, msg_id: int, rows: np.ndarray) -> bytes:
+        """'D' messages for many samples at once: ``rows`` a structured array of the format's
+        :attr:`Format.dtype`; one ``tobytes`` instead of one pack per sample."""
+        size = self._sizes[msg_id]
+        if rows.dtype.itemsize != size:
+            raise UlogError(f"msg_id {msg_id}: rows of {rows.dtype.itemsize} bytes, the format has {size}")
+        full = np.empty(rows.shape[0], dtype=np.dtype([("size", "<u2"), ("type", "u1"), ("msg_id", "<u2"),
+                                                       ("sample", rows.dtype)]))
+        full["size"] = size + 2
+        full["type"] = 0x44
+        full["msg_id"] = msg_id
+        full["sample"] = rows
+        return full.tobytes()
+
     def format(self, name: str) -> Format:
         return self._formats[name]
