@@ -114,3 +114,33 @@ def test_erase_keeps_only_the_log_being_written(tmp_path):
     server.handle(wire.to_vehicle(mavlink.MAVLink_log_erase_message(1, 1)))
     assert [e.path for e in scan(tmp_path)] == [paths[2]]
     assert not paths[0].parent.exists()  # an emptied date folder goes too
+
+
+def test_a_log_being_written_downloads_as_a_readable_prefix(tmp_path):
+    import time
+
+    import numpy as np
+    from pyulog import ULog
+
+    from ppc_mav.autopilot import logger as lg
+
+    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, flush_sim_s=0.05), 2, 3, {"P": 1.0},
+                           wall_utc=lambda: 1_767_000_000.0)
+    log.arming(0.0, True)
+    z = np.zeros(3)
+    for k in range(300):
+        log.control_step(lg.ControlRecord(t=k * 1e-3, x=np.zeros((2, 3)), yd=z, u=z))
+    time.sleep(0.5)  # the writer thread has handed what was flushed to the kernel
+    wire, server = Wire(), LogServer(tmp_path, writing=lambda: log.file.path)
+    server.handle(wire.to_vehicle(mavlink.MAVLink_log_request_list_message(1, 1, 0, 0xFFFF)))
+    [entry] = drain(server, wire)
+    for k in range(300, 600):  # the logger goes on writing during the download
+        log.control_step(lg.ControlRecord(t=k * 1e-3, x=np.zeros((2, 3)), yd=z, u=z))
+    server.handle(wire.to_vehicle(mavlink.MAVLink_log_request_data_message(1, 1, 0, 0, 0xFFFFFFFF)))
+    got = b"".join(bytes(c.data[:c.count]) for c in drain(server, wire))
+    log.shutdown()
+    assert len(got) == entry.size and got == log.files[0].read_bytes()[:entry.size]
+    prefix = tmp_path / "prefix.ulg"
+    prefix.write_bytes(got)
+    t = ULog(str(prefix)).get_dataset("ppc_internals").data["t_s"]
+    assert 0 < len(t) < 600 and np.array_equal(t, np.arange(len(t)) * 1e-3)
