@@ -8,11 +8,12 @@ import sys
 import time
 import uuid
 
-import pytest
-
 from .pair import ROOT, Pair
 
-pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")
+
+def test_tmux_is_there():
+    """The watch test needs a terminal to read; tmux is it (apt-get install tmux)."""
+    assert shutil.which("tmux"), "tmux is not installed: the watch test needs it (apt-get install tmux)"
 
 
 def _capture(session: str) -> str:
