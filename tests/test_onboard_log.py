@@ -20,6 +20,7 @@ from ppc_mav.autopilot import logger as lg
 from ppc_mav.cli import main as cli_main
 from ppc_mav.config import load_scenario
 from ppc_mav.sim.closed_loop import simulate
+from ppc_mav.ulog import encoder as ul
 from sitl.integrators import zoh_step
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -38,6 +39,11 @@ def _params(scenario) -> dict:
     return {s.name: (int(s.default) if s.param_type == ctrlparams.INT32 else float(s.default)) for s in specs}
 
 
+def _toml(name: str) -> str:
+    path = ROOT / "configs" / f"{name}.toml"
+    return path.read_text() if path.exists() else ""
+
+
 def fly_with_logger(scenario, root: Path, mode: int = lg.ARMED_TO_DISARM) -> lg.OnboardLogger:
     """The numpy engine's loop (ppc_mav.sim.closed_loop), handing every step's records to the logger."""
     run = scenario.run
@@ -46,7 +52,8 @@ def fly_with_logger(scenario, root: Path, mode: int = lg.ARMED_TO_DISARM) -> lg.
     dt = 1.0 / run.control_rate_hz
     params = _params(scenario)
     log = lg.OnboardLogger(lg.LoggerConfig(root=root, mode=mode, threaded=True), n, m, params,
-                           defaults=params, info={"scenario": run.name}, wall_utc=lambda: WALL)
+                           defaults=params, info={"scenario": run.name}, wall_utc=lambda: WALL,
+                           texts={"scenario_toml": _toml(run.name)})
     ref = scenario.reference
     x = np.array(scenario.initial_state, dtype=float)
     state = ctrl.init(0.0, x.reshape(n, m), ref.derivatives(0.0, n))
@@ -121,6 +128,9 @@ def test_pyulog_sees_the_px4_topics_params_and_strings(tmp_path):
     assert list(status["arming_state"]) == [lg.ARMING_STATE_ARMED, lg.ARMING_STATE_DISARMED]
     assert set(status["nav_state"]) == {14}  # NAVIGATION_STATE_OFFBOARD
     assert ulog.msg_info_dict["sys_name"] == "PX4" and ulog.msg_info_dict["scenario"] == "paper_case1"
+    toml = (ROOT / "configs" / "paper_case1.toml").read_text()
+    assert len(toml) > 3 * ul.MULTI_PIECE  # several pieces
+    assert "".join(ulog.msg_info_multiple_dict["scenario_toml"][0]) == toml
     assert set(_params(scenario)) <= set(ulog.initial_parameters)
     assert [p[1] for p in ulog.changed_parameters] == ["PPC_K1_R"]
     assert [m.message for m in ulog.logged_messages] == ["half-way warning"]

@@ -213,17 +213,20 @@ class OnboardLogger:
 
     ``params`` the parameter table's current values (name -> int or float),
     ``defaults`` their defaults, ``info`` extra 'I' values (e.g. the scenario
-    name). ``wall_utc`` gives the wall clock for file names and
+    name), ``texts`` long texts as multi-part info 'M' (e.g. ``scenario_toml``,
+    the configuration that flew, so the log alone says how to fly it again). ``wall_utc`` gives the wall clock for file names and
     ``time_ref_utc`` (injectable for tests).
     """
 
     def __init__(self, config: LoggerConfig, order: int, width: int, params: dict, defaults: dict | None = None,
-                 info: dict | None = None, system_id: int = 1, component_id: int = 1, wall_utc=time.time):
+                 info: dict | None = None, system_id: int = 1, component_id: int = 1, wall_utc=time.time,
+                 texts: dict | None = None):
         self.config = config
         self.order, self.width = order, width
         self.params = dict(params)
         self.defaults = dict(defaults or {})
         self.extra_info = dict(info or {})
+        self.texts = dict(texts or {})
         self.system_id, self.component_id = system_id, component_id
         self.wall_utc = wall_utc
         self.internals = internals_format(order, width)
@@ -398,7 +401,7 @@ class OnboardLogger:
                 "time_ref_utc": 0, "ppc_order": self.order, "ppc_width": self.width,
                 "log_start_utc_s": int(wall)}
         info.update(self.extra_info)
-        head = enc.begin(_us(t), formats, info, self.params, self.defaults)
+        head = enc.begin(_us(t), formats, info, self.params, self.defaults, multi_info=self.texts)
         ids = {}
         subs = []
         for fmt in formats:

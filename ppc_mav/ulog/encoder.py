@@ -42,6 +42,7 @@ SYNC_MAGIC = b"\x2f\x73\x13\x20\x25\x0c\xbb\x12"
 MAX_PAYLOAD = 0xFFFF  #: msg_size is a uint16
 #: pyulog treats a message of more than 10000 bytes as corruption; stay under it
 READER_MAX_PAYLOAD = 10000
+MULTI_PIECE = 1000  #: bytes of a long text per 'M' message
 
 #: ULog base types: (struct code, size in bytes)
 TYPES = {
@@ -252,11 +253,19 @@ class UlogEncoder:
         self._begun = False
 
     def begin(self, timestamp_us: int, formats, info_values: dict, params: dict,
-              defaults: dict | None = None) -> bytes:
+              defaults: dict | None = None, multi_info: dict | None = None) -> bytes:
+        """The definitions section. ``multi_info``: long texts (name -> str) as 'M' pieces of at most
+        :data:`MULTI_PIECE` bytes (readers join them: pyulog's ``msg_info_multiple_dict``)."""
         if self._begun:
             raise UlogError("begin() was already called for this file")
         parts = [header(timestamp_us), flag_bits(compat=1 if defaults else 0)]
         parts += [info(k, v) for k, v in info_values.items()]
+        for key, text in (multi_info or {}).items():
+            raw = text.encode("utf-8")
+            pieces = [raw[i:i + MULTI_PIECE] for i in range(0, len(raw), MULTI_PIECE)] or [b""]
+            for i, piece in enumerate(pieces):
+                k = _ascii(f"char[{len(piece)}] {key}", "info key")
+                parts.append(_msg("M", bytes([1 if i else 0, len(k)]) + k + piece))
         for fmt in formats:
             if fmt.name in self._formats:
                 raise UlogError(f"format {fmt.name!r} given twice")
