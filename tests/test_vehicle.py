@@ -180,21 +180,22 @@ def test_autopilot_heartbeats_do_not_count_as_a_ground_station():
     assert h.v.gcs_seen == {}
 
 
-def test_a_duplicated_command_acts_once_and_is_acked_again():
+def test_every_copy_of_a_command_is_carried_out_and_its_ack_is_true():
+    """A network duplicate of an arm arms nothing more (the vehicle is armed
+    already) and is ACCEPTED truthfully; a disarm, arm, disarm sequence with
+    the same confirmation number ends disarmed, whatever the clock does."""
     h = Harness()
     h.states(0.01)
-    arm = h.gcs.encode(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                                     1, 0, 0, 0, 0, 0, 0))
+    mav = h.gcs.mav
+    arm = h.gcs.encode(mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
     h.v.on_ground_datagram("gcs", arm, 0.0)
     h.v.on_ground_datagram("gcs", arm, 0.0)  # the network delivered it twice
     h._collect()
-    acks = h.take("COMMAND_ACK")
-    assert [a.result for a in acks] == [M.MAV_RESULT_ACCEPTED] * 2
-    assert h.v.counters["command_duplicate"] == 1
-    assert sum(1 for t in h.texts() if t == "Armed") == 1  # acted once
-    # a retransmission (new confirmation number) is a new request
-    retry = h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, 0, 0, 0, 0, 0, 0)
-    h.send(retry)
+    assert [a.result for a in h.take("COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED] * 2
+    assert h.v.armed and sum(1 for t in h.texts() if t == "Armed") == 1
+    for value in (0, 1, 0):  # no simulated time passes between them
+        h.send(mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, value, 0, 0, 0, 0, 0, 0))
+    assert [a.result for a in h.take("COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED] * 3
     assert not h.v.armed
 
 

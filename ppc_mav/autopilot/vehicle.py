@@ -51,7 +51,6 @@ FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink s
 MISSION = modes.MODES["AUTO.MISSION"]
 FLYABLE = modes.MODES
 TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
-DUPLICATE_WINDOW_S = 1.0  # a copy of a command within this (sim) time is a network duplicate
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 _TWO_PI = 2.0 * math.pi
 #: the signing rejection kinds (ppc_mav.mavlink.signing.Verifier) as the STATUSTEXT names them
@@ -118,8 +117,6 @@ class Vehicle:
         self.sim_lost_announced = False
         self.last_wall_heartbeat = -math.inf
         self._last_warning: dict[str, float] = {}
-        self._recent_commands: dict = {}
-        self._acks_sent: list[bytes] = []
         self.gcs_seen: dict[int, float] = {}  # ground-station system id -> sim time of its last heartbeat
         self.gcs_lost = False
         self.last_stamp = None  # time_usec of the last state answered
@@ -313,30 +310,17 @@ class Vehicle:
         frame = self.codec.encode(self.mav.command_ack_encode(
             msg.command, RESULT[result], 0, param2, msg.get_srcSystem(), msg.get_srcComponent()))
         self.outgoing.append((link, frame))
-        self._acks_sent.append(frame)
 
     def _command(self, link: str, msg) -> None:
-        """Handle a command once. A byte-identical copy (same sender, command,
-        confirmation and parameters, a network duplicate) within
-        DUPLICATE_WINDOW_S gets the same ACK again and does nothing more; a
-        retransmission carries a new confirmation number and is handled."""
-        params = tuple(getattr(msg, f"param{i}", 0.0) for i in range(1, 8)) if msg.get_type() == "COMMAND_LONG" else (
-            msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
-        key = (msg.get_srcSystem(), msg.get_srcComponent(), int(msg.command), getattr(msg, "confirmation", -1),
-               tuple(repr(p) for p in params))
-        now = self.t if self.t is not None else 0.0
-        self._recent_commands = {k: v for k, v in self._recent_commands.items() if now - v[0] <= DUPLICATE_WINDOW_S}
-        if key in self._recent_commands:
-            self.counters["command_duplicate"] += 1
-            for frame in self._recent_commands[key][1]:
-                self.outgoing.append((link, frame))
-            return
-        self._acks_sent = []
+        """Carry out every command received, copies included, as PX4's
+        commander and ArduPilot do. There is no duplicate cache: a copy
+        cannot be told from a repeated request (pymavlink's arm and disarm
+        helpers send confirmation 0 every time), and answering a repeated
+        request from a cache would ACK what was not done. The commands here
+        set a target state (armed, a mode, an interval), so a network
+        duplicate carried out again changes nothing and its ACCEPTED is
+        true."""
         self._command_once(link, msg)
-        self._recent_commands[key] = (now, self._acks_sent)
-        if len(self._recent_commands) > 256:  # bounded, whatever a flood sends
-            oldest = min(self._recent_commands, key=lambda k: self._recent_commands[k][0])
-            del self._recent_commands[oldest]
 
     def _command_once(self, link: str, msg) -> None:
         cmd = int(msg.command)
