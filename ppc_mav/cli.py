@@ -149,8 +149,9 @@ def _cmd_sim(args) -> int:
 
     scenario = _scenario_for(args)
     ap = scenario.autopilot.for_instance(args.instance)
+    actuator = scenario.sitl.actuator_port + 10 * args.instance if scenario.sitl.actuator_port else None
     return sitl_main(scenario, scenario.sitl, ap.sim_remote_port, ap.sim_local_port, ap.system_id,
-                     duration_s=args.duration, record=args.record)
+                     duration_s=args.duration, record=args.record, actuator_port=actuator)
 
 
 def _cmd_sitl(args) -> int:

@@ -41,6 +41,8 @@ import time
 
 import numpy as np
 
+from pymavlink.dialects.v20 import common as M
+
 from ppc_mav.mavlink.codec import Codec
 from ppc_mav.mavlink.fastcodec import HIL_ACTUATOR_CONTROLS, LockstepCodec
 from ppc_mav.mavlink.udp import UdpEndpoint
@@ -71,7 +73,7 @@ class Sitl:
     busy-polling for the answer (see ``ppc_mav.autopilot.process.Autopilot``)."""
 
     def __init__(self, scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int,
-                 spin_yield: bool = True):
+                 spin_yield: bool = True, actuator_port: int | None = None):
         self.spin_yield = spin_yield
         if scenario.vehicle_model != "paper_attitude":
             raise ValueError(f"the SITL flies attitude models ('paper_attitude'); got {scenario.vehicle_model!r}")
@@ -90,7 +92,12 @@ class Sitl:
                     step_kernel=self.air.step_kernel).advance(0.0, np.zeros(3), self.dt, 1, True)
         self.k = 0
         self.u = np.zeros(self.air.inputs)
-        self.link = UdpEndpoint(("127.0.0.1", local_port), ("127.0.0.1", autopilot_port), name="sitl")
+        # actuator commands from the configured autopilot address only (or the
+        # proxy configured in its place): any other process on the machine
+        # could otherwise fly, arm or break the physics; the rest are counted
+        self.link = UdpEndpoint(("127.0.0.1", local_port), ("127.0.0.1", autopilot_port), name="sitl",
+                                accept_from=("127.0.0.1", actuator_port or autopilot_port))
+        self.foreign_reported = False
         self.codec = Codec(system_id, 1)
         self.fast = LockstepCodec(self.codec)  # the state and actuator messages; the rest through self.codec
         self.truth_codec = Codec(system_id, TRUTH_COMPONENT)
@@ -132,6 +139,8 @@ class Sitl:
         pos = self.air.position()
         if pos is not None:
             frames += self.fast.encode_local_position_ned(ms, *pos[0], *pos[1])
+        if self.diverged_at is not None:
+            frames += self.diverged_frame  # in every state: the autopilot must not fly a frozen physics
         return frames
 
     def truth_datagram(self) -> bytes:
@@ -174,7 +183,14 @@ class Sitl:
             u = self.actuator_in(data, stamp)
             if u is not None:
                 found = u
+        self._report_foreign()
         return found
+
+    def _report_foreign(self) -> None:
+        if self.link.foreign and not self.foreign_reported:
+            self.foreign_reported = True
+            print(f"sitl: rejecting datagrams from addresses other than the autopilot's {self.link.accept_from} "
+                  "(counted; see the summary at exit)", file=sys.stderr, flush=True)
 
     def _spin_for(self, stamp: int, spin_s: float):
         """Busy-poll for the answer up to ``spin_s`` (see AutopilotConfig.spin_us).
@@ -206,6 +222,8 @@ class Sitl:
                 # Keep the last sane state rather than send garbage or crash.
                 self.air.x = before
                 self.diverged_at = self.t
+                self.diverged_frame = self.codec.encode(self.codec.mav.heartbeat_encode(
+                    M.MAV_TYPE_GENERIC, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_EMERGENCY))
                 print(f"sitl: the physics diverged at t = {self.t:.3f} s (|state| > {DIVERGED:g}); "
                       "holding the last finite state", file=sys.stderr, flush=True)
         self.k += 1
@@ -267,8 +285,10 @@ class Sitl:
 
 
 def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int,
-         duration_s: float | None = None, record: str | None = None, spin_yield: bool = True) -> int:
-    sim = Sitl(scenario, sitl_cfg, local_port, autopilot_port, system_id, spin_yield=spin_yield)
+         duration_s: float | None = None, record: str | None = None, spin_yield: bool = True,
+         actuator_port: int | None = None) -> int:
+    sim = Sitl(scenario, sitl_cfg, local_port, autopilot_port, system_id, spin_yield=spin_yield,
+               actuator_port=actuator_port)
     sim.keep_log = bool(record)
 
     def stop(signum, frame):
@@ -298,5 +318,5 @@ def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: in
             steady = f"; steady {(sim.k - 1) / (end - sim.first_step_wall):.0f} steps/s after the first answer"
         print(f"sitl stopped at t = {sim.t:.3f} s after {sim.k} steps in {wall:.3f} s wall "
               f"({rate:.0f} steps/s, {sim.t / wall if wall > 0 else 0:.2f}x real time; {sim.repeats} repeated states"
-              f"{steady})", file=sys.stderr, flush=True)
+              f"{steady}; {sim.link.foreign} datagrams from other addresses rejected)", file=sys.stderr, flush=True)
     return 0

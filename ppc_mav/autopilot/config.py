@@ -116,8 +116,11 @@ class SitlConfig:
     initial_position_ned_m: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"doc": "quadrotor start position; z = 0 is on the ground"})
     wind: str = field(default="none", metadata={"doc": "torque disturbance on the quadrotor: none, or a sitl.wind.WIND name with [sitl.wind_params]"})
     spin_us: float = field(default=-1.0, metadata={"doc": "busy-poll for the actuator message this long before blocking; -1 = 1000 when running as fast as possible, else 0"})
+    actuator_port: int = field(default=0, metadata={"doc": "the only local port actuator commands are taken from (0: the autopilot's sim_local_port; + 10 i for instance i); set it when a proxy sits on the actuator path. Datagrams from any other address are counted and dropped"})
 
     def __post_init__(self):
+        if self.actuator_port:
+            _port("actuator_port", self.actuator_port)
         if not (math.isfinite(self.speed) and self.speed >= 0.0):
             raise ValueError(f"speed: must be >= 0 (0 = as fast as possible), got {self.speed!r}")
         if self.rate_noise_std_rad_s < 0 or not math.isfinite(self.rate_noise_std_rad_s):

@@ -115,6 +115,7 @@ class Vehicle:
         self.diag = None
         self.next_control_t = 0.0
         self.sim_lost_announced = False
+        self.sim_fault: str | None = None  # the SITL reported its physics broken (diverged)
         self.last_wall_heartbeat = -math.inf
         self._last_warning: dict[str, float] = {}
         self.gcs_seen: dict[int, float] = {}  # ground-station system id -> sim time of its last heartbeat
@@ -383,6 +384,8 @@ class Vehicle:
             return "no state from the SITL yet"
         if self.sim_lost_announced:
             return "SITL link lost"
+        if self.sim_fault is not None:
+            return self.sim_fault
         if not (np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates))):
             return "attitude state is not finite"
         if self.config_problem is not None:
@@ -697,6 +700,8 @@ class Vehicle:
                 and all(m.get_srcComponent() == TRUTH_COMPONENT for m in others)):
             self.outgoing.append(("gcs", bytes(data)))
             return
+        if others:
+            self._sim_messages(others)
         att = stamp = None
         for f in frames:
             kind = f.msgid
@@ -734,6 +739,19 @@ class Vehicle:
         self.last_stamp = stamp
         self.last_actuator = self.sim_link.encode_hil_actuator_controls(stamp, controls, self._base_mode(), 0)
         self.outgoing.append(("sim", self.last_actuator))
+
+    def _sim_messages(self, msgs) -> None:
+        """Besides states, the SITL sends a HEARTBEAT with MAV_STATE_EMERGENCY
+        in every state once its physics diverged (it then holds the last
+        finite state: a frozen vehicle that no command moves)."""
+        for m in msgs:
+            if (m.get_type() == "HEARTBEAT" and m.system_status == M.MAV_STATE_EMERGENCY
+                    and self.sim_fault is None):
+                self.sim_fault = "SITL physics diverged"
+                self.counters["sim_fault:diverged"] += 1
+                self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL physics diverged: arming refused")
+                if self.armed:
+                    self._sim_loss_action()
 
     def _thrust(self) -> float:
         """Collective thrust (fraction of the maximum): the offboard setpoint's
@@ -882,7 +900,7 @@ class Vehicle:
     def _system_status(self) -> int:
         if self.t is None:
             return M.MAV_STATE_BOOT
-        if self.sim_lost_announced or (self.armed and self.active == "baseline" and self.kind == "ppc"):
+        if self.sim_lost_announced or self.sim_fault is not None or (self.armed and self.active == "baseline" and self.kind == "ppc"):
             return M.MAV_STATE_CRITICAL
         return M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
 
@@ -898,7 +916,7 @@ class Vehicle:
                    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
                    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_PREARM_CHECK)
         health = sensors
-        if self.t is None or self.sim_lost_announced:
+        if self.t is None or self.sim_lost_announced or self.sim_fault is not None:
             health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS)
         if self.prearm_failure() is not None:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK

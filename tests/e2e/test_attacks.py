@@ -127,3 +127,205 @@ def test_disarm_arm_disarm_and_offboard_hold_offboard_quarter_second_apart_end_w
                 assert hb.custom_mode == OFFBOARD and is_armed(hb)
         finally:
             conn.close()
+
+
+# -- 2. actuator commands from anyone but the autopilot; a diverged physics ----------------------
+
+def spray_actuators(pair: Pair, conn, seconds: float, torque: float) -> int:
+    """Send HIL_ACTUATOR_CONTROLS (``torque`` on roll, the armed flag set) to
+    the SITL's port for ``seconds``, stamped around the step time learnt
+    from the vehicle's own ATTITUDE telemetry (1 kHz steps: stamp = ms * 1000).
+    Returns the number of datagrams sent."""
+    mav = M.MAVLink(None, pair.sysid, 1)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    dest = ("127.0.0.1", 4560 + 10 * pair.instance)
+    sent = 0
+    last_ms = last_wall = None
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        m = conn.recv_match(type="ATTITUDE", blocking=False)
+        if m is not None:
+            last_ms, last_wall = m.time_boot_ms, time.monotonic()
+        if last_ms is None:
+            time.sleep(0.001)
+            continue
+        est = last_ms + int((time.monotonic() - last_wall) * 1000)
+        data = b""
+        for ms in range(est - 2, est + 6):
+            data += mav.hil_actuator_controls_encode(ms * 1000, [torque] + [0.0] * 15, 128 | 1, 0).pack(mav)
+        sock.sendto(data, dest)
+        sent += 1
+        time.sleep(0.0005)
+    sock.close()
+    return sent
+
+
+def test_a_stranger_spraying_actuator_commands_moves_nothing_and_is_counted():
+    """A disarmed rig (clamped while the autopilot reports itself disarmed);
+    a stranger sends 0.5 N m with the armed flag for 2 s at the step times it
+    learns from the telemetry. The rig must not move."""
+    with Pair() as pair:
+        conn = pair.connect()
+        try:
+            time.sleep(0.5)
+            drain(conn)
+            before = wait_for(conn, "ATTITUDE", 2.0)
+            sent = spray_actuators(pair, conn, 2.0, 0.5)
+            drain(conn)
+            after = wait_for(conn, "ATTITUDE", 2.0)
+        finally:
+            conn.close()
+    out = pair.output()
+    moved = abs(after.roll - before.roll) + abs(after.rollspeed - before.rollspeed)
+    print(f"\nactuator stranger: {sent} datagrams; roll {before.roll:.4f} -> {after.roll:.4f} rad, "
+          f"roll rate {before.rollspeed:.4f} -> {after.rollspeed:.4f} rad/s; SITL: "
+          f"{[line for line in out.splitlines() if 'sitl stopped' in line]}")
+    assert moved < 1e-6, f"the stranger moved the rig by {moved}"
+    assert "rejecting datagrams from addresses other than the autopilot's" in out, out
+
+
+
+class Split:
+    """The autopilot and the SITL as separate processes (``ppc-mav autopilot``
+    and ``ppc-mav sim``), so that a test can kill or restart one of them."""
+
+    def __init__(self, ap_config, sim_config=None, instance: int | None = None):
+        self.instance = next(_instances) if instance is None else instance
+        self.sysid = 1 + self.instance
+        self.gcs_port = 14550 + self.instance
+        self.ap_config, self.sim_config = str(ap_config), str(sim_config or ap_config)
+        self.ap = self.sim = None
+
+    def start_autopilot(self):
+        self.ap = subprocess.Popen(CLI + ["autopilot", self.ap_config, "--instance", str(self.instance)],
+                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                   start_new_session=True)
+        return self.ap
+
+    def start_sim(self, *extra: str):
+        self.sim = subprocess.Popen(CLI + ["sim", self.sim_config, "--instance", str(self.instance), *extra],
+                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                    start_new_session=True)
+        return self.sim
+
+    def connect(self, timeout: float = 30.0):
+        m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.gcs_port}", source_system=255,
+                                       source_component=190, dialect="common")
+        hb = m.wait_heartbeat(timeout=timeout)
+        assert hb is not None, "no heartbeat from the autopilot"
+        m.target_system, m.target_component = hb.get_srcSystem(), hb.get_srcComponent()
+        return m
+
+    @staticmethod
+    def stop(proc, sig=signal.SIGTERM) -> str:
+        if proc is None:
+            return ""
+        if proc.poll() is None:
+            proc.send_signal(sig)
+        try:
+            out, _ = proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+        return out or ""
+
+    def close(self):
+        self.stop(self.ap)
+        self.stop(self.sim)
+
+
+def wait_text(conn, needle: str, timeout: float):
+    return wait_for(conn, "STATUSTEXT", timeout, lambda m: needle in m.text)
+
+
+def command_result(conn, cmd: int, *params, timeout: float = 2.0):
+    """(result of the COMMAND_ACK or None, STATUSTEXTs before it)."""
+    p = list(params) + [0.0] * (7 - len(params))
+    drain(conn)
+    conn.mav.command_long_send(conn.target_system, 1, cmd, 0, *p)
+    texts = []
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        m = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.1)
+        if m is None:
+            continue
+        if m.get_type() == "STATUSTEXT":
+            texts.append(m.text)
+        elif m.command == cmd:
+            return m.result, texts
+    return None, texts
+
+
+class PoisoningProxy(threading.Thread):
+    """Sits on the actuator path (the autopilot sends to it, the SITL takes
+    commands from it, both by configuration) and forwards; on ``poison()``
+    it replaces the next ``n`` commands by 1e12 N m with the armed flag."""
+
+    def __init__(self, listen: int, sitl: int, sysid: int):
+        super().__init__(daemon=True)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", listen))
+        self.sock.settimeout(0.05)
+        self.sitl = ("127.0.0.1", sitl)
+        self.mav = M.MAVLink(None, sysid, 1)
+        self.left = 0
+        self.poisoned = 0
+        self.running = True
+
+    def poison(self, n: int = 10):
+        self.left = n
+
+    def run(self):
+        while self.running:
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except (TimeoutError, OSError):
+                continue
+            if self.left > 0:
+                for m in self.mav.parse_buffer(data) or []:
+                    if m.get_type() == "HIL_ACTUATOR_CONTROLS":
+                        data = self.mav.hil_actuator_controls_encode(m.time_usec, [1e12] * 16, m.mode | 128,
+                                                                      m.flags).pack(self.mav)
+                        self.left -= 1
+                        self.poisoned += 1
+            try:
+                self.sock.sendto(data, self.sitl)
+            except OSError:
+                pass
+
+    def stop(self):
+        self.running = False
+        self.join(timeout=2)
+        self.sock.close()
+
+
+def test_a_diverged_physics_is_announced_and_refuses_arming(tmp_path):
+    """10 steps of 1e12 N m through a configured proxy make the physics
+    diverge; the SITL then holds its last finite state. The autopilot must
+    say so and refuse to arm, even forced."""
+    ap = config_with(tmp_path, "paper_case1_inverse_law.toml",
+                     "[autopilot]\nsim_remote_port = 4565\nsim_state_port = 4560\n")
+    sim = config_with(tmp_path, "paper_case1_inverse_law.toml", "[sitl]\nactuator_port = 4565\n")
+    split = Split(ap, sim)
+    proxy = PoisoningProxy(4565 + 10 * split.instance, 4560 + 10 * split.instance, split.sysid)
+    proxy.start()
+    try:
+        split.start_autopilot()
+        split.start_sim()
+        conn = split.connect()
+        time.sleep(0.5)
+        proxy.poison(10)
+        announced = wait_text(conn, "diverged", 3.0)
+        result, texts = command_result(conn, ARM, 1, 21196)  # forced
+        hb = heartbeat(conn)
+        print(f"\ndiverged physics: {proxy.poisoned} poisoned commands; announced: "
+              f"{announced.text if announced else None!r}; forced arm -> {result} {texts}; "
+              f"system_status {hb.system_status}")
+        assert proxy.poisoned == 10
+        assert announced is not None
+        assert result == M.MAV_RESULT_TEMPORARILY_REJECTED and any("diverged" in t for t in texts), texts
+        assert not is_armed(hb) and hb.system_status == M.MAV_STATE_CRITICAL
+        conn.close()
+    finally:
+        proxy.stop()
+        split.close()

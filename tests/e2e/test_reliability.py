@@ -195,7 +195,9 @@ def fly_with_actuator_loss(tmp_path, loss: float, seconds: float, seed: int) -> 
                                                      "--autostart", "mission"],
                                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         assert "autopilot sysid" in read_line(procs["autopilot"].stdout, 30.0, "the autopilot")
-        sim = subprocess.run(CLI + ["sim", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(i),
+        # the SITL takes actuator commands from the proxy, which sits where the autopilot would
+        sim_config = config_with(tmp_path, "paper_case1_inverse_law.toml", "[sitl]\nactuator_port = 4565\n")
+        sim = subprocess.run(CLI + ["sim", str(sim_config), "--instance", str(i),
                                     "--no-lockstep", "--duration", str(seconds)],
                              capture_output=True, text=True, timeout=seconds + 30, check=False)
         assert sim.returncode == 0, sim.stdout + sim.stderr
