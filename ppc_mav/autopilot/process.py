@@ -11,12 +11,13 @@ before anything else is read, which is what keeps lockstep fast.
 
 from __future__ import annotations
 
+import os
 import select
 import signal
 import sys
 import time
 
-from ..mavlink.udp import UdpEndpoint
+from ..mavlink.udp import UdpEndpoint, port_owner_uid
 from .config import AutopilotConfig
 from .vehicle import Vehicle
 
@@ -44,7 +45,26 @@ class Autopilot:
             "sim": UdpEndpoint(("127.0.0.1", cfg.sim_local_port), ("127.0.0.1", cfg.sim_remote_port), name="sim",
                                accept_from=("127.0.0.1", cfg.sim_state_port or cfg.sim_remote_port)),
         }
+        self.vehicle.check_sim_peer = self._check_sim_peer
+        self._peer_checked = (-1.0, None)
         self.running = True
+
+    def _check_sim_peer(self) -> str | None:
+        """Whether the process now sending states may be the SITL: on Linux
+        its port must belong to our own user. Anyone else could bind the port
+        of a SITL that died and show the vehicle a made-up attitude; a
+        process of the same user cannot be told from a restarted SITL on
+        loopback without a shared secret, so it is announced as a new
+        session instead (and the vehicle is disarmed). Asked only while the
+        link is down, at most every 0.5 s."""
+        now = time.monotonic()
+        if now - self._peer_checked[0] < 0.5:
+            return self._peer_checked[1]
+        port = self.cfg.sim_state_port or self.cfg.sim_remote_port
+        uid = port_owner_uid(port)
+        why = None if uid is None or uid == os.getuid() else f"port {port} owned by uid {uid}"
+        self._peer_checked = (now, why)
+        return why
 
     def describe(self) -> str:
         c = self.cfg

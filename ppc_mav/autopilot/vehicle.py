@@ -51,6 +51,7 @@ FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink s
 MISSION = modes.MODES["AUTO.MISSION"]
 FLYABLE = modes.MODES
 TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
+NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below this (us) restarted
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 _TWO_PI = 2.0 * math.pi
 #: the signing rejection kinds (ppc_mav.mavlink.signing.Verifier) as the STATUSTEXT names them
@@ -116,6 +117,11 @@ class Vehicle:
         self.next_control_t = 0.0
         self.sim_lost_announced = False
         self.sim_fault: str | None = None  # the SITL reported its physics broken (diverged)
+        self.sim_sessions = 0  # SITL sessions seen: a restarted SITL starts its clock at 0 again
+        #: who may be the SITL, asked when the link comes back or a new session starts: a reason
+        #: to refuse or None. The process wires in what the machine can verify (the port's owner).
+        self.check_sim_peer = lambda: None
+        self._peer_refused: str | None = None
         self.last_wall_heartbeat = -math.inf
         self._last_warning: dict[str, float] = {}
         self.gcs_seen: dict[int, float] = {}  # ground-station system id -> sim time of its last heartbeat
@@ -464,6 +470,11 @@ class Vehicle:
             return "DENIED", f"mode {modes.name(custom)} is not supported"
         if custom == self.mode:
             return "ACCEPTED", ""
+        blocked = self.arm_blocker() if self.t is not None else "no state from the SITL yet"
+        if blocked in ("SITL link lost", "SITL physics diverged", "no state from the SITL yet") \
+                and custom != modes.MODES["AUTO.LOITER"]:
+            # every mode but HOLD (the failsafe's) flies a state there is none of
+            return "DENIED", f"{modes.name(custom)} refused: {blocked}"[:50]
         if custom == modes.MODES["OFFBOARD"] and not self._setpoint_stream_running():
             return "DENIED", "OFFBOARD needs a running setpoint stream"
         self._enter_mode(custom)
@@ -639,11 +650,14 @@ class Vehicle:
         self.t, self.t_wall = t, now_wall
         if self.sim_lost_announced:
             self.sim_lost_announced = False
-            self.statustext(M.MAV_SEVERITY_NOTICE, "SITL link regained")
+            if not first:
+                self.statustext(M.MAV_SEVERITY_NOTICE, "SITL link regained")
         if first:
+            self.sim_sessions += 1
             self.yaw_hold = float(self.euler[2])
             self.filter.reset(self._hold_reference())
-            self._autostart()
+            if self.sim_sessions == 1:
+                self._autostart()
         self._update_reference(dt)
         self.ref = self._reference()  # once per step: the law and the telemetry read it
         if self.armed and t + 1e-9 >= self.next_control_t:
@@ -730,15 +744,51 @@ class Vehicle:
             self.counters["sim_repeat"] += 1
             self.outgoing.append(("sim", self.last_actuator))
             return
+        if self.t is None or self.sim_lost_announced:
+            why = self.check_sim_peer()
+            if why is not None:
+                self.counters["sim_rejected:peer"] += 1
+                if why != self._peer_refused:  # announced, never silent; once per reason
+                    self._peer_refused = why
+                    self.statustext(M.MAV_SEVERITY_CRITICAL, f"SITL refused: {why}"[:50])
+                return
+            self._peer_refused = None
         if self.last_stamp is not None and stamp < self.last_stamp:
-            self.counters["sim_rejected:old"] += 1
-            return
+            if not (self.sim_lost_announced and stamp <= NEW_SESSION_START_US):
+                self.counters["sim_rejected:old"] += 1
+                return
+            self._new_sim_session()
         self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
         controls = np.asarray(self.outputs, dtype=float).tolist()
         controls += [0.0] * (16 - len(controls))
         self.last_stamp = stamp
         self.last_actuator = self.sim_link.encode_hil_actuator_controls(stamp, controls, self._base_mode(), 0)
         self.outgoing.append(("sim", self.last_actuator))
+
+    def _new_sim_session(self) -> None:
+        """The SITL was lost and its clock restarts near 0: a restarted SITL
+        (a new session), not a late datagram. Everything that ran on the old
+        clock is dropped and the vehicle starts over disarmed, in its boot
+        mode (STABILIZED), as PX4 comes back disarmed from a simulator
+        restart; autostart is for the first session only."""
+        self.counters["sim_sessions:restarted"] += 1
+        if self.armed:
+            self.arm(False)
+        self.mode = modes.MODES["STABILIZED"]
+        self.t = self.t_wall = None
+        self.last_stamp = self.last_actuator = None
+        self.sim_steps_s.clear()
+        self.setpoint = None
+        self.setpoint_times.clear()
+        self.next_control_t = 0.0
+        self.gcs_seen = {}
+        self.gcs_lost = False
+        self._last_warning.clear()
+        self.sim_fault = None
+        self.sim_position_states = 0
+        self.schedule.due = dict.fromkeys(self.schedule.due, 0.0)
+        self.schedule._update_next()
+        self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL restarted: new session, disarmed")
 
     def _sim_messages(self, msgs) -> None:
         """Besides states, the SITL sends a HEARTBEAT with MAV_STATE_EMERGENCY

@@ -88,3 +88,22 @@ class UdpEndpoint:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def port_owner_uid(port: int, path: str = "/proc/net/udp") -> int | None:
+    """The user id owning the IPv4 UDP socket bound to ``port`` on loopback
+    or any address, from the kernel's socket table (Linux); None when no
+    such socket is listed or the table cannot be read (other systems)."""
+    try:
+        with open(path) as fh:
+            lines = fh.read().splitlines()[1:]
+    except OSError:
+        return None
+    for line in lines:
+        f = line.split()  # sl local rem st tx:rx tr:when retrnsmt uid ...
+        if len(f) < 8:
+            continue
+        addr, _, port_hex = f[1].partition(":")
+        if int(port_hex, 16) == port and addr in ("0100007F", "00000000"):
+            return int(f[7])
+    return None

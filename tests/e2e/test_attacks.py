@@ -329,3 +329,95 @@ def test_a_diverged_physics_is_announced_and_refuses_arming(tmp_path):
     finally:
         proxy.stop()
         split.close()
+
+
+# -- 3. the SITL killed while armed: a stranger on its port, then the SITL restarted ------------
+
+STRANGER = r"""
+import os, socket, sys, time
+from pymavlink.dialects.v20 import common as M
+port, sysid, seconds, t0_ms, uid = (int(a) for a in sys.argv[1:6])
+if uid >= 0:
+    os.setuid(uid)  # the socket below belongs to that user
+mav = M.MAVLink(None, sysid, 1)
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", port))
+end = time.monotonic() + seconds
+ms = t0_ms
+while time.monotonic() < end:
+    data = mav.attitude_encode(ms, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav)
+    data += mav.system_time_encode(ms * 1000, ms).pack(mav)
+    s.sendto(data, ("127.0.0.1", port + 1))
+    ms += 1
+    time.sleep(0.001)
+"""
+
+
+def texts_for(conn, seconds: float) -> list[str]:
+    out = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        m = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.1)
+        if m is not None:
+            out.append(m.text)
+    return out
+
+
+def test_sitl_killed_while_armed_a_stranger_on_its_port_is_refused_and_a_restart_recovers_disarmed(tmp_path):
+    split = Split(CONFIGS / "paper_case1_inverse_law.toml")
+    port = 4560 + 10 * split.instance
+    figures = {}
+    try:
+        split.start_autopilot()
+        split.start_sim()
+        conn = split.connect()
+        time.sleep(0.5)
+        figures["arm"] = command_result(conn, ARM, 1)[0]
+        split.stop(split.sim, signal.SIGKILL)
+        t_kill = time.monotonic()
+        lost = wait_text(conn, "SITL link lost", 3.0)
+        figures["lost_after_s"] = time.monotonic() - t_kill if lost else None
+        figures["offboard"] = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
+        figures["stabilized"] = command_result(conn, SET_MODE, CUSTOM, *modes.decode(modes.MODES["STABILIZED"]))
+
+        # a stranger of another user binds the dead SITL's port and sends a 0.3 rad roll
+        as_other = os.getuid() == 0
+        stranger = subprocess.Popen([sys.executable, "-c", STRANGER, str(port), str(split.sysid), "2", "0",
+                                     "65534" if as_other else "-1"], stderr=subprocess.PIPE, text=True)
+        figures["stranger_texts"] = texts_for(conn, 2.0)
+        stranger.wait(timeout=10)
+        hb = heartbeat(conn)
+        figures["stranger_hb"] = (is_armed(hb), hb.system_status)
+
+        split.start_sim()
+        t_restart = time.monotonic()
+        back = wait_text(conn, "SITL restarted", 20.0)
+        figures["restart_after_s"] = time.monotonic() - t_restart if back else None
+        drain(conn)
+        a = wait_for(conn, "ATTITUDE", 3.0)
+        time.sleep(1.0)
+        drain(conn)
+        b = wait_for(conn, "ATTITUDE", 3.0)
+        figures["clock_ms"] = (a.time_boot_ms if a else None, b.time_boot_ms if b else None)
+        hb = heartbeat(conn)
+        figures["after_restart_hb"] = (is_armed(hb), modes.name(hb.custom_mode), hb.system_status)
+        figures["rearm"] = command_result(conn, ARM, 1)[0]
+        conn.close()
+    finally:
+        split.close()
+    print(f"\nSITL kill/restart: {figures}")
+    assert figures["arm"] == M.MAV_RESULT_ACCEPTED
+    assert figures["lost_after_s"] is not None and figures["lost_after_s"] < 1.0
+    for key in ("offboard", "stabilized"):  # modes that fly a state are refused without one
+        result, texts = figures[key]
+        assert result == M.MAV_RESULT_DENIED and any("SITL link lost" in t for t in texts), (key, result, texts)
+    texts = figures["stranger_texts"]
+    assert not any("regained" in t or "restarted" in t for t in texts), texts
+    if as_other:
+        assert any("SITL refused: port" in t and "uid 65534" in t for t in texts), texts
+        assert figures["stranger_hb"] == (True, M.MAV_STATE_CRITICAL)  # still armed in HOLD, still lost
+    assert figures["restart_after_s"] is not None
+    t0, t1 = figures["clock_ms"]
+    assert t0 is not None and t1 is not None and t1 - t0 > 500  # the new session's clock runs
+    assert figures["after_restart_hb"] == (False, "STABILIZED", M.MAV_STATE_STANDBY)
+    assert figures["rearm"] == M.MAV_RESULT_ACCEPTED
