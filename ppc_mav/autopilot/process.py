@@ -22,6 +22,8 @@ from .config import AutopilotConfig
 from .vehicle import Vehicle
 
 MTU = 1400  # bytes per datagram: under the Ethernet MTU, as PX4's UDP link
+GROUND_DATAGRAMS_PER_S = 2000.0  # what one ground link may make the vehicle handle; the rest is shed
+GROUND_BATCH = 64  # datagrams read from a ground link before the SITL link gets its turn again
 FAST_STREAM_S = 0.0005  # SITL states closer than this: the pair runs faster than 2x real time at 1 kHz
 
 
@@ -46,6 +48,7 @@ class Autopilot:
                                accept_from=("127.0.0.1", cfg.sim_state_port or cfg.sim_remote_port)),
         }
         self.vehicle.check_sim_peer = self._check_sim_peer
+        self._ground_budget = {name: [GROUND_DATAGRAMS_PER_S / 10, None] for name in ("gcs", "api")}
         self._peer_checked = (-1.0, None)
         self.running = True
 
@@ -139,6 +142,8 @@ class Autopilot:
                 self.vehicle.on_wall_tick(now)
                 self.flush()
                 next_wall = now + min(0.1, self.cfg.sim_timeout_s / 2)
+            if self.vehicle.param_lists:  # a parameter list is being streamed: come back for it soon
+                next_wall = min(next_wall, now + 0.01)
 
     def _spin(self, sim, spin_s: float) -> bool:
         data = sim.spin_receive(spin_s, self.spin_yield)
@@ -149,9 +154,23 @@ class Autopilot:
         return True
 
     def _poll_ground(self, now: float) -> None:
+        """At most GROUND_BATCH datagrams per link per call, and at most
+        GROUND_DATAGRAMS_PER_S per link (a token bucket, 0.1 s deep): the
+        work one ground link can cause is bounded, and the lockstep answer
+        and the heartbeat, which come from the SITL link, go first. Datagrams
+        over the budget are read, dropped and counted (``shed``)."""
         for name in ("gcs", "api"):
-            for data, _ in self.links[name].receive():
+            budget = self._ground_budget[name]
+            tokens, last = budget
+            if last is not None:
+                tokens = min(GROUND_DATAGRAMS_PER_S / 10, tokens + (now - last) * GROUND_DATAGRAMS_PER_S)
+            got = self.links[name].receive(limit=GROUND_BATCH)
+            take = min(len(got), int(tokens))
+            for data, _ in got[:take]:
                 self.vehicle.on_ground_datagram(name, data, now)
+            if len(got) > take:
+                self.vehicle.shed("datagrams", len(got) - take)
+            budget[:] = [tokens - take, now]
         self.flush()
 
     def close(self) -> None:

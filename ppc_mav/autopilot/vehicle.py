@@ -51,6 +51,8 @@ FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink s
 MISSION = modes.MODES["AUTO.MISSION"]
 FLYABLE = modes.MODES
 TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
+PARAM_STREAM_HZ = 500.0  # PARAM_VALUEs per second per link while a whole list is streamed
+PARAM_STREAM_BURST = 25  # ... and at most this many at once
 NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below this (us) restarted
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 _TWO_PI = 2.0 * math.pi
@@ -122,6 +124,9 @@ class Vehicle:
         #: to refuse or None. The process wires in what the machine can verify (the port's owner).
         self.check_sim_peer = lambda: None
         self._peer_refused: str | None = None
+        # link -> [index of the next parameter, tokens, wall time of the last refill]: the
+        # PARAM_REQUEST_LIST being answered there, at PARAM_STREAM_HZ
+        self.param_lists: dict[str, list] = {}
         self.last_wall_heartbeat = -math.inf
         self._last_warning: dict[str, float] = {}
         self.gcs_seen: dict[int, float] = {}  # ground-station system id -> sim time of its last heartbeat
@@ -235,6 +240,33 @@ class Vehicle:
             except Exception as exc:  # a handler bug must not take the vehicle down
                 self.counters[f"handler_error:{msg.get_type()}"] += 1
                 self.statustext(M.MAV_SEVERITY_ERROR, f"handler error {msg.get_type()}: {type(exc).__name__}")
+        if self.param_lists:
+            self.pump_params(now_wall)
+
+    def shed(self, what: str, n: int = 1) -> None:
+        """Work a ground link asked for and did not get (a repeated request,
+        datagrams beyond the link's budget): counted, and said at most every
+        5 s of simulation time."""
+        self.counters[f"shed:{what}"] += n
+        total = sum(v for k, v in self.counters.items() if k.startswith("shed:"))
+        self._warn("shed", f"ground link busy: {total} requests shed", every_s=5.0)
+
+    def pump_params(self, now_wall: float) -> None:
+        """Stream the parameter lists asked for, at most PARAM_STREAM_HZ per
+        link (as PX4 and ArduPilot pace a parameter download to the link),
+        so that no request, however often repeated, costs more than that."""
+        for link, job in list(self.param_lists.items()):
+            index, tokens, last = job
+            if last is not None:
+                tokens = min(float(PARAM_STREAM_BURST), tokens + max(0.0, now_wall - last) * PARAM_STREAM_HZ)
+            n = min(int(tokens), len(self.params) - index)
+            for spec in self.params.specs[index:index + n]:
+                self._send(link, self.params.value_message(self.mav, spec.name))
+            index += n
+            if index >= len(self.params):
+                del self.param_lists[link]
+            else:
+                self.param_lists[link] = [index, tokens - n, now_wall]
 
     def _report_signing(self) -> None:
         """Signing rejections by kind, in STATUSTEXTs of at most 50
@@ -286,8 +318,11 @@ class Vehicle:
             return
         if kind == "PARAM_REQUEST_LIST":
             if self._for_us(msg):
-                for spec in self.params.specs:
-                    self._send(link, self.params.value_message(self.mav, spec.name))
+                if link in self.param_lists:
+                    # the whole list is on its way to this link's one destination already
+                    self.shed("PARAM_REQUEST_LIST")
+                else:
+                    self.param_lists[link] = [0, float(PARAM_STREAM_BURST), None]
             return
         if kind == "PARAM_REQUEST_READ":
             if self._for_us(msg):
@@ -908,6 +943,8 @@ class Vehicle:
 
     def on_wall_tick(self, now_wall: float) -> None:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
+        if self.param_lists:
+            self.pump_params(now_wall)
         if self.t_wall is None or now_wall - self.t_wall < self.cfg.sim_timeout_s:
             return
         if not self.sim_lost_announced:

@@ -421,3 +421,71 @@ def test_sitl_killed_while_armed_a_stranger_on_its_port_is_refused_and_a_restart
     assert t0 is not None and t1 is not None and t1 - t0 > 500  # the new session's clock runs
     assert figures["after_restart_hb"] == (False, "STABILIZED", M.MAV_STATE_STANDBY)
     assert figures["rearm"] == M.MAV_RESULT_ACCEPTED
+
+
+# -- 4. a parameter-request flood: the clock and the heartbeat go on ---------------------------
+
+PARAM_FLOOD = r"""
+import socket, sys, time
+from pymavlink.dialects.v20 import common as M
+port, target, seconds, rate = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
+frames = []
+for sysid in range(1, 251):
+    mav = M.MAVLink(None, sysid, 190)
+    frames.append(mav.param_request_list_encode(target, 1).pack(mav))
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+t0 = time.monotonic()
+n = 0
+while (now := time.monotonic()) - t0 < seconds:
+    while n < (now - t0) * rate:
+        s.sendto(frames[n % 250], ("127.0.0.1", port))
+        n += 1
+    time.sleep(0.002)
+print(n)
+"""
+
+
+def test_a_param_request_list_flood_keeps_the_clock_and_the_heartbeat_and_is_counted():
+    """PARAM_REQUEST_LIST from system ids 1-250 at 1000/s for 5 s on the
+    ground-station link, the vehicle armed. Measured on the offboard-API link
+    (telemetry only): how far the simulation clock advanced per wall second
+    (ATTITUDE time_boot_ms) and the longest gap between heartbeats."""
+    seconds = 5.0
+    with Pair() as pair:
+        conn = pair.connect()
+        api = pair.connect(pair.api_port)
+        try:
+            assert command_result(conn, ARM, 1)[0] == M.MAV_RESULT_ACCEPTED
+            drain(api)
+            flood = subprocess.Popen([sys.executable, "-c", PARAM_FLOOD, str(18570 + pair.instance), str(pair.sysid),
+                                      str(seconds), "1000"], stdout=subprocess.PIPE, text=True)
+            texts = texts_for(api, 0.3)  # the flood is on
+            beats, clock = [], []
+            end = time.monotonic() + seconds - 0.8
+            while time.monotonic() < end:
+                m = api.recv_match(type=["HEARTBEAT", "ATTITUDE", "STATUSTEXT"], blocking=True, timeout=0.1)
+                if m is None:
+                    continue
+                now = time.monotonic()
+                if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+                    beats.append(now)
+                elif m.get_type() == "ATTITUDE":
+                    clock.append((now, m.time_boot_ms))
+                elif m.get_type() == "STATUSTEXT":
+                    texts.append(m.text)
+            sent = int(flood.communicate(timeout=20)[0])
+            texts += texts_for(api, 1.0)
+            hb = heartbeat(api)
+        finally:
+            conn.close()
+            api.close()
+    window = seconds - 1.1
+    gaps = [b - a for a, b in zip([time.monotonic() - window] + beats, beats)] if beats else [window]
+    rate = (clock[-1][1] - clock[0][1]) / 1000.0 / (clock[-1][0] - clock[0][0]) if len(clock) > 1 else 0.0
+    print(f"\nparam flood: {sent} PARAM_REQUEST_LIST in {seconds} s; simulation {rate:.2f} s per wall s; "
+          f"{len(beats)} heartbeats, longest gap {max(gaps):.2f} s; texts {texts}")
+    assert sent > 0.9 * 1000 * seconds  # it really was 1000/s
+    assert rate > 0.5, f"the simulation clock ran at {rate:.2f}x under the flood"
+    assert max(gaps) < 1.6, f"no heartbeat for {max(gaps):.2f} s"
+    assert is_armed(hb)
+    assert any("shed" in t for t in texts), texts
