@@ -5,6 +5,7 @@ timestamp before it verifies the signature)."""
 from __future__ import annotations
 
 import dataclasses
+import time
 from pathlib import Path
 
 import pytest
@@ -12,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ppc_mav.autopilot.vehicle import Vehicle
 from ppc_mav.config import load_scenario
-from ppc_mav.mavlink.signing import Verifier, enable_signing, load_key, now_stamp, signature
+from ppc_mav.mavlink.signing import StreamStore, Verifier, enable_signing, load_key, now_stamp, signature
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))
@@ -73,6 +74,31 @@ def test_old_new_streams_and_table_bound():
     for sysid in range(1, 50):
         assert v.accept(heartbeat(sender(sysid=sysid)))
     assert len(v.streams) == 8
+
+
+def test_an_evicted_stream_cannot_replay_its_old_frames():
+    v = Verifier(KEY, max_streams=8)
+    old = heartbeat(sender())
+    assert v.accept(old)
+    for sysid in range(1, 20):  # evict the first stream
+        assert v.accept(heartbeat(sender(sysid=sysid)))
+    assert (255, 190, 0) not in v.streams
+    assert not v.accept(old) and v.rejected == {"replay": 1}
+
+
+def test_the_stream_table_survives_a_restart_in_its_file(tmp_path):
+    path = tmp_path / "streams"
+    v = Verifier(KEY, store=StreamStore(path))
+    captured = heartbeat(sender())
+    assert v.accept(captured)
+    v.store.close()  # as a killed process leaves it: no fsync, no clean shutdown
+    again = Verifier(KEY, store=StreamStore(path))
+    assert not again.accept(captured) and again.rejected == {"replay": 1}
+    time.sleep(0.001)  # a later timestamp (10 us units)
+    assert again.accept(heartbeat(sender()))  # the same stream, later frames
+    path.write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="not a signing stream file"):
+        Verifier(KEY, store=StreamStore(path))
 
 
 def test_key_file_must_hold_32_bytes(tmp_path):

@@ -71,6 +71,7 @@ class AutopilotConfig:
     sim_loss_action: int = field(default=1, metadata={"doc": "SIM_LOSS_ACT, when the SITL link is lost while armed: 0 warn only, 1 HOLD (level, current yaw, from the first state back), 2 disarm (flight termination)"})
     spin_us: float = field(default=300.0, metadata={"doc": "busy-poll the SITL link this long after each step when the SITL runs fast (0 = always block in select)"})
     signing_key_file: str = field(default="", metadata={"doc": "32-byte MAVLink 2 signing key for the ground links; empty = no signing"})
+    signing_streams_file: str = field(default="", metadata={"doc": "where the signing stream table survives a restart, so frames signed before it stay replays (created; empty = the key file's path + '.sysN.streams', N the system id, one per vehicle)"})
     signing_required: bool = field(default=True, metadata={"doc": "with a key: reject unsigned and MAVLink 1 frames (else accept them, verify signed ones)"})
     rates: TelemetryRates = field(default_factory=TelemetryRates)
 

@@ -35,7 +35,7 @@ from ..control.baseline import BaselineController, BaselineParams
 from ..control.ppc import PPCController
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
-from ..mavlink.signing import Verifier, load_key
+from ..mavlink.signing import StreamStore, Verifier, load_key
 from ..sim import compiled
 from . import ctrlparams, modes
 from .mixer import QuadMixer, RigMixer
@@ -75,7 +75,8 @@ class Vehicle:
         self.cfg = cfg
         self.sysid = cfg.system_id
         key = load_key(cfg.signing_key_file) if cfg.signing_key_file else None
-        verifier = Verifier(key, require=cfg.signing_required) if key else None
+        store = StreamStore(cfg.signing_streams_file or f"{cfg.signing_key_file}.sys{cfg.system_id}.streams") if key else None
+        verifier = Verifier(key, require=cfg.signing_required, store=store) if key else None
         # Ground links are signed when a key is given; the SITL link (loopback,
         # its own process pair) has its own codec and is not.
         self.codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1, verifier=verifier, sign_key=key)

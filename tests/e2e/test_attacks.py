@@ -489,3 +489,117 @@ def test_a_param_request_list_flood_keeps_the_clock_and_the_heartbeat_and_is_cou
     assert max(gaps) < 1.6, f"no heartbeat for {max(gaps):.2f} s"
     assert is_armed(hb)
     assert any("shed" in t for t in texts), texts
+
+
+# -- 5./6. replays of signed frames: after kill -9 of the autopilot, after stream eviction -------
+
+KEY = bytes(range(100, 132))
+
+
+class Signer:
+    """Frames from system ``sysid`` (255 by default) / component 190, signed
+    with KEY from the moment it is made (pymavlink's signing, as a ground
+    station's)."""
+
+    def __init__(self, target: int, sysid: int = 255):
+        from ppc_mav.mavlink.signing import enable_signing
+
+        self.target = target
+        self.mav = M.MAVLink(None, sysid, 190)
+        enable_signing(self.mav, KEY)
+
+    def frame(self, msg) -> bytes:
+        data = bytes(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return data
+
+    def arm(self, value: int) -> bytes:
+        return self.frame(self.mav.command_long_encode(self.target, 1, ARM, 0, value, 0, 0, 0, 0, 0, 0))
+
+    def set_param(self, name: str, value: float) -> bytes:
+        from ppc_mav.autopilot.params import REAL32, encode_value
+
+        return self.frame(self.mav.param_set_encode(self.target, 1, name.encode(), encode_value(value, REAL32), REAL32))
+
+    def heartbeat(self) -> bytes:
+        return self.frame(self.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+
+
+def replies(conn, frames: list[bytes], seconds: float = 1.0) -> list:
+    """The COMMAND_ACKs and PARAM_VALUEs that come back for ``frames`` (sent one by one)."""
+    drain(conn)
+    out = []
+    for f in frames:
+        conn.write(f)
+        end = time.monotonic() + seconds / len(frames)
+        while time.monotonic() < end:
+            m = conn.recv_match(type=["COMMAND_ACK", "PARAM_VALUE"], blocking=True, timeout=0.05)
+            if m is not None:
+                out.append(m)
+    return out
+
+
+def signed_split(tmp_path) -> Split:
+    keyfile = tmp_path / "key"
+    keyfile.write_bytes(KEY)
+    config = config_with(tmp_path, "paper_case1_inverse_law.toml", f'[autopilot]\nsigning_key_file = "{keyfile}"\n')
+    return Split(config, CONFIGS / "paper_case1_inverse_law.toml")
+
+
+def test_signed_frames_captured_before_an_autopilot_kill_are_not_accepted_after_its_restart(tmp_path):
+    """Three trials, each killing the autopilot (SIGKILL) at a seeded random
+    moment 0-1.5 s after signed arm, PARAM_SET and disarm frames were
+    accepted; after the restart the captured frames are replayed."""
+    rng = random.Random(11)
+    split = signed_split(tmp_path)
+    accepted_before, accepted_replays = [], []
+    try:
+        split.start_sim()
+        for trial in range(3):
+            split.start_autopilot()
+            conn = split.connect()
+            time.sleep(0.3)
+            s = Signer(split.sysid)
+            captured = [s.arm(1), s.set_param("PPC_K1_R", 51.0 + trial), s.arm(0)]
+            accepted_before.append(len(replies(conn, captured)))
+            time.sleep(rng.uniform(0.0, 1.5))
+            split.stop(split.ap, signal.SIGKILL)
+            split.start_autopilot()
+            conn.close()
+            conn = split.connect()
+            time.sleep(0.3)
+            accepted_replays.append([m.get_type() for m in replies(conn, captured)])
+            fresh = replies(conn, [Signer(split.sysid).arm(1)])  # the same stream, signing on from now
+            assert [m.result for m in fresh if m.get_type() == "COMMAND_ACK"] == [M.MAV_RESULT_ACCEPTED], fresh
+            replies(conn, [Signer(split.sysid).arm(0)])
+            conn.close()
+            split.stop(split.ap, signal.SIGKILL)
+    finally:
+        split.close()
+    print(f"\nreplay after kill -9: answered before the kill {accepted_before}; replays answered {accepted_replays}")
+    assert accepted_before == [3, 3, 3]  # each frame answered live (ACK, PARAM_VALUE, ACK)
+    assert accepted_replays == [[], [], []]
+
+
+def test_a_captured_frame_stays_a_replay_after_64_other_streams_evict_its_stream(tmp_path):
+    split = signed_split(tmp_path)
+    try:
+        split.start_sim()
+        split.start_autopilot()
+        conn = split.connect()
+        time.sleep(0.3)
+        s = Signer(split.sysid)
+        arm = s.arm(1)
+        live = replies(conn, [arm, s.arm(0)])
+        for sysid in range(1, 71):  # 70 validly signed streams, one frame each
+            conn.write(Signer(split.sysid, sysid=sysid).heartbeat())
+            time.sleep(0.002)
+        replay = replies(conn, [arm])
+        hb = heartbeat(conn)
+        conn.close()
+    finally:
+        split.close()
+    print(f"\nreplay after eviction: live {[m.result for m in live]}; replayed arm answered "
+          f"{[m.result for m in replay if m.get_type() == 'COMMAND_ACK']}; armed {is_armed(hb)}")
+    assert [m.result for m in live] == [M.MAV_RESULT_ACCEPTED] * 2
+    assert replay == [] and not is_armed(hb)
