@@ -111,7 +111,7 @@ def test_a_nearly_unit_quaternion_is_normalised():
 
 def enter_offboard(h):
     h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
-    for _ in range(10):
+    for _ in range(21):  # a 20 Hz stream for a second
         h.setpoint()
         h.states(0.05)
     h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 129, modes.OFFBOARD, 0, 0, 0, 0, 0))

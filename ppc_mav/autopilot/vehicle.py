@@ -51,6 +51,7 @@ FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink s
 MISSION = modes.MODES["AUTO.MISSION"]
 FLYABLE = modes.MODES
 TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
+OFFBOARD_STREAM_S = 1.0  # PX4: OFFBOARD only after the setpoint stream has run for more than a second
 PARAM_STREAM_HZ = 500.0  # PARAM_VALUEs per second per link while a whole list is streamed
 PARAM_STREAM_BURST = 25  # ... and at most this many at once
 NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below this (us) restarted
@@ -110,6 +111,7 @@ class Vehicle:
         self.body_rates = np.zeros(3)
         self.setpoint = None
         self.setpoint_times: deque = deque(maxlen=8)
+        self.stream_start = None  # sim time the current unbroken setpoint stream began
         self.mission_t0 = 0.0
         self.yaw_hold = 0.0
         self.active = None  # "ppc" | "baseline" while armed
@@ -536,15 +538,20 @@ class Vehicle:
         self.statustext(M.MAV_SEVERITY_INFO, f"Mode {modes.name(previous)} -> {modes.name(custom)}"[:50])
 
     def _setpoint_stream_running(self) -> bool:
-        """A stream counts as running when its last setpoint is younger than
-        one period of the minimum rate (2 Hz: 0.5 s) and the recent ones came
-        at least that often. MAVSDK sends one setpoint and switches at once
-        (then streams at 20 Hz), which PX4 accepts, so one fresh setpoint is
-        enough to start."""
+        """A stream counts as running when it has run without a gap longer
+        than one period of the minimum rate (2 Hz: 0.5 s) for at least
+        OFFBOARD_STREAM_S (1 s), its last setpoint is younger than that
+        period and the recent ones came at least that often: PX4's documented
+        rule ("enables offboard control only after receiving the signal for
+        more than a second", at > 2 Hz). PX4's code checks less (one setpoint
+        younger than COM_OF_LOSS_T), which is why MAVSDK's set-one-setpoint-
+        then-start works there; here a client streams for a second first."""
         if self.t is None or not self.setpoint_times:
             return False
         period = 1.0 / self.cfg.setpoint_min_rate_hz
         if self.t - self.setpoint_times[-1] > period:
+            return False
+        if self.stream_start is None or self.t - self.stream_start < OFFBOARD_STREAM_S:
             return False
         recent = [t for t in self.setpoint_times if self.t - t <= 4 * period]
         if len(recent) >= 2 and (recent[-1] - recent[0]) / (len(recent) - 1) > period:
@@ -570,6 +577,8 @@ class Vehicle:
         if not msg.type_mask & IGNORE_THRUST and not 0.0 <= msg.thrust <= 1.0:
             return self._reject_setpoint("thrust", f"setpoint rejected: thrust {msg.thrust:.4g} outside [0, 1]")
         t = self.t if self.t is not None else 0.0
+        if not self.setpoint_times or t - self.setpoint_times[-1] > 1.0 / self.cfg.setpoint_min_rate_hz:
+            self.stream_start = t  # a gap longer than the minimum rate allows: a new stream
         self.setpoint = setpoint_from_message(msg, t)
         self.setpoint_times.append(t)
 
@@ -816,6 +825,7 @@ class Vehicle:
         self.sim_steps_s.clear()
         self.setpoint = None
         self.setpoint_times.clear()
+        self.stream_start = None
         self.next_control_t = 0.0
         self.gcs_seen = {}
         self.gcs_lost = False

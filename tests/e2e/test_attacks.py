@@ -603,3 +603,28 @@ def test_a_captured_frame_stays_a_replay_after_64_other_streams_evict_its_stream
           f"{[m.result for m in replay if m.get_type() == 'COMMAND_ACK']}; armed {is_armed(hb)}")
     assert [m.result for m in live] == [M.MAV_RESULT_ACCEPTED] * 2
     assert replay == [] and not is_armed(hb)
+
+
+# -- 8. OFFBOARD only after the setpoint stream has run ---------------------------------------
+
+def test_offboard_needs_a_second_of_a_two_hertz_stream_not_two_setpoints():
+    with Pair() as pair:
+        conn = pair.connect()
+        try:
+            assert command_result(conn, ARM, 1)[0] == M.MAV_RESULT_ACCEPTED
+            mav = conn.mav
+            for _ in range(2):  # two setpoints 0.1 s apart
+                mav.set_attitude_target_send(0, pair.sysid, 1, 0b00000111, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
+                time.sleep(0.1)
+            early = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
+            with SetpointStream(pair, 20.0):
+                time.sleep(0.6)  # 0.6 s of a 20 Hz stream: still too short
+                short = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
+                time.sleep(0.8)  # now more than 1 s
+                ran = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
+        finally:
+            conn.close()
+    print(f"\nOFFBOARD after two setpoints 0.1 s apart: {early}; after 0.6 s of 20 Hz: {short}; "
+          f"after 1.4 s: {ran}")
+    assert early[0] == M.MAV_RESULT_DENIED and short[0] == M.MAV_RESULT_DENIED
+    assert ran[0] == M.MAV_RESULT_ACCEPTED
