@@ -82,6 +82,9 @@ class Vehicle:
         # its own process pair) has its own codec and is not.
         self.codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1, verifier=verifier, sign_key=key)
         self.sim_codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1)
+        # with a key, the SITL's ground truth is signed again before it goes out: nothing on a
+        # signed ground link is unsigned (it keeps the SITL's component id)
+        self.truth_codec = Codec(cfg.system_id, TRUTH_COMPONENT, sign_key=key) if key else None
         self.sim_link = LockstepCodec(self.sim_codec)  # its state and actuator messages without pymavlink objects
         self.mission_reference = MissionReference(scenario.reference)
         self.mav = self.codec.mav
@@ -757,7 +760,10 @@ class Vehicle:
         frames, others = self.sim_link.parse_datagram(data)
         if ((frames or others) and all(f.src_component == TRUTH_COMPONENT for f in frames)
                 and all(m.get_srcComponent() == TRUTH_COMPONENT for m in others)):
-            self.outgoing.append(("gcs", bytes(data)))
+            if self.truth_codec is None:
+                self.outgoing.append(("gcs", bytes(data)))
+            elif not frames:  # the truth kinds are not lockstep frames: all of it is in ``others``
+                self.outgoing.append(("gcs", b"".join(self.truth_codec.encode(m) for m in others)))
             return
         if others:
             self._sim_messages(others)

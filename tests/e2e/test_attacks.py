@@ -628,3 +628,110 @@ def test_offboard_needs_a_second_of_a_two_hertz_stream_not_two_setpoints():
           f"after 1.4 s: {ran}")
     assert early[0] == M.MAV_RESULT_DENIED and short[0] == M.MAV_RESULT_DENIED
     assert ran[0] == M.MAV_RESULT_ACCEPTED
+
+
+# -- 7. with signing required, everything on the ground link is signed ------------------------
+
+def test_with_signing_required_every_frame_on_the_ground_link_is_signed_ground_truth_included(tmp_path):
+    from ppc_mav.mavlink.frames import split_frames
+
+    split = signed_split(tmp_path)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", split.gcs_port))
+    sock.settimeout(0.1)
+    counts = {"signed": 0, "unsigned": 0, "truth_signed": 0, "datagrams": 0}
+    try:
+        split.start_sim()
+        split.start_autopilot()
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end:  # until the pair runs
+            try:
+                sock.recvfrom(65535)
+                break
+            except TimeoutError:
+                continue
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            try:
+                data, _ = sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            counts["datagrams"] += 1
+            for frame in split_frames(data):
+                signed = bool(frame[0] == 0xFD and frame[2] & 0x01)
+                counts["signed" if signed else "unsigned"] += 1
+                if signed and frame[6] == 200:
+                    counts["truth_signed"] += 1
+    finally:
+        sock.close()
+        split.close()
+    print(f"\nground link with signing required, 3 s: {counts}")
+    assert counts["datagrams"] > 50
+    assert counts["unsigned"] == 0
+    assert counts["truth_signed"] > 100  # the SITL's ground truth (50 Hz, two messages) is still there, signed
+
+
+# -- 9. broken configuration: one line naming the file and the key, never a traceback ----------
+
+def _broken_configs(tmp_path):
+    base = (CONFIGS / "paper_case1_inverse_law.toml").read_text()
+
+    def with_(name, old, new):
+        assert old in base, old
+        p = tmp_path / f"{name}.toml"
+        p.write_text(base.replace(old, new, 1))
+        return p
+
+    def appended(name, text):
+        p = tmp_path / f"{name}.toml"
+        p.write_text(base + "\n" + text)
+        return p
+
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    deep = tmp_path / "deep.toml"
+    deep.write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")
+    keys = {}
+    for label, content in (("16", b"k" * 16), ("33", b"k" * 33)):
+        keys[label] = tmp_path / f"key{label}"
+        keys[label].write_bytes(content)
+    keydir = tmp_path / "keydir"
+    keydir.mkdir()
+    return [
+        (binary, "UTF-8"),
+        (deep, "nested"),
+        (with_("rate", "control_rate_hz = 1000.0", "control_rate_hz = 1e12"), "control_rate_hz"),
+        (with_("centres", "centres = [-2.0, -1.0, 0.0, 1.0, 2.0]",
+               "centres = [" + ", ".join(str(i * 1e-4) for i in range(20000)) + "]"), "centres"),
+        (appended("delay", "[sitl]\ntransport_delay_steps = 1000000000000\n"), "transport_delay_steps"),
+        (appended("key16", f'[autopilot]\nsigning_key_file = "{keys["16"]}"\n'), "signing_key_file"),
+        (appended("key33", f'[autopilot]\nsigning_key_file = "{keys["33"]}"\n'), "signing_key_file"),
+        (appended("keymissing", f'[autopilot]\nsigning_key_file = "{tmp_path / "nokey"}"\n'), "signing_key_file"),
+        (appended("keydir", f'[autopilot]\nsigning_key_file = "{keydir}"\n'), "signing_key_file"),
+        (appended("host", '[autopilot]\nremote_host = "999.1.1.1"\n'), "remote_host"),
+    ]
+
+
+def test_broken_configuration_files_get_one_line_naming_file_and_key(tmp_path):
+    """``ppc-mav autopilot`` (the process that reads everything, the key
+    included) on each broken file: a non-zero exit, one line on stderr that
+    names the file and the key, no traceback, within seconds (no huge
+    allocation)."""
+    results = []
+    for path, key in _broken_configs(tmp_path):
+        t0 = time.monotonic()
+        try:
+            r = subprocess.run(CLI + ["autopilot", str(path), "--instance", str(next(_instances))],
+                               capture_output=True, text=True, timeout=20)
+        except subprocess.TimeoutExpired:  # it started (or is still allocating): no error at all
+            results.append((path.name, None, 0, 20.0, "(still running after 20 s)"))
+            continue
+        lines = [line for line in r.stderr.strip().splitlines() if line]
+        results.append((path.name, r.returncode, len(lines), round(time.monotonic() - t0, 1),
+                        (lines[-1] if lines else "")[:160]))
+    print()
+    for row in results:
+        print(f"config {row[0]}: exit {row[1]}, {row[2]} stderr lines, {row[3]} s: {row[4]}")
+    for (path, key), (name, code, n, _, last) in zip(_broken_configs(tmp_path), results):
+        assert code not in (0, None) and n == 1, (name, code, n, last)
+        assert "Traceback" not in last and str(path) in last and key in last, (name, last)
