@@ -8,7 +8,10 @@ system id.
 
 from __future__ import annotations
 
+import ipaddress
 import math
+import re
+import socket
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -20,9 +23,34 @@ def _positive(name, value):
         raise ValueError(f"{name}: must be > 0, got {value!r}")
 
 
+def _at_most(name, value, high, unit=""):
+    """``value`` in (0, high] (or [0, high] for a rate where 0 means off: checked before)."""
+    if not value <= high:
+        raise ValueError(f"{name}: must be at most {high:g}{unit}, got {value!r}")
+
+
+def _host(name, value):
+    """An IPv4 address, or a host name this machine resolves (at load: a typo is an error, not silence)."""
+    if not value:
+        raise ValueError(f"{name}: must not be empty")
+    if re.fullmatch(r"[0-9.]+", value):
+        try:
+            ipaddress.IPv4Address(value)
+        except ValueError:
+            raise ValueError(f"{name}: not an IPv4 address: {value!r}") from None
+        return
+    try:
+        socket.getaddrinfo(value, None, socket.AF_INET, socket.SOCK_DGRAM)
+    except (OSError, UnicodeError):
+        raise ValueError(f"{name}: not an IPv4 address or a host name this machine resolves: {value!r}") from None
+
+
 def _port(name, value):
     if not 1 <= value <= 65535:
         raise ValueError(f"{name}: must be a UDP port 1-65535, got {value!r}")
+
+
+MAX_STREAM_HZ = 10000.0  # no stream faster than the fastest control rate
 
 
 @dataclass(frozen=True)
@@ -44,8 +72,8 @@ class TelemetryRates:
     def __post_init__(self):
         for f in self.__dataclass_fields__:
             v = getattr(self, f)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{f}: must be >= 0 (0 = off), got {v!r}")
+            if not (math.isfinite(v) and 0.0 <= v <= MAX_STREAM_HZ):
+                raise ValueError(f"{f}: must be in [0, {MAX_STREAM_HZ:g}] Hz (0 = off), got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -60,7 +88,7 @@ class AutopilotConfig:
     sim_local_port: int = field(default=4561, metadata={"doc": "local port of the link to the SITL"})
     sim_remote_port: int = field(default=4560, metadata={"doc": "the SITL's port"})
     sim_state_port: int = field(default=0, metadata={"doc": "the only port states are taken from (0: sim_remote_port); set it when something, such as an impairment proxy, sits on the actuator path only"})
-    remote_host: str = field(default="127.0.0.1", metadata={"doc": "where telemetry goes"})
+    remote_host: str = field(default="127.0.0.1", metadata={"doc": "where telemetry goes: an IPv4 address or a host name that resolves, checked at load"})
     offboard_loss_timeout_s: float = field(default=1.0, metadata={"doc": "COM_OF_LOSS_T: setpoints older than this end OFFBOARD (PX4 default 1 s)"})
     gcs_loss_timeout_s: float = field(default=5.0, metadata={"doc": "COM_DL_LOSS_T: armed and no ground-station heartbeat for this long -> HOLD (ArduPilot FS_GCS_TIMEOUT default 5 s)"})
     gcs_loss_action: int = field(default=0, metadata={"doc": "NAV_DLL_ACT: 0 warn only (PX4's default), 1 HOLD"})
@@ -88,6 +116,21 @@ class AutopilotConfig:
             raise ValueError(f"system_id: must be 1-250, got {self.system_id}")
         for name in ("offboard_loss_timeout_s", "gcs_loss_timeout_s", "setpoint_min_rate_hz", "ref_filter_rad_s", "sim_timeout_s"):
             _positive(name, getattr(self, name))
+        # the same ranges as the parameters they start (COM_OF_LOSS_T, COM_DL_LOSS_T, REF_FILT_W)
+        for name, low, high in (("offboard_loss_timeout_s", 0.05, 60.0), ("gcs_loss_timeout_s", 0.5, 300.0),
+                                ("ref_filter_rad_s", 0.1, 500.0), ("setpoint_min_rate_hz", 0.1, 1000.0),
+                                ("sim_timeout_s", 0.01, 60.0), ("spin_us", 0.0, 1e6)):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and low <= v <= high):
+                raise ValueError(f"{name}: must be in [{low:g}, {high:g}], got {v!r}")
+        _host("remote_host", self.remote_host)
+        if self.signing_key_file:
+            from ..mavlink.signing import load_key
+
+            try:
+                load_key(self.signing_key_file)
+            except ValueError as exc:
+                raise ValueError(f"signing_key_file: {exc}") from None
 
     def for_instance(self, i: int) -> "AutopilotConfig":
         from dataclasses import replace
@@ -101,6 +144,9 @@ class AutopilotConfig:
         )
 
 
+MAX_DELAY_STEPS = 10000  # 10 s at 1 kHz; the delay line holds this many states
+
+
 @dataclass(frozen=True)
 class SitlConfig:
     """[sitl]"""
@@ -109,7 +155,7 @@ class SitlConfig:
     lockstep: bool = field(default=True, metadata={"doc": "advance a step only when the actuator message for it has arrived"})
     rate_noise_std_rad_s: float = field(default=0.0, metadata={"doc": "Gaussian noise on the measured body rates"})
     noise_seed: int = field(default=0, metadata={"doc": "seed of the rate noise"})
-    transport_delay_steps: int = field(default=0, metadata={"doc": "delay of the state sent to the autopilot, in physics steps"})
+    transport_delay_steps: int = field(default=0, metadata={"doc": "delay of the state sent to the autopilot, in physics steps, 0-10000"})
     truth_rate_hz: float = field(default=50.0, metadata={"doc": "rate of the ground-truth messages"})
     quiet_timeout_s: float = field(default=1.0, metadata={"doc": "wall time without actuator messages before the SITL reports the autopilot quiet"})
     airframe: Literal["rig", "quadrotor"] = field(default="rig", metadata={"doc": "rig: the paper's attitude model (72), torques in; quadrotor: the 6-DOF model with four motors, normalised motor commands in"})
@@ -126,9 +172,15 @@ class SitlConfig:
             raise ValueError(f"speed: must be >= 0 (0 = as fast as possible), got {self.speed!r}")
         if self.rate_noise_std_rad_s < 0 or not math.isfinite(self.rate_noise_std_rad_s):
             raise ValueError(f"rate_noise_std_rad_s: must be >= 0, got {self.rate_noise_std_rad_s!r}")
-        if self.transport_delay_steps < 0:
-            raise ValueError(f"transport_delay_steps: must be >= 0, got {self.transport_delay_steps!r}")
+        if not 0 <= self.transport_delay_steps <= MAX_DELAY_STEPS:
+            raise ValueError(f"transport_delay_steps: must be in [0, {MAX_DELAY_STEPS}], got {self.transport_delay_steps!r}")
         _positive("truth_rate_hz", self.truth_rate_hz)
+        _at_most("truth_rate_hz", self.truth_rate_hz, MAX_STREAM_HZ, " Hz")
+        _at_most("speed", self.speed, 1000.0, "x real time")
+        _at_most("rate_noise_std_rad_s", self.rate_noise_std_rad_s, 100.0, " rad/s")
+        if not (math.isfinite(self.spin_us) and -1.0 <= self.spin_us <= 1e6):
+            raise ValueError(f"spin_us: must be -1 (automatic) or in [0, 1e6], got {self.spin_us!r}")
         if self.initial_position_ned_m[2] > 0.0:
             raise ValueError(f"initial_position_ned_m: z must be <= 0 (NED: up is negative), got {self.initial_position_ned_m[2]}")
         _positive("quiet_timeout_s", self.quiet_timeout_s)
+        _at_most("quiet_timeout_s", self.quiet_timeout_s, 3600.0, " s")

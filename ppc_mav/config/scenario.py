@@ -38,18 +38,30 @@ from ..trajectories import REFERENCES
 from .loader import ConfigError, Where, build, located, read_toml
 
 
+MAX_CONTROL_RATE_HZ = 10000.0  # the autopilot's PPC_RATE_HZ range is [1, 10000] Hz
+MAX_DURATION_S = 86400.0  # a day of simulated time
+MAX_SUBSTEPS = 1000  # RK4 sub-steps per control period
+
+
 @dataclass(frozen=True)
 class RunParams:
     """How the run is integrated and recorded."""
 
     name: str = field(metadata={"doc": "scenario name, used in titles and folder names"})
-    duration_s: float = field(metadata={"doc": "simulated time (s). Not given by the paper; its figures suggest tens of seconds."})
-    control_rate_hz: float = field(default=1000.0, metadata={"doc": "controller update rate (Hz), zero-order hold in between. Not given by the paper: 1 kHz."})
-    physics_substeps: int = field(default=1, metadata={"doc": "RK4 sub-steps per control period. Not given by the paper: 1 (RK4 at 1 kHz is converged for this model, see tests)."})
+    duration_s: float = field(metadata={"doc": "simulated time (s), at most a day (86400). Not given by the paper; its figures suggest tens of seconds."})
+    control_rate_hz: float = field(default=1000.0, metadata={"doc": "controller update rate (Hz), zero-order hold in between, in [1, 10000]. Not given by the paper: 1 kHz."})
+    physics_substeps: int = field(default=1, metadata={"doc": "RK4 sub-steps per control period, 1-1000. Not given by the paper: 1 (RK4 at 1 kHz is converged for this model, see tests)."})
     transient_s: float = field(default=5.0, metadata={"doc": "start of the window for steady-state metrics (s): about 4.5 time constants of the funnel (1/l = 1.1 s)."})
     record_every: int = field(default=1, metadata={"doc": "keep every k-th control step in the time series"})
 
     def __post_init__(self):
+        if not (math.isfinite(self.control_rate_hz) and 1.0 <= self.control_rate_hz <= MAX_CONTROL_RATE_HZ):
+            raise ValueError(f"control_rate_hz: must be in [1, {MAX_CONTROL_RATE_HZ:g}] Hz (PPC_RATE_HZ's range), "
+                             f"got {self.control_rate_hz!r}")
+        if not (math.isfinite(self.duration_s) and 0.0 < self.duration_s <= MAX_DURATION_S):
+            raise ValueError(f"duration_s: must be in (0, {MAX_DURATION_S:g}] s, got {self.duration_s!r}")
+        if not 1 <= self.physics_substeps <= MAX_SUBSTEPS:
+            raise ValueError(f"physics_substeps: must be in [1, {MAX_SUBSTEPS}], got {self.physics_substeps!r}")
         for name in ("duration_s", "control_rate_hz"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):

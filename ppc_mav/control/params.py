@@ -13,6 +13,9 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 
+MAX_CENTRES = 32  # RBF centres per NN input: the grid has len**2 neurons, 1024 at most (the paper's is 5 x 5)
+
+
 def _vector(name: str, values, *, positive: bool = False, nonnegative: bool = False):
     if not values:
         raise ValueError(f"{name}: must not be empty")
@@ -88,6 +91,9 @@ class ObserverParams:
         _scalar("tanh_width", self.tanh_width, positive=True)
         _scalar("centre_width", self.centre_width, positive=True)
         _vector("centres", self.centres)
+        if len(self.centres) > MAX_CENTRES:
+            raise ValueError(f"centres: at most {MAX_CENTRES} values ({MAX_CENTRES}**2 neurons per channel), "
+                             f"got {len(self.centres)}")
 
     @property
     def alpha(self) -> float:

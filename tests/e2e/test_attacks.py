@@ -718,7 +718,8 @@ def test_broken_configuration_files_get_one_line_naming_file_and_key(tmp_path):
     names the file and the key, no traceback, within seconds (no huge
     allocation)."""
     results = []
-    for path, key in _broken_configs(tmp_path):
+    cases = _broken_configs(tmp_path)
+    for path, key in cases:
         t0 = time.monotonic()
         try:
             r = subprocess.run(CLI + ["autopilot", str(path), "--instance", str(next(_instances))],
@@ -732,6 +733,6 @@ def test_broken_configuration_files_get_one_line_naming_file_and_key(tmp_path):
     print()
     for row in results:
         print(f"config {row[0]}: exit {row[1]}, {row[2]} stderr lines, {row[3]} s: {row[4]}")
-    for (path, key), (name, code, n, _, last) in zip(_broken_configs(tmp_path), results):
+    for (path, key), (name, code, n, _, last) in zip(cases, results):
         assert code not in (0, None) and n == 1, (name, code, n, last)
         assert "Traceback" not in last and str(path) in last and key in last, (name, last)
