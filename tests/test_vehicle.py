@@ -15,6 +15,7 @@ from ppc_mav.autopilot import modes
 from ppc_mav.autopilot.vehicle import Vehicle
 from ppc_mav.config import load_scenario
 from ppc_mav.mavlink.codec import Codec
+from ppc_mav.mavlink.fastcodec import LockstepCodec
 from sitl.dynamics.frames import euler_to_quat
 
 from pathlib import Path
@@ -412,3 +413,54 @@ def test_a_state_at_gimbal_lock_is_flown_through_not_fatal(pitch):
         assert np.all(np.isfinite(out))
     assert h.v.counters["sim_state:gimbal_lock"] == 5
     assert np.all(np.isfinite(h.v.euler_rates))
+
+
+# -- bounded ground work; SITL sessions ------------------------------------------------------
+
+def test_a_parameter_list_streams_at_a_bounded_rate_and_repeated_requests_are_dropped():
+    from ppc_mav.autopilot.vehicle import PARAM_STREAM_BURST, PARAM_STREAM_HZ
+
+    h = Harness()
+    h.states(0.01)
+    ask = h.gcs.encode(h.gcs.mav.param_request_list_encode(h.v.sysid, 1))
+    for _ in range(100):  # a flood on one link, all at once
+        h.v.on_ground_datagram("gcs", ask, 10.0)
+    h._collect()
+    assert len(h.take("PARAM_VALUE")) == PARAM_STREAM_BURST
+    assert h.v.counters["shed:PARAM_REQUEST_LIST"] == 99
+    n = len(h.v.params)
+    t = 10.0
+    got = PARAM_STREAM_BURST
+    while h.v.param_lists:
+        t += 0.01
+        h.v.on_wall_tick(t)
+        h._collect()
+        got += len(h.take("PARAM_VALUE"))
+    assert got == n  # the whole list, once
+    assert t - 10.0 >= (n - PARAM_STREAM_BURST) / PARAM_STREAM_HZ - 0.011
+
+
+def test_a_sitl_whose_clock_restarts_after_the_link_was_lost_is_a_new_session_and_the_vehicle_disarms():
+    h = Harness()
+    codec = Codec(h.v.sysid, 1)
+    fast = LockstepCodec(codec)
+
+    def state(t_s, wall):
+        ms = int(t_s * 1000)
+        data = fast.encode_attitude(ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) + fast.encode_system_time(int(t_s * 1e6), ms)
+        h.v.on_sim_datagram(data, wall)
+        h._collect()
+
+    for k in range(100):
+        state(k * 0.001, 0.0)
+    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert h.v.armed
+    state(0.0, 0.1)  # a late datagram while the link is up: old, ignored
+    assert h.v.armed and h.v.counters["sim_rejected:old"] == 1
+    h.v.on_wall_tick(1.0)  # the link is lost
+    h._collect()
+    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, modes.STABILIZED, 0, 0, 0, 0, 0))
+    assert [a.result for a in h.take("COMMAND_ACK")][-1] == M.MAV_RESULT_DENIED  # no state to fly
+    state(0.0, 2.0)  # a restarted SITL
+    assert not h.v.armed and h.v.t == 0.0 and h.v.mode == modes.MODES["STABILIZED"]
+    assert any("SITL restarted" in t for t in h.texts())

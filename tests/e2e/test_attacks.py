@@ -723,7 +723,7 @@ def test_broken_configuration_files_get_one_line_naming_file_and_key(tmp_path):
         t0 = time.monotonic()
         try:
             r = subprocess.run(CLI + ["autopilot", str(path), "--instance", str(next(_instances))],
-                               capture_output=True, text=True, timeout=20)
+                               capture_output=True, text=True, timeout=20, check=False)
         except subprocess.TimeoutExpired:  # it started (or is still allocating): no error at all
             results.append((path.name, None, 0, 20.0, "(still running after 20 s)"))
             continue
