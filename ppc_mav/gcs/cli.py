@@ -23,7 +23,7 @@ import sys
 import time
 
 GROUND_PORT = 14550  #: the vehicle sends ground-station telemetry to 127.0.0.1:14550 + N
-PRESTREAM_S = 1.5  #: setpoints streamed before the switch to OFFBOARD (it wants 1 s of stream, on the sim clock)
+PRESTREAM_S = 2.0  #: setpoints streamed before the switch to OFFBOARD (it wants 1 s of stream on the sim clock, which may run slower)
 BAR_ABOVE_S = 3.0  #: flights longer than this get a progress bar
 DEFAULT_SECONDS = 10.0
 
@@ -95,13 +95,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     mode.add_argument("name")
 
     hold = actions.add_parser("hold", help="fly OFFBOARD to one attitude and hold it",
-                              description="Arm, stream the attitude for 1.5 s, switch to OFFBOARD, hold it for "
+                              description="Arm, stream the attitude for 2 s, switch to OFFBOARD, hold it for "
                                           "--seconds, then HOLD and disarm.")
     _add_attitude_options(hold)
     _add_flight_options(hold, "how long to hold, s (default 5)")
 
     fly = actions.add_parser("fly", help="fly a trajectory OFFBOARD: paper, step, sine or csv",
-                             description="Arm, stream the trajectory's first setpoint for 1.5 s, switch to "
+                             description="Arm, stream the trajectory's first setpoint for 2 s, switch to "
                                          "OFFBOARD, fly it for --seconds (t = 0 at the switch), then HOLD "
                                          "and disarm. csv: columns t_s,roll_deg,pitch_deg,yaw_deg[,thrust], "
                                          "linearly interpolated.")

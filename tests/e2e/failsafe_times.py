@@ -131,7 +131,7 @@ def offboard_loss(conn, timeout_s: float = 0.5, step_s: float = 1e-3) -> Reactio
         accepted(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         _fast_stamps(conn, True)
         setpoint = lambda: _setpoint(conn)
-        _pump(conn, 1.2, setpoint)  # 20 Hz before the switch: OFFBOARD wants a stream that ran for 1 s
+        _pump(conn, 2.0, setpoint)  # 20 Hz before the switch: OFFBOARD wants 1 s of stream (sim clock)
         conn.mav.command_long_send(conn.target_system, conn.target_component, M.MAV_CMD_DO_SET_MODE, 0,
                                    M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.OFFBOARD, 0, 0, 0, 0, 0)
         ack = _pump(conn, 1.0, setpoint, until=lambda m: m.get_type() == "COMMAND_ACK"

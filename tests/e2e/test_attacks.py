@@ -620,12 +620,12 @@ def test_offboard_needs_a_second_of_a_two_hertz_stream_not_two_setpoints():
             with SetpointStream(pair, 20.0):
                 time.sleep(0.6)  # 0.6 s of a 20 Hz stream: still too short
                 short = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
-                time.sleep(0.8)  # now more than 1 s
+                time.sleep(1.4)  # now 2 s: more than 1 s even on a slowed simulation clock
                 ran = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
         finally:
             conn.close()
     print(f"\nOFFBOARD after two setpoints 0.1 s apart: {early}; after 0.6 s of 20 Hz: {short}; "
-          f"after 1.4 s: {ran}")
+          f"after 2 s: {ran}")
     assert early[0] == M.MAV_RESULT_DENIED and short[0] == M.MAV_RESULT_DENIED
     assert ran[0] == M.MAV_RESULT_ACCEPTED
 

@@ -85,7 +85,7 @@ def test_mavsdk_connects_reads_sets_arms_and_flies_offboard_attitude():
             assert abs(await par.get_param_float("PPC_K1_R") - 58.0) < 1e-4
             assert await par.get_param_int("PPC_OBS_A") == 9
             await act.arm()
-            for _ in range(25):  # MAVSDK streams only after start(); OFFBOARD wants 1 s of stream first
+            for _ in range(40):  # MAVSDK streams only after start(); OFFBOARD wants 1 s of stream first
                 await off.set_attitude(Attitude(10.0, -5.0, 20.0, 0.5))
                 await asyncio.sleep(0.05)
             await off.start()

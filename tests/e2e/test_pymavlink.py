@@ -100,7 +100,7 @@ def test_offboard_needs_a_running_stream_then_follows_it(gcs):
     acks = command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.OFFBOARD)
     assert [a.result for a in acks] == [M.MAV_RESULT_DENIED]
     assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
-    for _ in range(25):  # 20 Hz for 1.25 s: OFFBOARD wants a stream that has run for a second
+    for _ in range(40):  # 20 Hz for 2 s: OFFBOARD wants 1 s of stream on the sim clock, which may run slow
         send_setpoint(gcs, roll=0.1)
         time.sleep(0.05)
     acks = command(gcs, M.MAV_CMD_DO_SET_MODE, 129, modes.OFFBOARD, timeout=1.0)

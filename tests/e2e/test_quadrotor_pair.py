@@ -22,7 +22,7 @@ def test_quadrotor_takes_off_and_holds_the_offboard_attitude():
         assert pos is not None and abs(pos.z) < 1e-6  # on the ground
         assert wait_for(gcs, "EXTENDED_SYS_STATE", 3.0).landed_state == M.MAV_LANDED_STATE_ON_GROUND
         assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
-        for _ in range(25):  # OFFBOARD wants a stream that has run for a second
+        for _ in range(40):  # OFFBOARD wants 1 s of stream on the sim clock, which may run slow
             send_setpoint(gcs, thrust=0.6)
             time.sleep(0.05)
         assert command(gcs, M.MAV_CMD_DO_SET_MODE, 129, modes.OFFBOARD, timeout=1.0)[0].result == M.MAV_RESULT_ACCEPTED

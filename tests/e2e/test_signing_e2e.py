@@ -168,7 +168,7 @@ def test_unsigned_setpoints_are_no_stream(signed):
             time.sleep(0.05)
         good.send(good.mode(modes.OFFBOARD))
         assert ack_for(conn, M.MAV_CMD_DO_SET_MODE).result == M.MAV_RESULT_DENIED  # no running stream
-        for _ in range(25):  # a signed stream that runs for more than the second OFFBOARD wants
+        for _ in range(40):  # a signed stream that runs for more than the second OFFBOARD wants
             good.send(good.setpoint())
             time.sleep(0.05)
         good.send(good.mode(modes.OFFBOARD, confirmation=1))
