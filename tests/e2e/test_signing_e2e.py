@@ -171,6 +171,7 @@ def test_unsigned_setpoints_are_no_stream(signed):
         for _ in range(40):  # a signed stream that runs for more than the second OFFBOARD wants
             good.send(good.setpoint())
             time.sleep(0.05)
+            drain(conn)  # 2 s of telemetry unread would fill the socket buffer and drop the ACK
         good.send(good.mode(modes.OFFBOARD, confirmation=1))
         assert ack_for(conn, M.MAV_CMD_DO_SET_MODE).result == M.MAV_RESULT_ACCEPTED
         # now only unsigned setpoints: the stream is lost after COM_OF_LOSS_T (1 s)
