@@ -447,15 +447,18 @@ print(n)
 
 def test_a_param_request_list_flood_keeps_the_clock_and_the_heartbeat_and_is_counted():
     """PARAM_REQUEST_LIST from system ids 1-250 at 1000/s for 5 s on the
-    ground-station link, the vehicle armed. Measured on the offboard-API link
-    (telemetry only): how far the simulation clock advanced per wall second
-    (ATTITUDE time_boot_ms) and the longest gap between heartbeats."""
+    ground-station link, the vehicle armed in OFFBOARD (its 20 Hz setpoints on
+    the same link). Measured on the offboard-API link (telemetry only): how
+    far the simulation clock advanced per wall second (ATTITUDE
+    time_boot_ms), the longest gap between heartbeats, and that OFFBOARD held."""
     seconds = 5.0
-    with Pair() as pair:
+    with Pair() as pair, SetpointStream(pair):
         conn = pair.connect()
         api = pair.connect(pair.api_port)
         try:
             assert command_result(conn, ARM, 1)[0] == M.MAV_RESULT_ACCEPTED
+            time.sleep(2.0)  # the setpoint stream has run long enough for OFFBOARD
+            assert command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))[0] == M.MAV_RESULT_ACCEPTED
             drain(api)
             flood = subprocess.Popen([sys.executable, "-c", PARAM_FLOOD, str(18570 + pair.instance), str(pair.sysid),
                                       str(seconds), "1000"], stdout=subprocess.PIPE, text=True)
@@ -483,11 +486,12 @@ def test_a_param_request_list_flood_keeps_the_clock_and_the_heartbeat_and_is_cou
     gaps = [b - a for a, b in zip([time.monotonic() - window] + beats, beats)] if beats else [window]
     rate = (clock[-1][1] - clock[0][1]) / 1000.0 / (clock[-1][0] - clock[0][0]) if len(clock) > 1 else 0.0
     print(f"\nparam flood: {sent} PARAM_REQUEST_LIST in {seconds} s; simulation {rate:.2f} s per wall s; "
-          f"{len(beats)} heartbeats, longest gap {max(gaps):.2f} s; texts {texts}")
+          f"{len(beats)} heartbeats, longest gap {max(gaps):.2f} s; mode after {modes.name(hb.custom_mode)}; "
+          f"texts {texts}")
     assert sent > 0.9 * 1000 * seconds  # it really was 1000/s
     assert rate > 0.5, f"the simulation clock ran at {rate:.2f}x under the flood"
     assert max(gaps) < 1.6, f"no heartbeat for {max(gaps):.2f} s"
-    assert is_armed(hb)
+    assert is_armed(hb) and hb.custom_mode == OFFBOARD, modes.name(hb.custom_mode)
     assert any("shed" in t for t in texts), texts
 
 
