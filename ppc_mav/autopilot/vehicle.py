@@ -35,7 +35,7 @@ from ..control.baseline import BaselineController, BaselineParams
 from ..control.ppc import PPCController
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
-from ..mavlink.signing import Verifier, load_key
+from ..mavlink.signing import StreamStore, Verifier, load_key
 from ..sim import compiled
 from . import ctrlparams, modes
 from .mixer import QuadMixer, RigMixer
@@ -51,7 +51,10 @@ FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink s
 MISSION = modes.MODES["AUTO.MISSION"]
 FLYABLE = modes.MODES
 TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
-DUPLICATE_WINDOW_S = 1.0  # a copy of a command within this (sim) time is a network duplicate
+OFFBOARD_STREAM_S = 1.0  # PX4: OFFBOARD only after the setpoint stream has run for more than a second
+PARAM_STREAM_HZ = 500.0  # PARAM_VALUEs per second per link while a whole list is streamed
+PARAM_STREAM_BURST = 25  # ... and at most this many at once
+NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below this (us) restarted
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 _TWO_PI = 2.0 * math.pi
 #: the signing rejection kinds (ppc_mav.mavlink.signing.Verifier) as the STATUSTEXT names them
@@ -73,11 +76,15 @@ class Vehicle:
         self.cfg = cfg
         self.sysid = cfg.system_id
         key = load_key(cfg.signing_key_file) if cfg.signing_key_file else None
-        verifier = Verifier(key, require=cfg.signing_required) if key else None
+        store = StreamStore(cfg.signing_streams_file or f"{cfg.signing_key_file}.sys{cfg.system_id}.streams") if key else None
+        verifier = Verifier(key, require=cfg.signing_required, store=store) if key else None
         # Ground links are signed when a key is given; the SITL link (loopback,
         # its own process pair) has its own codec and is not.
         self.codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1, verifier=verifier, sign_key=key)
         self.sim_codec = Codec(cfg.system_id, M.MAV_COMP_ID_AUTOPILOT1)
+        # with a key, the SITL's ground truth is signed again before it goes out: nothing on a
+        # signed ground link is unsigned (it keeps the SITL's component id)
+        self.truth_codec = Codec(cfg.system_id, TRUTH_COMPONENT, sign_key=key) if key else None
         self.sim_link = LockstepCodec(self.sim_codec)  # its state and actuator messages without pymavlink objects
         self.mission_reference = MissionReference(scenario.reference)
         self.mav = self.codec.mav
@@ -107,6 +114,7 @@ class Vehicle:
         self.body_rates = np.zeros(3)
         self.setpoint = None
         self.setpoint_times: deque = deque(maxlen=8)
+        self.stream_start = None  # sim time the current unbroken setpoint stream began
         self.mission_t0 = 0.0
         self.yaw_hold = 0.0
         self.active = None  # "ppc" | "baseline" while armed
@@ -116,10 +124,17 @@ class Vehicle:
         self.diag = None
         self.next_control_t = 0.0
         self.sim_lost_announced = False
+        self.sim_fault: str | None = None  # the SITL reported its physics broken (diverged)
+        self.sim_sessions = 0  # SITL sessions seen: a restarted SITL starts its clock at 0 again
+        #: who may be the SITL, asked when the link comes back or a new session starts: a reason
+        #: to refuse or None. The process wires in what the machine can verify (the port's owner).
+        self.check_sim_peer = lambda: None
+        self._peer_refused: str | None = None
+        # link -> [index of the next parameter, tokens, wall time of the last refill]: the
+        # PARAM_REQUEST_LIST being answered there, at PARAM_STREAM_HZ
+        self.param_lists: dict[str, list] = {}
         self.last_wall_heartbeat = -math.inf
         self._last_warning: dict[str, float] = {}
-        self._recent_commands: dict = {}
-        self._acks_sent: list[bytes] = []
         self.gcs_seen: dict[int, float] = {}  # ground-station system id -> sim time of its last heartbeat
         self.gcs_lost = False
         self.last_stamp = None  # time_usec of the last state answered
@@ -231,6 +246,33 @@ class Vehicle:
             except Exception as exc:  # a handler bug must not take the vehicle down
                 self.counters[f"handler_error:{msg.get_type()}"] += 1
                 self.statustext(M.MAV_SEVERITY_ERROR, f"handler error {msg.get_type()}: {type(exc).__name__}")
+        if self.param_lists:
+            self.pump_params(now_wall)
+
+    def shed(self, what: str, n: int = 1) -> None:
+        """Work a ground link asked for and did not get (a repeated request,
+        datagrams beyond the link's budget): counted, and said at most every
+        5 s of simulation time."""
+        self.counters[f"shed:{what}"] += n
+        total = sum(v for k, v in self.counters.items() if k.startswith("shed:"))
+        self._warn("shed", f"ground link busy: {total} requests shed", every_s=5.0)
+
+    def pump_params(self, now_wall: float) -> None:
+        """Stream the parameter lists asked for, at most PARAM_STREAM_HZ per
+        link (as PX4 and ArduPilot pace a parameter download to the link),
+        so that no request, however often repeated, costs more than that."""
+        for link, job in list(self.param_lists.items()):
+            index, tokens, last = job
+            if last is not None:
+                tokens = min(float(PARAM_STREAM_BURST), tokens + max(0.0, now_wall - last) * PARAM_STREAM_HZ)
+            n = min(int(tokens), len(self.params) - index)
+            for spec in self.params.specs[index:index + n]:
+                self._send(link, self.params.value_message(self.mav, spec.name))
+            index += n
+            if index >= len(self.params):
+                del self.param_lists[link]
+            else:
+                self.param_lists[link] = [index, tokens - n, now_wall]
 
     def _report_signing(self) -> None:
         """Signing rejections by kind, in STATUSTEXTs of at most 50
@@ -282,8 +324,11 @@ class Vehicle:
             return
         if kind == "PARAM_REQUEST_LIST":
             if self._for_us(msg):
-                for spec in self.params.specs:
-                    self._send(link, self.params.value_message(self.mav, spec.name))
+                if link in self.param_lists:
+                    # the whole list is on its way to this link's one destination already
+                    self.shed("PARAM_REQUEST_LIST")
+                else:
+                    self.param_lists[link] = [0, float(PARAM_STREAM_BURST), None]
             return
         if kind == "PARAM_REQUEST_READ":
             if self._for_us(msg):
@@ -313,30 +358,17 @@ class Vehicle:
         frame = self.codec.encode(self.mav.command_ack_encode(
             msg.command, RESULT[result], 0, param2, msg.get_srcSystem(), msg.get_srcComponent()))
         self.outgoing.append((link, frame))
-        self._acks_sent.append(frame)
 
     def _command(self, link: str, msg) -> None:
-        """Handle a command once. A byte-identical copy (same sender, command,
-        confirmation and parameters, a network duplicate) within
-        DUPLICATE_WINDOW_S gets the same ACK again and does nothing more; a
-        retransmission carries a new confirmation number and is handled."""
-        params = tuple(getattr(msg, f"param{i}", 0.0) for i in range(1, 8)) if msg.get_type() == "COMMAND_LONG" else (
-            msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
-        key = (msg.get_srcSystem(), msg.get_srcComponent(), int(msg.command), getattr(msg, "confirmation", -1),
-               tuple(repr(p) for p in params))
-        now = self.t if self.t is not None else 0.0
-        self._recent_commands = {k: v for k, v in self._recent_commands.items() if now - v[0] <= DUPLICATE_WINDOW_S}
-        if key in self._recent_commands:
-            self.counters["command_duplicate"] += 1
-            for frame in self._recent_commands[key][1]:
-                self.outgoing.append((link, frame))
-            return
-        self._acks_sent = []
+        """Carry out every command received, copies included, as PX4's
+        commander and ArduPilot do. There is no duplicate cache: a copy
+        cannot be told from a repeated request (pymavlink's arm and disarm
+        helpers send confirmation 0 every time), and answering a repeated
+        request from a cache would ACK what was not done. The commands here
+        set a target state (armed, a mode, an interval), so a network
+        duplicate carried out again changes nothing and its ACCEPTED is
+        true."""
         self._command_once(link, msg)
-        self._recent_commands[key] = (now, self._acks_sent)
-        if len(self._recent_commands) > 256:  # bounded, whatever a flood sends
-            oldest = min(self._recent_commands, key=lambda k: self._recent_commands[k][0])
-            del self._recent_commands[oldest]
 
     def _command_once(self, link: str, msg) -> None:
         cmd = int(msg.command)
@@ -399,6 +431,8 @@ class Vehicle:
             return "no state from the SITL yet"
         if self.sim_lost_announced:
             return "SITL link lost"
+        if self.sim_fault is not None:
+            return self.sim_fault
         if not (np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates))):
             return "attitude state is not finite"
         if self.config_problem is not None:
@@ -477,6 +511,11 @@ class Vehicle:
             return "DENIED", f"mode {modes.name(custom)} is not supported"
         if custom == self.mode:
             return "ACCEPTED", ""
+        blocked = self.arm_blocker() if self.t is not None else "no state from the SITL yet"
+        if blocked in ("SITL link lost", "SITL physics diverged", "no state from the SITL yet") \
+                and custom != modes.MODES["AUTO.LOITER"]:
+            # every mode but HOLD (the failsafe's) flies a state there is none of
+            return "DENIED", f"{modes.name(custom)} refused: {blocked}"[:50]
         if custom == modes.MODES["OFFBOARD"] and not self._setpoint_stream_running():
             return "DENIED", "OFFBOARD needs a running setpoint stream"
         self._enter_mode(custom)
@@ -502,15 +541,20 @@ class Vehicle:
         self.statustext(M.MAV_SEVERITY_INFO, f"Mode {modes.name(previous)} -> {modes.name(custom)}"[:50])
 
     def _setpoint_stream_running(self) -> bool:
-        """A stream counts as running when its last setpoint is younger than
-        one period of the minimum rate (2 Hz: 0.5 s) and the recent ones came
-        at least that often. MAVSDK sends one setpoint and switches at once
-        (then streams at 20 Hz), which PX4 accepts, so one fresh setpoint is
-        enough to start."""
+        """A stream counts as running when it has run without a gap longer
+        than one period of the minimum rate (2 Hz: 0.5 s) for at least
+        OFFBOARD_STREAM_S (1 s), its last setpoint is younger than that
+        period and the recent ones came at least that often: PX4's documented
+        rule ("enables offboard control only after receiving the signal for
+        more than a second", at > 2 Hz). PX4's code checks less (one setpoint
+        younger than COM_OF_LOSS_T), which is why MAVSDK's set-one-setpoint-
+        then-start works there; here a client streams for a second first."""
         if self.t is None or not self.setpoint_times:
             return False
         period = 1.0 / self.cfg.setpoint_min_rate_hz
         if self.t - self.setpoint_times[-1] > period:
+            return False
+        if self.stream_start is None or self.t - self.stream_start < OFFBOARD_STREAM_S:
             return False
         recent = [t for t in self.setpoint_times if self.t - t <= 4 * period]
         if len(recent) >= 2 and (recent[-1] - recent[0]) / (len(recent) - 1) > period:
@@ -536,6 +580,8 @@ class Vehicle:
         if not msg.type_mask & IGNORE_THRUST and not 0.0 <= msg.thrust <= 1.0:
             return self._reject_setpoint("thrust", f"setpoint rejected: thrust {msg.thrust:.4g} outside [0, 1]")
         t = self.t if self.t is not None else 0.0
+        if not self.setpoint_times or t - self.setpoint_times[-1] > 1.0 / self.cfg.setpoint_min_rate_hz:
+            self.stream_start = t  # a gap longer than the minimum rate allows: a new stream
         self.setpoint = setpoint_from_message(msg, t)
         self.setpoint_times.append(t)
 
@@ -652,11 +698,14 @@ class Vehicle:
         self.t, self.t_wall = t, now_wall
         if self.sim_lost_announced:
             self.sim_lost_announced = False
-            self.statustext(M.MAV_SEVERITY_NOTICE, "SITL link regained")
+            if not first:
+                self.statustext(M.MAV_SEVERITY_NOTICE, "SITL link regained")
         if first:
+            self.sim_sessions += 1
             self.yaw_hold = float(self.euler[2])
             self.filter.reset(self._hold_reference())
-            self._autostart()
+            if self.sim_sessions == 1:
+                self._autostart()
         self._update_reference(dt)
         self.ref = self._reference()  # once per step: the law and the telemetry read it
         if self.armed and t + 1e-9 >= self.next_control_t:
@@ -711,8 +760,13 @@ class Vehicle:
         frames, others = self.sim_link.parse_datagram(data)
         if ((frames or others) and all(f.src_component == TRUTH_COMPONENT for f in frames)
                 and all(m.get_srcComponent() == TRUTH_COMPONENT for m in others)):
-            self.outgoing.append(("gcs", bytes(data)))
+            if self.truth_codec is None:
+                self.outgoing.append(("gcs", bytes(data)))
+            elif not frames:  # the truth kinds are not lockstep frames: all of it is in ``others``
+                self.outgoing.append(("gcs", b"".join(self.truth_codec.encode(m) for m in others)))
             return
+        if others:
+            self._sim_messages(others)
         att = stamp = None
         for f in frames:
             kind = f.msgid
@@ -741,15 +795,65 @@ class Vehicle:
             self.counters["sim_repeat"] += 1
             self.outgoing.append(("sim", self.last_actuator))
             return
+        if self.t is None or self.sim_lost_announced:
+            why = self.check_sim_peer()
+            if why is not None:
+                self.counters["sim_rejected:peer"] += 1
+                if why != self._peer_refused:  # announced, never silent; once per reason
+                    self._peer_refused = why
+                    self.statustext(M.MAV_SEVERITY_CRITICAL, f"SITL refused: {why}"[:50])
+                return
+            self._peer_refused = None
         if self.last_stamp is not None and stamp < self.last_stamp:
-            self.counters["sim_rejected:old"] += 1
-            return
+            if not (self.sim_lost_announced and stamp <= NEW_SESSION_START_US):
+                self.counters["sim_rejected:old"] += 1
+                return
+            self._new_sim_session()
         self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
         controls = np.asarray(self.outputs, dtype=float).tolist()
         controls += [0.0] * (16 - len(controls))
         self.last_stamp = stamp
         self.last_actuator = self.sim_link.encode_hil_actuator_controls(stamp, controls, self._base_mode(), 0)
         self.outgoing.append(("sim", self.last_actuator))
+
+    def _new_sim_session(self) -> None:
+        """The SITL was lost and its clock restarts near 0: a restarted SITL
+        (a new session), not a late datagram. Everything that ran on the old
+        clock is dropped and the vehicle starts over disarmed, in its boot
+        mode (STABILIZED), as PX4 comes back disarmed from a simulator
+        restart; autostart is for the first session only."""
+        self.counters["sim_sessions:restarted"] += 1
+        if self.armed:
+            self.arm(False)
+        self.mode = modes.MODES["STABILIZED"]
+        self.t = self.t_wall = None
+        self.last_stamp = self.last_actuator = None
+        self.sim_steps_s.clear()
+        self.setpoint = None
+        self.setpoint_times.clear()
+        self.stream_start = None
+        self.next_control_t = 0.0
+        self.gcs_seen = {}
+        self.gcs_lost = False
+        self._last_warning.clear()
+        self.sim_fault = None
+        self.sim_position_states = 0
+        self.schedule.due = dict.fromkeys(self.schedule.due, 0.0)
+        self.schedule._update_next()
+        self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL restarted: new session, disarmed")
+
+    def _sim_messages(self, msgs) -> None:
+        """Besides states, the SITL sends a HEARTBEAT with MAV_STATE_EMERGENCY
+        in every state once its physics diverged (it then holds the last
+        finite state: a frozen vehicle that no command moves)."""
+        for m in msgs:
+            if (m.get_type() == "HEARTBEAT" and m.system_status == M.MAV_STATE_EMERGENCY
+                    and self.sim_fault is None):
+                self.sim_fault = "SITL physics diverged"
+                self.counters["sim_fault:diverged"] += 1
+                self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL physics diverged: arming refused")
+                if self.armed:
+                    self._sim_loss_action()
 
     def _thrust(self) -> float:
         """Collective thrust (fraction of the maximum): the offboard setpoint's
@@ -856,6 +960,8 @@ class Vehicle:
 
     def on_wall_tick(self, now_wall: float) -> None:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
+        if self.param_lists:
+            self.pump_params(now_wall)
         if self.t_wall is None or now_wall - self.t_wall < self.cfg.sim_timeout_s:
             return
         if not self.sim_lost_announced:
@@ -898,7 +1004,7 @@ class Vehicle:
     def _system_status(self) -> int:
         if self.t is None:
             return M.MAV_STATE_BOOT
-        if self.sim_lost_announced or (self.armed and self.active == "baseline" and self.kind == "ppc"):
+        if self.sim_lost_announced or self.sim_fault is not None or (self.armed and self.active == "baseline" and self.kind == "ppc"):
             return M.MAV_STATE_CRITICAL
         return M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
 
@@ -914,7 +1020,7 @@ class Vehicle:
                    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
                    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_PREARM_CHECK)
         health = sensors
-        if self.t is None or self.sim_lost_announced:
+        if self.t is None or self.sim_lost_announced or self.sim_fault is not None:
             health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS)
         if self.prearm_failure() is not None:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
