@@ -119,6 +119,38 @@ def enter_offboard(h):
     assert h.v.mode == modes.MODES["OFFBOARD"]
 
 
+def set_offboard(h):
+    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 129, modes.OFFBOARD, 0, 0, 0, 0, 0))
+    return h.take("COMMAND_ACK")[-1].result
+
+
+def test_one_fresh_setpoint_enters_offboard_by_default_as_px4s_code_allows():
+    h = Harness()
+    h.states(0.01)
+    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert set_offboard(h) == M.MAV_RESULT_DENIED  # no setpoint at all
+    h.setpoint()
+    h.states(0.6)  # older than one period of the 2 Hz minimum rate
+    assert set_offboard(h) == M.MAV_RESULT_DENIED
+    h.states(1.5)  # the stale one no longer counts toward the stream's rate
+    h.setpoint()
+    assert set_offboard(h) == M.MAV_RESULT_ACCEPTED and h.v.mode == modes.MODES["OFFBOARD"]
+
+
+def test_with_offboard_stream_s_the_stream_must_have_run_that_long():
+    h = Harness(offboard_stream_s=1.0)
+    h.states(0.01)
+    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    for _ in range(10):  # 0.5 s of a 20 Hz stream
+        h.setpoint()
+        h.states(0.05)
+    assert set_offboard(h) == M.MAV_RESULT_DENIED
+    for _ in range(11):  # now just over 1 s without a gap
+        h.setpoint()
+        h.states(0.05)
+    assert set_offboard(h) == M.MAV_RESULT_ACCEPTED
+
+
 def test_a_stream_below_two_hz_counts_as_lost():
     h = Harness()
     h.states(0.01)

@@ -93,6 +93,7 @@ class AutopilotConfig:
     gcs_loss_timeout_s: float = field(default=5.0, metadata={"doc": "COM_DL_LOSS_T: armed and no ground-station heartbeat for this long -> HOLD (ArduPilot FS_GCS_TIMEOUT default 5 s)"})
     gcs_loss_action: int = field(default=0, metadata={"doc": "NAV_DLL_ACT: 0 warn only (PX4's default), 1 HOLD"})
     setpoint_min_rate_hz: float = field(default=2.0, metadata={"doc": "a setpoint stream slower than this does not count as running (PX4: 2 Hz)"})
+    offboard_stream_s: float = field(default=0.0, metadata={"doc": "how long the setpoint stream must have run before OFFBOARD is entered: 0 follows PX4's code (one fresh setpoint, so MAVSDK's set-once-then-start() works), 1.0 PX4's documented rule (more than a second); 0-10 s"})
     ref_filter_rad_s: float = field(default=10.0, metadata={"doc": "REF_FILT_W: bandwidth of the setpoint smoothing filter"})
     autostart: Literal["none", "mission", "stabilized"] = field(default="none", metadata={"doc": "arm and enter this mode at the first state from the SITL (for scripted runs)"})
     sim_timeout_s: float = field(default=0.2, metadata={"doc": "wall time without a state from the SITL before the link counts as lost"})
@@ -119,7 +120,8 @@ class AutopilotConfig:
         # the same ranges as the parameters they start (COM_OF_LOSS_T, COM_DL_LOSS_T, REF_FILT_W)
         for name, low, high in (("offboard_loss_timeout_s", 0.05, 60.0), ("gcs_loss_timeout_s", 0.5, 300.0),
                                 ("ref_filter_rad_s", 0.1, 500.0), ("setpoint_min_rate_hz", 0.1, 1000.0),
-                                ("sim_timeout_s", 0.01, 60.0), ("spin_us", 0.0, 1e6)):
+                                ("sim_timeout_s", 0.01, 60.0), ("spin_us", 0.0, 1e6),
+                                ("offboard_stream_s", 0.0, 10.0)):
             v = getattr(self, name)
             if not (math.isfinite(v) and low <= v <= high):
                 raise ValueError(f"{name}: must be in [{low:g}, {high:g}], got {v!r}")

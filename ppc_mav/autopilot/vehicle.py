@@ -51,7 +51,6 @@ FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink s
 MISSION = modes.MODES["AUTO.MISSION"]
 FLYABLE = modes.MODES
 TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
-OFFBOARD_STREAM_S = 1.0  # PX4: OFFBOARD only after the setpoint stream has run for more than a second
 PARAM_STREAM_HZ = 500.0  # PARAM_VALUEs per second per link while a whole list is streamed
 PARAM_STREAM_BURST = 25  # ... and at most this many at once
 NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below this (us) restarted
@@ -541,20 +540,21 @@ class Vehicle:
         self.statustext(M.MAV_SEVERITY_INFO, f"Mode {modes.name(previous)} -> {modes.name(custom)}"[:50])
 
     def _setpoint_stream_running(self) -> bool:
-        """A stream counts as running when it has run without a gap longer
-        than one period of the minimum rate (2 Hz: 0.5 s) for at least
-        OFFBOARD_STREAM_S (1 s), its last setpoint is younger than that
-        period and the recent ones came at least that often: PX4's documented
-        rule ("enables offboard control only after receiving the signal for
-        more than a second", at > 2 Hz). PX4's code checks less (one setpoint
-        younger than COM_OF_LOSS_T), which is why MAVSDK's set-one-setpoint-
-        then-start works there; here a client streams for a second first."""
+        """A stream counts as running when its last setpoint is younger than
+        one period of the minimum rate (2 Hz: 0.5 s), the recent ones came at
+        least that often, and it has run without such a gap for
+        ``offboard_stream_s``. With the default 0 this is PX4's code (one
+        setpoint younger than COM_OF_LOSS_T enables OFFBOARD), under which
+        MAVSDK's set-one-setpoint-then-``start()`` works; 1.0 is PX4's
+        documented rule ("enables offboard control only after receiving the
+        signal for more than a second")."""
         if self.t is None or not self.setpoint_times:
             return False
         period = 1.0 / self.cfg.setpoint_min_rate_hz
         if self.t - self.setpoint_times[-1] > period:
             return False
-        if self.stream_start is None or self.t - self.stream_start < OFFBOARD_STREAM_S:
+        need = self.cfg.offboard_stream_s
+        if need > 0.0 and (self.stream_start is None or self.t - self.stream_start < need):
             return False
         recent = [t for t in self.setpoint_times if self.t - t <= 4 * period]
         if len(recent) >= 2 and (recent[-1] - recent[0]) / (len(recent) - 1) > period:

@@ -611,8 +611,11 @@ def test_a_captured_frame_stays_a_replay_after_64_other_streams_evict_its_stream
 
 # -- 8. OFFBOARD only after the setpoint stream has run ---------------------------------------
 
-def test_offboard_needs_a_second_of_a_two_hertz_stream_not_two_setpoints():
-    with Pair() as pair:
+def test_offboard_needs_a_second_of_a_two_hertz_stream_not_two_setpoints(tmp_path):
+    """With ``offboard_stream_s = 1`` (PX4's documented rule) two setpoints
+    0.1 s apart, and 0.6 s of a 20 Hz stream, do not enter OFFBOARD; 2 s do."""
+    config = config_with(tmp_path, "paper_case1_inverse_law.toml", "[autopilot]\noffboard_stream_s = 1.0\n")
+    with Pair(str(config)) as pair:
         conn = pair.connect()
         try:
             assert command_result(conn, ARM, 1)[0] == M.MAV_RESULT_ACCEPTED
@@ -632,6 +635,24 @@ def test_offboard_needs_a_second_of_a_two_hertz_stream_not_two_setpoints():
           f"after 2 s: {ran}")
     assert early[0] == M.MAV_RESULT_DENIED and short[0] == M.MAV_RESULT_DENIED
     assert ran[0] == M.MAV_RESULT_ACCEPTED
+
+
+def test_by_default_offboard_follows_px4s_code_one_fresh_setpoint_as_mavsdk_sends_it():
+    """The default is PX4's code: MAVSDK sets one setpoint and calls start()
+    at once; with no setpoint OFFBOARD is refused (a stale one: tests/test_vehicle.py)."""
+    with Pair() as pair:
+        conn = pair.connect()
+        try:
+            assert command_result(conn, ARM, 1)[0] == M.MAV_RESULT_ACCEPTED
+            none = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
+            conn.mav.set_attitude_target_send(0, pair.sysid, 1, 0b00000111, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
+            with SetpointStream(pair, 20.0):  # MAVSDK streams by itself once start() is called
+                fresh = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
+        finally:
+            conn.close()
+    print(f"\nOFFBOARD with no setpoint: {none}; after one fresh setpoint: {fresh}")
+    assert none[0] == M.MAV_RESULT_DENIED
+    assert fresh[0] == M.MAV_RESULT_ACCEPTED
 
 
 # -- 7. with signing required, everything on the ground link is signed ------------------------
