@@ -1,4 +1,6 @@
-"""The ``ppc-mav`` command line: it only wires the rings together."""
+"""ppc-mav: fly the prescribed-performance attitude controller offline, in a MAVLink SITL pair, and analyse the flights.
+
+This module only wires the rings together."""
 
 from __future__ import annotations
 
@@ -141,7 +143,7 @@ def _cmd_autopilot(args) -> int:
     from .autopilot.process import main as autopilot_main
 
     scenario = _scenario_for(args)
-    return autopilot_main(scenario, scenario.autopilot.for_instance(args.instance))
+    return autopilot_main(scenario, scenario.autopilot.for_instance(args.instance), stop_at_s=args.duration)
 
 
 def _cmd_sim(args) -> int:
@@ -162,15 +164,15 @@ def _cmd_sitl(args) -> int:
         extra += ["--speed", str(args.speed)]
     if args.no_lockstep:
         extra += ["--no-lockstep"]
-    if args.duration is not None:
-        extra += ["--duration", str(args.duration)]
+    duration = ["--duration", str(args.duration)] if args.duration is not None else []
+    extra += duration
     if args.record:
         if args.count != 1:
             raise SystemExit("ppc-mav sitl: --record takes one vehicle (--count 1)")
         extra += ["--record", args.record]
     if args.count < 1:
         raise SystemExit("ppc-mav sitl: --count must be >= 1")
-    extra_ap = ["--autostart", args.autostart] if args.autostart else []
+    extra_ap = (["--autostart", args.autostart] if args.autostart else []) + duration
     if args.no_spin:
         extra += ["--no-spin"]
         extra_ap += ["--no-spin"]
@@ -296,6 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ap = sub.add_parser("autopilot", help="run the autopilot process alone")
     _add_pair_options(ap, sim=False)
+    ap.add_argument("--duration", type=float, help="stop once the state of this simulated time is answered "
+                                                   "(the SITL's --duration: the end of the run, not a lost link)")
     ap.set_defaults(func=_cmd_autopilot)
 
     sim = sub.add_parser("sim", help="run the SITL physics process alone")
@@ -316,6 +320,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ppc-mav: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if "cannot bind" not in str(exc):
+            raise
+        # a child of `ppc-mav sitl` that lost a race for its port, or `ppc-mav autopilot` / `sim` alone
+        print(f"ppc-mav {args.command}: {exc}; another pair may be running: stop it, or use --instance N",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -7,6 +7,13 @@ duration, stop the recorder, and analyse the log alone (``ppc-mav analyze``)
 into metrics.json and figures. The two scenarios: the paper's Case 1
 trajectory on the paper's rig, and a step with a wind gust on the 6-DOF
 quadrotor.
+
+Each flight is then held to what it claims: the log must show the vehicle
+armed in AUTO.MISSION from the start to the end of the run, with no
+failsafe, no fallback to the baseline and no critical error
+(:mod:`ppc_mav.analysis.events`); otherwise the demo ends with one line
+saying what flew instead and exit code 1. Ctrl-C or SIGTERM to this process
+alone stops the pair and the recorder it started.
 """
 
 from __future__ import annotations
@@ -15,11 +22,19 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+MODE = "AUTO.MISSION"  #: the mode every demo flight claims to fly from start to end (--autostart mission)
+
+
+class FlightFailed(RuntimeError):
+    """A flight did not fly what it claims; the message is the one line to print."""
 
 
 @dataclass(frozen=True)
@@ -39,10 +54,19 @@ def _cli(*args) -> list[str]:
     return [sys.executable, "-m", "ppc_mav.cli", *args]
 
 
+def _read_pair(pair: subprocess.Popen, lines: list[str]) -> None:
+    """Keep the pair's output for an error message; pass its first-run compile lines on at once."""
+    for line in pair.stdout:
+        lines.append(line)
+        if "compil" in line:
+            print(line.rstrip(), file=sys.stderr, flush=True)
+
+
 def fly_and_analyse(flight: DemoFlight, out: Path, instance: int, speed: float, seconds: float | None,
                     quiet: bool = False) -> dict:
     from tqdm import tqdm
 
+    from .analysis.events import check_flew, read_events
     from .analysis.figures import write_figures
     from .analysis.from_log import read_log
     from .analysis.metrics import compute_metrics, summary_table
@@ -58,54 +82,98 @@ def fly_and_analyse(flight: DemoFlight, out: Path, instance: int, speed: float, 
         log_path.unlink()
     recorder = subprocess.Popen(_cli("log", "--out", str(log_path), "--instance", str(instance)),
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    time.sleep(0.8)  # listening before the vehicle's first datagram
-    if recorder.poll() is not None:
-        raise RuntimeError(f"the recorder did not start: {recorder.stderr.read()}")
-    pair = subprocess.Popen(_cli("sitl", str(config), "--instance", str(instance), "--speed", str(speed),
-                                 "--autostart", "mission", "--duration", str(duration)),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    expected = duration / speed if speed > 0 else duration / 3.0
-    total = max(1, int(round(duration)))
-    with tqdm(total=total, unit="sim s", desc=flight.name, disable=quiet, file=sys.stderr) as bar:
-        t0 = time.monotonic()
-        while pair.poll() is None:
-            time.sleep(0.2)
-            done = int(min(total - 1, (time.monotonic() - t0) / expected * total))
-            bar.update(max(0, done - bar.n))  # an estimate from the pace until the pair reports
-        bar.update(total - bar.n)
-    pair_out = pair.stdout.read()
-    time.sleep(0.3)  # the last datagrams in flight
-    recorder.send_signal(signal.SIGINT)
+    pair = None
     try:
-        recorder.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        recorder.kill()
-        recorder.wait()
+        time.sleep(0.8)  # listening before the vehicle's first datagram
+        if recorder.poll() is not None:
+            raise FlightFailed(f"the recorder did not start: {recorder.stderr.read().strip()}")
+        pair = subprocess.Popen(_cli("sitl", str(config), "--instance", str(instance), "--speed", str(speed),
+                                     "--autostart", "mission", "--duration", str(duration)),
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        lines: list[str] = []
+        reader = threading.Thread(target=_read_pair, args=(pair, lines), daemon=True)
+        reader.start()
+        expected = duration / speed if speed > 0 else duration / 3.0
+        total = max(1, int(round(duration)))
+        with tqdm(total=total, unit="sim s", desc=flight.name, disable=quiet, file=sys.stderr) as bar:
+            t0 = time.monotonic()
+            while pair.poll() is None:
+                time.sleep(0.2)
+                done = int(min(total - 1, (time.monotonic() - t0) / expected * total))
+                bar.update(max(0, done - bar.n))  # an estimate from the pace until the pair reports
+            bar.update(total - bar.n)
+        reader.join(timeout=5)
+        pair_out = "".join(lines)
+        time.sleep(0.3)  # the last datagrams in flight
+    finally:
+        # also on Ctrl-C / SIGTERM to this process alone: the pair stops its own children on SIGTERM
+        for p in (pair, recorder):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT if p is recorder else signal.SIGTERM)
+        for p in (pair, recorder):
+            if p is None:
+                continue
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
     if pair.returncode != 0:
-        raise RuntimeError(f"the SITL pair for {flight.name} exited with {pair.returncode}:\n{pair_out}")
+        last = [ln for ln in pair_out.splitlines() if ln.strip()][-1:] or ["(no output)"]
+        raise FlightFailed(f"the SITL pair exited with {pair.returncode}: {last[0]}")
+    events = read_events(log_path)
     ts, info = read_log(log_path)
     window = info.first_armed_s + min(scenario.run.transient_s, 0.5 * (info.last_s - info.first_armed_s))
     metrics = compute_metrics(ts, transient_s=window)
     metrics.update({"scenario": flight.name, "config": flight.config, "log": str(log_path),
-                    "messages": info.messages, "torn_tail": info.torn_tail})
+                    "messages": info.messages, "torn_tail": info.torn_tail, "events": events.as_dict()})
     save_timeseries(out / "timeseries.npz", ts)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     figures = write_figures(ts, out, title=flight.name)
     print(f"\n{flight.name}: {flight.what}")
+    for line in events.lines():
+        print(line)
     print(summary_table(metrics))
-    return {"name": flight.name, "out": str(out), "figures": [str(f) for f in figures], "metrics": metrics}
+    problem = check_flew(events, MODE)
+    return {"name": flight.name, "out": str(out), "figures": [str(f) for f in figures], "metrics": metrics,
+            "problem": problem}
 
 
 def run_demo(out: Path, instance: int = 0, speed: float = 0.0, seconds: float | None = None,
              only: str | None = None, quiet: bool = False) -> int:
+    from .config import load_scenario
+    from .ports import clash, pair_ports
+
+    flights = [f for f in FLIGHTS if not only or f.name == only]
+    ap = load_scenario(ROOT / flights[0].config).autopilot
+    # the pair's ports and the recorder's (the ground-station port the vehicle sends to)
+    taken = clash(lambda i: pair_ports(ap.for_instance(i)) + [
+        (ap.for_instance(i).gcs_remote_port, "the recorder's ground-station port")], instance)
+    if taken:
+        print(f"ppc-mav demo: {taken}", file=sys.stderr)
+        return 1
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt  # unwinds through fly_and_analyse, which stops its children
+
+    old = signal.signal(signal.SIGTERM, stop)
     results = []
-    for flight in FLIGHTS:
-        if only and flight.name != only:
-            continue
-        results.append(fly_and_analyse(flight, out / flight.name, instance, speed, seconds, quiet))
+    try:
+        for flight in flights:
+            try:
+                results.append(fly_and_analyse(flight, out / flight.name, instance, speed, seconds, quiet))
+            except FlightFailed as exc:
+                print(f"ppc-mav demo: {flight.name}: {exc}", file=sys.stderr)
+                return 1
+    finally:
+        signal.signal(signal.SIGTERM, old)
     print("\nwritten:")
     for r in results:
         m = r["metrics"]
         verdict = "held" if m["funnel_held"] else f"left at t = {m['first_violation_s']:.3f} s"
-        print(f"  {r['out']}/  flight.tlog, metrics.json, {len(r['figures'])} figures (prescribed bounds {verdict})")
-    return 0
+        print(f"  {r['out']}/  flight.tlog, metrics.json, timeseries.npz, {len(r['figures'])} figures "
+              f"(prescribed bounds {verdict})")
+    failed = [r for r in results if r["problem"]]
+    for r in failed:
+        print(f"ppc-mav demo: {r['name']} did not fly what it claims: {r['problem']}", file=sys.stderr)
+    return 1 if failed else 0

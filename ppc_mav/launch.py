@@ -26,11 +26,19 @@ def describe(scenario, instance: int) -> str:
     ap = scenario.autopilot.for_instance(instance)
     return (f"vehicle {instance}: sysid {ap.system_id}; connect a ground station to udp:{ap.remote_host}:{ap.gcs_remote_port} "
             f"(e.g. mavproxy.py --master=udpin:0.0.0.0:{ap.gcs_remote_port}), MAVSDK to udpin://0.0.0.0:{ap.api_remote_port}; "
-            f"SITL link {ap.sim_remote_port} <-> {ap.sim_local_port}")
+            f"SITL link {ap.sim_remote_port} <-> {ap.sim_local_port}\n"
+            "  MAVProxy's 'mode NAME' fails for PX4 vehicles; in MAVProxy type 'long DO_SET_MODE 1 6' (OFFBOARD), "
+            "'long DO_SET_MODE 1 4 3' (HOLD), 'long DO_SET_MODE 1 7' (STABILIZED); or use 'ppc-mav gcs mode NAME'")
 
 
 def run_pair(config: str, scenario, instance: int, count: int, extra_sim: list[str], extra_ap: list[str] = (),
              grace_s: float = 3.0) -> int:
+    from .ports import clash, pair_ports
+
+    taken = clash(lambda i: pair_ports(scenario.autopilot.for_instance(i)), instance, count)
+    if taken:
+        print(f"ppc-mav sitl: {taken}", file=sys.stderr)
+        return 1
     procs: list[subprocess.Popen] = []
     stopping = {"flag": False}
 

@@ -86,8 +86,11 @@ class Sitl:
         else:
             self.air = Rig(scenario.make_plant(), self.model, scenario.initial_state, step_kernel=compiled_rig_kernel())
             if self.air.step_kernel is not None:  # compile (or load the cache) now, not at the first step
-                Rig(scenario.make_plant(), self.model, scenario.initial_state,
-                    step_kernel=self.air.step_kernel).advance(0.0, np.zeros(3), self.dt, 1, True)
+                from ppc_mav.firstrun import compiling
+
+                with compiling("sitl", "rig physics"):
+                    Rig(scenario.make_plant(), self.model, scenario.initial_state,
+                        step_kernel=self.air.step_kernel).advance(0.0, np.zeros(3), self.dt, 1, True)
         self.k = 0
         self.u = np.zeros(self.air.inputs)
         self.link = UdpEndpoint(("127.0.0.1", local_port), ("127.0.0.1", autopilot_port), name="sitl")
@@ -232,12 +235,17 @@ class Sitl:
                         last_send = now
                     if now - waited_since > self.cfg.quiet_timeout_s and not self.quiet_reported:
                         self.quiet_reported = True
-                        print(f"sitl: autopilot quiet for {now - waited_since:.1f} s; holding at t = {self.t:.3f} s",
-                              file=sys.stderr, flush=True)
+                        if self.first_step_wall is None:  # start-up (a first run compiles): not a lost link
+                            print("sitl: waiting for the autopilot's first answer before the first step",
+                                  file=sys.stderr, flush=True)
+                        else:
+                            print(f"sitl: autopilot quiet for {now - waited_since:.1f} s; holding at "
+                                  f"t = {self.t:.3f} s", file=sys.stderr, flush=True)
                     continue
                 if self.quiet_reported:
                     self.quiet_reported = False
-                    print(f"sitl: autopilot back at t = {self.t:.3f} s", file=sys.stderr, flush=True)
+                    if self.first_step_wall is not None:
+                        print(f"sitl: autopilot back at t = {self.t:.3f} s", file=sys.stderr, flush=True)
                 if self.first_step_wall is None:
                     self.first_step_wall = time.monotonic()
                 self.advance(u)
@@ -278,8 +286,9 @@ def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: in
     signal.signal(signal.SIGINT, stop)
     mode = "lockstep" if sitl_cfg.lockstep else "free-running"
     pace = "as fast as possible" if sitl_cfg.speed == 0 else f"{sitl_cfg.speed:g}x real time"
-    print(f"sitl: {sitl_cfg.airframe} at {scenario.run.control_rate_hz:g} Hz, {mode}, {pace}; "
-          f"udp {local_port} <-> autopilot {autopilot_port}", flush=True)
+    sys.stdout.write(f"sitl: {sitl_cfg.airframe} at {scenario.run.control_rate_hz:g} Hz, {mode}, {pace}; "
+                     f"udp {local_port} <-> autopilot {autopilot_port}\n")  # one write: stdout is shared
+    sys.stdout.flush()
     steps = None if duration_s is None else int(round(duration_s * scenario.run.control_rate_hz))
     try:
         sim.run(max_steps=steps)

@@ -207,12 +207,14 @@ def summary_table(metrics: Mapping[str, Any]) -> str:
     transient = _require(metrics, "transient_s")
 
     header = (f"{'axis':<10} {'rms e [rad]':>12} {'max|e| [rad]':>13} "
-              f"{'margin':>9} {'max|u|':>10} {'obs rms':>10}")
+              f"{'margin [-]':>10} {'max|u| [*]':>10} {'obs rms [rad/s2]':>16}")
     lines = [f"window t >= {transient:g} s", header, "-" * len(header)]
     for name in names:
         obs_val = None if obs is None else obs[name]
         lines.append(f"{name:<10} {_fmt(rms[name]):>12} {_fmt(emax[name]):>13} "
-                     f"{_fmt(margin[name], '.3f'):>9} {_fmt(umax[name]):>10} {_fmt(obs_val):>10}")
+                     f"{_fmt(margin[name], '.3f'):>10} {_fmt(umax[name]):>10} {_fmt(obs_val):>16}")
+    lines.append("margin: 1 - |z1|, 0 at the bound; [*] u in the model's input units (the paper's rig: N, N, "
+                 "N m); obs rms: observer error on Delta2")
 
     if _require(metrics, "funnel_held"):
         lines.append(f"funnel held: yes (min margin {_fmt(_require(metrics, 'min_funnel_margin'), '.3f')})")

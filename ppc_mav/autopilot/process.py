@@ -31,8 +31,11 @@ class Autopilot:
     instead of spinning out a whole time slice (``ppc-mav bench``
     measures both)."""
 
-    def __init__(self, scenario, cfg: AutopilotConfig, spin_yield: bool = True):
+    def __init__(self, scenario, cfg: AutopilotConfig, spin_yield: bool = True, stop_at_s: float | None = None):
         self.cfg = cfg
+        #: a run of known length (``--duration``) ends once the state of that time is answered, as the
+        #: SITL ends there: the SITL link going quiet afterwards is the end of the run, not a failsafe
+        self.stop_at_s = stop_at_s
         self.spin_yield = spin_yield
         self.vehicle = Vehicle(scenario, cfg)
         host = cfg.remote_host
@@ -111,6 +114,7 @@ class Autopilot:
                 for data, _ in sim.receive():
                     self.vehicle.on_sim_datagram(data, now)
                     self.flush()
+                self._check_end()
                 fast = now - last_sim < FAST_STREAM_S
                 last_sim = now
             if gcs.sock in ready or api.sock in ready:
@@ -126,7 +130,13 @@ class Autopilot:
             return False
         self.vehicle.on_sim_datagram(data, time.monotonic())
         self.flush()
+        self._check_end()
         return True
+
+    def _check_end(self) -> None:
+        t = self.vehicle.t
+        if self.stop_at_s is not None and t is not None and t >= self.stop_at_s - 1e-9:
+            self.running = False
 
     def _poll_ground(self, now: float) -> None:
         for name in ("gcs", "api"):
@@ -139,15 +149,25 @@ class Autopilot:
             link.close()
 
 
-def main(scenario, cfg: AutopilotConfig, spin_yield: bool = True) -> int:
-    ap = Autopilot(scenario, cfg, spin_yield=spin_yield)
+def main(scenario, cfg: AutopilotConfig, spin_yield: bool = True, stop_at_s: float | None = None) -> int:
+    from ..firstrun import compiling
+
+    # The vehicle compiles (or loads) its law while it is built, before any
+    # socket is bound: a SITL or a ground station then meets a vehicle that
+    # answers at once, and the SITL link's watchdog only starts at the first
+    # state (as PX4's simulator link waits for the simulator).
+    with compiling("autopilot", "controller"):
+        ap = Autopilot(scenario, cfg, spin_yield=spin_yield, stop_at_s=stop_at_s)
 
     def stop(signum, frame):
         ap.running = False
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    print(ap.describe(), flush=True)
+    # one write per line: the SITL shares this stdout under `ppc-mav sitl`, and print()'s
+    # separate write of the newline let its line run into this one
+    sys.stdout.write(ap.describe() + "\n")
+    sys.stdout.flush()
     try:
         ap.run()
     finally:

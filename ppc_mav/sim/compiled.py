@@ -474,14 +474,18 @@ class CompiledPPC:
         self._saved = np.zeros(6 + 3 * k)
 
     def warm_up(self) -> None:
-        """One step on a harmless state, so numba compiles (or loads its
-        cache) before the first real step needs it."""
+        """One :meth:`step_into` (the autopilot's hot path, the kernel it
+        calls) on a harmless state, so numba compiles or loads exactly that
+        specialisation before the first real step needs it. :meth:`step`
+        passes other array types and is a specialisation of its own: warming
+        it would compile a second one the autopilot never runs."""
         x = np.zeros((2, 3))
         ref = np.zeros((3, 3))
         try:
-            self.step(self.init(0.0, x, ref), 0.001, x, ref)
+            state = self.init(0.0, x, ref)
         except ValueError:
-            pass  # an initial bound that excludes zero error: nothing to warm
+            return  # an initial bound that excludes zero error: nothing to warm
+        self.step_into(state, 0.001, np.zeros(6), ref)
 
     def init(self, t, x, ref) -> CompiledPPCState:
         ref_state = self.reference_controller.init(t, x, ref)
