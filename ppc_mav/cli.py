@@ -94,7 +94,11 @@ def _cmd_analyze(args) -> int:
         window = info.first_armed_s + 0.5 * (info.last_s - info.first_armed_s)
         print(f"note: the flight is shorter than the {args.transient:g} s transient; "
               f"steady-state metrics from t = {window:.2f} s", file=sys.stderr)
+    from .analysis import events as events_mod
+
+    events = events_mod.read_events(args.log)
     metrics = compute_metrics(ts, transient_s=window)
+    metrics["events"] = events.as_dict()
     metrics.update({"log": str(args.log), "messages": info.messages, "ppc_samples": info.ppc_samples,
                     "truth_samples": info.truth_samples, "first_armed_s": info.first_armed_s,
                     "torn_tail": info.torn_tail, "transient_after_arming_s": args.transient})
@@ -104,6 +108,9 @@ def _cmd_analyze(args) -> int:
     save_timeseries(out / "timeseries.npz", ts)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     figures = [] if args.no_figures else write_figures(ts, out, title=Path(args.log).stem)
+    for line in events.lines():
+        print(line)
+    print(events_mod.REFERENCE_NOTE)
     print(summary_table(metrics))
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
     return 0

@@ -66,7 +66,7 @@ def fly_and_analyse(flight: DemoFlight, out: Path, instance: int, speed: float, 
                     quiet: bool = False) -> dict:
     from tqdm import tqdm
 
-    from .analysis.events import check_flew, read_events
+    from .analysis.events import REFERENCE_NOTE, check_flew, read_events
     from .analysis.figures import write_figures
     from .analysis.from_log import read_log
     from .analysis.metrics import compute_metrics, summary_table
@@ -133,6 +133,7 @@ def fly_and_analyse(flight: DemoFlight, out: Path, instance: int, speed: float, 
     print(f"\n{flight.name}: {flight.what}")
     for line in events.lines():
         print(line)
+    print(REFERENCE_NOTE)
     print(summary_table(metrics))
     problem = check_flew(events, MODE)
     return {"name": flight.name, "out": str(out), "figures": [str(f) for f in figures], "metrics": metrics,

@@ -31,6 +31,10 @@ M = mavutil.mavlink
 AUTOPILOT_COMPONENT = 1
 ARMED_FLAG = M.MAV_MODE_FLAG_SAFETY_ARMED
 
+#: what a log's errors are measured against (the PPC internals' yd), said wherever they are printed
+REFERENCE_NOTE = ("errors e = attitude - yd, yd the reference the law tracked (the vehicle's filtered setpoint "
+                  "in OFFBOARD and HOLD, the mission's reference in AUTO.MISSION), not the raw setpoint stream")
+
 
 @dataclass(frozen=True)
 class Event:

@@ -554,6 +554,11 @@ class Vehicle:
             name = _param_name(msg.param_id)
             if name not in self.params.index:
                 self.counters["param_read_rejected"] += 1
+                # PARAM_ERROR answers a get as a set ("parameter set/get error"): the
+                # client can say the name is unknown instead of timing out
+                self._send(link, self.mav.param_error_encode(
+                    msg.get_srcSystem(), msg.get_srcComponent(), _param_id_bytes(msg.param_id), -1,
+                    M.MAV_PARAM_ERROR_DOES_NOT_EXIST))
                 return
         self._send(link, self.params.value_message(self.mav, name))
 

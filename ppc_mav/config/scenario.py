@@ -178,9 +178,17 @@ def scenario_from_table(doc: dict, source: str) -> Scenario:
     ref_kind, ref_params = _tagged(doc["reference"], rw, "kind", REFERENCES)
     reference = build(REFERENCES[ref_kind], ref_params, rw.child("params"))
 
+    m = entry.model(nominal).width
+    # each per-channel key against the vehicle's width first, so that the key
+    # that is wrong is named (PerformanceParams alone takes rho0's length as
+    # the width and would blame the next key)
+    pdoc = doc["performance"]
+    for key, value in (pdoc.items() if isinstance(pdoc, dict) else ()):
+        if isinstance(value, list) and len(value) != m:
+            raise top.child("performance").error(
+                f"needs {m} values (one per channel of {vehicle!r}), got {len(value)}", key)
     performance = build(PerformanceParams, doc["performance"], top.child("performance"))
 
-    m = entry.model(nominal).width
     if performance.width != m:
         raise top.child("performance").error(f"has {performance.width} channels, the vehicle {vehicle!r} has {m}")
 

@@ -222,8 +222,14 @@ class _Session:
         return ack
 
 
-def _fly(session: _Session, stream, seconds: float, rate_hz: float, arm: bool) -> None:
-    """Arm, pre-stream, OFFBOARD, stream for ``seconds``, HOLD, disarm (see the ``fly`` help)."""
+def _fly(session: _Session, stream, seconds: float, rate_hz: float, arm: bool,
+         hold_tolerance_deg: float | None = None, stream_thrust: float | None = None) -> None:
+    """Arm, pre-stream, OFFBOARD, stream for ``seconds``, HOLD, disarm (see the ``fly`` help).
+
+    With ``hold_tolerance_deg`` (``hold``: one constant attitude) the attitude
+    at the end must be that close to the setpoint on every axis, or this
+    raises GcsError after the vehicle is back in HOLD (and disarmed)."""
+    missed = None
     from tqdm import tqdm
 
     from .client import GcsError
@@ -264,8 +270,11 @@ def _fly(session: _Session, stream, seconds: float, rate_hz: float, arm: bool) -
         a = v.attitude
         if a is not None:
             print(f"final attitude: roll {_deg(a.roll_rad)} pitch {_deg(a.pitch_rad)} yaw {_deg(a.yaw_rad)} deg "
-                  f"(setpoint roll {_deg(sp.roll_rad)} pitch {_deg(sp.pitch_rad)} yaw {_deg(sp.yaw_rad)} deg)",
-                  flush=True)
+                  f"(the streamed setpoint: roll {_deg(sp.roll_rad)} pitch {_deg(sp.pitch_rad)} yaw "
+                  f"{_deg(sp.yaw_rad)} deg; the law tracks it through the vehicle's REF_FILT_W filter, so the two "
+                  "differ while it moves; 'ppc-mav analyze' measures against the filtered reference)", flush=True)
+            if hold_tolerance_deg is not None:
+                missed = _missed(a, sp, hold_tolerance_deg)
         session.do("mode HOLD", v.set_mode, "HOLD")
         stage = "done"
     finally:
@@ -284,6 +293,23 @@ def _fly(session: _Session, stream, seconds: float, rate_hz: float, arm: bool) -
             pass
     if arm:
         session.do("disarm", v.disarm)
+    if missed:
+        hint = ("; a quadrotor sitting on the ground cannot tilt: give --thrust (e.g. 0.6)"
+                if stream_thrust is None else "")
+        raise GcsError(f"the vehicle did not reach the attitude held: {missed}{hint}")
+
+
+HOLD_TOLERANCE_DEG = 2.0  #: hold: the attitude at the end may differ from the setpoint by this much per axis
+
+
+def _missed(a, sp, tolerance_deg: float) -> str | None:
+    """"roll 0.5 deg against 10.0 deg" for each axis further than ``tolerance_deg`` from the setpoint."""
+    out = []
+    for axis, got, want in (("roll", a.roll_rad, sp.roll_rad), ("pitch", a.pitch_rad, sp.pitch_rad),
+                            ("yaw", a.yaw_rad, sp.yaw_rad)):
+        if abs(math.degrees(math.remainder(got - want, 2 * math.pi))) > tolerance_deg:
+            out.append(f"{axis} {_deg(got)} deg against {_deg(want)} deg")
+    return ", ".join(out) or None
 
 
 def _run(args) -> int:
@@ -292,6 +318,11 @@ def _run(args) -> int:
     if args.url is not None and args.instance is not None:
         raise UsageError("give --url or --instance, not both")
     url = args.url or default_url(args.instance)
+    if args.action == "mode":
+        from .client import MODES, UnknownMode
+
+        if args.name.strip().upper() not in MODES:
+            raise UnknownMode(args.name)  # a bad option: said before waiting for any vehicle
     if args.action in ("hold", "fly"):
         stream = build_stream(args)  # a malformed file or option is reported before any MAVLink
     key = None
@@ -302,7 +333,10 @@ def _run(args) -> int:
             key = load_key(args.signing_key)
         except ValueError as exc:
             raise GcsError(str(exc)) from None
-    with Vehicle.connect(url, args.timeout, signing_key=key) as v:
+    def waiting(where, left):
+        print(f"waiting for a vehicle on {where} (up to {left:.0f} s more)...", file=sys.stderr, flush=True)
+
+    with Vehicle.connect(url, args.timeout, signing_key=key, waiting=waiting) as v:
         s = _Session(v)
         if args.action == "arm":
             s.do("arm", v.arm)
@@ -319,7 +353,9 @@ def _run(args) -> int:
             if seconds is None:
                 duration = getattr(stream, "duration_s", None)
                 seconds = duration if duration else (5.0 if args.action == "hold" else DEFAULT_SECONDS)
-            _fly(s, stream, seconds, args.rate_hz, arm=not args.no_arm)
+            _fly(s, stream, seconds, args.rate_hz, arm=not args.no_arm,
+                 hold_tolerance_deg=HOLD_TOLERANCE_DEG if args.action == "hold" else None,
+                 stream_thrust=args.thrust)
         elif args.action == "param":
             if args.param_action == "get":
                 print(f"{args.name} = {_fmt_value(v.get_param(args.name))}")
@@ -345,9 +381,11 @@ def run(args) -> int:
     from .client import GcsError
     from .streams import TrajectoryFileError
 
+    from .client import UnknownMode
+
     try:
         return _run(args)
-    except UsageError as exc:
+    except (UsageError, UnknownMode) as exc:  # a mode name that does not exist is a bad option
         print(f"ppc-mav gcs: {exc}", file=sys.stderr)
         return 2
     except (GcsError, TrajectoryFileError, ValueError) as exc:

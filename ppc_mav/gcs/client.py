@@ -89,7 +89,9 @@ class GcsError(Exception):
 class NoVehicle(GcsError):
     def __init__(self, url: str, timeout_s: float):
         self.url, self.timeout_s = url, timeout_s
-        super().__init__(f"no vehicle on {url}: no HEARTBEAT from an autopilot (component 1) in {timeout_s:g} s")
+        super().__init__(f"no vehicle on {url}: no HEARTBEAT from an autopilot (component 1) in {timeout_s:g} s; "
+                         "start one with 'ppc-mav sitl configs/paper_case1_inverse_law.toml' (instance N sends to "
+                         "port 14550+N: --instance N here), or point --url at where yours sends")
 
 
 class PortInUse(GcsError):
@@ -129,7 +131,17 @@ class ParamError(GcsError):
 class ParamTimeout(ParamError):
     def __init__(self, name: str, attempts: int):
         self.name, self.attempts = name, attempts
-        super().__init__(f"parameter {name}: no PARAM_VALUE after {attempts} requests (unknown to the vehicle?)")
+        super().__init__(f"parameter {name}: no PARAM_VALUE nor PARAM_ERROR after {attempts} requests "
+                         "(the link lost them, or the vehicle does not answer reads of this name)")
+
+
+class ParamUnknown(ParamError):
+    """The vehicle answered PARAM_ERROR MAV_PARAM_ERROR_DOES_NOT_EXIST: it has no parameter ``name``."""
+
+    def __init__(self, name: str):
+        self.name = name
+        super().__init__(f"parameter {name}: the vehicle has no such parameter (PARAM_ERROR DOES_NOT_EXIST); "
+                         "'ppc-mav gcs param list' prints them all")
 
 
 class ParamListIncomplete(ParamError):
@@ -210,7 +222,8 @@ class Vehicle:
 
     # -------------------------------------------------------------- connection
     @classmethod
-    def connect(cls, url: str, timeout_s: float = 10.0, signing_key: bytes | None = None) -> "Vehicle":
+    def connect(cls, url: str, timeout_s: float = 10.0, signing_key: bytes | None = None,
+                waiting=None) -> "Vehicle":
         """Listen on ``url`` until an autopilot's HEARTBEAT arrives; :class:`NoVehicle` after ``timeout_s``.
 
         With ``signing_key`` (32 bytes) everything sent is MAVLink 2 signed, as
@@ -227,8 +240,12 @@ class Vehicle:
         except (OSError, ValueError) as exc:
             raise GcsError(f"cannot open {url}: {exc}") from None
         end = time.monotonic() + timeout_s
+        say_at = time.monotonic() + 1.0  # ``waiting(url)`` once after 1 s without a vehicle
         while True:
             left = end - time.monotonic()
+            if waiting is not None and say_at is not None and time.monotonic() >= say_at:
+                waiting(url, left)
+                say_at = None
             if left <= 0:
                 conn.close()
                 raise NoVehicle(url, timeout_s)
@@ -399,7 +416,11 @@ class Vehicle:
     def _read(self, name: str, retries: int, timeout_s: float):
         for _ in range(max(retries, 1)):
             self.conn.mav.param_request_read_send(self.system_id, self.component_id, name.encode("ascii"), -1)
-            m = self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
+            m = self.wait_for(["PARAM_VALUE", "PARAM_ERROR"], lambda m: _param_id(m) == name, timeout_s)
+            if m is not None and m.get_type() == "PARAM_ERROR":
+                if m.error == M.MAV_PARAM_ERROR_DOES_NOT_EXIST:
+                    raise ParamUnknown(name)
+                continue
             if m is not None:
                 return m
         raise ParamTimeout(name, max(retries, 1))
