@@ -93,7 +93,7 @@ def test_a_diverging_simulation_is_held_and_reported(capsys):
         sim.close()
 
 
-def test_sitl_reports_a_quiet_autopilot_and_holds_its_state():
+def test_sitl_waits_for_an_autopilot_that_never_answered_and_holds_its_state():
     instance = next(_instances)
     sim = subprocess.Popen(CLI + ["sim", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(instance)],
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -102,5 +102,6 @@ def test_sitl_reports_a_quiet_autopilot_and_holds_its_state():
     finally:
         sim.send_signal(signal.SIGTERM)
         out, _ = sim.communicate(timeout=10)
-    assert "autopilot quiet" in out, out
+    # before the first answer the autopilot is starting (a first run compiles), not lost
+    assert "waiting for the autopilot's first answer" in out and "autopilot quiet" not in out, out
     assert "sitl stopped at t = 0.000 s after 0 steps" in out, out
