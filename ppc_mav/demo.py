@@ -54,6 +54,40 @@ def _cli(*args) -> list[str]:
     return [sys.executable, "-m", "ppc_mav.cli", *args]
 
 
+class _LogClock:
+    """The simulation time the flight has reached, read from the growing tlog
+    (the recorder flushes it every second): the autopilot's last ATTITUDE
+    ``time_boot_ms``. A progress bar on it stands still while the pair
+    starts (and compiles) and ends when the flight does."""
+
+    def __init__(self, path: Path):
+        from pymavlink import mavutil
+
+        self.path, self.offset, self.t = path, 0, 0.0
+        self.mav = mavutil.mavlink.MAVLink(None)
+        self.attitude = mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE
+
+    def read(self) -> float:
+        from .gcs.tlog import frame_ids, scan
+
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self.offset)
+                data = f.read()
+        except OSError:
+            return self.t
+        records, used = scan(data)
+        self.offset += used
+        for _, frame in records:
+            _, comp, msgid = frame_ids(frame)
+            if comp == 1 and msgid == self.attitude:
+                try:
+                    self.t = max(self.t, self.mav.decode(bytearray(frame)).time_boot_ms * 1e-3)
+                except Exception:  # noqa: BLE001  (a frame the recorder logged but nobody can decode)
+                    continue
+        return self.t
+
+
 def _read_pair(pair: subprocess.Popen, lines: list[str]) -> None:
     """Keep the pair's output for an error message; pass its first-run compile lines on at once."""
     for line in pair.stdout:
@@ -93,15 +127,13 @@ def fly_and_analyse(flight: DemoFlight, out: Path, instance: int, speed: float, 
         lines: list[str] = []
         reader = threading.Thread(target=_read_pair, args=(pair, lines), daemon=True)
         reader.start()
-        expected = duration / speed if speed > 0 else duration / 3.0
-        total = max(1, int(round(duration)))
-        with tqdm(total=total, unit="sim s", desc=flight.name, disable=quiet, file=sys.stderr) as bar:
-            t0 = time.monotonic()
+        clock = _LogClock(log_path)
+        with tqdm(total=round(duration, 1), unit="sim s", desc=flight.name, disable=quiet, file=sys.stderr,
+                  bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}]") as bar:
             while pair.poll() is None:
                 time.sleep(0.2)
-                done = int(min(total - 1, (time.monotonic() - t0) / expected * total))
-                bar.update(max(0, done - bar.n))  # an estimate from the pace until the pair reports
-            bar.update(total - bar.n)
+                bar.update(round(min(clock.read(), duration), 1) - bar.n)  # the flight's own clock, from its log
+            bar.update(bar.total - bar.n)
         reader.join(timeout=5)
         pair_out = "".join(lines)
         time.sleep(0.3)  # the last datagrams in flight
@@ -157,7 +189,9 @@ def run_demo(out: Path, instance: int = 0, speed: float = 0.0, seconds: float | 
     def stop(signum, frame):
         raise KeyboardInterrupt  # unwinds through fly_and_analyse, which stops its children
 
-    old = signal.signal(signal.SIGTERM, stop)
+    # both installed here, also SIGINT: a demo started in the background inherits SIGINT
+    # ignored, and Python then never raises KeyboardInterrupt for it
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     results = []
     try:
         for flight in flights:
@@ -167,7 +201,8 @@ def run_demo(out: Path, instance: int = 0, speed: float = 0.0, seconds: float | 
                 print(f"ppc-mav demo: {flight.name}: {exc}", file=sys.stderr)
                 return 1
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
     print("\nwritten:")
     for r in results:
         m = r["metrics"]

@@ -60,8 +60,8 @@ class FlightEvents:
         out: list[str] = []
         for k, (t, armed, mode) in enumerate(self.modes):
             later = self.modes[k + 1][0] if k + 1 < len(self.modes) else "end"
-            if later == t:
-                continue  # left at once (autostart arms, then switches in the same step): not flown
+            if t is None and later is None:
+                continue  # left before the first state (autostart arms, then switches): not flown
             if armed and (not out or out[-1] != mode):
                 out.append(mode)
         return out

@@ -1,0 +1,94 @@
+"""Wall time of the README's commands, cold (first run) and warm, as a table.
+
+    python scripts/first_run_times.py                 # demo, run, sweep, bench --smoke
+    python scripts/first_run_times.py --only demo run_case2
+    python scripts/first_run_times.py --tests         # also the README's test command (long)
+
+Cold: NUMBA_CACHE_DIR points at a new empty directory, so every numba kernel
+compiles in the command's own processes (with NUMBA_CACHE_DIR set numba
+neither reads nor writes ``__pycache__``); the script checks the directory
+was filled. Warm: the same command again with that directory. Every command
+runs from the repository root, output to a temporary folder, on the same
+instance number (so run nothing else on that instance meanwhile).
+
+The README's "Times" table and ``ppc_mav.firstrun.ESTIMATE_S`` come from
+this script's output on the 2-core development machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PPC = [sys.executable, "-m", "ppc_mav.cli"]
+
+
+def commands(out: Path, instance: int) -> dict[str, tuple[str, list[str]]]:
+    """name -> (as the README writes it, argv)."""
+    return {
+        "demo": ("ppc-mav demo", PPC + ["demo", "--out", str(out / "demo"), "--instance", str(instance), "--quiet"]),
+        "run_case1": ("ppc-mav run configs/paper_case1.toml",
+                      PPC + ["run", "configs/paper_case1.toml", "--out", str(out / "c1"), "--quiet"]),
+        "run_case2": ("ppc-mav run configs/paper_case2.toml",
+                      PPC + ["run", "configs/paper_case2.toml", "--out", str(out / "c2"), "--quiet"]),
+        "sweep": ("ppc-mav sweep configs/sweep_case1_inertia.toml",
+                  PPC + ["sweep", "configs/sweep_case1_inertia.toml", "--out", str(out / "sweep"), "--quiet"]),
+        "bench_smoke": ("ppc-mav bench --smoke", PPC + ["bench", "--smoke"]),
+        "bench": ("ppc-mav bench", PPC + ["bench"]),
+        "tests": ("python -m pytest -q", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"]),
+    }
+
+
+def cache_files(path: str) -> int:
+    return sum(1 for _, _, files in os.walk(path) for f in files if f.endswith((".nbi", ".nbc")))
+
+
+def timed(argv: list[str], cache: str) -> tuple[float, int, str]:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+    t0 = time.monotonic()
+    proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True)
+    wall = time.monotonic() - t0
+    tail = (proc.stdout + proc.stderr).strip().splitlines()[-1:] or [""]
+    return wall, proc.returncode, tail[0]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--only", nargs="+", help="names: demo run_case1 run_case2 sweep bench_smoke bench tests")
+    p.add_argument("--tests", action="store_true", help="also time the test suite (about a quarter of an hour)")
+    p.add_argument("--instance", type=int, default=31, help="vehicle instance for the demo (ports)")
+    args = p.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        table = commands(tmp / "out", args.instance)
+        names = args.only or ["demo", "run_case1", "run_case2", "sweep", "bench_smoke"] + (["tests"] if args.tests else [])
+        for name in names:
+            shown, cmd = table[name]
+            cache = tempfile.mkdtemp(dir=tmp, prefix=f"numba-{name}-")
+            cold, rc1, tail1 = timed(cmd, cache)
+            filled = cache_files(cache)
+            warm, rc2, tail2 = timed(cmd, cache)
+            rows.append((shown, cold, warm, filled, rc1, rc2))
+            print(f"{shown}: cold {cold:.1f} s (exit {rc1}, {filled} cache files written), warm {warm:.1f} s "
+                  f"(exit {rc2})", file=sys.stderr, flush=True)
+            for rc, tail in ((rc1, tail1), (rc2, tail2)):
+                if rc:
+                    print(f"  failed: {tail}", file=sys.stderr)
+    print(f"{os.cpu_count()} cores, Python {sys.version.split()[0]}")
+    print("| command | first run (cold numba cache) | later runs |")
+    print("|---|---|---|")
+    for shown, cold, warm, filled, rc1, rc2 in rows:
+        bad = "" if rc1 == rc2 == 0 else " (failed)"
+        print(f"| `{shown}` | {cold:.0f} s | {warm:.0f} s{bad} |")
+    return 0 if all(r[4] == r[5] == 0 for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
