@@ -270,9 +270,9 @@ def _fly(session: _Session, stream, seconds: float, rate_hz: float, arm: bool,
         a = v.attitude
         if a is not None:
             print(f"final attitude: roll {_deg(a.roll_rad)} pitch {_deg(a.pitch_rad)} yaw {_deg(a.yaw_rad)} deg "
-                  f"(the streamed setpoint: roll {_deg(sp.roll_rad)} pitch {_deg(sp.pitch_rad)} yaw "
-                  f"{_deg(sp.yaw_rad)} deg; the law tracks it through the vehicle's REF_FILT_W filter, so the two "
-                  "differ while it moves; 'ppc-mav analyze' measures against the filtered reference)", flush=True)
+                  f"(setpoint roll {_deg(sp.roll_rad)} pitch {_deg(sp.pitch_rad)} yaw {_deg(sp.yaw_rad)} deg "
+                  "as streamed; the law tracks it through the vehicle's REF_FILT_W filter, so the two differ while "
+                  "it moves; 'ppc-mav analyze' measures against the filtered reference)", flush=True)
             if hold_tolerance_deg is not None:
                 missed = _missed(a, sp, hold_tolerance_deg)
         session.do("mode HOLD", v.set_mode, "HOLD")
@@ -333,10 +333,11 @@ def _run(args) -> int:
             key = load_key(args.signing_key)
         except ValueError as exc:
             raise GcsError(str(exc)) from None
-    def waiting(where, left):
+    def waiting(where, left):  # progress for a person at a terminal; a failure stays one line in a script
         print(f"waiting for a vehicle on {where} (up to {left:.0f} s more)...", file=sys.stderr, flush=True)
 
-    with Vehicle.connect(url, args.timeout, signing_key=key, waiting=waiting) as v:
+    with Vehicle.connect(url, args.timeout, signing_key=key,
+                         waiting=waiting if sys.stderr.isatty() else None) as v:
         s = _Session(v)
         if args.action == "arm":
             s.do("arm", v.arm)

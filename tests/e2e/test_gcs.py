@@ -173,3 +173,24 @@ def test_no_vehicle_on_an_unused_port(pair):
     line = one_line_error(gcs(pair, "--timeout", "2", "arm", url=f"udpin:127.0.0.1:{port}"))
     assert "no vehicle" in line and f"127.0.0.1:{port}" in line, line
     assert time.monotonic() - t0 < 15
+
+
+def test_an_unknown_parameter_is_named_from_the_vehicles_param_error(pair, ground):
+    t0 = time.monotonic()
+    line = one_line_error(gcs(pair, "param", "get", "NO_SUCH_PARAM"))
+    assert line == ("ppc-mav gcs: parameter NO_SUCH_PARAM: the vehicle has no such parameter "
+                    "(PARAM_ERROR DOES_NOT_EXIST); 'ppc-mav gcs param list' prints them all"), line
+    assert time.monotonic() - t0 < 3.0  # the vehicle's answer, not a timeout of 3 x 1 s
+    line = one_line_error(gcs(pair, "param", "set", "NO_SUCH_PARAM", "1"))
+    assert "no such parameter (PARAM_ERROR DOES_NOT_EXIST)" in line, line
+
+
+def test_no_vehicle_says_how_to_start_one():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # a port nobody sends to
+    r = subprocess.run([sys.executable, "-c", GCS, "--url", f"udpin:127.0.0.1:{port}", "--timeout", "1.5", "arm"],
+                       capture_output=True, text=True, timeout=30)
+    line = one_line_error(r)
+    assert line.startswith(f"ppc-mav gcs: no vehicle on udpin:127.0.0.1:{port}"), line
+    assert "start one with 'ppc-mav sitl configs/" in line, line

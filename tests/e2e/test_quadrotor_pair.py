@@ -36,3 +36,19 @@ def test_quadrotor_takes_off_and_holds_the_offboard_attitude():
         motors = wait_for(gcs, "ACTUATOR_OUTPUT_STATUS", 1.0)
         assert motors.active == 0b1111 and all(0.0 < c <= 1.0 for c in motors.actuator[:4])
         assert wait_for(gcs, "EXTENDED_SYS_STATE", 2.0).landed_state == M.MAV_LANDED_STATE_IN_AIR
+
+
+def test_hold_without_thrust_on_the_ground_is_not_reported_as_done():
+    """The quadrotor on the ground cannot tilt on its hover thrust alone: `gcs hold` must not exit 0."""
+    import subprocess
+    import sys
+
+    with Pair("quad_x_ppc.toml") as pair:
+        pair.connect().close()
+        r = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "gcs", "--url", f"udpin:127.0.0.1:{pair.api_port}",
+                            "hold", "--roll", "10", "--seconds", "2"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ppc-mav gcs: the vehicle did not reach the attitude held: roll"), lines
+    assert "give --thrust" in lines[0], lines
+    assert "disarm: accepted" in r.stdout, r.stdout  # and it was left as it was found
