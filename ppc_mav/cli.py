@@ -13,6 +13,7 @@ from pathlib import Path
 def _cmd_run(args) -> int:
     from tqdm import tqdm
 
+    from .firstrun import Announcer
     from .analysis.figures import write_figures
     from .analysis.metrics import compute_metrics, summary_table
     from .analysis.timeseries import save_timeseries
@@ -22,12 +23,18 @@ def _cmd_run(args) -> int:
     scenario = load_scenario(args.config)
     out = Path(args.out) if args.out else Path("runs") / scenario.run.name
     out.mkdir(parents=True, exist_ok=True)
+    # the compiled engine compiles (or loads) before its first progress report
+    announce = Announcer("ppc-mav run", "offline engine", _offline_kernels(args.engine)).start()
     with tqdm(total=scenario.run.steps, unit="step", desc=scenario.run.name, disable=args.quiet,
-              mininterval=0.5, file=sys.stderr) as bar:
+              mininterval=0.5, file=sys.stderr, delay=0.5) as bar:
         def progress(done, total):
+            announce.done()
             bar.update(done - bar.n)
 
-        result = simulate(scenario, progress=progress, engine=args.engine)
+        try:
+            result = simulate(scenario, progress=progress, engine=args.engine)
+        finally:
+            announce.done()
     save_timeseries(out / "timeseries.npz", result.timeseries)
     metrics = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s, wall_seconds=result.wall_seconds)
     metrics["scenario"] = scenario.run.name
@@ -41,6 +48,17 @@ def _cmd_run(args) -> int:
     print(summary_table(metrics))
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
     return 0
+
+
+def _offline_kernels(engine: str) -> tuple:
+    """The numba dispatchers the offline compiled engine runs ((), without numba or with --engine numpy)."""
+    from .sim import compiled
+
+    if engine == "numpy" or not compiled.available():
+        return ()
+    from .sim import lanes
+
+    return (lanes.fly_serial, lanes.sine_tables)  # one vehicle, or a sweep worker's one thread
 
 
 def _cmd_bench(args) -> int:
@@ -192,6 +210,12 @@ def _cmd_sweep(args) -> int:
     from .sweep import EngineError, StoreError, run_sweep
     from .sweep.summary import format_summary
 
+    from .firstrun import ESTIMATE_S, cached
+
+    kernels = _offline_kernels("auto")
+    if kernels and cached(kernels) is False:  # the workers compile it, each on its own; this process cannot time it
+        print("ppc-mav sweep: compiling the offline engine, first run only: about "
+              f"{ESTIMATE_S['offline engine']} s before the first runs come in", file=sys.stderr, flush=True)
     try:
         result = run_sweep(args.sweep, args.out, engine=args.engine, scheduler=args.scheduler, workers=args.workers,
                            fmt=args.format, progress=not args.quiet, figures=not args.no_figures)

@@ -88,7 +88,7 @@ class Sitl:
             if self.air.step_kernel is not None:  # compile (or load the cache) now, not at the first step
                 from ppc_mav.firstrun import compiling
 
-                with compiling("sitl", "rig physics"):
+                with compiling("sitl", "rig physics", (self.air.step_kernel,)):
                     Rig(scenario.make_plant(), self.model, scenario.initial_state,
                         step_kernel=self.air.step_kernel).advance(0.0, np.zeros(3), self.dt, 1, True)
         self.k = 0

@@ -156,7 +156,10 @@ def main(scenario, cfg: AutopilotConfig, spin_yield: bool = True, stop_at_s: flo
     # socket is bound: a SITL or a ground station then meets a vehicle that
     # answers at once, and the SITL link's watchdog only starts at the first
     # state (as PX4's simulator link waits for the simulator).
-    with compiling("autopilot", "controller"):
+    from ..sim import compiled
+
+    kernels = (compiled.CompiledPPC._step_in_place, compiled.ppc_step) if compiled.available() else ()
+    with compiling("autopilot", "controller", kernels):
         ap = Autopilot(scenario, cfg, spin_yield=spin_yield, stop_at_s=stop_at_s)
 
     def stop(signum, frame):

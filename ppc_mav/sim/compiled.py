@@ -215,10 +215,14 @@ def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: i
     ma = np.zeros((n, 3, lanes.A_COLUMNS))
     ma[:, :, lanes.A_MARGIN] = np.inf
     ma[:, :, lanes.A_LAST_U] = np.nan
-    lanes.fly(lanes.block_width(n, numba.get_num_threads()), P, a["scalars"], c0, c1, a["x0"], a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs,
-              a["d_a"], a["d_w"], a["d_p"], d_group, dsn, steps, dt, substeps, record_every, float(transient_s),
-              out["y"], out["yd"], out["v"], out["u"], out["z"], out["delta_hat"], out["w_norm"],
-              out["delta_true"], out["recorded"], mf, ma)
+    threads = numba.get_num_threads()
+    width = lanes.block_width(n, threads)
+    # one block, or one thread to run the blocks on: the kernel without the parallel pass
+    fly = lanes.fly if (n > width and threads > 1) else lanes.fly_serial
+    fly(width, P, a["scalars"], c0, c1, a["x0"], a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs,
+        a["d_a"], a["d_w"], a["d_p"], d_group, dsn, steps, dt, substeps, record_every, float(transient_s),
+        out["y"], out["yd"], out["v"], out["u"], out["z"], out["delta_hat"], out["w_norm"],
+        out["delta_true"], out["recorded"], mf, ma)
     out["t"] = np.arange(nrec) * (record_every * dt)
     out["metrics_scalar"], out["metrics_axis"] = mf, ma
     return out

@@ -478,3 +478,16 @@ def fly(width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w,
     for blk in _prange(blocks):
         _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
                    steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma)
+
+
+@_kernel
+def fly_serial(width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
+               steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma):
+    """:func:`fly` on one thread, for a batch that is one block (one vehicle,
+    a sweep worker's one thread): without numba's parallel pass, which costs
+    40 % of :func:`fly`'s compile (CPU seconds, cold cache: 54 against 33 for
+    paper Case 2) and nothing at run time for a single block."""
+    blocks = (X0.shape[0] + width - 1) // width
+    for blk in range(blocks):
+        _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
+                   steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma)
