@@ -6,6 +6,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -97,11 +98,20 @@ def test_sitl_waits_for_an_autopilot_that_never_answered_and_holds_its_state():
     instance = next(_instances)
     sim = subprocess.Popen(CLI + ["sim", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(instance)],
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(sim.stdout), daemon=True)
+    reader.start()
     try:
-        time.sleep(2.5)  # no autopilot at all
+        # no autopilot at all; the SITL's start (imports, its kernel) takes longer on a loaded machine
+        end = time.monotonic() + 60
+        while time.monotonic() < end and not any("waiting for the autopilot" in ln for ln in lines):
+            time.sleep(0.1)
+        time.sleep(1.0)
     finally:
         sim.send_signal(signal.SIGTERM)
-        out, _ = sim.communicate(timeout=10)
+        sim.wait(timeout=10)
+        reader.join(timeout=10)
+    out = "".join(lines)
     # before the first answer the autopilot is starting (a first run compiles), not lost
     assert "waiting for the autopilot's first answer" in out and "autopilot quiet" not in out, out
     assert "sitl stopped at t = 0.000 s after 0 steps" in out, out
