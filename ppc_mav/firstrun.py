@@ -8,9 +8,11 @@ before it starts (``ppc_mav.autopilot.process``, ``sitl.server``), and a
 user waiting for it should be told why nothing moves: :func:`compiling`
 prints one line when the work takes longer than a cache load does.
 
-The estimates are wall seconds of a cold compile on a 2-core machine,
-measured with ``scripts/first_run_times.py`` (they only set the user's
-expectation; nothing waits on them).
+The estimates are wall seconds of a cold compile on the 2-core development
+machine, from the "compiled in N s" lines these processes print (they only
+set the user's expectation; nothing waits on them): the controller 6-24 s
+and the rig 3-6 s (shared machine, light to heavy load), the offline engine
+33 CPU seconds for its one-vehicle kernel.
 """
 
 from __future__ import annotations
@@ -26,11 +28,11 @@ SAY_AFTER_S = 1.0
 #: a cached kernel that takes this long is being compiled again (a load takes 0.1-3 s on a busy machine)
 STALE_AFTER_S = 8.0
 
-#: cold-compile estimates, s, 2 cores (scripts/first_run_times.py)
+#: cold-compile estimates, s, 2 cores (see the module docstring)
 ESTIMATE_S = {
-    "controller": 20,
-    "rig physics": 10,
-    "offline engine": 60,
+    "controller": 15,
+    "rig physics": 5,
+    "offline engine": 40,
 }
 
 

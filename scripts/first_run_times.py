@@ -11,7 +11,7 @@ was filled. Warm: the same command again with that directory. Every command
 runs from the repository root, output to a temporary folder, on the same
 instance number (so run nothing else on that instance meanwhile).
 
-The README's "Times" table and ``ppc_mav.firstrun.ESTIMATE_S`` come from
+The README's "Times" table comes from
 this script's output on the 2-core development machine.
 """
 
