@@ -62,7 +62,7 @@ class Announcer:
         print(f"{self.who}: compiling the {self.what}, first run only: about {ESTIMATE_S.get(self.what, 30)} s",
               file=self.out, flush=True)
 
-    def start(self) -> "Announcer":
+    def start(self) -> Announcer:
         state = cached(self.kernels) if self.kernels else None
         self.t0 = time.monotonic()
         if state is False:
