@@ -206,16 +206,34 @@ def _cmd_sitl(args) -> int:
                     grace_s=120.0 if args.record else 3.0)
 
 
+def _compile_for_sweep(path) -> None:
+    """On a first run, compile the offline kernel here, once, before the
+    workers start: each would otherwise compile the same kernel at the same
+    time (twice the CPU on 2 cores); they then load it from the cache. A
+    sweep file that cannot be read is left for run_sweep to report."""
+    from .firstrun import cached, compiling
+
+    kernels = _offline_kernels("auto")
+    if not kernels or cached(kernels) is not False:
+        return
+    from .sim import compiled
+    from .sweep.spec import load_sweep
+
+    try:
+        s = load_sweep(path).scenario(0)
+        packed = compiled.pack([s])
+    except Exception:  # noqa: BLE001  (reported by run_sweep, with its own words)
+        return
+    with compiling("ppc-mav sweep", "offline engine", kernels):
+        compiled.run(packed, steps=0, dt=1.0 / s.run.control_rate_hz, substeps=s.run.physics_substeps,
+                     record_every=s.run.record_every)
+
+
 def _cmd_sweep(args) -> int:
     from .sweep import EngineError, StoreError, run_sweep
     from .sweep.summary import format_summary
 
-    from .firstrun import ESTIMATE_S, cached
-
-    kernels = _offline_kernels("auto")
-    if kernels and cached(kernels) is False:  # the workers compile it, each on its own; this process cannot time it
-        print("ppc-mav sweep: compiling the offline engine, first run only: about "
-              f"{ESTIMATE_S['offline engine']} s before the first runs come in", file=sys.stderr, flush=True)
+    _compile_for_sweep(args.sweep)
     try:
         result = run_sweep(args.sweep, args.out, engine=args.engine, scheduler=args.scheduler, workers=args.workers,
                            fmt=args.format, progress=not args.quiet, figures=not args.no_figures)

@@ -74,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
             cache = tempfile.mkdtemp(dir=tmp, prefix=f"numba-{name}-")
             cold, rc1, tail1 = timed(cmd, cache)
             filled = cache_files(cache)
-            warm, rc2, tail2 = timed(cmd, cache)
+            # a fresh output folder: a sweep given its old one would resume and fly nothing
+            warm, rc2, tail2 = timed(commands(tmp / "out-warm", args.instance)[name][1], cache)
             rows.append((shown, cold, warm, filled, rc1, rc2))
             print(f"{shown}: cold {cold:.1f} s (exit {rc1}, {filled} cache files written), warm {warm:.1f} s "
                   f"(exit {rc2})", file=sys.stderr, flush=True)
