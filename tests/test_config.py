@@ -118,6 +118,9 @@ BAD = [
     ("initial-error-outside-bound", "initial_state = [4.5, 4.5, 9.0,", "initial_state = [9.0, 4.5, 9.0,",
      "plant.initial_state"),
     ("channels-k0", "k0 = [0.01, 0.01, 0.1]", "k0 = [0.01, 0.01]", "controller.ppc.observer.k0"),
+    # the first per-channel key short: it is named, not the next one compared with it
+    ("channels-rho0", "rho0 = [8.0, 8.0, 10.0]", "rho0 = [8.0, 8.0]", "performance.rho0"),
+    ("channels-decay", "decay_per_s = [0.9, 0.9, 0.9]", "decay_per_s = [0.9, 0.9, 0.9, 0.9]", "performance.decay_per_s"),
     ("channels-gain-row", GAINS, "gains = [[60.0, 42.5], [600.0, 595.0, 420.0]]", "controller.ppc.gains"),
     ("channels-initial-state", "initial_state = [4.5, 4.5, 9.0, 0.0, 0.0, 0.0]",
      "initial_state = [4.5, 4.5, 9.0, 0.0, 0.0]", "plant.initial_state"),

@@ -402,3 +402,19 @@ def test_a_stream_keeps_sending_while_the_client_waits():
     assert 8 <= n <= 12
     with pytest.raises(ValueError, match="2 Hz"):
         v.start_stream(lambda: None, rate_hz=1.0)
+
+
+def test_an_unknown_mode_name_exits_2_before_waiting_for_a_vehicle(capsys):
+    # a port nobody sends to and a long timeout: the name is refused first
+    assert main(["--url", "udpin:127.0.0.1:9", "--timeout", "30", "mode", "FOO"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("ppc-mav gcs: unknown mode 'FOO': one of STABILIZED"), err
+
+
+def test_a_hold_is_missed_only_beyond_the_tolerance():
+    from ppc_mav.gcs.cli import _missed
+
+    at = client.Attitude(math.radians(0.5), 0.0, math.radians(179.5), 0)
+    sp = SimpleNamespace(roll_rad=math.radians(10.0), pitch_rad=0.0, yaw_rad=math.radians(-179.5))
+    assert _missed(at, sp, 2.0) == "roll 0.5 deg against 10.0 deg"  # yaw 1 deg apart across +-180
+    assert _missed(at, SimpleNamespace(roll_rad=math.radians(1.5), pitch_rad=0.0, yaw_rad=at.yaw_rad), 2.0) is None
