@@ -42,6 +42,8 @@ def mavproxy_session(pair: Pair, commands: list[str], workdir: Path, settle_s: f
 
 def test_mavproxy_sees_vehicle_lists_sets_params_arms_and_disarms(tmp_path):
     with Pair() as pair:
+        # the vehicle is up (its kernel loaded, 3-5 s on a busy machine) before MAVProxy's fixed settle starts
+        pair.connect(port=pair.api_port).close()
         out = mavproxy_session(pair, [
             "param show PPC_K1_R",
             "param set PPC_K1_R 57",
