@@ -418,3 +418,15 @@ def test_a_hold_is_missed_only_beyond_the_tolerance():
     sp = SimpleNamespace(roll_rad=math.radians(10.0), pitch_rad=0.0, yaw_rad=math.radians(-179.5))
     assert _missed(at, sp, 2.0) == "roll 0.5 deg against 10.0 deg"  # yaw 1 deg apart across +-180
     assert _missed(at, SimpleNamespace(roll_rad=math.radians(1.5), pitch_rad=0.0, yaw_rad=at.yaw_rad), 2.0) is None
+
+
+def test_a_taken_listening_port_names_its_holder(capsys):
+    import os
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        assert main(["--url", f"udpin:127.0.0.1:{port}", "--timeout", "30", "arm"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"in use by pid {os.getpid()} (" in err[0], err

@@ -95,9 +95,10 @@ class NoVehicle(GcsError):
 
 
 class PortInUse(GcsError):
-    def __init__(self, url: str):
-        self.url = url
-        super().__init__(f"{url}: the port is already in use (another ground station?); connect to a different "
+    def __init__(self, url: str, holder: str | None = None):
+        self.url, self.holder = url, holder
+        by = f" by {holder}" if holder else " (another ground station?)"
+        super().__init__(f"{url}: the port is already in use{by}; connect to a different "
                          "one: the offboard API port 14540+N, or a port MAVProxy forwards to with --out")
 
 
@@ -233,7 +234,9 @@ class Vehicle:
         replaces its protocol object at the first MAVLink 2 frame, settings
         and all."""
         if _port_in_use(url):
-            raise PortInUse(url)
+            from ..ports import holder
+
+            raise PortInUse(url, holder(int(url.rpartition(":")[2])))
         try:
             conn = mavutil.mavlink_connection(url, source_system=SOURCE_SYSTEM, source_component=SOURCE_COMPONENT,
                                               dialect="common")
