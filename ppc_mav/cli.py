@@ -1,4 +1,6 @@
-"""The ``ppc-mav`` command line: it only wires the rings together."""
+"""ppc-mav: fly the prescribed-performance attitude controller offline, in a MAVLink SITL pair, and analyse the flights.
+
+This module only wires the rings together."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ from pathlib import Path
 def _cmd_run(args) -> int:
     from tqdm import tqdm
 
+    from .firstrun import Announcer
     from .analysis.figures import write_figures
     from .analysis.metrics import compute_metrics, summary_table
     from .analysis.timeseries import save_timeseries
@@ -20,12 +23,18 @@ def _cmd_run(args) -> int:
     scenario = load_scenario(args.config)
     out = Path(args.out) if args.out else Path("runs") / scenario.run.name
     out.mkdir(parents=True, exist_ok=True)
+    # the compiled engine compiles (or loads) before its first progress report
+    announce = Announcer("ppc-mav run", "offline engine", _offline_kernels(args.engine)).start()
     with tqdm(total=scenario.run.steps, unit="step", desc=scenario.run.name, disable=args.quiet,
-              mininterval=0.5, file=sys.stderr) as bar:
+              mininterval=0.5, file=sys.stderr, delay=0.5) as bar:
         def progress(done, total):
+            announce.done()
             bar.update(done - bar.n)
 
-        result = simulate(scenario, progress=progress, engine=args.engine)
+        try:
+            result = simulate(scenario, progress=progress, engine=args.engine)
+        finally:
+            announce.done()
     save_timeseries(out / "timeseries.npz", result.timeseries)
     metrics = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s, wall_seconds=result.wall_seconds,
                               diverged_at_s=result.diverged_at_s)
@@ -41,6 +50,17 @@ def _cmd_run(args) -> int:
     print(summary_table(metrics))
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
     return 0
+
+
+def _offline_kernels(engine: str) -> tuple:
+    """The numba dispatchers the offline compiled engine runs ((), without numba or with --engine numpy)."""
+    from .sim import compiled
+
+    if engine == "numpy" or not compiled.available():
+        return ()
+    from .sim import lanes
+
+    return (lanes.fly_serial, lanes.sine_tables)  # one vehicle, or a sweep worker's one thread
 
 
 def _cmd_bench(args) -> int:
@@ -98,7 +118,11 @@ def _cmd_analyze(args) -> int:
         window = info.first_armed_s + 0.5 * (info.last_s - info.first_armed_s)
         print(f"note: the flight is shorter than the {args.transient:g} s transient; "
               f"steady-state metrics from t = {window:.2f} s", file=sys.stderr)
+    from .analysis import events as events_mod
+
+    events = events_mod.read_events(args.log)
     metrics = compute_metrics(ts, transient_s=window)
+    metrics["events"] = events.as_dict()
     metrics.update({"log": str(args.log), "messages": info.messages, "ppc_samples": info.ppc_samples,
                     "truth_samples": info.truth_samples, "first_armed_s": info.first_armed_s,
                     "torn_tail": info.torn_tail, "transient_after_arming_s": args.transient})
@@ -113,6 +137,9 @@ def _cmd_analyze(args) -> int:
     units = PaperAttitudeModel.input_units if ts.n_axes == 3 else "-"
     figures = [] if args.no_figures else write_figures(ts, out, title=Path(args.log).stem, input_unit=units,
                                                        steady_from_s=window)
+    for line in events.lines():
+        print(line)
+    print(events_mod.REFERENCE_NOTE)
     print(summary_table(metrics))
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
     return 0
@@ -152,7 +179,7 @@ def _cmd_autopilot(args) -> int:
     from .autopilot.process import main as autopilot_main
 
     scenario = _scenario_for(args)
-    return autopilot_main(scenario, scenario.autopilot.for_instance(args.instance))
+    return autopilot_main(scenario, scenario.autopilot.for_instance(args.instance), stop_at_s=args.duration)
 
 
 def _cmd_sim(args) -> int:
@@ -174,15 +201,15 @@ def _cmd_sitl(args) -> int:
         extra += ["--speed", str(args.speed)]
     if args.no_lockstep:
         extra += ["--no-lockstep"]
-    if args.duration is not None:
-        extra += ["--duration", str(args.duration)]
+    duration = ["--duration", str(args.duration)] if args.duration is not None else []
+    extra += duration
     if args.record:
         if args.count != 1:
             raise SystemExit("ppc-mav sitl: --record takes one vehicle (--count 1)")
         extra += ["--record", args.record]
     if args.count < 1:
         raise SystemExit("ppc-mav sitl: --count must be >= 1")
-    extra_ap = ["--autostart", args.autostart] if args.autostart else []
+    extra_ap = (["--autostart", args.autostart] if args.autostart else []) + duration
     if args.no_spin:
         extra += ["--no-spin"]
         extra_ap += ["--no-spin"]
@@ -191,10 +218,34 @@ def _cmd_sitl(args) -> int:
                     grace_s=120.0 if args.record else 3.0)
 
 
+def _compile_for_sweep(path) -> None:
+    """On a first run, compile the offline kernel here, once, before the
+    workers start: each would otherwise compile the same kernel at the same
+    time (twice the CPU on 2 cores); they then load it from the cache. A
+    sweep file that cannot be read is left for run_sweep to report."""
+    from .firstrun import cached, compiling
+
+    kernels = _offline_kernels("auto")
+    if not kernels or cached(kernels) is not False:
+        return
+    from .sim import compiled
+    from .sweep.spec import load_sweep
+
+    try:
+        s = load_sweep(path).scenario(0)
+        packed = compiled.pack([s])
+    except Exception:  # noqa: BLE001  (reported by run_sweep, with its own words)
+        return
+    with compiling("ppc-mav sweep", "offline engine", kernels):
+        compiled.run(packed, steps=0, dt=1.0 / s.run.control_rate_hz, substeps=s.run.physics_substeps,
+                     record_every=s.run.record_every)
+
+
 def _cmd_sweep(args) -> int:
     from .sweep import EngineError, StoreError, run_sweep
     from .sweep.summary import format_summary
 
+    _compile_for_sweep(args.sweep)
     try:
         result = run_sweep(args.sweep, args.out, engine=args.engine, scheduler=args.scheduler, workers=args.workers,
                            fmt=args.format, progress=not args.quiet, figures=not args.no_figures)
@@ -314,6 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ap = sub.add_parser("autopilot", help="run the autopilot process alone")
     _add_pair_options(ap, sim=False)
+    ap.add_argument("--duration", type=float, help="stop once the state of this simulated time is answered "
+                                                   "(the SITL's --duration: the end of the run, not a lost link)")
     ap.set_defaults(func=_cmd_autopilot)
 
     sim = sub.add_parser("sim", help="run the SITL physics process alone")
@@ -334,6 +387,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ppc-mav: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if "cannot bind" not in str(exc):
+            raise
+        # a child of `ppc-mav sitl` that lost a race for its port, or `ppc-mav autopilot` / `sim` alone
+        print(f"ppc-mav {args.command}: {exc}; another pair may be running: stop it, or use --instance N",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -215,10 +215,14 @@ def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: i
     ma = np.zeros((n, 3, lanes.A_COLUMNS))
     ma[:, :, lanes.A_MARGIN] = np.inf
     ma[:, :, lanes.A_LAST_U] = np.nan
-    lanes.fly(lanes.block_width(n, numba.get_num_threads()), P, a["scalars"], c0, c1, a["x0"], a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs,
-              a["d_a"], a["d_w"], a["d_p"], d_group, dsn, steps, dt, substeps, record_every, float(transient_s),
-              out["y"], out["yd"], out["v"], out["u"], out["z"], out["delta_hat"], out["w_norm"],
-              out["delta_true"], out["recorded"], mf, ma)
+    threads = numba.get_num_threads()
+    width = lanes.block_width(n, threads)
+    # one block, or one thread to run the blocks on: the kernel without the parallel pass
+    fly = lanes.fly if (n > width and threads > 1) else lanes.fly_serial
+    fly(width, P, a["scalars"], c0, c1, a["x0"], a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs,
+        a["d_a"], a["d_w"], a["d_p"], d_group, dsn, steps, dt, substeps, record_every, float(transient_s),
+        out["y"], out["yd"], out["v"], out["u"], out["z"], out["delta_hat"], out["w_norm"],
+        out["delta_true"], out["recorded"], mf, ma)
     out["t"] = np.arange(nrec) * (record_every * dt)
     out["metrics_scalar"], out["metrics_axis"] = mf, ma
     return out
@@ -474,14 +478,18 @@ class CompiledPPC:
         self._saved = np.zeros(6 + 3 * k)
 
     def warm_up(self) -> None:
-        """One step on a harmless state, so numba compiles (or loads its
-        cache) before the first real step needs it."""
+        """One :meth:`step_into` (the autopilot's hot path, the kernel it
+        calls) on a harmless state, so numba compiles or loads exactly that
+        specialisation before the first real step needs it. :meth:`step`
+        passes other array types and is a specialisation of its own: warming
+        it would compile a second one the autopilot never runs."""
         x = np.zeros((2, 3))
         ref = np.zeros((3, 3))
         try:
-            self.step(self.init(0.0, x, ref), 0.001, x, ref)
+            state = self.init(0.0, x, ref)
         except ValueError:
-            pass  # an initial bound that excludes zero error: nothing to warm
+            return  # an initial bound that excludes zero error: nothing to warm
+        self.step_into(state, 0.001, np.zeros(6), ref)
 
     def init(self, t, x, ref) -> CompiledPPCState:
         ref_state = self.reference_controller.init(t, x, ref)
