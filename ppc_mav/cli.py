@@ -141,6 +141,13 @@ def _cmd_autopilot(args) -> int:
     from .autopilot.process import main as autopilot_main
 
     scenario = _scenario_for(args)
+    if args.count is not None:  # one process hosting K vehicles (ppc_mav/autopilot/swarm.py)
+        if args.count < 1:
+            raise SystemExit("ppc-mav autopilot: --count must be >= 1")
+        from .autopilot.swarm import main as swarm_main
+
+        return swarm_main(scenario, [scenario.autopilot.for_instance(i)
+                                     for i in range(args.instance, args.instance + args.count)])
     return autopilot_main(scenario, scenario.autopilot.for_instance(args.instance))
 
 
@@ -148,6 +155,14 @@ def _cmd_sim(args) -> int:
     from sitl.server import main as sitl_main
 
     scenario = _scenario_for(args)
+    if args.count is not None:  # one process stepping K airframes (sitl/swarm.py)
+        if args.count < 1:
+            raise SystemExit("ppc-mav sim: --count must be >= 1")
+        from sitl.swarm import main as swarm_main
+
+        aps = [scenario.autopilot.for_instance(i) for i in range(args.instance, args.instance + args.count)]
+        return swarm_main(scenario, scenario.sitl, [(a.sim_remote_port, a.sim_local_port, a.system_id) for a in aps],
+                          duration_s=args.duration, record=args.record)
     ap = scenario.autopilot.for_instance(args.instance)
     return sitl_main(scenario, scenario.sitl, ap.sim_remote_port, ap.sim_local_port, ap.system_id,
                      duration_s=args.duration, record=args.record)
@@ -164,9 +179,12 @@ def _cmd_sitl(args) -> int:
         extra += ["--no-lockstep"]
     if args.duration is not None:
         extra += ["--duration", str(args.duration)]
+    shared = args.count > 1 and not args.process_per_vehicle
+    if shared and args.no_lockstep:
+        raise SystemExit("ppc-mav sitl: the shared-process swarm runs in lockstep; add --process-per-vehicle")
     if args.record:
-        if args.count != 1:
-            raise SystemExit("ppc-mav sitl: --record takes one vehicle (--count 1)")
+        if args.count != 1 and not shared:
+            raise SystemExit("ppc-mav sitl: --record takes one vehicle (--count 1), or a swarm in shared processes")
         extra += ["--record", args.record]
     if args.count < 1:
         raise SystemExit("ppc-mav sitl: --count must be >= 1")
@@ -176,7 +194,7 @@ def _cmd_sitl(args) -> int:
         extra_ap += ["--no-spin"]
     # a recording SITL writes its record on the way out: give it time to finish
     return run_pair(args.config, scenario, args.instance, args.count, extra, extra_ap,
-                    grace_s=120.0 if args.record else 3.0)
+                    grace_s=120.0 if args.record else 3.0, shared=shared)
 
 
 def _cmd_sweep(args) -> int:
@@ -210,6 +228,7 @@ def _add_pair_options(p, sim: bool = True, autopilot: bool = True):
         p.add_argument("--autostart", choices=("none", "mission", "stabilized"), help="arm and enter this mode at the first state")
     if p.prog.split()[-1] in ("autopilot", "sim"):
         p.add_argument("--no-spin", action="store_true", help="block in select instead of busy-polling when running fast")
+        p.add_argument("--count", type=int, help="host K vehicles (instances N..N+K-1) in this one process")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -291,7 +310,10 @@ def build_parser() -> argparse.ArgumentParser:
                                       "ports, and stop both cleanly on Ctrl-C or SIGTERM.")
     _add_pair_options(sitl)
     sitl.add_argument("--no-spin", action="store_true", help="both processes block in select instead of busy-polling when running fast")
-    sitl.add_argument("--count", type=int, default=1, help="start K vehicles (instances N..N+K-1)")
+    sitl.add_argument("--count", type=int, default=1, help="start K vehicles (instances N..N+K-1), sharing one "
+                                                           "autopilot and one SITL process")
+    sitl.add_argument("--process-per-vehicle", action="store_true", help="with --count: two processes per vehicle "
+                                                                          "instead of two for the whole swarm")
     sitl.set_defaults(func=_cmd_sitl)
 
     ap = sub.add_parser("autopilot", help="run the autopilot process alone")

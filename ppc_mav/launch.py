@@ -1,7 +1,8 @@
 """``ppc-mav sitl``: the autopilot and the SITL as separate processes.
 
 Each vehicle is two child processes (``ppc-mav autopilot`` and ``ppc-mav
-sim``) started with the same scenario and instance number. Ctrl-C or SIGTERM
+sim``) started with the same scenario and instance number; a swarm
+(``--count`` K > 1) shares two, each hosting all K vehicles on their own ports. Ctrl-C or SIGTERM
 stops them all (SIGTERM, then SIGKILL after a grace period); if one child
 dies, the others are stopped too and the exit code says so.
 """
@@ -14,11 +15,15 @@ import sys
 import time
 
 
-def child_commands(config: str, instance: int, extra_sim: list[str], extra_ap: list[str] = ()) -> list[list[str]]:
+def child_commands(config: str, instance: int, extra_sim: list[str], extra_ap: list[str] = (),
+                   count: int | None = None) -> list[list[str]]:
+    """The two children of one vehicle, or with ``count`` the two hosts of a
+    swarm of instances ``instance``..``instance + count - 1``."""
     base = [sys.executable, "-m", "ppc_mav.cli"]
+    many = ["--count", str(count)] if count is not None else []
     return [
-        base + ["autopilot", config, "--instance", str(instance)] + list(extra_ap),
-        base + ["sim", config, "--instance", str(instance)] + extra_sim,
+        base + ["autopilot", config, "--instance", str(instance)] + many + list(extra_ap),
+        base + ["sim", config, "--instance", str(instance)] + many + extra_sim,
     ]
 
 
@@ -30,7 +35,7 @@ def describe(scenario, instance: int) -> str:
 
 
 def run_pair(config: str, scenario, instance: int, count: int, extra_sim: list[str], extra_ap: list[str] = (),
-             grace_s: float = 3.0) -> int:
+             grace_s: float = 3.0, shared: bool = False) -> int:
     procs: list[subprocess.Popen] = []
     stopping = {"flag": False}
 
@@ -43,8 +48,10 @@ def run_pair(config: str, scenario, instance: int, count: int, extra_sim: list[s
     try:
         for i in range(instance, instance + count):
             print(describe(scenario, i), flush=True)
-            for cmd in child_commands(config, i, extra_sim, extra_ap):
-                procs.append(subprocess.Popen(cmd))
+            if not shared:
+                procs += [subprocess.Popen(cmd) for cmd in child_commands(config, i, extra_sim, extra_ap)]
+        if shared:  # one autopilot process and one SITL process for all K
+            procs += [subprocess.Popen(cmd) for cmd in child_commands(config, instance, extra_sim, extra_ap, count)]
         while not stopping["flag"]:
             dead = [p for p in procs if p.poll() is not None]
             if dead:

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-# sitl/server.py is the SITL's own thin I/O ring around the physics
-OUTER = {ROOT / "sitl" / "server.py"}
+# sitl/server.py and sitl/swarm.py are the SITL's own thin I/O ring around the physics
+OUTER = {ROOT / "sitl" / "server.py", ROOT / "sitl" / "swarm.py"}
 INNER = sorted((ROOT / "ppc_mav" / "control").glob("*.py")) + sorted(
     p for p in (ROOT / "sitl").rglob("*.py") if p not in OUTER)
 ALLOWED_THIRD_PARTY = {"numpy", "scipy"}

@@ -1,0 +1,94 @@
+"""One autopilot process for a swarm: K vehicle state machines, 3K UDP links.
+
+Each vehicle is a whole ``process.Autopilot`` -- its own ``Vehicle`` (system
+id, parameters, failsafes, counters, mission), its own ground-station, offboard
+API and SITL sockets on its instance's ports, its own flush into datagrams --
+so a ground station or MAVSDK that connects to one vehicle of the swarm meets
+exactly what it meets with a vehicle flown alone. Only the wait is shared: one
+``selectors`` (epoll) wait over every link, answering each datagram on the
+vehicle whose socket it came in on. Nothing passes between vehicles; they
+share the process, not any state.
+
+No busy-polling: with K vehicles in one process there is nearly always
+another datagram ready, and a spinning host would take the core its SITL
+needs (the one-vehicle pair spins because a blocked process takes longer to
+wake than its whole step).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import selectors
+import signal
+import sys
+import time
+
+from .process import Autopilot
+
+
+class SwarmAutopilot:
+    def __init__(self, scenario, cfgs):
+        self.aps: list[Autopilot] = []
+        try:
+            for cfg in cfgs:
+                self.aps.append(Autopilot(scenario, dataclasses.replace(cfg, spin_us=0.0), spin_yield=False))
+        except BaseException:
+            self.close()
+            raise
+        self.running = True
+
+    def describe(self) -> str:
+        return "\n".join(ap.describe() for ap in self.aps)
+
+    def run(self) -> None:
+        sel = selectors.DefaultSelector()
+        for ap in self.aps:
+            for name, link in ap.links.items():
+                sel.register(link.sock, selectors.EVENT_READ, (ap, name, link))
+        wall_every = min(0.1, min(ap.cfg.sim_timeout_s for ap in self.aps) / 2) if self.aps else 0.1
+        next_wall = time.monotonic() + wall_every
+        try:
+            while self.running:
+                try:
+                    events = sel.select(max(0.0, next_wall - time.monotonic()))
+                except InterruptedError:
+                    continue
+                now = time.monotonic()
+                for key, _ in events:
+                    ap, name, link = key.data
+                    if name == "sim":
+                        for data, _ in link.receive():
+                            ap.vehicle.on_sim_datagram(data, now)
+                            ap.flush()
+                    else:
+                        for data, _ in link.receive():
+                            ap.vehicle.on_ground_datagram(name, data, now)
+                        ap.flush()
+                if now >= next_wall:
+                    for ap in self.aps:
+                        ap.vehicle.on_wall_tick(now)
+                        ap.flush()
+                    next_wall = now + wall_every
+        finally:
+            sel.close()
+
+    def close(self) -> None:
+        for ap in self.aps:
+            ap.close()
+
+
+def main(scenario, cfgs) -> int:
+    swarm = SwarmAutopilot(scenario, cfgs)
+
+    def stop(signum, frame):
+        swarm.running = False
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    print(swarm.describe(), flush=True)
+    try:
+        swarm.run()
+    finally:
+        swarm.close()
+        print(f"autopilot swarm of {len(cfgs)} stopped", file=sys.stderr, flush=True)
+    return 0
