@@ -150,8 +150,10 @@ def format_batch(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_report(rows: list[dict], path: Path, pair: dict | None = None, batch: list[dict] | None = None) -> None:
+def write_report(rows: list[dict], path: Path, pair: dict | None = None, batch: list[dict] | None = None,
+                 **extra) -> None:
+    """``extra``: further sections (``machine``, ``flops``, ``swarm``) as they are."""
     report = {"machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
                           "cores": os.cpu_count()},
-              "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "step_cost": rows, "batch": batch, "pair": pair}
+              "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "step_cost": rows, "batch": batch, "pair": pair, **extra}
     path.write_text(json.dumps(report, indent=2) + "\n")

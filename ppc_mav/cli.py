@@ -43,33 +43,56 @@ def _cmd_run(args) -> int:
 
 def _cmd_bench(args) -> int:
     from .bench import batch_throughput, format_batch, format_rows, run_benchmarks, write_report
+    from .bench_machine import format_machine, load_average, machine
 
     smoke = args.smoke
-    seconds = 0.05 if smoke else args.seconds
-    rows = run_benchmarks(args.config, seconds=seconds, rotorpy_seconds=0.05 if smoke else 1.0)
-    print(f"one offline closed-loop step (controller, observer, physics), {args.config}:")
-    print(format_rows(rows))
-    batch = None
-    if not args.no_batch:
+    host = machine()
+    print(format_machine(host))
+    print("(figures taken while others use the machine are pessimistic: the load average is printed with each)")
+    only = args.swarm or args.pair  # run just those
+    rows, batch, flops, pair_report, swarm_report = [], None, None, None, None
+    if not only:
+        seconds = 0.05 if smoke else args.seconds
+        rows = run_benchmarks(args.config, seconds=seconds, rotorpy_seconds=0.05 if smoke else 1.0)
+        print()
+        print(f"one offline closed-loop step (controller, observer, physics), {args.config} (load {load_average()}):")
+        print(format_rows(rows))
+    if not only and not args.no_batch:
+        from .bench_flops import format_report as format_flops, report as flop_report
+
         sizes = (1, 64) if smoke else (1, 64, 1024, 4096)
         batch = batch_throughput(args.config, sizes, vehicle_steps=2e4 if smoke else 4e6,
                                  numpy_vehicle_steps=2e3 if smoke else 2e5, repeats=1 if smoke else 3)
         print()
-        print("batch engines, N vehicles at once (vehicle-steps per second):")
+        print(f"batch engines, N vehicles at once (vehicle-steps per second; load {load_average()}):")
         print(format_batch(batch))
-    pair_report = None
-    if not args.no_pair:
+        flops = flop_report(args.config, batch, host["peak_gflops"])
+        print()
+        print(f"the batch kernel against the machine's peak ({host['peak_gflops'] or 0:.1f} GFLOP/s; "
+              f"load {load_average()}):")
+        print(format_flops(flops))
+    if args.pair or (not only and not args.no_pair):
         from .bench_pair import format_report, run as run_pair_bench
 
         pair_report = run_pair_bench(args.pair_config, seconds=0.3 if smoke else args.pair_seconds,
                                      **({"round_trips": 300} if smoke else {}))
         print()
-        print(f"lockstep through the SITL pair ({args.pair_config}, 1 kHz) against the bare pymavlink ping-pong:")
+        print(f"lockstep through the SITL pair ({args.pair_config}, 1 kHz) against the bare pymavlink ping-pong "
+              f"(load {load_average()}):")
         print(format_report(pair_report))
+    if args.swarm or (not only and not args.no_swarm):
+        from .bench_swarm import format_report as format_swarm, run as run_swarm_bench
+
+        print()
+        print(f"a swarm in real time: K vehicles in one autopilot and one SITL process ({args.pair_config}, 1 kHz):")
+        swarm_report = run_swarm_bench(args.pair_config, seconds=0.5 if smoke else args.swarm_seconds,
+                                       max_count=2 if smoke else args.swarm_max)
+        print(format_swarm(swarm_report))
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        write_report(rows, out / "bench.json", pair=pair_report, batch=batch)
+        write_report(rows, out / "bench.json", pair=pair_report, batch=batch, machine_info=host, flops=flops,
+                     swarm=swarm_report)
         print(f"wrote {out / 'bench.json'}")
     return 0
 
@@ -258,6 +281,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--smoke", action="store_true", help="every measurement, tiny: checks the benchmarks run, not speed")
     bench.add_argument("--pair-config", default="configs/paper_case1_inverse_law.toml")
     bench.add_argument("--pair-seconds", type=float, default=10.0, help="simulated seconds per pair measurement")
+    bench.add_argument("--pair", action="store_true", help="run only the SITL pair against its floor (with --swarm: both)")
+    bench.add_argument("--swarm", action="store_true", help="run only the swarm: K = 1, 2, 4, ... vehicles at 1x real time")
+    bench.add_argument("--no-swarm", action="store_true", help="skip the swarm")
+    bench.add_argument("--swarm-seconds", type=float, default=3.0, help="simulated seconds per swarm flight")
+    bench.add_argument("--swarm-max", type=int, default=32, help="largest K the swarm tries")
     bench.set_defaults(func=_cmd_bench)
 
     demo = sub.add_parser("demo", help="launch the pair, fly two scenarios, record, analyse",

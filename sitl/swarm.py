@@ -159,7 +159,7 @@ def main(scenario, sitl_cfg, links, duration_s: float | None = None, record: str
     pace = "as fast as possible" if sitl_cfg.speed == 0 else f"{sitl_cfg.speed:g}x real time"
     print(f"sitl swarm: {len(links)} {sitl_cfg.airframe}s at {scenario.run.control_rate_hz:g} Hz, lockstep, {pace}; "
           f"udp {links[0][0]}..{links[-1][0]} <-> autopilots {links[0][1]}..{links[-1][1]}", flush=True)
-    steps = None if duration_s is None else int(round(duration_s * scenario.run.control_rate_hz))
+    steps = None if duration_s is None else round(duration_s * scenario.run.control_rate_hz)
     try:
         swarm.run(max_steps=steps)
     finally:

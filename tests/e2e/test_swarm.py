@@ -35,10 +35,10 @@ def test_a_vehicle_flies_bit_for_bit_the_same_alone_and_in_a_swarm(tmp_path):
     me = _base + 1
     common = ["--autostart", "mission", "--speed", "0", "--duration", "2"]
     alone = subprocess.run(sitl(me, 1, *common, "--record", str(tmp_path / "alone.npz")),
-                           capture_output=True, text=True, timeout=200)
+                           check=False, capture_output=True, text=True, timeout=200)
     assert alone.returncode == 0, alone.stdout + alone.stderr
     swarm = subprocess.run(sitl(me - 1, 3, *common, "--record", str(tmp_path / "swarm.npz")),
-                           capture_output=True, text=True, timeout=200)
+                           check=False, capture_output=True, text=True, timeout=200)
     assert swarm.returncode == 0, swarm.stdout + swarm.stderr
     assert "sitl swarm: 3 vehicles" in swarm.stderr, swarm.stderr
     a = np.load(tmp_path / "alone.npz")

@@ -1,0 +1,313 @@
+"""Floating-point operations per vehicle-step of the batch kernel, counted.
+
+How they are counted, and why the count is honest: the kernel's own source
+(the Python functions numba compiles, ``dispatcher.py_func``) is run on a
+real packed scenario with every floating-point array element and scalar
+replaced by :class:`Counted`, a float that counts each operation done on it.
+Every numba function the kernel calls, transitively, is run the same way
+(its globals rebound to the counting versions), including ``lanemath``'s
+exp/log/pow/tanh, whose bit casts become plain ``struct`` casts; so what is
+counted is each arithmetic operation the source asks for on the path this
+flight takes -- not a guess from reading it, and not an instruction count
+(this machine's hardware counters are not exposed: ``perf stat -e
+instructions`` says "not supported"). Two runs of different lengths are
+subtracted, so packing and start-up do not count.
+
+What it is not: the compiled code may do fewer operations (LLVM folds
+constants and shares common subexpressions) or more (spare lanes of a short
+block, a vectorised remainder); so GFLOP/s from this count is the rate of the
+source's arithmetic. Additions, subtractions, multiplications, divisions and
+square roots count one flop each (an FMA the compiler forms counts two, as
+the two operations of the source it came from); comparisons, min/max, abs
+and negation are counted apart, as not arithmetic; a library call left in
+the source (``math.sin`` of the reference when it is not tabulated) counts
+as one call, apart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import struct
+import types
+from collections import Counter
+
+import numpy as np
+
+from .config import load_scenario
+
+ARITHMETIC = ("add", "mul", "div", "sqrt")
+COUNTS: Counter = Counter()
+
+
+def _ieee_div(a: float, b: float) -> float:
+    try:
+        return a / b
+    except ZeroDivisionError:
+        return math.nan if a == 0 or math.isnan(a) else math.copysign(math.inf, a) * math.copysign(1.0, b)
+
+
+def _pow(a: float, b: float) -> float:
+    try:
+        return math.pow(a, b)
+    except (ValueError, OverflowError):
+        return math.nan
+
+
+def _v(x):
+    return x.v if isinstance(x, Counted) else x
+
+
+class Counted:
+    """A float64 that counts every operation done on it into :data:`COUNTS`."""
+
+    __slots__ = ("v",)
+
+    def __init__(self, v):
+        self.v = float(v)
+
+    def _bin(self, other, kind, f, swap=False):
+        if not isinstance(other, (Counted, float, int, np.floating, np.integer)) or isinstance(other, bool):
+            return NotImplemented
+        COUNTS[kind] += 1
+        a, b = (_v(other), self.v) if swap else (self.v, _v(other))
+        return Counted(f(float(a), float(b)))
+
+    def __add__(self, o): return self._bin(o, "add", lambda a, b: a + b)
+    def __radd__(self, o): return self._bin(o, "add", lambda a, b: a + b, True)
+    def __sub__(self, o): return self._bin(o, "add", lambda a, b: a - b)
+    def __rsub__(self, o): return self._bin(o, "add", lambda a, b: a - b, True)
+    def __mul__(self, o): return self._bin(o, "mul", lambda a, b: a * b)
+    def __rmul__(self, o): return self._bin(o, "mul", lambda a, b: a * b, True)
+    def __truediv__(self, o): return self._bin(o, "div", _ieee_div)
+    def __rtruediv__(self, o): return self._bin(o, "div", _ieee_div, True)
+    def __pow__(self, o): return self._bin(o, "pow_call", _pow)
+    def __rpow__(self, o): return self._bin(o, "pow_call", _pow, True)
+
+    def __neg__(self):
+        COUNTS["neg"] += 1
+        return Counted(-self.v)
+
+    def __abs__(self):
+        COUNTS["abs"] += 1
+        return Counted(abs(self.v))
+
+    def _cmp(self, o, f):
+        COUNTS["compare"] += 1
+        return f(self.v, float(_v(o)))
+
+    def __lt__(self, o): return self._cmp(o, lambda a, b: a < b)
+    def __le__(self, o): return self._cmp(o, lambda a, b: a <= b)
+    def __gt__(self, o): return self._cmp(o, lambda a, b: a > b)
+    def __ge__(self, o): return self._cmp(o, lambda a, b: a >= b)
+    def __eq__(self, o): return self._cmp(o, lambda a, b: a == b)
+    def __ne__(self, o): return self._cmp(o, lambda a, b: a != b)
+    __hash__ = None
+
+    def __bool__(self):
+        return self.v != 0.0
+
+    def __float__(self):
+        return self.v
+
+    def __int__(self):
+        return int(self.v)
+
+
+def _counted_math():
+    """``math`` with each function counted: sqrt as arithmetic, the rest as library calls."""
+    ns = types.SimpleNamespace(**{k: getattr(math, k) for k in dir(math) if not k.startswith("_")})
+
+    def call(name, kind):
+        f = getattr(math, name)
+
+        def g(*args):
+            COUNTS[kind] += 1
+            try:
+                return Counted(f(*(float(_v(a)) for a in args)))
+            except (ValueError, OverflowError):
+                return Counted(math.nan)
+        return g
+
+    for name in ("exp", "log", "sin", "cos", "tanh", "pow", "atan2", "expm1", "log1p"):
+        setattr(ns, name, call(name, f"{name}_call"))
+    ns.sqrt = call("sqrt", "sqrt")
+    def test(f):
+        return lambda x: f(float(_v(x)))
+
+    for name in ("isfinite", "isnan", "isinf"):
+        setattr(ns, name, test(getattr(math, name)))
+    ns.floor = lambda x: math.floor(float(_v(x)))
+    return ns
+
+
+def _object(a):
+    """A float array as an object array of Counted; anything else unchanged."""
+    if isinstance(a, np.ndarray) and a.dtype.kind == "f":
+        out = np.empty(a.shape, dtype=object)
+        flat = out.reshape(-1)
+        for j, v in enumerate(a.reshape(-1).tolist()):
+            flat[j] = Counted(v)
+        return out
+    if isinstance(a, float):
+        return Counted(a)
+    return a
+
+
+class _CountedNumpy:
+    """numpy whose new float arrays hold Counted zeros (integer arrays stay integer)."""
+
+    def __getattr__(self, name):
+        return getattr(np, name)
+
+    @staticmethod
+    def _make(shape, dtype=float):
+        if np.dtype(dtype).kind != "f":
+            return np.zeros(shape, dtype=dtype)
+        return _object(np.zeros(shape))
+
+    def zeros(self, shape, dtype=float):
+        return self._make(shape, dtype)
+
+    empty = zeros
+
+    def zeros_like(self, a):
+        return self._make(a.shape, float if a.dtype == object else a.dtype)
+
+    empty_like = zeros_like
+
+
+def _bits_to_float(i):
+    return Counted(struct.unpack("<d", struct.pack("<q", int(i)))[0])
+
+
+def _float_to_bits(x):
+    return struct.unpack("<q", struct.pack("<d", float(_v(x))))[0]
+
+
+@functools.cache
+def counting(fn):
+    """The pure-Python source of numba function ``fn``, with every numba
+    function it calls replaced by its counting version, ``math`` and ``np`` by
+    counting stand-ins, and numba's prange by range."""
+    py = getattr(fn, "py_func", fn)
+    g = dict(py.__globals__)
+    for name, value in list(g.items()):
+        if name in ("_i2f",):
+            g[name] = _bits_to_float
+        elif name in ("_f2i",):
+            g[name] = _float_to_bits
+        elif hasattr(value, "py_func"):
+            g[name] = _Lazy(value)
+    g["math"] = _counted_math()
+    g["np"] = _CountedNumpy()
+    g["_prange"] = range
+    return types.FunctionType(py.__code__, g, py.__name__, py.__defaults__, py.__closure__)
+
+
+class _Lazy:
+    """A numba function in a counted function's globals, counted at its first call
+    (lazily, so mutually recursive modules resolve)."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, *args):
+        return counting(self.fn)(*args)
+
+
+def _kernel_modules():
+    """The batch kernel's modules by their public names, wherever they live."""
+    try:
+        from .kernels import compiled, lanes  # after the kernels moved to a package
+    except ImportError:
+        from .sim import compiled, lanes
+    return compiled, lanes
+
+
+def count(config: str, n_vehicles: int = 1, steps: tuple[int, int] | None = None) -> dict:
+    """Operations per vehicle-step of the batch kernel flying ``n_vehicles``
+    copies of ``config`` (initial attitudes spread as ``bench.batch_throughput``
+    does), from the difference of two flights of ``steps`` lengths."""
+    compiled, lanes = _kernel_modules()
+    base = load_scenario(config)
+    every = base.run.record_every
+    steps = steps or (every, 4 * every)
+    dt = 1.0 / base.run.control_rate_hz
+    x0 = np.array(base.initial_state)
+    scenarios = [dataclasses.replace(base, initial_state=tuple(np.concatenate([x0[:3] * c, x0[3:]])))
+                 for c in np.linspace(0.5, 1.0, n_vehicles)]
+    packed = compiled.pack(scenarios)
+    saved = {name: getattr(lanes, name) for name in ("fly", "sine_tables")}
+    tallies = []
+    try:
+        for name, fn in saved.items():
+            setattr(lanes, name, _counted_entry(fn))
+        for s in steps:
+            COUNTS.clear()
+            # the metrics window from t = 0 in both flights, so their difference is steady steps only
+            compiled.run(packed, steps=s, dt=dt, substeps=base.run.physics_substeps, record_every=every,
+                         record=False, transient_s=0.0)
+            tallies.append(Counter(COUNTS))
+    finally:
+        for name, fn in saved.items():
+            setattr(lanes, name, fn)
+    per = {k: (tallies[1][k] - tallies[0].get(k, 0)) / ((steps[1] - steps[0]) * n_vehicles) for k in tallies[1]}
+    flops = sum(per.get(k, 0.0) for k in ARITHMETIC)
+    calls = {k: v for k, v in per.items() if k.endswith("_call")}
+    other = {k: per.get(k, 0.0) for k in ("compare", "neg", "abs")}
+    return {"n_vehicles": n_vehicles, "steps": list(steps), "flops_per_vehicle_step": flops,
+            "by_kind": {k: per.get(k, 0.0) for k in ARITHMETIC}, "library_calls": calls, "not_arithmetic": other,
+            "method": "kernel source run on counting floats (ppc_mav/bench_flops.py)"}
+
+
+def _counted_entry(fn):
+    """``fn`` run counted on object-array copies of its float arguments, the
+    counted results written back where the caller reads them."""
+    def run(*args):
+        conv = [_object(a) for a in args]
+        counting(fn)(*conv)
+        for a, c in zip(args, conv):
+            if isinstance(a, np.ndarray) and a.dtype.kind == "f" and a.size:
+                a[...] = np.vectorize(lambda v: float(_v(v)), otypes=[float])(c)
+    return run
+
+
+def report(config: str, batch_rows: list[dict], peak_gflops: float | None) -> list[dict]:
+    """For each batch size measured (``bench.batch_throughput`` rows, same
+    run): the counted flops per vehicle-step, the GFLOP/s that makes at the
+    measured vehicle-steps/s, and its fraction of the machine's peak. The
+    count is taken at N = 1 for one vehicle and at one full block of lanes
+    for larger N (the per-vehicle work does not grow with more blocks)."""
+    _, lanes = _kernel_modules()
+    counts = {}
+    rows = []
+    for r in batch_rows:
+        rate = r.get("compiled_vehicle_steps_per_s")
+        if not rate:
+            continue
+        n_count = min(r["n_vehicles"], lanes.LANES)
+        if n_count not in counts:
+            counts[n_count] = count(config, n_count, steps=(5, 15) if n_count > 1 else (20, 80))
+        c = counts[n_count]
+        gflops = c["flops_per_vehicle_step"] * rate / 1e9
+        rows.append({"n_vehicles": r["n_vehicles"], "counted_at_n": n_count, "vehicle_steps_per_s": rate,
+                     "flops_per_vehicle_step": c["flops_per_vehicle_step"], "by_kind": c["by_kind"],
+                     "library_calls_per_vehicle_step": c["library_calls"], "gflops": gflops,
+                     "of_peak": gflops / peak_gflops if peak_gflops else None})
+    return rows
+
+
+def format_report(rows: list[dict]) -> str:
+    head = f"{'N':>6s} {'flops/vehicle-step':>19s} {'(add mul div)':>18s} {'GFLOP/s':>9s} {'of peak':>8s}  libm calls/step"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        k = r["by_kind"]
+        calls = ", ".join(f"{n.removesuffix('_call')} {v:.1f}" for n, v in sorted(r["library_calls_per_vehicle_step"].items()))
+        peak = f"{100 * r['of_peak']:7.2f}%" if r["of_peak"] is not None else "       -"
+        lines.append(f"{r['n_vehicles']:6d} {r['flops_per_vehicle_step']:19.1f} "
+                     f"{k['add']:6.0f} {k['mul']:5.0f} {k['div']:5.0f} {r['gflops']:9.3f} {peak}  {calls or '-'}")
+    lines.append("flops counted by running the kernel's source on counting floats (not hardware counters: none here); "
+                 "see ppc_mav/bench_flops.py")
+    return "\n".join(lines)
