@@ -199,21 +199,30 @@ def counting(fn):
         elif name in ("_f2i",):
             g[name] = _float_to_bits
         elif hasattr(value, "py_func"):
-            g[name] = _Lazy(value)
+            g[name] = _Lazy(value, step_mark=name == STEP_FUNCTION)
     g["math"] = _counted_math()
     g["np"] = _CountedNumpy()
     g["_prange"] = range
     return types.FunctionType(py.__code__, g, py.__name__, py.__defaults__, py.__closure__)
 
 
+#: the kernel function called once at the start of each step, with the step
+#: number first: where the counter takes its per-step snapshots
+STEP_FUNCTION = "_reference"
+MARKS: dict[int, Counter] = {}  # step k -> COUNTS when step k began
+
+
 class _Lazy:
     """A numba function in a counted function's globals, counted at its first call
     (lazily, so mutually recursive modules resolve)."""
 
-    def __init__(self, fn):
+    def __init__(self, fn, step_mark: bool = False):
         self.fn = fn
+        self.step_mark = step_mark
 
     def __call__(self, *args):
+        if self.step_mark and args[0] not in MARKS:
+            MARKS[args[0]] = Counter(COUNTS)
         return counting(self.fn)(*args)
 
 
@@ -226,40 +235,53 @@ def _kernel_modules():
     return compiled, lanes
 
 
-def count(config: str, n_vehicles: int = 1, steps: tuple[int, int] | None = None) -> dict:
+def count(config: str, n_vehicles: int = 1, steps: int = 1000, windows=None) -> dict:
     """Operations per vehicle-step of the batch kernel flying ``n_vehicles``
     copies of ``config`` (initial attitudes spread as ``bench.batch_throughput``
-    does), from the difference of two flights of ``steps`` lengths."""
+    does) for ``steps`` steps: one counted flight, snapshots of the count at
+    the start of every step, and per window ``(k0, k1)`` of ``windows`` (by
+    default the whole flight) the operations of steps k0..k1-1 per vehicle.
+    The per-step work changes as the flight settles (fewer Gaussians of the
+    observer fall far out of range), so a window says which steps it means."""
     compiled, lanes = _kernel_modules()
     base = load_scenario(config)
     every = base.run.record_every
-    steps = steps or (every, 4 * every)
+    windows = windows or [(0, steps)]
     dt = 1.0 / base.run.control_rate_hz
     x0 = np.array(base.initial_state)
     scenarios = [dataclasses.replace(base, initial_state=tuple(np.concatenate([x0[:3] * c, x0[3:]])))
                  for c in np.linspace(0.5, 1.0, n_vehicles)]
     packed = compiled.pack(scenarios)
     saved = {name: getattr(lanes, name) for name in ("fly", "sine_tables")}
-    tallies = []
+    COUNTS.clear()
+    MARKS.clear()
     try:
         for name, fn in saved.items():
             setattr(lanes, name, _counted_entry(fn))
-        for s in steps:
-            COUNTS.clear()
-            # the metrics window from t = 0 in both flights, so their difference is steady steps only
-            compiled.run(packed, steps=s, dt=dt, substeps=base.run.physics_substeps, record_every=every,
-                         record=False, transient_s=0.0)
-            tallies.append(Counter(COUNTS))
+        # the metrics window from t = 0: every step folds its metrics, the most work a step does
+        compiled.run(packed, steps=steps, dt=dt, substeps=base.run.physics_substeps, record_every=every,
+                     record=False, transient_s=0.0)
     finally:
         for name, fn in saved.items():
             setattr(lanes, name, fn)
-    per = {k: (tallies[1][k] - tallies[0].get(k, 0)) / ((steps[1] - steps[0]) * n_vehicles) for k in tallies[1]}
-    flops = sum(per.get(k, 0.0) for k in ARITHMETIC)
-    calls = {k: v for k, v in per.items() if k.endswith("_call")}
-    other = {k: per.get(k, 0.0) for k in ("compare", "neg", "abs")}
-    return {"n_vehicles": n_vehicles, "steps": list(steps), "flops_per_vehicle_step": flops,
-            "by_kind": {k: per.get(k, 0.0) for k in ARITHMETIC}, "library_calls": calls, "not_arithmetic": other,
-            "method": "kernel source run on counting floats (ppc_mav/bench_flops.py)"}
+    if len(MARKS) != steps + 1:
+        raise RuntimeError(f"the counter saw {len(MARKS)} step starts of {steps + 1}: "
+                           f"is {STEP_FUNCTION} still the kernel's once-per-step call?")
+    # the sine tables are counted before step 0 and belong to the whole flight
+    tables = MARKS[0]
+    out = []
+    for k0, k1 in windows:
+        end = COUNTS if k1 >= steps else MARKS[k1]
+        n = (k1 - k0) * n_vehicles
+        per = {k: (end[k] - MARKS[k0].get(k, 0) + tables.get(k, 0) * (k1 - k0) / steps) / n
+               for k in end}
+        flops = sum(per.get(k, 0.0) for k in ARITHMETIC)
+        out.append({"n_vehicles": n_vehicles, "window_steps": [k0, k1], "flops_per_vehicle_step": flops,
+                    "by_kind": {k: per.get(k, 0.0) for k in ARITHMETIC},
+                    "library_calls": {k: v for k, v in per.items() if k.endswith("_call")},
+                    "not_arithmetic": {k: per.get(k, 0.0) for k in ("compare", "neg", "abs")},
+                    "method": "kernel source run on counting floats (ppc_mav/bench_flops.py)"})
+    return out[0] if len(out) == 1 and windows == [(0, steps)] else out
 
 
 def _counted_entry(fn):
@@ -274,39 +296,49 @@ def _counted_entry(fn):
     return run
 
 
-def report(config: str, batch_rows: list[dict], peak_gflops: float | None) -> list[dict]:
+COUNT_STEPS = 1000  #: length of the counted flight (pure Python: about 10 ms a step)
+
+
+def report(config: str, batch_rows: list[dict], peak_gflops: float | None, steps: int = COUNT_STEPS) -> list[dict]:
     """For each batch size measured (``bench.batch_throughput`` rows, same
     run): the counted flops per vehicle-step, the GFLOP/s that makes at the
-    measured vehicle-steps/s, and its fraction of the machine's peak. The
-    count is taken at N = 1 for one vehicle and at one full block of lanes
-    for larger N (the per-vehicle work does not grow with more blocks)."""
-    _, lanes = _kernel_modules()
-    counts = {}
+    measured vehicle-steps/s, and its fraction of the machine's peak.
+
+    One counted flight of one vehicle, ``steps`` long. A measured flight at
+    most that long is matched by the count over its own steps; a longer one
+    by the last half of the counted flight (the settled work per step, which
+    a long flight spends nearly all its steps in). Lanes do the same
+    arithmetic per vehicle whatever the batch (only the shared sine tables
+    are shared by more vehicles)."""
+    lengths = {r["n_vehicles"]: r.get("compiled_steps", steps) for r in batch_rows}
+    windows = sorted({(0, n) if n <= steps else (steps // 2, steps) for n in lengths.values()})
+    counted = dict(zip(windows, count(config, 1, steps=steps, windows=windows)))
     rows = []
     for r in batch_rows:
         rate = r.get("compiled_vehicle_steps_per_s")
         if not rate:
             continue
-        n_count = min(r["n_vehicles"], lanes.LANES)
-        if n_count not in counts:
-            counts[n_count] = count(config, n_count, steps=(5, 15) if n_count > 1 else (20, 80))
-        c = counts[n_count]
+        n = lengths[r["n_vehicles"]]
+        w = (0, n) if n <= steps else (steps // 2, steps)
+        c = counted[w]
         gflops = c["flops_per_vehicle_step"] * rate / 1e9
-        rows.append({"n_vehicles": r["n_vehicles"], "counted_at_n": n_count, "vehicle_steps_per_s": rate,
-                     "flops_per_vehicle_step": c["flops_per_vehicle_step"], "by_kind": c["by_kind"],
-                     "library_calls_per_vehicle_step": c["library_calls"], "gflops": gflops,
+        rows.append({"n_vehicles": r["n_vehicles"], "flight_steps": n, "counted_window": list(w),
+                     "vehicle_steps_per_s": rate, "flops_per_vehicle_step": c["flops_per_vehicle_step"],
+                     "by_kind": c["by_kind"], "library_calls_per_vehicle_step": c["library_calls"], "gflops": gflops,
                      "of_peak": gflops / peak_gflops if peak_gflops else None})
     return rows
 
 
 def format_report(rows: list[dict]) -> str:
-    head = f"{'N':>6s} {'flops/vehicle-step':>19s} {'(add mul div)':>18s} {'GFLOP/s':>9s} {'of peak':>8s}  libm calls/step"
+    head = (f"{'N':>6s} {'counted steps':>14s} {'flops/vehicle-step':>19s} {'(add mul div)':>18s} {'GFLOP/s':>9s} "
+            f"{'of peak':>8s}  libm calls/step")
     lines = [head, "-" * len(head)]
     for r in rows:
         k = r["by_kind"]
         calls = ", ".join(f"{n.removesuffix('_call')} {v:.1f}" for n, v in sorted(r["library_calls_per_vehicle_step"].items()))
         peak = f"{100 * r['of_peak']:7.2f}%" if r["of_peak"] is not None else "       -"
-        lines.append(f"{r['n_vehicles']:6d} {r['flops_per_vehicle_step']:19.1f} "
+        w = "{}-{}".format(*r["counted_window"])
+        lines.append(f"{r['n_vehicles']:6d} {w:>14s} {r['flops_per_vehicle_step']:19.1f} "
                      f"{k['add']:6.0f} {k['mul']:5.0f} {k['div']:5.0f} {r['gflops']:9.3f} {peak}  {calls or '-'}")
     lines.append("flops counted by running the kernel's source on counting floats (not hardware counters: none here); "
                  "see ppc_mav/bench_flops.py")

@@ -1,0 +1,58 @@
+"""The flop counter of ``ppc-mav bench`` counts the kernel's own computation:
+run on counting floats, the kernel's source flies the same flight as the
+compiled kernel, and the count per step does not depend on the run length."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ppc_mav import bench_flops
+from ppc_mav.config import load_scenario
+
+compiled, lanes = bench_flops._kernel_modules()
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="needs numba (the 'fast' extra)")
+CONFIG = "configs/paper_case1.toml"
+
+
+def _fly(counted: bool, steps: int):
+    s = load_scenario(CONFIG)
+    packed = compiled.pack([s, dataclasses.replace(s, initial_state=(1.0, -2.0, 3.0, 0.0, 0.0, 0.0))])
+    saved = {n: getattr(lanes, n) for n in ("fly", "sine_tables")}
+    try:
+        if counted:
+            for n, fn in saved.items():
+                setattr(lanes, n, bench_flops._counted_entry(fn))
+        return compiled.run(packed, steps=steps, dt=1e-3, substeps=s.run.physics_substeps, record_every=1,
+                            record=False, transient_s=0.0)
+    finally:
+        for n, fn in saved.items():
+            setattr(lanes, n, fn)
+
+
+def test_the_counted_source_flies_the_compiled_flight():
+    ref, got = _fly(False, 40), _fly(True, 40)
+    # numba compiles without fast-math, so the same operations in the same order: equal to rounding
+    np.testing.assert_allclose(got["metrics_axis"], ref["metrics_axis"], rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(got["metrics_scalar"], ref["metrics_scalar"], rtol=1e-12, equal_nan=True)
+
+
+def test_windows_of_one_counted_flight_add_up_and_name_their_kinds():
+    whole, first, second = bench_flops.count(CONFIG, 1, steps=60, windows=[(0, 60), (0, 20), (20, 60)])
+    assert whole["flops_per_vehicle_step"] > 100
+    # the steps of the two halves are the steps of the whole
+    parts = 20 * first["flops_per_vehicle_step"] + 40 * second["flops_per_vehicle_step"]
+    assert parts == pytest.approx(60 * whole["flops_per_vehicle_step"], rel=1e-12)
+    assert whole["by_kind"]["mul"] > 0 and whole["by_kind"]["add"] > 0 and whole["by_kind"]["div"] > 0
+    assert whole["flops_per_vehicle_step"] == pytest.approx(sum(whole["by_kind"].values()))
+
+
+def test_a_counted_float_counts_each_operation():
+    bench_flops.COUNTS.clear()
+    x = bench_flops.Counted(2.0)
+    y = (x * 3.0 + 1.0) / x - x
+    assert float(y) == pytest.approx(1.5)
+    assert bench_flops.COUNTS == {"mul": 1, "add": 2, "div": 1}
+    assert float(bench_flops.Counted(1.0) / 0.0) == float("inf")
