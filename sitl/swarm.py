@@ -6,8 +6,11 @@ it would alone; this module only replaces the one-vehicle wait loop with one
 that waits on all the links at once. Every vehicle keeps its own lockstep:
 vehicle ``i`` integrates step ``k_i`` when its autopilot's answer stamped
 ``t_{k_i}`` arrives, whatever the others do, so a quiet or slow autopilot
-holds back its own vehicle only. Pacing at ``speed`` sends state ``k`` of any
-vehicle no earlier than ``wall0 + k dt / speed``.
+holds back its own vehicle only. Pacing at ``speed`` sends state ``k`` of a
+vehicle no earlier than ``(k - 1) dt / speed`` after its autopilot's first
+answer (the one-vehicle SITL paces from its own start instead, and so runs
+fast for a while after a slow autopilot start; a swarm's autopilots start
+one after the other, and each keeps real time from its first answer on).
 
 The wait is ``selectors`` (epoll) rather than busy-polling: with many
 vehicles per core there is always another answer to read, and a spinning
@@ -83,8 +86,8 @@ class SwarmSitl:
                         sel.unregister(s.link.sock)
                         live -= 1
                         continue
-                    if speed > 0:
-                        heapq.heappush(due, (wall0 + s.t / speed, i))
+                    if speed > 0:  # paced from this vehicle's first answer: no burst to catch up its start-up
+                        heapq.heappush(due, (s.first_step_wall + (s.k - 1) * s.dt / speed, i))
                     else:
                         s.send_state()
                         waited[i] = time.monotonic()

@@ -13,10 +13,12 @@ import sys
 
 def test_bench_smoke_runs_every_measurement_and_writes_them(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "bench", "--smoke", "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=240)
+                          capture_output=True, text=True, timeout=420)
     assert proc.returncode == 0, proc.stderr[-2000:]
     text = proc.stdout
-    for heading in ("one offline closed-loop step", "batch engines, N vehicles at once", "lockstep through the SITL pair"):
+    for heading in ("machine: ", "double-precision peak", "one offline closed-loop step", "batch engines, N vehicles at once",
+                    "the batch kernel against the machine's peak", "lockstep through the SITL pair",
+                    "a swarm in real time", "largest K whose slowest vehicle holds real time"):
         assert heading in text, text
     report = json.loads((tmp_path / "bench.json").read_text())
     engines = {r["engine"]: r for r in report["step_cost"]}
@@ -30,3 +32,17 @@ def test_bench_smoke_runs_every_measurement_and_writes_them(tmp_path):
     assert pair["pair_over_floor"] and all(v > 0 for v in pair["pair_over_floor"].values())
     assert all(f["round_trips_per_s"] > 0 for f in pair["floor"].values())
     assert "pair/floor" in text
+    assert report["machine_info"]["cores"] >= 1 and report["machine_info"]["cpu"]
+    for r in report["flops"]:
+        assert r["flops_per_vehicle_step"] > 0 and r["gflops"] > 0
+    swarm = report["swarm"]
+    assert [r["count"] for r in swarm["rows"]][:1] == [1]
+    assert all(r["vehicle_steps_per_s"] > 0 for r in swarm["rows"]) and swarm["reference"]["vehicle_steps_per_s"] > 0
+
+
+def test_bench_swarm_runs_alone():
+    proc = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "bench", "--smoke", "--swarm"],
+                          capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "a swarm in real time" in proc.stdout and "machine: " in proc.stdout
+    assert "batch engines" not in proc.stdout and "lockstep through the SITL pair" not in proc.stdout
