@@ -18,11 +18,13 @@ pytestmark = pytest.mark.timeout(120)
 CLI = [sys.executable, "-m", "ppc_mav.cli"]
 
 
-def test_count_starts_vehicles_with_offset_ports_and_ids():
+@pytest.mark.parametrize("layout", ["shared", "process-per-vehicle"])
+def test_count_starts_vehicles_with_offset_ports_and_ids(layout):
     first = next(_instances)
     next(_instances)
+    extra = ["--process-per-vehicle"] if layout == "process-per-vehicle" else []
     proc = subprocess.Popen(CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(first),
-                                   "--count", "2"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                                   "--count", "2"] + extra, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         seen = {}
         for i in (first, first + 1):
@@ -36,7 +38,18 @@ def test_count_starts_vehicles_with_offset_ports_and_ids():
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=15)
     assert proc.returncode == 0, out
-    assert out.count("autopilot stopped") == 2 and out.count("sitl stopped") == 2, out
+    if extra:
+        assert out.count("autopilot stopped") == 2 and out.count("sitl stopped") == 2, out
+    else:  # one host of each kind, every vehicle reported by the SITL's
+        assert "autopilot swarm of 2 stopped" in out and "sitl swarm: 2 vehicles" in out, out
+        assert f"sitl {1 + first}: stopped" in out and f"sitl {2 + first}: stopped" in out, out
+
+
+def test_a_shared_swarm_refuses_free_running_with_one_line():
+    proc = subprocess.run(CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--count", "2",
+                                 "--no-lockstep"], check=False, capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0
+    assert "--process-per-vehicle" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
