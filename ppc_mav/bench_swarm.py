@@ -1,8 +1,8 @@
 """How many vehicles fly in real time at once (``ppc-mav bench --swarm``).
 
 For K = 1, 2, 4, ... the real launcher (``ppc-mav sitl --count K``: one
-autopilot process and one SITL process hosting all K, each vehicle on its own
-ports) flies every vehicle's mission at 1x real time for a few simulated
+SITL process and one autopilot process per core hosting all K, each vehicle
+on its own ports) flies every vehicle's mission at 1x real time for a few simulated
 seconds; the SITL reports each vehicle's real-time factor from its first
 answer on. A row reports the slowest vehicle's factor (a swarm holds real time
 only if every vehicle does) and the aggregate vehicle-steps per second.
@@ -19,35 +19,41 @@ factors are pessimistic.
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
 
 from .bench_machine import load_average
+from .launch import host_ranges
 
 HOLDS = 0.98  #: a swarm "holds real time" when its slowest vehicle runs at least this fast
 SWARM_LINE = re.compile(r"sitl swarm: (\d+) vehicles, (\d+) vehicle-steps/s in all, slowest vehicle ([\d.]+)x real time")
 
 
 def fly(config: str, count: int, seconds: float, speed: float, instance: int) -> dict:
-    """One swarm flight: the two hosts (``ppc-mav autopilot --count K`` and
-    ``ppc-mav sim --count K``, as the launcher starts them, also for K = 1),
+    """One swarm flight: the hosts as the launcher starts them, also for K = 1
+    (``ppc-mav sim --count K`` and one ``ppc-mav autopilot --count k`` per
+    core, :func:`ppc_mav.launch.host_ranges`),
     every vehicle on its mission; its figures as the SITL reports them."""
     base = [sys.executable, "-m", "ppc_mav.cli"]
     where = [str(config), "--instance", str(instance), "--count", str(count)]
     load = load_average()
-    ap = subprocess.Popen(base + ["autopilot"] + where + ["--autostart", "mission"],
-                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    aps = [subprocess.Popen(base + ["autopilot", str(config), "--instance", str(first), "--count", str(k),
+                                    "--autostart", "mission"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+           for first, k in host_ranges(instance, count, os.cpu_count() or 1)]
     try:
         sim = subprocess.run(base + ["sim"] + where + ["--duration", str(seconds), "--speed", str(speed)],
                              check=False, capture_output=True, text=True, timeout=120 + 20 * seconds * count)
     finally:
-        ap.terminate()
-        try:
-            _, ap_err = ap.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            ap.kill()
-            _, ap_err = ap.communicate()
+        ap_err = ""
+        for ap in aps:
+            ap.terminate()
+            try:
+                ap_err += ap.communicate(timeout=10)[1]
+            except subprocess.TimeoutExpired:
+                ap.kill()
+                ap_err += ap.communicate()[1]
     found = SWARM_LINE.search(sim.stderr)
     if sim.returncode != 0 or found is None:
         raise RuntimeError(f"the swarm of {count} did not run: {sim.stderr[-1500:]}\nautopilot: {ap_err[-1500:]}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -84,7 +85,7 @@ def _cmd_bench(args) -> int:
         from .bench_swarm import format_report as format_swarm, run as run_swarm_bench
 
         print()
-        print(f"a swarm in real time: K vehicles in one autopilot and one SITL process ({args.pair_config}, 1 kHz):")
+        print(f"a swarm in real time: K vehicles in one SITL process and one autopilot process per core ({args.pair_config}, 1 kHz):")
         swarm_report = run_swarm_bench(args.pair_config, seconds=0.5 if smoke else args.swarm_seconds,
                                        max_count=2 if smoke else args.swarm_max)
         print(format_swarm(swarm_report))
@@ -217,7 +218,8 @@ def _cmd_sitl(args) -> int:
         extra_ap += ["--no-spin"]
     # a recording SITL writes its record on the way out: give it time to finish
     return run_pair(args.config, scenario, args.instance, args.count, extra, extra_ap,
-                    grace_s=120.0 if args.record else 3.0, shared=shared)
+                    grace_s=120.0 if args.record else 3.0, shared=shared,
+                    autopilot_hosts=args.autopilot_hosts or min(os.cpu_count() or 1, args.count))
 
 
 def _cmd_sweep(args) -> int:
@@ -339,7 +341,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_pair_options(sitl)
     sitl.add_argument("--no-spin", action="store_true", help="both processes block in select instead of busy-polling when running fast")
     sitl.add_argument("--count", type=int, default=1, help="start K vehicles (instances N..N+K-1), sharing one "
-                                                           "autopilot and one SITL process")
+                                                           "SITL process and a few autopilot processes")
+    sitl.add_argument("--autopilot-hosts", type=int, help="with --count: autopilot processes sharing the K vehicles "
+                                                          "(default: one per core)")
     sitl.add_argument("--process-per-vehicle", action="store_true", help="with --count: two processes per vehicle "
                                                                           "instead of two for the whole swarm")
     sitl.set_defaults(func=_cmd_sitl)

@@ -2,7 +2,8 @@
 
 Each vehicle is two child processes (``ppc-mav autopilot`` and ``ppc-mav
 sim``) started with the same scenario and instance number; a swarm
-(``--count`` K > 1) shares two, each hosting all K vehicles on their own ports. Ctrl-C or SIGTERM
+(``--count`` K > 1) shares one SITL process and a few autopilot processes
+(one per core), each vehicle on its own ports. Ctrl-C or SIGTERM
 stops them all (SIGTERM, then SIGKILL after a grace period); if one child
 dies, the others are stopped too and the exit code says so.
 """
@@ -27,6 +28,17 @@ def child_commands(config: str, instance: int, extra_sim: list[str], extra_ap: l
     ]
 
 
+def host_ranges(instance: int, count: int, hosts: int) -> list[tuple[int, int]]:
+    """``(first instance, vehicles)`` of each of ``hosts`` autopilot processes
+    sharing instances ``instance``..``instance + count - 1`` as evenly as they
+    can: the autopilots' work is most of a swarm's, and one process uses one
+    core, while the SITL host waits most of the time (``ppc-mav bench --swarm``)."""
+    hosts = max(1, min(hosts, count))
+    sizes = [count // hosts + (1 if j < count % hosts else 0) for j in range(hosts)]
+    starts = [instance + sum(sizes[:j]) for j in range(hosts)]
+    return list(zip(starts, sizes))
+
+
 def describe(scenario, instance: int) -> str:
     ap = scenario.autopilot.for_instance(instance)
     return (f"vehicle {instance}: sysid {ap.system_id}; connect a ground station to udp:{ap.remote_host}:{ap.gcs_remote_port} "
@@ -35,7 +47,7 @@ def describe(scenario, instance: int) -> str:
 
 
 def run_pair(config: str, scenario, instance: int, count: int, extra_sim: list[str], extra_ap: list[str] = (),
-             grace_s: float = 3.0, shared: bool = False) -> int:
+             grace_s: float = 3.0, shared: bool = False, autopilot_hosts: int = 1) -> int:
     procs: list[subprocess.Popen] = []
     stopping = {"flag": False}
 
@@ -50,8 +62,10 @@ def run_pair(config: str, scenario, instance: int, count: int, extra_sim: list[s
             print(describe(scenario, i), flush=True)
             if not shared:
                 procs += [subprocess.Popen(cmd) for cmd in child_commands(config, i, extra_sim, extra_ap)]
-        if shared:  # one autopilot process and one SITL process for all K
-            procs += [subprocess.Popen(cmd) for cmd in child_commands(config, instance, extra_sim, extra_ap, count)]
+        if shared:  # one SITL process for all K; the autopilots in ``autopilot_hosts`` processes
+            for first, k in host_ranges(instance, count, autopilot_hosts):
+                procs.append(subprocess.Popen(child_commands(config, first, extra_sim, extra_ap, k)[0]))
+            procs.append(subprocess.Popen(child_commands(config, instance, extra_sim, extra_ap, count)[1]))
         while not stopping["flag"]:
             dead = [p for p in procs if p.poll() is not None]
             if dead:

@@ -150,7 +150,11 @@ def record_path(template: str, system_id: int) -> str:
 
 
 def main(scenario, sitl_cfg, links, duration_s: float | None = None, record: str | None = None) -> int:
-    swarm = SwarmSitl(scenario, sitl_cfg, links)
+    try:
+        swarm = SwarmSitl(scenario, sitl_cfg, links)
+    except OSError as exc:  # a port another program holds: say which, in one line
+        print(f"ppc-mav sim: {exc}", file=sys.stderr, flush=True)
+        return 1
     for s in swarm.sims:
         s.keep_log = bool(record)
 

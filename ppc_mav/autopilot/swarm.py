@@ -78,7 +78,11 @@ class SwarmAutopilot:
 
 
 def main(scenario, cfgs) -> int:
-    swarm = SwarmAutopilot(scenario, cfgs)
+    try:
+        swarm = SwarmAutopilot(scenario, cfgs)
+    except OSError as exc:  # a port another program holds: say which, in one line
+        print(f"ppc-mav autopilot: {exc}", file=sys.stderr, flush=True)
+        return 1
 
     def stop(signum, frame):
         swarm.running = False

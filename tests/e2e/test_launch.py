@@ -3,6 +3,7 @@ free-running mode, and a SITL that reports a quiet autopilot."""
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -41,7 +42,8 @@ def test_count_starts_vehicles_with_offset_ports_and_ids(layout):
     if extra:
         assert out.count("autopilot stopped") == 2 and out.count("sitl stopped") == 2, out
     else:  # one host of each kind, every vehicle reported by the SITL's
-        assert "autopilot swarm of 2 stopped" in out and "sitl swarm: 2 vehicles" in out, out
+        hosted = [int(n) for n in re.findall(r"autopilot swarm of (\d+) stopped", out)]
+        assert sum(hosted) == 2 and "sitl swarm: 2 vehicles" in out, out
         assert f"sitl {1 + first}: stopped" in out and f"sitl {2 + first}: stopped" in out, out
 
 
