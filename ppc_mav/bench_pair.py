@@ -120,6 +120,7 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_
     fast = LockstepCodec(codec)
     spin_s = w.sitl_spin_us * 1e-6
     time.sleep(0.5)
+    started = time.perf_counter()
     try:
         t0 = None
         for k in range(round_trips + 200):
@@ -133,7 +134,15 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_
                          + codec.encode(codec.mav.system_time_encode(t_us, k)))
             sock.sendto(frame, ("127.0.0.1", port + 1))
             while True:
-                data = _wait(sock, spin_s, w.spin_yield)
+                try:
+                    data = _wait(sock, spin_s, w.spin_yield)
+                except TimeoutError:
+                    # the first ping can go out before a slow-starting responder
+                    # has bound its port (a loaded machine): send it again, for a while
+                    if k > 0 or time.perf_counter() - started > 60.0:
+                        raise
+                    sock.sendto(frame, ("127.0.0.1", port + 1))
+                    continue
                 if fast_codec:
                     frames = fast.decode_fast(data)
                     if frames and frames[0].fields[0] == t_us:
