@@ -152,7 +152,7 @@ def record_path(template: str, system_id: int) -> str:
 def main(scenario, sitl_cfg, links, duration_s: float | None = None, record: str | None = None) -> int:
     try:
         swarm = SwarmSitl(scenario, sitl_cfg, links)
-    except OSError as exc:  # a port another program holds: say which, in one line
+    except (OSError, ValueError) as exc:  # a port another program holds, or free-running asked: one line
         print(f"ppc-mav sim: {exc}", file=sys.stderr, flush=True)
         return 1
     for s in swarm.sims:
