@@ -31,8 +31,9 @@ def child_commands(config: str, instance: int, extra_sim: list[str], extra_ap: l
 def host_ranges(instance: int, count: int, hosts: int) -> list[tuple[int, int]]:
     """``(first instance, vehicles)`` of each of ``hosts`` autopilot processes
     sharing instances ``instance``..``instance + count - 1`` as evenly as they
-    can: the autopilots' work is most of a swarm's, and one process uses one
-    core, while the SITL host waits most of the time (``ppc-mav bench --swarm``)."""
+    can: the autopilots' work is most of a swarm's (about 120 of 185 us per
+    vehicle-step, ``bench_pair.in_process``) and one process uses one core,
+    while the SITL host of an 8-vehicle swarm waited 70 % of its time in a profile."""
     hosts = max(1, min(hosts, count))
     sizes = [count // hosts + (1 if j < count % hosts else 0) for j in range(hosts)]
     starts = [instance + sum(sizes[:j]) for j in range(hosts)]
