@@ -87,7 +87,7 @@ def _cmd_bench(args) -> int:
         print()
         print(f"a swarm in real time: K vehicles in one SITL process and one autopilot process per core ({args.pair_config}, 1 kHz):")
         swarm_report = run_swarm_bench(args.pair_config, seconds=0.5 if smoke else args.swarm_seconds,
-                                       max_count=2 if smoke else args.swarm_max)
+                                       max_count=2 if smoke else args.swarm_max, hosts=args.swarm_hosts)
         print(format_swarm(swarm_report))
     if args.out:
         out = Path(args.out)
@@ -288,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--no-swarm", action="store_true", help="skip the swarm")
     bench.add_argument("--swarm-seconds", type=float, default=3.0, help="simulated seconds per swarm flight")
     bench.add_argument("--swarm-max", type=int, default=32, help="largest K the swarm tries")
+    bench.add_argument("--swarm-hosts", type=int, help="autopilot processes of the swarm (default: one per core, as ppc-mav sitl)")
     bench.set_defaults(func=_cmd_bench)
 
     demo = sub.add_parser("demo", help="launch the pair, fly two scenarios, record, analyse",
