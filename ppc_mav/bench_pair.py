@@ -106,16 +106,27 @@ def _wait(sock, spin_s: float, give_way: bool) -> bytes:
             os.sched_yield()
 
 
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
 def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_codec: bool = False) -> dict:
     """Round trips per second of the bare ping-pong with waiting strategy
     ``wait`` (a name in :data:`WAITS`); ``fast_codec`` swaps pymavlink for
     :class:`~ppc_mav.mavlink.fastcodec.LockstepCodec` on both sides."""
     w = WAIT_BY_NAME[wait]
-    child = subprocess.Popen([sys.executable, "-c", RESPONDER, str(port + 1), str(port), str(w.autopilot_spin_us),
-                              "1" if w.spin_yield else "0", "1" if fast_codec else "0"])
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", port))
+    try:
+        sock.bind(("127.0.0.1", port))
+        peer = port + 1
+    except OSError:  # another benchmark on this machine holds the default ports: take free ones
+        sock.bind(("127.0.0.1", 0))
+        port, peer = sock.getsockname()[1], _free_udp_port()
     sock.setblocking(False)
+    child = subprocess.Popen([sys.executable, "-c", RESPONDER, str(peer), str(port), str(w.autopilot_spin_us),
+                              "1" if w.spin_yield else "0", "1" if fast_codec else "0"])
     codec = Codec(1, 1)
     fast = LockstepCodec(codec)
     spin_s = w.sitl_spin_us * 1e-6
@@ -132,7 +143,7 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_
             else:
                 frame = (codec.encode(codec.mav.attitude_encode(k, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03))
                          + codec.encode(codec.mav.system_time_encode(t_us, k)))
-            sock.sendto(frame, ("127.0.0.1", port + 1))
+            sock.sendto(frame, ("127.0.0.1", peer))
             while True:
                 try:
                     data = _wait(sock, spin_s, w.spin_yield)
@@ -141,7 +152,7 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_
                     # has bound its port (a loaded machine): send it again, for a while
                     if k > 0 or time.perf_counter() - started > 60.0:
                         raise
-                    sock.sendto(frame, ("127.0.0.1", port + 1))
+                    sock.sendto(frame, ("127.0.0.1", peer))
                     continue
                 if fast_codec:
                     frames = fast.decode_fast(data)
@@ -153,7 +164,7 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_
                         break
         wall = time.perf_counter() - t0
     finally:
-        sock.sendto(b"x", ("127.0.0.1", port + 1))  # garbage: the responder stops
+        sock.sendto(b"x", ("127.0.0.1", peer))  # garbage: the responder stops
         child.wait(timeout=5)
         sock.close()
     return {"wait": wait, "codec": "fast" if fast_codec else "pymavlink",
