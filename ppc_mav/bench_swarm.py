@@ -61,7 +61,7 @@ def fly(config: str, count: int, seconds: float, speed: float, instance: int, ho
             "vehicle_steps_per_s": int(found.group(2)), "slowest_real_time_factor": float(found.group(3))}
 
 
-def run(config: str, *, seconds: float = 4.0, max_count: int = 32, instance: int = 120,
+def run(config: str, *, seconds: float = 4.0, max_count: int = 32, instance: int = 210,
         hosts: int | None = None, progress=None) -> dict:
     """Rows for K = 1, 2, 4, ... up to ``max_count``; stops doubling after the
     first K well below real time (the next would only be slower)."""

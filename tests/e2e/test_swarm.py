@@ -22,8 +22,8 @@ from .test_ground_clients import mavproxy_session
 pytestmark = pytest.mark.timeout(300)
 CONFIG = str(CONFIGS / "paper_case1_inverse_law.toml")
 # Instances above the range the Pair helper draws from (3 + 5 * (pid % 20) ...),
-# 16 wide per test process; system id 1 + i stays <= 250.
-_base = 120 + (os.getpid() % 7) * 18
+# 16 wide per test process, below the 210.. that `ppc-mav bench --swarm` flies on.
+_base = 120 + (os.getpid() % 5) * 18
 
 
 def sitl(instance: int, count: int, *extra: str) -> list[str]:
