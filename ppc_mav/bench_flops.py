@@ -331,7 +331,7 @@ def report(config: str, batch_rows: list[dict], peak_gflops: float | None, steps
 
 def format_report(rows: list[dict]) -> str:
     head = (f"{'N':>6s} {'counted steps':>14s} {'flops/vehicle-step':>19s} {'(add mul div)':>18s} {'GFLOP/s':>9s} "
-            f"{'of peak':>8s}  libm calls/step")
+            f"{'of peak':>8s}  libm calls/step at N = 1")
     lines = [head, "-" * len(head)]
     for r in rows:
         k = r["by_kind"]
@@ -342,4 +342,6 @@ def format_report(rows: list[dict]) -> str:
                      f"{k['add']:6.0f} {k['mul']:5.0f} {k['div']:5.0f} {r['gflops']:9.3f} {peak}  {calls or '-'}")
     lines.append("flops counted by running the kernel's source on counting floats (not hardware counters: none here); "
                  "see ppc_mav/bench_flops.py")
+    lines.append("(the libm calls fill the sine tables, one per run and shared by every vehicle that flies the same "
+                 "reference: per vehicle they shrink as 1/N)")
     return "\n".join(lines)
