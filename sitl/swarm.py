@@ -8,7 +8,8 @@ vehicle ``i`` integrates step ``k_i`` when its autopilot's answer stamped
 ``t_{k_i}`` arrives, whatever the others do, so a quiet or slow autopilot
 holds back its own vehicle only. Pacing at ``speed`` sends state ``k`` of a
 vehicle no earlier than ``(k - 1) dt / speed`` after its autopilot's first
-answer (the one-vehicle SITL paces from its own start instead, and so runs
+answer, rounded up to the swarm's common tick grid so that all K states of a
+tick go out together (the one-vehicle SITL paces from its own start instead, and so runs
 fast for a while after a slow autopilot start; a swarm's autopilots start
 one after the other, and each keeps real time from its first answer on).
 
@@ -20,6 +21,7 @@ process would take the core the autopilots need.
 from __future__ import annotations
 
 import heapq
+import math
 import selectors
 import signal
 import sys
@@ -52,6 +54,7 @@ class SwarmSitl:
         sel = selectors.DefaultSelector()
         wall0 = self.wall0 = time.monotonic()
         waited = [wall0] * len(sims)  # since when each vehicle waits for its answer
+        phase = [wall0] * len(sims)  # wall time of each vehicle's paced step 1
         due: list[tuple[float, int]] = []  # (wall time, vehicle) of states held back by the pacing
         live = 0
         for i, s in enumerate(sims):
@@ -80,6 +83,12 @@ class SwarmSitl:
                               file=sys.stderr, flush=True)
                     if s.first_step_wall is None:
                         s.first_step_wall = time.monotonic()
+                        if speed > 0:
+                            # start on the swarm's common tick grid (at most one step late), so
+                            # every vehicle's state falls due at the same instants: one wake-up
+                            # a step for all K in each process, not one per vehicle
+                            tick = s.dt / speed
+                            phase[i] = wall0 + math.ceil((s.first_step_wall - wall0) / tick) * tick
                     s.advance(u)
                     if max_steps is not None and s.k >= max_steps:
                         self.end_wall[i] = time.monotonic()
@@ -87,7 +96,7 @@ class SwarmSitl:
                         live -= 1
                         continue
                     if speed > 0:  # paced from this vehicle's first answer: no burst to catch up its start-up
-                        heapq.heappush(due, (s.first_step_wall + (s.k - 1) * s.dt / speed, i))
+                        heapq.heappush(due, (phase[i] + (s.k - 1) * s.dt / speed, i))
                     else:
                         s.send_state()
                         waited[i] = time.monotonic()
