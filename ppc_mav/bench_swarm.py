@@ -1,15 +1,15 @@
 """How many vehicles fly in real time at once (``ppc-mav bench --swarm``).
 
-For K = 1, 2, 4, ... the real launcher (``ppc-mav sitl --count K``: one
-SITL process and one autopilot process per core hosting all K, each vehicle
-on its own ports) flies every vehicle's mission at 1x real time for a few simulated
-seconds; the SITL reports each vehicle's real-time factor from its first
+For K = 1, 2, 4, ... the hosts the launcher starts for ``ppc-mav sitl
+--count K`` (one SITL process for all K and one autopilot process per core,
+each vehicle on its own ports) fly every vehicle's mission at 1x real time
+for a few simulated seconds; the SITL reports each vehicle's real-time factor from its first
 answer on. A row reports the slowest vehicle's factor (a swarm holds real time
 only if every vehicle does) and the aggregate vehicle-steps per second.
 
-The reference, measured in the same run: one vehicle in the same two
-processes as fast as possible (``--speed 0``), the most vehicle-steps per
-second the pair of hosts does with one vehicle. Real time for K vehicles
+The reference, measured in the same run: one vehicle in the same hosts as
+fast as possible (``--speed 0``), the most vehicle-steps per second they do
+with one vehicle. Real time for K vehicles
 needs ``K * 1000`` vehicle-steps/s at 1 kHz; the ratio says what share of the
 one-vehicle capacity the swarm reaches.
 
