@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -65,33 +66,56 @@ def _offline_kernels(engine: str) -> tuple:
 
 def _cmd_bench(args) -> int:
     from .bench import batch_throughput, format_batch, format_rows, run_benchmarks, write_report
+    from .bench_machine import format_machine, load_average, machine
 
     smoke = args.smoke
-    seconds = 0.05 if smoke else args.seconds
-    rows = run_benchmarks(args.config, seconds=seconds, rotorpy_seconds=0.05 if smoke else 1.0)
-    print(f"one offline closed-loop step (controller, observer, physics), {args.config}:")
-    print(format_rows(rows))
-    batch = None
-    if not args.no_batch:
+    host = machine()
+    print(format_machine(host))
+    print("(figures taken while others use the machine are pessimistic: the load average is printed with each)")
+    only = args.swarm or args.pair  # run just those
+    rows, batch, flops, pair_report, swarm_report = [], None, None, None, None
+    if not only:
+        seconds = 0.05 if smoke else args.seconds
+        rows = run_benchmarks(args.config, seconds=seconds, rotorpy_seconds=0.05 if smoke else 1.0)
+        print()
+        print(f"one offline closed-loop step (controller, observer, physics), {args.config} (load {load_average()}):")
+        print(format_rows(rows))
+    if not only and not args.no_batch:
+        from .bench_flops import format_report as format_flops, report as flop_report
+
         sizes = (1, 64) if smoke else (1, 64, 1024, 4096)
         batch = batch_throughput(args.config, sizes, vehicle_steps=2e4 if smoke else 4e6,
                                  numpy_vehicle_steps=2e3 if smoke else 2e5, repeats=1 if smoke else 3)
         print()
-        print("batch engines, N vehicles at once (vehicle-steps per second):")
+        print(f"batch engines, N vehicles at once (vehicle-steps per second; load {load_average()}):")
         print(format_batch(batch))
-    pair_report = None
-    if not args.no_pair:
+        flops = flop_report(args.config, batch, host["peak_gflops"])
+        print()
+        print(f"the batch kernel against the machine's peak ({host['peak_gflops'] or 0:.1f} GFLOP/s; "
+              f"load {load_average()}):")
+        print(format_flops(flops))
+    if args.pair or (not only and not args.no_pair):
         from .bench_pair import format_report, run as run_pair_bench
 
         pair_report = run_pair_bench(args.pair_config, seconds=0.3 if smoke else args.pair_seconds,
                                      **({"round_trips": 300} if smoke else {}))
         print()
-        print(f"lockstep through the SITL pair ({args.pair_config}, 1 kHz) against the bare pymavlink ping-pong:")
+        print(f"lockstep through the SITL pair ({args.pair_config}, 1 kHz) against the bare pymavlink ping-pong "
+              f"(load {load_average()}):")
         print(format_report(pair_report))
+    if args.swarm or (not only and not args.no_swarm):
+        from .bench_swarm import format_report as format_swarm, run as run_swarm_bench
+
+        print()
+        print(f"a swarm in real time: K vehicles in one SITL process and one autopilot process per core ({args.pair_config}, 1 kHz):")
+        swarm_report = run_swarm_bench(args.pair_config, seconds=0.5 if smoke else args.swarm_seconds,
+                                       max_count=2 if smoke else args.swarm_max, hosts=args.swarm_hosts)
+        print(format_swarm(swarm_report))
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        write_report(rows, out / "bench.json", pair=pair_report, batch=batch)
+        write_report(rows, out / "bench.json", pair=pair_report, batch=batch, machine_info=host, flops=flops,
+                     swarm=swarm_report)
         print(f"wrote {out / 'bench.json'}")
     return 0
 
@@ -179,6 +203,14 @@ def _cmd_autopilot(args) -> int:
     from .autopilot.process import main as autopilot_main
 
     scenario = _scenario_for(args)
+    if args.count is not None:  # one process hosting K vehicles (ppc_mav/autopilot/swarm.py)
+        if args.count < 1:
+            raise SystemExit("ppc-mav autopilot: --count must be >= 1")
+        from .autopilot.swarm import main as swarm_main
+
+        return swarm_main(scenario, [scenario.autopilot.for_instance(i)
+                                     for i in range(args.instance, args.instance + args.count)],
+                          stop_at_s=args.duration)
     return autopilot_main(scenario, scenario.autopilot.for_instance(args.instance), stop_at_s=args.duration)
 
 
@@ -186,6 +218,14 @@ def _cmd_sim(args) -> int:
     from sitl.server import main as sitl_main
 
     scenario = _scenario_for(args)
+    if args.count is not None:  # one process stepping K airframes (sitl/swarm.py)
+        if args.count < 1:
+            raise SystemExit("ppc-mav sim: --count must be >= 1")
+        from sitl.swarm import main as swarm_main
+
+        aps = [scenario.autopilot.for_instance(i) for i in range(args.instance, args.instance + args.count)]
+        return swarm_main(scenario, scenario.sitl, [(a.sim_remote_port, a.sim_local_port, a.system_id) for a in aps],
+                          duration_s=args.duration, record=args.record)
     ap = scenario.autopilot.for_instance(args.instance)
     actuator = scenario.sitl.actuator_port + 10 * args.instance if scenario.sitl.actuator_port else None
     return sitl_main(scenario, scenario.sitl, ap.sim_remote_port, ap.sim_local_port, ap.system_id,
@@ -203,9 +243,12 @@ def _cmd_sitl(args) -> int:
         extra += ["--no-lockstep"]
     duration = ["--duration", str(args.duration)] if args.duration is not None else []
     extra += duration
+    shared = args.count > 1 and not args.process_per_vehicle
+    if shared and args.no_lockstep:
+        raise SystemExit("ppc-mav sitl: the shared-process swarm runs in lockstep; add --process-per-vehicle")
     if args.record:
-        if args.count != 1:
-            raise SystemExit("ppc-mav sitl: --record takes one vehicle (--count 1)")
+        if args.count != 1 and not shared:
+            raise SystemExit("ppc-mav sitl: --record takes one vehicle (--count 1), or a swarm in shared processes")
         extra += ["--record", args.record]
     if args.count < 1:
         raise SystemExit("ppc-mav sitl: --count must be >= 1")
@@ -215,7 +258,8 @@ def _cmd_sitl(args) -> int:
         extra_ap += ["--no-spin"]
     # a recording SITL writes its record on the way out: give it time to finish
     return run_pair(args.config, scenario, args.instance, args.count, extra, extra_ap,
-                    grace_s=120.0 if args.record else 3.0)
+                    grace_s=120.0 if args.record else 3.0, shared=shared,
+                    autopilot_hosts=args.autopilot_hosts or min(os.cpu_count() or 1, args.count))
 
 
 def _compile_for_sweep(path) -> None:
@@ -273,6 +317,7 @@ def _add_pair_options(p, sim: bool = True, autopilot: bool = True):
         p.add_argument("--autostart", choices=("none", "mission", "stabilized"), help="arm and enter this mode at the first state")
     if p.prog.split()[-1] in ("autopilot", "sim"):
         p.add_argument("--no-spin", action="store_true", help="block in select instead of busy-polling when running fast")
+        p.add_argument("--count", type=int, help="host K vehicles (instances N..N+K-1) in this one process")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -302,6 +347,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--smoke", action="store_true", help="every measurement, tiny: checks the benchmarks run, not speed")
     bench.add_argument("--pair-config", default="configs/paper_case1_inverse_law.toml")
     bench.add_argument("--pair-seconds", type=float, default=10.0, help="simulated seconds per pair measurement")
+    bench.add_argument("--pair", action="store_true", help="run only the SITL pair against its floor (with --swarm: both)")
+    bench.add_argument("--swarm", action="store_true", help="run only the swarm: K = 1, 2, 4, ... vehicles at 1x real time")
+    bench.add_argument("--no-swarm", action="store_true", help="skip the swarm")
+    bench.add_argument("--swarm-seconds", type=float, default=3.0, help="simulated seconds per swarm flight")
+    bench.add_argument("--swarm-max", type=int, default=32, help="largest K the swarm tries")
+    bench.add_argument("--swarm-hosts", type=int, help="autopilot processes of the swarm (default: one per core, as ppc-mav sitl)")
     bench.set_defaults(func=_cmd_bench)
 
     demo = sub.add_parser("demo", help="launch the pair, fly two scenarios, record, analyse",
@@ -360,7 +411,12 @@ def build_parser() -> argparse.ArgumentParser:
                                       "ports, and stop both cleanly on Ctrl-C or SIGTERM.")
     _add_pair_options(sitl)
     sitl.add_argument("--no-spin", action="store_true", help="both processes block in select instead of busy-polling when running fast")
-    sitl.add_argument("--count", type=int, default=1, help="start K vehicles (instances N..N+K-1)")
+    sitl.add_argument("--count", type=int, default=1, help="start K vehicles (instances N..N+K-1), sharing one "
+                                                           "SITL process and a few autopilot processes")
+    sitl.add_argument("--autopilot-hosts", type=int, help="with --count: autopilot processes sharing the K vehicles "
+                                                          "(default: one per core)")
+    sitl.add_argument("--process-per-vehicle", action="store_true", help="with --count: two processes per vehicle "
+                                                                          "instead of two for the whole swarm")
     sitl.set_defaults(func=_cmd_sitl)
 
     ap = sub.add_parser("autopilot", help="run the autopilot process alone")

@@ -1,7 +1,9 @@
 """``ppc-mav sitl``: the autopilot and the SITL as separate processes.
 
 Each vehicle is two child processes (``ppc-mav autopilot`` and ``ppc-mav
-sim``) started with the same scenario and instance number. Ctrl-C or SIGTERM
+sim``) started with the same scenario and instance number; a swarm
+(``--count`` K > 1) shares one SITL process and a few autopilot processes
+(one per core), each vehicle on its own ports. Ctrl-C or SIGTERM
 stops them all (SIGTERM, then SIGKILL after a grace period); if one child
 dies, the others are stopped too and the exit code says so.
 """
@@ -14,12 +16,28 @@ import sys
 import time
 
 
-def child_commands(config: str, instance: int, extra_sim: list[str], extra_ap: list[str] = ()) -> list[list[str]]:
+def child_commands(config: str, instance: int, extra_sim: list[str], extra_ap: list[str] = (),
+                   count: int | None = None) -> list[list[str]]:
+    """The two children of one vehicle, or with ``count`` the two hosts of a
+    swarm of instances ``instance``..``instance + count - 1``."""
     base = [sys.executable, "-m", "ppc_mav.cli"]
+    many = ["--count", str(count)] if count is not None else []
     return [
-        base + ["autopilot", config, "--instance", str(instance)] + list(extra_ap),
-        base + ["sim", config, "--instance", str(instance)] + extra_sim,
+        base + ["autopilot", config, "--instance", str(instance)] + many + list(extra_ap),
+        base + ["sim", config, "--instance", str(instance)] + many + extra_sim,
     ]
+
+
+def host_ranges(instance: int, count: int, hosts: int) -> list[tuple[int, int]]:
+    """``(first instance, vehicles)`` of each of ``hosts`` autopilot processes
+    sharing instances ``instance``..``instance + count - 1`` as evenly as they
+    can: the autopilots' work is most of a swarm's (about 120 of 185 us per
+    vehicle-step, ``bench_pair.in_process``) and one process uses one core,
+    while the SITL host of an 8-vehicle swarm waited 70 % of its time in a profile."""
+    hosts = max(1, min(hosts, count))
+    sizes = [count // hosts + (1 if j < count % hosts else 0) for j in range(hosts)]
+    starts = [instance + sum(sizes[:j]) for j in range(hosts)]
+    return list(zip(starts, sizes))
 
 
 def describe(scenario, instance: int) -> str:
@@ -32,7 +50,7 @@ def describe(scenario, instance: int) -> str:
 
 
 def run_pair(config: str, scenario, instance: int, count: int, extra_sim: list[str], extra_ap: list[str] = (),
-             grace_s: float = 3.0) -> int:
+             grace_s: float = 3.0, shared: bool = False, autopilot_hosts: int = 1) -> int:
     from .ports import clash, pair_ports
 
     taken = clash(lambda i: pair_ports(scenario.autopilot.for_instance(i)), instance, count)
@@ -51,8 +69,12 @@ def run_pair(config: str, scenario, instance: int, count: int, extra_sim: list[s
     try:
         for i in range(instance, instance + count):
             print(describe(scenario, i), flush=True)
-            for cmd in child_commands(config, i, extra_sim, extra_ap):
-                procs.append(subprocess.Popen(cmd))
+            if not shared:
+                procs += [subprocess.Popen(cmd) for cmd in child_commands(config, i, extra_sim, extra_ap)]
+        if shared:  # one SITL process for all K; the autopilots in ``autopilot_hosts`` processes
+            for first, k in host_ranges(instance, count, autopilot_hosts):
+                procs.append(subprocess.Popen(child_commands(config, first, extra_sim, extra_ap, k)[0]))
+            procs.append(subprocess.Popen(child_commands(config, instance, extra_sim, extra_ap, count)[1]))
         while not stopping["flag"]:
             dead = [p for p in procs if p.poll() is not None]
             if dead:

@@ -188,17 +188,21 @@ class Autopilot:
             link.close()
 
 
+def controller_kernels() -> tuple:
+    """The compiled kernels a vehicle flies with. The vehicle compiles (or
+    loads) them while it is built, before any socket is bound: a SITL or a
+    ground station then meets a vehicle that answers at once, and the SITL
+    link's watchdog only starts at the first state (as PX4's simulator link
+    waits for the simulator)."""
+    from ..sim import compiled
+
+    return (compiled.CompiledPPC._step_in_place, compiled.ppc_step) if compiled.available() else ()
+
+
 def main(scenario, cfg: AutopilotConfig, spin_yield: bool = True, stop_at_s: float | None = None) -> int:
     from ..firstrun import compiling
 
-    # The vehicle compiles (or loads) its law while it is built, before any
-    # socket is bound: a SITL or a ground station then meets a vehicle that
-    # answers at once, and the SITL link's watchdog only starts at the first
-    # state (as PX4's simulator link waits for the simulator).
-    from ..sim import compiled
-
-    kernels = (compiled.CompiledPPC._step_in_place, compiled.ppc_step) if compiled.available() else ()
-    with compiling("autopilot", "controller", kernels):
+    with compiling("autopilot", "controller", controller_kernels()):
         ap = Autopilot(scenario, cfg, spin_yield=spin_yield, stop_at_s=stop_at_s)
 
     def stop(signum, frame):

@@ -1,0 +1,104 @@
+"""One autopilot process for a swarm: K vehicle state machines, 3K UDP links.
+
+Each vehicle is a whole ``process.Autopilot`` -- its own ``Vehicle`` (system
+id, parameters, failsafes, counters, mission), its own ground-station, offboard
+API and SITL sockets on its instance's ports, its own flush into datagrams --
+so a ground station or MAVSDK that connects to one vehicle of the swarm meets
+exactly what it meets with a vehicle flown alone. Only the wait is shared: one
+``selectors`` (epoll) wait over every link, answering each datagram on the
+vehicle whose socket it came in on. Nothing passes between vehicles; they
+share the process, not any state.
+
+No busy-polling: with K vehicles in one process there is nearly always
+another datagram ready, and a spinning host would take the core its SITL
+needs (the one-vehicle pair spins because a blocked process takes longer to
+wake than its whole step).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import selectors
+import signal
+import sys
+import time
+
+from .process import Autopilot
+
+
+class SwarmAutopilot:
+    def __init__(self, scenario, cfgs, stop_at_s: float | None = None):
+        self.aps: list[Autopilot] = []
+        try:
+            for cfg in cfgs:
+                self.aps.append(Autopilot(scenario, dataclasses.replace(cfg, spin_us=0.0), spin_yield=False,
+                                          stop_at_s=stop_at_s))
+        except BaseException:
+            self.close()
+            raise
+        self.running = True
+
+    def describe(self) -> str:
+        return "\n".join(ap.describe() for ap in self.aps)
+
+    def run(self) -> None:
+        sel = selectors.DefaultSelector()
+        for ap in self.aps:
+            for name, link in ap.links.items():
+                sel.register(link.sock, selectors.EVENT_READ, (ap, name, link))
+        wall_every = min(0.1, min(ap.cfg.sim_timeout_s for ap in self.aps) / 2) if self.aps else 0.1
+        next_wall = time.monotonic() + wall_every
+        try:
+            while self.running:
+                try:
+                    events = sel.select(max(0.0, next_wall - time.monotonic()))
+                except InterruptedError:
+                    continue
+                now = time.monotonic()
+                for key, _ in events:
+                    ap, name, link = key.data
+                    if name == "sim":
+                        for data, _ in link.receive():
+                            ap.vehicle.on_sim_datagram(data, now)
+                            ap.flush()
+                        ap._check_end()  # --duration: each vehicle ends its own run
+                    else:
+                        ap._poll_ground(now)  # the same bounded budget per ground link as a lone vehicle
+                if not any(ap.running for ap in self.aps):
+                    break
+                if now >= next_wall:
+                    for ap in self.aps:
+                        ap.vehicle.on_wall_tick(now)
+                        ap.flush()
+                    next_wall = now + wall_every
+        finally:
+            sel.close()
+
+    def close(self) -> None:
+        for ap in self.aps:
+            ap.close()
+
+
+def main(scenario, cfgs, stop_at_s: float | None = None) -> int:
+    from ..firstrun import compiling
+    from .process import controller_kernels
+
+    try:
+        with compiling("autopilot", "controller", controller_kernels()):
+            swarm = SwarmAutopilot(scenario, cfgs, stop_at_s=stop_at_s)
+    except OSError as exc:  # a port another program holds: say which, in one line
+        print(f"ppc-mav autopilot: {exc}", file=sys.stderr, flush=True)
+        return 1
+
+    def stop(signum, frame):
+        swarm.running = False
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    print(swarm.describe(), flush=True)
+    try:
+        swarm.run()
+    finally:
+        swarm.close()
+        print(f"autopilot swarm of {len(cfgs)} stopped", file=sys.stderr, flush=True)
+    return 0
