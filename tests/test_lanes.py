@@ -10,7 +10,8 @@ import pytest
 
 from ppc_mav.analysis.metrics import compute_metrics
 from ppc_mav.config import load_scenario
-from ppc_mav.sim import compiled, lanes
+from ppc_mav.kernels import lanes
+from ppc_mav.sim import compiled
 from ppc_mav.sim.batch import flatten, fly_metrics
 from ppc_mav.sim.closed_loop import simulate_compiled
 
@@ -28,7 +29,7 @@ def ulps(got, want):
 def lane_function(name):
     import numba
 
-    from ppc_mav.sim import lanemath
+    from ppc_mav.kernels import lanemath
 
     f = getattr(lanemath, name)
 

@@ -16,7 +16,8 @@ import math
 import numpy as np
 
 from ..analysis.metrics import compute_metrics
-from . import compiled, lanes
+from ..kernels import lanes
+from . import compiled
 from .closed_loop import axis_names, simulate
 
 #: The metrics a sweep row keeps, with per-axis entries expanded by axis name.

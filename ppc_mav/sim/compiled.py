@@ -188,7 +188,7 @@ def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: i
     / ``metrics_axis`` (see :func:`metrics_rows`) over the samples, the
     window starting at ``transient_s``.
     """
-    from . import lanes
+    from ..kernels import lanes
 
     a = packed.arrays
     n = packed.n_vehicles

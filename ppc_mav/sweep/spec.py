@@ -234,7 +234,7 @@ def auto_chunk(plan: Plan, workers: int) -> int:
     lanes, at most 1024. Memory does not set it: the compiled kernel folds
     the metrics in as it flies and keeps no time series, and runs it does
     not cover are flown one at a time."""
-    from ..sim.lanes import LANES
+    from ..kernels.lanes import LANES
 
     by_balance = max(1, -(-plan.total // (4 * max(1, workers))))
     if by_balance > LANES:
