@@ -32,7 +32,6 @@ unpowered rig up before anyone armed it. The clock runs on.
 
 from __future__ import annotations
 
-import functools
 import math
 import select
 import signal
@@ -41,6 +40,7 @@ import time
 
 import numpy as np
 
+from ppc_mav.kernels import rig_step
 from ppc_mav.mavlink.codec import Codec
 from ppc_mav.mavlink.fastcodec import HIL_ACTUATOR_CONTROLS, LockstepCodec
 from ppc_mav.mavlink.udp import UdpEndpoint
@@ -54,16 +54,12 @@ SAFETY_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 DIVERGED = 1e6  # a state component beyond this is a diverged simulation, not a flight
 
 
-@functools.cache
 def compiled_rig_kernel():
-    """paper_attitude.rk4_zoh_kernel compiled by numba (the ``fast`` extra),
-    or None without numba: the rig then steps with numpy. Compiled here, in
-    the SITL's outer ring, because the physics modules import only numpy."""
-    try:
-        import numba
-    except ImportError:
-        return None
-    return numba.njit(cache=True, nogil=True)(paper_attitude.rk4_zoh_kernel)
+    """paper_attitude.rk4_zoh_kernel compiled by numba (the ``fast`` extra,
+    :func:`ppc_mav.kernels.rig_step`), or None without numba: the rig then
+    steps with numpy. Compiled by the kernels package, outside the physics
+    ring, because the physics modules import only numpy."""
+    return rig_step()
 
 
 class Sitl:

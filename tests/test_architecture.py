@@ -58,3 +58,64 @@ def test_inner_ring_imports(path):
 def test_the_check_sees_the_files():
     names = {p.name for p in INNER}
     assert {"ppc.py", "observer.py", "integrators.py", "paper_attitude.py"} <= names
+
+
+# ---------------------------------------------------------------- the outer rings
+PROJECT = sorted((ROOT / "ppc_mav").rglob("*.py")) + sorted((ROOT / "sitl").rglob("*.py"))
+KERNELS = ROOT / "ppc_mav" / "kernels"
+AUTOPILOT = ROOT / "ppc_mav" / "autopilot"
+#: the command-line entry points: they wire, nothing imports them
+CLI = {"ppc_mav.cli", "ppc_mav.gcs.cli"}
+
+
+def full_imports(path: Path):
+    """Every imported module of ``path`` as a dotted name, relative imports resolved."""
+    package = list(path.relative_to(ROOT).parent.parts)
+    tree = ast.parse(path.read_text(), filename=str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            base = package[: len(package) - (node.level - 1)] if node.level else []
+            module = ".".join(base + ([node.module] if node.module else []))
+            yield module, node.lineno
+            for alias in node.names:  # `from . import compiled` imports a module too
+                yield f"{module}.{alias.name}", node.lineno
+
+
+def where(path, line, module):
+    return f"{path.relative_to(ROOT)}:{line} imports {module}"
+
+
+@pytest.mark.parametrize("path", PROJECT, ids=lambda p: str(p.relative_to(ROOT)))
+def test_numba_is_imported_by_the_kernels_only(path):
+    if path.is_relative_to(KERNELS):
+        return
+    for module, line in full_imports(path):
+        assert module.split(".")[0] != "numba", where(path, line, module)
+
+
+@pytest.mark.parametrize("path", sorted(AUTOPILOT.glob("*.py")), ids=lambda p: p.name)
+def test_the_autopilot_does_not_import_the_offline_simulator(path):
+    for module, line in full_imports(path):
+        assert not (module == "ppc_mav.sim" or module.startswith("ppc_mav.sim.")), where(path, line, module)
+
+
+@pytest.mark.parametrize("path", PROJECT, ids=lambda p: str(p.relative_to(ROOT)))
+def test_nothing_imports_the_command_line(path):
+    dotted = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    if dotted in CLI:
+        return
+    for module, line in full_imports(path):
+        assert module not in CLI, where(path, line, module)
+
+
+def test_the_rules_see_what_they_forbid():
+    """The import walker finds the imports the rules are about, so a rule cannot pass by seeing nothing."""
+    vehicle = dict(full_imports(AUTOPILOT / "vehicle.py"))
+    assert "ppc_mav.kernels.controller" in vehicle
+    lanes = {m for m, _ in full_imports(KERNELS / "lanemath.py")}
+    assert "numba" in lanes
+    cli = {m for m, _ in full_imports(ROOT / "ppc_mav" / "cli.py")}
+    assert "ppc_mav.gcs.cli" in cli or "ppc_mav.gcs.cli.add_parser" in cli

@@ -126,7 +126,7 @@ def test_bench_smoke():
 
 def test_compiled_controller_step_matches_the_reference_step():
     from ppc_mav.control.ppc import PPCController
-    from ppc_mav.sim.compiled import CompiledPPC
+    from ppc_mav.kernels.controller import CompiledPPC
 
     for name in ("paper_case1.toml", "paper_case2.toml"):
         s = load_scenario(CONFIGS / name)

@@ -16,6 +16,8 @@ from ppc_mav.autopilot.setpoint import MissionReference, ReferenceFilter
 from ppc_mav.autopilot.telemetry import Schedule
 from ppc_mav.autopilot.vehicle import Vehicle
 from ppc_mav.config import load_scenario
+from ppc_mav import kernels
+from ppc_mav.kernels.controller import CompiledPPC
 from ppc_mav.sim import compiled
 from ppc_mav.trajectories import Hold, SumOfSines
 from sitl import disturbances as dist
@@ -37,7 +39,7 @@ def scenario(name="paper_case1_inverse_law.toml", **autopilot):
 @pytest.mark.parametrize("name", ["paper_case1.toml", "paper_case2.toml", "paper_case1_inverse_law.toml"])
 def test_step_into_is_step_bit_for_bit(name):
     s = load_scenario(CONFIGS / name)
-    ctrl = compiled.CompiledPPC(s.controller_params, s.make_model())
+    ctrl = CompiledPPC(s.controller_params, s.make_model())
     x = np.array(s.initial_state).reshape(2, 3)
     r0 = s.reference.derivatives(0.0, 2)
     functional, in_place = ctrl.init(0.0, x, r0), ctrl.init(0.0, x, r0)
@@ -60,7 +62,7 @@ def test_step_into_is_step_bit_for_bit(name):
 @needs_numba
 def test_a_non_finite_step_into_changes_no_state():
     s = load_scenario(CONFIGS / "paper_case2.toml")  # saturated: the compensator gamma moves too
-    ctrl = compiled.CompiledPPC(s.controller_params, s.make_model())
+    ctrl = CompiledPPC(s.controller_params, s.make_model())
     x = np.array(s.initial_state)
     r = s.reference.derivatives(0.0, 2)
     st = ctrl.init(0.0, x.reshape(2, 3), r)
@@ -84,7 +86,7 @@ CompiledPPCStateFields = ("t0", "c_lower", "c_upper", "xhat", "xhat_rate", "W", 
 @needs_numba
 def test_step_into_names_a_wrong_shape():
     s = load_scenario(CONFIGS / "paper_case1.toml")
-    ctrl = compiled.CompiledPPC(s.controller_params, s.make_model())
+    ctrl = CompiledPPC(s.controller_params, s.make_model())
     x = np.zeros((2, 3))
     st = ctrl.init(0.0, x, np.zeros((3, 3)))
     with pytest.raises(ValueError, match=r"x of shape \(6,\).*got \(2, 3\)"):
@@ -278,7 +280,7 @@ def test_vehicle_fast_path_sends_what_the_general_path_sends(name):
     s = scenario(name)
     fast, v = fly(s, 1200)
     general, w = fly(s, 1200, functional=True)
-    assert isinstance(v.ctrl, compiled.CompiledPPC) and isinstance(w.ctrl, Functional)
+    assert isinstance(v.ctrl, CompiledPPC) and isinstance(w.ctrl, Functional)
     assert fast == general  # actuator answers, telemetry (internals included) and forwarded truth
     assert v.sim_link.fast_frames > 0 and v.counters == w.counters
 
@@ -319,7 +321,7 @@ def test_vehicle_unwraps_as_unwrap_angle_does():
 def test_without_numba_the_vehicle_flies_the_numpy_law(monkeypatch):
     from ppc_mav.control.ppc import PPCController
 
-    monkeypatch.setattr(compiled, "numba", None)
+    monkeypatch.setattr(kernels, "numba", None)
     s = scenario("paper_case1_inverse_law.toml")
     sent, v = fly(s, 300)
     assert isinstance(v.ctrl, PPCController) and v.active == "ppc"

@@ -32,11 +32,10 @@ from sitl.dynamics.frames import (
 )
 
 from ..control.baseline import BaselineController, BaselineParams
-from ..control.ppc import PPCController
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import Verifier, load_key
-from ..sim import compiled
+from ..kernels.controller import ppc_controller
 from . import ctrlparams, modes
 from .mixer import QuadMixer, RigMixer
 from .config import AutopilotConfig
@@ -192,11 +191,8 @@ class Vehicle:
     def _build_controllers(self, keep_state: bool = False) -> None:
         ppc = None
         if self.kind == "ppc":
-            try:  # the compiled twin where it covers the case; the reference otherwise
-                ppc = compiled.CompiledPPC(self.ctrl_params, self.model)
-                ppc.warm_up()  # compile (or load) now, not in the middle of arming
-            except compiled.NotCompilable:
-                ppc = PPCController(self.ctrl_params, self.model)
+            # compiled where it covers the case (compiled now, not in the middle of arming)
+            ppc = ppc_controller(self.ctrl_params, self.model)
         base = BaselineController(self.baseline_params, self.model)
         self.controllers = {"ppc": ppc, "baseline": base}
         if keep_state and self.active is not None:
@@ -818,22 +814,6 @@ class Vehicle:
 
     def _control_step(self) -> None:
         ref = self.ref
-        ctrl = self.ctrl
-        if isinstance(ctrl, compiled.CompiledPPC):
-            # The compiled law steps in place (no copies of its state): a
-            # non-finite step leaves the state as it was, and after either
-            # fault the fallback starts the baseline from a state of its own.
-            x = self._x6
-            if not ctrl.step_into(self.ctrl_state, self.t, x, ref):
-                self._fallback("non-finite command")
-                return
-            z1 = ctrl.out[ctrl.Z1].tolist()
-            if not (abs(z1[0]) < 1.0 and abs(z1[1]) < 1.0 and abs(z1[2]) < 1.0):
-                self._fallback("error left the prescribed bounds")
-                return
-            self.diag = ctrl.snapshot(self.ctrl_state, x, ref)
-            self.u = self.diag.u
-            return
         with np.errstate(all="ignore"):
             u, state, diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), ref)
         fault = None

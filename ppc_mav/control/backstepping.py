@@ -35,6 +35,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import attitude_law as law
+
 
 def virtual_control_first(f1, delta1_hat, yd_dot, z1, iota, width, k1):
     """alpha1 = -f1 - Delta1_hat + yd' + (D/2)(iota - k1 z1), eq. (33) derived.
@@ -42,12 +44,12 @@ def virtual_control_first(f1, delta1_hat, yd_dot, z1, iota, width, k1):
     With this alpha1 and ``x2 = z2 + alpha1``, ``dz1/dt = -k1 z1 + 2 z2/D``
     exactly (given Delta1_hat = Delta1).
     """
-    return -f1 - delta1_hat + yd_dot + 0.5 * width * (iota - k1 * z1)
+    return law.virtual_control_first(f1, delta1_hat, yd_dot, z1, iota, width, k1)
 
 
 def first_step_coupling(z1, width):
     """Q = 2 z1 / (D (1 - z1^2)), eq. (39) with the factor 2 of (35)."""
-    return 2.0 * z1 / (width * (1.0 - z1 * z1))
+    return law.first_step_coupling(z1, width)
 
 
 def coupling(step: int, z1, width, z_prev):

@@ -1,6 +1,8 @@
 """Prescribed performance: the funnel, its bounds and the error transformation.
 
-Sec. 2.3 and Sec. 3.2 of Wang, Wang and Sun (FITEE 2021). Every function is
+Sec. 2.3 and Sec. 3.2 of Wang, Wang and Sun (FITEE 2021). The formulas are
+written once, per channel, in :mod:`ppc_mav.control.attitude_law`; the
+functions here apply them to arrays and jets. Every function is
 element-wise over the ``m`` output channels and works on numpy arrays of any
 leading shape (a batch of vehicles) as well as on the Taylor jets of
 :mod:`ppc_mav.control.jet`, so the backstepping laws can be differentiated
@@ -28,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import attitude_law as law
+
 
 @dataclass(frozen=True)
 class FunnelBounds:
@@ -52,9 +56,7 @@ def performance(t, rho0, rho_inf, decay_per_s):
     of the exponent corrected, see the module docstring). ``t`` is the time
     since the funnel started, s. Returns ``(rho, rho_dot, rho_ddot)``.
     """
-    decay = np.exp(-decay_per_s * t)
-    gap = (rho0 - rho_inf) * decay
-    return gap + rho_inf, -decay_per_s * gap, decay_per_s * decay_per_s * gap
+    return law.performance(t, rho0, rho_inf, decay_per_s, np.exp)
 
 
 def bound_scales(e0, sigma_lower, sigma_upper):
@@ -74,15 +76,7 @@ def bound_scales(e0, sigma_lower, sigma_upper):
 
 def bounds(t, rho0, rho_inf, decay_per_s, c_lower, c_upper) -> FunnelBounds:
     """The bounds chi_1(t) < e < chi_2(t) of eqs. (24)-(25) with derivatives."""
-    rho, rho_d, rho_dd = performance(t, rho0, rho_inf, decay_per_s)
-    return FunnelBounds(
-        lower=c_lower * rho,
-        upper=c_upper * rho,
-        lower_dot=c_lower * rho_d,
-        upper_dot=c_upper * rho_d,
-        lower_ddot=c_lower * rho_dd,
-        upper_ddot=c_upper * rho_dd,
-    )
+    return FunnelBounds(*law.bounds(t, rho0, rho_inf, decay_per_s, c_lower, c_upper, np.exp))
 
 
 def transform(e, lower, upper):
@@ -90,7 +84,7 @@ def transform(e, lower, upper):
 
     ``|z1| < 1`` is exactly ``chi1 < e < chi2`` (eq. 27).
     """
-    return (2.0 * e - (lower + upper)) / (upper - lower)
+    return law.transform(e, lower, upper)
 
 
 def inverse_transform(z1, lower, upper):
@@ -99,12 +93,9 @@ def inverse_transform(z1, lower, upper):
     The inverse of (26); the last line of (30)/(60) misses the second ``/2``
     (NOTES point 6).
     """
-    return 0.5 * z1 * (upper - lower) + 0.5 * (lower + upper)
+    return law.inverse_transform(z1, lower, upper)
 
 
 def iota(e, b: FunnelBounds):
     """iota of eq. (29), so that dz1/dt = 2 de/dt / (chi2 - chi1) - iota (28)."""
-    width = b.upper - b.lower
-    return (b.lower_dot + b.upper_dot) / width + (
-        (2.0 * e - (b.lower + b.upper)) * (b.upper_dot - b.lower_dot)
-    ) / (width * width)
+    return law.iota(e, b.lower, b.upper, b.lower_dot, b.upper_dot)

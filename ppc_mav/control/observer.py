@@ -46,6 +46,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import attitude_law as law
+
 
 def signed_power(s, alpha: float):
     """sig(s)^alpha = sign(s) |s|^alpha, element-wise (NOTES point 3)."""
@@ -80,7 +82,7 @@ def estimate(s, weights, activations, nu, theta, k0, alpha):
     the fractional power a/b. Returns ``Delta_hat``, shape ``(..., m)``.
     """
     nn = np.einsum("...k,...k->...", weights, activations)
-    return nn + nu * np.tanh(s / theta) + k0 * signed_power(s, alpha)
+    return law.disturbance_estimate(nn, s, nu, theta, k0, alpha, np.tanh, signed_power)
 
 
 def weight_rate(weights, activations, s, gain, sigma_mod):
@@ -89,7 +91,7 @@ def weight_rate(weights, activations, s, gain, sigma_mod):
     Per axis: ``dW_j/dt = Gamma_j (S_j s_j - kappa_j W_j)``. ``gain`` (Gamma)
     and ``sigma_mod`` (kappa) have shape ``(m,)``.
     """
-    return gain[:, None] * (activations * s[..., None] - sigma_mod[:, None] * weights)
+    return law.weight_rate(gain[:, None], activations, s[..., None], sigma_mod[:, None], weights)
 
 
 def observer_error_rate(delta, delta_hat):

@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import attitude_law as law
 from . import backstepping as bs
 from . import funnel, observer, saturation
 from .jet import Jet
@@ -181,10 +182,9 @@ class PPCController:
             z_lead, alpha, alpha_dot, c_n = self.chain_jet(state.t0, state.c_lower, state.c_upper, t, x, ref, delta_hat)
         # Last step (46)-(48), or (60)-(64) with saturation.
         x_n = x[-1]
-        z_n = x_n - alpha - gamma if self.gamma_in_error else x_n - alpha
-        w = -c_n - self.gains[-1] * z_n - self.model.drift(self.n, x_n) - delta_hat[-1] + alpha_dot
-        if self.saturated:
-            w = w - gamma
+        z_n = law.last_error(x_n, alpha, gamma, self.gamma_in_error)
+        w = law.last_step(c_n, self.gains[-1], z_n, self.model.drift(self.n, x_n), delta_hat[-1], alpha_dot, gamma,
+                          self.saturated)
         v = bs.final_law(w, z_n, self.b_inv, self.b_sym, self.params.law, self.params.projection_threshold)
         return v, np.vstack([z_lead, z_n[None, :]]), b
 
@@ -219,13 +219,10 @@ class PPCController:
             f1_rate = 0.0
         else:
             f1_rate = self.model.drift(1, Jet.variable(x1, x1_rate, 1)).c[1]
-        z1_rate = (2.0 * (x1_rate - yd_dot) - (b.lower_dot + b.upper_dot) - z1 * width_dot) / width
         # d/dt of alpha1 = yd' - f1 - Delta1_hat + (S' + z1 D')/2 - k1 z1 D/2,
         # Delta1_hat held (see backstepping's module docstring).
-        alpha1_rate = (
-            yd_ddot - f1_rate + 0.5 * (b.lower_ddot + b.upper_ddot)
-            + 0.5 * z1_rate * (width_dot - k1 * width) + 0.5 * z1 * (width_ddot - k1 * width_dot)
-        )
+        _, alpha1_rate = law.first_step_rates(x1_rate, f1_rate, yd_dot, yd_ddot, z1, width, width_dot, width_ddot,
+                                              b.lower_dot + b.upper_dot, b.lower_ddot + b.upper_ddot, k1)
         q = bs.first_step_coupling(z1, width)
         return z1[None, :], alpha1, alpha1_rate, q
 

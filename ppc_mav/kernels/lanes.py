@@ -28,12 +28,12 @@ import math
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # pragma: no cover
-    numba = None
-
-from .lanemath import vexp, vpow, vtanh
+from . import lane_kernel as _kernel
+from . import law
+from . import parallel_kernel as _parallel
+from . import prange as _prange
+from .lanemath import vexp, vtanh
+from .layout import AXIS, SCALAR
 
 LANES = 64  #: vehicles per block at most: enough for LLVM's vector loops (4 doubles x 4 interleaved)
 
@@ -44,27 +44,11 @@ def block_width(n: int, threads: int) -> int:
     narrower when there are not. A vehicle's results do not depend on it."""
     return max(1, min(LANES, -(-n // max(1, threads))))
 
-#: Rows of the per-axis parameter block ``P[row, axis]`` of one vehicle.
-P_ROWS = ("m_gain", "m_drift", "p_gain", "k1", "k2", "rho0", "rho_inf", "decay", "c_lower", "c_upper",
-          "nu", "k0", "learn", "kappa", "p_drift", "p_gyro", "d_off", "r_off")
-
 # Columns of the per-vehicle metric accumulators.
 M_SAMPLES, M_VIOLATIONS, M_FIRST_VIOLATION, M_WINDOW, M_WINDOW_T0, M_WINDOW_T1, M_DIVERGED = range(7)
 M_SCALARS = 7
 A_MARGIN, A_SUM_E2, A_MAX_E, A_MAX_U, A_MAX_V, A_SATURATED, A_TV, A_LAST_U = range(8)
 A_COLUMNS = 8
-
-if numba is not None:
-    _kernel = numba.njit(cache=True, error_model="numpy", nogil=True)
-    _parallel = numba.njit(cache=True, error_model="numpy", parallel=True)
-    _prange = numba.prange
-else:  # pragma: no cover
-    def _kernel(f):
-        return f
-
-    _parallel = _kernel
-    _prange = range
-
 
 @_kernel
 def sine_tables(r_w, r_p, d_w, d_p, steps, dt, substeps, rsn, rcs, dsn):
@@ -165,13 +149,13 @@ def _shared_group(groups, idx, table_rows):
 
 @_kernel
 def _plant_rate(x, u, pg, pd, py, d, out):
-    """sitl.dynamics.paper_attitude.derivative, eq. (72), for every lane."""
+    """sitl.dynamics.paper_attitude.derivative, eq. (72), for every lane (its ``acceleration_axis``)."""
     for b in range(x.shape[1]):
         r0, r1, r2 = x[3, b], x[4, b], x[5, b]
         out[0, b], out[1, b], out[2, b] = r0, r1, r2
-        out[3, b] = pg[0, b] * u[0, b] + (r1 * r2) * pd[0, b] + r1 * py[0, b] + d[0, b]
-        out[4, b] = pg[1, b] * u[1, b] + (r2 * r0) * pd[1, b] + r0 * py[1, b] + d[1, b]
-        out[5, b] = pg[2, b] * u[2, b] + (r0 * r1) * pd[2, b] + r2 * py[2, b] + d[2, b]
+        out[3, b] = law.acceleration_axis(pg[0, b], u[0, b], r1, r2, pd[0, b], r1, py[0, b], d[0, b])
+        out[4, b] = law.acceleration_axis(pg[1, b], u[1, b], r2, r0, pd[1, b], r0, py[1, b], d[1, b])
+        out[5, b] = law.acceleration_axis(pg[2, b], u[2, b], r0, r1, pd[2, b], r2, py[2, b], d[2, b])
 
 
 @_kernel
@@ -200,27 +184,29 @@ def _rk4(x, u, h, pg, pd, py, d0, d1, d2, k1, k2, k3, k4, tmp):
 @_kernel
 def _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
          g0, g1, s, dh, v, u, z1, z2, w, lo, hi, acc3, ratio):
-    """One PPC update for every lane: compiled.ppc_step, vectorised.
+    """One PPC update for every lane: the law of :mod:`ppc_mav.control.attitude_law`
+    through :mod:`.law`, as :func:`.controller.ppc_step` calls it, with the lanes'
+    elementary functions and two choices of evaluation order (module docstring).
 
-    ``P[row, axis, lane]`` holds the per-axis parameters, rows as in
-    ``P_ROWS``; ``sc[row, lane]`` the scalars in the order of
-    ``compiled.pack``'s ``scalars``. A lane whose result is not finite is
-    the caller's to retire: nothing here stops on it."""
+    ``P[row, axis, lane]`` holds the per-axis parameters (``AXIS`` rows);
+    ``sc[row, lane]`` the ``SCALAR`` columns. A batch's funnel starts at
+    ``t = 0``, so the time since it started is ``t``. A lane whose result is
+    not finite is the caller's to retire: nothing here stops on it."""
     nb = x.shape[1]
     L = c0.shape[0]
     # propagate the observer and gamma to t (PPCController.step); the
     # weights are propagated below, in the same pass that uses them
     for b in range(nb):
-        tprev[b] = min(max(t - tprev[b], 0.0), sc[8, b])  # the step; tprev is set to t at the end
+        tprev[b] = min(max(t - tprev[b], 0.0), sc[SCALAR.max_dt, b])  # the step; tprev is set to t at the end
     for a in range(3):
         for b in range(nb):
-            xhat[a, b] += tprev[b] * xhr[a, b]
-            gam[a, b] += tprev[b] * gamr[a, b]
+            xhat[a, b] = law.propagate(xhat[a, b], xhr[a, b], tprev[b])
+            gam[a, b] = law.propagate(gam[a, b], gamr[a, b], tprev[b])
             s[a, b] = x[3 + a, b] - xhat[a, b]
     # observer estimate (eq. 14 read as 15), Gaussians separable on the grid;
     # one pass over the weights: propagate, estimate, next rate (eq. 16)
     for b in range(nb):
-        ratio[b] = -1.0 / (sc[2, b] * sc[2, b])  # reused below for the projection
+        ratio[b] = -1.0 / (sc[SCALAR.centre_width, b] * sc[SCALAR.centre_width, b])  # reused below
     for a in range(3):
         for p in range(L):
             for b in range(nb):
@@ -234,77 +220,61 @@ def _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
             for r in range(L):
                 q = p * L + r
                 for b in range(nb):
-                    wq = W[a, q, b] + tprev[b] * Wr[a, q, b]
+                    wq = law.propagate(W[a, q, b], Wr[a, q, b], tprev[b])
                     sq = g0[p, b] * g1[r, b]
                     W[a, q, b] = wq
                     acc3[b] += wq * sq
-                    Wr[a, q, b] = P[12, a, b] * (sq * s[a, b] - P[13, a, b] * wq)
+                    Wr[a, q, b] = law.weight_rate(P[AXIS.learn, a, b], sq, s[a, b], P[AXIS.kappa, a, b], wq)
         for b in range(nb):
-            sa = s[a, b]
-            sig = vpow(abs(sa), sc[0, b])
-            sig = -sig if sa < 0.0 else sig
-            dh[a, b] = acc3[b] + P[10, a, b] * vtanh(sa / sc[1, b]) + P[11, a, b] * sig
-    # the law: PPCController._chain_two and law, with the projection (48)
+            dh[a, b] = law.disturbance_estimate(acc3[b], s[a, b], P[AXIS.nu, a, b], sc[SCALAR.tanh_width, b],
+                                                P[AXIS.k0, a, b], sc[SCALAR.alpha, b], vtanh, law.vsig)
+    # the law: funnel, step 1 in closed form, the last step
     for a in range(3):
         b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
         for b in range(nb):
-            dec = vexp(-P[7, a, b] * t)
-            gap = (P[5, a, b] - P[6, a, b]) * dec
-            rho = gap + P[6, a, b]
-            rho_d = -P[7, a, b] * gap
-            rho_dd = P[7, a, b] * P[7, a, b] * gap
-            cl, cu = P[8, a, b], P[9, a, b]
-            lo_, hi_ = cl * rho, cu * rho
-            lo_d, hi_d = cl * rho_d, cu * rho_d
-            lo_dd, hi_dd = cl * rho_dd, cu * rho_dd
+            lo_, hi_, lo_d, hi_d, lo_dd, hi_dd = law.bounds(t, P[AXIS.rho0, a, b], P[AXIS.rho_inf, a, b],
+                                                            P[AXIS.decay, a, b], P[AXIS.c_lower, a, b],
+                                                            P[AXIS.c_upper, a, b], vexp)
             lo[a, b], hi[a, b] = lo_, hi_
             width = hi_ - lo_
-            width_d = hi_d - lo_d
-            width_dd = hi_dd - lo_dd
             e = x[a, b] - yd[a, b]
-            zq = (2.0 * e - (lo_ + hi_)) / width
+            zq = law.transform(e, lo_, hi_)
             z1[a, b] = zq
-            iota = (lo_d + hi_d) / width + ((2.0 * e - (lo_ + hi_)) * (hi_d - lo_d)) / (width * width)
-            kk = P[3, a, b]
-            alpha1 = yd1[a, b] + 0.5 * width * (iota - kk * zq)
-            z1_rate = (2.0 * (x[3 + a, b] - yd1[a, b]) - (lo_d + hi_d) - zq * width_d) / width
-            alpha1_rate = (yd2[a, b] + 0.5 * (lo_dd + hi_dd) + 0.5 * z1_rate * (width_d - kk * width)
-                           + 0.5 * zq * (width_dd - kk * width_d))
-            qc = 2.0 * zq / (width * (1.0 - zq * zq))
-            xn = x[3 + a, b]
-            zn = xn - alpha1 - gam[a, b] if sc[7, b] > 0.5 else xn - alpha1
+            kk = P[AXIS.k1, a, b]
+            alpha1 = law.virtual_control_first(0.0, 0.0, yd1[a, b], zq, law.iota(e, lo_, hi_, lo_d, hi_d), width, kk)
+            _, alpha1_rate = law.first_step_rates(x[3 + a, b], 0.0, yd1[a, b], yd2[a, b], zq, width, hi_d - lo_d,
+                                                  hi_dd - lo_dd, lo_d + hi_d, lo_dd + hi_dd, kk)
+            zn = law.last_error(x[3 + a, b], alpha1, gam[a, b], sc[SCALAR.gamma_in_error, b] > 0.5)
             z2[a, b] = zn
-            fn = x[3 + b0, b] * x[3 + b1, b] * P[1, a, b]
-            wa = -qc - P[4, a, b] * zn - fn - dh[a, b] + alpha1_rate
-            wa = wa - gam[a, b] if sc[5, b] > 0.5 else wa
-            w[a, b] = wa
+            fn = law.known_drift_axis(x[3 + b0, b], x[3 + b1, b], P[AXIS.m_drift, a, b])
+            w[a, b] = law.last_step(law.first_step_coupling(zq, width), P[AXIS.k2, a, b], zn, fn, dh[a, b],
+                                    alpha1_rate, gam[a, b], sc[SCALAR.saturated, b] > 0.5)
     for b in range(nb):
-        zz = z2[0, b] * z2[0, b] + z2[1, b] * z2[1, b] + z2[2, b] * z2[2, b]
-        zw = z2[0, b] * w[0, b] + z2[1, b] * w[1, b] + z2[2, b] * w[2, b]
-        zbz = (z2[0, b] * P[0, 0, b] * z2[0, b] + z2[1, b] * P[0, 1, b] * z2[1, b]
-               + z2[2, b] * P[0, 2, b] * z2[2, b])
-        acc3[b] = 1.0 if (sc[3, b] > 0.5 and zz > sc[4, b] * sc[4, b]) else 0.0
-        ratio[b] = zw / zbz
+        zz0, zw0, zb0 = law.projection_terms(z2[0, b], w[0, b], P[AXIS.m_gain, 0, b])
+        zz1, zw1, zb1 = law.projection_terms(z2[1, b], w[1, b], P[AXIS.m_gain, 1, b])
+        zz2, zw2, zb2 = law.projection_terms(z2[2, b], w[2, b], P[AXIS.m_gain, 2, b])
+        projecting = law.projects(zz0 + zz1 + zz2, sc[SCALAR.projection_threshold, b], sc[SCALAR.projection, b] > 0.5)
+        acc3[b] = 1.0 if projecting else 0.0
+        ratio[b] = (zw0 + zw1 + zw2) / (zb0 + zb1 + zb2)
     for a in range(3):
         for b in range(nb):
-            va = z2[a, b] * ratio[b] if acc3[b] > 0.5 else w[a, b] / P[0, a, b]
+            va = law.final_command(z2[a, b], w[a, b], P[AXIS.m_gain, a, b], ratio[b], acc3[b] > 0.5)
             v[a, b] = va
-            ub = sc[6, b]
-            u[a, b] = min(max(va, -ub), ub) if sc[5, b] > 0.5 else va
+            ub = sc[SCALAR.bound, b]
+            u[a, b] = law.saturate(va, ub) if sc[SCALAR.saturated, b] > 0.5 else va
     # rates for the next propagation (observer 14, adaptive law 16, eq. 61)
     saturating = False
     for b in range(nb):
-        saturating = saturating or sc[5, b] > 0.5
+        saturating = saturating or sc[SCALAR.saturated, b] > 0.5
     for a in range(3):
         b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
         for b in range(nb):
-            fn = x[3 + b0, b] * x[3 + b1, b] * P[1, a, b]
-            xhr[a, b] = P[0, a, b] * u[a, b] + fn + dh[a, b]
+            fn = law.known_drift_axis(x[3 + b0, b], x[3 + b1, b], P[AXIS.m_drift, a, b])
+            xhr[a, b] = law.observer_rate(P[AXIS.m_gain, a, b] * u[a, b], fn, dh[a, b])
         if saturating:  # a block without saturation keeps gamma at zero and skips its tanh
             for b in range(nb):
-                ub = sc[6, b]
-                gr = -gam[a, b] + P[0, a, b] * (ub * vtanh(v[a, b] / ub) - v[a, b])
-                gamr[a, b] = gr if sc[5, b] > 0.5 else gamr[a, b]
+                gr = law.compensator_rate(gam[a, b], P[AXIS.m_gain, a, b], sc[SCALAR.bound, b], v[a, b], vtanh)
+                gamr[a, b] = gr if sc[SCALAR.saturated, b] > 0.5 else gamr[a, b]
     for b in range(nb):
         tprev[b] = t
 
@@ -367,14 +337,14 @@ def _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rc
         for a in range(3):
             for c in range(A_COLUMNS):
                 mA[c, a, b] = ma[i, a, c]
-    pg, pd, py = P[2], P[14], P[15]
+    pg, pd, py = P[AXIS.p_gain], P[AXIS.p_drift], P[AXIS.p_gyro]
     record = oy.shape[1] > 0
     every_dt = every * dt
     hstep = dt / substeps
     j = 0
     for k in range(steps + 1):
         t = k * dt
-        _reference(k, t, P[17], ra, rw, rp, rg, rsn, rcs, yd, yd1, yd2)
+        _reference(k, t, P[AXIS.r_off], ra, rw, rp, rg, rsn, rcs, yd, yd1, yd2)
         _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
              g0, g1, s, dh, v, u, z1, z2, w, lo, hi, acc3, ratio)
         # retire a lane whose command or state is not finite (x - x is NaN
@@ -393,7 +363,7 @@ def _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rc
             t_rec = j * every_dt
             _metrics(t_rec, t_rec >= transient, live, x, yd, z1, u, v, sc, mS, mA)
             if record:
-                _disturbance(k, 0, 0, t, P[16], da, dw, dp, dg, dsn, d0)
+                _disturbance(k, 0, 0, t, P[AXIS.d_off], da, dw, dp, dg, dsn, d0)
                 _plant_rate(x, u, pg, pd, py, d0, k1)
             for b in range(real):
                 if live[b] == 0.0:
@@ -413,15 +383,16 @@ def _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rc
                             acc += W[a, q, b] * W[a, q, b]
                         own[i, j, a] = math.sqrt(acc)
                         b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
-                        odt[i, j, a] = k1[3 + a, b] - (P[0, a, b] * u[a, b] + x[3 + b0, b] * x[3 + b1, b] * P[1, a, b])
+                        odt[i, j, a] = k1[3 + a, b] - (P[AXIS.m_gain, a, b] * u[a, b]
+                                                      + law.known_drift_axis(x[3 + b0, b], x[3 + b1, b], P[AXIS.m_drift, a, b]))
             j += 1
         if k == steps:
             break
         for sub in range(substeps):
             ts = t + sub * hstep
-            _disturbance(k, sub, 0, ts, P[16], da, dw, dp, dg, dsn, d0)
-            _disturbance(k, sub, 1, ts + 0.5 * hstep, P[16], da, dw, dp, dg, dsn, d1)
-            _disturbance(k, sub, 2, ts + hstep, P[16], da, dw, dp, dg, dsn, d2)
+            _disturbance(k, sub, 0, ts, P[AXIS.d_off], da, dw, dp, dg, dsn, d0)
+            _disturbance(k, sub, 1, ts + 0.5 * hstep, P[AXIS.d_off], da, dw, dp, dg, dsn, d1)
+            _disturbance(k, sub, 2, ts + hstep, P[AXIS.d_off], da, dw, dp, dg, dsn, d2)
             _rk4(x, u, hstep, pg, pd, py, d0, d1, d2, k1, k2, k3, k4, tmp)
     for b in range(real):
         if live[b] > 0.0:
@@ -448,7 +419,7 @@ def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA):
             mA[A_MARGIN, a, b] = min(mA[A_MARGIN, a, b], 1.0 - az) if lv else mA[A_MARGIN, a, b]
             mA[A_MAX_U, a, b] = max(mA[A_MAX_U, a, b], abs(u[a, b])) if lv else mA[A_MAX_U, a, b]
             mA[A_MAX_V, a, b] = max(mA[A_MAX_V, a, b], abs(v[a, b])) if lv else mA[A_MAX_V, a, b]
-            sat = lv and sc[5, b] > 0.5 and abs(v[a, b]) >= sc[6, b]
+            sat = lv and sc[SCALAR.saturated, b] > 0.5 and abs(v[a, b]) >= sc[SCALAR.bound, b]
             mA[A_SATURATED, a, b] += 1.0 if sat else 0.0
         mS[M_SAMPLES, b] += 1.0 if lv else 0.0
         mS[M_VIOLATIONS, b] += viol if lv else 0.0

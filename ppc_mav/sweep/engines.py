@@ -17,6 +17,8 @@ import signal
 from collections import defaultdict
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+from .. import kernels
+
 
 class EngineError(Exception):
     """An engine that cannot run (missing extra, unreachable scheduler); says why."""
@@ -30,14 +32,6 @@ def local_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _set_numba_threads(n: int) -> None:
-    try:
-        import numba
-    except ImportError:
-        return
-    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
-
-
 def fly_chunk(plan, runs, numba_threads: int = 1) -> list[dict]:
     """The rows of ``runs`` (run index, parameter columns, metrics), in the order given.
 
@@ -48,7 +42,7 @@ def fly_chunk(plan, runs, numba_threads: int = 1) -> list[dict]:
     from ..sim import compiled
     from ..sim.batch import fly_metrics
 
-    _set_numba_threads(numba_threads)
+    kernels.set_threads(numba_threads)
     scenarios = [plan.scenario(i) for i in runs]
     groups = defaultdict(list)
     for k, s in enumerate(scenarios):

@@ -36,6 +36,8 @@ __all__ = [
     "AttitudeParams",
     "control_matrix",
     "known_drift",
+    "known_drift_axis",
+    "acceleration_axis",
     "gyroscopic",
     "derivative",
     "lumped_disturbance",
@@ -132,7 +134,23 @@ def known_drift(x2, p: AttitudeParams):
     ``x2``: rates (..., 3) in rad/s, an ndarray or a jet (see module docstring).
     The coefficient vector multiplies last so the jet's own ``__mul__`` runs.
     """
-    return x2[..., [1, 2, 0]] * x2[..., [2, 0, 1]] * p.drift_coefficients
+    return known_drift_axis(x2[..., [1, 2, 0]], x2[..., [2, 0, 1]], p.drift_coefficients)
+
+
+def known_drift_axis(rate_a, rate_b, coefficient):
+    """One channel of f2, eq. (74): ``coefficient`` ((Iy-Iz)/Ix for roll) times
+    the product of the other two rates (theta_d psi_d for roll), rad/s^2.
+    Plain arithmetic: numpy, jets and the compiled kernels call it."""
+    return rate_a * rate_b * coefficient
+
+
+def acceleration_axis(gain, u, rate_a, rate_b, drift, rate_g, gyro, d):
+    """One channel of x2' in eq. (72): B u + f2 + gyroscopic + d, added in that
+    order (``gain`` = l/I, ``drift`` and ``gyro`` the coefficients of
+    :class:`AttitudeParams`, ``rate_g`` the rate the gyroscopic term takes),
+    rad/s^2. Plain arithmetic: :func:`derivative` calls it on arrays, the
+    compiled lanes on floats."""
+    return gain * u + known_drift_axis(rate_a, rate_b, drift) + rate_g * gyro + d
 
 
 def gyroscopic(x2, p: AttitudeParams):
@@ -169,13 +187,11 @@ def derivative(
     # Same terms as known_drift + lumped_disturbance, but with 1-D integer-array
     # indices: numpy's `[..., list]` path costs ~1.5 us per call and this runs
     # four times per RK4 step (tests check the two spellings agree).
-    acc = p.input_gains * u
-    acc += x2[_I120] * x2[_I201] * p.drift_coefficients
-    acc += x2[_I102] * p.gyro_coefficients
-    acc += disturbance(t, x)
+    d = disturbance(t, x)
     out = np.empty(6)
     out[:3] = x2
-    out[3:] = acc
+    out[3:] = acceleration_axis(p.input_gains, u, x2[_I120], x2[_I201], p.drift_coefficients, x2[_I102],
+                                p.gyro_coefficients, d)
     return out
 
 

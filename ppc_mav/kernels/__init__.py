@@ -1,0 +1,123 @@
+"""Compiled kernels: the one package that imports numba (the ``fast`` extra).
+
+The mathematics lives in the inner ring as plain arithmetic
+(:mod:`ppc_mav.control.attitude_law`, :mod:`sitl.dynamics.paper_attitude`);
+this package compiles it:
+
+- :mod:`.law`: the inner ring's per-axis functions compiled for inlining,
+  with the elementary functions each evaluator passes them;
+- :mod:`.layout`: the layouts of the parameter, scalar, state and output
+  arrays the kernels read, each declared once as a table of names;
+- :mod:`.controller`: :class:`~.controller.CompiledPPC`, one vehicle's
+  controller, the autopilot's hot path;
+- :mod:`.lanes`, :mod:`.lanemath`: the SIMD batch kernel and the
+  vectorisable exp, log, pow and tanh it needs;
+- :func:`rig_step`: the SITL's RK4 of the paper's plant.
+
+numba caches compiled code beside each kernel's source and checks only that
+file's time stamp, not those of the inner-ring functions inlined into it; so
+the cache is dropped here whenever any source compiled into a kernel changed
+(:func:`_drop_stale_cache`), and an edit of the law takes effect at once.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+from pathlib import Path
+
+try:  # optional: the `fast` extra
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    numba = None
+
+
+class NotCompilable(Exception):
+    """The scenario or controller is outside what the compiled kernels cover (says why)."""
+
+
+def available() -> bool:
+    """True when numba is installed."""
+    return numba is not None
+
+
+def require() -> None:
+    """Raise :class:`NotCompilable` when numba is not installed."""
+    if numba is None:
+        raise NotCompilable("numba is not installed (pip install 'ppc-mav[fast]')")
+
+
+def set_threads(n: int) -> None:
+    """Cores the parallel kernels may use (at most numba's configured maximum); no-op without numba."""
+    if numba is not None:
+        numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+
+
+def threads() -> int:
+    """Cores the parallel kernels use (1 without numba)."""
+    return numba.get_num_threads() if numba is not None else 1
+
+
+def _plain(f=None, **_):
+    """Stand-in decorator without numba: the function stays plain Python."""
+    return f if f is not None else (lambda g: g)
+
+
+if numba is not None:
+    #: a kernel entered from Python (cached on disk)
+    scalar_kernel = numba.njit(cache=True, nogil=True)
+    #: a lane kernel: division without Python's zero check, so its loops vectorise
+    lane_kernel = numba.njit(cache=True, error_model="numpy", nogil=True)
+    parallel_kernel = numba.njit(cache=True, error_model="numpy", parallel=True)
+    prange = numba.prange
+    #: an inner-ring function compiled into its callers (never cached alone)
+    inline = numba.njit(inline="always")
+else:  # pragma: no cover
+    scalar_kernel = lane_kernel = parallel_kernel = inline = _plain
+    prange = range
+
+
+# ---------------------------------------------------------------- the cache
+_HERE = Path(__file__).resolve().parent
+
+
+def _compiled_sources() -> list[Path]:
+    """Every source file whose code is compiled into a kernel of this package."""
+    root = _HERE.parent.parent
+    return sorted(_HERE.glob("*.py")) + [
+        root / "ppc_mav" / "control" / "attitude_law.py",
+        root / "sitl" / "dynamics" / "paper_attitude.py",
+    ]
+
+
+def _drop_stale_cache() -> None:
+    """Remove this package's numba cache when a compiled source changed since it was written."""
+    cache = _HERE / "__pycache__"
+    digest = hashlib.sha256()
+    for path in _compiled_sources():
+        digest.update(path.read_bytes() if path.exists() else b"")
+    stamp = cache / "kernels-sources.sha256"
+    want = digest.hexdigest()
+    try:
+        if stamp.exists() and stamp.read_text() == want:
+            return
+        for old in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
+            old.unlink(missing_ok=True)
+        cache.mkdir(exist_ok=True)
+        stamp.write_text(want)
+    except OSError:  # a read-only install: numba then caches elsewhere, or not at all
+        pass
+
+
+if numba is not None:
+    _drop_stale_cache()
+
+
+@functools.cache
+def rig_step():
+    """``sitl.dynamics.paper_attitude.rk4_zoh_kernel`` compiled, or None without numba."""
+    if numba is None:
+        return None
+    from sitl.dynamics import paper_attitude
+
+    return scalar_kernel(paper_attitude.rk4_zoh_kernel)

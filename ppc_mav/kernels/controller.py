@@ -1,0 +1,280 @@
+"""One vehicle's PPC step, compiled: :class:`CompiledPPC`, the autopilot's hot path.
+
+:class:`CompiledPPC` is :class:`~ppc_mav.control.ppc.PPCController` for the
+attitude case (order 2, width 3, the observer on subsystem 2, b diagonal):
+the same ``init / restart_funnel / step`` and the same results, to rounding
+(``tests/test_compiled.py`` holds it to the reference). :func:`ppc_step` is
+the law of :mod:`ppc_mav.control.attitude_law`, called axis by axis through
+:mod:`.law`; what is written here is only the order of evaluation and where
+each number is kept (:mod:`.layout`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..control.observer import rbf_centres
+from . import NotCompilable, inline, require, scalar_kernel
+from . import law as L
+from .layout import (
+    AXIS,
+    AXIS_ROWS,
+    OUT,
+    OUT_ROWS,
+    SCALAR,
+    axis_rows,
+    scalar_row,
+    state_offsets,
+    state_slots,
+)
+
+_offsets = inline(state_offsets)
+
+
+@scalar_kernel
+def ppc_step(P, sc, centres, state, t, x, ref, scratch, out):
+    """One PPC update in place: ``PPCController.step`` for one vehicle.
+
+    ``P[AXIS.row, axis]`` and ``sc[SCALAR.name]`` the parameters
+    (:mod:`.layout`), ``centres`` (K, 2) the RBF grid, ``state`` the buffer of
+    :func:`~.layout.state_offsets` (advanced to ``t``), ``x`` (6,) [angles
+    (rad), rates (rad/s)], ``ref`` (3, 3) [yd, yd', yd''], ``scratch`` (3, K + 1),
+    ``out`` the rows of :data:`~.layout.OUT_ROWS`. Returns False when the
+    command or the state is not finite; ``state`` has then moved forward and
+    is the caller's to restore.
+    """
+    k = centres.shape[0]
+    T0, TP, CL, CU, XH, GM, WW, XR, GR, WR, _end = _offsets(k)
+    alpha, theta, cw = sc[SCALAR.alpha], sc[SCALAR.tanh_width], sc[SCALAR.centre_width]
+    projection, threshold = sc[SCALAR.projection] > 0.5, sc[SCALAR.projection_threshold]
+    saturated, bound = sc[SCALAR.saturated] > 0.5, sc[SCALAR.bound]
+    gamma_in_error = sc[SCALAR.gamma_in_error] > 0.5
+    dt = min(max(t - state[TP], 0.0), sc[SCALAR.max_dt])
+    for i in range(XH, XR):  # observer, compensator and weights to t (forward Euler)
+        state[i] = L.propagate(state[i], state[i + XR - XH], dt)
+    # observer estimate, eq. (14) read as (15): W^T S + nu tanh(s/theta) + k0 sig(s)
+    for a in range(3):
+        rate = x[3 + a]
+        s = rate - state[XH + a]
+        scratch[a, k] = s
+        nn = 0.0
+        for q in range(k):
+            d0 = rate - centres[q, 0]
+            d1 = state[XR + a] - centres[q, 1]
+            act = math.exp(-(d0 * d0 + d1 * d1) / (cw * cw))  # observer.rbf, eq. (11)
+            scratch[a, q] = act
+            nn += state[WW + a * k + q] * act
+        out[OUT.delta_hat, a] = L.disturbance_estimate(nn, s, P[AXIS.nu, a], theta, P[AXIS.k0, a], alpha,
+                                                       L.tanh, L.sig)
+    # the law, per axis: funnel, step 1 in closed form, the last step
+    tau = t - state[T0]
+    zz = zw = zbz = 0.0
+    for a in range(3):
+        lo, hi, lo_d, hi_d, lo_dd, hi_dd = L.bounds(tau, P[AXIS.rho0, a], P[AXIS.rho_inf, a], P[AXIS.decay, a],
+                                                    state[CL + a], state[CU + a], L.exp)
+        width = hi - lo
+        e = x[a] - ref[0, a]
+        z1 = L.transform(e, lo, hi)
+        k1 = P[AXIS.k1, a]
+        alpha1 = L.virtual_control_first(0.0, 0.0, ref[1, a], z1, L.iota(e, lo, hi, lo_d, hi_d), width, k1)
+        _, alpha1_rate = L.first_step_rates(x[3 + a], 0.0, ref[1, a], ref[2, a], z1, width, hi_d - lo_d,
+                                            hi_dd - lo_dd, lo_d + hi_d, lo_dd + hi_dd, k1)
+        gam = state[GM + a]
+        z2 = L.last_error(x[3 + a], alpha1, gam, gamma_in_error)
+        b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
+        f2 = L.known_drift_axis(x[3 + b0], x[3 + b1], P[AXIS.m_drift, a])
+        w = L.last_step(L.first_step_coupling(z1, width), P[AXIS.k2, a], z2, f2, out[OUT.delta_hat, a],
+                        alpha1_rate, gam, saturated)
+        out[OUT.e, a], out[OUT.lower, a], out[OUT.upper, a] = e, lo, hi
+        out[OUT.z1, a], out[OUT.z2, a], out[OUT.v, a] = z1, z2, w  # v holds w until the final law
+        dz, dw, db = L.projection_terms(z2, w, P[AXIS.m_gain, a])
+        zz += dz
+        zw += dw
+        zbz += db
+    projecting = L.projects(zz, threshold, projection)
+    ratio = zw / zbz if projecting else 0.0
+    for a in range(3):
+        v = L.final_command(out[OUT.z2, a], out[OUT.v, a], P[AXIS.m_gain, a], ratio, projecting)
+        out[OUT.v, a] = v
+        out[OUT.u, a] = L.saturate(v, bound) if saturated else v
+    for a in range(3):
+        if not (math.isfinite(out[OUT.u, a]) and math.isfinite(x[a]) and math.isfinite(x[3 + a])):
+            return False
+    # rates for the next propagation: observer (14), adaptive law (16), compensator (61)
+    for a in range(3):
+        b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
+        gain = P[AXIS.m_gain, a]
+        f2 = L.known_drift_axis(x[3 + b0], x[3 + b1], P[AXIS.m_drift, a])
+        state[XR + a] = L.observer_rate(gain * out[OUT.u, a], f2, out[OUT.delta_hat, a])
+        s = scratch[a, k]
+        norm = 0.0
+        for q in range(k):
+            wq = state[WW + a * k + q]
+            state[WR + a * k + q] = L.weight_rate(P[AXIS.learn, a], scratch[a, q], s, P[AXIS.kappa, a], wq)
+            norm += wq * wq
+        out[OUT.w_norm, a] = math.sqrt(norm)
+        if saturated:
+            state[GR + a] = L.compensator_rate(state[GM + a], gain, bound, out[OUT.v, a], L.tanh)
+        out[OUT.gamma, a] = state[GM + a]
+    state[TP] = t
+    return True
+
+
+@scalar_kernel
+def _step_in_place(P, sc, centres, state, t, x, ref, scratch, out, saved):
+    """:func:`ppc_step`, putting ``state`` back as it was when the step is not finite."""
+    for i in range(state.size):
+        saved[i] = state[i]
+    ok = ppc_step(P, sc, centres, state, t, x, ref, scratch, out)
+    if not ok:
+        for i in range(state.size):
+            state[i] = saved[i]
+    return ok
+
+
+class CompiledPPCState:
+    """The state of :class:`CompiledPPC`: one buffer, ``buf``, laid out by
+    :func:`~.layout.state_offsets`, and named views of it (``t0``, ``t_prev``,
+    ``c_lower``, ``c_upper``, ``xhat``, ``gam``, ``W``, their rates, and
+    ``propagated`` / ``rates``), so a copy is one array copy."""
+
+    __slots__ = (
+        "W",
+        "W_rate",
+        "buf",
+        "c_lower",
+        "c_upper",
+        "gam",
+        "gam_rate",
+        "k",
+        "propagated",
+        "rates",
+        "t_prev",
+        "xhat",
+        "xhat_rate",
+    )
+
+    def __init__(self, buf: np.ndarray, k: int):
+        self.buf, self.k = buf, k
+        for name, where in state_slots(k).items():
+            if name != "t0":
+                view = buf[where]
+                setattr(self, name, view.reshape(3, k) if name in ("W", "W_rate") else view)
+
+    @property
+    def t0(self) -> float:
+        return float(self.buf[0])
+
+    def copy(self) -> CompiledPPCState:
+        return CompiledPPCState(self.buf.copy(), self.k)
+
+
+class CompiledPPC:
+    """:class:`~ppc_mav.control.ppc.PPCController` for the attitude case,
+    compiled (see the module docstring). ``step`` is pure, as the reference's:
+    it copies the state buffer once and steps the copy in place.
+    :meth:`step_into` steps a state in place, for callers that keep no old
+    states."""
+
+    def __init__(self, params, model):
+        require()
+        if tuple(params.observer.observed) != (False, True) or params.order != 2 or params.width != 3:
+            raise NotCompilable("only order 2, width 3, observer on subsystem 2 is compiled")
+        if not (hasattr(model, "params") and hasattr(model.params, "input_gains")):
+            raise NotCompilable(f"model {type(model).__name__} has no compiled form")
+        from ..control.ppc import Diagnostics, PPCController
+
+        self._Diagnostics = Diagnostics
+        self.reference_controller = PPCController(params, model)  # validation, init's bound scales
+        self.params, self.model = params, model
+        rows = axis_rows(params, model.params)
+        self.P = np.zeros((len(AXIS_ROWS), 3))
+        for name, value in rows.items():
+            self.P[getattr(AXIS, name)] = value
+        self.sc = scalar_row(params)
+        self.centres = np.ascontiguousarray(rbf_centres(params.observer.centres, 2))
+        self.k = self.centres.shape[0]
+        self._scratch = np.zeros((3, self.k + 1))
+        #: outputs of the last step_into, rows as layout.OUT_ROWS
+        self.out = np.zeros((len(OUT_ROWS), 3))
+        self.out[[OUT.nan_1, OUT.nan_2]] = np.nan
+        self._saved = np.zeros(state_offsets(self.k)[-1])
+
+    def warm_up(self) -> None:
+        """One step on a harmless state, so numba compiles (or loads its
+        cache) before the first real step needs it."""
+        x = np.zeros((2, 3))
+        ref = np.zeros((3, 3))
+        try:
+            self.step(self.init(0.0, x, ref), 0.001, x, ref)
+        except ValueError:
+            pass  # an initial bound that excludes zero error: nothing to warm
+
+    def init(self, t, x, ref) -> CompiledPPCState:
+        ref_state = self.reference_controller.init(t, x, ref)
+        st = CompiledPPCState(np.zeros(state_offsets(self.k)[-1]), self.k)
+        st.buf[0] = float(t)
+        st.t_prev[0] = float(t)
+        st.c_lower[:], st.c_upper[:] = ref_state.c_lower, ref_state.c_upper
+        st.xhat[:] = np.asarray(x, dtype=float)[1]
+        return st
+
+    def restart_funnel(self, state: CompiledPPCState, t, x, ref) -> CompiledPPCState:
+        fresh = self.init(t, x, ref)
+        new = state.copy()
+        new.buf[0] = fresh.buf[0]
+        new.c_lower[:], new.c_upper[:] = fresh.c_lower, fresh.c_upper
+        return new
+
+    def step(self, state: CompiledPPCState, t, x, ref):
+        """``(u, new_state, diagnostics)``; ``state`` is not changed. A
+        non-finite step returns NaN for ``u`` and the old state."""
+        st = state.copy()
+        xs = np.ascontiguousarray(x, dtype=float).reshape(6)
+        ref = np.ascontiguousarray(ref, dtype=float)
+        if ppc_step(self.P, self.sc, self.centres, st.buf, float(t), xs, ref, self._scratch, self.out):
+            return self.out[OUT.u].copy(), st, self._diagnostics(self.out.copy())
+        rows = self.out.copy()
+        rows[OUT.z1:OUT.u + 1] = np.nan
+        rows[OUT.e], rows[OUT.gamma] = xs[:3] - ref[0], st.gam
+        return rows[OUT.u], state, self._diagnostics(rows)
+
+    def _diagnostics(self, r: np.ndarray):
+        """The :class:`~ppc_mav.control.ppc.Diagnostics` of an output block: views of ``r``."""
+        return self._Diagnostics(e=r[OUT.e], lower=r[OUT.lower], upper=r[OUT.upper], z=r[OUT.z1:OUT.z2 + 1],
+                                 delta_hat=r[OUT.nan_1:OUT.delta_hat + 1], w_norm=r[OUT.nan_2:OUT.w_norm + 1],
+                                 v=r[OUT.v], u=r[OUT.u], gamma=r[OUT.gamma])
+
+    def step_into(self, state: CompiledPPCState, t: float, x: np.ndarray, ref: np.ndarray) -> bool:
+        """:meth:`step` in place: ``state`` advances to ``t`` and the outputs
+        go to :attr:`out` (the same numbers as :meth:`step`, bit for bit).
+
+        ``x``: (6,) float64, contiguous; ``ref``: (3, 3) float64, contiguous.
+        Returns False when the command or the state is not finite; ``state``
+        is then exactly as it was and :attr:`out` holds no meaningful values.
+        """
+        if x.shape != (6,) or ref.shape != (3, 3):
+            raise ValueError(f"step_into takes x of shape (6,) and ref of shape (3, 3), got {x.shape} and {ref.shape}")
+        return _step_in_place(self.P, self.sc, self.centres, state.buf, float(t), x, ref, self._scratch, self.out,
+                              self._saved)
+
+    def snapshot(self, state: CompiledPPCState, x: np.ndarray, ref: np.ndarray):
+        """The diagnostics of the last successful :meth:`step_into` (a copy)."""
+        return self._diagnostics(self.out.copy())
+
+
+def ppc_controller(params, model):
+    """The PPC controller for ``params`` and ``model``: :class:`CompiledPPC`,
+    compiled (or loaded from the cache) now, where it covers the case; the
+    numpy :class:`~ppc_mav.control.ppc.PPCController` otherwise. Both follow
+    the same protocol (``init``, ``restart_funnel``, ``step``)."""
+    try:
+        ctrl = CompiledPPC(params, model)
+    except NotCompilable:
+        from ..control.ppc import PPCController
+
+        return PPCController(params, model)
+    ctrl.warm_up()
+    return ctrl

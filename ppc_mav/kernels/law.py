@@ -1,0 +1,77 @@
+"""The inner ring's per-axis law, compiled for inlining into the kernels.
+
+Each name here is a function of :mod:`ppc_mav.control.attitude_law` (or of
+:mod:`sitl.dynamics.paper_attitude`) compiled as it stands, with
+``inline="always"`` so a kernel's loop over lanes sees plain arithmetic and
+vectorises. Nothing is rewritten: to change the law, edit the inner ring.
+
+The elementary functions come in two flavours, passed to the law where it
+needs one: ``math``'s (``exp, tanh, sig``) for the single-vehicle kernel, and
+the branch-free polynomials of :mod:`.lanemath` (``vexp, vtanh, vsig``) for the
+lanes, whose loops must vectorise.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+
+from sitl.dynamics import paper_attitude
+
+from ..control import attitude_law as law
+from . import inline
+from .lanemath import vpow
+
+#: The inner-ring functions the kernels call, compiled below under the same names.
+LAW = ("performance", "bounds", "transform", "iota", "virtual_control_first", "first_step_coupling",
+       "first_step_rates", "last_error", "last_step", "projection_terms", "projects", "final_command", "saturate",
+       "compensator_rate", "propagate", "signed_power", "disturbance_estimate", "observer_rate", "weight_rate")
+PLANT = ("known_drift_axis", "acceleration_axis")
+
+
+def _compiled(module, names):
+    """``names`` of ``module`` compiled for inlining: a copy of each function
+    over a copy of the module's globals in which the named siblings are
+    replaced by their compiled copies, so a law function may call another.
+    The inner-ring module itself stays plain Python."""
+    space = dict(vars(module))
+    out = {}
+    for name in names:
+        f = getattr(module, name)
+        out[name] = inline(types.FunctionType(f.__code__, space, f.__name__, f.__defaults__, f.__closure__))
+    space.update(out)
+    return out
+
+
+globals().update(_compiled(law, LAW))
+globals().update(_compiled(paper_attitude, PLANT))
+
+
+@inline
+def exp(x):
+    return math.exp(x)
+
+
+@inline
+def tanh(x):
+    return math.tanh(x)
+
+
+@inline
+def _pow(x, a):
+    return x ** a
+
+
+@inline
+def sig(s, a):
+    """sig^a(s) with the library's power."""
+    return signed_power(s, a, _pow)  # noqa: F821 - compiled above
+
+
+@inline
+def vsig(s, a):
+    """sig^a(s) with :func:`.lanemath.vpow`."""
+    return signed_power(s, a, vpow)  # noqa: F821 - compiled above
+
+
+
