@@ -3,8 +3,9 @@
 :mod:`ppc_mav.sim.compiled` flies the paper's quadrotor case -- the attitude
 model (72)-(74), the PPC law with the observer on subsystem 2, either final
 law, optional saturation -- as numba loops. This module is the same
-computation (that of ``compiled.ppc_step`` and the batch kernel in ``lanes``) written
-as array operations over a leading axis of N vehicles: every signal is an
+computation -- the functions of :mod:`ppc_mav.control.attitude_law` and
+``paper_attitude.acceleration_axis`` that the kernels compile, evaluated here
+on arrays -- written as array operations over a leading axis of N vehicles: every signal is an
 ``(N, 3)`` array (``(N, 6)`` for the plant state, ``(N, 3, K)`` for the
 observer weights and Gaussians, ``(N, 3, H)`` for harmonics), and one Python
 loop runs over time for the whole batch.
@@ -32,6 +33,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from sitl.dynamics.paper_attitude import acceleration_axis, known_drift_axis
+
+from ..control import attitude_law as law
+from ..control.observer import signed_power
+from ..kernels.layout import SCALAR, SCALARS
 from . import compiled
 from .compiled import NotCompilable
 
@@ -80,25 +86,25 @@ def _reference(p, t):
     return yd, yd1, yd2
 
 
-def _accel(x, bu, d, p):
-    """x2' of lanes._plant_rate (eq. 72) for the held input term ``bu = B u``."""
+def _accel(x, u, d, p):
+    """x2' of eq. (72): ``paper_attitude.acceleration_axis`` on every vehicle and axis."""
     x2 = x[:, 3:]
-    return bu + x2[:, _B0] * x2[:, _B1] * p["p_drift"] + x2[:, _GYRO] * p["p_gyro"] + d
+    return acceleration_axis(p["p_gain"], u, x2[:, _B0], x2[:, _B1], p["p_drift"], x2[:, _GYRO], p["p_gyro"], d)
 
 
-def _rk4(x, bu, t, h, p, accel):
-    """lanes._rk4: one RK4 step of h with the input held (``bu = B u``);
+def _rk4(x, u, t, h, p, accel):
+    """lanes._rk4: one RK4 step of h with the input ``u`` held;
     ``accel`` is the acceleration at (t, x), already computed."""
     half = 0.5 * h
     d_mid = _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], t + half)
     d_end = _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], t + h)
     k1 = np.concatenate([x[:, 3:], accel], axis=1)
     x2 = x + half * k1
-    k2 = np.concatenate([x2[:, 3:], _accel(x2, bu, d_mid, p)], axis=1)
+    k2 = np.concatenate([x2[:, 3:], _accel(x2, u, d_mid, p)], axis=1)
     x3 = x + half * k2
-    k3 = np.concatenate([x3[:, 3:], _accel(x3, bu, d_mid, p)], axis=1)
+    k3 = np.concatenate([x3[:, 3:], _accel(x3, u, d_mid, p)], axis=1)
     x4 = x + h * k3
-    k4 = np.concatenate([x4[:, 3:], _accel(x4, bu, d_end, p)], axis=1)
+    k4 = np.concatenate([x4[:, 3:], _accel(x4, u, d_end, p)], axis=1)
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
@@ -106,21 +112,26 @@ def _constants(a: dict) -> dict:
     """Per-vehicle parameters, with the scalars split into named columns."""
     p = {k: np.asarray(v, dtype=float) for k, v in a.items()}
     sc = p.pop("scalars")
-    p["alpha"], p["theta"], cw = sc[:, 0:1], sc[:, 1:2], sc[:, 2]
+    col = {name: sc[:, getattr(SCALAR, name)] for name in SCALARS}
+    p["alpha"], p["theta"], cw = col["alpha"][:, None], col["tanh_width"][:, None], col["centre_width"]
     p["cw2"] = (cw * cw)[:, None, None]
-    p["proj"] = sc[:, 3] > 0.5
-    p["thr2"] = sc[:, 4] * sc[:, 4]
-    p["sat"] = sc[:, 5] > 0.5
-    p["ub"] = sc[:, 6:7]
-    p["gie"] = sc[:, 7] > 0.5
-    p["max_dt"] = sc[:, 8]
+    p["proj"] = col["projection"] > 0.5
+    p["thr2"] = col["projection_threshold"] * col["projection_threshold"]
+    p["sat"] = col["saturated"] > 0.5
+    p["ub"] = col["bound"][:, None]
+    p["gie"] = col["gamma_in_error"] > 0.5
+    p["max_dt"] = col["max_dt"]
     p["cen0"] = p["centres"][:, None, :, 0]
     p["cen1"] = p["centres"][:, None, :, 1]
     return p
 
 
 def _ppc(p, st, t, x, yd, yd1, yd2):
-    """compiled.ppc_step for every vehicle: new controller state and outputs.
+    """The law of ``control.attitude_law`` on arrays of every vehicle's axes, as
+    ``kernels.controller.ppc_step`` evaluates it per axis: new controller state
+    and outputs. Where a vehicle's flag picks a branch (saturation, the
+    compensator in the error, the projection), both are evaluated and
+    ``np.where`` picks.
 
     ``st``: (xhat, xhat_rate, W, W_rate, gam, gam_rate) and the time of the
     last step ``t_prev``, common to the batch (every vehicle still flying
@@ -129,63 +140,52 @@ def _ppc(p, st, t, x, yd, yd1, yd2):
     """
     xhat, xhat_rate, W, W_rate, gam, gam_rate, t_prev = st
     dtc = np.minimum(max(t - t_prev, 0.0), p["max_dt"])
-    xhat = xhat + dtc[:, None] * xhat_rate
-    gam = gam + dtc[:, None] * gam_rate
-    W = W + dtc[:, None, None] * W_rate
+    xhat = law.propagate(xhat, xhat_rate, dtc[:, None])
+    gam = law.propagate(gam, gam_rate, dtc[:, None])
+    W = law.propagate(W, W_rate, dtc[:, None, None])
     x1, x2 = x[:, :3], x[:, 3:]
     # observer estimate, control.observer.estimate (eq. 14 read as 15)
     s = x2 - xhat
     d0 = x2[:, :, None] - p["cen0"]
     d1 = xhat_rate[:, :, None] - p["cen1"]
     S = np.exp(-(d0 * d0 + d1 * d1) / p["cw2"])
-    sig = np.sign(s) * np.abs(s) ** p["alpha"]
-    dh = np.einsum("nak,nak->na", W, S) + p["nu"] * np.tanh(s / p["theta"]) + p["k0"] * sig
+    nn = np.einsum("nak,nak->na", W, S)
+    dh = law.disturbance_estimate(nn, s, p["nu"], p["theta"], p["k0"], p["alpha"], np.tanh, signed_power)
     # funnel (eq. 25) and step 1, PPCController._chain_two
-    decay = p["decay"]
-    gap = (p["rho0"] - p["rho_inf"]) * np.exp(-decay * t)
-    rho = gap + p["rho_inf"]
-    rho_d = -decay * gap
-    rho_dd = decay * decay * gap
-    cl, cu = p["c_lower"], p["c_upper"]
-    lo, hi = cl * rho, cu * rho
-    lo_d, hi_d = cl * rho_d, cu * rho_d
-    lo_dd, hi_dd = cl * rho_dd, cu * rho_dd
-    width, width_d, width_dd = hi - lo, hi_d - lo_d, hi_dd - lo_dd
+    lo, hi, lo_d, hi_d, lo_dd, hi_dd = law.bounds(t, p["rho0"], p["rho_inf"], p["decay"], p["c_lower"],
+                                                  p["c_upper"], np.exp)
+    width = hi - lo
     e = x1 - yd
-    z1 = (2.0 * e - (lo + hi)) / width
-    iota = (lo_d + hi_d) / width + ((2.0 * e - (lo + hi)) * (hi_d - lo_d)) / (width * width)
+    z1 = law.transform(e, lo, hi)
     k1 = p["k1"]
-    alpha1 = yd1 + 0.5 * width * (iota - k1 * z1)
-    z1_rate = (2.0 * (x2 - yd1) - (lo_d + hi_d) - z1 * width_d) / width
-    alpha1_rate = (yd2 + 0.5 * (lo_dd + hi_dd) + 0.5 * z1_rate * (width_d - k1 * width)
-                   + 0.5 * z1 * (width_dd - k1 * width_d))
-    qc = 2.0 * z1 / (width * (1.0 - z1 * z1))
+    alpha1 = law.virtual_control_first(0.0, 0.0, yd1, z1, law.iota(e, lo, hi, lo_d, hi_d), width, k1)
+    _, alpha1_rate = law.first_step_rates(x2, 0.0, yd1, yd2, z1, width, hi_d - lo_d, hi_dd - lo_dd, lo_d + hi_d,
+                                          lo_dd + hi_dd, k1)
+    qc = law.first_step_coupling(z1, width)
     # last step (46)-(48), or (60)-(64) with saturation
     sat, gie = p["sat"], p["gie"]
-    z2 = x2 - alpha1
+    z2 = law.last_error(x2, alpha1, gam, False)
     if gie.any():
-        z2 = np.where(gie[:, None], z2 - gam, z2)
-    fn = x2[:, _B0] * x2[:, _B1] * p["m_drift"]
+        z2 = np.where(gie[:, None], law.last_error(x2, alpha1, gam, True), z2)
+    fn = known_drift_axis(x2[:, _B0], x2[:, _B1], p["m_drift"])
     m_gain = p["m_gain"]
-    w = -qc - p["k2"] * z2 - fn - dh + alpha1_rate
+    w = law.last_step(qc, p["k2"], z2, fn, dh, alpha1_rate, gam, False)
     if sat.any():
-        w = np.where(sat[:, None], w - gam, w)
-    v = w / m_gain
+        w = np.where(sat[:, None], law.last_step(qc, p["k2"], z2, fn, dh, alpha1_rate, gam, True), w)
+    v = law.final_command(z2, w, m_gain, None, False)
     if p["proj"].any():
-        zz = z2[:, 0] * z2[:, 0] + z2[:, 1] * z2[:, 1] + z2[:, 2] * z2[:, 2]
-        zw = z2[:, 0] * w[:, 0] + z2[:, 1] * w[:, 1] + z2[:, 2] * w[:, 2]
-        zb = z2 * m_gain * z2
-        zbz = zb[:, 0] + zb[:, 1] + zb[:, 2]
-        use_proj = p["proj"] & (zz > p["thr2"])
-        v = np.where(use_proj[:, None], z2 * (zw / zbz)[:, None], v)
+        zz, zw, zb = law.projection_terms(z2, w, m_gain)
+        ratio = (zw[:, 0] + zw[:, 1] + zw[:, 2]) / (zb[:, 0] + zb[:, 1] + zb[:, 2])
+        use_proj = p["proj"] & (zz[:, 0] + zz[:, 1] + zz[:, 2] > p["thr2"])
+        v = np.where(use_proj[:, None], law.final_command(z2, w, m_gain, ratio[:, None], True), v)
     ub = p["ub"]
     u = np.where(sat[:, None], np.clip(v, -ub, ub), v) if sat.any() else v
     ok = np.isfinite(u).all(axis=1) & np.isfinite(x).all(axis=1)
     # rates for the next propagation: observer (14), adaptive law (16), eq. (61)
-    xhat_rate = m_gain * u + fn + dh
-    W_rate = p["learn"][:, :, None] * (S * s[:, :, None] - p["kappa"][:, :, None] * W)
+    xhat_rate = law.observer_rate(m_gain * u, fn, dh)
+    W_rate = law.weight_rate(p["learn"][:, :, None], S, s[:, :, None], p["kappa"][:, :, None], W)
     if sat.any():
-        gam_rate = np.where(sat[:, None], -gam + m_gain * (ub * np.tanh(v / ub) - v), gam_rate)
+        gam_rate = np.where(sat[:, None], law.compensator_rate(gam, m_gain, ub, v, np.tanh), gam_rate)
     state = (xhat, xhat_rate, W, W_rate, gam, gam_rate, t)
     return state, v, u, z1, z2, dh, ok
 
@@ -246,8 +246,7 @@ def _fly(p, out, steps, dt, substeps, every):
             p = {key: (val[ok] if isinstance(val, np.ndarray) and val.ndim else val) for key, val in p.items()}
             st = tuple(s[ok] if isinstance(s, np.ndarray) else s for s in st)
             x, yd, v, u, z1, z2, dh = (a[ok] for a in (x, yd, v, u, z1, z2, dh))
-        bu = p["p_gain"] * u
-        accel = _accel(x, bu, _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], t), p)
+        accel = _accel(x, u, _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], t), p)
         if k % every == 0:
             x2 = x[:, 3:]
             out["y"][rows, j] = x[:, :3]
@@ -258,13 +257,14 @@ def _fly(p, out, steps, dt, substeps, every):
             out["z"][rows, j, 1] = z2
             out["delta_hat"][rows, j] = dh
             out["w_norm"][rows, j] = np.sqrt(np.einsum("nak,nak->na", st[2], st[2]))
-            out["delta_true"][rows, j] = accel - (p["m_gain"] * u + x2[:, _B0] * x2[:, _B1] * p["m_drift"])
+            out["delta_true"][rows, j] = accel - (p["m_gain"] * u + known_drift_axis(x2[:, _B0], x2[:, _B1],
+                                                                                     p["m_drift"]))
             j += 1
         if k == steps:
             break
         for sub in range(substeps):
             ts = t + sub * h
             if sub:
-                accel = _accel(x, bu, _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], ts), p)
-            x = _rk4(x, bu, ts, h, p, accel)
+                accel = _accel(x, u, _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], ts), p)
+            x = _rk4(x, u, ts, h, p, accel)
     out["recorded"][rows] = j
