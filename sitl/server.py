@@ -17,9 +17,9 @@ If the autopilot goes quiet the SITL says so on stderr and keeps its state;
 it never invents a command. Ground truth (the true state and the true lumped
 disturbance the observer estimates) goes out at ``truth_rate_hz`` as
 HIL_STATE_QUATERNION and DEBUG_FLOAT_ARRAY 'TRUTH' from component 200; the
-autopilot forwards it to the ground-station link. TRUTH.data: [0:3] true
-Delta2 (rad/s^2), [3:6] true Euler angles (rad), [6:9] true Euler-angle rates,
-[9:12] NED position (m), [12:15] NED velocity (m/s). The quadrotor also sends
+autopilot forwards it to the ground-station link. TRUTH.data is laid out by
+:data:`ppc_mav.mavlink.wire.TRUTH` (true Delta2, Euler angles and rates, NED
+position and velocity). The quadrotor also sends
 LOCAL_POSITION_NED in each state datagram.
 
 The rig (the paper's attitude model) sends its Euler angles unwrapped: the
@@ -44,12 +44,11 @@ from ppc_mav.kernels import rig_step
 from ppc_mav.mavlink.codec import Codec
 from ppc_mav.mavlink.fastcodec import HIL_ACTUATOR_CONTROLS, LockstepCodec
 from ppc_mav.mavlink.udp import UdpEndpoint
+from ppc_mav.mavlink.wire import TRUTH, TRUTH_COMPONENT, pack_floats
 
 from .airframes import Quadrotor, Rig
-from .dynamics import paper_attitude
 from .sensors import RateNoise, TransportDelay
 
-TRUTH_COMPONENT = 200
 SAFETY_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 DIVERGED = 1e6  # a state component beyond this is a diverged simulation, not a flight
 
@@ -133,9 +132,7 @@ class Sitl:
     def truth_datagram(self) -> bytes:
         mav = self.truth_codec.mav
         tr = self.air.truth(self.t, self.u)
-        data = [float(v) for v in tr["delta2"]] + [float(v) for v in tr["euler"]] + [float(v) for v in tr["euler_rates"]]
-        data += [float(v) for v in tr["position"]] + [float(v) for v in tr["velocity"]]
-        data += [math.nan] * (58 - len(data))
+        data = pack_floats(TRUTH, tr)
         vel_cm = [int(max(-32767, min(32767, round(100 * v)))) for v in tr["velocity"]]
         return (self.truth_codec.encode(mav.hil_state_quaternion_encode(
                     self.t_us(), [float(v) for v in tr["q"]], *tr["body_rates"], 0, 0,

@@ -1,7 +1,7 @@
 """A flight log (.tlog) turned into the time series the analysis reads.
 
 Everything comes from the log alone: the controller's internals
-(``DEBUG_FLOAT_ARRAY`` ``PPC``, layout in :mod:`ppc_mav.autopilot.telemetry`)
+(``DEBUG_FLOAT_ARRAY`` ``PPC``, layout in :mod:`ppc_mav.mavlink.wire`)
 give the attitude, reference, bounds, transformed errors, observer estimate,
 NN weight norms and inputs at the telemetry rate; the SITL's ground truth
 (``DEBUG_FLOAT_ARRAY`` ``TRUTH``, from component 200) gives the true lumped
@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 from pymavlink import mavutil
 
-from ..autopilot.telemetry import INTERNALS
+from ..gcs.tlog import scan
+from ..mavlink.wire import INT32, INTERNALS, TRUTH, TRUTH_COMPONENT, decode_value
 from .timeseries import Timeseries
 
-TRUTH_COMPONENT = 200
 _PLAUSIBLE_US = (9.0e14, 4.0e15)  # 1998 .. 2096 as UNIX microseconds
 
 
@@ -60,20 +60,8 @@ def _check_is_tlog(path: Path) -> bool:
     if not (_PLAUSIBLE_US[0] <= stamp <= _PLAUSIBLE_US[1]) or data[8] not in (0xFD, 0xFE):
         raise LogError(f"{path}: not a tlog (a tlog record is an 8-byte big-endian microsecond time stamp "
                        "followed by a MAVLink frame; this file starts otherwise)")
-    # walk the records to see whether the last one is whole
-    i = 0
-    while i + 9 <= len(data):
-        magic = data[i + 8]
-        if magic == 0xFD and i + 8 + 10 <= len(data):
-            n = 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)
-        elif magic == 0xFE and i + 8 + 6 <= len(data):
-            n = 8 + data[i + 9]
-        else:
-            return True
-        if i + 8 + n > len(data):
-            return True
-        i += 8 + n
-    return i != len(data)
+    _, good_length = scan(data)  # the records that are whole
+    return good_length != len(data)
 
 
 def read_log(path: str | Path) -> tuple[Timeseries, LogSummary]:
@@ -128,10 +116,11 @@ def read_log(path: str | Path) -> tuple[Timeseries, LogSummary]:
         tt, k = np.unique(tt, return_index=True)
         tr = tr[k]
         delta_true[:, 0] = 0.0
+        first = TRUTH["delta2"][0]
         for j in range(3):
-            delta_true[:, 1, j] = np.interp(t, tt, tr[:, j], left=np.nan, right=np.nan)
+            delta_true[:, 1, j] = np.interp(t, tt, tr[:, first + j], left=np.nan, right=np.nan)
     sat_en = params.get("PPC_SAT_EN")
-    sat_en = struct.unpack("<i", struct.pack("<f", sat_en))[0] if sat_en is not None else 0
+    sat_en = decode_value(sat_en, INT32) if sat_en is not None else 0
     u_bound = float(params["PPC_SAT_UB"]) if (sat_en and "PPC_SAT_UB" in params) else math.nan
     ts = Timeseries.from_arrays(
         source=str(path), t=t, y=col("y"), yd=col("yd"), chi_lower=col("chi_lower"), chi_upper=col("chi_upper"),

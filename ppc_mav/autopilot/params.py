@@ -11,29 +11,10 @@ is refused and the table is unchanged.
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
 from typing import Callable
 
-from pymavlink.dialects.v20 import common as mavlink
-
-REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
-INT32 = mavlink.MAV_PARAM_TYPE_INT32
-
-
-def encode_value(value, param_type: int) -> float:
-    """The float that carries ``value`` in PARAM_VALUE / PARAM_SET."""
-    if param_type == INT32:
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
-    return float(value)
-
-
-def decode_value(carried: float, param_type: int):
-    """The value a PARAM_SET's float carries, for the declared type."""
-    if param_type == INT32:
-        return struct.unpack("<i", struct.pack("<f", carried))[0]
-    return float(carried)
-
+from ..mavlink.wire import INT32, REAL32, decode_value, encode_value  # noqa: F401 - the wire encoding, re-exported
 
 @dataclass(frozen=True)
 class ParamSpec:

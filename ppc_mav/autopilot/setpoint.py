@@ -27,8 +27,7 @@ import numpy as np
 
 from sitl.dynamics.frames import body_rates_to_euler_rates, quat_to_euler, unwrap_angle
 
-IGNORE_ROLL_RATE, IGNORE_PITCH_RATE, IGNORE_YAW_RATE = 1, 2, 4
-IGNORE_THRUST, IGNORE_ATTITUDE = 64, 128
+from ..mavlink.wire import IGNORE_ATTITUDE, IGNORE_PITCH_RATE, IGNORE_ROLL_RATE, IGNORE_THRUST, IGNORE_YAW_RATE
 
 
 @dataclass

@@ -7,7 +7,7 @@ restores the default).
 
 The controller's internals go out as ``DEBUG_FLOAT_ARRAY`` named ``PPC``
 (array_id 0), which MAVProxy graphs as ``DEBUG_FLOAT_ARRAY.data[i]``; the
-layout is :data:`INTERNALS` (per axis roll, pitch, yaw). A few headline
+layout is :data:`ppc_mav.mavlink.wire.INTERNALS` (per axis roll, pitch, yaw). A few headline
 values also go as ``NAMED_VALUE_FLOAT``: ``PPC_MARGIN`` (min over axes of
 1 - |z1|), ``PPC_SAT`` (fraction of channels at the bound), ``PPC_ACTIVE``
 (1 while the PPC law flies, 0 when the fallback does), ``PPC_RHO_R/P/Y``.
@@ -19,23 +19,8 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
-#: index ranges of DEBUG_FLOAT_ARRAY 'PPC'.data, each over (roll, pitch, yaw)
-INTERNALS = {
-    "y": (0, 3),  # attitude used by the controller, unwrapped Euler angles, rad
-    "yd": (3, 6),  # reference, rad
-    "e": (6, 9),  # tracking error y - yd, rad
-    "chi_lower": (9, 12),  # prescribed lower bound, rad
-    "chi_upper": (12, 15),  # prescribed upper bound, rad
-    "z1": (15, 18),  # transformed error (26)
-    "z2": (18, 21),  # second error variable
-    "delta_hat": (21, 24),  # observer estimate of Delta2, rad/s^2
-    "w_norm": (24, 27),  # NN weight norm per axis
-    "v": (27, 30),  # commanded input
-    "u": (30, 33),  # applied input
-    "gamma": (33, 36),  # saturation compensator
-    "x2": (36, 39),  # Euler-angle rates used by the controller, rad/s
-}
-INTERNALS_SIZE = 39
+from ..mavlink.wire import INTERNALS, INTERNALS_SIZE  # noqa: F401 - the layout lives with the wire facts
+
 
 MSG = {
     "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,

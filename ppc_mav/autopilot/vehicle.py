@@ -36,6 +36,7 @@ from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import Verifier, load_key
 from ..kernels.controller import ppc_controller
+from ..mavlink.wire import FORCE_ARM_MAGIC, TRUTH_COMPONENT
 from . import ctrlparams, modes
 from .mixer import QuadMixer, RigMixer
 from .config import AutopilotConfig
@@ -46,10 +47,8 @@ from .telemetry import INTERNALS, INTERNALS_SIZE, MSG, Schedule, default_interva
 
 M = mavlink
 RESULT = {k: getattr(M, f"MAV_RESULT_{k}") for k in ("ACCEPTED", "DENIED", "UNSUPPORTED", "FAILED", "TEMPORARILY_REJECTED")}
-FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (MAVLink spec)
 MISSION = modes.MODES["AUTO.MISSION"]
 FLYABLE = modes.MODES
-TRUTH_COMPONENT = 200  # the SITL's ground-truth messages carry this component id
 DUPLICATE_WINDOW_S = 1.0  # a copy of a command within this (sim) time is a network duplicate
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 _TWO_PI = 2.0 * math.pi

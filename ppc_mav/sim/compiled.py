@@ -32,7 +32,7 @@ from .. import kernels
 from ..control import funnel
 from ..control.observer import rbf_centres
 from ..kernels import NotCompilable, available
-from ..kernels.layout import AXIS_ROWS, SCALAR, axis_rows, scalar_row
+from ..kernels.layout import AXIS_ROWS, axis_rows, scalar_row
 from ..trajectories import Hold, SumOfSines
 
 __all__ = ["NotCompilable", "Packed", "available", "empty_record", "pack", "run"]
