@@ -17,6 +17,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ppc_mav.analysis.timeseries import Timeseries
+from ppc_mav.control import attitude_law
 
 #: Differences of u smaller than this fraction of max|u| are treated as zero
 #: when counting reversals, so float noise on a flat input is not "chatter".
@@ -29,7 +30,30 @@ def transformed_error(ts: Timeseries) -> np.ndarray:
     Maps the prescribed band chi_lower < e < chi_upper onto -1 < z1 < 1.
     Returns shape (N, m), dimensionless.
     """
-    return (2.0 * ts.e - (ts.chi_lower + ts.chi_upper)) / (ts.chi_upper - ts.chi_lower)
+    return attitude_law.transform(ts.e, ts.chi_lower, ts.chi_upper)
+
+
+# Per-sample definitions, plain arithmetic: compute_metrics applies them to a
+# whole series, the batch kernel (ppc_mav.kernels.lanes) folds them in sample
+# by sample as it flies.
+def funnel_margin(z1):
+    """How far inside the funnel a sample is: 1 - |z1| (negative outside)."""
+    return 1.0 - abs(z1)
+
+
+def violates(z1):
+    """A sample on or outside the prescribed bound: |z1| >= 1 (eq. 27)."""
+    return abs(z1) >= 1.0
+
+
+def at_bound(v, u_bound):
+    """A commanded input the saturation clips: |v| >= u_b."""
+    return abs(v) >= u_bound
+
+
+def variation(u, u_prev):
+    """One sample's share of the input's total variation: |u - u_prev|."""
+    return abs(u - u_prev)
 
 
 def _num(x: Any) -> float | None:
@@ -126,9 +150,9 @@ def compute_metrics(ts: Timeseries, *, transient_s: float,
     window_seconds = float(t_win[-1] - t_win[0])
 
     # Funnel, on the whole run: a violation during the transient still counts.
-    abs_z1 = np.abs(transformed_error(ts))
-    violating = np.any(abs_z1 >= 1.0, axis=1)
-    margin_per_axis = np.min(1.0 - abs_z1, axis=0)
+    z1 = transformed_error(ts)
+    violating = np.any(violates(z1), axis=1)
+    margin_per_axis = np.min(funnel_margin(z1), axis=0)
     first_violation = float(t[np.argmax(violating)]) if violating.any() else None
 
     e = ts.e
@@ -136,7 +160,7 @@ def compute_metrics(ts: Timeseries, *, transient_s: float,
 
     u, v = ts.u, ts.v
     if ts.saturated:
-        sat = np.abs(v) >= ts.u_bound
+        sat = at_bound(v, ts.u_bound)
         sat_fraction = float(sat.mean())
         sat_per_axis = sat.mean(axis=0)
     else:
@@ -145,7 +169,7 @@ def compute_metrics(ts: Timeseries, *, transient_s: float,
 
     u_win = u[window]
     du = np.diff(u_win, axis=0)
-    tv_per_s = np.sum(np.abs(du), axis=0) / window_seconds
+    tv_per_s = np.sum(variation(u_win[1:], u_win[:-1]), axis=0) / window_seconds
     max_u_win = np.max(np.abs(u_win), axis=0)
     reversals_per_s = np.array([
         _reversals(du[:, j], REVERSAL_DEADBAND_REL * max_u_win[j]) for j in range(ts.n_axes)

@@ -1,7 +1,8 @@
 """Compiled kernels: the one package that imports numba (the ``fast`` extra).
 
 The mathematics lives in the inner ring as plain arithmetic
-(:mod:`ppc_mav.control.attitude_law`, :mod:`sitl.dynamics.paper_attitude`);
+(:mod:`ppc_mav.control.attitude_law`, :mod:`sitl.dynamics.paper_attitude`,
+the per-sample metrics of :mod:`ppc_mav.analysis.metrics`);
 this package compiles it:
 
 - :mod:`.law`: the inner ring's per-axis functions compiled for inlining,
@@ -87,6 +88,7 @@ def _compiled_sources() -> list[Path]:
     return sorted(_HERE.glob("*.py")) + [
         root / "ppc_mav" / "control" / "attitude_law.py",
         root / "sitl" / "dynamics" / "paper_attitude.py",
+        root / "ppc_mav" / "analysis" / "metrics.py",
     ]
 
 

@@ -414,12 +414,11 @@ def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA):
         lv = live[b] > 0.0
         viol = 0.0
         for a in range(3):
-            az = abs(z1[a, b])
-            viol = 1.0 if az >= 1.0 else viol
-            mA[A_MARGIN, a, b] = min(mA[A_MARGIN, a, b], 1.0 - az) if lv else mA[A_MARGIN, a, b]
+            viol = 1.0 if law.violates(z1[a, b]) else viol
+            mA[A_MARGIN, a, b] = min(mA[A_MARGIN, a, b], law.funnel_margin(z1[a, b])) if lv else mA[A_MARGIN, a, b]
             mA[A_MAX_U, a, b] = max(mA[A_MAX_U, a, b], abs(u[a, b])) if lv else mA[A_MAX_U, a, b]
             mA[A_MAX_V, a, b] = max(mA[A_MAX_V, a, b], abs(v[a, b])) if lv else mA[A_MAX_V, a, b]
-            sat = lv and sc[SCALAR.saturated, b] > 0.5 and abs(v[a, b]) >= sc[SCALAR.bound, b]
+            sat = lv and sc[SCALAR.saturated, b] > 0.5 and law.at_bound(v[a, b], sc[SCALAR.bound, b])
             mA[A_SATURATED, a, b] += 1.0 if sat else 0.0
         mS[M_SAMPLES, b] += 1.0 if lv else 0.0
         mS[M_VIOLATIONS, b] += viol if lv else 0.0
@@ -436,7 +435,7 @@ def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA):
             e = x[a, b] - yd[a, b]
             mA[A_SUM_E2, a, b] += e * e if lv else 0.0
             mA[A_MAX_E, a, b] = max(mA[A_MAX_E, a, b], abs(e)) if lv else mA[A_MAX_E, a, b]
-            mA[A_TV, a, b] += abs(u[a, b] - mA[A_LAST_U, a, b]) if (lv and n > 1.0) else 0.0
+            mA[A_TV, a, b] += law.variation(u[a, b], mA[A_LAST_U, a, b]) if (lv and n > 1.0) else 0.0
             mA[A_LAST_U, a, b] = u[a, b] if lv else mA[A_LAST_U, a, b]
         mS[M_WINDOW, b] = n
 

@@ -18,6 +18,7 @@ import types
 
 from sitl.dynamics import paper_attitude
 
+from ..analysis import metrics
 from ..control import attitude_law as law
 from . import inline
 from .lanemath import vpow
@@ -27,6 +28,7 @@ LAW = ("performance", "bounds", "transform", "iota", "virtual_control_first", "f
        "first_step_rates", "last_error", "last_step", "projection_terms", "projects", "final_command", "saturate",
        "compensator_rate", "propagate", "signed_power", "disturbance_estimate", "observer_rate", "weight_rate")
 PLANT = ("known_drift_axis", "acceleration_axis")
+METRICS = ("funnel_margin", "violates", "at_bound", "variation")
 
 
 def _compiled(module, names):
@@ -45,6 +47,7 @@ def _compiled(module, names):
 
 globals().update(_compiled(law, LAW))
 globals().update(_compiled(paper_attitude, PLANT))
+globals().update(_compiled(metrics, METRICS))
 
 
 @inline
