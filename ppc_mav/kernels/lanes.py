@@ -78,10 +78,11 @@ def sine_tables(r_w, r_p, d_w, d_p, steps, dt, substeps, rsn, rcs, dsn):
 
 
 @_kernel
-def _disturbance(k, sub, stage, t, d_off, da, dw, dp, g, dsn, out):
+def _disturbance(k, sub, stage, t, d_off, harmonics, g, dsn, out):
     """The disturbance of every lane at a stage time, into ``out[axis, lane]``:
     from the shared sine table when the block shares one (``g >= 0``), else
-    each lane's own sines. ``da, dw, dp[axis, h, lane]``."""
+    each lane's own sines. ``harmonics``: amplitude, frequency, phase, each ``[axis, h, lane]``."""
+    da, dw, dp = harmonics
     nb = out.shape[1]
     for a in range(3):
         for b in range(nb):
@@ -97,9 +98,14 @@ def _disturbance(k, sub, stage, t, d_off, da, dw, dp, g, dsn, out):
 
 
 @_kernel
-def _reference(k, t, r_off, ra, rw, rp, g, rsn, rcs, yd, yd1, yd2):
+def _reference(k, t, r_off, harmonics, g, tables, ref):
     """y_d and its first two derivatives for every lane (``trajectories.SumOfSines.derivatives``),
-    from the shared sine table when the block shares one (``g >= 0``)."""
+    from the shared sine table when the block shares one (``g >= 0``).
+    ``harmonics``: amplitude, frequency, phase ``[axis, h, lane]``; ``tables``:
+    the sine and cosine tables; ``ref`` receives ``(yd, yd', yd'')``."""
+    ra, rw, rp = harmonics
+    rsn, rcs = tables
+    yd, yd1, yd2 = ref
     nb = yd.shape[1]
     for a in range(3):
         for b in range(nb):
@@ -148,8 +154,10 @@ def _shared_group(groups, idx, table_rows):
 
 
 @_kernel
-def _plant_rate(x, u, pg, pd, py, d, out):
-    """sitl.dynamics.paper_attitude.derivative, eq. (72), for every lane (its ``acceleration_axis``)."""
+def _plant_rate(x, u, plant, d, out):
+    """sitl.dynamics.paper_attitude.derivative, eq. (72), for every lane (its
+    ``acceleration_axis``); ``plant``: the (gain, drift, gyro) rows ``[axis, lane]``."""
+    pg, pd, py = plant
     for b in range(x.shape[1]):
         r0, r1, r2 = x[3, b], x[4, b], x[5, b]
         out[0, b], out[1, b], out[2, b] = r0, r1, r2
@@ -159,31 +167,33 @@ def _plant_rate(x, u, pg, pd, py, d, out):
 
 
 @_kernel
-def _rk4(x, u, h, pg, pd, py, d0, d1, d2, k1, k2, k3, k4, tmp):
+def _rk4(x, u, h, plant, dist, slopes):
     """sitl.integrators.rk4_step with the input held, every lane; ``d0, d1,
-    d2`` the disturbance at the start, middle and end of the step."""
+    d2`` (``dist``) the disturbance at the start, middle and end of the
+    step; ``slopes``: the scratch ``(k1, k2, k3, k4, stage state)``."""
+    d0, d1, d2 = dist
+    k1, k2, k3, k4, tmp = slopes
     nb = x.shape[1]
-    _plant_rate(x, u, pg, pd, py, d0, k1)
+    _plant_rate(x, u, plant, d0, k1)
     for i in range(6):
         for b in range(nb):
             tmp[i, b] = x[i, b] + 0.5 * h * k1[i, b]
-    _plant_rate(tmp, u, pg, pd, py, d1, k2)
+    _plant_rate(tmp, u, plant, d1, k2)
     for i in range(6):
         for b in range(nb):
             tmp[i, b] = x[i, b] + 0.5 * h * k2[i, b]
-    _plant_rate(tmp, u, pg, pd, py, d1, k3)
+    _plant_rate(tmp, u, plant, d1, k3)
     for i in range(6):
         for b in range(nb):
             tmp[i, b] = x[i, b] + h * k3[i, b]
-    _plant_rate(tmp, u, pg, pd, py, d2, k4)
+    _plant_rate(tmp, u, plant, d2, k4)
     for i in range(6):
         for b in range(nb):
             x[i, b] = x[i, b] + (h / 6.0) * (k1[i, b] + 2.0 * k2[i, b] + 2.0 * k3[i, b] + k4[i, b])
 
 
 @_kernel
-def _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
-         g0, g1, s, dh, v, u, z1, z2, w, lo, hi, acc3, ratio):
+def _ppc(t, P, sc, grid, x, ref, obs, out, scratch):
     """One PPC update for every lane: the law of :mod:`ppc_mav.control.attitude_law`
     through :mod:`.law`, as :func:`.controller.ppc_step` calls it, with the lanes'
     elementary functions and two choices of evaluation order (module docstring).
@@ -191,7 +201,17 @@ def _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
     ``P[row, axis, lane]`` holds the per-axis parameters (``AXIS`` rows);
     ``sc[row, lane]`` the ``SCALAR`` columns. A batch's funnel starts at
     ``t = 0``, so the time since it started is ``t``. A lane whose result is
-    not finite is the caller's to retire: nothing here stops on it."""
+    not finite is the caller's to retire: nothing here stops on it.
+
+    ``grid`` the centre grid's two axes ``(c0, c1)``; ``ref`` ``(yd, yd', yd'')``;
+    ``obs`` the controller state ``(xhat, xhat_rate, W, W_rate, gamma,
+    gamma_rate, t_prev)`` (advanced to ``t``); ``out`` receives ``(delta_hat,
+    v, u, z1, z2, w, lower, upper)``; ``scratch`` ``(g0, g1, s, acc3, ratio)``."""
+    c0, c1 = grid
+    yd, yd1, yd2 = ref
+    xhat, xhr, W, Wr, gam, gamr, tprev = obs
+    dh, v, u, z1, z2, w, lo, hi = out
+    g0, g1, s, acc3, ratio = scratch
     nb = x.shape[1]
     L = c0.shape[0]
     # propagate the observer and gamma to t (PPCController.step); the
@@ -280,8 +300,14 @@ def _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
 
 
 @_kernel
-def _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
-               steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma):
+def _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metrics):
+    """Fly block ``blk`` of :func:`fly`'s vehicles; arguments as there."""
+    Pall, SCall, C0, C1, X0 = vehicles
+    r_a, r_w, r_p, rgrp, rsn, rcs = reference
+    d_a, d_w, d_p, dgrp, dsn = disturbance
+    steps, dt, substeps, every, transient = clock
+    oy, oyd, ov, ou, oz, odh, own, odt, orec = record
+    mf, ma = metrics
     n = X0.shape[0]
     nb = min(width, n)
     i0 = blk * width
@@ -325,6 +351,10 @@ def _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rc
     k1, k2, k3, k4, tmp = (np.zeros((6, nb)), np.zeros((6, nb)), np.zeros((6, nb)), np.zeros((6, nb)),
                            np.zeros((6, nb)))
     d0, d1, d2 = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
+    grid, ref = (c0, c1), (yd, yd1, yd2)
+    obs = (xhat, xhr, W, Wr, gam, gamr, tprev)
+    law_out = (dh, v, u, z1, z2, w, lo, hi)
+    law_scratch = (g0, g1, s, acc3, ratio)
     live = np.zeros(nb)  # 1.0 while the lane's vehicle flies; spare lanes of a short block never count
     live[:real] = 1.0
     check = np.zeros(nb)
@@ -337,16 +367,16 @@ def _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rc
         for a in range(3):
             for c in range(A_COLUMNS):
                 mA[c, a, b] = ma[i, a, c]
-    pg, pd, py = P[AXIS.p_gain], P[AXIS.p_drift], P[AXIS.p_gyro]
+    plant = (P[AXIS.p_gain], P[AXIS.p_drift], P[AXIS.p_gyro])
+    dharm, dist, slopes = (da, dw, dp), (d0, d1, d2), (k1, k2, k3, k4, tmp)
     record = oy.shape[1] > 0
     every_dt = every * dt
     hstep = dt / substeps
     j = 0
     for k in range(steps + 1):
         t = k * dt
-        _reference(k, t, P[AXIS.r_off], ra, rw, rp, rg, rsn, rcs, yd, yd1, yd2)
-        _ppc(t, P, c0, c1, sc, x, yd, yd1, yd2, xhat, xhr, W, Wr, gam, gamr, tprev,
-             g0, g1, s, dh, v, u, z1, z2, w, lo, hi, acc3, ratio)
+        _reference(k, t, P[AXIS.r_off], (ra, rw, rp), rg, (rsn, rcs), ref)
+        _ppc(t, P, sc, grid, x, ref, obs, law_out, law_scratch)
         # retire a lane whose command or state is not finite (x - x is NaN
         # exactly for NaN and infinity, so one vector loop finds them)
         for b in range(nb):
@@ -363,8 +393,8 @@ def _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rc
             t_rec = j * every_dt
             _metrics(t_rec, t_rec >= transient, live, x, yd, z1, u, v, sc, mS, mA)
             if record:
-                _disturbance(k, 0, 0, t, P[AXIS.d_off], da, dw, dp, dg, dsn, d0)
-                _plant_rate(x, u, pg, pd, py, d0, k1)
+                _disturbance(k, 0, 0, t, P[AXIS.d_off], dharm, dg, dsn, d0)
+                _plant_rate(x, u, plant, d0, k1)
             for b in range(real):
                 if live[b] == 0.0:
                     continue
@@ -390,10 +420,10 @@ def _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rc
             break
         for sub in range(substeps):
             ts = t + sub * hstep
-            _disturbance(k, sub, 0, ts, P[AXIS.d_off], da, dw, dp, dg, dsn, d0)
-            _disturbance(k, sub, 1, ts + 0.5 * hstep, P[AXIS.d_off], da, dw, dp, dg, dsn, d1)
-            _disturbance(k, sub, 2, ts + hstep, P[AXIS.d_off], da, dw, dp, dg, dsn, d2)
-            _rk4(x, u, hstep, pg, pd, py, d0, d1, d2, k1, k2, k3, k4, tmp)
+            _disturbance(k, sub, 0, ts, P[AXIS.d_off], dharm, dg, dsn, d0)
+            _disturbance(k, sub, 1, ts + 0.5 * hstep, P[AXIS.d_off], dharm, dg, dsn, d1)
+            _disturbance(k, sub, 2, ts + hstep, P[AXIS.d_off], dharm, dg, dsn, d2)
+            _rk4(x, u, hstep, plant, dist, slopes)
     for b in range(real):
         if live[b] > 0.0:
             orec[i0 + b] = j
@@ -441,10 +471,18 @@ def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA):
 
 
 @_parallel
-def fly(width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
-        steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma):
-    """Fly every vehicle, ``width`` at a time, the blocks spread over the cores."""
-    blocks = (X0.shape[0] + width - 1) // width
+def fly(width, vehicles, reference, disturbance, clock, record, metrics):
+    """Fly every vehicle, ``width`` at a time, the blocks spread over the cores.
+
+    ``vehicles``: ``(P, sc, c0, c1, x0)`` per vehicle -- the ``AXIS`` rows
+    ``P[i, row, axis]``, the ``SCALAR`` columns, the centre grid's axes, the
+    initial state. ``reference``: ``(amplitude, frequency, phase, group,
+    sin table, cos table)``; ``disturbance``: ``(amplitude, frequency, phase,
+    group, sin table)`` (``ppc_mav.sim.compiled.run`` builds the tables).
+    ``clock``: ``(steps, dt, substeps, record_every, transient_s)``.
+    ``record``: the time series ``(y, yd, v, u, z, delta_hat, w_norm,
+    delta_true, recorded)`` (empty second axis: none); ``metrics``: the
+    accumulators ``(scalar, per axis)``."""
+    blocks = (vehicles[4].shape[0] + width - 1) // width
     for blk in _prange(blocks):
-        _fly_block(blk, width, Pall, SCall, C0, C1, X0, r_a, r_w, r_p, rgrp, rsn, rcs, d_a, d_w, d_p, dgrp, dsn,
-                   steps, dt, substeps, every, transient, oy, oyd, ov, ou, oz, odh, own, odt, orec, mf, ma)
+        _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metrics)

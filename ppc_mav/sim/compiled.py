@@ -191,10 +191,11 @@ def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: i
     ma = np.zeros((n, 3, lanes.A_COLUMNS))
     ma[:, :, lanes.A_MARGIN] = np.inf
     ma[:, :, lanes.A_LAST_U] = np.nan
-    lanes.fly(lanes.block_width(n, kernels.threads()), P, a["scalars"], c0, c1, a["x0"], a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs,
-              a["d_a"], a["d_w"], a["d_p"], d_group, dsn, steps, dt, substeps, record_every, float(transient_s),
-              out["y"], out["yd"], out["v"], out["u"], out["z"], out["delta_hat"], out["w_norm"],
-              out["delta_true"], out["recorded"], mf, ma)
+    record_arrays = tuple(out[key] for key in ("y", "yd", "v", "u", "z", "delta_hat", "w_norm", "delta_true",
+                                               "recorded"))
+    lanes.fly(lanes.block_width(n, kernels.threads()), (P, a["scalars"], c0, c1, a["x0"]),
+              (a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs), (a["d_a"], a["d_w"], a["d_p"], d_group, dsn),
+              (int(steps), float(dt), int(substeps), int(record_every), float(transient_s)), record_arrays, (mf, ma))
     out["t"] = np.arange(nrec) * (record_every * dt)
     out["metrics_scalar"], out["metrics_axis"] = mf, ma
     return out
