@@ -3,7 +3,7 @@
 Tables (see ``configs/paper_case1.toml`` for a commented example)::
 
     [run]            RunParams: duration, control rate, physics sub-steps, ...
-    [vehicle]        model = <sitl.dynamics.PLANTS name>; [vehicle.params]
+    [vehicle]        model = <sitl.dynamics.PLANTS name, or "package.module:Name">; [vehicle.params]
                      the controller's nominal model parameters
     [plant]          the truth: initial_state, disturbance = <name>,
                      [plant.disturbance_params], and [plant.params] with the
@@ -12,7 +12,9 @@ Tables (see ``configs/paper_case1.toml`` for a commented example)::
     [performance]    PerformanceParams: the prescribed bounds, used by the PPC
                      law and by the analysis of any controller
     [controller]     kind = "ppc" | "baseline"; [controller.ppc] or
-                     [controller.baseline] (only the table of the chosen kind)
+                     [controller.baseline] (only the table of the chosen kind);
+                     or kind = "package.module:Class" and [controller.params]
+                     (ppc_mav.config.registry, docs/extending.md)
     [autopilot]      optional, AutopilotConfig: ports, telemetry rates, timeouts
     [sitl]           optional, SitlConfig: pacing, lockstep, noise, delay
 """
@@ -31,11 +33,11 @@ from sitl.dynamics import PLANTS
 from sitl.wind import WIND
 
 from ..autopilot.config import AutopilotConfig, SitlConfig
-from ..control.baseline import BaselineParams, BaselineController
+from ..control.baseline import BaselineParams
 from ..control.params import ObserverParams, PerformanceParams, PPCParams, SaturationParams
-from ..control.ppc import PPCController
 from ..trajectories import REFERENCES
 from .loader import ConfigError, Where, build, located, read_toml
+from .registry import PluginError, controller_class, is_plugin, plant_entry
 
 
 @dataclass(frozen=True)
@@ -97,26 +99,27 @@ class Scenario:
     wind: object = None  #: the quadrotor's torque disturbance (sitl.wind), or None
 
     def make_model(self):
-        return PLANTS[self.vehicle_model].model(self.nominal_params)
+        return plant_entry(self.vehicle_model).model(self.nominal_params)
 
     def make_plant(self):
-        return PLANTS[self.vehicle_model].plant(self.plant_params, self.disturbance)
+        return plant_entry(self.vehicle_model).plant(self.plant_params, self.disturbance)
 
     def make_controller(self):
-        cls = PPCController if self.controller_kind == "ppc" else BaselineController
-        return cls(self.controller_params, self.make_model())
+        return controller_class(self.controller_kind)(self.controller_params, self.make_model())
 
 
-def _tagged(table: dict, where: Where, tag: str, registry: dict, params_key: str = "params"):
-    """Resolve ``tag = "name"`` against ``registry`` and build its params table."""
+def _tagged(table: dict, where: Where, tag: str, registry: dict, params_key: str = "params", plugins: bool = False):
+    """Resolve ``tag = "name"`` against ``registry`` (or, with ``plugins``, a
+    ``module:Name``, resolved by the caller) and build its params table."""
     unknown = sorted(set(table) - {tag, params_key})
     if unknown:
         raise where.error(f"unknown key {unknown[0]!r}; expected {tag!r} and [{where.key(params_key)}]", unknown[0])
     if tag not in table:
         raise where.error(f"is required; one of: {', '.join(sorted(registry))}", tag)
     name = table[tag]
-    if name not in registry:
-        raise where.error(f"unknown {tag} {name!r}; one of: {', '.join(sorted(registry))}", tag)
+    if name not in registry and not (plugins and is_plugin(name)):
+        also = ", or 'package.module:Name'" if plugins else ""
+        raise where.error(f"unknown {tag} {name!r}; one of: {', '.join(sorted(registry))}{also}", tag)
     return name, table.get(params_key, {})  # the params table itself is optional
 
 
@@ -150,8 +153,8 @@ def scenario_from_table(doc: dict, source: str) -> Scenario:
     run = build(RunParams, doc["run"], top.child("run"))
 
     vw = top.child("vehicle")
-    vehicle, vparams = _tagged(doc["vehicle"], vw, "model", PLANTS)
-    entry = PLANTS[vehicle]
+    vehicle, vparams = _tagged(doc["vehicle"], vw, "model", PLANTS, plugins=True)
+    entry = _resolved(plant_entry, vehicle, vw, "model")
     nominal = build(entry.params, vparams, vw.child("params"))
 
     pw = top.child("plant")
@@ -187,8 +190,11 @@ def scenario_from_table(doc: dict, source: str) -> Scenario:
     cw = top.child("controller")
     ctrl = doc["controller"]
     kind = ctrl.get("kind") if isinstance(ctrl, dict) else None
+    if is_plugin(kind):
+        return _with_plugin_controller(doc, top, cw, ctrl, kind, run, vehicle, nominal, plant_params, disturbance,
+                                       initial, reference, performance, autopilot, sitl, wind)
     if kind not in ("ppc", "baseline"):
-        raise cw.error(f"must be 'ppc' or 'baseline', got {kind!r}", "kind")
+        raise cw.error(f"must be 'ppc', 'baseline' or 'package.module:Class', got {kind!r}", "kind")
     extra = sorted(set(ctrl) - {"kind", kind})
     if extra:
         raise cw.error(f"unknown key {extra[0]!r} for kind {kind!r}", extra[0])
@@ -209,6 +215,34 @@ def scenario_from_table(doc: dict, source: str) -> Scenario:
 
     scenario = Scenario(
         source=source, run=run, vehicle_model=vehicle, nominal_params=nominal,
+        plant_params=plant_params, disturbance=disturbance, initial_state=initial,
+        reference=reference, performance=performance, controller_kind=kind,
+        controller_params=ctrl_params, autopilot=autopilot, sitl=sitl, wind=wind,
+    )
+    _check_consistency(scenario, top)
+    return scenario
+
+
+def _resolved(resolve, name: str, where: Where, key: str):
+    """``resolve(name)``, its PluginError as a ConfigError naming the file and key."""
+    try:
+        return resolve(name)
+    except PluginError as exc:
+        raise where.error(str(exc), key) from None
+
+
+def _with_plugin_controller(doc, top, cw, ctrl, kind, run, vehicle, nominal, plant_params, disturbance, initial,
+                            reference, performance, autopilot, sitl, wind) -> Scenario:
+    """The scenario of a ``[controller] kind = "module:Class"``: its parameters
+    are the ``[controller.params]`` table, built into ``Class.Params``."""
+    cls = _resolved(controller_class, kind, cw, "kind")
+    extra = sorted(set(ctrl) - {"kind", "params"})
+    if extra:
+        raise cw.error(f"unknown key {extra[0]!r}; a controller {kind!r} takes its values in [controller.params]",
+                       extra[0])
+    ctrl_params = build(cls.Params, ctrl.get("params", {}), cw.child("params"))
+    scenario = Scenario(
+        source=top.source, run=run, vehicle_model=vehicle, nominal_params=nominal,
         plant_params=plant_params, disturbance=disturbance, initial_state=initial,
         reference=reference, performance=performance, controller_kind=kind,
         controller_params=ctrl_params, autopilot=autopilot, sitl=sitl, wind=wind,

@@ -117,8 +117,9 @@ def final_command(z_n, w, gain, ratio, projecting):
 
 
 def projects(zz, threshold, projection_law):
-    """The printed law (48) applies while |z_n| exceeds the threshold; at
-    smaller |z_n| the ratio is 0/0 and the inverse law takes over."""
+    """The printed law (48) applies while |z_n| (``zz`` = |z_n|^2) exceeds the
+    threshold; nearer z_n = 0 the ratio tends to 0/0 and the inverse law
+    b^-1 w, which satisfies the same identity (49), takes over (NOTES point 9)."""
     return projection_law and zz > threshold * threshold
 
 
@@ -139,10 +140,11 @@ def propagate(value, rate, dt):
     return value + dt * rate
 
 
-def signed_power(s, alpha, power):
-    """sig^alpha(s) = sign(s) |s|^alpha for a float ``s``; ``power(x, a)`` is x^a for x >= 0."""
-    p = power(abs(s), alpha)
-    return -p if s < 0.0 else p
+def signed_power(s, alpha, power, sign):
+    """sig^alpha(s) = sign(s) |s|^alpha, the real odd root for alpha = a/b with
+    a < b odd (NOTES point 3: ``np.power`` of a negative base is NaN);
+    ``power(x, a)`` is x^a for x >= 0, ``sign`` gives -1, 0 or 1."""
+    return sign(s) * power(abs(s), alpha)
 
 
 def disturbance_estimate(nn, s, nu, theta, k0, alpha, tanh, sig):

@@ -82,12 +82,12 @@ def lyapunov_rate_bound(z, gains):
     return -np.sum(k[0] * z[0] ** 2 / (1.0 - z[0] ** 2)) - np.sum(k[1:] * z[1:] ** 2)
 
 
-def final_law(w, z_n, b_inv, b_sym, law: str, threshold: float):
+def final_law(w, z_n, b_inv, b_sym, law_name: str, threshold: float):
     """The control that makes ``z_n^T b u = z_n^T w``, eqs. (47)-(49).
 
-    ``law = "inverse"``: ``u = b^-1 w``; it satisfies (49) for every z_n.
+    ``law_name = "inverse"``: ``u = b^-1 w``; it satisfies (49) for every z_n.
 
-    ``law = "projection"``: the paper's (48),
+    ``law_name = "projection"``: the paper's (48),
     ``u = z z^T w / (phi ||z||^2)`` with ``phi = z^T b1 z / ||z||^2``, i.e.
     ``u = z (z . w) / (z^T b1 z)`` (b1 the symmetric part of b; b2 drops out
     of ``z^T b z``). It is undefined at z_n = 0 and, being homogeneous of
@@ -96,8 +96,6 @@ def final_law(w, z_n, b_inv, b_sym, law: str, threshold: float):
     same identity, so (49) holds on both sides of the switch; only the
     command jumps there. Shapes: ``w``, ``z_n`` ``(m,)``.
     """
-    if law == "projection":
-        zz = float(z_n @ z_n)
-        if zz > threshold * threshold:
-            return z_n * (float(z_n @ w) / float(z_n @ b_sym @ z_n))
+    if law.projects(float(z_n @ z_n), threshold, law_name == "projection"):
+        return law.final_command(z_n, w, None, float(z_n @ w) / float(z_n @ b_sym @ z_n), True)
     return b_inv @ w

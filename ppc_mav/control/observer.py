@@ -51,7 +51,7 @@ from . import attitude_law as law
 
 def signed_power(s, alpha: float):
     """sig(s)^alpha = sign(s) |s|^alpha, element-wise (NOTES point 3)."""
-    return np.sign(s) * np.abs(s) ** alpha
+    return law.signed_power(s, alpha, np.power, np.sign)
 
 
 def rbf_centres(values: np.ndarray, dim: int) -> np.ndarray:

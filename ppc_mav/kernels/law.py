@@ -66,15 +66,20 @@ def _pow(x, a):
 
 
 @inline
+def _sign(s):
+    return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+
+
+@inline
 def sig(s, a):
     """sig^a(s) with the library's power."""
-    return signed_power(s, a, _pow)  # noqa: F821 - compiled above
+    return signed_power(s, a, _pow, _sign)  # noqa: F821 - compiled above
 
 
 @inline
 def vsig(s, a):
     """sig^a(s) with :func:`.lanemath.vpow`."""
-    return signed_power(s, a, vpow)  # noqa: F821 - compiled above
+    return signed_power(s, a, vpow, _sign)  # noqa: F821 - compiled above
 
 
 
