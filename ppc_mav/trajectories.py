@@ -23,6 +23,15 @@ def _check(name: str, values, m: int | None = None):
             raise ValueError(f"{name}: must be finite, got {v!r}")
 
 
+def harmonic(amplitude, omega, sn, cs):
+    """One harmonic ``a sin(w t + p)`` of a sum of sines and its first two
+    time derivatives, ``(a sn, a w cs, -a w^2 sn)``, from ``sn, cs`` = the sine
+    and cosine of ``w t + p``. Plain arithmetic, written once: numpy
+    (:meth:`SumOfSines.derivatives`), the autopilot's mission reference and
+    the compiled lanes call it."""
+    return amplitude * sn, amplitude * omega * cs, -amplitude * omega * omega * sn
+
+
 def _sine_derivatives(t, amplitude, frequency, phase, order):
     """d^k/dt^k a sin(w t + p) = a w^k sin(w t + p + k pi/2), rows k = 0..order."""
     k = np.arange(order + 1).reshape((-1,) + (1,) * np.ndim(amplitude))
@@ -76,7 +85,7 @@ class SumOfSines:
             arg = self._w * t + self._p
             sn, cs = np.sin(arg), np.cos(arg)
             a, w = self._a, self._w
-            rows = [a * sn, a * w * cs, -a * w * w * sn, -a * w * w * w * cs][: order + 1]
+            rows = [*harmonic(a, w, sn, cs), -a * w * w * w * cs][: order + 1]
             out = np.array([r.sum(axis=-1) for r in rows])
             out[0] += self._c
             return out

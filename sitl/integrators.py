@@ -22,6 +22,15 @@ RightHandSide = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 __all__ = ["RightHandSide", "rk4_step", "zoh_step"]
 
 
+def rk4_combine(x, h, k1, k2, k3, k4):
+    """The RK4 update x + h/6 (k1 + 2 k2 + 2 k3 + k4), summed in one order,
+    ``((k2 + k3) 2 + k1 + k4) h/6 + x``, that every integrator of the plant
+    uses (:func:`rk4_step` on arrays, the compiled lanes on floats; the rig's
+    compiled kernel writes the same order out, held to it bit for bit by
+    ``tests/test_hot_path.py``). Plain arithmetic."""
+    return ((k2 + k3) * 2.0 + k1 + k4) * (h / 6.0) + x
+
+
 def rk4_step(f: RightHandSide, t: float, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     """One classical 4th-order Runge-Kutta step of x' = f(t, x, u), u constant.
 
@@ -46,15 +55,7 @@ def rk4_step(f: RightHandSide, t: float, x: np.ndarray, u: np.ndarray, dt: float
     k2 = f(t + half, x + half * k1, u)
     k3 = f(t + half, x + half * k2, u)
     k4 = f(t + dt, x + dt * k3, u)
-    # Accumulate in one fresh buffer; the k's are left untouched because f may
-    # hand back arrays it still owns.
-    acc = k2 + k3
-    acc *= 2.0
-    acc += k1
-    acc += k4
-    acc *= dt / 6.0
-    acc += x
-    return acc
+    return rk4_combine(x, dt, k1, k2, k3, k4)  # a fresh array: f may hand back arrays it still owns
 
 
 def zoh_step(

@@ -27,7 +27,14 @@ import numpy as np
 
 from sitl.dynamics.frames import body_rates_to_euler_rates, quat_to_euler, unwrap_angle
 
-from ..mavlink.wire import IGNORE_ATTITUDE, IGNORE_PITCH_RATE, IGNORE_ROLL_RATE, IGNORE_THRUST, IGNORE_YAW_RATE
+from ..mavlink.wire import (
+    IGNORE_ATTITUDE,
+    IGNORE_PITCH_RATE,
+    IGNORE_ROLL_RATE,
+    IGNORE_THRUST,
+    IGNORE_YAW_RATE,
+)
+from ..trajectories import harmonic
 
 
 @dataclass
@@ -149,10 +156,10 @@ class MissionReference:
             s0 = s1 = s2 = 0.0
             for a, w, p in harmonics:
                 arg = w * t + p
-                sn = sin(arg)
-                s0 += a * sn
-                s1 += a * w * cos(arg)
-                s2 += -a * w * w * sn
+                d0, d1, d2 = harmonic(a, w, sin(arg), cos(arg))
+                s0 += d0
+                s1 += d1
+                s2 += d2
             y.append(s0 + c)
             y1.append(s1)
             y2.append(s2)

@@ -89,6 +89,8 @@ def _compiled_sources() -> list[Path]:
         root / "ppc_mav" / "control" / "attitude_law.py",
         root / "sitl" / "dynamics" / "paper_attitude.py",
         root / "ppc_mav" / "analysis" / "metrics.py",
+        root / "ppc_mav" / "trajectories.py",
+        root / "sitl" / "integrators.py",
     ]
 
 

@@ -116,18 +116,17 @@ def _reference(k, t, r_off, harmonics, g, tables, ref):
             if g >= 0:
                 sn, cs = rsn[g, k, a, h], rcs[g, k, a, h]
                 for b in range(nb):
-                    amp, om = ra[a, h, b], rw[a, h, b]
-                    yd[a, b] += amp * sn
-                    yd1[a, b] += amp * om * cs
-                    yd2[a, b] -= amp * om * om * sn
+                    d0, d1, d2 = law.harmonic(ra[a, h, b], rw[a, h, b], sn, cs)
+                    yd[a, b] += d0
+                    yd1[a, b] += d1
+                    yd2[a, b] += d2
             else:
                 for b in range(nb):
-                    amp, om = ra[a, h, b], rw[a, h, b]
-                    arg = om * t + rp[a, h, b]
-                    sn = math.sin(arg)
-                    yd[a, b] += amp * sn
-                    yd1[a, b] += amp * om * math.cos(arg)
-                    yd2[a, b] -= amp * om * om * sn
+                    arg = rw[a, h, b] * t + rp[a, h, b]
+                    d0, d1, d2 = law.harmonic(ra[a, h, b], rw[a, h, b], math.sin(arg), math.cos(arg))
+                    yd[a, b] += d0
+                    yd1[a, b] += d1
+                    yd2[a, b] += d2
 
 
 @_kernel
@@ -189,7 +188,7 @@ def _rk4(x, u, h, plant, dist, slopes):
     _plant_rate(tmp, u, plant, d2, k4)
     for i in range(6):
         for b in range(nb):
-            x[i, b] = x[i, b] + (h / 6.0) * (k1[i, b] + 2.0 * k2[i, b] + 2.0 * k3[i, b] + k4[i, b])
+            x[i, b] = law.rk4_combine(x[i, b], h, k1[i, b], k2[i, b], k3[i, b], k4[i, b])
 
 
 @_kernel

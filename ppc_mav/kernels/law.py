@@ -16,8 +16,10 @@ from __future__ import annotations
 import math
 import types
 
+from sitl import integrators
 from sitl.dynamics import paper_attitude
 
+from .. import trajectories
 from ..analysis import metrics
 from ..control import attitude_law as law
 from . import inline
@@ -29,6 +31,8 @@ LAW = ("performance", "bounds", "transform", "iota", "virtual_control_first", "f
        "compensator_rate", "propagate", "signed_power", "disturbance_estimate", "observer_rate", "weight_rate")
 PLANT = ("known_drift_axis", "acceleration_axis")
 METRICS = ("funnel_margin", "violates", "at_bound", "variation")
+REFERENCE = ("harmonic",)
+INTEGRATOR = ("rk4_combine",)
 
 
 def _compiled(module, names):
@@ -48,6 +52,8 @@ def _compiled(module, names):
 globals().update(_compiled(law, LAW))
 globals().update(_compiled(paper_attitude, PLANT))
 globals().update(_compiled(metrics, METRICS))
+globals().update(_compiled(trajectories, REFERENCE))
+globals().update(_compiled(integrators, INTEGRATOR))
 
 
 @inline

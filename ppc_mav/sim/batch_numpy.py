@@ -34,10 +34,12 @@ from __future__ import annotations
 import numpy as np
 
 from sitl.dynamics.paper_attitude import acceleration_axis, known_drift_axis
+from sitl.integrators import rk4_combine
 
 from ..control import attitude_law as law
 from ..control.observer import signed_power
 from ..kernels.layout import SCALAR, SCALARS
+from ..trajectories import harmonic
 from . import compiled
 from .compiled import NotCompilable
 
@@ -74,15 +76,12 @@ def _reference(p, t):
     """lanes._reference: y_d and its first two derivatives, each (N, 3)."""
     arg = p["r_w"] * t + p["r_p"]
     sn, cs = np.sin(arg), np.cos(arg)
-    a, w = p["r_a"], p["r_w"]
-    y0 = a * sn
-    y1 = (a * w) * cs
-    y2 = ((a * w) * w) * sn
+    y0, y1, y2 = harmonic(p["r_a"], p["r_w"], sn, cs)
     yd, yd1, yd2 = p["r_off"].copy(), np.zeros_like(p["r_off"]), np.zeros_like(p["r_off"])
     for h in range(arg.shape[2]):
         yd += y0[:, :, h]
         yd1 += y1[:, :, h]
-        yd2 -= y2[:, :, h]
+        yd2 += y2[:, :, h]
     return yd, yd1, yd2
 
 
@@ -105,7 +104,7 @@ def _rk4(x, u, t, h, p, accel):
     k3 = np.concatenate([x3[:, 3:], _accel(x3, u, d_mid, p)], axis=1)
     x4 = x + h * k3
     k4 = np.concatenate([x4[:, 3:], _accel(x4, u, d_end, p)], axis=1)
-    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return rk4_combine(x, h, k1, k2, k3, k4)
 
 
 def _constants(a: dict) -> dict:
