@@ -11,6 +11,7 @@ each number is kept (:mod:`.layout`).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -31,6 +32,9 @@ from .layout import (
 )
 
 _offsets = inline(state_offsets)
+# the (2, 3) fields of Diagnostics in the output block (layout.OUT_ROWS)
+_Z, _DELTA_HAT, _W_NORM = (slice(OUT.z1, OUT.z2 + 1), slice(OUT.nan_1, OUT.delta_hat + 1),
+                           slice(OUT.nan_2, OUT.w_norm + 1))
 
 
 @scalar_kernel
@@ -134,38 +138,29 @@ def _step_in_place(P, sc, centres, state, t, x, ref, scratch, out, saved):
     return ok
 
 
+@functools.cache
+def _views(k: int) -> tuple:
+    """``(name, slice, shape)`` of every named view of a state buffer for ``k`` neurons."""
+    return tuple((name, where, (3, k) if name in ("W", "W_rate") else None) for name, where in state_slots(k).items())
+
+
 class CompiledPPCState:
     """The state of :class:`CompiledPPC`: one buffer, ``buf``, laid out by
-    :func:`~.layout.state_offsets`, and named views of it (``t0``, ``t_prev``,
-    ``c_lower``, ``c_upper``, ``xhat``, ``gam``, ``W``, their rates, and
-    ``propagated`` / ``rates``), so a copy is one array copy."""
+    :func:`~.layout.state_offsets`, so a copy is one array copy. Named views
+    of it (``t0``, ``t_prev``, ``c_lower``, ``c_upper``, ``xhat``, ``gam``,
+    ``W``, their rates, ``propagated`` and ``rates``) are made when read."""
 
-    __slots__ = (
-        "W",
-        "W_rate",
-        "buf",
-        "c_lower",
-        "c_upper",
-        "gam",
-        "gam_rate",
-        "k",
-        "propagated",
-        "rates",
-        "t_prev",
-        "xhat",
-        "xhat_rate",
-    )
+    __slots__ = ("buf", "k")
 
     def __init__(self, buf: np.ndarray, k: int):
         self.buf, self.k = buf, k
-        for name, where in state_slots(k).items():
-            if name != "t0":
-                view = buf[where]
-                setattr(self, name, view.reshape(3, k) if name in ("W", "W_rate") else view)
 
-    @property
-    def t0(self) -> float:
-        return float(self.buf[0])
+    def __getattr__(self, name):
+        for view, where, shape in _views(self.k):
+            if view == name:
+                v = self.buf[where]
+                return float(v[0]) if name == "t0" else (v.reshape(shape) if shape else v)
+        raise AttributeError(name)
 
     def copy(self) -> CompiledPPCState:
         return CompiledPPCState(self.buf.copy(), self.k)
@@ -216,7 +211,7 @@ class CompiledPPC:
         ref_state = self.reference_controller.init(t, x, ref)
         st = CompiledPPCState(np.zeros(state_offsets(self.k)[-1]), self.k)
         st.buf[0] = float(t)
-        st.t_prev[0] = float(t)
+        st.t_prev[:] = float(t)
         st.c_lower[:], st.c_upper[:] = ref_state.c_lower, ref_state.c_upper
         st.xhat[:] = np.asarray(x, dtype=float)[1]
         return st
@@ -235,7 +230,8 @@ class CompiledPPC:
         xs = np.ascontiguousarray(x, dtype=float).reshape(6)
         ref = np.ascontiguousarray(ref, dtype=float)
         if ppc_step(self.P, self.sc, self.centres, st.buf, float(t), xs, ref, self._scratch, self.out):
-            return self.out[OUT.u].copy(), st, self._diagnostics(self.out.copy())
+            rows = self.out.copy()
+            return rows[OUT.u], st, self._diagnostics(rows)
         rows = self.out.copy()
         rows[OUT.z1:OUT.u + 1] = np.nan
         rows[OUT.e], rows[OUT.gamma] = xs[:3] - ref[0], st.gam
@@ -243,9 +239,8 @@ class CompiledPPC:
 
     def _diagnostics(self, r: np.ndarray):
         """The :class:`~ppc_mav.control.ppc.Diagnostics` of an output block: views of ``r``."""
-        return self._Diagnostics(e=r[OUT.e], lower=r[OUT.lower], upper=r[OUT.upper], z=r[OUT.z1:OUT.z2 + 1],
-                                 delta_hat=r[OUT.nan_1:OUT.delta_hat + 1], w_norm=r[OUT.nan_2:OUT.w_norm + 1],
-                                 v=r[OUT.v], u=r[OUT.u], gamma=r[OUT.gamma])
+        return self._Diagnostics(r[OUT.e], r[OUT.lower], r[OUT.upper], r[_Z], r[_DELTA_HAT], r[_W_NORM], r[OUT.v],
+                                 r[OUT.u], r[OUT.gamma])
 
     def step_into(self, state: CompiledPPCState, t: float, x: np.ndarray, ref: np.ndarray) -> bool:
         """:meth:`step` in place: ``state`` advances to ``t`` and the outputs
