@@ -8,8 +8,10 @@ lanes that LLVM turns into vector instructions (hence :mod:`lanemath` for
 exp, log, pow and tanh, and ``error_model="numpy"`` so a division carries no
 Python zero check). Blocks run in parallel on every core.
 
-The computation is that of :func:`ppc_mav.sim.compiled.ppc_step` with two
-changes of evaluation order, neither of substance: the observer's Gaussians
+The computation is the law of :mod:`ppc_mav.control.attitude_law` (compiled
+by :mod:`.law`), called as :func:`ppc_mav.kernels.controller.ppc_step` calls
+it, with the lanes' elementary functions and two changes of evaluation order,
+neither of substance: the observer's Gaussians
 on the centre grid are products of one exponential per grid axis
 (``exp(-(a + b)) = exp(-a) exp(-b)``), and sines of time that every vehicle
 shares -- the reference's and the disturbance's, when their frequencies and
