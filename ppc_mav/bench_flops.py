@@ -228,10 +228,9 @@ class _Lazy:
 
 def _kernel_modules():
     """The batch kernel's modules by their public names, wherever they live."""
-    try:
-        from .kernels import compiled, lanes  # after the kernels moved to a package
-    except ImportError:
-        from .sim import compiled, lanes
+    from .kernels import lanes
+    from .sim import compiled
+
     return compiled, lanes
 
 

@@ -59,7 +59,7 @@ def _offline_kernels(engine: str) -> tuple:
 
     if engine == "numpy" or not compiled.available():
         return ()
-    from .sim import lanes
+    from .kernels import lanes
 
     return (lanes.fly_serial, lanes.sine_tables)  # one vehicle, or a sweep worker's one thread
 

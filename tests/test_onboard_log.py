@@ -251,7 +251,7 @@ def test_bench_logger_cost_against_the_control_step(tmp_path):
     ``python -m pytest -m bench tests/test_onboard_log.py -s``."""
     import timeit
 
-    from ppc_mav.sim import compiled
+    from ppc_mav.kernels import controller as compiled
 
     scenario = _scenario("paper_case1_inverse_law.toml", 1.0)
     ctrl = compiled.CompiledPPC(scenario.controller_params, scenario.make_model())

@@ -194,9 +194,13 @@ def controller_kernels() -> tuple:
     ground station then meets a vehicle that answers at once, and the SITL
     link's watchdog only starts at the first state (as PX4's simulator link
     waits for the simulator)."""
-    from ..sim import compiled
+    from .. import kernels
 
-    return (compiled.CompiledPPC._step_in_place, compiled.ppc_step) if compiled.available() else ()
+    if not kernels.available():
+        return ()
+    from ..kernels import controller
+
+    return (controller.ppc_step,)  # what CompiledPPC.step, the vehicle's one path, runs
 
 
 def main(scenario, cfg: AutopilotConfig, spin_yield: bool = True, stop_at_s: float | None = None) -> int:

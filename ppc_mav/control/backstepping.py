@@ -41,6 +41,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import attitude_law as law
+
 
 def virtual_control_first(f1, delta1_hat, yd_dot, z1, iota, width, k1):
     """alpha1 = -f1 - Delta1_hat + yd' + (D/2)(iota - k1 z1), eq. (33) derived.
@@ -48,12 +50,12 @@ def virtual_control_first(f1, delta1_hat, yd_dot, z1, iota, width, k1):
     With this alpha1 and ``x2 = z2 + alpha1``, ``dz1/dt = -k1 z1 + 2 z2/D``
     exactly (given Delta1_hat = Delta1).
     """
-    return -f1 - delta1_hat + yd_dot + 0.5 * width * (iota - k1 * z1)
+    return law.virtual_control_first(f1, delta1_hat, yd_dot, z1, iota, width, k1)
 
 
 def first_step_coupling(z1, width):
     """Q = 2 z1 / (D (1 - z1^2)), eq. (39) with the factor 2 of (35)."""
-    return 2.0 * z1 / (width * (1.0 - z1 * z1))
+    return law.first_step_coupling(z1, width)
 
 
 def coupling(step: int, z1, width, z_prev):
@@ -86,12 +88,12 @@ def lyapunov_rate_bound(z, gains):
     return -np.sum(k[0] * z[0] ** 2 / (1.0 - z[0] ** 2)) - np.sum(k[1:] * z[1:] ** 2)
 
 
-def final_law(w, z_n, b_inv, b_sym, law: str, threshold: float):
+def final_law(w, z_n, b_inv, b_sym, law_name: str, threshold: float):
     """The control that makes ``z_n^T b u = z_n^T w``, eqs. (47)-(49).
 
-    ``law = "inverse"``: ``u = b^-1 w``; it satisfies (49) for every z_n.
+    ``law_name = "inverse"``: ``u = b^-1 w``; it satisfies (49) for every z_n.
 
-    ``law = "projection"``: the paper's (48),
+    ``law_name = "projection"``: the paper's (48),
     ``u = z z^T w / (phi ||z||^2)`` with ``phi = z^T b1 z / ||z||^2``, i.e.
     ``u = z (z . w) / (z^T b1 z)`` (b1 the symmetric part of b; b2 drops out
     of ``z^T b z``). It is undefined at z_n = 0 and, being homogeneous of
@@ -100,10 +102,8 @@ def final_law(w, z_n, b_inv, b_sym, law: str, threshold: float):
     same identity, so (49) holds on both sides of the switch; only the
     command jumps there. Shapes: ``w``, ``z_n`` ``(m,)``.
     """
-    if law == "projection":
-        zz = float(z_n @ z_n)
-        if zz > threshold * threshold:
-            return z_n * (float(z_n @ w) / float(z_n @ b_sym @ z_n))
+    if law.projects(float(z_n @ z_n), threshold, law_name == "projection"):
+        return law.final_command(z_n, w, None, float(z_n @ w) / float(z_n @ b_sym @ z_n), True)
     return b_inv @ w
 
 
