@@ -22,7 +22,6 @@ import math
 import sys
 import time
 
-GROUND_PORT = 14550  #: the vehicle sends ground-station telemetry to 127.0.0.1:14550 + N
 PRESTREAM_S = 2.0  #: setpoints streamed before the switch to OFFBOARD: enough for offboard_stream_s = 1 (PX4's documented rule) on a slowed sim clock
 BAR_ABOVE_S = 3.0  #: flights longer than this get a progress bar
 DEFAULT_SECONDS = 10.0
@@ -193,10 +192,6 @@ def build_stream(args, heading_rad: float = 0.0):
 
 
 # ---------------------------------------------------------------------- running
-def default_url(instance: int | None) -> str:
-    return f"udpin:0.0.0.0:{GROUND_PORT + (instance or 0)}"
-
-
 def _deg(rad: float) -> str:
     return f"{math.degrees(rad):.1f}"
 
@@ -317,7 +312,7 @@ def _missed(a, sp, tolerance_deg: float) -> str | None:
 
 
 def _run(args) -> int:
-    from .client import GcsError, Vehicle
+    from .client import GcsError, Vehicle, default_url
 
     if args.url is not None and args.instance is not None:
         raise UsageError("give --url or --instance, not both")

@@ -82,6 +82,14 @@ def command_name(cmd: int) -> str:
 
 
 # ---------------------------------------------------------------------- failures
+GROUND_PORT = 14550  #: the vehicle sends ground-station telemetry to 127.0.0.1:14550 + N
+
+
+def default_url(instance: int | None) -> str:
+    """Where a ground tool listens for instance ``instance`` (PX4 SITL's ground-station port + N)."""
+    return f"udpin:0.0.0.0:{GROUND_PORT + (instance or 0)}"
+
+
 class GcsError(Exception):
     """Anything the vehicle or the link did not do; the message is one line for a person."""
 

@@ -195,8 +195,7 @@ def main(args) -> int:
     except ImportError:
         print("ppc-mav watch: needs rich: pip install 'ppc-mav[watch]'", file=sys.stderr)
         return 1
-    from .cli import default_url
-    from .client import GcsError, Vehicle
+    from .client import GcsError, Vehicle, default_url
 
     if args.url and args.instance is not None:
         print("ppc-mav watch: give --url or --instance, not both", file=sys.stderr)
