@@ -152,6 +152,8 @@ def _object(a):
         return out
     if isinstance(a, float):
         return Counted(a)
+    if isinstance(a, tuple):  # the kernel's grouped arguments
+        return tuple(_object(x) for x in a)
     return a
 
 
@@ -200,6 +202,8 @@ def counting(fn):
             g[name] = _float_to_bits
         elif hasattr(value, "py_func"):
             g[name] = _Lazy(value, step_mark=name == STEP_FUNCTION)
+        elif isinstance(value, types.ModuleType) and value.__name__.startswith("ppc_mav.kernels."):
+            g[name] = _CountedModule(value)  # ``law.harmonic(...)``: the module's kernels, counted
     g["math"] = _counted_math()
     g["np"] = _CountedNumpy()
     g["_prange"] = range
@@ -210,6 +214,17 @@ def counting(fn):
 #: number first: where the counter takes its per-step snapshots
 STEP_FUNCTION = "_reference"
 MARKS: dict[int, Counter] = {}  # step k -> COUNTS when step k began
+
+
+class _CountedModule:
+    """A kernels module seen from counted code: its numba functions counted."""
+
+    def __init__(self, module):
+        self._module = module
+
+    def __getattr__(self, name):
+        value = getattr(self._module, name)
+        return _Lazy(value) if hasattr(value, "py_func") else value
 
 
 class _Lazy:
@@ -251,7 +266,7 @@ def count(config: str, n_vehicles: int = 1, steps: int = 1000, windows=None) -> 
     scenarios = [dataclasses.replace(base, initial_state=tuple(np.concatenate([x0[:3] * c, x0[3:]])))
                  for c in np.linspace(0.5, 1.0, n_vehicles)]
     packed = compiled.pack(scenarios)
-    saved = {name: getattr(lanes, name) for name in ("fly", "sine_tables")}
+    saved = {name: getattr(lanes, name) for name in ("fly", "fly_serial", "sine_tables")}
     COUNTS.clear()
     MARKS.clear()
     try:
@@ -289,10 +304,17 @@ def _counted_entry(fn):
     def run(*args):
         conv = [_object(a) for a in args]
         counting(fn)(*conv)
-        for a, c in zip(args, conv):
-            if isinstance(a, np.ndarray) and a.dtype.kind == "f" and a.size:
-                a[...] = np.vectorize(lambda v: float(_v(v)), otypes=[float])(c)
+        _write_back(args, conv)
     return run
+
+
+def _write_back(args, conv) -> None:
+    """The counted results put back into the float arrays (in tuples too) they came from."""
+    for a, c in zip(args, conv):
+        if isinstance(a, tuple):
+            _write_back(a, c)
+        elif isinstance(a, np.ndarray) and a.dtype.kind == "f" and a.size:
+            a[...] = np.vectorize(lambda v: float(_v(v)), otypes=[float])(c)
 
 
 COUNT_STEPS = 1000  #: length of the counted flight (pure Python: about 10 ms a step)
