@@ -32,8 +32,12 @@ def step_cost(config: str | Path, *, seconds: float, engine: str, repeats: int =
         best = min(best, result.wall_seconds / max(result.steps, 1))
     dt = 1.0 / scenario.run.control_rate_hz
     return {
-        "config": str(config), "engine": result.engine, "control_rate_hz": scenario.run.control_rate_hz,
-        "sim_seconds": seconds, "us_per_step": best * 1e6, "real_time_factor": dt / best,
+        "config": str(config),
+        "engine": result.engine,
+        "control_rate_hz": scenario.run.control_rate_hz,
+        "sim_seconds": seconds,
+        "us_per_step": best * 1e6,
+        "real_time_factor": dt / best,
     }
 
 
@@ -56,21 +60,38 @@ def rotorpy_step_cost(seconds: float, repeats: int = 2) -> dict | None:
     rate = 1000.0
     best = float("inf")
     for _ in range(repeats):
-        env = Environment(vehicle=Multirotor(quad_params), controller=SE3Control(quad_params),
-                          trajectory=HoverTraj(), sim_rate=rate, world=World.empty([-5, 5, -5, 5, -5, 5]))
+        env = Environment(
+            vehicle=Multirotor(quad_params),
+            controller=SE3Control(quad_params),
+            trajectory=HoverTraj(),
+            sim_rate=rate,
+            world=World.empty([-5, 5, -5, 5, -5, 5]),
+        )
         wall0 = time.perf_counter()
         env.run(t_final=seconds, use_mocap=False, terminate=False, plot=False, animate_bool=False, verbose=False)
         best = min(best, (time.perf_counter() - wall0) / (seconds * rate))
-    return {"engine": "rotorpy", "version": getattr(rotorpy, "__version__", "?"),
-            "scenario": "RotorPy Environment: Crazyflie Multirotor + SE3Control, hover", "control_rate_hz": rate,
-            "sim_seconds": seconds, "us_per_step": best * 1e6, "real_time_factor": (1.0 / rate) / best}
+    return {
+        "engine": "rotorpy",
+        "version": getattr(rotorpy, "__version__", "?"),
+        "scenario": "RotorPy Environment: Crazyflie Multirotor + SE3Control, hover",
+        "control_rate_hz": rate,
+        "sim_seconds": seconds,
+        "us_per_step": best * 1e6,
+        "real_time_factor": (1.0 / rate) / best,
+    }
 
 
 BATCH_SIZES = (1, 64, 1024, 4096)
 
 
-def batch_throughput(config: str | Path, sizes=BATCH_SIZES, *, vehicle_steps: float = 4e6,
-                     numpy_vehicle_steps: float = 2e5, repeats: int = 3) -> list[dict]:
+def batch_throughput(
+    config: str | Path,
+    sizes=BATCH_SIZES,
+    *,
+    vehicle_steps: float = 4e6,
+    numpy_vehicle_steps: float = 2e5,
+    repeats: int = 3,
+) -> list[dict]:
     """Vehicle-steps per second of the batch engines for each N: the compiled
     kernel (metrics folded in at every recorded step, no time series: how
     sweeps fly) and the plain
@@ -85,8 +106,9 @@ def batch_throughput(config: str | Path, sizes=BATCH_SIZES, *, vehicle_steps: fl
     for n in sizes:
         scale = np.linspace(0.5, 1.0, n)
         x0 = np.array(base.initial_state)
-        scenarios = [dataclasses.replace(base, initial_state=tuple(np.concatenate([x0[:3] * c, x0[3:]])))
-                     for c in scale]
+        scenarios = [
+            dataclasses.replace(base, initial_state=tuple(np.concatenate([x0[:3] * c, x0[3:]]))) for c in scale
+        ]
         row = {"n_vehicles": n}
         if compiled.available():
             packed = compiled.pack(scenarios)
@@ -96,8 +118,15 @@ def batch_throughput(config: str | Path, sizes=BATCH_SIZES, *, vehicle_steps: fl
             best = float("inf")
             for _ in range(repeats):
                 wall0 = time.perf_counter()
-                compiled.run(packed, steps=steps, dt=dt, substeps=base.run.physics_substeps, record_every=every,
-                             record=False, transient_s=min(base.run.transient_s, steps * dt / 2))
+                compiled.run(
+                    packed,
+                    steps=steps,
+                    dt=dt,
+                    substeps=base.run.physics_substeps,
+                    record_every=every,
+                    record=False,
+                    transient_s=min(base.run.transient_s, steps * dt / 2),
+                )
                 best = min(best, time.perf_counter() - wall0)
             row.update(compiled_steps=steps, compiled_vehicle_steps_per_s=n * steps / best)
             arrays = packed.arrays
@@ -129,14 +158,18 @@ def format_rows(rows: list[dict]) -> str:
     lines = [head, "-" * len(head)]
     for r in rows:
         where = r.get("config") or r.get("scenario")
-        lines.append(f"{r['engine']:10s} {r['us_per_step']:10.2f} {r['real_time_factor']:12.1f}  {where} @ {r['control_rate_hz']:g} Hz")
+        lines.append(
+            f"{r['engine']:10s} {r['us_per_step']:10.2f} {r['real_time_factor']:12.1f}  {where} @ {r['control_rate_hz']:g} Hz"
+        )
     by = {r["engine"]: r for r in rows}
     if "numpy" in by and "compiled" in by:
         lines.append(f"compiled / numpy speed-up: {by['numpy']['us_per_step'] / by['compiled']['us_per_step']:.1f}x")
     for ours in ("numpy", "compiled"):
         if ours in by and "rotorpy" in by:
-            lines.append(f"{ours} / RotorPy speed-up per simulated second: "
-                         f"{by['rotorpy']['us_per_step'] / by[ours]['us_per_step']:.0f}x")
+            lines.append(
+                f"{ours} / RotorPy speed-up per simulated second: "
+                f"{by['rotorpy']['us_per_step'] / by[ours]['us_per_step']:.0f}x"
+            )
     return "\n".join(lines)
 
 
@@ -150,10 +183,20 @@ def format_batch(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_report(rows: list[dict], path: Path, pair: dict | None = None, batch: list[dict] | None = None,
-                 **extra) -> None:
+def write_report(
+    rows: list[dict], path: Path, pair: dict | None = None, batch: list[dict] | None = None, **extra
+) -> None:
     """``extra``: further sections (``machine``, ``flops``, ``swarm``) as they are."""
-    report = {"machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                          "cores": os.cpu_count()},
-              "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "step_cost": rows, "batch": batch, "pair": pair, **extra}
+    report = {
+        "machine": {
+            "python": platform.python_version(),
+            "processor": platform.processor() or platform.machine(),
+            "cores": os.cpu_count(),
+        },
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "step_cost": rows,
+        "batch": batch,
+        "pair": pair,
+        **extra,
+    }
     path.write_text(json.dumps(report, indent=2) + "\n")

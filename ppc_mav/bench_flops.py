@@ -74,16 +74,35 @@ class Counted:
         a, b = (_v(other), self.v) if swap else (self.v, _v(other))
         return Counted(f(float(a), float(b)))
 
-    def __add__(self, o): return self._bin(o, "add", lambda a, b: a + b)
-    def __radd__(self, o): return self._bin(o, "add", lambda a, b: a + b, True)
-    def __sub__(self, o): return self._bin(o, "add", lambda a, b: a - b)
-    def __rsub__(self, o): return self._bin(o, "add", lambda a, b: a - b, True)
-    def __mul__(self, o): return self._bin(o, "mul", lambda a, b: a * b)
-    def __rmul__(self, o): return self._bin(o, "mul", lambda a, b: a * b, True)
-    def __truediv__(self, o): return self._bin(o, "div", _ieee_div)
-    def __rtruediv__(self, o): return self._bin(o, "div", _ieee_div, True)
-    def __pow__(self, o): return self._bin(o, "pow_call", _pow)
-    def __rpow__(self, o): return self._bin(o, "pow_call", _pow, True)
+    def __add__(self, o):
+        return self._bin(o, "add", lambda a, b: a + b)
+
+    def __radd__(self, o):
+        return self._bin(o, "add", lambda a, b: a + b, True)
+
+    def __sub__(self, o):
+        return self._bin(o, "add", lambda a, b: a - b)
+
+    def __rsub__(self, o):
+        return self._bin(o, "add", lambda a, b: a - b, True)
+
+    def __mul__(self, o):
+        return self._bin(o, "mul", lambda a, b: a * b)
+
+    def __rmul__(self, o):
+        return self._bin(o, "mul", lambda a, b: a * b, True)
+
+    def __truediv__(self, o):
+        return self._bin(o, "div", _ieee_div)
+
+    def __rtruediv__(self, o):
+        return self._bin(o, "div", _ieee_div, True)
+
+    def __pow__(self, o):
+        return self._bin(o, "pow_call", _pow)
+
+    def __rpow__(self, o):
+        return self._bin(o, "pow_call", _pow, True)
 
     def __neg__(self):
         COUNTS["neg"] += 1
@@ -97,12 +116,24 @@ class Counted:
         COUNTS["compare"] += 1
         return f(self.v, float(_v(o)))
 
-    def __lt__(self, o): return self._cmp(o, lambda a, b: a < b)
-    def __le__(self, o): return self._cmp(o, lambda a, b: a <= b)
-    def __gt__(self, o): return self._cmp(o, lambda a, b: a > b)
-    def __ge__(self, o): return self._cmp(o, lambda a, b: a >= b)
-    def __eq__(self, o): return self._cmp(o, lambda a, b: a == b)
-    def __ne__(self, o): return self._cmp(o, lambda a, b: a != b)
+    def __lt__(self, o):
+        return self._cmp(o, lambda a, b: a < b)
+
+    def __le__(self, o):
+        return self._cmp(o, lambda a, b: a <= b)
+
+    def __gt__(self, o):
+        return self._cmp(o, lambda a, b: a > b)
+
+    def __ge__(self, o):
+        return self._cmp(o, lambda a, b: a >= b)
+
+    def __eq__(self, o):
+        return self._cmp(o, lambda a, b: a == b)
+
+    def __ne__(self, o):
+        return self._cmp(o, lambda a, b: a != b)
+
     __hash__ = None
 
     def __bool__(self):
@@ -128,11 +159,13 @@ def _counted_math():
                 return Counted(f(*(float(_v(a)) for a in args)))
             except (ValueError, OverflowError):
                 return Counted(math.nan)
+
         return g
 
     for name in ("exp", "log", "sin", "cos", "tanh", "pow", "atan2", "expm1", "log1p"):
         setattr(ns, name, call(name, f"{name}_call"))
     ns.sqrt = call("sqrt", "sqrt")
+
     def test(f):
         return lambda x: f(float(_v(x)))
 
@@ -263,8 +296,10 @@ def count(config: str, n_vehicles: int = 1, steps: int = 1000, windows=None) -> 
     windows = windows or [(0, steps)]
     dt = 1.0 / base.run.control_rate_hz
     x0 = np.array(base.initial_state)
-    scenarios = [dataclasses.replace(base, initial_state=tuple(np.concatenate([x0[:3] * c, x0[3:]])))
-                 for c in np.linspace(0.5, 1.0, n_vehicles)]
+    scenarios = [
+        dataclasses.replace(base, initial_state=tuple(np.concatenate([x0[:3] * c, x0[3:]])))
+        for c in np.linspace(0.5, 1.0, n_vehicles)
+    ]
     packed = compiled.pack(scenarios)
     saved = {name: getattr(lanes, name) for name in ("fly", "fly_serial", "sine_tables")}
     COUNTS.clear()
@@ -273,38 +308,54 @@ def count(config: str, n_vehicles: int = 1, steps: int = 1000, windows=None) -> 
         for name, fn in saved.items():
             setattr(lanes, name, _counted_entry(fn))
         # the metrics window from t = 0: every step folds its metrics, the most work a step does
-        compiled.run(packed, steps=steps, dt=dt, substeps=base.run.physics_substeps, record_every=every,
-                     record=False, transient_s=0.0)
+        compiled.run(
+            packed,
+            steps=steps,
+            dt=dt,
+            substeps=base.run.physics_substeps,
+            record_every=every,
+            record=False,
+            transient_s=0.0,
+        )
     finally:
         for name, fn in saved.items():
             setattr(lanes, name, fn)
     if len(MARKS) != steps + 1:
-        raise RuntimeError(f"the counter saw {len(MARKS)} step starts of {steps + 1}: "
-                           f"is {STEP_FUNCTION} still the kernel's once-per-step call?")
+        raise RuntimeError(
+            f"the counter saw {len(MARKS)} step starts of {steps + 1}: "
+            f"is {STEP_FUNCTION} still the kernel's once-per-step call?"
+        )
     # the sine tables are counted before step 0 and belong to the whole flight
     tables = MARKS[0]
     out = []
     for k0, k1 in windows:
         end = COUNTS if k1 >= steps else MARKS[k1]
         n = (k1 - k0) * n_vehicles
-        per = {k: (end[k] - MARKS[k0].get(k, 0) + tables.get(k, 0) * (k1 - k0) / steps) / n
-               for k in end}
+        per = {k: (end[k] - MARKS[k0].get(k, 0) + tables.get(k, 0) * (k1 - k0) / steps) / n for k in end}
         flops = sum(per.get(k, 0.0) for k in ARITHMETIC)
-        out.append({"n_vehicles": n_vehicles, "window_steps": [k0, k1], "flops_per_vehicle_step": flops,
-                    "by_kind": {k: per.get(k, 0.0) for k in ARITHMETIC},
-                    "library_calls": {k: v for k, v in per.items() if k.endswith("_call")},
-                    "not_arithmetic": {k: per.get(k, 0.0) for k in ("compare", "neg", "abs")},
-                    "method": "kernel source run on counting floats (ppc_mav/bench_flops.py)"})
+        out.append(
+            {
+                "n_vehicles": n_vehicles,
+                "window_steps": [k0, k1],
+                "flops_per_vehicle_step": flops,
+                "by_kind": {k: per.get(k, 0.0) for k in ARITHMETIC},
+                "library_calls": {k: v for k, v in per.items() if k.endswith("_call")},
+                "not_arithmetic": {k: per.get(k, 0.0) for k in ("compare", "neg", "abs")},
+                "method": "kernel source run on counting floats (ppc_mav/bench_flops.py)",
+            }
+        )
     return out[0] if len(out) == 1 and windows == [(0, steps)] else out
 
 
 def _counted_entry(fn):
     """``fn`` run counted on object-array copies of its float arguments, the
     counted results written back where the caller reads them."""
+
     def run(*args):
         conv = [_object(a) for a in args]
         counting(fn)(*conv)
         _write_back(args, conv)
+
     return run
 
 
@@ -343,26 +394,45 @@ def report(config: str, batch_rows: list[dict], peak_gflops: float | None, steps
         w = (0, n) if n <= steps else (steps // 2, steps)
         c = counted[w]
         gflops = c["flops_per_vehicle_step"] * rate / 1e9
-        rows.append({"n_vehicles": r["n_vehicles"], "flight_steps": n, "counted_window": list(w),
-                     "vehicle_steps_per_s": rate, "flops_per_vehicle_step": c["flops_per_vehicle_step"],
-                     "by_kind": c["by_kind"], "library_calls_per_vehicle_step": c["library_calls"], "gflops": gflops,
-                     "of_peak": gflops / peak_gflops if peak_gflops else None})
+        rows.append(
+            {
+                "n_vehicles": r["n_vehicles"],
+                "flight_steps": n,
+                "counted_window": list(w),
+                "vehicle_steps_per_s": rate,
+                "flops_per_vehicle_step": c["flops_per_vehicle_step"],
+                "by_kind": c["by_kind"],
+                "library_calls_per_vehicle_step": c["library_calls"],
+                "gflops": gflops,
+                "of_peak": gflops / peak_gflops if peak_gflops else None,
+            }
+        )
     return rows
 
 
 def format_report(rows: list[dict]) -> str:
-    head = (f"{'N':>6s} {'counted steps':>14s} {'flops/vehicle-step':>19s} {'(add mul div)':>18s} {'GFLOP/s':>9s} "
-            f"{'of peak':>8s}  libm calls/step at N = 1")
+    head = (
+        f"{'N':>6s} {'counted steps':>14s} {'flops/vehicle-step':>19s} {'(add mul div)':>18s} {'GFLOP/s':>9s} "
+        f"{'of peak':>8s}  libm calls/step at N = 1"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         k = r["by_kind"]
-        calls = ", ".join(f"{n.removesuffix('_call')} {v:.1f}" for n, v in sorted(r["library_calls_per_vehicle_step"].items()))
+        calls = ", ".join(
+            f"{n.removesuffix('_call')} {v:.1f}" for n, v in sorted(r["library_calls_per_vehicle_step"].items())
+        )
         peak = f"{100 * r['of_peak']:7.2f}%" if r["of_peak"] is not None else "       -"
         w = "{}-{}".format(*r["counted_window"])
-        lines.append(f"{r['n_vehicles']:6d} {w:>14s} {r['flops_per_vehicle_step']:19.1f} "
-                     f"{k['add']:6.0f} {k['mul']:5.0f} {k['div']:5.0f} {r['gflops']:9.3f} {peak}  {calls or '-'}")
-    lines.append("flops counted by running the kernel's source on counting floats (not hardware counters: none here); "
-                 "see ppc_mav/bench_flops.py")
-    lines.append("(the libm calls fill the sine tables, one per run and shared by every vehicle that flies the same "
-                 "reference: per vehicle they shrink as 1/N)")
+        lines.append(
+            f"{r['n_vehicles']:6d} {w:>14s} {r['flops_per_vehicle_step']:19.1f} "
+            f"{k['add']:6.0f} {k['mul']:5.0f} {k['div']:5.0f} {r['gflops']:9.3f} {peak}  {calls or '-'}"
+        )
+    lines.append(
+        "flops counted by running the kernel's source on counting floats (not hardware counters: none here); "
+        "see ppc_mav/bench_flops.py"
+    )
+    lines.append(
+        "(the libm calls fill the sine tables, one per run and shared by every vehicle that flies the same "
+        "reference: per vehicle they shrink as 1/N)"
+    )
     return "\n".join(lines)

@@ -48,11 +48,20 @@ def machine() -> dict:
     cores = os.cpu_count() or 1
     peak = cores * width * fma * mhz / 1000.0 if mhz else None
     simd = "avx512f" if width == 8 else "avx" if width == 4 else "sse2"
-    return {"cpu": first.get("model name", platform.processor() or platform.machine()), "cores": cores,
-            "load_average": list(os.getloadavg()), "python": platform.python_version(),
-            "simd": simd, "simd_doubles": width, "fma": fma == 2, "clock_mhz": mhz, "clock_from": clock_from,
-            "peak_gflops": peak, "peak_formula": f"{cores} cores x {width} doubles ({simd}) x {fma} (FMA) x "
-                                                 f"{(mhz or 0) / 1000:.3f} GHz ({clock_from})"}
+    return {
+        "cpu": first.get("model name", platform.processor() or platform.machine()),
+        "cores": cores,
+        "load_average": list(os.getloadavg()),
+        "python": platform.python_version(),
+        "simd": simd,
+        "simd_doubles": width,
+        "fma": fma == 2,
+        "clock_mhz": mhz,
+        "clock_from": clock_from,
+        "peak_gflops": peak,
+        "peak_formula": f"{cores} cores x {width} doubles ({simd}) x {fma} (FMA) x "
+        f"{(mhz or 0) / 1000:.3f} GHz ({clock_from})",
+    }
 
 
 def load_average() -> str:
@@ -62,5 +71,7 @@ def load_average() -> str:
 
 def format_machine(m: dict) -> str:
     peak = f"{m['peak_gflops']:.1f} GFLOP/s" if m["peak_gflops"] else "unknown"
-    return (f"machine: {m['cpu']}, {m['cores']} cores, load average {load_average()} (1, 5, 15 min), "
-            f"Python {m['python']}\ndouble-precision peak {peak} = {m['peak_formula']}")
+    return (
+        f"machine: {m['cpu']}, {m['cores']} cores, load average {load_average()} (1, 5, 15 min), "
+        f"Python {m['python']}\ndouble-precision peak {peak} = {m['peak_formula']}"
+    )

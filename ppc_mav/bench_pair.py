@@ -125,8 +125,18 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_
         sock.bind(("127.0.0.1", 0))
         port, peer = sock.getsockname()[1], _free_udp_port()
     sock.setblocking(False)
-    child = subprocess.Popen([sys.executable, "-c", RESPONDER, str(peer), str(port), str(w.autopilot_spin_us),
-                              "1" if w.spin_yield else "0", "1" if fast_codec else "0"])
+    child = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            RESPONDER,
+            str(peer),
+            str(port),
+            str(w.autopilot_spin_us),
+            "1" if w.spin_yield else "0",
+            "1" if fast_codec else "0",
+        ]
+    )
     codec = Codec(1, 1)
     fast = LockstepCodec(codec)
     spin_s = w.sitl_spin_us * 1e-6
@@ -141,8 +151,9 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_
             if fast_codec:
                 frame = fast.encode_attitude(k, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03) + fast.encode_system_time(t_us, k)
             else:
-                frame = (codec.encode(codec.mav.attitude_encode(k, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03))
-                         + codec.encode(codec.mav.system_time_encode(t_us, k)))
+                frame = codec.encode(codec.mav.attitude_encode(k, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03)) + codec.encode(
+                    codec.mav.system_time_encode(t_us, k)
+                )
             sock.sendto(frame, ("127.0.0.1", peer))
             while True:
                 try:
@@ -167,8 +178,12 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_
         sock.sendto(b"x", ("127.0.0.1", peer))  # garbage: the responder stops
         child.wait(timeout=5)
         sock.close()
-    return {"wait": wait, "codec": "fast" if fast_codec else "pymavlink",
-            "round_trips_per_s": round_trips / wall, "us_per_round_trip": 1e6 * wall / round_trips}
+    return {
+        "wait": wait,
+        "codec": "fast" if fast_codec else "pymavlink",
+        "round_trips_per_s": round_trips / wall,
+        "us_per_round_trip": 1e6 * wall / round_trips,
+    }
 
 
 CHILD = r"""
@@ -192,10 +207,17 @@ def pair(config: str, seconds: float = 10.0, instance: int = 60, wait: str = "sp
     """Steps per second of the autopilot and the SITL in lockstep, as fast as
     possible, both waiting as ``wait`` says (a name in :data:`WAITS`)."""
     w = WAIT_BY_NAME[wait]
-    args = [str(Path(config)), str(instance), str(seconds), str(w.autopilot_spin_us), str(w.sitl_spin_us),
-            "1" if w.spin_yield else "0"]
-    ap = subprocess.Popen([sys.executable, "-c", CHILD, "autopilot"] + args,
-                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    args = [
+        str(Path(config)),
+        str(instance),
+        str(seconds),
+        str(w.autopilot_spin_us),
+        str(w.sitl_spin_us),
+        "1" if w.spin_yield else "0",
+    ]
+    ap = subprocess.Popen(
+        [sys.executable, "-c", CHILD, "autopilot"] + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     try:
         sim = subprocess.run([sys.executable, "-c", CHILD, "sim"] + args, capture_output=True, text=True, timeout=600)
     finally:
@@ -211,8 +233,13 @@ def pair(config: str, seconds: float = 10.0, instance: int = 60, wait: str = "sp
         raise RuntimeError(f"the pair did not run ({wait}): {sim.stdout}\n{sim.stderr}\nautopilot: {ap_err}")
     # steps_per_s counts from the autopilot's first answer: its start-up
     # (imports, loading the compiled law) is not lockstep throughput
-    return {"wait": wait, "steps": int(m.group(1)), "wall_s": float(m.group(2)),
-            "steps_per_s": int(steady.group(1)), "steps_per_s_with_startup": int(m.group(3))}
+    return {
+        "wait": wait,
+        "steps": int(m.group(1)),
+        "wall_s": float(m.group(2)),
+        "steps_per_s": int(steady.group(1)),
+        "steps_per_s_with_startup": int(m.group(3)),
+    }
 
 
 def in_process(config: str, steps: int = 5000) -> dict:
@@ -258,8 +285,9 @@ def _median(values: list[float]) -> float:
     return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
 
 
-def run(config: str, seconds: float = 10.0, round_trips: int = 5000, waits: tuple[str, ...] | None = None,
-        repeats: int = 3) -> dict:
+def run(
+    config: str, seconds: float = 10.0, round_trips: int = 5000, waits: tuple[str, ...] | None = None, repeats: int = 3
+) -> dict:
     """Floor and pair for each waiting strategy, ``repeats`` rounds, and the
     fast-codec floor with the default strategy (the last of :data:`WAITS`).
     ``floor[w]`` and ``pair[w]`` hold the medians and, under ``all``, each
@@ -279,8 +307,11 @@ def run(config: str, seconds: float = 10.0, round_trips: int = 5000, waits: tupl
     floors = {w: {"wait": w, "round_trips_per_s": _median(floor_runs[w]), "all": floor_runs[w]} for w in names}
     pairs = {w: {"wait": w, "steps_per_s": _median(pair_runs[w]), "all": pair_runs[w]} for w in names}
     return {
-        "repeats": repeats, "seconds": seconds, "in_process_us": compute,
-        "floor": floors, "pair": pairs,
+        "repeats": repeats,
+        "seconds": seconds,
+        "in_process_us": compute,
+        "floor": floors,
+        "pair": pairs,
         "floor_fast_codec": {"wait": WAITS[-1].name, "round_trips_per_s": _median(fast_runs), "all": fast_runs},
         "pair_over_floor": {w: pairs[w]["steps_per_s"] / floors[w]["round_trips_per_s"] for w in names},
         "real_time_factor_at_1khz": {w: pairs[w]["steps_per_s"] / 1000.0 for w in names},
@@ -288,16 +319,23 @@ def run(config: str, seconds: float = 10.0, round_trips: int = 5000, waits: tupl
 
 
 def format_report(r: dict) -> str:
-    lines = [f"medians of {r['repeats']} rounds; each round as floor/pair at the right",
-             f"{'wait':11s} {'floor rt/s':>11s} {'pair steps/s':>13s} {'pair/floor':>11s} {'x real time':>12s}"]
+    lines = [
+        f"medians of {r['repeats']} rounds; each round as floor/pair at the right",
+        f"{'wait':11s} {'floor rt/s':>11s} {'pair steps/s':>13s} {'pair/floor':>11s} {'x real time':>12s}",
+    ]
     for w in r["pair"]:
         every = ", ".join(f"{f:.0f}/{p:.0f}" for f, p in zip(r["floor"][w]["all"], r["pair"][w]["all"]))
-        lines.append(f"{w:11s} {r['floor'][w]['round_trips_per_s']:11.0f} {r['pair'][w]['steps_per_s']:13.0f} "
-                     f"{r['pair_over_floor'][w]:11.2f} {r['real_time_factor_at_1khz'][w]:12.2f}   {every}")
+        lines.append(
+            f"{w:11s} {r['floor'][w]['round_trips_per_s']:11.0f} {r['pair'][w]['steps_per_s']:13.0f} "
+            f"{r['pair_over_floor'][w]:11.2f} {r['real_time_factor_at_1khz'][w]:12.2f}   {every}"
+        )
     ff = r["floor_fast_codec"]
     lines.append(f"(floor with the fast codec instead of pymavlink, {ff['wait']}: {ff['round_trips_per_s']:.0f} rt/s)")
     c = r["in_process_us"]
-    lines.append("compute per step in one process, us: autopilot {autopilot:.1f} (truth forwarding included); SITL "
-                 "state {sitl_state:.1f}, truth {sitl_truth:.1f}, decode {sitl_decode:.1f}, physics {sitl_advance:.1f}"
-                 .format(**c))
+    lines.append(
+        "compute per step in one process, us: autopilot {autopilot:.1f} (truth forwarding included); SITL "
+        "state {sitl_state:.1f}, truth {sitl_truth:.1f}, decode {sitl_decode:.1f}, physics {sitl_advance:.1f}".format(
+            **c
+        )
+    )
     return "\n".join(lines)

@@ -28,7 +28,9 @@ from .bench_machine import load_average
 from .launch import host_ranges
 
 HOLDS = 0.98  #: a swarm "holds real time" when its slowest vehicle runs at least this fast
-SWARM_LINE = re.compile(r"sitl swarm: (\d+) vehicles, (\d+) vehicle-steps/s in all, slowest vehicle ([\d.]+)x real time")
+SWARM_LINE = re.compile(
+    r"sitl swarm: (\d+) vehicles, (\d+) vehicle-steps/s in all, slowest vehicle ([\d.]+)x real time"
+)
 
 
 def fly(config: str, count: int, seconds: float, speed: float, instance: int, hosts: int | None = None) -> dict:
@@ -39,12 +41,23 @@ def fly(config: str, count: int, seconds: float, speed: float, instance: int, ho
     base = [sys.executable, "-m", "ppc_mav.cli"]
     where = [str(config), "--instance", str(instance), "--count", str(count)]
     load = load_average()
-    aps = [subprocess.Popen(base + ["autopilot", str(config), "--instance", str(first), "--count", str(k),
-                                    "--autostart", "mission"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-           for first, k in host_ranges(instance, count, hosts or os.cpu_count() or 1)]
+    aps = [
+        subprocess.Popen(
+            base + ["autopilot", str(config), "--instance", str(first), "--count", str(k), "--autostart", "mission"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for first, k in host_ranges(instance, count, hosts or os.cpu_count() or 1)
+    ]
     try:
-        sim = subprocess.run(base + ["sim"] + where + ["--duration", str(seconds), "--speed", str(speed)],
-                             check=False, capture_output=True, text=True, timeout=120 + 20 * seconds * count)
+        sim = subprocess.run(
+            base + ["sim"] + where + ["--duration", str(seconds), "--speed", str(speed)],
+            check=False,
+            capture_output=True,
+            text=True,
+            timeout=120 + 20 * seconds * count,
+        )
     finally:
         ap_err = ""
         for ap in aps:
@@ -57,18 +70,34 @@ def fly(config: str, count: int, seconds: float, speed: float, instance: int, ho
     found = SWARM_LINE.search(sim.stderr)
     if sim.returncode != 0 or found is None:
         raise RuntimeError(f"the swarm of {count} did not run: {sim.stderr[-1500:]}\nautopilot: {ap_err[-1500:]}")
-    return {"count": count, "autopilot_hosts": len(aps), "speed": speed, "seconds": seconds, "load_average": load,
-            "vehicle_steps_per_s": int(found.group(2)), "slowest_real_time_factor": float(found.group(3))}
+    return {
+        "count": count,
+        "autopilot_hosts": len(aps),
+        "speed": speed,
+        "seconds": seconds,
+        "load_average": load,
+        "vehicle_steps_per_s": int(found.group(2)),
+        "slowest_real_time_factor": float(found.group(3)),
+    }
 
 
-def run(config: str, *, seconds: float = 4.0, max_count: int = 32, instance: int = 210,
-        hosts: int | None = None, progress=None) -> dict:
+def run(
+    config: str,
+    *,
+    seconds: float = 4.0,
+    max_count: int = 32,
+    instance: int = 210,
+    hosts: int | None = None,
+    progress=None,
+) -> dict:
     """Rows for K = 1, 2, 4, ... up to ``max_count``; stops doubling after the
     first K well below real time (the next would only be slower)."""
     reference = fly(config, 1, seconds, 0.0, instance, hosts)
     if progress:
-        progress(f"reference, one vehicle as fast as possible: {reference['vehicle_steps_per_s']} vehicle-steps/s "
-                 f"(load {reference['load_average']})")
+        progress(
+            f"reference, one vehicle as fast as possible: {reference['vehicle_steps_per_s']} vehicle-steps/s "
+            f"(load {reference['load_average']})"
+        )
     rows, k = [], 1
     while k <= max_count:
         row = fly(config, k, seconds, 1.0, instance, hosts)
@@ -84,8 +113,10 @@ def run(config: str, *, seconds: float = 4.0, max_count: int = 32, instance: int
 
 
 def format_row(r: dict) -> str:
-    return (f"{r['count']:4d} {r['autopilot_hosts']:6d} {r['slowest_real_time_factor']:12.2f} {r['vehicle_steps_per_s']:16d} "
-            f"{r['of_reference']:14.2f}   {r['load_average']}")
+    return (
+        f"{r['count']:4d} {r['autopilot_hosts']:6d} {r['slowest_real_time_factor']:12.2f} {r['vehicle_steps_per_s']:16d} "
+        f"{r['of_reference']:14.2f}   {r['load_average']}"
+    )
 
 
 HEAD = f"{'K':>4s} {'hosts':>6s} {'x real time':>12s} {'vehicle-steps/s':>16s} {'of reference':>14s}   load average (1, 5, 15 min)"
@@ -93,8 +124,14 @@ HEAD = f"{'K':>4s} {'hosts':>6s} {'x real time':>12s} {'vehicle-steps/s':>16s} {
 
 def format_report(r: dict) -> str:
     ref = r["reference"]
-    lines = [(f"reference: one vehicle in the swarm hosts as fast as possible, {ref['vehicle_steps_per_s']} "
-              f"vehicle-steps/s (load {ref['load_average']})"), HEAD, "-" * len(HEAD)]
+    lines = [
+        (
+            f"reference: one vehicle in the swarm hosts as fast as possible, {ref['vehicle_steps_per_s']} "
+            f"vehicle-steps/s (load {ref['load_average']})"
+        ),
+        HEAD,
+        "-" * len(HEAD),
+    ]
     lines += [format_row(row) for row in r["rows"]]
     lines.append(f"largest K whose slowest vehicle holds real time (>= {r['holds']:g}x): {r['largest_real_time']}")
     return "\n".join(lines)

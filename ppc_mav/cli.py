@@ -14,11 +14,11 @@ from pathlib import Path
 def _cmd_run(args) -> int:
     from tqdm import tqdm
 
-    from .firstrun import Announcer
     from .analysis.figures import write_figures
     from .analysis.metrics import compute_metrics, summary_table
     from .analysis.timeseries import save_timeseries
     from .config import load_scenario
+    from .firstrun import Announcer
     from .sim.closed_loop import simulate
 
     scenario = load_scenario(args.config)
@@ -26,8 +26,16 @@ def _cmd_run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     # the compiled engine compiles (or loads) before its first progress report
     announce = Announcer("ppc-mav run", "offline engine", _offline_kernels(args.engine)).start()
-    with tqdm(total=scenario.run.steps, unit="step", desc=scenario.run.name, disable=args.quiet,
-              mininterval=0.5, file=sys.stderr, delay=0.5) as bar:
+    with tqdm(
+        total=scenario.run.steps,
+        unit="step",
+        desc=scenario.run.name,
+        disable=args.quiet,
+        mininterval=0.5,
+        file=sys.stderr,
+        delay=0.5,
+    ) as bar:
+
         def progress(done, total):
             announce.done()
             bar.update(done - bar.n)
@@ -37,8 +45,12 @@ def _cmd_run(args) -> int:
         finally:
             announce.done()
     save_timeseries(out / "timeseries.npz", result.timeseries)
-    metrics = compute_metrics(result.timeseries, transient_s=scenario.run.transient_s, wall_seconds=result.wall_seconds,
-                              diverged_at_s=result.diverged_at_s)
+    metrics = compute_metrics(
+        result.timeseries,
+        transient_s=scenario.run.transient_s,
+        wall_seconds=result.wall_seconds,
+        diverged_at_s=result.diverged_at_s,
+    )
     metrics["scenario"] = scenario.run.name
     metrics["config"] = str(args.config)
     metrics["controller"] = scenario.controller_kind
@@ -46,8 +58,13 @@ def _cmd_run(args) -> int:
     metrics["us_per_step"] = 1e6 * result.wall_seconds / max(result.steps, 1)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     units = getattr(scenario.make_model(), "input_units", "-")  # the model's own units of u
-    figures = [] if args.no_figures else write_figures(result.timeseries, out, title=scenario.run.name,
-                                                       input_unit=units, steady_from_s=scenario.run.transient_s)
+    figures = (
+        []
+        if args.no_figures
+        else write_figures(
+            result.timeseries, out, title=scenario.run.name, input_unit=units, steady_from_s=scenario.run.transient_s
+        )
+    )
     print(summary_table(metrics))
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/")
     return 0
@@ -81,41 +98,61 @@ def _cmd_bench(args) -> int:
         print(f"one offline closed-loop step (controller, observer, physics), {args.config} (load {load_average()}):")
         print(format_rows(rows))
     if not only and not args.no_batch:
-        from .bench_flops import format_report as format_flops, report as flop_report
+        from .bench_flops import format_report as format_flops
+        from .bench_flops import report as flop_report
 
         sizes = (1, 64) if smoke else (1, 64, 1024, 4096)
-        batch = batch_throughput(args.config, sizes, vehicle_steps=2e4 if smoke else 4e6,
-                                 numpy_vehicle_steps=2e3 if smoke else 2e5, repeats=1 if smoke else 3)
+        batch = batch_throughput(
+            args.config,
+            sizes,
+            vehicle_steps=2e4 if smoke else 4e6,
+            numpy_vehicle_steps=2e3 if smoke else 2e5,
+            repeats=1 if smoke else 3,
+        )
         print()
         print(f"batch engines, N vehicles at once (vehicle-steps per second; load {load_average()}):")
         print(format_batch(batch))
         flops = flop_report(args.config, batch, host["peak_gflops"])
         print()
-        print(f"the batch kernel against the machine's peak ({host['peak_gflops'] or 0:.1f} GFLOP/s; "
-              f"load {load_average()}):")
+        print(
+            f"the batch kernel against the machine's peak ({host['peak_gflops'] or 0:.1f} GFLOP/s; "
+            f"load {load_average()}):"
+        )
         print(format_flops(flops))
     if args.pair or (not only and not args.no_pair):
-        from .bench_pair import format_report, run as run_pair_bench
+        from .bench_pair import format_report
+        from .bench_pair import run as run_pair_bench
 
-        pair_report = run_pair_bench(args.pair_config, seconds=0.3 if smoke else args.pair_seconds,
-                                     **({"round_trips": 300} if smoke else {}))
+        pair_report = run_pair_bench(
+            args.pair_config, seconds=0.3 if smoke else args.pair_seconds, **({"round_trips": 300} if smoke else {})
+        )
         print()
-        print(f"lockstep through the SITL pair ({args.pair_config}, 1 kHz) against the bare pymavlink ping-pong "
-              f"(load {load_average()}):")
+        print(
+            f"lockstep through the SITL pair ({args.pair_config}, 1 kHz) against the bare pymavlink ping-pong "
+            f"(load {load_average()}):"
+        )
         print(format_report(pair_report))
     if args.swarm or (not only and not args.no_swarm):
-        from .bench_swarm import format_report as format_swarm, run as run_swarm_bench
+        from .bench_swarm import format_report as format_swarm
+        from .bench_swarm import run as run_swarm_bench
 
         print()
-        print(f"a swarm in real time: K vehicles in one SITL process and one autopilot process per core ({args.pair_config}, 1 kHz):")
-        swarm_report = run_swarm_bench(args.pair_config, seconds=0.5 if smoke else args.swarm_seconds,
-                                       max_count=2 if smoke else args.swarm_max, hosts=args.swarm_hosts)
+        print(
+            f"a swarm in real time: K vehicles in one SITL process and one autopilot process per core ({args.pair_config}, 1 kHz):"
+        )
+        swarm_report = run_swarm_bench(
+            args.pair_config,
+            seconds=0.5 if smoke else args.swarm_seconds,
+            max_count=2 if smoke else args.swarm_max,
+            hosts=args.swarm_hosts,
+        )
         print(format_swarm(swarm_report))
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        write_report(rows, out / "bench.json", pair=pair_report, batch=batch, machine_info=host, flops=flops,
-                     swarm=swarm_report)
+        write_report(
+            rows, out / "bench.json", pair=pair_report, batch=batch, machine_info=host, flops=flops, swarm=swarm_report
+        )
         print(f"wrote {out / 'bench.json'}")
     return 0
 
@@ -140,27 +177,43 @@ def _cmd_analyze(args) -> int:
     window = info.first_armed_s + args.transient
     if window >= info.last_s:
         window = info.first_armed_s + 0.5 * (info.last_s - info.first_armed_s)
-        print(f"note: the flight is shorter than the {args.transient:g} s transient; "
-              f"steady-state metrics from t = {window:.2f} s", file=sys.stderr)
+        print(
+            f"note: the flight is shorter than the {args.transient:g} s transient; "
+            f"steady-state metrics from t = {window:.2f} s",
+            file=sys.stderr,
+        )
     from .analysis import events as events_mod
 
     events = events_mod.read_events(args.log)
     metrics = compute_metrics(ts, transient_s=window)
     metrics["events"] = events.as_dict()
-    metrics.update({"log": str(args.log), "messages": info.messages, "ppc_samples": info.ppc_samples,
-                    "truth_samples": info.truth_samples, "first_armed_s": info.first_armed_s,
-                    "torn_tail": info.torn_tail, "transient_after_arming_s": args.transient})
+    metrics.update(
+        {
+            "log": str(args.log),
+            "messages": info.messages,
+            "ppc_samples": info.ppc_samples,
+            "truth_samples": info.truth_samples,
+            "first_armed_s": info.first_armed_s,
+            "torn_tail": info.torn_tail,
+            "transient_after_arming_s": args.transient,
+        }
+    )
     if info.torn_tail:
-        print("note: the log's last record is torn (a recorder killed mid-write); read up to the last whole one",
-              file=sys.stderr)
+        print(
+            "note: the log's last record is torn (a recorder killed mid-write); read up to the last whole one",
+            file=sys.stderr,
+        )
     save_timeseries(out / "timeseries.npz", ts)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     # the autopilot's law acts on the paper's attitude model (72): its u is in N, N, N m
     from sitl.dynamics.paper_attitude import PaperAttitudeModel
 
     units = PaperAttitudeModel.input_units if ts.n_axes == 3 else "-"
-    figures = [] if args.no_figures else write_figures(ts, out, title=Path(args.log).stem, input_unit=units,
-                                                       steady_from_s=window)
+    figures = (
+        []
+        if args.no_figures
+        else write_figures(ts, out, title=Path(args.log).stem, input_unit=units, steady_from_s=window)
+    )
     for line in events.lines():
         print(line)
     print(events_mod.REFERENCE_NOTE)
@@ -172,8 +225,9 @@ def _cmd_analyze(args) -> int:
 def _cmd_demo(args) -> int:
     from .demo import run_demo
 
-    return run_demo(Path(args.out), instance=args.instance, speed=args.speed, seconds=args.seconds,
-                    only=args.only, quiet=args.quiet)
+    return run_demo(
+        Path(args.out), instance=args.instance, speed=args.speed, seconds=args.seconds, only=args.only, quiet=args.quiet
+    )
 
 
 def _scenario_for(args):
@@ -208,9 +262,11 @@ def _cmd_autopilot(args) -> int:
             raise SystemExit("ppc-mav autopilot: --count must be >= 1")
         from .autopilot.swarm import main as swarm_main
 
-        return swarm_main(scenario, [scenario.autopilot.for_instance(i)
-                                     for i in range(args.instance, args.instance + args.count)],
-                          stop_at_s=args.duration)
+        return swarm_main(
+            scenario,
+            [scenario.autopilot.for_instance(i) for i in range(args.instance, args.instance + args.count)],
+            stop_at_s=args.duration,
+        )
     return autopilot_main(scenario, scenario.autopilot.for_instance(args.instance), stop_at_s=args.duration)
 
 
@@ -224,12 +280,25 @@ def _cmd_sim(args) -> int:
         from sitl.swarm import main as swarm_main
 
         aps = [scenario.autopilot.for_instance(i) for i in range(args.instance, args.instance + args.count)]
-        return swarm_main(scenario, scenario.sitl, [(a.sim_remote_port, a.sim_local_port, a.system_id) for a in aps],
-                          duration_s=args.duration, record=args.record)
+        return swarm_main(
+            scenario,
+            scenario.sitl,
+            [(a.sim_remote_port, a.sim_local_port, a.system_id) for a in aps],
+            duration_s=args.duration,
+            record=args.record,
+        )
     ap = scenario.autopilot.for_instance(args.instance)
     actuator = scenario.sitl.actuator_port + 10 * args.instance if scenario.sitl.actuator_port else None
-    return sitl_main(scenario, scenario.sitl, ap.sim_remote_port, ap.sim_local_port, ap.system_id,
-                     duration_s=args.duration, record=args.record, actuator_port=actuator)
+    return sitl_main(
+        scenario,
+        scenario.sitl,
+        ap.sim_remote_port,
+        ap.sim_local_port,
+        ap.system_id,
+        duration_s=args.duration,
+        record=args.record,
+        actuator_port=actuator,
+    )
 
 
 def _cmd_sitl(args) -> int:
@@ -257,9 +326,17 @@ def _cmd_sitl(args) -> int:
         extra += ["--no-spin"]
         extra_ap += ["--no-spin"]
     # a recording SITL writes its record on the way out: give it time to finish
-    return run_pair(args.config, scenario, args.instance, args.count, extra, extra_ap,
-                    grace_s=120.0 if args.record else 3.0, shared=shared,
-                    autopilot_hosts=args.autopilot_hosts or min(os.cpu_count() or 1, args.count))
+    return run_pair(
+        args.config,
+        scenario,
+        args.instance,
+        args.count,
+        extra,
+        extra_ap,
+        grace_s=120.0 if args.record else 3.0,
+        shared=shared,
+        autopilot_hosts=args.autopilot_hosts or min(os.cpu_count() or 1, args.count),
+    )
 
 
 def _compile_for_sweep(path) -> None:
@@ -281,8 +358,13 @@ def _compile_for_sweep(path) -> None:
     except Exception:  # noqa: BLE001  (reported by run_sweep, with its own words)
         return
     with compiling("ppc-mav sweep", "offline engine", kernels):
-        compiled.run(packed, steps=0, dt=1.0 / s.run.control_rate_hz, substeps=s.run.physics_substeps,
-                     record_every=s.run.record_every)
+        compiled.run(
+            packed,
+            steps=0,
+            dt=1.0 / s.run.control_rate_hz,
+            substeps=s.run.physics_substeps,
+            record_every=s.run.record_every,
+        )
 
 
 def _cmd_sweep(args) -> int:
@@ -291,17 +373,29 @@ def _cmd_sweep(args) -> int:
 
     _compile_for_sweep(args.sweep)
     try:
-        result = run_sweep(args.sweep, args.out, engine=args.engine, scheduler=args.scheduler, workers=args.workers,
-                           fmt=args.format, progress=not args.quiet, figures=not args.no_figures)
+        result = run_sweep(
+            args.sweep,
+            args.out,
+            engine=args.engine,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            fmt=args.format,
+            progress=not args.quiet,
+            figures=not args.no_figures,
+        )
     except (EngineError, StoreError) as exc:
         print(f"ppc-mav sweep: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("ppc-mav sweep: interrupted; the runs written so far are kept: run the same command again "
-              "to fly the rest", file=sys.stderr)
+        print(
+            "ppc-mav sweep: interrupted; the runs written so far are kept: run the same command again to fly the rest",
+            file=sys.stderr,
+        )
         return 130
     print(format_summary(result.summary))
-    print(f"wrote {result.out / result.summary['table']}, summary.json and {len(result.figures)} figures in {result.out}/")
+    print(
+        f"wrote {result.out / result.summary['table']}, summary.json and {len(result.figures)} figures in {result.out}/"
+    )
     return 0
 
 
@@ -309,14 +403,22 @@ def _add_pair_options(p, sim: bool = True, autopilot: bool = True):
     p.add_argument("config", help="scenario TOML file, e.g. configs/paper_case1.toml")
     p.add_argument("--instance", type=int, default=0, help="instance N adds N to every port and to the system id")
     if sim:
-        p.add_argument("--speed", type=float, help="simulated seconds per wall second; 0 = as fast as possible (default: [sitl] speed, 1)")
+        p.add_argument(
+            "--speed",
+            type=float,
+            help="simulated seconds per wall second; 0 = as fast as possible (default: [sitl] speed, 1)",
+        )
         p.add_argument("--no-lockstep", action="store_true", help="free-running physics (latency studies)")
         p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
         p.add_argument("--record", help="write the SITL's states and applied commands to this .npz at exit")
     if autopilot:
-        p.add_argument("--autostart", choices=("none", "mission", "stabilized"), help="arm and enter this mode at the first state")
+        p.add_argument(
+            "--autostart", choices=("none", "mission", "stabilized"), help="arm and enter this mode at the first state"
+        )
     if p.prog.split()[-1] in ("autopilot", "sim"):
-        p.add_argument("--no-spin", action="store_true", help="block in select instead of busy-polling when running fast")
+        p.add_argument(
+            "--no-spin", action="store_true", help="block in select instead of busy-polling when running fast"
+        )
         p.add_argument("--count", type=int, help="host K vehicles (instances N..N+K-1) in this one process")
 
 
@@ -324,41 +426,62 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ppc-mav", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    run = sub.add_parser("run", help="fly a scenario offline (one process, no sockets) and analyse it",
-                         description="Run controller and physics in one process; write metrics.json, "
-                                     "timeseries.npz and the paper's figures to --out.")
+    run = sub.add_parser(
+        "run",
+        help="fly a scenario offline (one process, no sockets) and analyse it",
+        description="Run controller and physics in one process; write metrics.json, "
+        "timeseries.npz and the paper's figures to --out.",
+    )
     run.add_argument("config", help="scenario TOML file, e.g. configs/paper_case1.toml")
     run.add_argument("--out", help="output folder (default: runs/<scenario name>)")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
-    run.add_argument("--engine", choices=("auto", "numpy", "compiled"), default="auto",
-                     help="numpy: the reference loop; compiled: the numba loop for the paper's quadrotor "
-                          "case (the 'fast' extra); auto (default): compiled where it applies")
+    run.add_argument(
+        "--engine",
+        choices=("auto", "numpy", "compiled"),
+        default="auto",
+        help="numpy: the reference loop; compiled: the numba loop for the paper's quadrotor "
+        "case (the 'fast' extra); auto (default): compiled where it applies",
+    )
     run.set_defaults(func=_cmd_run)
 
-    bench = sub.add_parser("bench", help="measure step cost per engine, RotorPy's, the batch engines and the SITL pair",
-                           description="Print the cost of one closed-loop step (controller, observer, physics) "
-                                       "and the real-time factor, for each engine, measured side by side.")
+    bench = sub.add_parser(
+        "bench",
+        help="measure step cost per engine, RotorPy's, the batch engines and the SITL pair",
+        description="Print the cost of one closed-loop step (controller, observer, physics) "
+        "and the real-time factor, for each engine, measured side by side.",
+    )
     bench.add_argument("config", nargs="?", default="configs/paper_case1.toml", help="scenario (default: paper Case 1)")
     bench.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per measurement")
     bench.add_argument("--out", help="folder for bench.json")
     bench.add_argument("--no-pair", action="store_true", help="skip lockstep through the SITL pair against the floor")
     bench.add_argument("--no-batch", action="store_true", help="skip the batch engines at N = 1, 64, 1024, 4096")
-    bench.add_argument("--smoke", action="store_true", help="every measurement, tiny: checks the benchmarks run, not speed")
+    bench.add_argument(
+        "--smoke", action="store_true", help="every measurement, tiny: checks the benchmarks run, not speed"
+    )
     bench.add_argument("--pair-config", default="configs/paper_case1_inverse_law.toml")
     bench.add_argument("--pair-seconds", type=float, default=10.0, help="simulated seconds per pair measurement")
-    bench.add_argument("--pair", action="store_true", help="run only the SITL pair against its floor (with --swarm: both)")
-    bench.add_argument("--swarm", action="store_true", help="run only the swarm: K = 1, 2, 4, ... vehicles at 1x real time")
+    bench.add_argument(
+        "--pair", action="store_true", help="run only the SITL pair against its floor (with --swarm: both)"
+    )
+    bench.add_argument(
+        "--swarm", action="store_true", help="run only the swarm: K = 1, 2, 4, ... vehicles at 1x real time"
+    )
     bench.add_argument("--no-swarm", action="store_true", help="skip the swarm")
     bench.add_argument("--swarm-seconds", type=float, default=3.0, help="simulated seconds per swarm flight")
     bench.add_argument("--swarm-max", type=int, default=32, help="largest K the swarm tries")
-    bench.add_argument("--swarm-hosts", type=int, help="autopilot processes of the swarm (default: one per core, as ppc-mav sitl)")
+    bench.add_argument(
+        "--swarm-hosts", type=int, help="autopilot processes of the swarm (default: one per core, as ppc-mav sitl)"
+    )
     bench.set_defaults(func=_cmd_bench)
 
-    demo = sub.add_parser("demo", help="launch the pair, fly two scenarios, record, analyse",
-                          description="Launch the SITL pair, fly the paper's Case 1 reference and a step with a wind "
-                                      "gust on the 6-DOF quadrotor, record each with 'ppc-mav log', analyse the logs, "
-                                      "and print where the figures and metrics are.")
+    demo = sub.add_parser(
+        "demo",
+        help="launch the pair, fly two scenarios, record, analyse",
+        description="Launch the SITL pair, fly the paper's Case 1 reference and a step with a wind "
+        "gust on the 6-DOF quadrotor, record each with 'ppc-mav log', analyse the logs, "
+        "and print where the figures and metrics are.",
+    )
     demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     demo.add_argument("--instance", type=int, default=0, help="vehicle instance (ports)")
     demo.add_argument("--speed", type=float, default=0.0, help="pacing; 0 = as fast as possible (default)")
@@ -377,52 +500,88 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_watch_parser(sub)
 
-    an = sub.add_parser("analyze", help="metrics and figures from a flight log (.tlog) alone",
-                        description="Read a .tlog recorded on the vehicle's ground link and write the same "
-                                    "metrics.json and figures as 'ppc-mav run'.")
+    an = sub.add_parser(
+        "analyze",
+        help="metrics and figures from a flight log (.tlog) alone",
+        description="Read a .tlog recorded on the vehicle's ground link and write the same "
+        "metrics.json and figures as 'ppc-mav run'.",
+    )
     an.add_argument("log", help="FLIGHT.tlog (ground link) or FLIGHT.ulg (onboard log, every control step)")
     an.add_argument("--out", required=True, help="output folder")
-    an.add_argument("--transient", type=float, default=5.0, help="steady-state window starts this long after arming (s)")
+    an.add_argument(
+        "--transient", type=float, default=5.0, help="steady-state window starts this long after arming (s)"
+    )
     an.add_argument("--no-figures", action="store_true")
     an.add_argument("--csv", action="store_true", help="FLIGHT.ulg: also every topic as CSV in OUT/tables/")
     an.add_argument("--parquet", action="store_true", help="FLIGHT.ulg: also every topic as Parquet (needs pyarrow)")
     an.set_defaults(func=_cmd_analyze)
 
-    sweep = sub.add_parser("sweep", help="fly a Monte Carlo or grid sweep over a scenario's parameters",
-                           description="Fly every run of a sweep file (docs/sweeps.md) and write one row per run "
-                                       "(parameters and metrics) to --out, with summary.json, figures and a "
-                                       "printed summary. Run again with the same --out to fly only the runs "
-                                       "that are missing.")
+    sweep = sub.add_parser(
+        "sweep",
+        help="fly a Monte Carlo or grid sweep over a scenario's parameters",
+        description="Fly every run of a sweep file (docs/sweeps.md) and write one row per run "
+        "(parameters and metrics) to --out, with summary.json, figures and a "
+        "printed summary. Run again with the same --out to fly only the runs "
+        "that are missing.",
+    )
     sweep.add_argument("sweep", help="sweep TOML file, e.g. configs/sweep_case1_inertia.toml")
     sweep.add_argument("--out", required=True, help="output folder (created; reused to resume)")
-    sweep.add_argument("--engine", choices=("embedded", "dask"), default="embedded",
-                       help="embedded (default): local worker processes; dask: an existing Dask cluster "
-                            "(the 'dask' extra) at --scheduler")
+    sweep.add_argument(
+        "--engine",
+        choices=("embedded", "dask"),
+        default="embedded",
+        help="embedded (default): local worker processes; dask: an existing Dask cluster "
+        "(the 'dask' extra) at --scheduler",
+    )
     sweep.add_argument("--scheduler", help="the Dask scheduler's address, e.g. tcp://10.0.0.5:8786")
     sweep.add_argument("--workers", type=int, help="local worker processes (default: one per core; 1: in this process)")
-    sweep.add_argument("--format", choices=("csv", "parquet"),
-                       help="table format of a new folder: csv (default) or parquet (needs pyarrow)")
+    sweep.add_argument(
+        "--format",
+        choices=("csv", "parquet"),
+        help="table format of a new folder: csv (default) or parquet (needs pyarrow)",
+    )
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     sweep.set_defaults(func=_cmd_sweep)
 
-    sitl = sub.add_parser("sitl", help="launch the autopilot and the SITL as separate processes",
-                          description="Start the autopilot and the quadrotor SITL (one pair per vehicle), print the "
-                                      "ports, and stop both cleanly on Ctrl-C or SIGTERM.")
+    sitl = sub.add_parser(
+        "sitl",
+        help="launch the autopilot and the SITL as separate processes",
+        description="Start the autopilot and the quadrotor SITL (one pair per vehicle), print the "
+        "ports, and stop both cleanly on Ctrl-C or SIGTERM.",
+    )
     _add_pair_options(sitl)
-    sitl.add_argument("--no-spin", action="store_true", help="both processes block in select instead of busy-polling when running fast")
-    sitl.add_argument("--count", type=int, default=1, help="start K vehicles (instances N..N+K-1), sharing one "
-                                                           "SITL process and a few autopilot processes")
-    sitl.add_argument("--autopilot-hosts", type=int, help="with --count: autopilot processes sharing the K vehicles "
-                                                          "(default: one per core)")
-    sitl.add_argument("--process-per-vehicle", action="store_true", help="with --count: two processes per vehicle "
-                                                                          "instead of two for the whole swarm")
+    sitl.add_argument(
+        "--no-spin",
+        action="store_true",
+        help="both processes block in select instead of busy-polling when running fast",
+    )
+    sitl.add_argument(
+        "--count",
+        type=int,
+        default=1,
+        help="start K vehicles (instances N..N+K-1), sharing one SITL process and a few autopilot processes",
+    )
+    sitl.add_argument(
+        "--autopilot-hosts",
+        type=int,
+        help="with --count: autopilot processes sharing the K vehicles (default: one per core)",
+    )
+    sitl.add_argument(
+        "--process-per-vehicle",
+        action="store_true",
+        help="with --count: two processes per vehicle instead of two for the whole swarm",
+    )
     sitl.set_defaults(func=_cmd_sitl)
 
     ap = sub.add_parser("autopilot", help="run the autopilot process alone")
     _add_pair_options(ap, sim=False)
-    ap.add_argument("--duration", type=float, help="stop once the state of this simulated time is answered "
-                                                   "(the SITL's --duration: the end of the run, not a lost link)")
+    ap.add_argument(
+        "--duration",
+        type=float,
+        help="stop once the state of this simulated time is answered "
+        "(the SITL's --duration: the end of the run, not a lost link)",
+    )
     ap.set_defaults(func=_cmd_autopilot)
 
     sim = sub.add_parser("sim", help="run the SITL physics process alone")
@@ -447,8 +606,9 @@ def main(argv: list[str] | None = None) -> int:
         if "cannot bind" not in str(exc):
             raise
         # a child of `ppc-mav sitl` that lost a race for its port, or `ppc-mav autopilot` / `sim` alone
-        print(f"ppc-mav {args.command}: {exc}; another pair may be running: stop it, or use --instance N",
-              file=sys.stderr)
+        print(
+            f"ppc-mav {args.command}: {exc}; another pair may be running: stop it, or use --instance N", file=sys.stderr
+        )
         return 1
 
 

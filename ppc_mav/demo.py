@@ -46,7 +46,11 @@ class DemoFlight:
 
 FLIGHTS = (
     DemoFlight("paper_case1", "configs/paper_case1.toml", "the paper's Case 1 reference on the paper's attitude rig"),
-    DemoFlight("quad_step_gust", "configs/quad_step_gust.toml", "a 10 deg roll / 20 deg yaw step with a torque gust on the 6-DOF quadrotor"),
+    DemoFlight(
+        "quad_step_gust",
+        "configs/quad_step_gust.toml",
+        "a 10 deg roll / 20 deg yaw step with a torque gust on the 6-DOF quadrotor",
+    ),
 )
 
 
@@ -96,8 +100,9 @@ def _read_pair(pair: subprocess.Popen, lines: list[str]) -> None:
             print(line.rstrip(), file=sys.stderr, flush=True)
 
 
-def fly_and_analyse(flight: DemoFlight, out: Path, instance: int, speed: float, seconds: float | None,
-                    quiet: bool = False) -> dict:
+def fly_and_analyse(
+    flight: DemoFlight, out: Path, instance: int, speed: float, seconds: float | None, quiet: bool = False
+) -> dict:
     from tqdm import tqdm
 
     from .analysis.events import REFERENCE_NOTE, check_flew, read_events
@@ -114,22 +119,46 @@ def fly_and_analyse(flight: DemoFlight, out: Path, instance: int, speed: float, 
     log_path = out / "flight.tlog"
     if log_path.exists():
         log_path.unlink()
-    recorder = subprocess.Popen(_cli("log", "--out", str(log_path), "--instance", str(instance)),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    recorder = subprocess.Popen(
+        _cli("log", "--out", str(log_path), "--instance", str(instance)),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     pair = None
     try:
         time.sleep(0.8)  # listening before the vehicle's first datagram
         if recorder.poll() is not None:
             raise FlightFailed(f"the recorder did not start: {recorder.stderr.read().strip()}")
-        pair = subprocess.Popen(_cli("sitl", str(config), "--instance", str(instance), "--speed", str(speed),
-                                     "--autostart", "mission", "--duration", str(duration)),
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        pair = subprocess.Popen(
+            _cli(
+                "sitl",
+                str(config),
+                "--instance",
+                str(instance),
+                "--speed",
+                str(speed),
+                "--autostart",
+                "mission",
+                "--duration",
+                str(duration),
+            ),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         lines: list[str] = []
         reader = threading.Thread(target=_read_pair, args=(pair, lines), daemon=True)
         reader.start()
         clock = _LogClock(log_path)
-        with tqdm(total=round(duration, 1), unit="sim s", desc=flight.name, disable=quiet, file=sys.stderr,
-                  bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}]") as bar:
+        with tqdm(
+            total=round(duration, 1),
+            unit="sim s",
+            desc=flight.name,
+            disable=quiet,
+            file=sys.stderr,
+            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}]",
+        ) as bar:
             while pair.poll() is None:
                 time.sleep(0.2)
                 bar.update(round(min(clock.read(), duration), 1) - bar.n)  # the flight's own clock, from its log
@@ -157,32 +186,57 @@ def fly_and_analyse(flight: DemoFlight, out: Path, instance: int, speed: float, 
     ts, info = read_log(log_path)
     window = info.first_armed_s + min(scenario.run.transient_s, 0.5 * (info.last_s - info.first_armed_s))
     metrics = compute_metrics(ts, transient_s=window)
-    metrics.update({"scenario": flight.name, "config": flight.config, "log": str(log_path),
-                    "messages": info.messages, "torn_tail": info.torn_tail, "events": events.as_dict()})
+    metrics.update(
+        {
+            "scenario": flight.name,
+            "config": flight.config,
+            "log": str(log_path),
+            "messages": info.messages,
+            "torn_tail": info.torn_tail,
+            "events": events.as_dict(),
+        }
+    )
     save_timeseries(out / "timeseries.npz", ts)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    figures = write_figures(ts, out, title=flight.name, input_unit=getattr(scenario.make_model(), "input_units", "-"),
-                            steady_from_s=window)
+    figures = write_figures(
+        ts, out, title=flight.name, input_unit=getattr(scenario.make_model(), "input_units", "-"), steady_from_s=window
+    )
     print(f"\n{flight.name}: {flight.what}")
     for line in events.lines():
         print(line)
     print(REFERENCE_NOTE)
     print(summary_table(metrics))
     problem = check_flew(events, MODE)
-    return {"name": flight.name, "out": str(out), "figures": [str(f) for f in figures], "metrics": metrics,
-            "problem": problem}
+    return {
+        "name": flight.name,
+        "out": str(out),
+        "figures": [str(f) for f in figures],
+        "metrics": metrics,
+        "problem": problem,
+    }
 
 
-def run_demo(out: Path, instance: int = 0, speed: float = 0.0, seconds: float | None = None,
-             only: str | None = None, quiet: bool = False) -> int:
+def run_demo(
+    out: Path,
+    instance: int = 0,
+    speed: float = 0.0,
+    seconds: float | None = None,
+    only: str | None = None,
+    quiet: bool = False,
+) -> int:
     from .config import load_scenario
     from .ports import clash, pair_ports
 
     flights = [f for f in FLIGHTS if not only or f.name == only]
     ap = load_scenario(ROOT / flights[0].config).autopilot
     # the pair's ports and the recorder's (the ground-station port the vehicle sends to)
-    taken = clash(lambda i: pair_ports(ap.for_instance(i)) + [
-        (ap.for_instance(i).gcs_remote_port, "the recorder's ground-station port")], instance)
+    taken = clash(
+        lambda i: (
+            pair_ports(ap.for_instance(i))
+            + [(ap.for_instance(i).gcs_remote_port, "the recorder's ground-station port")]
+        ),
+        instance,
+    )
     if taken:
         print(f"ppc-mav demo: {taken}", file=sys.stderr)
         return 1
@@ -208,8 +262,10 @@ def run_demo(out: Path, instance: int = 0, speed: float = 0.0, seconds: float | 
     for r in results:
         m = r["metrics"]
         verdict = "held" if m["funnel_held"] else f"left at t = {m['first_violation_s']:.3f} s"
-        print(f"  {r['out']}/  flight.tlog, metrics.json, timeseries.npz, {len(r['figures'])} figures "
-              f"(prescribed bounds {verdict})")
+        print(
+            f"  {r['out']}/  flight.tlog, metrics.json, timeseries.npz, {len(r['figures'])} figures "
+            f"(prescribed bounds {verdict})"
+        )
     failed = [r for r in results if r["problem"]]
     for r in failed:
         print(f"ppc-mav demo: {r['name']} did not fly what it claims: {r['problem']}", file=sys.stderr)

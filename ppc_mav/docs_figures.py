@@ -85,26 +85,51 @@ def _replace_path(obj, parts, value):
 
 ROWS = (
     Row("case1", "Case 1 (`paper_case1.toml`, projection law)", "paper_case1.toml"),
-    Row("case1_inverse", "Case 1, `law = \"inverse\"` (`paper_case1_inverse_law.toml`)",
-        "paper_case1_inverse_law.toml", cheap=True),
+    Row(
+        "case1_inverse",
+        'Case 1, `law = "inverse"` (`paper_case1_inverse_law.toml`)',
+        "paper_case1_inverse_law.toml",
+        cheap=True,
+    ),
     Row("case2", "Case 2 (`paper_case2.toml`, u_b = 0.3), compiled engine", "paper_case2.toml", cheap=True),
     Row("case2_numpy", "Case 2, numpy engine", "paper_case2.toml", engine="numpy"),
-    Row("case2_inverse", "Case 2, `law = \"inverse\"`", "paper_case2.toml",
-        changes=(("controller_params.law", "inverse"),), cheap=True),
-    Row("case2_omega0", "Case 2, Omega = 0", "paper_case2.toml",
-        changes=(("plant_params.rotor_speed_sum_rad_s", 0.0),)),
-    Row("case2_omega2", "Case 2, Omega = 2 rad/s", "paper_case2.toml",
-        changes=(("plant_params.rotor_speed_sum_rad_s", 2.0),)),
-    Row("case2_omega5", "Case 2, Omega = 5 rad/s", "paper_case2.toml",
-        changes=(("plant_params.rotor_speed_sum_rad_s", 5.0),)),
-    Row("case2_no_gamma", "Case 2, `gamma_in_error = false`", "paper_case2.toml",
-        changes=(("controller_params.saturation.gamma_in_error", False),)),
-    Row("case2_physical", "Case 2, physical gyroscopic signs (`paper_case2_physical_gyro.toml`)",
-        "paper_case2_physical_gyro.toml"),
-    Row("case1_uncertain", "Case 1, uncertain inertias (`paper_case1_uncertain.toml`)",
-        "paper_case1_uncertain.toml"),
-    Row("baseline", "Baseline PID on Case 1 (`paper_case1_baseline.toml`)", "paper_case1_baseline.toml",
-        engine="numpy"),
+    Row(
+        "case2_inverse",
+        'Case 2, `law = "inverse"`',
+        "paper_case2.toml",
+        changes=(("controller_params.law", "inverse"),),
+        cheap=True,
+    ),
+    Row(
+        "case2_omega0", "Case 2, Omega = 0", "paper_case2.toml", changes=(("plant_params.rotor_speed_sum_rad_s", 0.0),)
+    ),
+    Row(
+        "case2_omega2",
+        "Case 2, Omega = 2 rad/s",
+        "paper_case2.toml",
+        changes=(("plant_params.rotor_speed_sum_rad_s", 2.0),),
+    ),
+    Row(
+        "case2_omega5",
+        "Case 2, Omega = 5 rad/s",
+        "paper_case2.toml",
+        changes=(("plant_params.rotor_speed_sum_rad_s", 5.0),),
+    ),
+    Row(
+        "case2_no_gamma",
+        "Case 2, `gamma_in_error = false`",
+        "paper_case2.toml",
+        changes=(("controller_params.saturation.gamma_in_error", False),),
+    ),
+    Row(
+        "case2_physical",
+        "Case 2, physical gyroscopic signs (`paper_case2_physical_gyro.toml`)",
+        "paper_case2_physical_gyro.toml",
+    ),
+    Row("case1_uncertain", "Case 1, uncertain inertias (`paper_case1_uncertain.toml`)", "paper_case1_uncertain.toml"),
+    Row(
+        "baseline", "Baseline PID on Case 1 (`paper_case1_baseline.toml`)", "paper_case1_baseline.toml", engine="numpy"
+    ),
 )
 
 
@@ -158,8 +183,9 @@ def measure_row(row: Row) -> dict:
         out["observer_rms"] = m["observer_rms_error"]
         if ts.delta_true is not None:
             late = ts.t >= s.run.transient_s
-            out["disturbance_amplitude"] = {n: float(np.max(np.abs(ts.delta_true[late, -1, i])))
-                                            for i, n in enumerate(ts.axis_names)}
+            out["disturbance_amplitude"] = {
+                n: float(np.max(np.abs(ts.delta_true[late, -1, i]))) for i, n in enumerate(ts.axis_names)
+            }
     if ts.w_norm is not None and np.any(np.isfinite(ts.w_norm)):
         out["max_w_norm"] = {n: float(np.nanmax(ts.w_norm[:, -1, i])) for i, n in enumerate(ts.axis_names)}
     return out
@@ -195,9 +221,12 @@ def measure_cap() -> dict:
     perf = base.performance
     ub = base.controller_params.saturation.bound
     authority = ub / p.inertia_kg_m2[2]
-    out = {"authority_rad_s2": authority, "roll_authority_rad_s2": ub * p.arm_length_m / p.inertia_kg_m2[0],
-           "gyro_rate_per_omega": p.rotor_inertia_kg_m2 / p.inertia_kg_m2[0],
-           "k2": list(base.controller_params.gains[1])}
+    out = {
+        "authority_rad_s2": authority,
+        "roll_authority_rad_s2": ub * p.arm_length_m / p.inertia_kg_m2[0],
+        "gyro_rate_per_omega": p.rotor_inertia_kg_m2 / p.inertia_kg_m2[0],
+        "k2": list(base.controller_params.gains[1]),
+    }
     for name, psi0 in (("plus", 9.0), ("minus", -9.0)):
         x0 = list(base.initial_state)
         x0[2] = psi0
@@ -213,10 +242,17 @@ def measure_cap() -> dict:
         d0 = s.make_plant().derivative(0.0, np.array(x0), np.zeros(3))[5]
         closing = -rho_d0 + np.sign(psi0) * e0_rate  # how fast |e| and its bound meet: -(rho - |e|)'(0)
         left, right = constant_rate_condition(rho0 - abs(psi0), closing, authority, d0, rho_dd0)
-        out[name] = {"psi0": psi0, "min_cap": cap.min_cap, "min_cap_t_s": cap.min_cap_t_s,
-                     "min_cap_samples": float(cap.cap[on][k]), "min_cap_samples_t_s": float(cap.t[on][k]),
-                     "infeasible_from_s": cap.infeasible_from_s,
-                     "closing_rate": float(closing), "condition_left": float(left), "condition_right": float(right)}
+        out[name] = {
+            "psi0": psi0,
+            "min_cap": cap.min_cap,
+            "min_cap_t_s": cap.min_cap_t_s,
+            "min_cap_samples": float(cap.cap[on][k]),
+            "min_cap_samples_t_s": float(cap.t[on][k]),
+            "infeasible_from_s": cap.infeasible_from_s,
+            "closing_rate": float(closing),
+            "condition_left": float(left),
+            "condition_right": float(right),
+        }
     return out
 
 
@@ -236,21 +272,57 @@ def measure_sweeps(figures: Path | None) -> dict:
         gyro = _sweep("sweep_case2_gyro.toml", Path(tmp))
     s = breaks["summary"]
     out["breaks"] = {
-        "runs": s["runs_done"], "held": s["funnel_held"], "diverged": s["diverged"],
-        "by_param": {c: {"values": t["values"], "held": t["held"], "runs": t["runs"]}
-                     for c, t in s["held_vs_param"].items()},
-        "nominal": {r["controller.ppc.law"]: r["funnel_held"] for r in breaks["rows"]
-                    if (r["omega_rad_s"], r["initial_roll_rad"], r["initial_pitch_rad"], r["initial_yaw_rad"],
-                        r["control_rate_hz"], r["plant_inertia"]) == (1.0, 4.5, 4.5, 9.0, 1000.0, 1.0)},
-        "plus_yaw_by_law_rate": _held_table(breaks["rows"], lambda r: r["initial_yaw_rad"] > 0,
-                                            ("controller.ppc.law", "control_rate_hz")),
+        "runs": s["runs_done"],
+        "held": s["funnel_held"],
+        "diverged": s["diverged"],
+        "by_param": {
+            c: {"values": t["values"], "held": t["held"], "runs": t["runs"]} for c, t in s["held_vs_param"].items()
+        },
+        "nominal": {
+            r["controller.ppc.law"]: r["funnel_held"]
+            for r in breaks["rows"]
+            if (
+                r["omega_rad_s"],
+                r["initial_roll_rad"],
+                r["initial_pitch_rad"],
+                r["initial_yaw_rad"],
+                r["control_rate_hz"],
+                r["plant_inertia"],
+            )
+            == (1.0, 4.5, 4.5, 9.0, 1000.0, 1.0)
+        },
+        "plus_yaw_by_law_rate": _held_table(
+            breaks["rows"], lambda r: r["initial_yaw_rad"] > 0, ("controller.ppc.law", "control_rate_hz")
+        ),
         # the paper's setting but for one quantity at a time
-        "paper_by_rate": _held_table(breaks["rows"], lambda r: (
-            r["omega_rad_s"], r["initial_roll_rad"], r["initial_pitch_rad"], r["initial_yaw_rad"],
-            r["plant_inertia"]) == (1.0, 4.5, 4.5, 9.0, 1.0), ("controller.ppc.law", "control_rate_hz")),
-        "mirrored_pitch_by_omega": _held_table(breaks["rows"], lambda r: (
-            r["initial_roll_rad"], r["initial_pitch_rad"], r["initial_yaw_rad"], r["control_rate_hz"],
-            r["plant_inertia"]) == (4.5, -4.5, 9.0, 1000.0, 1.0), ("controller.ppc.law", "omega_rad_s")),
+        "paper_by_rate": _held_table(
+            breaks["rows"],
+            lambda r: (
+                (
+                    r["omega_rad_s"],
+                    r["initial_roll_rad"],
+                    r["initial_pitch_rad"],
+                    r["initial_yaw_rad"],
+                    r["plant_inertia"],
+                )
+                == (1.0, 4.5, 4.5, 9.0, 1.0)
+            ),
+            ("controller.ppc.law", "control_rate_hz"),
+        ),
+        "mirrored_pitch_by_omega": _held_table(
+            breaks["rows"],
+            lambda r: (
+                (
+                    r["initial_roll_rad"],
+                    r["initial_pitch_rad"],
+                    r["initial_yaw_rad"],
+                    r["control_rate_hz"],
+                    r["plant_inertia"],
+                )
+                == (4.5, -4.5, 9.0, 1000.0, 1.0)
+            ),
+            ("controller.ppc.law", "omega_rad_s"),
+        ),
     }
     grid = {}
     for r in gyro["rows"]:
@@ -261,8 +333,9 @@ def measure_sweeps(figures: Path | None) -> dict:
         example = _sweep("sweep_case1_inertia.toml", Path(tmp))
     s = example["summary"]
     worst = s["worst_run"]
-    out["sweep_example"] = {k: s[k] for k in ("sweep", "runs_total", "runs_done", "funnel_held", "diverged",
-                                              "min_funnel_margin")}
+    out["sweep_example"] = {
+        k: s[k] for k in ("sweep", "runs_total", "runs_done", "funnel_held", "diverged", "min_funnel_margin")
+    }
     out["sweep_example"]["worst_run"] = worst
     out["sweep_example"]["worst_yaw_margin_at_t0"] = 1.0 - abs(worst["params"]["initial_yaw_rad"]) / 10.0
     if figures is not None:
@@ -294,8 +367,12 @@ def _figure_breaks(b: dict, path: Path) -> None:
         frac = [h / n for h, n in zip(t["held"], t["runs"])]
         x = np.arange(len(frac))
         ax.bar(x, frac, color="tab:blue", alpha=0.75)
-        ax.set_xticks(x, [f"{v:g}" if isinstance(v, float) else str(v) for v in t["values"]],
-                      rotation=45 if len(x) > 3 else 0, fontsize="small")
+        ax.set_xticks(
+            x,
+            [f"{v:g}" if isinstance(v, float) else str(v) for v in t["values"]],
+            rotation=45 if len(x) > 3 else 0,
+            fontsize="small",
+        )
         ax.set_xlabel(c.replace("controller.ppc.", ""), fontsize="small")
         ax.set_ylim(0.0, 1.0)
         ax.grid(True, axis="y", alpha=0.3)
@@ -332,8 +409,13 @@ def figure_cap(path: Path) -> None:
             with np.errstate(all="ignore"):
                 r = simulate(sl, engine="compiled")
             ts = r.timeseries
-            ax.plot(ts.t, 1.0 - np.abs(transformed_error(ts)[:, 2]), color=style, linewidth=1.0,
-                    label=f"1 - |z1| yaw, law {law}")
+            ax.plot(
+                ts.t,
+                1.0 - np.abs(transformed_error(ts)[:, 2]),
+                color=style,
+                linewidth=1.0,
+                label=f"1 - |z1| yaw, law {law}",
+            )
         ax.axhline(0.0, color="tab:red", linewidth=1.0)
         ax.set_ylim(-0.3, 0.35)
         ax.set_xlim(0.0, 1.0)
@@ -387,23 +469,28 @@ def _worst_window(r, key) -> str:
 
 
 def render_claims(d: dict) -> str:
-    head = ("| Run | Bounds held | Min margin `1 - |z1|` (axis, t) | First violation | max `|u|` applied "
-            "| max `|v|` commanded | RMS error 5-30 s (worst axis) | RMS error 20-30 s | Settled (`|e| < 1e-3`) "
-            "| Input reversals /s |")
+    head = (
+        "| Run | Bounds held | Min margin `1 - |z1|` (axis, t) | First violation | max `|u|` applied "
+        "| max `|v|` commanded | RMS error 5-30 s (worst axis) | RMS error 20-30 s | Settled (`|e| < 1e-3`) "
+        "| Input reversals /s |"
+    )
     lines = [head, "|" + "---|" * 10]
     for row in ROWS:
         r = d["rows"].get(row.key)
         if r is None:
             continue
-        margin = (f"{r['min_margin']:.4f} ({r['min_margin_axis']}, {r['min_margin_t_s']:.3f} s)"
-                  if r["min_margin"] is not None and r["min_margin"] > -1.0 else
-                  ("below -1" if r["min_margin"] is not None else "-"))
+        margin = (
+            f"{r['min_margin']:.4f} ({r['min_margin_axis']}, {r['min_margin_t_s']:.3f} s)"
+            if r["min_margin"] is not None and r["min_margin"] > -1.0
+            else ("below -1" if r["min_margin"] is not None else "-")
+        )
         lines.append(
             f"| {row.label} | {_verdict(r)} | {margin} | "
             f"{'none' if r['first_violation_s'] is None else format(r['first_violation_s'], '.3f') + ' s'} | "
             f"{_g(r['max_abs_u'], '.4g')} | {_g(r['max_abs_v'], '.4g')} | {_worst_window(r, '5-30')} | "
             f"{_worst_window(r, '20-30')} | {'never' if r['settled_s'] is None else format(r['settled_s'], '.2f') + ' s'} | "
-            f"{'-' if r['diverged_at_s'] is not None or r['reversals_per_s'] is None else format(r['reversals_per_s'], '.4g')} |")
+            f"{'-' if r['diverged_at_s'] is not None or r['reversals_per_s'] is None else format(r['reversals_per_s'], '.4g')} |"
+        )
     return "\n".join(lines)
 
 
@@ -432,13 +519,13 @@ def render_margin(d: dict) -> str:
         f"| Yaw margin of Case 2 | value |\n|---|---|\n"
         f"| cap: the best any input with `|u_psi| <= 0.3` can do (`analysis/feasibility.py`), at 1 kHz samples "
         f"| {cap['min_cap_samples']:.5f} at t = {cap['min_cap_samples_t_s']:.3f} s |\n"
-        f"| `law = \"inverse\"`, both engines | {rows['case2_inverse']['min_margin']:.5f} |\n"
+        f'| `law = "inverse"`, both engines | {rows["case2_inverse"]["min_margin"]:.5f} |\n'
         f"| projection law (48), compiled engine | {rows['case2']['min_margin']:.5f} |\n"
         f"| projection law (48), numpy engine | {rows['case2_numpy']['min_margin']:.5f} |\n"
         f"| projection law, {ROUNDING_RUNS} runs with the initial roll moved by multiples of "
         f"{ROUNDING_STEP_RAD:g} rad (min / median / max) "
         f"| {rnd['projection']['min']:.5f} / {rnd['projection']['median']:.5f} / {rnd['projection']['max']:.5f} |\n"
-        f"| `law = \"inverse\"`, the same {ROUNDING_RUNS} runs "
+        f'| `law = "inverse"`, the same {ROUNDING_RUNS} runs '
         f"| {rnd['inverse']['min']:.5f} / {rnd['inverse']['median']:.5f} / {rnd['inverse']['max']:.5f} |"
     )
 
@@ -467,19 +554,30 @@ def render_theorem3(d: dict) -> str:
 
 def render_breaks(d: dict) -> str:
     b = d["breaks"]
-    lines = [f"{b['runs']} runs of 10 s, {b['held']} held the bounds, {b['diverged']} diverged. "
-             f"The paper's own setting (Omega = 1, errors [4.5, 4.5, 9], 1 kHz, nominal inertia) held with "
-             + ", ".join(f"the {law} law: {'yes' if ok else 'no'}" for law, ok in sorted(b["nominal"].items()))
-             + ".", "", "| Swept | value: runs held / runs |", "|---|---|"]
+    lines = [
+        f"{b['runs']} runs of 10 s, {b['held']} held the bounds, {b['diverged']} diverged. "
+        f"The paper's own setting (Omega = 1, errors [4.5, 4.5, 9], 1 kHz, nominal inertia) held with "
+        + ", ".join(f"the {law} law: {'yes' if ok else 'no'}" for law, ok in sorted(b["nominal"].items()))
+        + ".",
+        "",
+        "| Swept | value: runs held / runs |",
+        "|---|---|",
+    ]
     for c, t in b["by_param"].items():
-        cells = ", ".join(f"{v:g}: {h}/{n}" if isinstance(v, float) else f"{v}: {h}/{n}"
-                          for v, h, n in zip(t["values"], t["held"], t["runs"]))
+        cells = ", ".join(
+            f"{v:g}: {h}/{n}" if isinstance(v, float) else f"{v}: {h}/{n}"
+            for v, h, n in zip(t["values"], t["held"], t["runs"])
+        )
         lines.append(f"| `{c}` | {cells} |")
     yaw = b["by_param"]["initial_yaw_rad"]
     minus = dict(zip(yaw["values"], yaw["held"])).get(-9.0)
-    lines += ["", "With psi0 = +9 only" + (" (psi0 = -9 never holds)" if minus == 0 else "")
-              + ", by law and control rate:", "",
-              "| law, control rate | runs held / runs |", "|---|---|"]
+    lines += [
+        "",
+        "With psi0 = +9 only" + (" (psi0 = -9 never holds)" if minus == 0 else "") + ", by law and control rate:",
+        "",
+        "| law, control rate | runs held / runs |",
+        "|---|---|",
+    ]
     for k, (h, n) in sorted(b["plus_yaw_by_law_rate"].items()):
         law, rate = k.split("|")
         lines.append(f"| {law}, {rate} Hz | {h}/{n} |")
@@ -492,20 +590,35 @@ def render_breaks(d: dict) -> str:
     omegas = sorted({float(k.split("|")[1]) for k in b["mirrored_pitch_by_omega"]})
     k2 = d["cap"]["k2"]
     poles = ", ".join(f"{1.0 - k * 4e-3:.2f}" for k in k2)
-    lines += ["", f"The control rate: with the command held over a step, `z_2` of `u = b^-1 w` obeys "
-              f"`z_2(k+1) ~ (1 - k2 dt) z_2(k)`, so the paper's k2 = {', '.join(f'{k:g}' for k in k2)} need "
-              f"`dt < 2/k2`, a loop faster than {max(k2) / 2:g} Hz. At 250 Hz the factors are {poles} (roll, "
-              f"pitch, yaw): roll and pitch grow by |1 - k2 dt| per step until the command overflows, which "
-              f"under saturation (u stays clipped, the plant stays finite) takes the same number of steps "
-              f"whatever Omega or the inertia, hence the same divergence time in every such run."]
-    lines += ["", "The paper's setting with one quantity changed: the control rate (left), and Omega from "
-              "errors [4.5, -4.5, 9] at 1 kHz (right):", "",
-              "| law | " + " | ".join(f"{r:g} Hz" for r in rates) + " | "
-              + " | ".join(f"[4.5, -4.5, 9], Omega = {o:g}" for o in omegas) + " |",
-              "|" + "---|" * (1 + len(rates) + len(omegas))]
+    lines += [
+        "",
+        f"The control rate: with the command held over a step, `z_2` of `u = b^-1 w` obeys "
+        f"`z_2(k+1) ~ (1 - k2 dt) z_2(k)`, so the paper's k2 = {', '.join(f'{k:g}' for k in k2)} need "
+        f"`dt < 2/k2`, a loop faster than {max(k2) / 2:g} Hz. At 250 Hz the factors are {poles} (roll, "
+        f"pitch, yaw): roll and pitch grow by |1 - k2 dt| per step until the command overflows, which "
+        f"under saturation (u stays clipped, the plant stays finite) takes the same number of steps "
+        f"whatever Omega or the inertia, hence the same divergence time in every such run.",
+    ]
+    lines += [
+        "",
+        "The paper's setting with one quantity changed: the control rate (left), and Omega from "
+        "errors [4.5, -4.5, 9] at 1 kHz (right):",
+        "",
+        "| law | "
+        + " | ".join(f"{r:g} Hz" for r in rates)
+        + " | "
+        + " | ".join(f"[4.5, -4.5, 9], Omega = {o:g}" for o in omegas)
+        + " |",
+        "|" + "---|" * (1 + len(rates) + len(omegas)),
+    ]
     for law in ("projection", "inverse"):
-        lines.append(f"| {law} | " + " | ".join(held(b["paper_by_rate"], law, f"{r:g}") for r in rates) + " | "
-                     + " | ".join(held(b["mirrored_pitch_by_omega"], law, f"{o:g}") for o in omegas) + " |")
+        lines.append(
+            f"| {law} | "
+            + " | ".join(held(b["paper_by_rate"], law, f"{r:g}") for r in rates)
+            + " | "
+            + " | ".join(held(b["mirrored_pitch_by_omega"], law, f"{o:g}") for o in omegas)
+            + " |"
+        )
     return "\n".join(lines)
 
 
@@ -517,8 +630,11 @@ def render_gyro(d: dict) -> str:
     for key in sorted(g, key=lambda k: (k.split("|")[0] != "+1", -float(k.split("|")[1]), k.split("|")[2])):
         sign, jr, law = key.split("|")
         signs = "(+, +) printed" if sign == "+1" else "(-, +) physical"
-        lines.append(f"| {signs}, Jr = {float(jr):g}, {law} | "
-                     + " | ".join("held" if g[key][f"{o:g}"] else "**fails**" for o in omegas) + " |")
+        lines.append(
+            f"| {signs}, Jr = {float(jr):g}, {law} | "
+            + " | ".join("held" if g[key][f"{o:g}"] else "**fails**" for o in omegas)
+            + " |"
+        )
     return "\n".join(lines)
 
 
@@ -571,7 +687,8 @@ def render_sweep_example(d: dict) -> str:
         "```\n"
         f"sweep {s['sweep']}: {s['runs_done']}/{s['runs_total']} runs (...)\n"
         f"funnel held: {held}/{s['runs_done']} runs ({100 * held / s['runs_done']:.1f} %)"
-        + (f", {s['diverged']} diverged" if s["diverged"] else "") + "\n"
+        + (f", {s['diverged']} diverged" if s["diverged"] else "")
+        + "\n"
         f"min funnel margin: min {q['min']:.3f}, 5 % {q['p05']:.3f}, median {q['median']:.3f}\n"
         f"worst run {w['run']}: margin {w['min_funnel_margin']:.3f}; {params}\n"
         "wall time ... s, ... runs/s\n"
@@ -580,14 +697,24 @@ def render_sweep_example(d: dict) -> str:
         f"machine. {'Every run held' if held == s['runs_done'] else f'{held} runs held'}: within +-20 % on each "
         f"axis of the plant's inertia and from initial errors up to 75 % (roll, pitch) and 80 % (yaw) of the "
         f"initial bound. The smallest margin, {w['min_funnel_margin']:.3f}, is "
-        + ("the one its initial yaw error leaves at t = 0" if abs(w["min_funnel_margin"] - s["worst_yaw_margin_at_t0"])
-           < 1e-3 else "reached after t = 0")
+        + (
+            "the one its initial yaw error leaves at t = 0"
+            if abs(w["min_funnel_margin"] - s["worst_yaw_margin_at_t0"]) < 1e-3
+            else "reached after t = 0"
+        )
         + f" (1 - |psi0|/rho0 = {s['worst_yaw_margin_at_t0']:.3f}).)"
     )
 
 
-BLOCKS = {"claims": render_claims, "steady": render_steady, "prose": render_prose, "margin": render_margin,
-          "theorem3": render_theorem3, "breaks": render_breaks, "gyro": render_gyro}
+BLOCKS = {
+    "claims": render_claims,
+    "steady": render_steady,
+    "prose": render_prose,
+    "margin": render_margin,
+    "theorem3": render_theorem3,
+    "breaks": render_breaks,
+    "gyro": render_gyro,
+}
 #: Blocks that live on another page than docs/paper-decisions.md.
 OTHER_PAGES = {"sweep_example": (SWEEPS_PAGE, render_sweep_example)}
 
@@ -635,15 +762,20 @@ def _clean(x):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m ppc_mav.docs_figures", description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help="rewrite docs/figures.json, the page's blocks and figures")
-    ap.add_argument("--render", action="store_true",
-                    help="measure nothing: rewrite the page's blocks from the stored docs/figures.json")
+    ap.add_argument(
+        "--render",
+        action="store_true",
+        help="measure nothing: rewrite the page's blocks from the stored docs/figures.json",
+    )
     args = ap.parse_args(argv)
     if args.render:
         data = json.loads(STORE.read_text())
         for page in PAGES:
             page.write_text(rewrite(page.read_text(), render(data, page)))
-        print(f"rendered {', '.join(str(p.relative_to(ROOT)) for p in PAGES)} from {STORE.relative_to(ROOT)}",
-              file=sys.stderr)
+        print(
+            f"rendered {', '.join(str(p.relative_to(ROOT)) for p in PAGES)} from {STORE.relative_to(ROOT)}",
+            file=sys.stderr,
+        )
         return 0
     text = json.dumps(_clean(measure(figures=FIGURES if args.write else None)), indent=1, sort_keys=True) + "\n"
     data = json.loads(text)  # render what the stored file renders to, exactly
@@ -655,8 +787,10 @@ def main(argv=None) -> int:
             page.write_text(rewrite(page.read_text(), blocks))
     if args.write:
         STORE.write_text(text)
-        print(f"wrote {STORE.relative_to(ROOT)}, {PAGE.relative_to(ROOT)} and {FIGURES.relative_to(ROOT)}/",
-              file=sys.stderr)
+        print(
+            f"wrote {STORE.relative_to(ROOT)}, {PAGE.relative_to(ROOT)} and {FIGURES.relative_to(ROOT)}/",
+            file=sys.stderr,
+        )
     return 0
 
 

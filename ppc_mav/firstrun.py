@@ -59,8 +59,11 @@ class Announcer:
 
     def _say(self) -> None:
         self.said.set()
-        print(f"{self.who}: compiling the {self.what}, first run only: about {ESTIMATE_S.get(self.what, 30)} s",
-              file=self.out, flush=True)
+        print(
+            f"{self.who}: compiling the {self.what}, first run only: about {ESTIMATE_S.get(self.what, 30)} s",
+            file=self.out,
+            flush=True,
+        )
 
     def start(self) -> Announcer:
         state = cached(self.kernels) if self.kernels else None
@@ -79,8 +82,11 @@ class Announcer:
         if self.timer is not None:
             self.timer.cancel()
         if self.said.is_set():
-            print(f"{self.who}: {self.what} compiled in {time.monotonic() - self.t0:.0f} s "
-                  "(cached for the next runs)", file=self.out, flush=True)
+            print(
+                f"{self.who}: {self.what} compiled in {time.monotonic() - self.t0:.0f} s (cached for the next runs)",
+                file=self.out,
+                flush=True,
+            )
         self.t0 = None
 
 

@@ -16,8 +16,9 @@ import sys
 import time
 
 
-def child_commands(config: str, instance: int, extra_sim: list[str], extra_ap: list[str] = (),
-                   count: int | None = None) -> list[list[str]]:
+def child_commands(
+    config: str, instance: int, extra_sim: list[str], extra_ap: list[str] = (), count: int | None = None
+) -> list[list[str]]:
     """The two children of one vehicle, or with ``count`` the two hosts of a
     swarm of instances ``instance``..``instance + count - 1``."""
     base = [sys.executable, "-m", "ppc_mav.cli"]
@@ -42,15 +43,26 @@ def host_ranges(instance: int, count: int, hosts: int) -> list[tuple[int, int]]:
 
 def describe(scenario, instance: int) -> str:
     ap = scenario.autopilot.for_instance(instance)
-    return (f"vehicle {instance}: sysid {ap.system_id}; connect a ground station to udp:{ap.remote_host}:{ap.gcs_remote_port} "
-            f"(e.g. mavproxy.py --master=udpin:0.0.0.0:{ap.gcs_remote_port}), MAVSDK to udpin://0.0.0.0:{ap.api_remote_port}; "
-            f"SITL link {ap.sim_remote_port} <-> {ap.sim_local_port}\n"
-            "  MAVProxy's 'mode NAME' fails for PX4 vehicles; in MAVProxy type 'long DO_SET_MODE 1 6' (OFFBOARD), "
-            "'long DO_SET_MODE 1 4 3' (HOLD), 'long DO_SET_MODE 1 7' (STABILIZED); or use 'ppc-mav gcs mode NAME'")
+    return (
+        f"vehicle {instance}: sysid {ap.system_id}; connect a ground station to udp:{ap.remote_host}:{ap.gcs_remote_port} "
+        f"(e.g. mavproxy.py --master=udpin:0.0.0.0:{ap.gcs_remote_port}), MAVSDK to udpin://0.0.0.0:{ap.api_remote_port}; "
+        f"SITL link {ap.sim_remote_port} <-> {ap.sim_local_port}\n"
+        "  MAVProxy's 'mode NAME' fails for PX4 vehicles; in MAVProxy type 'long DO_SET_MODE 1 6' (OFFBOARD), "
+        "'long DO_SET_MODE 1 4 3' (HOLD), 'long DO_SET_MODE 1 7' (STABILIZED); or use 'ppc-mav gcs mode NAME'"
+    )
 
 
-def run_pair(config: str, scenario, instance: int, count: int, extra_sim: list[str], extra_ap: list[str] = (),
-             grace_s: float = 3.0, shared: bool = False, autopilot_hosts: int = 1) -> int:
+def run_pair(
+    config: str,
+    scenario,
+    instance: int,
+    count: int,
+    extra_sim: list[str],
+    extra_ap: list[str] = (),
+    grace_s: float = 3.0,
+    shared: bool = False,
+    autopilot_hosts: int = 1,
+) -> int:
     from .ports import clash, pair_ports
 
     taken = clash(lambda i: pair_ports(scenario.autopilot.for_instance(i)), instance, count)

@@ -18,10 +18,12 @@ from pathlib import Path
 def pair_ports(ap_cfg) -> list[tuple[int, str]]:
     """The local UDP ports one autopilot/SITL pair binds, with what each is for
     (``ap_cfg``: the instance's :class:`~ppc_mav.autopilot.config.AutopilotConfig`)."""
-    return [(ap_cfg.gcs_local_port, "the autopilot's ground-station link"),
-            (ap_cfg.api_local_port, "the autopilot's offboard-API link"),
-            (ap_cfg.sim_local_port, "the autopilot's SITL link"),
-            (ap_cfg.sim_remote_port, "the SITL's link")]
+    return [
+        (ap_cfg.gcs_local_port, "the autopilot's ground-station link"),
+        (ap_cfg.api_local_port, "the autopilot's offboard-API link"),
+        (ap_cfg.sim_local_port, "the autopilot's SITL link"),
+        (ap_cfg.sim_remote_port, "the SITL's link"),
+    ]
 
 
 def in_use(port: int, host: str = "127.0.0.1") -> bool:
@@ -77,8 +79,14 @@ def clash(ports_of, instance: int, count: int = 1) -> str | None:
             if in_use(port):
                 who = holder(port)
                 by = f" by {who}" if who else " (by another process)"
-                free = next((j for j in range(instance + 1, instance + 64)
-                             if not any(in_use(p) for k in range(j, j + count) for p, _ in ports_of(k))), None)
+                free = next(
+                    (
+                        j
+                        for j in range(instance + 1, instance + 64)
+                        if not any(in_use(p) for k in range(j, j + count) for p, _ in ports_of(k))
+                    ),
+                    None,
+                )
                 hint = f"; stop that, or use --instance {free}" if free is not None else "; stop that"
                 return f"UDP port {port} ({what}, instance {i}) is in use{by}{hint}"
     return None

@@ -33,12 +33,18 @@ def commands(out: Path, instance: int) -> dict[str, tuple[str, list[str]]]:
     """name -> (as the README writes it, argv)."""
     return {
         "demo": ("ppc-mav demo", PPC + ["demo", "--out", str(out / "demo"), "--instance", str(instance), "--quiet"]),
-        "run_case1": ("ppc-mav run configs/paper_case1.toml",
-                      PPC + ["run", "configs/paper_case1.toml", "--out", str(out / "c1"), "--quiet"]),
-        "run_case2": ("ppc-mav run configs/paper_case2.toml",
-                      PPC + ["run", "configs/paper_case2.toml", "--out", str(out / "c2"), "--quiet"]),
-        "sweep": ("ppc-mav sweep configs/sweep_case1_inertia.toml",
-                  PPC + ["sweep", "configs/sweep_case1_inertia.toml", "--out", str(out / "sweep"), "--quiet"]),
+        "run_case1": (
+            "ppc-mav run configs/paper_case1.toml",
+            PPC + ["run", "configs/paper_case1.toml", "--out", str(out / "c1"), "--quiet"],
+        ),
+        "run_case2": (
+            "ppc-mav run configs/paper_case2.toml",
+            PPC + ["run", "configs/paper_case2.toml", "--out", str(out / "c2"), "--quiet"],
+        ),
+        "sweep": (
+            "ppc-mav sweep configs/sweep_case1_inertia.toml",
+            PPC + ["sweep", "configs/sweep_case1_inertia.toml", "--out", str(out / "sweep"), "--quiet"],
+        ),
         "bench_smoke": ("ppc-mav bench --smoke", PPC + ["bench", "--smoke"]),
         "bench": ("ppc-mav bench", PPC + ["bench"]),
         "tests": ("python -m pytest -q", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"]),
@@ -68,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         table = commands(tmp / "out", args.instance)
-        names = args.only or ["demo", "run_case1", "run_case2", "sweep", "bench_smoke"] + (["tests"] if args.tests else [])
+        names = args.only or ["demo", "run_case1", "run_case2", "sweep", "bench_smoke"] + (
+            ["tests"] if args.tests else []
+        )
         for name in names:
             shown, cmd = table[name]
             cache = tempfile.mkdtemp(dir=tmp, prefix=f"numba-{name}-")
@@ -77,15 +85,19 @@ def main(argv: list[str] | None = None) -> int:
             # a fresh output folder: a sweep given its old one would resume and fly nothing
             warm, rc2, tail2 = timed(commands(tmp / "out-warm", args.instance)[name][1], cache)
             rows.append((shown, cold, warm, filled, rc1, rc2))
-            print(f"{shown}: cold {cold:.1f} s (exit {rc1}, {filled} cache files written), warm {warm:.1f} s "
-                  f"(exit {rc2})", file=sys.stderr, flush=True)
+            print(
+                f"{shown}: cold {cold:.1f} s (exit {rc1}, {filled} cache files written), warm {warm:.1f} s "
+                f"(exit {rc2})",
+                file=sys.stderr,
+                flush=True,
+            )
             for rc, tail in ((rc1, tail1), (rc2, tail2)):
                 if rc:
                     print(f"  failed: {tail}", file=sys.stderr)
     print(f"{os.cpu_count()} cores, Python {sys.version.split()[0]}")
     print("| command | first run (cold numba cache) | later runs |")
     print("|---|---|---|")
-    for shown, cold, warm, filled, rc1, rc2 in rows:
+    for shown, cold, warm, _filled, rc1, rc2 in rows:
         bad = "" if rc1 == rc2 == 0 else " (failed)"
         print(f"| `{shown}` | {cold:.0f} s | {warm:.0f} s{bad} |")
     return 0 if all(r[4] == r[5] == 0 for r in rows) else 1

@@ -72,8 +72,15 @@ class Rig:
         euler = self.x[:3]
         delta = self.plant.true_lumped(t, self.x, np.asarray(u[:3], dtype=float), self.model)[1]
         rates = euler_rates_to_body_rates(tuple(euler), tuple(self.x[3:]))
-        return {"q": euler_to_quat(*euler), "body_rates": rates, "euler": euler, "euler_rates": self.x[3:],
-                "delta2": delta, "position": np.zeros(3), "velocity": np.zeros(3)}
+        return {
+            "q": euler_to_quat(*euler),
+            "body_rates": rates,
+            "euler": euler,
+            "euler_rates": self.x[3:],
+            "delta2": delta,
+            "position": np.zeros(3),
+            "velocity": np.zeros(3),
+        }
 
     def state(self):
         return self.x.copy()
@@ -124,8 +131,15 @@ class Quadrotor:
     def truth(self, t, u):
         euler, rates = self.attitude()
         pos, vel = self.position()
-        return {"q": np.array(quad.QuadrotorPlant.quaternion(self.x)), "body_rates": rates, "euler": euler,
-                "euler_rates": np.array(self.euler_rates()), "delta2": self._delta2, "position": pos, "velocity": vel}
+        return {
+            "q": np.array(quad.QuadrotorPlant.quaternion(self.x)),
+            "body_rates": rates,
+            "euler": euler,
+            "euler_rates": np.array(self.euler_rates()),
+            "delta2": self._delta2,
+            "position": pos,
+            "velocity": vel,
+        }
 
     def state(self):
         return self.x.copy()

@@ -46,8 +46,6 @@ def _same_length(obj: object, names: tuple[str, ...]) -> None:
         raise ValueError(f"{', '.join(names)} must have the same length, got lengths {lengths}")
 
 
-
-
 class Sinusoids(NamedTuple):
     """A time-only disturbance as ``d_j(t) = c_j + sum_h a_jh sin(w_jh t + p_jh)``.
 
@@ -107,8 +105,10 @@ class PaperDisturbance:
     def as_sinusoids(self) -> Sinusoids:
         """cos on roll and yaw: cos(w t) = sin(w t + pi/2)."""
         return Sinusoids(
-            np.zeros(3), np.array(self.amplitude)[:, None],
-            np.array(self.frequency_rad_s)[:, None], np.array([[math.pi / 2], [0.0], [math.pi / 2]]),
+            np.zeros(3),
+            np.array(self.amplitude)[:, None],
+            np.array(self.frequency_rad_s)[:, None],
+            np.array([[math.pi / 2], [0.0], [math.pi / 2]]),
         )
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:

@@ -119,7 +119,9 @@ class Gnss:
         z += p.vertical_std_m * noise[2]
         lat, lon, alt = p.home.to_global((x, y, z))
         vel = tuple(float(v) + p.velocity_std_m_s * float(n) for v, n in zip(velocity_ned_m_s, noise[3:]))
-        return GnssFix(t, FIX_3D, p.satellites, lat, lon, alt, vel, p.horizontal_std_m, p.vertical_std_m, p.hdop, p.vdop)
+        return GnssFix(
+            t, FIX_3D, p.satellites, lat, lon, alt, vel, p.horizontal_std_m, p.vertical_std_m, p.hdop, p.vdop
+        )
 
 
 # --------------------------------------------------------------------- barometer

@@ -11,7 +11,7 @@ same shape as ``x`` (seconds, state units per second); its result is only read.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -39,7 +39,6 @@ import sys
 import time
 
 import numpy as np
-
 from pymavlink.dialects.v20 import common as M
 
 from ppc_mav.kernels import rig_step
@@ -67,8 +66,16 @@ class Sitl:
     """``spin_yield``: give the core away after each empty poll while
     busy-polling for the answer (see ``ppc_mav.autopilot.process.Autopilot``)."""
 
-    def __init__(self, scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int,
-                 spin_yield: bool = True, actuator_port: int | None = None):
+    def __init__(
+        self,
+        scenario,
+        sitl_cfg,
+        local_port: int,
+        autopilot_port: int,
+        system_id: int,
+        spin_yield: bool = True,
+        actuator_port: int | None = None,
+    ):
         self.spin_yield = spin_yield
         if scenario.vehicle_model != "paper_attitude":
             raise ValueError(f"the SITL flies attitude models ('paper_attitude'); got {scenario.vehicle_model!r}")
@@ -78,28 +85,40 @@ class Sitl:
         self.dt = 1.0 / scenario.run.control_rate_hz
         self.substeps = scenario.run.physics_substeps
         if sitl_cfg.airframe == "quadrotor":
-            self.air = Quadrotor(sitl_cfg.quadrotor, self.model, tuple(scenario.initial_state[:3]),
-                                 sitl_cfg.initial_position_ned_m, scenario.wind)
+            self.air = Quadrotor(
+                sitl_cfg.quadrotor,
+                self.model,
+                tuple(scenario.initial_state[:3]),
+                sitl_cfg.initial_position_ned_m,
+                scenario.wind,
+            )
         else:
             self.air = Rig(scenario.make_plant(), self.model, scenario.initial_state, step_kernel=compiled_rig_kernel())
             if self.air.step_kernel is not None:  # compile (or load the cache) now, not at the first step
                 from ppc_mav.firstrun import compiling
 
                 with compiling("sitl", "rig physics", (self.air.step_kernel,)):
-                    Rig(scenario.make_plant(), self.model, scenario.initial_state,
-                        step_kernel=self.air.step_kernel).advance(0.0, np.zeros(3), self.dt, 1, True)
+                    Rig(
+                        scenario.make_plant(), self.model, scenario.initial_state, step_kernel=self.air.step_kernel
+                    ).advance(0.0, np.zeros(3), self.dt, 1, True)
         self.k = 0
         self.u = np.zeros(self.air.inputs)
         # actuator commands from the configured autopilot address only (or the
         # proxy configured in its place): any other process on the machine
         # could otherwise fly, arm or break the physics; the rest are counted
-        self.link = UdpEndpoint(("127.0.0.1", local_port), ("127.0.0.1", autopilot_port), name="sitl",
-                                accept_from=("127.0.0.1", actuator_port or autopilot_port))
+        self.link = UdpEndpoint(
+            ("127.0.0.1", local_port),
+            ("127.0.0.1", autopilot_port),
+            name="sitl",
+            accept_from=("127.0.0.1", actuator_port or autopilot_port),
+        )
         self.foreign_reported = False
         self.codec = Codec(system_id, 1)
         self.fast = LockstepCodec(self.codec)  # the state and actuator messages; the rest through self.codec
         self.truth_codec = Codec(system_id, TRUTH_COMPONENT)
-        self.noise = RateNoise(sitl_cfg.rate_noise_std_rad_s, sitl_cfg.noise_seed) if sitl_cfg.rate_noise_std_rad_s > 0 else None
+        self.noise = (
+            RateNoise(sitl_cfg.rate_noise_std_rad_s, sitl_cfg.noise_seed) if sitl_cfg.rate_noise_std_rad_s > 0 else None
+        )
         self.delay = TransportDelay(sitl_cfg.transport_delay_steps) if sitl_cfg.transport_delay_steps > 0 else None
         self.truth_every = max(1, int(round(scenario.run.control_rate_hz / sitl_cfg.truth_rate_hz)))
         self.running = True
@@ -146,10 +165,22 @@ class Sitl:
         tr = self.air.truth(self.t, self.u)
         data = pack_floats(TRUTH, tr)
         vel_cm = [int(max(-32767, min(32767, round(100 * v)))) for v in tr["velocity"]]
-        return (self.truth_codec.encode(mav.hil_state_quaternion_encode(
-                    self.t_us(), [float(v) for v in tr["q"]], *tr["body_rates"], 0, 0,
-                    int(round(-1000 * tr["position"][2])), *vel_cm, 0, 0, 0, 0, 0))
-                + self.truth_codec.encode(mav.debug_float_array_encode(self.t_us(), b"TRUTH", 1, data)))
+        return self.truth_codec.encode(
+            mav.hil_state_quaternion_encode(
+                self.t_us(),
+                [float(v) for v in tr["q"]],
+                *tr["body_rates"],
+                0,
+                0,
+                int(round(-1000 * tr["position"][2])),
+                *vel_cm,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        ) + self.truth_codec.encode(mav.debug_float_array_encode(self.t_us(), b"TRUTH", 1, data))
 
     def send_state(self) -> None:
         self.link.send(self.state_datagram())
@@ -185,8 +216,12 @@ class Sitl:
     def _report_foreign(self) -> None:
         if self.link.foreign and not self.foreign_reported:
             self.foreign_reported = True
-            print(f"sitl: rejecting datagrams from addresses other than the autopilot's {self.link.accept_from} "
-                  "(counted; see the summary at exit)", file=sys.stderr, flush=True)
+            print(
+                f"sitl: rejecting datagrams from addresses other than the autopilot's {self.link.accept_from} "
+                "(counted; see the summary at exit)",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def _spin_for(self, stamp: int, spin_s: float):
         """Busy-poll for the answer up to ``spin_s`` (see AutopilotConfig.spin_us).
@@ -218,10 +253,17 @@ class Sitl:
                 # Keep the last sane state rather than send garbage or crash.
                 self.air.x = before
                 self.diverged_at = self.t
-                self.diverged_frame = self.codec.encode(self.codec.mav.heartbeat_encode(
-                    M.MAV_TYPE_GENERIC, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_EMERGENCY))
-                print(f"sitl: the physics diverged at t = {self.t:.3f} s (|state| > {DIVERGED:g}); "
-                      "holding the last finite state", file=sys.stderr, flush=True)
+                self.diverged_frame = self.codec.encode(
+                    self.codec.mav.heartbeat_encode(
+                        M.MAV_TYPE_GENERIC, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_EMERGENCY
+                    )
+                )
+                print(
+                    f"sitl: the physics diverged at t = {self.t:.3f} s (|state| > {DIVERGED:g}); "
+                    "holding the last finite state",
+                    file=sys.stderr,
+                    flush=True,
+                )
         self.k += 1
 
     # ------------------------------------------------------------------
@@ -247,11 +289,17 @@ class Sitl:
                     if now - waited_since > self.cfg.quiet_timeout_s and not self.quiet_reported:
                         self.quiet_reported = True
                         if self.first_step_wall is None:  # start-up (a first run compiles): not a lost link
-                            print("sitl: waiting for the autopilot's first answer before the first step",
-                                  file=sys.stderr, flush=True)
+                            print(
+                                "sitl: waiting for the autopilot's first answer before the first step",
+                                file=sys.stderr,
+                                flush=True,
+                            )
                         else:
-                            print(f"sitl: autopilot quiet for {now - waited_since:.1f} s; holding at "
-                                  f"t = {self.t:.3f} s", file=sys.stderr, flush=True)
+                            print(
+                                f"sitl: autopilot quiet for {now - waited_since:.1f} s; holding at t = {self.t:.3f} s",
+                                file=sys.stderr,
+                                flush=True,
+                            )
                     continue
                 if self.quiet_reported:
                     self.quiet_reported = False
@@ -285,11 +333,20 @@ class Sitl:
         return digest
 
 
-def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: int,
-         duration_s: float | None = None, record: str | None = None, spin_yield: bool = True,
-         actuator_port: int | None = None) -> int:
-    sim = Sitl(scenario, sitl_cfg, local_port, autopilot_port, system_id, spin_yield=spin_yield,
-               actuator_port=actuator_port)
+def main(
+    scenario,
+    sitl_cfg,
+    local_port: int,
+    autopilot_port: int,
+    system_id: int,
+    duration_s: float | None = None,
+    record: str | None = None,
+    spin_yield: bool = True,
+    actuator_port: int | None = None,
+) -> int:
+    sim = Sitl(
+        scenario, sitl_cfg, local_port, autopilot_port, system_id, spin_yield=spin_yield, actuator_port=actuator_port
+    )
     sim.keep_log = bool(record)
 
     def stop(signum, frame):
@@ -299,8 +356,10 @@ def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: in
     signal.signal(signal.SIGINT, stop)
     mode = "lockstep" if sitl_cfg.lockstep else "free-running"
     pace = "as fast as possible" if sitl_cfg.speed == 0 else f"{sitl_cfg.speed:g}x real time"
-    sys.stdout.write(f"sitl: {sitl_cfg.airframe} at {scenario.run.control_rate_hz:g} Hz, {mode}, {pace}; "
-                     f"udp {local_port} <-> autopilot {autopilot_port}\n")  # one write: stdout is shared
+    sys.stdout.write(
+        f"sitl: {sitl_cfg.airframe} at {scenario.run.control_rate_hz:g} Hz, {mode}, {pace}; "
+        f"udp {local_port} <-> autopilot {autopilot_port}\n"
+    )  # one write: stdout is shared
     sys.stdout.flush()
     steps = None if duration_s is None else int(round(duration_s * scenario.run.control_rate_hz))
     try:
@@ -318,7 +377,11 @@ def main(scenario, sitl_cfg, local_port: int, autopilot_port: int, system_id: in
         steady = ""
         if sim.first_step_wall is not None and sim.k > 1 and end > sim.first_step_wall:
             steady = f"; steady {(sim.k - 1) / (end - sim.first_step_wall):.0f} steps/s after the first answer"
-        print(f"sitl stopped at t = {sim.t:.3f} s after {sim.k} steps in {wall:.3f} s wall "
-              f"({rate:.0f} steps/s, {sim.t / wall if wall > 0 else 0:.2f}x real time; {sim.repeats} repeated states"
-              f"{steady}; {sim.link.foreign} datagrams from other addresses rejected)", file=sys.stderr, flush=True)
+        print(
+            f"sitl stopped at t = {sim.t:.3f} s after {sim.k} steps in {wall:.3f} s wall "
+            f"({rate:.0f} steps/s, {sim.t / wall if wall > 0 else 0:.2f}x real time; {sim.repeats} repeated states"
+            f"{steady}; {sim.link.foreign} datagrams from other addresses rejected)",
+            file=sys.stderr,
+            flush=True,
+        )
     return 0

@@ -79,8 +79,11 @@ class SwarmSitl:
                         continue
                     if s.quiet_reported:
                         s.quiet_reported = False
-                        print(f"sitl {s.codec.mav.srcSystem}: autopilot back at t = {s.t:.3f} s",
-                              file=sys.stderr, flush=True)
+                        print(
+                            f"sitl {s.codec.mav.srcSystem}: autopilot back at t = {s.t:.3f} s",
+                            file=sys.stderr,
+                            flush=True,
+                        )
                     if s.first_step_wall is None:
                         s.first_step_wall = time.monotonic()
                         if speed > 0:
@@ -122,8 +125,12 @@ class SwarmSitl:
             s.repeats += 1
             if now - waited[i] > self.cfg.quiet_timeout_s and not s.quiet_reported:
                 s.quiet_reported = True
-                print(f"sitl {s.codec.mav.srcSystem}: autopilot quiet for {now - waited[i]:.1f} s; "
-                      f"holding at t = {s.t:.3f} s", file=sys.stderr, flush=True)
+                print(
+                    f"sitl {s.codec.mav.srcSystem}: autopilot quiet for {now - waited[i]:.1f} s; "
+                    f"holding at t = {s.t:.3f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
     def close(self) -> None:
         for s in self.sims:
@@ -144,11 +151,15 @@ class SwarmSitl:
                 first = s.first_step_wall if first is None else min(first, s.first_step_wall)
                 last = stop if last is None else max(last, stop)
                 steps += s.k - 1
-            lines.append(f"sitl {s.codec.mav.srcSystem}: stopped at t = {s.t:.3f} s after {s.k} steps "
-                         f"({s.repeats} repeated states{steady})")
+            lines.append(
+                f"sitl {s.codec.mav.srcSystem}: stopped at t = {s.t:.3f} s after {s.k} steps "
+                f"({s.repeats} repeated states{steady})"
+            )
         rate = steps / (last - first) if first is not None and last > first else 0.0
-        lines.append(f"sitl swarm: {len(self.sims)} vehicles, {rate:.0f} vehicle-steps/s in all, slowest vehicle "
-                     f"{worst if worst is not None else 0.0:.2f}x real time")
+        lines.append(
+            f"sitl swarm: {len(self.sims)} vehicles, {rate:.0f} vehicle-steps/s in all, slowest vehicle "
+            f"{worst if worst is not None else 0.0:.2f}x real time"
+        )
         return lines
 
 
@@ -173,8 +184,11 @@ def main(scenario, sitl_cfg, links, duration_s: float | None = None, record: str
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     pace = "as fast as possible" if sitl_cfg.speed == 0 else f"{sitl_cfg.speed:g}x real time"
-    print(f"sitl swarm: {len(links)} {sitl_cfg.airframe}s at {scenario.run.control_rate_hz:g} Hz, lockstep, {pace}; "
-          f"udp {links[0][0]}..{links[-1][0]} <-> autopilots {links[0][1]}..{links[-1][1]}", flush=True)
+    print(
+        f"sitl swarm: {len(links)} {sitl_cfg.airframe}s at {scenario.run.control_rate_hz:g} Hz, lockstep, {pace}; "
+        f"udp {links[0][0]}..{links[-1][0]} <-> autopilots {links[0][1]}..{links[-1][1]}",
+        flush=True,
+    )
     steps = None if duration_s is None else round(duration_s * scenario.run.control_rate_hz)
     try:
         swarm.run(max_steps=steps)

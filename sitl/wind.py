@@ -24,7 +24,6 @@ from functools import cached_property
 import numpy as np
 
 from .checks import floats, readonly
-
 from .disturbances import Sinusoids
 
 __all__ = ["ConstantTorque", "SinusoidTorque", "GustTorque", "TurbulenceTorque", "WIND"]
@@ -53,8 +52,6 @@ def _integer(obj: object, name: str, minimum: int) -> int:
     out = int(value)
     object.__setattr__(obj, name, out)
     return out
-
-
 
 
 @dataclass(frozen=True)

@@ -92,8 +92,9 @@ class Flight:
 
     def local_position(self) -> VehicleLocalPosition:
         p, v = self.plant.position()
-        return VehicleLocalPosition(self.t, tuple(p.tolist()), tuple(v.tolist()), self.acc_filter.acceleration,
-                                    heading_rad=float(self.euler[2]))
+        return VehicleLocalPosition(
+            self.t, tuple(p.tolist()), tuple(v.tolist()), self.acc_filter.acceleration, heading_rad=float(self.euler[2])
+        )
 
     # ------------------------------------------------------------------
     def _position_step(self, dt_pos):
@@ -112,8 +113,12 @@ class Flight:
         # asked for; its position controller idles at "maybe landed" while
         # landing. Idle: level, minimum thrust, integrators reset.
         waiting = landed and not posctl.wants_takeoff(sp, lpos)
-        touching_down = self.detected is not None and self.detected.maybe_landed and self.nav.phase != "takeoff" \
+        touching_down = (
+            self.detected is not None
+            and self.detected.maybe_landed
+            and self.nav.phase != "takeoff"
             and (self.nav.phase == "land" or self.nav.task.__class__.__name__ == "_Idle")
+        )
         if waiting or touching_down:
             thrust = self.pos_params.thr_min
             euler_sp = np.array([0.0, 0.0, att.yaw_rad])
@@ -124,13 +129,25 @@ class Flight:
         # hover thrust: only in air (the ground holds the vehicle up)
         if self.detected is not None and not self.detected.ground_contact and -p[2] > 0.3:
             tv = thrust * math.cos(self.euler[0]) * math.cos(self.euler[1])
-            self.hte = posctl.estimate_hover_thrust(self.hte_params, self.hte, tv, self.acc_filter.acceleration[2], dt_pos)
+            self.hte = posctl.estimate_hover_thrust(
+                self.hte_params, self.hte, tv, self.acc_filter.acceleration[2], dt_pos
+            )
             self.pc_state = posctl.PositionControlState(self.pc_state.vel_int, self.hte.hover_thrust)
         rates_xy = float(math.hypot(self.body_rates[0], self.body_rates[1]))
         self.detected, self.ld_state = ldet.update(
-            self.ld_params, self.ld_state, self.t, armed=True, lpos=lpos, rates_xy_rad_s=rates_xy, thrust=thrust,
-            hover_thrust=self.pc_state.hover_thrust, climb_rate_controlled=True,
-            setpoint_vz_m_s=sp.velocity_ned_m_s[2] if math.isfinite(sp.velocity_ned_m_s[2]) else out.velocity_sp_ned_m_s[2])
+            self.ld_params,
+            self.ld_state,
+            self.t,
+            armed=True,
+            lpos=lpos,
+            rates_xy_rad_s=rates_xy,
+            thrust=thrust,
+            hover_thrust=self.pc_state.hover_thrust,
+            climb_rate_controlled=True,
+            setpoint_vz_m_s=sp.velocity_ned_m_s[2]
+            if math.isfinite(sp.velocity_ned_m_s[2])
+            else out.velocity_sp_ned_m_s[2],
+        )
         return sp
 
     def run(self, seconds: float, until=None):

@@ -26,16 +26,20 @@ def _arrays(n_samples: int = 10001, *, n_sub: int = 2, observer: bool = True) ->
     e = 0.5 * np.exp(-t)[:, None] * np.ones((1, m))
     rho = ((1.0 - 0.05) * np.exp(-0.5 * t) + 0.05)[:, None] * np.ones((1, m))
     u = np.tile(np.cos(t)[:, None], (1, m))
-    arrays = dict(t=t, y=yd + e, yd=yd, chi_lower=-rho, chi_upper=rho, u=u, v=u.copy(),
-                  u_bound=np.nan, axis_names=np.array(AXES))
+    arrays = dict(
+        t=t, y=yd + e, yd=yd, chi_lower=-rho, chi_upper=rho, u=u, v=u.copy(), u_bound=np.nan, axis_names=np.array(AXES)
+    )
     if observer:
         delta_true = np.ones((n_samples, n_sub, m))
         delta_hat = np.full((n_samples, n_sub, m), np.nan)
         # Subsystem n is observed with a constant offset per axis.
         delta_hat[:, -1, :] = delta_true[:, -1, :] + np.array([0.1, 0.2, 0.3])
-        arrays.update(delta_true=delta_true, delta_hat=delta_hat,
-                      z=np.zeros((n_samples, n_sub, m)),
-                      w_norm=np.where(np.isnan(delta_hat), np.nan, 1.0))
+        arrays.update(
+            delta_true=delta_true,
+            delta_hat=delta_hat,
+            z=np.zeros((n_samples, n_sub, m)),
+            w_norm=np.where(np.isnan(delta_hat), np.nan, 1.0),
+        )
     return arrays
 
 
@@ -61,10 +65,12 @@ def _assert_json_clean(obj) -> None:
             assert x is None or isinstance(x, (bool, int, float, str)), type(x)
             if isinstance(x, float):
                 assert math.isfinite(x)
+
     walk(obj)
 
 
 # --------------------------------------------------------------- funnel -----
+
 
 def test_funnel_held_and_margin_of_decaying_error():
     ts = _ts()
@@ -131,6 +137,7 @@ def test_funnel_ignores_controller_z():
 
 # ------------------------------------------------------------- tracking -----
 
+
 def test_rms_of_sine_error_is_amplitude_over_sqrt2():
     amp, f = 0.02, 2.0  # 2 Hz: 20 whole periods in [1, 11) s
     t = np.arange(0, 11.0, DT)
@@ -187,6 +194,7 @@ def test_a_run_that_diverged_before_its_window_still_gets_a_verdict():
 
 
 # ---------------------------------------------------------------- input -----
+
 
 def test_saturation_fraction_of_clipped_sine():
     t = np.arange(0, 10.0, DT)
@@ -252,6 +260,7 @@ def test_input_metrics_use_the_window_only():
 
 # ------------------------------------------------------------- observer -----
 
+
 def test_observer_rms_of_last_observed_subsystem():
     met = compute_metrics(_ts(), transient_s=1.0)
     assert met["observed_subsystems"] == [2]
@@ -284,15 +293,30 @@ def test_observer_none_without_observer_and_all_nan():
 
 # ---------------------------------------------- serialisation / optional ----
 
+
 def test_metrics_are_json_clean_and_have_all_keys():
     met = compute_metrics(_ts(), transient_s=2.0, wall_seconds=1.5)
     _assert_json_clean(met)
     expected = {
-        "funnel_held", "min_funnel_margin", "min_funnel_margin_per_axis", "first_violation_s",
-        "violation_fraction", "transient_s", "rms_error_rad", "max_abs_error_rad",
-        "rms_error_rad_full", "max_abs_u", "max_abs_v", "saturation_fraction",
-        "saturation_fraction_per_axis", "observer_rms_error", "observer_rms_error_by_subsystem",
-        "input_total_variation_per_s", "input_reversals_per_s", "steps", "sim_seconds",
+        "funnel_held",
+        "min_funnel_margin",
+        "min_funnel_margin_per_axis",
+        "first_violation_s",
+        "violation_fraction",
+        "transient_s",
+        "rms_error_rad",
+        "max_abs_error_rad",
+        "rms_error_rad_full",
+        "max_abs_u",
+        "max_abs_v",
+        "saturation_fraction",
+        "saturation_fraction_per_axis",
+        "observer_rms_error",
+        "observer_rms_error_by_subsystem",
+        "input_total_variation_per_s",
+        "input_reversals_per_s",
+        "steps",
+        "sim_seconds",
         "wall_seconds",
     }
     assert expected <= set(met)
@@ -316,7 +340,9 @@ def test_missing_optional_keys_give_null_metrics_and_fewer_figures(tmp_path):
     _assert_json_clean(met)
     paths = write_figures(ts, tmp_path, title="baseline")
     assert sorted(p.name for p in paths) == [
-        "fig02_attitude.png", "fig03_tracking_error.png", "fig04_transformed_error.png",
+        "fig02_attitude.png",
+        "fig03_tracking_error.png",
+        "fig04_transformed_error.png",
         "fig07_control.png",
     ]
 
@@ -331,15 +357,18 @@ def test_missing_required_key_is_named(tmp_path, key):
         load_timeseries(path)
 
 
-@pytest.mark.parametrize("key, value, pattern", [
-    ("y", np.zeros((10001, 2)), r"key 'y' has shape \(10001, 2\)"),
-    ("t", np.r_[np.arange(10000) * DT, 0.5], "key 't' is not strictly increasing"),
-    ("u", np.full((10001, 3), np.nan), "key 'u' has a non-finite value"),
-    ("chi_upper", np.full((10001, 3), -2.0), "bounds not ordered"),
-    ("u_bound", -1.0, "key 'u_bound'"),
-    ("z", np.zeros((10001, 3, 3)), "key 'delta_hat' has n=2 subsystems but key 'z' has n=3"),
-    ("axis_names", np.array(["a", "a", "b"]), "duplicates"),
-])
+@pytest.mark.parametrize(
+    "key, value, pattern",
+    [
+        ("y", np.zeros((10001, 2)), r"key 'y' has shape \(10001, 2\)"),
+        ("t", np.r_[np.arange(10000) * DT, 0.5], "key 't' is not strictly increasing"),
+        ("u", np.full((10001, 3), np.nan), "key 'u' has a non-finite value"),
+        ("chi_upper", np.full((10001, 3), -2.0), "bounds not ordered"),
+        ("u_bound", -1.0, "key 'u_bound'"),
+        ("z", np.zeros((10001, 3, 3)), "key 'delta_hat' has n=2 subsystems but key 'z' has n=3"),
+        ("axis_names", np.array(["a", "a", "b"]), "duplicates"),
+    ],
+)
 def test_invalid_arrays_are_rejected(key, value, pattern):
     arrays = _arrays()
     arrays[key] = value
@@ -393,6 +422,7 @@ def test_summary_table_rows_and_funnel_line():
 
 # -------------------------------------------------------------- figures -----
 
+
 def test_decimate_keeps_extremes_and_bounds_points():
     t = np.arange(30001) * DT
     x = np.zeros_like(t)
@@ -411,8 +441,12 @@ def test_write_figures_unsaturated(tmp_path):
     paths = write_figures(_ts(), tmp_path / "figs", title="PPC")
     names = [p.name for p in paths]
     assert names == [
-        "fig02_attitude.png", "fig03_tracking_error.png", "fig04_transformed_error.png",
-        "fig04b_transformed_errors_all.png", "fig05_nn_weights.png", "fig06_disturbance.png",
+        "fig02_attitude.png",
+        "fig03_tracking_error.png",
+        "fig04_transformed_error.png",
+        "fig04b_transformed_errors_all.png",
+        "fig05_nn_weights.png",
+        "fig06_disturbance.png",
         "fig07_control.png",
     ]
     for p in paths:
@@ -426,12 +460,16 @@ def test_write_figures_saturated_names_fig08(tmp_path):
     arrays = _arrays(t.size)
     v = 2.0 * np.tile(np.sin(t)[:, None], (1, 3))
     arrays.update(v=v, u=np.clip(v, -1.0, 1.0), u_bound=1.0)
-    paths = write_figures(Timeseries.from_arrays(**arrays), tmp_path, title="saturated",
-                          input_unit=("N", "N", "N m"), steady_from_s=5.0)
+    paths = write_figures(
+        Timeseries.from_arrays(**arrays), tmp_path, title="saturated", input_unit=("N", "N", "N m"), steady_from_s=5.0
+    )
     names = {p.name for p in paths}
     # the paper's Case 2 figures: Fig. 8 (inputs), Figs. 9 and 10 (attitude, error)
-    assert {"fig08_control_saturated.png", "fig09_attitude_saturated.png",
-            "fig10_tracking_error_saturated.png"} <= names
+    assert {
+        "fig08_control_saturated.png",
+        "fig09_attitude_saturated.png",
+        "fig10_tracking_error_saturated.png",
+    } <= names
     assert not names & {"fig07_control.png", "fig02_attitude.png", "fig03_tracking_error.png"}
     assert (tmp_path / "fig08_control_saturated.png").stat().st_size > 1000
     with pytest.raises(ValueError, match="2 units for 3 axes"):

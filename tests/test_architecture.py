@@ -14,10 +14,22 @@ ROOT = Path(__file__).resolve().parent.parent
 # sitl/server.py and sitl/swarm.py are the SITL's own thin I/O ring around the physics
 OUTER = {ROOT / "sitl" / "server.py", ROOT / "sitl" / "swarm.py"}
 INNER = sorted((ROOT / "ppc_mav" / "control").glob("*.py")) + sorted(
-    p for p in (ROOT / "sitl").rglob("*.py") if p not in OUTER)
+    p for p in (ROOT / "sitl").rglob("*.py") if p not in OUTER
+)
 ALLOWED_THIRD_PARTY = {"numpy", "scipy"}
-FORBIDDEN_STDLIB = {"socket", "asyncio", "selectors", "threading", "subprocess", "multiprocessing",
-                    "time", "random", "logging", "os", "io"}
+FORBIDDEN_STDLIB = {
+    "socket",
+    "asyncio",
+    "selectors",
+    "threading",
+    "subprocess",
+    "multiprocessing",
+    "time",
+    "random",
+    "logging",
+    "os",
+    "io",
+}
 
 
 def ring_of(path: Path) -> str:

@@ -21,10 +21,28 @@ from test_architecture import ROOT
 AUTOPILOT = ROOT / "ppc_mav" / "autopilot"
 NO_MAVLINK = ["topics.py", "posctl.py", "land_detector.py"]
 MAY_USE_PYMAVLINK = ["navigator.py", "mission_protocol.py", "position_telemetry.py"]
-FORBIDDEN_STDLIB = {"socket", "asyncio", "selectors", "threading", "subprocess", "multiprocessing", "time",
-                    "random", "logging", "os", "io"}
-FORBIDDEN_PROJECT = ("ppc_mav.sim", "ppc_mav.control", "ppc_mav.mavlink", "ppc_mav.autopilot.vehicle",
-                     "ppc_mav.autopilot.process", "ppc_mav.gcs", "ppc_mav.cli")
+FORBIDDEN_STDLIB = {
+    "socket",
+    "asyncio",
+    "selectors",
+    "threading",
+    "subprocess",
+    "multiprocessing",
+    "time",
+    "random",
+    "logging",
+    "os",
+    "io",
+}
+FORBIDDEN_PROJECT = (
+    "ppc_mav.sim",
+    "ppc_mav.control",
+    "ppc_mav.mavlink",
+    "ppc_mav.autopilot.vehicle",
+    "ppc_mav.autopilot.process",
+    "ppc_mav.gcs",
+    "ppc_mav.cli",
+)
 
 
 def full_imports(path: Path):

@@ -105,11 +105,16 @@ def fleet():
     gains = (tuple(1.3 * k1), tuple(0.7 * k2))
     return [
         (with_x0(inverse, [0.7, 0.9, 0.6, 1, 1, 1]), True),
-        (with_sigma(with_controller(with_disturbance(inverse, (0.3, -0.2, 0.8)), gains=gains),
-                    (0.3, 0.3, 0.3), (1.0, 1.0, 1.0)), True),
+        (
+            with_sigma(
+                with_controller(with_disturbance(inverse, (0.3, -0.2, 0.8)), gains=gains),
+                (0.3, 0.3, 0.3),
+                (1.0, 1.0, 1.0),
+            ),
+            True,
+        ),
         (with_x0(with_inertia(case1, (1.1, 0.9, 1.05)), [0.7, 0.9, 0.6, 1, 1, 1]), False),
-        (with_controller(with_disturbance(case1, (-0.5, 0.3, -1.2)), gains=(tuple(0.8 * k1), tuple(1.2 * k2))),
-         False),
+        (with_controller(with_disturbance(case1, (-0.5, 0.3, -1.2)), gains=(tuple(0.8 * k1), tuple(1.2 * k2))), False),
         (with_x0(with_inertia(inverse, (0.85, 1.2, 0.9)), [-0.5, 0.8, 0.9, 1, 1, 1]), False),
         (with_inertia(with_controller(case2, law="inverse"), (1.15, 1.1, 0.8)), False),
         (with_x0(case2, [0.9, 0.6, 0.8, 1, 1, 1]), False),
@@ -119,8 +124,14 @@ def fleet():
 def run_batch(scenarios, engine=None, arrays=None):
     r = scenarios[0].run
     arrays = batch_numpy.pack_arrays(scenarios) if arrays is None else arrays
-    return (engine or batch_numpy.run)(arrays, len(scenarios), steps=r.steps, dt=1.0 / r.control_rate_hz,
-                                       substeps=r.physics_substeps, record_every=r.record_every)
+    return (engine or batch_numpy.run)(
+        arrays,
+        len(scenarios),
+        steps=r.steps,
+        dt=1.0 / r.control_rate_hz,
+        substeps=r.physics_substeps,
+        record_every=r.record_every,
+    )
 
 
 def compiled_run(arrays, n, **run):
@@ -134,8 +145,15 @@ def row(out, i, samples=None):
 
 def reference_rows(s):
     ts = simulate(s, engine="numpy").timeseries
-    return {"y": ts.y, "v": ts.v, "u": ts.u, "z": ts.z, "delta_hat": ts.delta_hat[:, 1],
-            "w_norm": ts.w_norm[:, 1], "delta_true": ts.delta_true[:, 1]}
+    return {
+        "y": ts.y,
+        "v": ts.v,
+        "u": ts.u,
+        "z": ts.z,
+        "delta_hat": ts.delta_hat[:, 1],
+        "w_norm": ts.w_norm[:, 1],
+        "delta_true": ts.delta_true[:, 1],
+    }
 
 
 def difference(a, b, keys=SIGNALS):
@@ -213,8 +231,7 @@ def test_batch_reproduces_the_compiled_kernel(flown):
 def test_diverging_vehicles_leave_the_others_alone():
     inverse = load("paper_case1_inverse_law.toml", seconds=0.1)
     calm = [inverse, with_x0(load("paper_case2.toml", seconds=0.1), [0.5, 0.7, 0.9, 1, 1, 1])]
-    wild = [with_controller(inverse, gains=((6e4,) * 3, (6e5,) * 3)),
-            with_disturbance(inverse, (1e8, 1e8, 1e8))]
+    wild = [with_controller(inverse, gains=((6e4,) * 3, (6e5,) * 3)), with_disturbance(inverse, (1e8, 1e8, 1e8))]
     alone = run_batch(calm)
     mixed = run_batch([calm[0], wild[0], calm[1], wild[1]])
     nrec = mixed["t"].size

@@ -25,8 +25,9 @@ def _fly(counted: bool, steps: int):
         if counted:
             for n, fn in saved.items():
                 setattr(lanes, n, bench_flops._counted_entry(fn))
-        return compiled.run(packed, steps=steps, dt=1e-3, substeps=s.run.physics_substeps, record_every=1,
-                            record=False, transient_s=0.0)
+        return compiled.run(
+            packed, steps=steps, dt=1e-3, substeps=s.run.physics_substeps, record_every=1, record=False, transient_s=0.0
+        )
     finally:
         for n, fn in saved.items():
             setattr(lanes, n, fn)

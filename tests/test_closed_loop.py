@@ -120,8 +120,9 @@ def test_diverging_run_is_recorded_up_to_the_failure():
     scenario = load_scenario(CONFIGS / "paper_case1.toml")
     # An absurd gain makes the discrete loop unstable within a few steps.
     params = dataclasses.replace(scenario.controller_params, gains=((6e4, 6e4, 6e4), (6e5, 6e5, 6e5)))
-    scenario = dataclasses.replace(scenario, controller_params=params,
-                                   run=dataclasses.replace(scenario.run, duration_s=6.0))
+    scenario = dataclasses.replace(
+        scenario, controller_params=params, run=dataclasses.replace(scenario.run, duration_s=6.0)
+    )
     with np.errstate(all="ignore"):
         result = simulate(scenario)
     ts = result.timeseries
@@ -148,8 +149,10 @@ def _at_250_hz_inverse(name):
     loop and u = b^-1 w."""
     s = load_scenario(CONFIGS / name)
     return dataclasses.replace(
-        s, run=dataclasses.replace(s.run, control_rate_hz=250.0, duration_s=12.0),
-        controller_params=dataclasses.replace(s.controller_params, law="inverse"))
+        s,
+        run=dataclasses.replace(s.run, control_rate_hz=250.0, duration_s=12.0),
+        controller_params=dataclasses.replace(s.controller_params, law="inverse"),
+    )
 
 
 @pytest.mark.parametrize("engine", ["numpy", "compiled"])
@@ -180,9 +183,25 @@ def test_run_writes_a_verdict_for_a_run_that_diverges_before_its_window(tmp_path
     assert "control_rate_hz = 250.0" in cfg and 'law = "inverse"' in cfg
     path = tmp_path / "case1_250hz.toml"
     path.write_text(cfg)
-    proc = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "run", str(path), "--out", str(tmp_path / "out"),
-                           "--quiet", "--engine", "numpy", "--no-figures"],
-                          capture_output=True, text=True, timeout=300, check=False)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ppc_mav.cli",
+            "run",
+            str(path),
+            "--out",
+            str(tmp_path / "out"),
+            "--quiet",
+            "--engine",
+            "numpy",
+            "--no-figures",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["diverged"] is True and m["funnel_held"] is False

@@ -98,10 +98,13 @@ def test_batch_equals_single_runs():
     assert not np.allclose(together[0].timeseries.y, together[1].timeseries.y)
 
 
-@pytest.mark.parametrize("name,reason", [
-    ("chain3_mimo.toml", "vehicle model 'chain3'"),
-    ("paper_case1_baseline.toml", "controller 'baseline'"),
-])
+@pytest.mark.parametrize(
+    "name,reason",
+    [
+        ("chain3_mimo.toml", "vehicle model 'chain3'"),
+        ("paper_case1_baseline.toml", "controller 'baseline'"),
+    ],
+)
 def test_uncovered_scenarios_say_why_and_auto_falls_back(name, reason):
     s = scenario(name, seconds=0.05)
     with pytest.raises(compiled.NotCompilable, match=reason):

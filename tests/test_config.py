@@ -90,16 +90,24 @@ def write_variant(tmp_path: Path, old: str, new: str, name: str = "bad.toml") ->
 
 
 GAINS = "gains = [[60.0, 42.5, 64.0], [600.0, 595.0, 420.0]]"
-PERF = (
-    "rho0 = [8.0, 8.0, 10.0]\nrho_inf = [0.5, 0.5, 0.5]\ndecay_per_s = [0.9, 0.9, 0.9]\n"
-)
+PERF = "rho0 = [8.0, 8.0, 10.0]\nrho_inf = [0.5, 0.5, 0.5]\ndecay_per_s = [0.9, 0.9, 0.9]\n"
 
 BAD = [
     # (id, old text, new text, dotted key the message must name)
     ("unknown-key-rho_0", "rho0 = [8.0, 8.0, 10.0]", "rho_0 = [8.0, 8.0, 10.0]", "performance.rho_0"),
-    ("unknown-key-nested", "learning_rate = [180.0", "learning_rates = [180.0", "controller.ppc.observer.learning_rates"),
+    (
+        "unknown-key-nested",
+        "learning_rate = [180.0",
+        "learning_rates = [180.0",
+        "controller.ppc.observer.learning_rates",
+    ),
     ("unknown-table", "[controller]\nkind", "[controler]\nkind = 1\n\n[controller]\nkind", "controler"),
-    ("unknown-plant-key", 'disturbance = "paper"', 'disturbance = "paper"\ndisturbances = "paper"', "plant.disturbances"),
+    (
+        "unknown-plant-key",
+        'disturbance = "paper"',
+        'disturbance = "paper"\ndisturbances = "paper"',
+        "plant.disturbances",
+    ),
     ("missing-required-key", "duration_s = 30.0 ", "", "run.duration_s"),
     ("string-for-number", "arm_length_m = 0.33", 'arm_length_m = "0.33"', "vehicle.params.arm_length_m"),
     ("string-in-vector", "decay_per_s = [0.9, 0.9, 0.9]", 'decay_per_s = [0.9, "0.9", 0.9]', "performance.decay_per_s"),
@@ -111,24 +119,48 @@ BAD = [
     ("gain-inf", GAINS, "gains = [[60.0, inf, 64.0], [600.0, 595.0, 420.0]]", "controller.ppc.gains"),
     ("gain-nan", GAINS, "gains = [[60.0, nan, 64.0], [600.0, 595.0, 420.0]]", "controller.ppc.gains"),
     ("rho0-inf", "rho0 = [8.0, 8.0, 10.0]", "rho0 = [8.0, inf, 10.0]", "performance.rho0"),
-    ("negative-inertia", "inertia_kg_m2 = [7.78e-3, 7.78e-3, 1.44e-2]", "inertia_kg_m2 = [7.78e-3, -7.78e-3, 1.44e-2]",
-     "vehicle.params.inertia_kg_m2"),
+    (
+        "negative-inertia",
+        "inertia_kg_m2 = [7.78e-3, 7.78e-3, 1.44e-2]",
+        "inertia_kg_m2 = [7.78e-3, -7.78e-3, 1.44e-2]",
+        "vehicle.params.inertia_kg_m2",
+    ),
     ("even-power_num", "power_num = 9 ", "power_num = 8 ", "controller.ppc.observer.power_num"),
     ("rho_inf-above-rho0", "rho_inf = [0.5, 0.5, 0.5]", "rho_inf = [0.5, 9.0, 0.5]", "performance.rho_inf"),
-    ("initial-error-outside-bound", "initial_state = [4.5, 4.5, 9.0,", "initial_state = [9.0, 4.5, 9.0,",
-     "plant.initial_state"),
+    (
+        "initial-error-outside-bound",
+        "initial_state = [4.5, 4.5, 9.0,",
+        "initial_state = [9.0, 4.5, 9.0,",
+        "plant.initial_state",
+    ),
     ("channels-k0", "k0 = [0.01, 0.01, 0.1]", "k0 = [0.01, 0.01]", "controller.ppc.observer.k0"),
     # the first per-channel key short: it is named, not the next one compared with it
     ("channels-rho0", "rho0 = [8.0, 8.0, 10.0]", "rho0 = [8.0, 8.0]", "performance.rho0"),
-    ("channels-decay", "decay_per_s = [0.9, 0.9, 0.9]", "decay_per_s = [0.9, 0.9, 0.9, 0.9]", "performance.decay_per_s"),
+    (
+        "channels-decay",
+        "decay_per_s = [0.9, 0.9, 0.9]",
+        "decay_per_s = [0.9, 0.9, 0.9, 0.9]",
+        "performance.decay_per_s",
+    ),
     ("channels-gain-row", GAINS, "gains = [[60.0, 42.5], [600.0, 595.0, 420.0]]", "controller.ppc.gains"),
-    ("channels-initial-state", "initial_state = [4.5, 4.5, 9.0, 0.0, 0.0, 0.0]",
-     "initial_state = [4.5, 4.5, 9.0, 0.0, 0.0]", "plant.initial_state"),
-    ("channels-reference", "amplitude = [[0.25], [0.25], [1.0, 0.5]]\nfrequency_rad_s = [[1.0], [1.0], [1.0, 1.4285714285714286]]",
-     "amplitude = [[0.25], [0.25]]\nfrequency_rad_s = [[1.0], [1.0]]", "reference.params"),
-    ("channels-disturbance", "amplitude = [-0.1, 0.05, -0.4]\nfrequency_rad_s = [0.016666666666666666, 0.016666666666666666, 0.02]",
-     "amplitude = [-0.1, 0.05]\nfrequency_rad_s = [0.016666666666666666, 0.016666666666666666]",
-     "plant.disturbance_params"),
+    (
+        "channels-initial-state",
+        "initial_state = [4.5, 4.5, 9.0, 0.0, 0.0, 0.0]",
+        "initial_state = [4.5, 4.5, 9.0, 0.0, 0.0]",
+        "plant.initial_state",
+    ),
+    (
+        "channels-reference",
+        "amplitude = [[0.25], [0.25], [1.0, 0.5]]\nfrequency_rad_s = [[1.0], [1.0], [1.0, 1.4285714285714286]]",
+        "amplitude = [[0.25], [0.25]]\nfrequency_rad_s = [[1.0], [1.0]]",
+        "reference.params",
+    ),
+    (
+        "channels-disturbance",
+        "amplitude = [-0.1, 0.05, -0.4]\nfrequency_rad_s = [0.016666666666666666, 0.016666666666666666, 0.02]",
+        "amplitude = [-0.1, 0.05]\nfrequency_rad_s = [0.016666666666666666, 0.016666666666666666]",
+        "plant.disturbance_params",
+    ),
     ("unknown-disturbance", 'disturbance = "paper"', 'disturbance = "papr"', "plant.disturbance"),
     ("unknown-reference", 'kind = "sum_of_sines"', 'kind = "sum_of_sine"', "reference.kind"),
     ("unknown-vehicle", 'model = "paper_attitude"', 'model = "paper_atitude"', "vehicle.model"),
@@ -216,9 +248,21 @@ def test_cli_process_exit_code(tmp_path):
     """The real process exit status, not just main()'s return value."""
     path = write_variant(tmp_path, 'disturbance = "paper"', 'disturbance = "papr"')
     proc = subprocess.run(
-        [sys.executable, "-m", "ppc_mav.cli", "run", str(path), "--quiet", "--no-figures",
-         "--out", str(tmp_path / "out")],
-        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+        [
+            sys.executable,
+            "-m",
+            "ppc_mav.cli",
+            "run",
+            str(path),
+            "--quiet",
+            "--no-figures",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
     )
     assert proc.returncode == 2, proc.stderr
     err = proc.stderr.strip()

@@ -101,8 +101,10 @@ def test_every_number_regenerates():
     assert fresh["breaks"] == want["breaks"]
     assert fresh["gyro"] == want["gyro"]
     assert fresh["sweep_example"]["funnel_held"] == want["sweep_example"]["funnel_held"]
-    assert abs(fresh["sweep_example"]["min_funnel_margin"]["min"]
-               - want["sweep_example"]["min_funnel_margin"]["min"]) < 1e-6
+    assert (
+        abs(fresh["sweep_example"]["min_funnel_margin"]["min"] - want["sweep_example"]["min_funnel_margin"]["min"])
+        < 1e-6
+    )
     for law in ("projection", "inverse"):
         for k in ("min", "median", "max"):
             assert abs(fresh["rounding"][law][k] - want["rounding"][law][k]) <= df.TOLERANCE["projection_abs_margin"]

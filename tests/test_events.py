@@ -23,8 +23,10 @@ def test_classify_the_vehicles_statustexts():
 
 def test_check_flew_fails_a_flight_that_went_to_hold():
     """An account like the one a cold numba cache used to produce."""
-    ev = FlightEvents(modes=[(None, True, "STABILIZED"), (None, True, "AUTO.MISSION"), (0.2, True, "AUTO.LOITER")],
-                      failsafes=[Event(0.2, "SITL link lost: no new state"), Event(0.2, "Failsafe: SITL link lost, HOLD")])
+    ev = FlightEvents(
+        modes=[(None, True, "STABILIZED"), (None, True, "AUTO.MISSION"), (0.2, True, "AUTO.LOITER")],
+        failsafes=[Event(0.2, "SITL link lost: no new state"), Event(0.2, "Failsafe: SITL link lost, HOLD")],
+    )
     problem = check_flew(ev, "AUTO.MISSION")
     assert problem.startswith("flew AUTO.MISSION -> AUTO.LOITER instead of AUTO.MISSION throughout")
     assert "failsafe at t = 0.20 s: Failsafe: SITL link lost, HOLD" in problem
@@ -42,11 +44,16 @@ def test_read_events_from_a_tlog(tmp_path):
     def hb(base, mode):
         return mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base, modes.MODES[mode], 4)
 
-    msgs = [hb(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, "STABILIZED"), hb(armed, "OFFBOARD"),
-            mav.attitude_encode(1500, 0, 0, 0, 0, 0, 0), hb(armed, "OFFBOARD"),
-            mav.statustext_encode(M.MAV_SEVERITY_CRITICAL, b"Failsafe: offboard setpoints lost, HOLD"),
-            hb(armed, "AUTO.LOITER"), mav.attitude_encode(2500, 0, 0, 0, 0, 0, 0),
-            mav.statustext_encode(M.MAV_SEVERITY_CRITICAL, b"PPC fault: non-finite command; baseline engaged")]
+    msgs = [
+        hb(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, "STABILIZED"),
+        hb(armed, "OFFBOARD"),
+        mav.attitude_encode(1500, 0, 0, 0, 0, 0, 0),
+        hb(armed, "OFFBOARD"),
+        mav.statustext_encode(M.MAV_SEVERITY_CRITICAL, b"Failsafe: offboard setpoints lost, HOLD"),
+        hb(armed, "AUTO.LOITER"),
+        mav.attitude_encode(2500, 0, 0, 0, 0, 0, 0),
+        mav.statustext_encode(M.MAV_SEVERITY_CRITICAL, b"PPC fault: non-finite command; baseline engaged"),
+    ]
     path = tmp_path / "f.tlog"
     with TlogWriter(path) as w:
         for i, m in enumerate(msgs):

@@ -29,7 +29,7 @@ def lab(tmp_path):
     """A directory holding the page's files, as a reader would make it."""
     for marker, body in blocks():
         if marker.startswith("file: "):
-            path = tmp_path / marker[len("file: "):]
+            path = tmp_path / marker[len("file: ") :]
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(body)
     return tmp_path
@@ -37,8 +37,13 @@ def lab(tmp_path):
 
 def test_the_page_has_what_the_test_runs():
     names = [m for m, _ in blocks()]
-    assert names == ["file: mylab/chain4.py", "file: chain4_ppc.toml", "file: mylab/linearising.py",
-                     "file: chain4_linearising.toml", "run"]
+    assert names == [
+        "file: mylab/chain4.py",
+        "file: chain4_ppc.toml",
+        "file: mylab/linearising.py",
+        "file: chain4_linearising.toml",
+        "run",
+    ]
 
 
 def test_the_commands_fly_both_controllers_on_the_fourth_order_plant(lab, monkeypatch):
@@ -47,8 +52,12 @@ def test_the_commands_fly_both_controllers_on_the_fourth_order_plant(lab, monkey
     ppc_bin = str(Path(sys.executable).with_name("ppc-mav"))
     for line in run.strip().splitlines():
         words = shlex.split(line)
-        assert words[0] == "PYTHONPATH=." and words[1] == "ppc-mav"  # the page's form, run with this interpreter's tools
-        done = subprocess.run([ppc_bin, *words[2:]], cwd=lab, env=env, capture_output=True, text=True, timeout=600, check=False)
+        assert (
+            words[0] == "PYTHONPATH=." and words[1] == "ppc-mav"
+        )  # the page's form, run with this interpreter's tools
+        done = subprocess.run(
+            [ppc_bin, *words[2:]], cwd=lab, env=env, capture_output=True, text=True, timeout=600, check=False
+        )
         assert done.returncode == 0, done.stderr
     for name in ("chain4_ppc", "chain4_linearising"):
         out = lab / "runs" / name
@@ -72,11 +81,14 @@ def test_a_name_that_does_not_fit_names_the_key(lab, monkeypatch):
     assert str(err.value).endswith(expected.split(": ", 1)[1]) and "[controller.kind]" in str(err.value)
 
 
-@pytest.mark.parametrize("where, value, message", [
-    ("kind", "mylab.nowhere:Thing", "cannot import 'mylab.nowhere'"),
-    ("kind", "mylab.chain4:Chain4Params", "does not fit the controller protocol: no init, step"),
-    ("model", "mylab.linearising:Linearising", "does not fit the airframe protocol: no 'plant' class"),
-])
+@pytest.mark.parametrize(
+    "where, value, message",
+    [
+        ("kind", "mylab.nowhere:Thing", "cannot import 'mylab.nowhere'"),
+        ("kind", "mylab.chain4:Chain4Params", "does not fit the controller protocol: no init, step"),
+        ("model", "mylab.linearising:Linearising", "does not fit the airframe protocol: no 'plant' class"),
+    ],
+)
 def test_protocol_misfits_are_one_line_errors(lab, monkeypatch, where, value, message):
     monkeypatch.syspath_prepend(str(lab))
     toml = lab / "chain4_linearising.toml"

@@ -82,8 +82,12 @@ def assert_same_verdict(data):
 
 
 def test_specs_come_from_the_dialect():
-    for cls in (mavlink.MAVLink_attitude_message, mavlink.MAVLink_system_time_message,
-                mavlink.MAVLink_local_position_ned_message, mavlink.MAVLink_hil_actuator_controls_message):
+    for cls in (
+        mavlink.MAVLink_attitude_message,
+        mavlink.MAVLink_system_time_message,
+        mavlink.MAVLink_local_position_ned_message,
+        mavlink.MAVLink_hil_actuator_controls_message,
+    ):
         spec = fastcodec.SPECS[cls.id]
         assert spec.crc_extra == bytes([cls.crc_extra])
         assert spec.struct.format == cls.unpacker.format
@@ -143,8 +147,23 @@ def test_longer_payload_than_the_message_is_read_as_pymavlink_reads_it():
     assert frames[0].fields == (123, 456)
 
 
-@pytest.mark.parametrize("case", ["bad_crc", "signed", "incompat_2", "compat_1", "v1", "garbage_before",
-                                  "garbage_between", "truncated", "statustext", "unknown_id", "empty", "length"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "bad_crc",
+        "signed",
+        "incompat_2",
+        "compat_1",
+        "v1",
+        "garbage_before",
+        "garbage_between",
+        "truncated",
+        "statustext",
+        "unknown_id",
+        "empty",
+        "length",
+    ],
+)
 def test_damaged_or_foreign_datagrams_get_pymavlinks_verdict(case):
     ref, fast = pair()
     att = fast.encode_attitude(5, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
@@ -207,10 +226,16 @@ def test_a_truncated_datagram_cannot_swallow_the_next_one():
 
 def test_sequence_is_shared_with_the_wrapped_codec():
     ref, fast = pair(seq=254)
-    stream = [fast.encode_system_time(1, 1), fast.codec.encode(fast.codec.mav.heartbeat_encode(2, 12, 0, 0, 0)),
-              fast.encode_system_time(2, 2)]
-    expected = [ref.encode(ref.mav.system_time_encode(1, 1)), ref.encode(ref.mav.heartbeat_encode(2, 12, 0, 0, 0)),
-                ref.encode(ref.mav.system_time_encode(2, 2))]
+    stream = [
+        fast.encode_system_time(1, 1),
+        fast.codec.encode(fast.codec.mav.heartbeat_encode(2, 12, 0, 0, 0)),
+        fast.encode_system_time(2, 2),
+    ]
+    expected = [
+        ref.encode(ref.mav.system_time_encode(1, 1)),
+        ref.encode(ref.mav.heartbeat_encode(2, 12, 0, 0, 0)),
+        ref.encode(ref.mav.system_time_encode(2, 2)),
+    ]
     assert stream == expected
     assert [f[4] for f in stream] == [254, 255, 0]
 

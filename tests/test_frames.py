@@ -65,10 +65,10 @@ def quat_exp(v):
     [
         ([1, 0, 0, 0], [0.3, -0.1, 0.5, 0.2], [0.3, -0.1, 0.5, 0.2]),  # identity on the left
         ([0.3, -0.1, 0.5, 0.2], [1, 0, 0, 0], [0.3, -0.1, 0.5, 0.2]),  # and on the right
-        ([0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]),    # i j = k
-        ([0, 0, 1, 0], [0, 1, 0, 0], [0, 0, 0, -1]),   # j i = -k
-        ([0, 0, 1, 0], [0, 0, 0, 1], [0, 1, 0, 0]),    # j k = i
-        ([0, 0, 0, 1], [0, 0, 0, 1], [-1, 0, 0, 0]),   # k k = -1
+        ([0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]),  # i j = k
+        ([0, 0, 1, 0], [0, 1, 0, 0], [0, 0, 0, -1]),  # j i = -k
+        ([0, 0, 1, 0], [0, 0, 0, 1], [0, 1, 0, 0]),  # j k = i
+        ([0, 0, 0, 1], [0, 0, 0, 1], [-1, 0, 0, 0]),  # k k = -1
         ([1, 2, 3, 4], [5, 6, 7, 8], [-60, 12, 30, 24]),  # by hand
     ],
 )
@@ -140,12 +140,12 @@ def test_euler_quat_round_trip(roll, pitch, yaw):
     "q, expected",
     [
         ([1, 0, 0, 0], (0.0, 0.0, 0.0)),
-        ([0, 0, 0, 1], (0.0, 0.0, PI)),            # yaw 180 deg, reported as +pi
+        ([0, 0, 0, 1], (0.0, 0.0, PI)),  # yaw 180 deg, reported as +pi
         ([0, 0, 0, -1], (0.0, 0.0, PI)),
         ([-0.0, 1.0, -0.0, 0.0], (PI, 0.0, 0.0)),  # atan2(-0.0, -1) = -pi, mapped to +pi
         ([math.cos(0.2), 0, 0, math.sin(0.2)], (0.0, 0.0, 0.4)),
         ([math.cos(0.2), 0, 0, -math.sin(0.2)], (0.0, 0.0, -0.4)),
-        ([2.0, 0, 0, 0], (0.0, 0.0, 0.0)),         # not unit
+        ([2.0, 0, 0, 0], (0.0, 0.0, 0.0)),  # not unit
     ],
 )
 def test_quat_to_euler_table(q, expected):
@@ -201,7 +201,7 @@ def test_body_rates_to_euler_rates_by_hand(euler, omega, expected):
     "q0, omega",
     [
         (euler_to_quat(0.3, -0.5, 1.0), np.array([0.4, -0.6, 0.9])),
-        (euler_to_quat(-2.0, 1.1, 3.1), np.array([-1.5, 0.2, 0.7])),   # yaw near the +-pi cut
+        (euler_to_quat(-2.0, 1.1, 3.1), np.array([-1.5, 0.2, 0.7])),  # yaw near the +-pi cut
         (euler_to_quat(0.0, 0.0, 0.0), np.array([0.0, 0.0, 2.0])),
     ],
 )
@@ -240,9 +240,19 @@ def test_euler_rates_just_outside_the_singularity_are_finite(pitch):
 @pytest.mark.parametrize(
     "a, expected",
     [
-        (0.0, 0.0), (1.0, 1.0), (-1.0, -1.0), (PI, PI), (-PI, PI), (3 * PI, PI), (-3 * PI, PI),
-        (2 * PI, 0.0), (-2 * PI, 0.0), (1.5 * PI, -0.5 * PI), (-1.5 * PI, 0.5 * PI),
-        (100.0, 100.0 - 32 * PI), (1e-300, 1e-300),
+        (0.0, 0.0),
+        (1.0, 1.0),
+        (-1.0, -1.0),
+        (PI, PI),
+        (-PI, PI),
+        (3 * PI, PI),
+        (-3 * PI, PI),
+        (2 * PI, 0.0),
+        (-2 * PI, 0.0),
+        (1.5 * PI, -0.5 * PI),
+        (-1.5 * PI, 0.5 * PI),
+        (100.0, 100.0 - 32 * PI),
+        (1e-300, 1e-300),
     ],
 )
 def test_wrap_pi_table(a, expected):
@@ -276,8 +286,8 @@ def test_unwrap_angle_recovers_a_yaw_ramp_over_several_turns(rate):
 @pytest.mark.parametrize(
     "previous, wrapped, expected",
     [
-        (3.0, -3.0, 2 * PI - 3.0),        # across +pi
-        (-3.0, 3.0, 3.0 - 2 * PI),        # across -pi
+        (3.0, -3.0, 2 * PI - 3.0),  # across +pi
+        (-3.0, 3.0, 3.0 - 2 * PI),  # across -pi
         (10 * PI + 0.1, 0.2, 10 * PI + 0.2),
         (0.0, 0.5, 0.5),
     ],

@@ -166,8 +166,9 @@ def test_transform_round_trip_asymmetric(shape):
     z1 = funnel.transform(e, lower, upper)
     np.testing.assert_allclose(funnel.inverse_transform(z1, lower, upper), e, rtol=1e-12, atol=1e-12)
     z = rng.uniform(-1.5, 1.5, size=shape)  # also outside the funnel
-    np.testing.assert_allclose(funnel.transform(funnel.inverse_transform(z, lower, upper), lower, upper), z,
-                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        funnel.transform(funnel.inverse_transform(z, lower, upper), lower, upper), z, rtol=1e-12, atol=1e-12
+    )
 
 
 def test_printed_inverse_fails_round_trip_on_asymmetric_bounds():
@@ -227,9 +228,7 @@ def e_of_t(t):
 
 
 def e_dot_of_t(t):
-    return np.array(
-        [-3.9 * np.sin(1.3 * t), np.cos(2.0 * t) + 0.2 * (1.0 - t) * np.exp(-t), 0.4 * np.cos(t)]
-    )
+    return np.array([-3.9 * np.sin(1.3 * t), np.cos(2.0 * t) + 0.2 * (1.0 - t) * np.exp(-t), 0.4 * np.cos(t)])
 
 
 def z1_of_t(t):

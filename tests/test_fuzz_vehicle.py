@@ -32,8 +32,9 @@ def fresh_vehicle():
 def frame(msg_id: int, payload: bytes, seq: int = 0) -> bytes:
     """A MAVLink 2 frame with a correct CRC around an arbitrary payload."""
     cls = mavlink.mavlink_map[msg_id]
-    header = bytes([0xFD, len(payload), 0, 0, seq & 0xFF, 255, 190,
-                    msg_id & 0xFF, (msg_id >> 8) & 0xFF, (msg_id >> 16) & 0xFF])
+    header = bytes(
+        [0xFD, len(payload), 0, 0, seq & 0xFF, 255, 190, msg_id & 0xFF, (msg_id >> 8) & 0xFF, (msg_id >> 16) & 0xFF]
+    )
     crc = mavlink.x25crc(header[1:] + payload)
     crc.accumulate(bytes([cls.crc_extra]))
     return header + payload + bytes([crc.crc & 0xFF, crc.crc >> 8])

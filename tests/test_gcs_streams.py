@@ -26,8 +26,9 @@ D = math.radians
 def test_paper_stream_is_the_papers_reference(t):
     sp = streams.paper().at(t)
     assert sp.euler_rad == pytest.approx(tuple(paper_reference().derivatives(t, 0)[0]), abs=1e-15)
-    assert sp.euler_rad == pytest.approx((0.25 * math.sin(t), 0.25 * math.sin(t),
-                                          math.sin(t) + 0.5 * math.sin(10 * t / 7)), abs=1e-12)
+    assert sp.euler_rad == pytest.approx(
+        (0.25 * math.sin(t), 0.25 * math.sin(t), math.sin(t) + 0.5 * math.sin(10 * t / 7)), abs=1e-12
+    )
     assert sp.thrust is None and streams.paper(0.4).at(t).thrust == 0.4
 
 
@@ -39,10 +40,16 @@ def test_step_holds_before_then_after_t0():
     assert s.at(100.0) == streams.Setpoint(0.1, -0.2, 0.3, 0.5)
 
 
-@pytest.mark.parametrize("kwargs", [
-    dict(value=(0.1, 0.2)), dict(value=(math.nan, 0, 0)), dict(value=(0, 0, 0), t0_s=-1.0),
-    dict(value=(0, 0, 0), thrust=1.5), dict(value=(0, 0, 0), thrust=-0.1),
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(value=(0.1, 0.2)),
+        dict(value=(math.nan, 0, 0)),
+        dict(value=(0, 0, 0), t0_s=-1.0),
+        dict(value=(0, 0, 0), thrust=1.5),
+        dict(value=(0, 0, 0), thrust=-0.1),
+    ],
+)
 def test_step_rejects_bad_values(kwargs):
     with pytest.raises(ValueError):
         streams.Step(**kwargs)
@@ -58,16 +65,18 @@ def test_sine_uses_hertz_per_axis_and_offsets():
     assert s.at(0.7).yaw_rad == 2.0
 
 
-@pytest.mark.parametrize("args", [((0.1, 0.1), (1, 1, 1)), ((0.1, 0.1, 0.1), (1, -1, 1)),
-                                  ((0.1, math.inf, 0.1), (1, 1, 1))])
+@pytest.mark.parametrize(
+    "args", [((0.1, 0.1), (1, 1, 1)), ((0.1, 0.1, 0.1), (1, -1, 1)), ((0.1, math.inf, 0.1), (1, 1, 1))]
+)
 def test_sine_rejects_bad_values(args):
     with pytest.raises(ValueError):
         streams.sine(*args)
 
 
 def test_table_interpolates_linearly_and_holds_beyond_its_ends():
-    t = streams.Table(np.array([0.0, 1.0, 3.0]), np.array([[0, 0, 0], [1, 2, 3], [3, 2, 1]], dtype=float),
-                      np.array([0.2, 0.4, 0.6]))
+    t = streams.Table(
+        np.array([0.0, 1.0, 3.0]), np.array([[0, 0, 0], [1, 2, 3], [3, 2, 1]], dtype=float), np.array([0.2, 0.4, 0.6])
+    )
     assert t.duration_s == 3.0
     assert t.at(-1.0).euler_rad == (0.0, 0.0, 0.0)
     assert t.at(0.5) == streams.Setpoint(0.5, 1.0, 1.5, pytest.approx(0.3))
@@ -106,23 +115,26 @@ def test_yaw_interpolates_as_written_so_unwrapped_values_turn_the_short_way():
 HEADER = "t_s,roll_deg,pitch_deg,yaw_deg\n"
 
 
-@pytest.mark.parametrize("text, line, words", [
-    ("", 0, "empty"),
-    ("\n# only a comment\n", 0, "empty"),
-    (HEADER, 0, "no rows"),
-    ("0,0,0,0\n1,0,0,0\n", 1, "header"),
-    ("time,roll,pitch,yaw\n0,0,0,0\n", 1, "header"),
-    ("t_s,pitch_deg,roll_deg,yaw_deg\n0,0,0,0\n", 1, "header"),
-    (HEADER + "0,0,0,0\n1,0,0\n", 3, "3 columns"),
-    (HEADER + "0,0,0,0\n1,0,0,0,0.5\n", 3, "5 columns"),
-    (HEADER + "0,0,0,0\n\n1,abc,0,0\n", 4, "roll_deg: 'abc' is not a number"),
-    (HEADER + "0,0,nan,0\n", 2, "pitch_deg"),
-    (HEADER + "0,0,0,inf\n", 2, "yaw_deg"),
-    (HEADER + "0,0,0,0\n2,0,0,0\n1,0,0,0\n", 4, "does not increase"),
-    (HEADER + "0,0,0,0\n0,0,0,0\n", 3, "does not increase"),
-    (HEADER + "-1,0,0,0\n", 2, "negative"),
-    ("t_s,roll_deg,pitch_deg,yaw_deg,thrust\n0,0,0,0,0.5\n1,0,0,0,1.2\n", 3, "thrust"),
-])
+@pytest.mark.parametrize(
+    "text, line, words",
+    [
+        ("", 0, "empty"),
+        ("\n# only a comment\n", 0, "empty"),
+        (HEADER, 0, "no rows"),
+        ("0,0,0,0\n1,0,0,0\n", 1, "header"),
+        ("time,roll,pitch,yaw\n0,0,0,0\n", 1, "header"),
+        ("t_s,pitch_deg,roll_deg,yaw_deg\n0,0,0,0\n", 1, "header"),
+        (HEADER + "0,0,0,0\n1,0,0\n", 3, "3 columns"),
+        (HEADER + "0,0,0,0\n1,0,0,0,0.5\n", 3, "5 columns"),
+        (HEADER + "0,0,0,0\n\n1,abc,0,0\n", 4, "roll_deg: 'abc' is not a number"),
+        (HEADER + "0,0,nan,0\n", 2, "pitch_deg"),
+        (HEADER + "0,0,0,inf\n", 2, "yaw_deg"),
+        (HEADER + "0,0,0,0\n2,0,0,0\n1,0,0,0\n", 4, "does not increase"),
+        (HEADER + "0,0,0,0\n0,0,0,0\n", 3, "does not increase"),
+        (HEADER + "-1,0,0,0\n", 2, "negative"),
+        ("t_s,roll_deg,pitch_deg,yaw_deg,thrust\n0,0,0,0,0.5\n1,0,0,0,1.2\n", 3, "thrust"),
+    ],
+)
 def test_malformed_csv_names_the_line(text, line, words):
     with pytest.raises(streams.TrajectoryFileError) as err:
         streams.parse_csv(text, "traj.csv")
@@ -180,20 +192,38 @@ def test_fly_csv_and_paper(tmp_path):
     assert build_stream(parse("fly", "paper")).at(1.0).roll_rad == pytest.approx(0.25 * math.sin(1.0))
 
 
-@pytest.mark.parametrize("argv, words", [
-    (("fly", "paper", "--file", "x.csv"), "--file"),
-    (("fly", "csv",), "--file"),
-    (("fly", "csv", "--file", "x.csv", "--roll", "3"), "--roll"),
-    (("fly", "sine", "--amplitude-deg", "1", "2"), "one value or three"),
-    (("fly", "step", "--frequency-hz", "1"), "--frequency-hz"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (("fly", "paper", "--file", "x.csv"), "--file"),
+        (
+            (
+                "fly",
+                "csv",
+            ),
+            "--file",
+        ),
+        (("fly", "csv", "--file", "x.csv", "--roll", "3"), "--roll"),
+        (("fly", "sine", "--amplitude-deg", "1", "2"), "one value or three"),
+        (("fly", "step", "--frequency-hz", "1"), "--frequency-hz"),
+    ],
+)
 def test_options_that_do_not_belong_are_usage_errors(argv, words):
     with pytest.raises(UsageError, match=words):
         build_stream(parse(*argv))
 
 
-@pytest.mark.parametrize("argv", [["hold", "--rate-hz", "1"], ["hold", "--thrust", "2"], ["hold", "--seconds", "0"],
-                                  ["fly", "loop"], ["param", "set", "X"], []])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["hold", "--rate-hz", "1"],
+        ["hold", "--thrust", "2"],
+        ["hold", "--seconds", "0"],
+        ["fly", "loop"],
+        ["param", "set", "X"],
+        [],
+    ],
+)
 def test_bad_options_exit_with_code_2(argv, capsys):
     assert main(argv) == 2
 
@@ -246,6 +276,7 @@ class ScriptedLink:
         def send(*args):
             self.sent.append((kind, args))
             self.inbox.extend(self.answer(kind, args))
+
         return send
 
     def recv_match(self, blocking=False, timeout=None):
@@ -302,10 +333,17 @@ def test_an_ack_for_someone_else_or_another_command_is_not_ours():
     assert vehicle(ScriptedLink(answer)).arm().result == M.MAV_RESULT_ACCEPTED
 
 
-@pytest.mark.parametrize("name, armed, expected", [
-    ("STABILIZED", False, (1, 7, 0)), ("offboard", True, (129, 6, 0)), ("HOLD", False, (1, 4, 3)),
-    ("AUTO.LOITER", True, (129, 4, 3)), ("MISSION", False, (1, 4, 4)), ("AUTO.MISSION", False, (1, 4, 4)),
-])
+@pytest.mark.parametrize(
+    "name, armed, expected",
+    [
+        ("STABILIZED", False, (1, 7, 0)),
+        ("offboard", True, (129, 6, 0)),
+        ("HOLD", False, (1, 4, 3)),
+        ("AUTO.LOITER", True, (129, 4, 3)),
+        ("MISSION", False, (1, 4, 4)),
+        ("AUTO.MISSION", False, (1, 4, 4)),
+    ],
+)
 def test_set_mode_sends_px4_main_and_sub_modes(name, armed, expected):
     link = ScriptedLink(lambda kind, args: [ack(args[2], 0)] if kind == "command_long" else [])
     base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
@@ -322,8 +360,9 @@ def test_unknown_mode_is_refused_before_sending():
 
 
 def param_value(name, value, ptype, index=0, count=1):
-    return Msg(kind="PARAM_VALUE", param_id=name, param_value=value, param_type=ptype,
-               param_index=index, param_count=count)
+    return Msg(
+        kind="PARAM_VALUE", param_id=name, param_value=value, param_type=ptype, param_index=index, param_count=count
+    )
 
 
 def test_set_param_uses_the_reported_type_and_bytewise_int32():
@@ -353,8 +392,9 @@ def test_set_param_uses_the_reported_type_and_bytewise_int32():
 def test_a_refused_set_raises_with_the_value_kept_and_the_reason():
     def answer(kind, args):
         if kind in ("param_request_read", "param_set"):
-            return [Msg(kind="STATUSTEXT", text="PPC_K1_R: -1.0 outside [1e-06, 1e+07]")] * (kind == "param_set") \
-                + [param_value("PPC_K1_R", 55.0, client.REAL32)]
+            return [Msg(kind="STATUSTEXT", text="PPC_K1_R: -1.0 outside [1e-06, 1e+07]")] * (kind == "param_set") + [
+                param_value("PPC_K1_R", 55.0, client.REAL32)
+            ]
         return []
 
     with pytest.raises(client.ParamRefused) as err:

@@ -83,7 +83,9 @@ def test_gnss_has_no_fix_until_time_to_fix():
 def test_gnss_noise_is_seeded_deterministic_and_of_the_stated_size():
     g = Gnss(GnssParams(horizontal_std_m=0.5, vertical_std_m=1.0, seed=3))
     a = g.sample(7, 1.0, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0))
-    assert a == Gnss(GnssParams(horizontal_std_m=0.5, vertical_std_m=1.0, seed=3)).sample(7, 1.0, (1.0, 2.0, -3.0), (0, 0, 0))
+    assert a == Gnss(GnssParams(horizontal_std_m=0.5, vertical_std_m=1.0, seed=3)).sample(
+        7, 1.0, (1.0, 2.0, -3.0), (0, 0, 0)
+    )
     assert a != g.sample(8, 1.0, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0))
     proj = MapProjection()
     errs = []
@@ -97,8 +99,11 @@ def test_gnss_noise_is_seeded_deterministic_and_of_the_stated_size():
 
 
 def test_gnss_at_a_configured_home():
-    g = Gnss(GnssParams(home=MapProjection(-33.0, 151.0, 20.0), horizontal_std_m=0.0, vertical_std_m=0.0,
-                        velocity_std_m_s=0.0))
+    g = Gnss(
+        GnssParams(
+            home=MapProjection(-33.0, 151.0, 20.0), horizontal_std_m=0.0, vertical_std_m=0.0, velocity_std_m_s=0.0
+        )
+    )
     s = g.sample(0, 0.0, (0.0, 0.0, -2.0), (3.0, 4.0, 0.0))
     assert (s.lat_deg, s.lon_deg, s.alt_m) == pytest.approx((-33.0, 151.0, 22.0))
     assert s.ground_speed_m_s == pytest.approx(5.0) and s.course_over_ground_rad == pytest.approx(math.atan2(4, 3))
@@ -141,8 +146,10 @@ def test_battery_voltage_falls_with_charge_used():
     assert battery.terminal_voltage(p, p.capacity_ah, 10.0) == pytest.approx(14.0)
 
 
-@pytest.mark.parametrize("kw,match", [({"v_empty_cell": 4.3}, "v_empty_cell"), ({"cells": 0}, "cells"),
-                                      ({"capacity_ah": -1.0}, "capacity_ah")])
+@pytest.mark.parametrize(
+    "kw,match",
+    [({"v_empty_cell": 4.3}, "v_empty_cell"), ({"cells": 0}, "cells"), ({"capacity_ah": -1.0}, "capacity_ah")],
+)
 def test_battery_bad_parameters_are_errors(kw, match):
     with pytest.raises(ValueError, match=match):
         battery.BatteryParams(**kw)

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ppc_mav import kernels
 from ppc_mav.autopilot.setpoint import MissionReference, ReferenceFilter
 from ppc_mav.autopilot.telemetry import Schedule
 from ppc_mav.autopilot.vehicle import Vehicle
 from ppc_mav.config import load_scenario
-from ppc_mav import kernels
 from ppc_mav.kernels.controller import CompiledPPC
 from ppc_mav.sim import compiled
 from ppc_mav.trajectories import Hold, SumOfSines
@@ -180,7 +180,9 @@ def test_schedule_early_exit_changes_nothing():
 
 # ---------------------------------------------------------------- the compiled rig
 DISTURBANCES = [
-    dist.NoDisturbance(3), dist.PaperDisturbance(), dist.ConstantDisturbance((0.1, -0.2, 0.3)),
+    dist.NoDisturbance(3),
+    dist.PaperDisturbance(),
+    dist.ConstantDisturbance((0.1, -0.2, 0.3)),
     dist.SinusoidDisturbance((0.1, 0.2, -0.3), (1.0, 2.5, 0.3), (0.0, 1.0, -2.0)),
 ]
 
@@ -306,8 +308,9 @@ def test_vehicle_unwraps_as_unwrap_angle_does():
         truth = truth + rng.uniform(-3.0, 3.0, 3)  # big steps, across the +-pi cut on every axis
         wrapped = [wrap_pi(a) for a in truth]
         v.on_sim_state(k * 1e-3, wrapped, (0.0, 0.0, 0.0), 0.0)
-        expected = (np.array(wrapped) if expected is None
-                    else np.array([unwrap_angle(p, a) for p, a in zip(expected, wrapped)]))
+        expected = (
+            np.array(wrapped) if expected is None else np.array([unwrap_angle(p, a) for p, a in zip(expected, wrapped)])
+        )
         assert v.euler.tobytes() == expected.tobytes(), k
     with pytest.raises(ValueError, match="angles must be finite"):
         v.on_sim_state(3.0, (math.nan, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)

@@ -38,25 +38,36 @@ def _inv_one_minus_sq(x, a=1.0):
 
 # (name, f on a jet, closed-form derivatives 0..4 at T0)
 CASES = [
-    ("t^5 as (t t)(t t t)", lambda t: (t * t) * (t * t * t),
-     [T0**5, 5 * T0**4, 20 * T0**3, 60 * T0**2, 120 * T0]),
+    ("t^5 as (t t)(t t t)", lambda t: (t * t) * (t * t * t), [T0**5, 5 * T0**4, 20 * T0**3, 60 * T0**2, 120 * T0]),
     ("t^3 via __pow__", lambda t: t**3, [T0**3, 3 * T0**2, 6 * T0, 6.0, 0.0]),
-    ("t exp(2t)", lambda t: t * np.exp(2.0 * t),
-     [np.exp(2 * T0) * (2.0**k * T0 + k * 2.0 ** (k - 1)) for k in range(5)]),
+    (
+        "t exp(2t)",
+        lambda t: t * np.exp(2.0 * t),
+        [np.exp(2 * T0) * (2.0**k * T0 + k * 2.0 ** (k - 1)) for k in range(5)],
+    ),
     ("1/(1+t)", lambda t: 1.0 / (1.0 + t), [(-1.0) ** k * _fact(k) / (1.0 + T0) ** (k + 1) for k in range(5)]),
     # (t^2 + 1)/(t + 2) = t - 2 + 5/(t + 2)
-    ("(t^2+1)/(t+2)", lambda t: (t * t + 1.0) / (t + 2.0),
-     [T0 - 2.0 + 5.0 / (T0 + 2.0), 1.0 - 5.0 / (T0 + 2.0) ** 2]
-     + [5.0 * (-1.0) ** k * _fact(k) / (T0 + 2.0) ** (k + 1) for k in range(2, 5)]),
+    (
+        "(t^2+1)/(t+2)",
+        lambda t: (t * t + 1.0) / (t + 2.0),
+        [T0 - 2.0 + 5.0 / (T0 + 2.0), 1.0 - 5.0 / (T0 + 2.0) ** 2]
+        + [5.0 * (-1.0) ** k * _fact(k) / (T0 + 2.0) ** (k + 1) for k in range(2, 5)],
+    ),
     ("exp(-0.9 t)", lambda t: np.exp(-0.9 * t), [(-0.9) ** k * np.exp(-0.9 * T0) for k in range(5)]),
     ("tanh(t)", lambda t: np.tanh(t), _tanh_derivs(T0)),
     ("tanh(t) method", lambda t: t.tanh(), _tanh_derivs(T0)),
     ("1/(1 - t^2)", lambda t: 1.0 / (1.0 - t * t), _inv_one_minus_sq(T0)),
-    ("1/(1 - x^2), x = 0.5 t + 0.1", lambda t: 1.0 / (1.0 - (0.5 * t + 0.1) * (0.5 * t + 0.1)),
-     _inv_one_minus_sq(0.5 * T0 + 0.1, a=0.5)),
+    (
+        "1/(1 - x^2), x = 0.5 t + 0.1",
+        lambda t: 1.0 / (1.0 - (0.5 * t + 0.1) * (0.5 * t + 0.1)),
+        _inv_one_minus_sq(0.5 * T0 + 0.1, a=0.5),
+    ),
     # exp(t^2): e^{t^2} [1, 2t, 4t^2 + 2, 8t^3 + 12t, 16t^4 + 48t^2 + 12]
-    ("exp(t^2)", lambda t: np.exp(t * t),
-     [np.exp(T0**2) * q for q in (1.0, 2 * T0, 4 * T0**2 + 2, 8 * T0**3 + 12 * T0, 16 * T0**4 + 48 * T0**2 + 12)]),
+    (
+        "exp(t^2)",
+        lambda t: np.exp(t * t),
+        [np.exp(T0**2) * q for q in (1.0, 2 * T0, 4 * T0**2 + 2, 8 * T0**3 + 12 * T0, 16 * T0**4 + 48 * T0**2 + 12)],
+    ),
     ("2 - t (rsub)", lambda t: 2.0 - t, [2.0 - T0, -1.0, 0.0, 0.0, 0.0]),
     ("-t + t (neg, add)", lambda t: -t + 3.0 * t, [2 * T0, 2.0, 0.0, 0.0, 0.0]),
     ("t/3 - 1 (truediv const)", lambda t: t / 3.0 - 1.0, [T0 / 3.0 - 1.0, 1.0 / 3.0, 0.0, 0.0, 0.0]),
@@ -91,7 +102,7 @@ def test_closed_forms_are_right():
         assert d[1] == pytest.approx((g(T0 + h) - g(T0 - h)) / (2 * h), rel=1e-7)
         assert d[2] == pytest.approx((g(T0 + h) - 2 * g(T0) + g(T0 - h)) / h**2, rel=1e-5)
         # third and fourth from differences of the jet-free second derivative formula
-        d2 = lambda s: (g(s + h) - 2 * g(s) + g(s - h)) / h**2  # noqa: E731
+        d2 = lambda s, g=g: (g(s + h) - 2 * g(s) + g(s - h)) / h**2
         assert d[3] == pytest.approx((d2(T0 + 1e-2) - d2(T0 - 1e-2)) / 2e-2, rel=2e-3, abs=1e-3)
 
 
@@ -130,8 +141,9 @@ def test_funnel_on_vector_jets_satisfies_eq_28():
     z1 = funnel.transform(e, b.lower, b.upper)
     bv = funnel.bounds(t0, rho0, rho_inf, l, c_lower, c_upper)
     np.testing.assert_allclose(z1.value, funnel.transform(e0, bv.lower, bv.upper), rtol=1e-14)
-    np.testing.assert_allclose(z1.derivatives()[1], 2 * e_rate / (bv.upper - bv.lower) - funnel.iota(e0, bv),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        z1.derivatives()[1], 2 * e_rate / (bv.upper - bv.lower) - funnel.iota(e0, bv), rtol=1e-12
+    )
     # and against a finite difference of the plain functions
     h = 1e-5
 
@@ -139,8 +151,9 @@ def test_funnel_on_vector_jets_satisfies_eq_28():
         bb = funnel.bounds(t, rho0, rho_inf, l, c_lower, c_upper)
         return funnel.transform(e0 + e_rate * (t - t0), bb.lower, bb.upper)
 
-    np.testing.assert_allclose(z1.derivatives()[2], (z_plain(t0 + h) - 2 * z_plain(t0) + z_plain(t0 - h)) / h**2,
-                               rtol=1e-4)
+    np.testing.assert_allclose(
+        z1.derivatives()[2], (z_plain(t0 + h) - 2 * z_plain(t0) + z_plain(t0 - h)) / h**2, rtol=1e-4
+    )
 
 
 # ------------------------------------------------------------------- indexing

@@ -24,8 +24,18 @@ def run(state, t0, seconds, *, vz=0.0, vxy=0.0, thrust=0.12, rates=0.0, sp_vz=0.
     for k in range(n):
         t = t0 + k * dt
         lp = VehicleLocalPosition(t, (0.0, 0.0, 0.0), (vxy, 0.0, vz))
-        out, state = ld.update(P, state, t, armed=armed, lpos=lp, rates_xy_rad_s=rates, thrust=thrust,
-                               hover_thrust=HOVER, climb_rate_controlled=True, setpoint_vz_m_s=sp_vz)
+        out, state = ld.update(
+            P,
+            state,
+            t,
+            armed=armed,
+            lpos=lp,
+            rates_xy_rad_s=rates,
+            thrust=thrust,
+            hover_thrust=HOVER,
+            climb_rate_controlled=True,
+            setpoint_vz_m_s=sp_vz,
+        )
     return out, state, t0 + n * dt
 
 

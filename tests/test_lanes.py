@@ -37,10 +37,12 @@ def lane_function(name):
     def apply(x, a, out):
         for b in range(x.size):
             out[b] = f(x[b], a) if name == "vpow" else f(x[b])
+
     def call(x, a=0.0):
         out = np.empty_like(x)
         apply(x, a, out)
         return out
+
     return call
 
 
@@ -84,10 +86,14 @@ def varied(base, count, seed):
         x0 = np.array(base.initial_state)
         x0[:3] *= rng.uniform(0.5, 1.0, size=3)
         gains = tuple(tuple(g * rng.uniform(0.8, 1.2)) for g in np.array(base.controller_params.gains))
-        out.append(dataclasses.replace(
-            base, plant_params=base.nominal_params.scaled(tuple(rng.uniform(0.8, 1.2, size=3))),
-            initial_state=tuple(x0),
-            controller_params=dataclasses.replace(base.controller_params, gains=gains)))
+        out.append(
+            dataclasses.replace(
+                base,
+                plant_params=base.nominal_params.scaled(tuple(rng.uniform(0.8, 1.2, size=3))),
+                initial_state=tuple(x0),
+                controller_params=dataclasses.replace(base.controller_params, gains=gains),
+            )
+        )
     return out
 
 
@@ -100,14 +106,19 @@ def test_a_vehicle_flies_the_same_in_any_batch_at_any_position():
     batch = varied(base, 2 * lanes.LANES + 5, seed=11)
     odd = batch[3]
     assert odd.disturbance.as_sinusoids().frequency_rad_s.size, "the paper's disturbance is a sum of sines"
-    batch[3] = dataclasses.replace(odd, disturbance=dataclasses.replace(
-        odd.disturbance, frequency_rad_s=tuple(2.0 * np.asarray(odd.disturbance.frequency_rad_s))))
+    batch[3] = dataclasses.replace(
+        odd,
+        disturbance=dataclasses.replace(
+            odd.disturbance, frequency_rad_s=tuple(2.0 * np.asarray(odd.disturbance.frequency_rad_s))
+        ),
+    )
     together = simulate_compiled(batch)
     for k in (0, 3, 5, lanes.LANES, 2 * lanes.LANES + 4):
         alone = simulate_compiled([batch[k]])[0]
         for key in ("y", "u", "z", "delta_hat", "w_norm", "delta_true"):
-            assert np.array_equal(getattr(together[k].timeseries, key), getattr(alone.timeseries, key),
-                                  equal_nan=True), (k, key)
+            assert np.array_equal(
+                getattr(together[k].timeseries, key), getattr(alone.timeseries, key), equal_nan=True
+            ), (k, key)
     assert not np.allclose(together[0].timeseries.y, together[1].timeseries.y)
 
 
@@ -121,12 +132,15 @@ def test_without_sine_tables_the_results_are_the_same(monkeypatch):
             assert np.array_equal(getattr(a.timeseries, key), getattr(b.timeseries, key)), key
 
 
-@pytest.mark.parametrize("name,changes", [
-    ("paper_case1_inverse_law.toml", {}),
-    ("paper_case2.toml", {}),  # saturated: the saturation fraction is not zero
-    # a funnel too narrow for the initial transient: violations, a first violation time
-    ("paper_case1_inverse_law.toml", {"decay_per_s": (40.0, 40.0, 40.0), "rho_inf": (1e-4, 1e-4, 1e-4)}),
-])
+@pytest.mark.parametrize(
+    "name,changes",
+    [
+        ("paper_case1_inverse_law.toml", {}),
+        ("paper_case2.toml", {}),  # saturated: the saturation fraction is not zero
+        # a funnel too narrow for the initial transient: violations, a first violation time
+        ("paper_case1_inverse_law.toml", {"decay_per_s": (40.0, 40.0, 40.0), "rho_inf": (1e-4, 1e-4, 1e-4)}),
+    ],
+)
 def test_the_kernels_metrics_are_those_of_the_recorded_series(name, changes):
     s = scenario(name, 4.0, record_every=3)
     if changes:
@@ -149,8 +163,9 @@ def test_the_kernels_metrics_are_those_of_the_recorded_series(name, changes):
 
 def test_a_diverged_run_does_not_hold_its_bounds():
     s = scenario("paper_case1.toml", 6.0)
-    s = dataclasses.replace(s, controller_params=dataclasses.replace(
-        s.controller_params, gains=((6e4, 6e4, 6e4), (6e5, 6e5, 6e5))))
+    s = dataclasses.replace(
+        s, controller_params=dataclasses.replace(s.controller_params, gains=((6e4, 6e4, 6e4), (6e5, 6e5, 6e5)))
+    )
     calm = scenario("paper_case1.toml", 6.0)
     wild, good = fly_metrics([s, calm], engine="compiled")
     assert wild["diverged_at_s"] is not None and wild["funnel_held"] is False

@@ -56,7 +56,8 @@ def test_list_answers_every_entry_in_order(tmp_path):
     server.handle(wire.to_vehicle(mavlink.MAVLink_log_request_list_message(1, 1, 0, 0xFFFF)))
     entries = drain(server, wire)
     assert [(e.id, e.num_logs, e.last_log_num, e.size, e.time_utc) for e in entries] == [
-        (i, 4, 3, p.stat().st_size, 1_767_000_000 + i) for i, p in enumerate(paths)]
+        (i, 4, 3, p.stat().st_size, 1_767_000_000 + i) for i, p in enumerate(paths)
+    ]
     server.handle(wire.to_vehicle(mavlink.MAVLink_log_request_list_message(1, 1, 1, 2)))
     assert [e.id for e in drain(server, wire)] == [1, 2]
 
@@ -79,8 +80,8 @@ def test_data_is_the_file_in_90_byte_chunks(tmp_path, ofs, count):
     chunks = drain(server, wire)
     assert all(c.id == 1 and 0 < c.count <= DATA_LEN for c in chunks)
     assert [c.ofs for c in chunks] == list(range(ofs, min(len(body), ofs + count), DATA_LEN))
-    got = b"".join(bytes(c.data[:c.count]) for c in chunks)
-    assert got == body[ofs:ofs + count]
+    got = b"".join(bytes(c.data[: c.count]) for c in chunks)
+    assert got == body[ofs : ofs + count]
 
 
 def test_end_of_log_and_ignored_requests(tmp_path):
@@ -124,8 +125,9 @@ def test_a_log_being_written_downloads_as_a_readable_prefix(tmp_path):
 
     from ppc_mav.autopilot import logger as lg
 
-    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, flush_sim_s=0.05), 2, 3, {"P": 1.0},
-                           wall_utc=lambda: 1_767_000_000.0)
+    log = lg.OnboardLogger(
+        lg.LoggerConfig(root=tmp_path, flush_sim_s=0.05), 2, 3, {"P": 1.0}, wall_utc=lambda: 1_767_000_000.0
+    )
     log.arming(0.0, True)
     z = np.zeros(3)
     for k in range(300):
@@ -137,9 +139,9 @@ def test_a_log_being_written_downloads_as_a_readable_prefix(tmp_path):
     for k in range(300, 600):  # the logger goes on writing during the download
         log.control_step(lg.ControlRecord(t=k * 1e-3, x=np.zeros((2, 3)), yd=z, u=z))
     server.handle(wire.to_vehicle(mavlink.MAVLink_log_request_data_message(1, 1, 0, 0, 0xFFFFFFFF)))
-    got = b"".join(bytes(c.data[:c.count]) for c in drain(server, wire))
+    got = b"".join(bytes(c.data[: c.count]) for c in drain(server, wire))
     log.shutdown()
-    assert len(got) == entry.size and got == log.files[0].read_bytes()[:entry.size]
+    assert len(got) == entry.size and got == log.files[0].read_bytes()[: entry.size]
     prefix = tmp_path / "prefix.ulg"
     prefix.write_bytes(got)
     t = ULog(str(prefix)).get_dataset("ppc_internals").data["t_s"]

@@ -39,16 +39,25 @@ def make_controller(n, law="inverse", sat=False, gamma_in_error=True, closed_for
         gains = ((2.0, 3.0), (4.0, 3.5), (5.0, 6.0))
         ref = SumOfSines(amplitude=((0.3,), (0.2, 0.1)), frequency_rad_s=((1.1,), (0.7, 2.0)))
     perf = PerformanceParams(
-        rho0=(2.0,) * m, rho_inf=(0.3,) * m, decay_per_s=(0.8,) * m,
+        rho0=(2.0,) * m,
+        rho_inf=(0.3,) * m,
+        decay_per_s=(0.8,) * m,
         # asymmetric, so that the printed (33) does not vanish by symmetry
-        sigma_lower=(0.5,) * m, sigma_upper=(1.5,) * m,
+        sigma_lower=(0.5,) * m,
+        sigma_upper=(1.5,) * m,
     )
     obs = ObserverParams(
-        observed=(False,) * n, nu=(1.0,) * m, k0=(0.1,) * m,
-        learning_rate=(1.0,) * m, sigma_mod=(0.1,) * m,
+        observed=(False,) * n,
+        nu=(1.0,) * m,
+        k0=(0.1,) * m,
+        learning_rate=(1.0,) * m,
+        sigma_mod=(0.1,) * m,
     )
     params = PPCParams(
-        gains=gains, performance=perf, observer=obs, law=law,
+        gains=gains,
+        performance=perf,
+        observer=obs,
+        law=law,
         saturation=SaturationParams(enabled=sat, bound=0.3, gamma_in_error=gamma_in_error),
     )
     return PPCController(params, model, closed_form=closed_form), ref
@@ -226,8 +235,10 @@ def test_closed_form_and_jets_agree_for_n2():
 # flow x_1' = x_2 + f_1 + Delta_1_hat, not the true one). Neither term has a
 # sign, so (51)'s bound needs the observer error bounded as well (Theorem 2).
 
+
 def _rate_with_observer_error(ctrl, ref, state, consts, t, X, eps):
     """dV/dt along the true flow (Delta) when the law is given Delta - eps."""
+
     def flow(s, dX=None):
         tt = t + s
         XX = X if dX is None else X + s * dX
@@ -261,8 +272,7 @@ def test_the_observer_error_terms_that_49_and_51_drop(which):
         width, width_d = b.upper - b.lower, b.upper_dot - b.lower_dot
         k1 = np.asarray(ctrl.gains[0])
         printed = bs.lyapunov_rate_bound(z, ctrl.gains)  # (49) as the paper writes it
-        dropped = (bs.first_step_coupling(z[0], width) @ eps[0]
-                   + z[1] @ (eps[1] - (width_d / width - k1) * eps[0]))
+        dropped = bs.first_step_coupling(z[0], width) @ eps[0] + z[1] @ (eps[1] - (width_d / width - k1) * eps[0])
         scale = max(1.0, abs(printed + dropped))
         worst_with = max(worst_with, abs(measured - printed - dropped) / scale)
         worst_without = max(worst_without, abs(measured - printed) / scale)
@@ -299,8 +309,9 @@ def test_the_printed_33_term_is_the_derived_one_scaled_by_r(sigma, e0_sign):
     b = funnel.bounds(0.7, np.array([2.0]), np.array([0.3]), np.array([0.8]), c_lower, c_upper)
     k1, z1 = 3.0, 0.4
     zero = np.zeros(1)
-    derived = bs.virtual_control_first(zero, zero, zero, z1, zero, b.upper - b.lower, k1) - \
-        bs.virtual_control_first(zero, zero, zero, 0.0, zero, b.upper - b.lower, k1)  # its k1 term alone
+    derived = bs.virtual_control_first(zero, zero, zero, z1, zero, b.upper - b.lower, k1) - bs.virtual_control_first(
+        zero, zero, zero, 0.0, zero, b.upper - b.lower, k1
+    )  # its k1 term alone
     printed = 0.5 * k1 * z1 * (b.lower + b.upper)
     r = (s1 - s2) / (s1 + s2) * e0_sign
     np.testing.assert_allclose(printed, r * derived, rtol=1e-12, atol=1e-15)

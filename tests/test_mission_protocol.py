@@ -46,13 +46,33 @@ class Link:
 
 def items(n_points=3):
     proj = MapProjection()
-    out = [M.MAVLink_mission_item_int_message(*VEHICLE, 0, REL, M.MAV_CMD_NAV_TAKEOFF, 0, 1, 0, 0, 0, math.nan, 0, 0, 2.5)]
+    out = [
+        M.MAVLink_mission_item_int_message(*VEHICLE, 0, REL, M.MAV_CMD_NAV_TAKEOFF, 0, 1, 0, 0, 0, math.nan, 0, 0, 2.5)
+    ]
     for i in range(1, n_points + 1):
         lat, lon = proj.reproject(5.0 * i, 0.0)
-        out.append(M.MAVLink_mission_item_int_message(*VEHICLE, i, REL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 1.0, 0, math.nan,
-                                                      round(lat * 1e7), round(lon * 1e7), 2.5))
-    out.append(M.MAVLink_mission_item_int_message(*VEHICLE, len(out), M.MAV_FRAME_MISSION, M.MAV_CMD_DO_CHANGE_SPEED,
-                                                  0, 1, 1, 3.0, -1, 0, 0, 0, 0))
+        out.append(
+            M.MAVLink_mission_item_int_message(
+                *VEHICLE,
+                i,
+                REL,
+                M.MAV_CMD_NAV_WAYPOINT,
+                0,
+                1,
+                0,
+                1.0,
+                0,
+                math.nan,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                2.5,
+            )
+        )
+    out.append(
+        M.MAVLink_mission_item_int_message(
+            *VEHICLE, len(out), M.MAV_FRAME_MISSION, M.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 1, 3.0, -1, 0, 0, 0, 0
+        )
+    )
     return out
 
 
@@ -76,7 +96,9 @@ def test_upload_requests_every_item_in_order_then_acks_and_replaces_the_mission(
     assert seqs == list(range(len(msgs)))
     assert ans[0].get_type() == "MISSION_ACK" and ans[0].type == M.MAV_MISSION_ACCEPTED
     m = link.server.mission
-    assert [i.command for i in m] == [M.MAV_CMD_NAV_TAKEOFF] + [M.MAV_CMD_NAV_WAYPOINT] * 3 + [M.MAV_CMD_DO_CHANGE_SPEED]
+    assert [i.command for i in m] == [M.MAV_CMD_NAV_TAKEOFF] + [M.MAV_CMD_NAV_WAYPOINT] * 3 + [
+        M.MAV_CMD_DO_CHANGE_SPEED
+    ]
     lat, lon = MapProjection().reproject(10.0, 0.0)
     assert (m[2].lat_deg, m[2].lon_deg, m[2].alt_m, m[2].param2) == pytest.approx((lat, lon, 2.5, 1.0), abs=1e-7)
     assert [e.kind for e in link.server.take_events()] == ["uploaded"]
@@ -123,14 +145,27 @@ def test_an_unanswered_request_is_resent_then_the_upload_abandoned_and_the_old_m
     assert link.tick(1.0) == []
 
 
-@pytest.mark.parametrize("bad,result", [
-    (M.MAVLink_mission_item_int_message(*VEHICLE, 0, REL, M.MAV_CMD_DO_SET_SERVO, 0, 1, 1, 1500, 0, 0, 0, 0, 0),
-     M.MAV_MISSION_UNSUPPORTED),
-    (M.MAVLink_mission_item_int_message(*VEHICLE, 0, M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, 0, 0, 5),
-     M.MAV_MISSION_UNSUPPORTED_FRAME),
-    (M.MAVLink_mission_item_int_message(*VEHICLE, 0, REL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, 950000000, 0, 5),
-     M.MAV_MISSION_INVALID_PARAM5_X),
-])
+@pytest.mark.parametrize(
+    "bad,result",
+    [
+        (
+            M.MAVLink_mission_item_int_message(*VEHICLE, 0, REL, M.MAV_CMD_DO_SET_SERVO, 0, 1, 1, 1500, 0, 0, 0, 0, 0),
+            M.MAV_MISSION_UNSUPPORTED,
+        ),
+        (
+            M.MAVLink_mission_item_int_message(
+                *VEHICLE, 0, M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, 0, 0, 5
+            ),
+            M.MAV_MISSION_UNSUPPORTED_FRAME,
+        ),
+        (
+            M.MAVLink_mission_item_int_message(
+                *VEHICLE, 0, REL, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, 950000000, 0, 5
+            ),
+            M.MAV_MISSION_INVALID_PARAM5_X,
+        ),
+    ],
+)
 def test_an_item_the_navigator_cannot_fly_is_refused_and_the_old_mission_kept(bad, result):
     link = Link()
     upload(link, items(1))
@@ -189,8 +224,11 @@ def test_deprecated_mission_item_in_float_degrees_is_taken():
     link = Link()
     lat, lon = MapProjection().reproject(3.0, 4.0)
     link.send(M.MAVLink_mission_count_message(*VEHICLE, 1, 0))
-    ans = link.send(M.MAVLink_mission_item_message(*VEHICLE, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_WAYPOINT,
-                                                   0, 1, 0, 0, 0, 0, lat, lon, 5.0))
+    ans = link.send(
+        M.MAVLink_mission_item_message(
+            *VEHICLE, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0, lat, lon, 5.0
+        )
+    )
     assert ans[0].type == M.MAV_MISSION_ACCEPTED
     assert link.server.mission[0].lat_deg == pytest.approx(lat, abs=1e-6)  # float32 on the wire
 

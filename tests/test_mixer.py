@@ -10,13 +10,16 @@ from sitl.dynamics import quadrotor as quad
 P = quad.QuadrotorParams()
 
 
-@pytest.mark.parametrize("thrust,torque", [
-    (0.5, (0.0, 0.0, 0.0)),
-    (0.5, (0.3, 0.0, 0.0)),
-    (0.6, (0.0, -0.2, 0.0)),
-    (0.5, (0.0, 0.0, 0.05)),
-    (0.55, (0.1, 0.1, -0.03)),
-])
+@pytest.mark.parametrize(
+    "thrust,torque",
+    [
+        (0.5, (0.0, 0.0, 0.0)),
+        (0.5, (0.3, 0.0, 0.0)),
+        (0.6, (0.0, -0.2, 0.0)),
+        (0.5, (0.0, 0.0, 0.05)),
+        (0.55, (0.1, 0.1, -0.03)),
+    ],
+)
 def test_commands_produce_the_asked_thrust_and_torque(thrust, torque):
     mixer = QuadMixer(P)
     c = mixer.mix(np.array(torque), thrust)

@@ -31,7 +31,9 @@ def square_mission(projection):
     items = [MissionItem(0, M.MAV_CMD_NAV_TAKEOFF, REL, lat_deg=0.0, lon_deg=0.0, alt_m=ALT_M)]
     for i, (n, e) in enumerate(SQUARE, start=1):
         lat, lon = projection.reproject(n, e)
-        items.append(MissionItem(i, M.MAV_CMD_NAV_WAYPOINT, REL, param2=ACCEPT_M, lat_deg=lat, lon_deg=lon, alt_m=ALT_M))
+        items.append(
+            MissionItem(i, M.MAV_CMD_NAV_WAYPOINT, REL, param2=ACCEPT_M, lat_deg=lat, lon_deg=lon, alt_m=ALT_M)
+        )
     lat, lon = projection.reproject(0.0, 0.0)
     items.append(MissionItem(len(items), M.MAV_CMD_NAV_LAND, REL, lat_deg=lat, lon_deg=lon, alt_m=0.0))
     return items
@@ -75,13 +77,17 @@ def test_the_square_is_flown_at_altitude_and_on_the_lines(flight):
     # distance to the square's outline (the four legs), horizontally
     corners = np.array([(0.0, 0.0)] + SQUARE)
     xy = pos[legs, :2]
+
     def to_segment(a, b):
         ab = b - a
         s = np.clip(((xy - a) @ ab) / (ab @ ab), 0.0, 1.0)
         return np.linalg.norm(xy - (a + s[:, None] * ab), axis=1)
+
     cross = np.min(np.stack([to_segment(corners[i], corners[i + 1]) for i in range(4)]), axis=0)
-    print(f"\nsquare legs: max |alt - {ALT_M}| = {alt_err.max():.3f} m, max cross-track = {cross.max():.3f} m, "
-          f"the square took {reached[4] - reached[0]:.1f} s")
+    print(
+        f"\nsquare legs: max |alt - {ALT_M}| = {alt_err.max():.3f} m, max cross-track = {cross.max():.3f} m, "
+        f"the square took {reached[4] - reached[0]:.1f} s"
+    )
     assert alt_err.max() < flight.nav.params.mc_alt_rad_m
     # the path stays within the acceptance radius of the square's outline (the
     # corners are overshot: the setpoint stops on each corner, the vehicle lags it)
@@ -97,9 +103,11 @@ def test_it_lands_where_asked_and_the_land_detector_says_on_ground(flight):
     t = np.array(flight.rec.t)
     landed = np.array(flight.rec.landed)
     lift_off = t[np.argmax(~landed)]
-    print(f"\nlift-off at {lift_off:.2f} s, landed detected at {t[np.flatnonzero(~landed)[-1]] + 0.01:.2f} s, "
-          f"final position {p.round(3)}, hover-thrust estimate {flight.pc_state.hover_thrust:.3f} "
-          f"(true {flight.mixer.hover_thrust:.3f})")
+    print(
+        f"\nlift-off at {lift_off:.2f} s, landed detected at {t[np.flatnonzero(~landed)[-1]] + 0.01:.2f} s, "
+        f"final position {p.round(3)}, hover-thrust estimate {flight.pc_state.hover_thrust:.3f} "
+        f"(true {flight.mixer.hover_thrust:.3f})"
+    )
     assert landed[0] and not landed.all()
 
 
@@ -110,10 +118,12 @@ def test_the_ppc_funnel_held_through_the_whole_flight(flight):
     sp = np.array(flight.rec.euler_sp)
     track = np.degrees(np.sqrt(np.mean((e - ref) ** 2, axis=0)))
     lag = np.degrees(np.max(np.abs(e - sp), axis=0))
-    print(f"\nflight {flight.t:.1f} s: min funnel margin {margin.min():.4f} (1 - max|z1|), "
-          f"attitude tracking RMS vs reference roll/pitch/yaw {track.round(4)} deg, "
-          f"max |attitude - posctl setpoint| {lag.round(3)} deg, "
-          f"max tilt setpoint {np.degrees(np.max(np.abs(sp[:, :2]))):.2f} deg")
+    print(
+        f"\nflight {flight.t:.1f} s: min funnel margin {margin.min():.4f} (1 - max|z1|), "
+        f"attitude tracking RMS vs reference roll/pitch/yaw {track.round(4)} deg, "
+        f"max |attitude - posctl setpoint| {lag.round(3)} deg, "
+        f"max tilt setpoint {np.degrees(np.max(np.abs(sp[:, :2]))):.2f} deg"
+    )
     assert not flight.faults
     assert margin.min() > 0.0
 
@@ -138,8 +148,10 @@ def test_return_to_launch_flies_home_and_lands_through_the_ppc_law():
     alt_when_leaving = -pos[np.argmax(moved), 2]
     p, _ = f.plant.position()
     margin = min(f.rec.margin)
-    print(f"\nRTL: left at {alt_when_leaving:.2f} m, max alt {-pos[:, 2].min():.2f} m, landed at {p.round(3)} "
-          f"after {f.t - f.rec.t[n0]:.1f} s, min funnel margin {margin:.4f}")
+    print(
+        f"\nRTL: left at {alt_when_leaving:.2f} m, max alt {-pos[:, 2].min():.2f} m, landed at {p.round(3)} "
+        f"after {f.t - f.rec.t[n0]:.1f} s, min funnel margin {margin:.4f}"
+    )
     assert alt_when_leaving > 5.0 - f.nav.params.mc_alt_rad_m  # it climbed before leaving
     assert -pos[:, 2].min() < 5.0 + f.nav.params.mc_alt_rad_m
     assert math.hypot(p[0], p[1]) < 0.5 and p[2] == pytest.approx(0.0, abs=0.02)

@@ -141,8 +141,18 @@ def mission(nav, *specs):
     items = []
     for seq, (cmd, n, e, alt, p1, p2) in enumerate(specs):
         lat, lon = nav.projection.reproject(n, e) if n is not None else (math.nan, math.nan)
-        items.append(MissionItem(seq, cmd, REL if cmd != M.MAV_CMD_DO_CHANGE_SPEED else M.MAV_FRAME_MISSION,
-                                 param1=p1, param2=p2, lat_deg=lat, lon_deg=lon, alt_m=alt))
+        items.append(
+            MissionItem(
+                seq,
+                cmd,
+                REL if cmd != M.MAV_CMD_DO_CHANGE_SPEED else M.MAV_FRAME_MISSION,
+                param1=p1,
+                param2=p2,
+                lat_deg=lat,
+                lon_deg=lon,
+                alt_m=alt,
+            )
+        )
     nav.set_mission(items)
     return items
 
@@ -150,18 +160,27 @@ def mission(nav, *specs):
 def test_a_mission_is_flown_in_order_with_its_events():
     nav = Navigator()
     f = Follower(nav)
-    mission(nav,
-            (M.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 5.0, 0.0, 0.0),
-            (M.MAV_CMD_NAV_WAYPOINT, 10.0, 0.0, 5.0, 0.0, 1.0),
-            (M.MAV_CMD_DO_CHANGE_SPEED, None, None, math.nan, 1.0, 2.0),
-            (M.MAV_CMD_NAV_LOITER_TIME, 10.0, 10.0, 5.0, 3.0, 0.0),
-            (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, None, None, math.nan, 0.0, 0.0))
+    mission(
+        nav,
+        (M.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 5.0, 0.0, 0.0),
+        (M.MAV_CMD_NAV_WAYPOINT, 10.0, 0.0, 5.0, 0.0, 1.0),
+        (M.MAV_CMD_DO_CHANGE_SPEED, None, None, math.nan, 1.0, 2.0),
+        (M.MAV_CMD_NAV_LOITER_TIME, 10.0, 10.0, 5.0, 3.0, 0.0),
+        (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, None, None, math.nan, 0.0, 0.0),
+    )
     nav.start_mission(f.lpos())
     log = []
     f.run(300.0, until=lambda fl: log.extend((fl.t, e) for e in nav.take_events()) or nav.mission_finished)
     kinds = [(e.kind, e.seq) for _, e in log if e.kind != "current"]
-    assert kinds == [("reached", 0), ("reached", 1), ("reached", 2), ("reached", 3), ("reached", 4), ("finished", -1),
-                     ("landed", -1)]
+    assert kinds == [
+        ("reached", 0),
+        ("reached", 1),
+        ("reached", 2),
+        ("reached", 3),
+        ("reached", 4),
+        ("finished", -1),
+        ("landed", -1),
+    ]
     assert f.p == pytest.approx([0.0, 0.0, 0.0], abs=1e-6)
     assert nav.cruise_m_s == 2.0  # DO_CHANGE_SPEED took effect
     t = {e.seq: tt for tt, e in log if e.kind == "reached"}
@@ -173,8 +192,9 @@ def test_a_mission_is_flown_in_order_with_its_events():
 def test_waypoint_acceptance_radius_and_hold_time():
     nav = Navigator()
     f = Follower(nav, (0.0, 0.0, -5.0))
-    mission(nav, (M.MAV_CMD_NAV_WAYPOINT, 10.0, 0.0, 5.0, 2.0, 0.5),
-            (M.MAV_CMD_NAV_WAYPOINT, 10.0, 10.0, 5.0, 0.0, 0.5))
+    mission(
+        nav, (M.MAV_CMD_NAV_WAYPOINT, 10.0, 0.0, 5.0, 2.0, 0.5), (M.MAV_CMD_NAV_WAYPOINT, 10.0, 10.0, 5.0, 0.0, 0.5)
+    )
     nav.start_mission(f.lpos())
     log = []
     f.run(60.0, until=lambda fl: log.extend((fl.t, fl.p.copy(), e) for e in nav.take_events()) or nav.mission_finished)

@@ -29,8 +29,12 @@ WALL = 1_765_000_000.0  # a fixed wall clock for file names: 2025-12-06 05:46:40
 
 def _scenario(name: str, seconds: float):
     s = load_scenario(ROOT / "configs" / name)
-    return dataclasses.replace(s, run=dataclasses.replace(s.run, duration_s=seconds, record_every=1,
-                                                       transient_s=min(s.run.transient_s, seconds / 2)))
+    return dataclasses.replace(
+        s,
+        run=dataclasses.replace(
+            s.run, duration_s=seconds, record_every=1, transient_s=min(s.run.transient_s, seconds / 2)
+        ),
+    )
 
 
 def _params(scenario) -> dict:
@@ -51,9 +55,16 @@ def fly_with_logger(scenario, root: Path, mode: int = lg.ARMED_TO_DISARM) -> lg.
     n, m = model.order, model.width
     dt = 1.0 / run.control_rate_hz
     params = _params(scenario)
-    log = lg.OnboardLogger(lg.LoggerConfig(root=root, mode=mode, threaded=True), n, m, params,
-                           defaults=params, info={"scenario": run.name}, wall_utc=lambda: WALL,
-                           texts={"scenario_toml": _toml(run.name)})
+    log = lg.OnboardLogger(
+        lg.LoggerConfig(root=root, mode=mode, threaded=True),
+        n,
+        m,
+        params,
+        defaults=params,
+        info={"scenario": run.name},
+        wall_utc=lambda: WALL,
+        texts={"scenario_toml": _toml(run.name)},
+    )
     ref = scenario.reference
     x = np.array(scenario.initial_state, dtype=float)
     state = ctrl.init(0.0, x.reshape(n, m), ref.derivatives(0.0, n))
@@ -77,8 +88,19 @@ def fly_with_logger(scenario, root: Path, mode: int = lg.ARMED_TO_DISARM) -> lg.
     return log
 
 
-KEYS = ("funnel_held", "min_funnel_margin", "max_abs_u", "rms_error_rad", "max_abs_error_rad", "rms_error_rad_full",
-        "max_abs_v", "min_funnel_margin_per_axis", "input_total_variation_per_s", "steps", "sim_seconds")
+KEYS = (
+    "funnel_held",
+    "min_funnel_margin",
+    "max_abs_u",
+    "rms_error_rad",
+    "max_abs_error_rad",
+    "rms_error_rad_full",
+    "max_abs_v",
+    "min_funnel_margin_per_axis",
+    "input_total_variation_per_s",
+    "steps",
+    "sim_seconds",
+)
 
 
 def _close(a, b, rel=1e-6):
@@ -99,8 +121,21 @@ def test_analyze_of_the_onboard_log_equals_the_offline_run(tmp_path, config, sec
     want = compute_metrics(offline.timeseries, transient_s=scenario.run.transient_s)
 
     out = tmp_path / "analysis"
-    assert cli_main(["analyze", str(path), "--out", str(out), "--transient", str(scenario.run.transient_s),
-                     "--no-figures", "--csv"]) == 0
+    assert (
+        cli_main(
+            [
+                "analyze",
+                str(path),
+                "--out",
+                str(out),
+                "--transient",
+                str(scenario.run.transient_s),
+                "--no-figures",
+                "--csv",
+            ]
+        )
+        == 0
+    )
     got = json.loads((out / "metrics.json").read_text())
     for key in KEYS:
         assert _close(want[key], got[key]), (key, want[key], got[key])
@@ -118,8 +153,13 @@ def test_pyulog_sees_the_px4_topics_params_and_strings(tmp_path):
     ulog = ULog(str(log.files[0]))
     assert not ulog.file_corruption
     names = {d.name for d in ulog.data_list}
-    assert names >= {"vehicle_attitude", "vehicle_angular_velocity", "vehicle_attitude_setpoint", "vehicle_status",
-                     "ppc_internals"}
+    assert names >= {
+        "vehicle_attitude",
+        "vehicle_angular_velocity",
+        "vehicle_attitude_setpoint",
+        "vehicle_status",
+        "ppc_internals",
+    }
     att = ulog.get_dataset("vehicle_attitude").data
     assert len(att["timestamp"]) == 1501 and att["timestamp"][1] - att["timestamp"][0] == 1000  # 1 kHz, us
     q = np.stack([att[f"q[{i}]"] for i in range(4)], axis=1)
@@ -140,8 +180,9 @@ def test_pyulog_sees_the_px4_topics_params_and_strings(tmp_path):
 
 def test_sdlog_mode_decides_when_files_open(tmp_path):
     def events(mode):
-        log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path / str(mode), mode=mode, threaded=False), 2, 3, {},
-                               wall_utc=lambda: WALL)
+        log = lg.OnboardLogger(
+            lg.LoggerConfig(root=tmp_path / str(mode), mode=mode, threaded=False), 2, 3, {}, wall_utc=lambda: WALL
+        )
         log.boot(0.0)
         seen = [log.logging]
         for t, armed in ((1.0, True), (2.0, False), (3.0, True), (4.0, False)):
@@ -162,8 +203,13 @@ def test_sdlog_mode_decides_when_files_open(tmp_path):
 
 def test_a_full_buffer_drops_samples_and_marks_the_gap(tmp_path):
     # flush_sim_s of one step: each step is handed to the file at once, so each is refused on its own
-    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, threaded=False, max_buffer_bytes=1 << 20,
-                                           flush_sim_s=1e-3), 2, 3, {}, wall_utc=lambda: WALL)
+    log = lg.OnboardLogger(
+        lg.LoggerConfig(root=tmp_path, threaded=False, max_buffer_bytes=1 << 20, flush_sim_s=1e-3),
+        2,
+        3,
+        {},
+        wall_utc=lambda: WALL,
+    )
     log.arming(0.0, True)
     f = log.file
     z = np.zeros(3)
@@ -183,8 +229,9 @@ def test_a_full_buffer_drops_samples_and_marks_the_gap(tmp_path):
 
 
 def test_analyze_refuses_a_log_without_a_ppc_flight(tmp_path, capsys):
-    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, mode=lg.BOOT_TO_SHUTDOWN, threaded=False), 2, 3, {},
-                           wall_utc=lambda: WALL)
+    log = lg.OnboardLogger(
+        lg.LoggerConfig(root=tmp_path, mode=lg.BOOT_TO_SHUTDOWN, threaded=False), 2, 3, {}, wall_utc=lambda: WALL
+    )
     log.boot(0.0)
     log.shutdown()
     assert cli_main(["analyze", str(log.files[0]), "--out", str(tmp_path / "o")]) == 1
@@ -197,8 +244,9 @@ def test_analyze_refuses_a_log_without_a_ppc_flight(tmp_path, capsys):
 
 def test_a_fast_lockstep_flight_is_flushed_by_simulated_time_too(tmp_path):
     """At a large speed-up a wall-clock flush alone would let many simulated seconds wait in memory."""
-    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, flush_interval_s=60.0, flush_sim_s=0.2), 2, 3, {},
-                           wall_utc=lambda: WALL)
+    log = lg.OnboardLogger(
+        lg.LoggerConfig(root=tmp_path, flush_interval_s=60.0, flush_sim_s=0.2), 2, 3, {}, wall_utc=lambda: WALL
+    )
     log.arming(0.0, True)
     path = log.files[0]
     head = path.stat().st_size
@@ -224,7 +272,10 @@ def test_pyulog_tools_read_a_logger_file(tmp_path):
     assert "PPC_SAT_UB" in params
     subprocess.run([bindir / "ulog2csv", "-o", str(tmp_path / "csv"), str(path)], check=True, capture_output=True)
     assert {p.name.split(path.stem + "_")[1] for p in (tmp_path / "csv").iterdir()} >= {
-        "ppc_internals_0.csv", "vehicle_attitude_0.csv", "vehicle_status_0.csv"}
+        "ppc_internals_0.csv",
+        "vehicle_attitude_0.csv",
+        "vehicle_status_0.csv",
+    }
 
 
 def test_analyze_reads_a_torn_log_and_exports_parquet(tmp_path, capsys):
@@ -236,8 +287,7 @@ def test_analyze_reads_a_torn_log_and_exports_parquet(tmp_path, capsys):
     torn = tmp_path / "torn.ulg"
     torn.write_bytes(whole[: len(whole) * 2 // 3 + 17])  # cut inside a message, as a kill -9 leaves it
     out = tmp_path / "a"
-    assert cli_main(["analyze", str(torn), "--out", str(out), "--transient", "0.2", "--no-figures",
-                     "--parquet"]) == 0
+    assert cli_main(["analyze", str(torn), "--out", str(out), "--transient", "0.2", "--no-figures", "--parquet"]) == 0
     got = json.loads((out / "metrics.json").read_text())
     assert 0 < got["samples"] < scenario.run.steps + 1
     table = pq.read_table(out / "tables" / "ppc_internals.parquet")
@@ -267,5 +317,7 @@ def test_bench_logger_cost_against_the_control_step(tmp_path):
     logged = min(timeit.repeat(lambda: log.control_step(rec), number=n, repeat=7)) / n
     step = min(timeit.repeat(lambda: ctrl.step(state, 1e-3, x, r), number=n, repeat=7)) / n
     log.shutdown()
-    print(f"\nlogger.control_step {logged * 1e6:.1f} us; compiled PPC step {step * 1e6:.1f} us "
-          f"(logging adds {100 * logged / step:.0f} % to the law's own cost)")
+    print(
+        f"\nlogger.control_step {logged * 1e6:.1f} us; compiled PPC step {step * 1e6:.1f} us "
+        f"(logging adds {100 * logged / step:.0f} % to the law's own cost)"
+    )

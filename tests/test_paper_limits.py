@@ -30,14 +30,17 @@ def case2(seconds=1.0, psi0=9.0, law="projection"):
     x0 = list(s.initial_state)
     x0[2] = psi0
     return dataclasses.replace(
-        s, initial_state=tuple(x0), run=dataclasses.replace(s.run, duration_s=seconds, transient_s=seconds / 2),
-        controller_params=dataclasses.replace(s.controller_params, law=law))
+        s,
+        initial_state=tuple(x0),
+        run=dataclasses.replace(s.run, duration_s=seconds, transient_s=seconds / 2),
+        controller_params=dataclasses.replace(s.controller_params, law=law),
+    )
 
 
 def test_extreme_error_is_the_double_integral_of_a_constant_push():
     t = np.linspace(0.0, 1.0, 1001)
     e = feasibility.extreme_error(t, 2.0, -1.0, 3.0, np.full(t.size, 0.5))
-    np.testing.assert_allclose(e, 2.0 - t + 0.5 * (0.5 - 3.0) * t ** 2, atol=1e-12)
+    np.testing.assert_allclose(e, 2.0 - t + 0.5 * (0.5 - 3.0) * t**2, atol=1e-12)
 
 
 @pytest.mark.parametrize("law", ["projection", "inverse"])

@@ -20,10 +20,22 @@ def lpos(p=(0.0, 0.0, -2.0), v=(0.0, 0.0, 0.0), a=(0.0, 0.0, 0.0), yaw=0.0):
 
 def test_defaults_are_px4s():
     names = pc.PositionControlParams.px4_names()
-    expected = {"MPC_XY_P": 0.95, "MPC_Z_P": 1.0, "MPC_XY_VEL_P_ACC": 1.8, "MPC_XY_VEL_I_ACC": 0.4,
-                "MPC_XY_VEL_D_ACC": 0.2, "MPC_Z_VEL_P_ACC": 4.0, "MPC_Z_VEL_I_ACC": 2.0, "MPC_Z_VEL_D_ACC": 0.0,
-                "MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5,
-                "MPC_THR_HOVER": 0.5, "MPC_THR_MIN": 0.12, "MPC_THR_MAX": 1.0}
+    expected = {
+        "MPC_XY_P": 0.95,
+        "MPC_Z_P": 1.0,
+        "MPC_XY_VEL_P_ACC": 1.8,
+        "MPC_XY_VEL_I_ACC": 0.4,
+        "MPC_XY_VEL_D_ACC": 0.2,
+        "MPC_Z_VEL_P_ACC": 4.0,
+        "MPC_Z_VEL_I_ACC": 2.0,
+        "MPC_Z_VEL_D_ACC": 0.0,
+        "MPC_XY_VEL_MAX": 12.0,
+        "MPC_Z_VEL_MAX_UP": 3.0,
+        "MPC_Z_VEL_MAX_DN": 1.5,
+        "MPC_THR_HOVER": 0.5,
+        "MPC_THR_MIN": 0.12,
+        "MPC_THR_MAX": 1.0,
+    }
     for k, v in expected.items():
         assert getattr(P, names[k]) == v, k
     assert math.degrees(P.tilt_max_rad) == pytest.approx(45.0)
@@ -32,30 +44,45 @@ def test_defaults_are_px4s():
         P.with_px4(MPC_NOPE=1)
 
 
-@pytest.mark.parametrize("kw,match", [({"thr_min": 0.6}, "MPC_THR_MIN"), ({"tilt_max_rad": 2.0}, "MPC_TILTMAX_AIR"),
-                                      ({"xy_p_per_s": -1.0}, "MPC_XY_P"), ({"z_vel_p_per_s": math.nan}, "MPC_Z_VEL_P_ACC")])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"thr_min": 0.6}, "MPC_THR_MIN"),
+        ({"tilt_max_rad": 2.0}, "MPC_TILTMAX_AIR"),
+        ({"xy_p_per_s": -1.0}, "MPC_XY_P"),
+        ({"z_vel_p_per_s": math.nan}, "MPC_Z_VEL_P_ACC"),
+    ],
+)
 def test_bad_parameters_are_errors_naming_the_px4_parameter(kw, match):
     with pytest.raises(ValueError, match=match):
         pc.PositionControlParams(**kw)
 
 
 def test_at_the_setpoint_it_hovers_level_at_the_hover_thrust():
-    att, st, _out = pc.update(P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(0, 0, -2), yaw_rad=0.3), 0.01)
+    att, st, _out = pc.update(
+        P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(0, 0, -2), yaw_rad=0.3), 0.01
+    )
     assert att.collective_thrust == pytest.approx(P.thr_hover)
     assert (att.roll_rad, att.pitch_rad, att.yaw_rad) == pytest.approx((0.0, 0.0, 0.3), abs=1e-12)
     assert st.vel_int == (0.0, 0.0, 0.0)
 
 
 def test_a_position_error_north_pitches_the_nose_down_east_rolls_right():
-    att, _, _ = pc.update(P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(1, 0, -2), yaw_rad=0.0), 0.01)
+    att, _, _ = pc.update(
+        P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(1, 0, -2), yaw_rad=0.0), 0.01
+    )
     assert att.pitch_rad < 0.0 and att.roll_rad == pytest.approx(0.0, abs=1e-12)
-    att, _, _ = pc.update(P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(0, 1, -2), yaw_rad=0.0), 0.01)
+    att, _, _ = pc.update(
+        P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(0, 1, -2), yaw_rad=0.0), 0.01
+    )
     assert att.roll_rad > 0.0 and att.pitch_rad == pytest.approx(0.0, abs=1e-12)
 
 
 def test_cascade_numbers_follow_the_equations():
     # e_p = 1 m north: v_sp = 0.95; a_sp = 1.8 * 0.95 = 1.71; body z = (-1.71, 0, g)/|.|
-    att, _, out = pc.update(P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(1, 0, -2), yaw_rad=0.0), 0.01)
+    att, _, out = pc.update(
+        P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(1, 0, -2), yaw_rad=0.0), 0.01
+    )
     assert out.velocity_sp_ned_m_s == pytest.approx((0.95, 0.0, 0.0))
     assert out.acceleration_sp_ned_m_s2 == pytest.approx((1.71, 0.0, 0.0))
     assert att.pitch_rad == pytest.approx(-math.atan2(1.71, pc.G))
@@ -74,7 +101,9 @@ def test_the_attitude_setpoint_has_the_thrust_direction_and_the_yaw(yaw):
 
 
 def test_tilt_is_limited_to_mpc_tiltmax_air():
-    att, _, _out = pc.update(P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(100, 100, -2), yaw_rad=0.0), 0.01)
+    att, _, _out = pc.update(
+        P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0, position_ned_m=(100, 100, -2), yaw_rad=0.0), 0.01
+    )
     r = quat_to_dcm(att.q_d)
     assert math.acos(r[2, 2]) == pytest.approx(P.tilt_max_rad)
 
@@ -116,7 +145,9 @@ def test_horizontal_tracking_anti_windup_bounds_the_integrator():
 
 
 def test_nan_axes_add_nothing_and_an_empty_setpoint_is_an_error():
-    _, _, out = pc.update(P, pc.initial_state(P), lpos(v=(1.0, 0, 0)), TrajectorySetpoint(0.0, velocity_ned_m_s=(1.0, NAN, NAN)), 0.01)
+    _, _, out = pc.update(
+        P, pc.initial_state(P), lpos(v=(1.0, 0, 0)), TrajectorySetpoint(0.0, velocity_ned_m_s=(1.0, NAN, NAN)), 0.01
+    )
     assert out.acceleration_sp_ned_m_s2 == pytest.approx((0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="controls nothing"):
         pc.update(P, pc.initial_state(P), lpos(), TrajectorySetpoint(0.0), 0.01)

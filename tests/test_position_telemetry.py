@@ -50,9 +50,21 @@ def test_local_position_ned():
 
 def test_gps_raw_int_from_the_sitl_receiver():
     fix = Gnss(GnssParams(horizontal_std_m=0.0, vertical_std_m=0.0, velocity_std_m_s=0.0)).sample(
-        0, 2.0, (0.0, 0.0, -10.0), (3.0, 4.0, 0.0))
-    gps = SensorGps(fix.time_s, fix.fix_type, fix.satellites_visible, fix.lat_deg, fix.lon_deg, fix.alt_m,
-                    fix.velocity_ned_m_s, 0.3, 0.5, fix.hdop, fix.vdop)
+        0, 2.0, (0.0, 0.0, -10.0), (3.0, 4.0, 0.0)
+    )
+    gps = SensorGps(
+        fix.time_s,
+        fix.fix_type,
+        fix.satellites_visible,
+        fix.lat_deg,
+        fix.lon_deg,
+        fix.alt_m,
+        fix.velocity_ned_m_s,
+        0.3,
+        0.5,
+        fix.hdop,
+        fix.vdop,
+    )
     m = wire(pt.gps_raw_int(gps))
     assert (m.time_usec, m.fix_type, m.satellites_visible) == (2_000_000, M.GPS_FIX_TYPE_3D_FIX, 10)
     assert (m.lat, m.lon, m.alt) == (473977420, 85455940, 498000)
@@ -63,8 +75,19 @@ def test_gps_raw_int_from_the_sitl_receiver():
 
 def test_gps_raw_int_without_a_fix_says_unknown():
     fix = Gnss(GnssParams(time_to_fix_s=5.0)).sample(0, 1.0, (0, 0, 0), (0, 0, 0))
-    gps = SensorGps(fix.time_s, fix.fix_type, fix.satellites_visible, fix.lat_deg, fix.lon_deg, fix.alt_m,
-                    fix.velocity_ned_m_s, fix.eph_m, fix.epv_m, fix.hdop, fix.vdop)
+    gps = SensorGps(
+        fix.time_s,
+        fix.fix_type,
+        fix.satellites_visible,
+        fix.lat_deg,
+        fix.lon_deg,
+        fix.alt_m,
+        fix.velocity_ned_m_s,
+        fix.eph_m,
+        fix.epv_m,
+        fix.hdop,
+        fix.vdop,
+    )
     m = wire(pt.gps_raw_int(gps))
     assert m.fix_type == M.GPS_FIX_TYPE_NO_FIX and (m.lat, m.lon, m.satellites_visible) == (0, 0, 0)
     assert (m.eph, m.epv, m.vel, m.cog) == (pt.UINT16_MAX,) * 4

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from sitl.disturbances import Sinusoids
 from sitl.dynamics import quadrotor as quad
 from sitl.dynamics.frames import euler_to_quat, quat_to_dcm
 from sitl.dynamics.quadrotor import (
@@ -26,7 +27,6 @@ from sitl.dynamics.quadrotor import (
     normalise_state,
     thrust_to_command,
 )
-from sitl.disturbances import Sinusoids
 from sitl.integrators import rk4_step
 from sitl.sensors import RateNoise, TransportDelay
 from sitl.wind import WIND, ConstantTorque, GustTorque, SinusoidTorque, TurbulenceTorque
@@ -69,11 +69,22 @@ def test_defaults_are_the_documented_vehicle():
 @pytest.mark.parametrize(
     "field, value",
     [
-        ("mass_kg", 0.0), ("mass_kg", -1.0), ("mass_kg", math.nan), ("mass_kg", True),
-        ("inertia_kg_m2", (0.01, 0.0, 0.02)), ("inertia_kg_m2", (0.01, 0.02)), ("inertia_kg_m2", 0.01),
-        ("arm_length_m", 0.0), ("thrust_coefficient", -1e-6), ("moment_ratio_m", -0.01),
-        ("max_motor_speed_rad_s", 0.0), ("motor_time_constant_s", 0.0), ("linear_drag_n_s_m", -0.1),
-        ("gravity_m_s2", -9.8), ("gravity_m_s2", math.inf), ("ground_contact", 1),
+        ("mass_kg", 0.0),
+        ("mass_kg", -1.0),
+        ("mass_kg", math.nan),
+        ("mass_kg", True),
+        ("inertia_kg_m2", (0.01, 0.0, 0.02)),
+        ("inertia_kg_m2", (0.01, 0.02)),
+        ("inertia_kg_m2", 0.01),
+        ("arm_length_m", 0.0),
+        ("thrust_coefficient", -1e-6),
+        ("moment_ratio_m", -0.01),
+        ("max_motor_speed_rad_s", 0.0),
+        ("motor_time_constant_s", 0.0),
+        ("linear_drag_n_s_m", -0.1),
+        ("gravity_m_s2", -9.8),
+        ("gravity_m_s2", math.inf),
+        ("ground_contact", 1),
         ("ground_damping_s", 0.0),
     ],
 )
@@ -85,8 +96,8 @@ def test_params_reject_bad_fields(field, value):
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"mass_kg": 2.5},                       # 28.3 N max < 1.2 x 24.5 N
-        {"max_motor_speed_rad_s": 800.0},       # 15.0 N max < 1.2 x 14.7 N
+        {"mass_kg": 2.5},  # 28.3 N max < 1.2 x 24.5 N
+        {"max_motor_speed_rad_s": 800.0},  # 15.0 N max < 1.2 x 14.7 N
         {"thrust_coefficient": 3e-6},
     ],
 )
@@ -173,10 +184,10 @@ def test_torque_sign_from_commands_through_the_motor_lag(pattern, axis, sign):
 @pytest.mark.parametrize(
     "euler, direction",
     [
-        ((0.1, 0.0, 0.0), (0, +1, 0)),          # rolled right: thrust tilts east
-        ((0.0, 0.1, 0.0), (-1, 0, 0)),          # nose up: thrust tilts back (south)
+        ((0.1, 0.0, 0.0), (0, +1, 0)),  # rolled right: thrust tilts east
+        ((0.0, 0.1, 0.0), (-1, 0, 0)),  # nose up: thrust tilts back (south)
         ((0.0, 0.1, math.pi / 2), (0, -1, 0)),  # nose east and up: thrust tilts west
-        ((0.0, -0.1, math.pi), (-1, 0, 0)),     # nose south and down: thrust tilts south
+        ((0.0, -0.1, math.pi), (-1, 0, 0)),  # nose south and down: thrust tilts south
     ],
 )
 def test_tilted_thrust_accelerates_the_right_way(euler, direction):
@@ -319,8 +330,7 @@ def test_quaternion_stays_unit_while_tumbling():
 
 
 def test_rotational_energy_and_momentum_are_conserved_torque_free():
-    p = QuadrotorParams(inertia_kg_m2=(0.02, 0.03, 0.05), linear_drag_n_s_m=0.0, gravity_m_s2=0.0,
-                        ground_contact=False)
+    p = QuadrotorParams(inertia_kg_m2=(0.02, 0.03, 0.05), linear_drag_n_s_m=0.0, gravity_m_s2=0.0, ground_contact=False)
     plant = QuadrotorPlant(p)
     j = np.array(p.inertia_kg_m2)
     x = airborne(p, euler=(0.2, 0.1, -0.3))
@@ -357,7 +367,9 @@ def test_motor_lag_is_first_order():
 @pytest.mark.parametrize("c, equivalent", [((1.5, 1.0, 2.0, 7.0), (1, 1, 1, 1)), ((-0.2, 0.5, -3, 0), (0, 0.5, 0, 0))])
 def test_commands_are_clipped(c, equivalent):
     x = airborne()
-    np.testing.assert_array_equal(derivative(0.0, x, np.array(c, float), P), derivative(0.0, x, np.array(equivalent, float), P))
+    np.testing.assert_array_equal(
+        derivative(0.0, x, np.array(c, float), P), derivative(0.0, x, np.array(equivalent, float), P)
+    )
 
 
 @pytest.mark.parametrize("c", [(math.nan, 0, 0, 0), (0, 0, math.inf, 0)])
@@ -436,8 +448,12 @@ def test_params_are_frozen():
 
 
 def test_wind_registry():
-    assert WIND == {"constant": ConstantTorque, "sinusoid": SinusoidTorque, "gust": GustTorque,
-                    "turbulence": TurbulenceTorque}
+    assert WIND == {
+        "constant": ConstantTorque,
+        "sinusoid": SinusoidTorque,
+        "gust": GustTorque,
+        "turbulence": TurbulenceTorque,
+    }
 
 
 GUST = GustTorque(start_s=2.0, duration_s=1.0, peak_nm=(0.4, -0.2, 0.1))
@@ -517,7 +533,11 @@ def test_wind_results_do_not_alias_the_model():
     [
         (ConstantTorque, {"torque_nm": (0.1, 0.2)}, "torque_nm"),
         (ConstantTorque, {"torque_nm": (0.1, math.nan, 0.2)}, "torque_nm"),
-        (SinusoidTorque, {"amplitude_nm": (1, 1, 1), "frequency_rad_s": (1, 1), "phase_rad": (0, 0, 0)}, "frequency_rad_s"),
+        (
+            SinusoidTorque,
+            {"amplitude_nm": (1, 1, 1), "frequency_rad_s": (1, 1), "phase_rad": (0, 0, 0)},
+            "frequency_rad_s",
+        ),
         (GustTorque, {"start_s": 0.0, "duration_s": 0.0, "peak_nm": (1, 1, 1)}, "duration_s"),
         (GustTorque, {"start_s": math.inf, "duration_s": 1.0, "peak_nm": (1, 1, 1)}, "start_s"),
         (TurbulenceTorque, {"rms_nm": (0.1, -0.1, 0.1)}, "rms_nm"),
@@ -564,8 +584,12 @@ def test_rate_noise_statistics_and_seeds():
 
 @pytest.mark.parametrize(
     "kwargs, word",
-    [({"std_rad_s": -1.0, "seed": 0}, "std_rad_s"), ({"std_rad_s": math.nan, "seed": 0}, "std_rad_s"),
-     ({"std_rad_s": 0.1, "seed": -1}, "seed"), ({"std_rad_s": 0.1, "seed": 1.0}, "seed")],
+    [
+        ({"std_rad_s": -1.0, "seed": 0}, "std_rad_s"),
+        ({"std_rad_s": math.nan, "seed": 0}, "std_rad_s"),
+        ({"std_rad_s": 0.1, "seed": -1}, "seed"),
+        ({"std_rad_s": 0.1, "seed": 1.0}, "seed"),
+    ],
 )
 def test_rate_noise_validation(kwargs, word):
     with pytest.raises(ValueError, match=word):

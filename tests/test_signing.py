@@ -45,12 +45,26 @@ def test_signed_frames_are_accepted_once_each():
     assert v.rejected == {"replay": 1}
 
 
-@pytest.mark.parametrize("frame,why", [
-    (lambda: bytes(mavlink.MAVLink(None, 255, 190).heartbeat_encode(6, 8, 0, 0, 0).pack(mavlink.MAVLink(None, 255, 190))), "unsigned"),
-    (lambda: heartbeat(sender(OTHER)), "bad_signature"),
-    (lambda: bytes(mavlink.MAVLink(None, 255, 190).heartbeat_encode(6, 8, 0, 0, 0).pack(
-        mavlink.MAVLink(None, 255, 190), force_mavlink1=True)), "mavlink1"),
-])
+@pytest.mark.parametrize(
+    "frame,why",
+    [
+        (
+            lambda: bytes(
+                mavlink.MAVLink(None, 255, 190).heartbeat_encode(6, 8, 0, 0, 0).pack(mavlink.MAVLink(None, 255, 190))
+            ),
+            "unsigned",
+        ),
+        (lambda: heartbeat(sender(OTHER)), "bad_signature"),
+        (
+            lambda: bytes(
+                mavlink.MAVLink(None, 255, 190)
+                .heartbeat_encode(6, 8, 0, 0, 0)
+                .pack(mavlink.MAVLink(None, 255, 190), force_mavlink1=True)
+            ),
+            "mavlink1",
+        ),
+    ],
+)
 def test_rejections_by_kind(frame, why):
     v = Verifier(KEY)
     assert not v.accept(frame())
@@ -155,8 +169,13 @@ def test_rejections_are_reported_by_kind_at_once_when_new_and_counted_in_sys_sta
     def texts_after(frame: bytes) -> list[str]:
         v.take_outgoing()
         v.on_ground_datagram("gcs", frame, 0.0)
-        return [m.text for link, d in v.take_outgoing() if link == "gcs"
-                for m in reader.parse_datagram(d) if m.get_type() == "STATUSTEXT"]
+        return [
+            m.text
+            for link, d in v.take_outgoing()
+            if link == "gcs"
+            for m in reader.parse_datagram(d)
+            if m.get_type() == "STATUSTEXT"
+        ]
 
     plain = mavlink.MAVLink(None, 255, 190)
     good = sender()

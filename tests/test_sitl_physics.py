@@ -63,8 +63,14 @@ def reference(paper_plant):
     """DOP853 solution on the 1 kHz grid over [0, 2] s."""
     grid = np.arange(2001) * 1e-3
     sol = solve_ivp(
-        paper_plant.derivative, (0.0, T_END), X0, method="DOP853",
-        rtol=1e-11, atol=1e-12, t_eval=grid, args=(U0,),
+        paper_plant.derivative,
+        (0.0, T_END),
+        X0,
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-12,
+        t_eval=grid,
+        args=(U0,),
     )
     assert sol.success
     return sol.y.T
@@ -130,27 +136,44 @@ _C = (0.01, 0.02, 0.03)  # custom inertias, so that (Ix - Iy)/Iz != 0
 
 DERIVATIVE_CASES = [
     pytest.param(
-        AttitudeParams(), NoDisturbance(), 0.0,
-        [0.1, 0.2, 0.3, 0.0, 0.0, 0.0], [0.01, -0.02, 0.03],
+        AttitudeParams(),
+        NoDisturbance(),
+        0.0,
+        [0.1, 0.2, 0.3, 0.0, 0.0, 0.0],
+        [0.01, -0.02, 0.03],
         [0.0, 0.0, 0.0, _L / _IX * 0.01, _L / _IX * -0.02, 1.0 / _IZ * 0.03],
         id="inputs-only",
     ),
     pytest.param(
-        AttitudeParams(), PaperDisturbance(), 30.0,
-        [0.0, 0.0, 0.0, 1.0, 2.0, 3.0], [0.0, 0.0, 0.0],
-        [1.0, 2.0, 3.0,
-         (_IX - _IZ) / _IX * 2.0 * 3.0 - 0.1 * math.cos(0.5),
-         (_IZ - _IX) / _IX * 3.0 * 1.0 + 0.05 * math.sin(0.5),
-         0.0 - 0.4 * math.cos(0.6)],
+        AttitudeParams(),
+        PaperDisturbance(),
+        30.0,
+        [0.0, 0.0, 0.0, 1.0, 2.0, 3.0],
+        [0.0, 0.0, 0.0],
+        [
+            1.0,
+            2.0,
+            3.0,
+            (_IX - _IZ) / _IX * 2.0 * 3.0 - 0.1 * math.cos(0.5),
+            (_IZ - _IX) / _IX * 3.0 * 1.0 + 0.05 * math.sin(0.5),
+            0.0 - 0.4 * math.cos(0.6),
+        ],
         id="euler-coupling-paper-disturbance",
     ),
     pytest.param(
-        AttitudeParams(_C, 0.25, 0.004, 100.0), ConstantDisturbance((0.1, 0.2, 0.3)), 1.0,
-        [0.0, 0.0, 0.0, 0.5, -0.2, 0.1], [0.001, 0.002, -0.003],
-        [0.5, -0.2, 0.1,
-         (0.02 - 0.03) / 0.01 * (-0.2 * 0.1) + 0.25 / 0.01 * 0.001 + 0.004 / 0.01 * 100.0 * -0.2 + 0.1,
-         (0.03 - 0.01) / 0.02 * (0.1 * 0.5) + 0.25 / 0.02 * 0.002 + 0.004 / 0.02 * 100.0 * 0.5 + 0.2,
-         (0.01 - 0.02) / 0.03 * (0.5 * -0.2) + 1.0 / 0.03 * -0.003 + 0.3],
+        AttitudeParams(_C, 0.25, 0.004, 100.0),
+        ConstantDisturbance((0.1, 0.2, 0.3)),
+        1.0,
+        [0.0, 0.0, 0.0, 0.5, -0.2, 0.1],
+        [0.001, 0.002, -0.003],
+        [
+            0.5,
+            -0.2,
+            0.1,
+            (0.02 - 0.03) / 0.01 * (-0.2 * 0.1) + 0.25 / 0.01 * 0.001 + 0.004 / 0.01 * 100.0 * -0.2 + 0.1,
+            (0.03 - 0.01) / 0.02 * (0.1 * 0.5) + 0.25 / 0.02 * 0.002 + 0.004 / 0.02 * 100.0 * 0.5 + 0.2,
+            (0.01 - 0.02) / 0.03 * (0.5 * -0.2) + 1.0 / 0.03 * -0.003 + 0.3,
+        ],
         id="all-terms",
     ),
 ]
@@ -498,10 +521,12 @@ def test_disturbance_registry():
         (ConstantDisturbance, {"value": ()}, "value"),
         (ConstantDisturbance, {"value": (0.1, math.inf)}, "value"),
         (ConstantDisturbance, {"value": 0.1}, "value"),
-        (SinusoidDisturbance, {"amplitude": (1.0,), "frequency_rad_s": (1.0, 2.0), "phase_rad": (0.0,)},
-         "frequency_rad_s"),
-        (SinusoidDisturbance, {"amplitude": (1.0,), "frequency_rad_s": (1.0,), "phase_rad": (math.nan,)},
-         "phase_rad"),
+        (
+            SinusoidDisturbance,
+            {"amplitude": (1.0,), "frequency_rad_s": (1.0, 2.0), "phase_rad": (0.0,)},
+            "frequency_rad_s",
+        ),
+        (SinusoidDisturbance, {"amplitude": (1.0,), "frequency_rad_s": (1.0,), "phase_rad": (math.nan,)}, "phase_rad"),
     ],
 )
 def test_disturbance_validation(cls, kwargs, field):

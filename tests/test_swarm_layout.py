@@ -20,7 +20,7 @@ def test_host_ranges_cover_each_instance_once_and_evenly(count, hosts):
 
 def test_swarm_children_carry_the_count_and_a_pair_does_not():
     ap, sim = child_commands("c.toml", 4, ["--duration", "1"], ["--autostart", "mission"], count=3)
-    assert ap[ap.index("--instance"):] == ["--instance", "4", "--count", "3", "--autostart", "mission"]
+    assert ap[ap.index("--instance") :] == ["--instance", "4", "--count", "3", "--autostart", "mission"]
     assert "--count" in sim and sim[-2:] == ["--duration", "1"]
     assert all("--count" not in cmd for cmd in child_commands("c.toml", 4, [], []))
 

@@ -26,11 +26,11 @@ CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 CASE1 = CONFIGS / "paper_case1_inverse_law.toml"
 CASE2 = CONFIGS / "paper_case2.toml"
 
-SHORT = '''
+SHORT = """
 [sweep.overrides]
 "run.duration_s" = 1.0
 "run.transient_s" = 0.5
-'''
+"""
 
 #: 6 samples x 2 grid points = 12 runs: plant inertia per axis, a grid on the
 #: model's yaw gain, and the initial roll.
@@ -96,31 +96,75 @@ BAD = [
     # (id, the sweep file after its [sweep] base line, the key the message must name)
     ("unknown-top-table", "[sweeps]\nx = 1\n", "sweeps"),
     ("unknown-sweep-key", "samplez = 3\n", "sweep.samplez"),
-    ("unknown-param-key", '[[sweep.param]]\nkey = "run.duration_s"\nvalue = { grid = [1.0] }\nunit = "s"\n',
-     "sweep.param[0].unit"),
-    ("unknown-distribution", '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nscale = { unifrom = [0.9, 1.1] }\n',
-     "sweep.param[0].scale.unifrom"),
-    ("two-ops", ('[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nscale = { uniform = [0.9, 1.1] }\n'
-                 'add = { uniform = [0.0, 0.1] }\n'), "sweep.param[0]"),
-    ("no-such-key-to-scale", '[[sweep.param]]\nkey = "vehicle.params.inertia"\nscale = { uniform = [0.9, 1.1] }\n',
-     "sweep.param[0].key"),
-    ("index-out-of-range", '[[sweep.param]]\nkey = "plant.initial_state[6]"\nadd = { uniform = [0.0, 0.1] }\n',
-     "sweep.param[0].key"),
-    ("scale-a-string", '[[sweep.param]]\nkey = "controller.ppc.law"\nscale = { uniform = [0.9, 1.1] }\n',
-     "sweep.param[0].key"),
-    ("low-above-high", '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nscale = { uniform = [1.1, 0.9] }\n',
-     "sweep.param[0].scale.uniform"),
-    ("wrong-shape", '[[sweep.param]]\nkey = "vehicle.params.inertia_kg_m2"\nscale = { uniform = [[0.9, 0.9], [1.1, 1.1]] }\n',
-     "sweep.param[0].scale.uniform"),
-    ("mixed-grid", '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nvalue = { grid = [0.3, "a"] }\n',
-     "sweep.param[0].value.grid"),
-    ("samples-without-randomness", ('samples = 4\n[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\n'
-                                    'value = { grid = [0.3, 0.4] }\n'), "sweep.samples"),
-    ("same-column-twice", ('[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nscale = { uniform = [0.9, 1.1] }\n'
-                           '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nadd = { uniform = [0.0, 0.1] }\n'),
-     "sweep.param[1].name"),
-    ("metric-name", ('[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nname = "rms_error_rad.roll"\n'
-                     'scale = { uniform = [0.9, 1.1] }\n'), "sweep.param[0].name"),
+    (
+        "unknown-param-key",
+        '[[sweep.param]]\nkey = "run.duration_s"\nvalue = { grid = [1.0] }\nunit = "s"\n',
+        "sweep.param[0].unit",
+    ),
+    (
+        "unknown-distribution",
+        '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nscale = { unifrom = [0.9, 1.1] }\n',
+        "sweep.param[0].scale.unifrom",
+    ),
+    (
+        "two-ops",
+        (
+            '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nscale = { uniform = [0.9, 1.1] }\n'
+            "add = { uniform = [0.0, 0.1] }\n"
+        ),
+        "sweep.param[0]",
+    ),
+    (
+        "no-such-key-to-scale",
+        '[[sweep.param]]\nkey = "vehicle.params.inertia"\nscale = { uniform = [0.9, 1.1] }\n',
+        "sweep.param[0].key",
+    ),
+    (
+        "index-out-of-range",
+        '[[sweep.param]]\nkey = "plant.initial_state[6]"\nadd = { uniform = [0.0, 0.1] }\n',
+        "sweep.param[0].key",
+    ),
+    (
+        "scale-a-string",
+        '[[sweep.param]]\nkey = "controller.ppc.law"\nscale = { uniform = [0.9, 1.1] }\n',
+        "sweep.param[0].key",
+    ),
+    (
+        "low-above-high",
+        '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nscale = { uniform = [1.1, 0.9] }\n',
+        "sweep.param[0].scale.uniform",
+    ),
+    (
+        "wrong-shape",
+        '[[sweep.param]]\nkey = "vehicle.params.inertia_kg_m2"\nscale = { uniform = [[0.9, 0.9], [1.1, 1.1]] }\n',
+        "sweep.param[0].scale.uniform",
+    ),
+    (
+        "mixed-grid",
+        '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nvalue = { grid = [0.3, "a"] }\n',
+        "sweep.param[0].value.grid",
+    ),
+    (
+        "samples-without-randomness",
+        ('samples = 4\n[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nvalue = { grid = [0.3, 0.4] }\n'),
+        "sweep.samples",
+    ),
+    (
+        "same-column-twice",
+        (
+            '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nscale = { uniform = [0.9, 1.1] }\n'
+            '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nadd = { uniform = [0.0, 0.1] }\n'
+        ),
+        "sweep.param[1].name",
+    ),
+    (
+        "metric-name",
+        (
+            '[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\nname = "rms_error_rad.roll"\n'
+            "scale = { uniform = [0.9, 1.1] }\n"
+        ),
+        "sweep.param[0].name",
+    ),
 ]
 
 
@@ -150,8 +194,11 @@ def test_an_override_is_checked_by_the_scenario_loader(tmp_path):
 
 def test_a_sampled_value_is_checked_by_the_scenario_loader(tmp_path):
     """A drawn inertia below zero is caught at load (run 0), naming the scenario key."""
-    path = write(tmp_path, f'[sweep]\nbase = "{CASE1}"\n{SHORT}[[sweep.param]]\n'
-                           'key = "plant.params.inertia_kg_m2"\nscale = { uniform = [-2.0, -1.0] }\n')
+    path = write(
+        tmp_path,
+        f'[sweep]\nbase = "{CASE1}"\n{SHORT}[[sweep.param]]\n'
+        'key = "plant.params.inertia_kg_m2"\nscale = { uniform = [-2.0, -1.0] }\n',
+    )
     with pytest.raises(ConfigError, match=r"\(run 0 of .*\): \[plant\.params\.inertia_kg_m2\]"):
         load_sweep(path)
 
@@ -178,8 +225,9 @@ def test_plant_params_start_from_the_vehicle_and_the_model_stays_nominal(tmp_pat
         s = plan.scenario(run)
         c = plan.cells(run)
         assert s.nominal_params.inertia_kg_m2 == nominal
-        np.testing.assert_allclose(s.plant_params.inertia_kg_m2,
-                                   [nominal[j] * c[f"plant_inertia[{j}]"] for j in range(3)], rtol=1e-15)
+        np.testing.assert_allclose(
+            s.plant_params.inertia_kg_m2, [nominal[j] * c[f"plant_inertia[{j}]"] for j in range(3)], rtol=1e-15
+        )
         assert s.initial_state[0] == 4.5 + c["roll0"]
         assert s.controller_params.gains[0][2] == c["k1_yaw"]
 
@@ -189,18 +237,24 @@ def test_a_key_left_to_its_default_can_be_scaled(tmp_path):
     text = CASE1.read_text()
     base = tmp_path / "base.toml"
     base.write_text(re.sub(r"(?m)^rotor_speed_sum_rad_s = .*$", "", text))
-    path = write(tmp_path, f'[sweep]\nbase = "base.toml"\n{SHORT}[[sweep.param]]\n'
-                           'key = "vehicle.params.rotor_speed_sum_rad_s"\nadd = { grid = [0.5, 2.0] }\n')
+    path = write(
+        tmp_path,
+        f'[sweep]\nbase = "base.toml"\n{SHORT}[[sweep.param]]\n'
+        'key = "vehicle.params.rotor_speed_sum_rad_s"\nadd = { grid = [0.5, 2.0] }\n',
+    )
     plan = load_sweep(path)
     assert [plan.scenario(i).nominal_params.rotor_speed_sum_rad_s for i in (0, 1)] == [0.5, 2.0]
     assert [plan.scenario(i).plant_params.rotor_speed_sum_rad_s for i in (0, 1)] == [0.5, 2.0]
 
 
 def test_choice_of_strings_and_loguniform(tmp_path):
-    path = write(tmp_path, f'[sweep]\nbase = "{CASE1}"\nsamples = 20\n{SHORT}'
-                           '[[sweep.param]]\nkey = "controller.ppc.law"\nvalue = { choice = ["projection", "inverse"] }\n'
-                           '[[sweep.param]]\nkey = "controller.ppc.observer.learning_rate"\nname = "gamma"\n'
-                           'scale = { loguniform = [0.1, 10.0] }\n')
+    path = write(
+        tmp_path,
+        f'[sweep]\nbase = "{CASE1}"\nsamples = 20\n{SHORT}'
+        '[[sweep.param]]\nkey = "controller.ppc.law"\nvalue = { choice = ["projection", "inverse"] }\n'
+        '[[sweep.param]]\nkey = "controller.ppc.observer.learning_rate"\nname = "gamma"\n'
+        "scale = { loguniform = [0.1, 10.0] }\n",
+    )
     plan = load_sweep(path)
     laws = {plan.scenario(i).controller_params.law for i in range(plan.total)}
     assert laws == {"projection", "inverse"}
@@ -209,8 +263,11 @@ def test_choice_of_strings_and_loguniform(tmp_path):
 
 
 def test_a_grid_of_strings_is_flown_and_summarised_by_value(tmp_path):
-    path = write(tmp_path, f'[sweep]\nbase = "{CASE1}"\n{SHORT}'
-                           '[[sweep.param]]\nkey = "controller.ppc.law"\nvalue = { grid = ["projection", "inverse"] }\n')
+    path = write(
+        tmp_path,
+        f'[sweep]\nbase = "{CASE1}"\n{SHORT}'
+        '[[sweep.param]]\nkey = "controller.ppc.law"\nvalue = { grid = ["projection", "inverse"] }\n',
+    )
     result = run_sweep(path, tmp_path / "out", workers=1, progress=False)
     assert [r["controller.ppc.law"] for r in rows(tmp_path / "out")] == ["projection", "inverse"]
     table = result.summary["held_vs_param"]["controller.ppc.law"]
@@ -229,18 +286,15 @@ def test_draws_depend_only_on_seed_and_run(tmp_path):
 
 # ------------------------------------------------------------ flying sweeps
 def test_same_rows_whatever_the_chunking_and_worker_count(tmp_path):
-    one = run_sweep(small(tmp_path, chunk=12, name="a.toml"), tmp_path / "a", workers=1, progress=False,
-                    figures=False)
-    two = run_sweep(small(tmp_path, chunk=3, name="b.toml"), tmp_path / "b", workers=2, progress=False,
-                    figures=False)
+    one = run_sweep(small(tmp_path, chunk=12, name="a.toml"), tmp_path / "a", workers=1, progress=False, figures=False)
+    two = run_sweep(small(tmp_path, chunk=3, name="b.toml"), tmp_path / "b", workers=2, progress=False, figures=False)
     assert one.flown == two.flown == 12
     ra, rb = rows(tmp_path / "a"), rows(tmp_path / "b")
     assert [r["run"] for r in ra] == list(range(12))
     assert ra == rb
     assert {r["engine"] for r in ra} == {"compiled"}
     assert (tmp_path / "a" / "runs.csv").read_bytes() == (tmp_path / "b" / "runs.csv").read_bytes()
-    other = run_sweep(small(tmp_path, seed=8, name="c.toml"), tmp_path / "c", workers=1, progress=False,
-                      figures=False)
+    other = run_sweep(small(tmp_path, seed=8, name="c.toml"), tmp_path / "c", workers=1, progress=False, figures=False)
     assert other.flown == 12
     rc = rows(tmp_path / "c")
     assert [r["plant_inertia[0]"] for r in rc] != [r["plant_inertia[0]"] for r in ra]
@@ -253,16 +307,19 @@ def test_a_disturbance_beyond_the_control_authority_breaks_the_funnel(tmp_path):
     unopposed, so from 4.5 rad at rest e <= 4.5 - 43.6 t^2 meets the lower bound
     -rho(t) = -(7.5 exp(-0.9 t) + 0.5) before t = 0.5 s. The paper's own amplitudes
     (|d| <= 0.4) do not cross the bound in that second."""
-    path = write(tmp_path, f'[sweep]\nbase = "{CASE2}"\n{SHORT}[[sweep.param]]\n'
-                           'key = "plant.disturbance_params.amplitude[0]"\nname = "d_roll"\n'
-                           'value = { grid = [-0.1, -100.0] }\n')
+    path = write(
+        tmp_path,
+        f'[sweep]\nbase = "{CASE2}"\n{SHORT}[[sweep.param]]\n'
+        'key = "plant.disturbance_params.amplitude[0]"\nname = "d_roll"\n'
+        "value = { grid = [-0.1, -100.0] }\n",
+    )
     run_sweep(path, tmp_path / "out", workers=1, progress=False, figures=False)
     paper, strong = rows(tmp_path / "out")
     assert (paper["d_roll"], strong["d_roll"]) == (-0.1, -100.0)
     assert paper["funnel_held"] is True
     assert strong["funnel_held"] is False
     t = np.linspace(0.0, 1.0, 100001)
-    crossing = t[np.argmax(4.5 - 0.5 * (100.0 - 0.33 * 0.3 / 7.78e-3) * t ** 2 <= -(7.5 * np.exp(-0.9 * t) + 0.5))]
+    crossing = t[np.argmax(4.5 - 0.5 * (100.0 - 0.33 * 0.3 / 7.78e-3) * t**2 <= -(7.5 * np.exp(-0.9 * t) + 0.5))]
     assert 0.0 < strong["first_violation_s"] <= crossing + 1e-3, (strong["first_violation_s"], crossing)
     assert strong["saturation_fraction"] > 0.5
 
@@ -273,9 +330,12 @@ def test_a_diverging_member_is_reported_as_failed(tmp_path):
     the first tenth of a second; k2 = 600 gives 0.4 and flies. The sweep's row and summary
     must both call the first failed and diverged, and the held fraction of its
     bin must be 0."""
-    path = write(tmp_path, f'[sweep]\nbase = "{CASE1}"\n{SHORT}[[sweep.param]]\n'
-                           'key = "controller.ppc.gains[1][0]"\nname = "k2_roll"\n'
-                           'value = { grid = [600.0, 6e5] }\n')
+    path = write(
+        tmp_path,
+        f'[sweep]\nbase = "{CASE1}"\n{SHORT}[[sweep.param]]\n'
+        'key = "controller.ppc.gains[1][0]"\nname = "k2_roll"\n'
+        "value = { grid = [600.0, 6e5] }\n",
+    )
     result = run_sweep(path, tmp_path / "out", workers=1, progress=False, figures=False)
     calm, wild = rows(tmp_path / "out")
     assert calm["diverged"] is False and calm["funnel_held"] is True and calm["diverged_at_s"] is None
@@ -360,9 +420,12 @@ def test_resume_after_an_interrupt_with_parquet(tmp_path, monkeypatch):
 def test_an_invalid_draw_mid_sweep_stops_it_naming_run_and_key(tmp_path, capsys):
     """A negative arm length cannot be flown: the sweep stops at the first run
     that draws one, says which, and keeps the chunks before it."""
-    path = write(tmp_path, f'[sweep]\nbase = "{CASE1}"\nsamples = 8\nseed = 1\nchunk = 2\n{SHORT}'
-                           '[[sweep.param]]\nkey = "plant.params.arm_length_m"\nname = "arm"\n'
-                           'scale = { uniform = [-0.5, 1.5] }\n')
+    path = write(
+        tmp_path,
+        f'[sweep]\nbase = "{CASE1}"\nsamples = 8\nseed = 1\nchunk = 2\n{SHORT}'
+        '[[sweep.param]]\nkey = "plant.params.arm_length_m"\nname = "arm"\n'
+        "scale = { uniform = [-0.5, 1.5] }\n",
+    )
     plan = load_sweep(path)
     bad = next(i for i in range(plan.total) if plan.cells(i)["arm"] <= 0.0)
     assert bad >= 2, "the test needs a whole valid chunk before the bad run"
@@ -389,10 +452,23 @@ def test_dask_engine_gives_the_embedded_rows(tmp_path):
     distributed = pytest.importorskip("distributed")
     path = small(tmp_path, chunk=3)
     run_sweep(path, tmp_path / "embedded", workers=1, progress=False, figures=False)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
-        code = cli.main(["sweep", str(path), "--out", str(tmp_path / "dask"), "--engine", "dask",
-                         "--scheduler", cluster.scheduler_address, "--quiet", "--no-figures"])
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        code = cli.main(
+            [
+                "sweep",
+                str(path),
+                "--out",
+                str(tmp_path / "dask"),
+                "--engine",
+                "dask",
+                "--scheduler",
+                cluster.scheduler_address,
+                "--quiet",
+                "--no-figures",
+            ]
+        )
     assert code == 0
     assert json.loads((tmp_path / "dask" / "summary.json").read_text())["engine"].startswith("dask at tcp://127.0.0.1:")
     assert rows(tmp_path / "dask") == rows(tmp_path / "embedded")
@@ -407,8 +483,14 @@ def test_dask_engine_without_a_scheduler(tmp_path, capsys):
 def test_cli_end_to_end(tmp_path):
     path = small(tmp_path, chunk=3)
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "sweep", str(path), "--out", str(out), "--quiet"],
-                          check=False, capture_output=True, text=True, timeout=240, cwd=tmp_path)
+    proc = subprocess.run(
+        [sys.executable, "-m", "ppc_mav.cli", "sweep", str(path), "--out", str(out), "--quiet"],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "funnel held:" in proc.stdout and "min funnel margin:" in proc.stdout and "worst run" in proc.stdout
     assert "12/12 runs (12 flown now" in proc.stdout
@@ -426,10 +508,19 @@ def test_cli_end_to_end(tmp_path):
 
 
 def test_cli_bad_sweep_file_exits_2_with_the_key(tmp_path):
-    path = write(tmp_path, f'[sweep]\nbase = "{CASE1}"\n[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\n'
-                           'scale = { gaussian = [1.0, 0.1] }\n')
-    proc = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "sweep", str(path), "--out", str(tmp_path / "o")],
-                          check=False, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    path = write(
+        tmp_path,
+        f'[sweep]\nbase = "{CASE1}"\n[[sweep.param]]\nkey = "vehicle.params.arm_length_m"\n'
+        "scale = { gaussian = [1.0, 0.1] }\n",
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "ppc_mav.cli", "sweep", str(path), "--out", str(tmp_path / "o")],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 2
     err = proc.stderr.strip()
     assert err.count("\n") == 0 and str(path) in err and "[sweep.param[0].scale.gaussian]" in err, err

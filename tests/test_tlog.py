@@ -86,10 +86,18 @@ def test_signed_frames_carry_thirteen_more_bytes():
     assert tlog.frame_length(forged, 0) == len(plain) + 13
 
 
-@pytest.mark.parametrize("buf, offset", [
-    (b"", 0), (b"\x00" * 20, 0), (b"\xfe", 0), (b"\xfd\x09", 0), (b"abc", 5), (b"abc", -1),
-    (bytes([0xFD, 0, 0x02]) + bytes(20), 0),  # unknown incompat flag: layout unknown
-])
+@pytest.mark.parametrize(
+    "buf, offset",
+    [
+        (b"", 0),
+        (b"\x00" * 20, 0),
+        (b"\xfe", 0),
+        (b"\xfd\x09", 0),
+        (b"abc", 5),
+        (b"abc", -1),
+        (bytes([0xFD, 0, 0x02]) + bytes(20), 0),  # unknown incompat flag: layout unknown
+    ],
+)
 def test_frame_length_none(buf, offset):
     assert tlog.frame_length(buf, offset) is None
 
@@ -135,6 +143,7 @@ def test_split_frames_does_not_check_crcs():
 
 # -- records and scan ------------------------------------------------------------------------
 
+
 def test_record_round_trip():
     for i, frame in enumerate(FRAMES.values()):
         rec = tlog.encode_record(T0_US + i, frame)
@@ -170,6 +179,7 @@ def test_stamp_keeps_mavproxys_link_number_in_the_low_bits():
 
 
 # -- TlogWriter ------------------------------------------------------------------------------
+
 
 def write_log(path: Path, records, append=False) -> tlog.TlogWriter:
     with tlog.TlogWriter(path, append=append) as w:
@@ -288,6 +298,7 @@ def test_maybe_flush_once_per_interval(tmp_path, monkeypatch):
 
 
 # -- the standard readers --------------------------------------------------------------------
+
 
 def test_pymavlink_reads_every_message_with_its_stamp(tmp_path):
     path = tmp_path / "flight.tlog"

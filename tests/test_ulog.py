@@ -20,15 +20,28 @@ from ppc_mav.ulog.encoder import Field, Format, UlogEncoder, UlogError
 from ppc_mav.ulog.sink import UlogFile
 
 ROOT = Path(__file__).resolve().parent.parent
-TOPIC = Format("sample", (Field("uint64_t", "timestamp"), Field("float", "q", 4), Field("double", "x"),
-                          Field("uint8_t", "flag"), Field("bool", "ok"), Field("int32_t", "n")))
+TOPIC = Format(
+    "sample",
+    (
+        Field("uint64_t", "timestamp"),
+        Field("float", "q", 4),
+        Field("double", "x"),
+        Field("uint8_t", "flag"),
+        Field("bool", "ok"),
+        Field("int32_t", "n"),
+    ),
+)
 
 
 def _write(path: Path, samples: int = 50) -> None:
     enc = UlogEncoder()
-    head = enc.begin(1_000, [TOPIC], {"sys_name": "PX4", "ver_hw": "TEST", "time_ref_utc": 0, "big": 3_000_000_000,
-                                      "pi": 3.25},
-                     {"PPC_K1_R": 20.0, "SDLOG_MODE": 0}, defaults={"PPC_K1_R": 10.0})
+    head = enc.begin(
+        1_000,
+        [TOPIC],
+        {"sys_name": "PX4", "ver_hw": "TEST", "time_ref_utc": 0, "big": 3_000_000_000, "pi": 3.25},
+        {"PPC_K1_R": 20.0, "SDLOG_MODE": 0},
+        defaults={"PPC_K1_R": 10.0},
+    )
     mid, a = enc.subscribe("sample")
     out = [head, a]
     for k in range(samples):
@@ -74,23 +87,28 @@ def test_pyulog_reads_every_message_kind(tmp_path):
 def test_the_header_bytes_are_the_documented_ones():
     assert ul.header(0x0102030405060708) == bytes.fromhex("554c6f6701123501") + struct.pack("<Q", 0x0102030405060708)
     b = ul.flag_bits(compat=1)
-    assert b[:3] == struct.pack("<HB", 40, ord("B")) and b[3] == 1 and b[3 + 8:3 + 40] == bytes(32)
-    assert ul.format_message(TOPIC)[3:] == b"sample:uint64_t timestamp;float[4] q;double x;uint8_t flag;bool ok;int32_t n;"
+    assert b[:3] == struct.pack("<HB", 40, ord("B")) and b[3] == 1 and b[3 + 8 : 3 + 40] == bytes(32)
+    assert (
+        ul.format_message(TOPIC)[3:] == b"sample:uint64_t timestamp;float[4] q;double x;uint8_t flag;bool ok;int32_t n;"
+    )
     assert ul.info("sys_name", "PX4") == struct.pack("<HB", 1 + 16 + 3, ord("I")) + bytes([16]) + b"char[3] sys_namePX4"
     assert ul.sync()[3:] == bytes([0x2F, 0x73, 0x13, 0x20, 0x25, 0x0C, 0xBB, 0x12])
     assert ul.logging(3, 5, "x")[3:4] == b"3"  # ASCII '0' + level, as PX4 writes it
 
 
-@pytest.mark.parametrize("bad, match", [
-    (lambda: Format("t", (Field("float", "x"),)), "timestamp"),
-    (lambda: Field("float64", "x"), "unknown ULog type"),
-    (lambda: Format("t", (Field("uint64_t", "timestamp"), Field("float", "timestamp"))), "repeats"),
-    (lambda: ul.parameter("A_NAME_LONGER_THAN_16", 1), "16 ASCII"),
-    (lambda: ul.logging(9, 0, "x"), "outside 0..7"),
-    (lambda: UlogEncoder().subscribe("sample"), "before begin"),
-    (lambda: ul.info("x", object()), "cannot log"),
-    (lambda: ul.info("k", "x" * 20000), "readers refuse"),
-])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (lambda: Format("t", (Field("float", "x"),)), "timestamp"),
+        (lambda: Field("float64", "x"), "unknown ULog type"),
+        (lambda: Format("t", (Field("uint64_t", "timestamp"), Field("float", "timestamp"))), "repeats"),
+        (lambda: ul.parameter("A_NAME_LONGER_THAN_16", 1), "16 ASCII"),
+        (lambda: ul.logging(9, 0, "x"), "outside 0..7"),
+        (lambda: UlogEncoder().subscribe("sample"), "before begin"),
+        (lambda: ul.info("x", object()), "cannot log"),
+        (lambda: ul.info("k", "x" * 20000), "readers refuse"),
+    ],
+)
 def test_what_a_reader_would_choke_on_is_refused(bad, match):
     with pytest.raises(UlogError, match=match):
         bad()
@@ -160,8 +178,9 @@ def test_kill_9_of_a_logging_process_leaves_a_readable_log(tmp_path, seed):
     the last flush interval (plus scheduling slack) is lost."""
     rnd = random.Random(seed)
     flush = 0.2
-    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(tmp_path), str(flush)], stdout=subprocess.PIPE,
-                            text=True, cwd=ROOT)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WRITER, str(tmp_path), str(flush)], stdout=subprocess.PIPE, text=True, cwd=ROOT
+    )
     path = Path(proc.stdout.readline().strip())
     time.sleep(rnd.uniform(0.3, 1.5))
     os.kill(proc.pid, signal.SIGKILL)

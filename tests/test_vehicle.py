@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
-
 import pytest
 from pymavlink.dialects.v20 import common as M
 
@@ -17,8 +17,6 @@ from ppc_mav.config import load_scenario
 from ppc_mav.mavlink.codec import Codec
 from ppc_mav.mavlink.fastcodec import LockstepCodec
 from sitl.dynamics.frames import euler_to_quat
-
-from pathlib import Path
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -57,8 +55,11 @@ class Harness:
 
     def setpoint(self, q=None, thrust=0.5, mask=7, target=None):
         q = list(euler_to_quat(0.1, 0.0, 0.0)) if q is None else q
-        self.send(self.gcs.mav.set_attitude_target_encode(0, self.v.sysid if target is None else target, 1, mask,
-                                                          q, 0.0, 0.0, 0.0, thrust))
+        self.send(
+            self.gcs.mav.set_attitude_target_encode(
+                0, self.v.sysid if target is None else target, 1, mask, q, 0.0, 0.0, 0.0, thrust
+            )
+        )
 
 
 def test_param_set_refusals_answer_value_and_error():
@@ -84,14 +85,17 @@ def test_param_set_refusals_answer_value_and_error():
     assert h.v.params["PPC_K1_R"] == 60.0 and h.v.params["MAV_SYS_ID"] == h.v.sysid
 
 
-@pytest.mark.parametrize("kind,kwargs", [
-    ("not_finite", {"q": [math.nan, 0.0, 0.0, 0.0]}),
-    ("quaternion", {"q": [0.0, 0.0, 0.0, 0.0]}),
-    ("quaternion", {"q": [1.1, 0.0, 0.0, 0.0]}),
-    ("thrust", {"thrust": 1.5}),
-    ("thrust", {"thrust": -0.1}),
-    ("target", {"target": 99}),
-])
+@pytest.mark.parametrize(
+    "kind,kwargs",
+    [
+        ("not_finite", {"q": [math.nan, 0.0, 0.0, 0.0]}),
+        ("quaternion", {"q": [0.0, 0.0, 0.0, 0.0]}),
+        ("quaternion", {"q": [1.1, 0.0, 0.0, 0.0]}),
+        ("thrust", {"thrust": 1.5}),
+        ("thrust", {"thrust": -0.1}),
+        ("target", {"target": 99}),
+    ],
+)
 def test_bad_setpoints_are_rejected_counted_and_warned_once(kind, kwargs):
     h = Harness()
     h.states(0.01)
@@ -177,8 +181,9 @@ def test_setpoint_loss_reacts_within_com_of_loss_t():
 
 def gcs_heartbeat(h, sysid=255):
     codec = Codec(sysid, 190)
-    h.v.on_ground_datagram("gcs", codec.encode(codec.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID,
-                                                                          0, 0, 0)), 0.0)
+    h.v.on_ground_datagram(
+        "gcs", codec.encode(codec.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)), 0.0
+    )
 
 
 @pytest.mark.parametrize("action,expect_mode", [(0, "STABILIZED"), (1, "AUTO.LOITER")])
@@ -208,8 +213,9 @@ def test_autopilot_heartbeats_do_not_count_as_a_ground_station():
     h = Harness(gcs_loss_action=1)
     h.states(0.01)
     codec = Codec(7, 1)
-    h.v.on_ground_datagram("gcs", codec.encode(codec.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4,
-                                                                          0, 0, 0)), 0.0)
+    h.v.on_ground_datagram(
+        "gcs", codec.encode(codec.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0)), 0.0
+    )
     assert h.v.gcs_seen == {}
 
 
@@ -244,8 +250,11 @@ def arm_result(h, arm=1, force=False):
     h.take("COMMAND_ACK")
     h.texts()
     h.confirmation = getattr(h, "confirmation", -1) + 1
-    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, ARM, h.confirmation % 256, arm, FORCE if force else 0,
-                                         0, 0, 0, 0, 0))
+    h.send(
+        h.gcs.mav.command_long_encode(
+            h.v.sysid, 1, ARM, h.confirmation % 256, arm, FORCE if force else 0, 0, 0, 0, 0, 0
+        )
+    )
     acks = h.take("COMMAND_ACK")
     assert len(acks) == 1, acks
     return acks[0].result, h.texts()
@@ -290,13 +299,16 @@ def test_rules_between_parameters_are_checked_at_arm_time_so_a_file_loads_in_any
     assert h.v.armed and h.v.config_problem is None
 
 
-@pytest.mark.parametrize("name,value,kind", [
-    ("PPC_OBS_A", 8, M.MAV_PARAM_TYPE_INT32),  # even: the fractional power needs odd a and b
-    ("PPC_K2_P", 0.0, M.MAV_PARAM_TYPE_REAL32),  # a zero gain
-    ("PPC_SAT_UB", 0.0, M.MAV_PARAM_TYPE_REAL32),  # a saturation bound <= 0
-    ("PPC_RHO0_Y", -1.0, M.MAV_PARAM_TYPE_REAL32),
-    ("PPC_RATE_HZ", 0.0, M.MAV_PARAM_TYPE_REAL32),
-])
+@pytest.mark.parametrize(
+    "name,value,kind",
+    [
+        ("PPC_OBS_A", 8, M.MAV_PARAM_TYPE_INT32),  # even: the fractional power needs odd a and b
+        ("PPC_K2_P", 0.0, M.MAV_PARAM_TYPE_REAL32),  # a zero gain
+        ("PPC_SAT_UB", 0.0, M.MAV_PARAM_TYPE_REAL32),  # a saturation bound <= 0
+        ("PPC_RHO0_Y", -1.0, M.MAV_PARAM_TYPE_REAL32),
+        ("PPC_RATE_HZ", 0.0, M.MAV_PARAM_TYPE_REAL32),
+    ],
+)
 def test_a_value_wrong_by_itself_is_refused_when_set(name, value, kind):
     h = Harness()
     h.states(0.01)
@@ -322,17 +334,21 @@ def test_a_control_rate_the_sitl_does_not_run_refuses_arming_unless_forced():
 
 def sim_state(codec, t_us, position: bool) -> bytes:
     mav = codec.mav
-    data = (codec.encode(mav.attitude_encode(t_us // 1000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-            + codec.encode(mav.system_time_encode(t_us, t_us // 1000)))
+    data = codec.encode(mav.attitude_encode(t_us // 1000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)) + codec.encode(
+        mav.system_time_encode(t_us, t_us // 1000)
+    )
     if position:
         data += codec.encode(mav.local_position_ned_encode(t_us // 1000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
     return data
 
 
-@pytest.mark.parametrize("config,position,why", [
-    ("quad_x_ppc.toml", False, "PreArm: SITL is a rig, not a quadrotor"),
-    ("paper_case1_inverse_law.toml", True, "PreArm: SITL is a quadrotor, not a rig"),
-])
+@pytest.mark.parametrize(
+    "config,position,why",
+    [
+        ("quad_x_ppc.toml", False, "PreArm: SITL is a rig, not a quadrotor"),
+        ("paper_case1_inverse_law.toml", True, "PreArm: SITL is a quadrotor, not a rig"),
+    ],
+)
 def test_an_autopilot_and_a_sitl_of_different_airframes_refuse_to_arm(config, position, why):
     s = load_scenario(CONFIGS / config)
     v = Vehicle(s, s.autopilot)
@@ -360,8 +376,11 @@ def test_force_disarm_works_in_flight():
     h = Harness()
     h.states(0.01)
     assert arm_result(h)[0] == M.MAV_RESULT_ACCEPTED
-    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, modes.AUTO, modes.AUTO_MISSION,
-                                         0, 0, 0, 0))
+    h.send(
+        h.gcs.mav.command_long_encode(
+            h.v.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, modes.AUTO, modes.AUTO_MISSION, 0, 0, 0, 0
+        )
+    )
     h.states(0.2)
     assert h.v.active == "ppc" and abs(h.v.u).max() > 0
     assert arm_result(h, arm=0, force=True) == (M.MAV_RESULT_ACCEPTED, ["Disarmed"])
@@ -374,8 +393,11 @@ def test_ground_station_loss_is_detected_in_mission_mode_too():
     h.states(0.01)
     arm_result(h)
     gcs_heartbeat(h)
-    h.send(h.gcs.mav.command_long_encode(h.v.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, modes.AUTO, modes.AUTO_MISSION,
-                                         0, 0, 0, 0))
+    h.send(
+        h.gcs.mav.command_long_encode(
+            h.v.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, modes.AUTO, modes.AUTO_MISSION, 0, 0, 0, 0
+        )
+    )
     h.states(5.1)
     assert h.v.gcs_lost and h.v.mode == modes.MODES["AUTO.LOITER"]
 
@@ -386,8 +408,12 @@ def test_sys_status_counts_dropped_frames_by_kind():
     h = Harness()
     h.states(0.01)
     arm = h.gcs.encode(h.gcs.mav.command_long_encode(h.v.sysid, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
-    crafted = [reframe(arm, incompat=0x02), reframe(arm, incompat=0x40), reframe(arm, msgid=UNKNOWN_ID),
-               arm[:-1] + bytes([arm[-1] ^ 0xFF])]
+    crafted = [
+        reframe(arm, incompat=0x02),
+        reframe(arm, incompat=0x40),
+        reframe(arm, msgid=UNKNOWN_ID),
+        arm[:-1] + bytes([arm[-1] ^ 0xFF]),
+    ]
     for frame in crafted:
         h.v.on_ground_datagram("gcs", frame, 0.0)
     h._collect()
@@ -409,11 +435,14 @@ def test_ppc_ctrl_picks_the_law_at_arming():
     assert h.v.active == "ppc"
 
 
-@pytest.mark.parametrize("action,mode,armed", [
-    (0, "STABILIZED", True),
-    (1, "AUTO.LOITER", True),
-    (2, "STABILIZED", False),
-])
+@pytest.mark.parametrize(
+    "action,mode,armed",
+    [
+        (0, "STABILIZED", True),
+        (1, "AUTO.LOITER", True),
+        (2, "STABILIZED", False),
+    ],
+)
 def test_sitl_link_loss_in_the_air_takes_sim_loss_act(action, mode, armed):
     h = Harness()
     h.states(0.01)
@@ -439,7 +468,7 @@ def test_a_state_at_gimbal_lock_is_flown_through_not_fatal(pitch):
     h = Harness()
     h.states(0.01)
     assert arm_result(h)[0] == M.MAV_RESULT_ACCEPTED
-    for k in range(5):
+    for _k in range(5):
         out = h.v.on_sim_state(h.t, (0.0, pitch, 0.0), (0.1, 0.2, 0.3), 0.0)
         h.t += 0.001
         assert np.all(np.isfinite(out))
@@ -448,6 +477,7 @@ def test_a_state_at_gimbal_lock_is_flown_through_not_fatal(pitch):
 
 
 # -- bounded ground work; SITL sessions ------------------------------------------------------
+
 
 def test_a_parameter_list_streams_at_a_bounded_rate_and_repeated_requests_are_dropped():
     from ppc_mav.autopilot.vehicle import PARAM_STREAM_BURST, PARAM_STREAM_HZ

@@ -44,9 +44,18 @@ def _screen(state) -> str:
 
 def test_screen_shows_mode_armed_margin_observer_saturation_and_failsafe():
     link, state = Link(), WatchState(window_s=5.0)
-    state.feed(link.send(mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 128 | 1, modes.MODES["OFFBOARD"],
-        mavlink.MAV_STATE_ACTIVE, 3)))
+    state.feed(
+        link.send(
+            mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_QUADROTOR,
+                mavlink.MAV_AUTOPILOT_PX4,
+                128 | 1,
+                modes.MODES["OFFBOARD"],
+                mavlink.MAV_STATE_ACTIVE,
+                3,
+            )
+        )
+    )
     screen = _screen(state)
     assert "OFFBOARD" in screen and "ARMED" in screen and "no PPC flight in view" in screen
     for k in range(200):
@@ -54,9 +63,18 @@ def test_screen_shows_mode_armed_margin_observer_saturation_and_failsafe():
         rho = 0.5 + 2.0 * math.exp(-t)
         state.feed(link.send(_internals(t, [0.8 * rho, -0.2 * rho, 0.0], rho)))
     state.feed(link.send(mavlink.MAVLink_named_value_float_message(0, b"PPC_SAT", 1 / 3)))
-    state.feed(link.send(mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 128 | 1, modes.MODES["AUTO.LOITER"],
-        mavlink.MAV_STATE_CRITICAL, 3)))
+    state.feed(
+        link.send(
+            mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_QUADROTOR,
+                mavlink.MAV_AUTOPILOT_PX4,
+                128 | 1,
+                modes.MODES["AUTO.LOITER"],
+                mavlink.MAV_STATE_CRITICAL,
+                3,
+            )
+        )
+    )
     state.feed(link.send(mavlink.MAVLink_statustext_message(2, b"Failsafe: offboard setpoints lost, HOLD")))
     screen = _screen(state)
     lines = screen.splitlines()

@@ -32,15 +32,27 @@ def run(args) -> int:
     window = info.first_active_s + args.transient
     if window >= info.last_s:
         window = info.first_active_s + 0.5 * (info.last_s - info.first_active_s)
-        print(f"note: the flight is shorter than the {args.transient:g} s transient; "
-              f"steady-state metrics from t = {window:.3f} s", file=sys.stderr)
+        print(
+            f"note: the flight is shorter than the {args.transient:g} s transient; "
+            f"steady-state metrics from t = {window:.3f} s",
+            file=sys.stderr,
+        )
     metrics = compute_metrics(ts, transient_s=window)
-    metrics.update({"log": str(args.log), "samples": info.samples, "first_active_s": info.first_active_s,
-                    "dropouts": info.dropouts, "file_corruption": info.corrupt,
-                    "transient_after_arming_s": args.transient})
+    metrics.update(
+        {
+            "log": str(args.log),
+            "samples": info.samples,
+            "first_active_s": info.first_active_s,
+            "dropouts": info.dropouts,
+            "file_corruption": info.corrupt,
+            "transient_after_arming_s": args.transient,
+        }
+    )
     if info.corrupt:
-        print("note: the log is cut or damaged (a vehicle killed mid-write?); read up to the last whole message",
-              file=sys.stderr)
+        print(
+            "note: the log is cut or damaged (a vehicle killed mid-write?); read up to the last whole message",
+            file=sys.stderr,
+        )
     save_timeseries(out / "timeseries.npz", ts)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     figures = [] if args.no_figures else write_figures(ts, out, title=Path(args.log).stem)

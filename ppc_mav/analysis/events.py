@@ -32,8 +32,10 @@ AUTOPILOT_COMPONENT = 1
 ARMED_FLAG = M.MAV_MODE_FLAG_SAFETY_ARMED
 
 #: what a log's errors are measured against (the PPC internals' yd), said wherever they are printed
-REFERENCE_NOTE = ("errors e = attitude - yd, yd the reference the law tracked (the vehicle's filtered setpoint "
-                  "in OFFBOARD and HOLD, the mission's reference in AUTO.MISSION), not the raw setpoint stream")
+REFERENCE_NOTE = (
+    "errors e = attitude - yd, yd the reference the law tracked (the vehicle's filtered setpoint "
+    "in OFFBOARD and HOLD, the mission's reference in AUTO.MISSION), not the raw setpoint stream"
+)
 
 
 @dataclass(frozen=True)
@@ -77,15 +79,17 @@ class FlightEvents:
         return out
 
     def as_dict(self) -> dict:
-        return {"modes_flown": self.modes_flown(),
-                "mode_changes": [{"t_s": t, "armed": a, "mode": m} for t, a, m in self.modes],
-                "failsafes": [{"t_s": e.t_s, "text": e.text} for e in self.failsafes],
-                "fallbacks": [{"t_s": e.t_s, "text": e.text} for e in self.fallbacks],
-                "errors": [{"t_s": e.t_s, "text": e.text} for e in self.errors]}
+        return {
+            "modes_flown": self.modes_flown(),
+            "mode_changes": [{"t_s": t, "armed": a, "mode": m} for t, a, m in self.modes],
+            "failsafes": [{"t_s": e.t_s, "text": e.text} for e in self.failsafes],
+            "fallbacks": [{"t_s": e.t_s, "text": e.text} for e in self.fallbacks],
+            "errors": [{"t_s": e.t_s, "text": e.text} for e in self.errors],
+        }
 
 
 def classify(text: str, severity: int) -> str | None:
-    """"failsafe", "fallback", "error" or None (an ordinary message) for one STATUSTEXT."""
+    """ "failsafe", "fallback", "error" or None (an ordinary message) for one STATUSTEXT."""
     low = text.lower()
     if low.startswith("failsafe") or " lost" in low:
         return "failsafe"

@@ -65,8 +65,9 @@ def extreme_error(t: np.ndarray, e0: float, e0_rate: float, authority: float, a:
     return e0 + np.concatenate([[0.0], np.cumsum(steps)])
 
 
-def channel_cap(t: np.ndarray, e0: float, e0_rate: float, authority: float, a: np.ndarray,
-                lower: np.ndarray, upper: np.ndarray) -> Cap:
+def channel_cap(
+    t: np.ndarray, e0: float, e0_rate: float, authority: float, a: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> Cap:
     """The :class:`Cap` of channel (*) against the bounds ``lower < e < upper`` on ``t``."""
     if e0 == 0.0:
         raise ValueError("e0 = 0: the extreme input has no direction; the cap is 1")
@@ -75,8 +76,14 @@ def channel_cap(t: np.ndarray, e0: float, e0_rate: float, authority: float, a: n
     cap = 1.0 - np.sign(e0) * z1
     k = int(np.argmin(cap))
     bad = np.flatnonzero(cap < 0.0)
-    return Cap(t=t, cap=cap, e_ext=e_ext, min_cap=float(cap[k]), min_cap_t_s=float(t[k]),
-               infeasible_from_s=float(t[bad[0]]) if bad.size else None)
+    return Cap(
+        t=t,
+        cap=cap,
+        e_ext=e_ext,
+        min_cap=float(cap[k]),
+        min_cap_t_s=float(t[k]),
+        infeasible_from_s=float(t[bad[0]]) if bad.size else None,
+    )
 
 
 def yaw_cap(scenario, horizon_s: float = 2.0, step_s: float = 1e-4) -> Cap:
@@ -110,17 +117,19 @@ def yaw_cap(scenario, horizon_s: float = 2.0, step_s: float = 1e-4) -> Cap:
     perf = scenario.performance
     e0_all = x0[:3] - ref.derivatives(0.0, 0)[0]
     c_lower, c_upper = funnel.bound_scales(e0_all, np.asarray(perf.sigma_lower), np.asarray(perf.sigma_upper))
-    b = funnel.bounds(t[:, None], np.asarray(perf.rho0), np.asarray(perf.rho_inf), np.asarray(perf.decay_per_s),
-                      c_lower, c_upper)
+    b = funnel.bounds(
+        t[:, None], np.asarray(perf.rho0), np.asarray(perf.rho_inf), np.asarray(perf.decay_per_s), c_lower, c_upper
+    )
     return channel_cap(t, e0, e0_rate, sat.bound / iz, a, b.lower[:, 2], b.upper[:, 2])
 
 
-def constant_rate_condition(gap: float, closing_rate: float, authority: float, disturbance: float,
-                            bound_curvature: float) -> tuple[float, float]:
+def constant_rate_condition(
+    gap: float, closing_rate: float, authority: float, disturbance: float, bound_curvature: float
+) -> tuple[float, float]:
     """The feasibility test of the funnel's start with the rates frozen at t = 0:
     the gap ``gap`` = rho0 - |e0| (rad) closes at ``closing_rate`` (rad/s),
     and the error can be turned at most at ``authority`` - |``disturbance``|
     plus the bound's own curvature ``bound_curvature`` = rho''(0) (rad/s^2).
     The gap stays open iff closing_rate^2 < 2 gap (authority - |disturbance| +
     bound_curvature). Returns (left, right) of that inequality."""
-    return closing_rate ** 2, 2.0 * gap * (authority - abs(disturbance) + bound_curvature)
+    return closing_rate**2, 2.0 * gap * (authority - abs(disturbance) + bound_curvature)

@@ -12,9 +12,9 @@ inputs in `input_unit`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from os import PathLike
 from pathlib import Path
-from collections.abc import Sequence
 
 import matplotlib
 
@@ -58,7 +58,7 @@ def decimate(t: np.ndarray, x: np.ndarray, max_points: int = MAX_POINTS) -> tupl
     starts = np.arange(n_full) * size
     parts = [starts + np.argmin(body, axis=1), starts + np.argmax(body, axis=1), np.array([0, n - 1])]
     if n_full * size < n:
-        rest = x[n_full * size:]
+        rest = x[n_full * size :]
         parts.append(n_full * size + np.array([np.argmin(rest), np.argmax(rest)]))
     idx = np.unique(np.concatenate(parts))
     return t[idx], x[idx]
@@ -69,9 +69,13 @@ def _plot(ax, t: np.ndarray, x: np.ndarray, *args, **kwargs) -> None:
 
 
 def _new_figure(rows: int, cols: int, title: str):
-    fig, axes = plt.subplots(rows, cols, sharex=True, squeeze=False,
-                             figsize=(max(_WIDTH_IN, _COL_WIDTH_IN * cols),
-                                      _ROW_HEIGHT_IN * rows + 0.6))
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        sharex=True,
+        squeeze=False,
+        figsize=(max(_WIDTH_IN, _COL_WIDTH_IN * cols), _ROW_HEIGHT_IN * rows + 0.6),
+    )
     fig.suptitle(title)
     return fig, axes
 
@@ -117,8 +121,9 @@ def _observed(arr: np.ndarray | None) -> list[int]:
 def _fig_attitude(ts: Timeseries, out: Path, title: str) -> Path:
     """Paper Fig. 2 (Fig. 9 under saturation): output against reference."""
     sat = ts.saturated
-    fig, axes = _new_figure(ts.n_axes, 1, f"{title}: attitude tracking"
-                            + (" under saturation (paper Fig. 9)" if sat else " (paper Fig. 2)"))
+    fig, axes = _new_figure(
+        ts.n_axes, 1, f"{title}: attitude tracking" + (" under saturation (paper Fig. 9)" if sat else " (paper Fig. 2)")
+    )
     for j, name in enumerate(ts.axis_names):
         ax = axes[j, 0]
         _plot(ax, ts.t, ts.y[:, j], label="y (output)")
@@ -168,21 +173,32 @@ def _fig_tracking_error(ts: Timeseries, out: Path, title: str, steady_from_s: fl
     name = "fig10_tracking_error_saturated.png" if sat else "fig03_tracking_error.png"
     zoom = _zoom_s(ts)
     steady = _steady_from(ts, steady_from_s)
-    fig, axes = plt.subplots(ts.n_axes, 3, squeeze=False, sharex="col",
-                             figsize=(12.0, _ROW_HEIGHT_IN * ts.n_axes + 0.8))
-    fig.suptitle(f"{title}: tracking error and prescribed bounds"
-                 + (" under saturation (paper Fig. 10)" if sat else " (paper Fig. 3)"))
+    fig, axes = plt.subplots(
+        ts.n_axes, 3, squeeze=False, sharex="col", figsize=(12.0, _ROW_HEIGHT_IN * ts.n_axes + 0.8)
+    )
+    fig.suptitle(
+        f"{title}: tracking error and prescribed bounds"
+        + (" under saturation (paper Fig. 10)" if sat else " (paper Fig. 3)")
+    )
     e = ts.e
     t = ts.t
     # The bounds are smooth: a plain stride keeps them exact enough, while
     # min/max bucketing would make fill_between zigzag across the funnel.
-    keep = np.unique(np.concatenate([np.linspace(0, t.size - 1, min(t.size, 2000)).astype(int),
-                                     np.flatnonzero(t <= t[0] + zoom)]))
+    keep = np.unique(
+        np.concatenate([np.linspace(0, t.size - 1, min(t.size, 2000)).astype(int), np.flatnonzero(t <= t[0] + zoom)])
+    )
     for j, axis in enumerate(ts.axis_names):
         lo_b, hi_b = ts.chi_lower[:, j], ts.chi_upper[:, j]
         for c, ax in enumerate(axes[j]):
-            ax.fill_between(t[keep], lo_b[keep], hi_b[keep], color="tab:green", alpha=0.10, linewidth=0,
-                            label="allowed: chi_lower < e < chi_upper")
+            ax.fill_between(
+                t[keep],
+                lo_b[keep],
+                hi_b[keep],
+                color="tab:green",
+                alpha=0.10,
+                linewidth=0,
+                label="allowed: chi_lower < e < chi_upper",
+            )
             ax.plot(t[keep], hi_b[keep], color="tab:red", linewidth=1.0, label="chi_upper")
             ax.plot(t[keep], lo_b[keep], color="tab:red", linewidth=1.0, linestyle="--", label="chi_lower")
             if c == 1:
@@ -199,11 +215,19 @@ def _fig_tracking_error(ts: Timeseries, out: Path, title: str, steady_from_s: fl
                 ax.set_xlim(steady, t[-1])
                 _span(ax, t, e[:, j], steady, t[-1], floor=1e-9)
                 bound = float(np.min(hi_b[t >= steady]))
-                ax.text(0.02, 0.04, f"bounds +-{bound:.3g} rad, off this scale" if bound > ax.get_ylim()[1]
-                        else "", transform=ax.transAxes, fontsize="x-small", color="tab:red")
+                ax.text(
+                    0.02,
+                    0.04,
+                    f"bounds +-{bound:.3g} rad, off this scale" if bound > ax.get_ylim()[1] else "",
+                    transform=ax.transAxes,
+                    fontsize="x-small",
+                    color="tab:red",
+                )
             if j == 0:
-                ax.set_title(("whole run", f"first {zoom:g} s", f"t >= {steady:g} s, on the error's own scale")[c],
-                             fontsize="small")
+                ax.set_title(
+                    ("whole run", f"first {zoom:g} s", f"t >= {steady:g} s, on the error's own scale")[c],
+                    fontsize="small",
+                )
     return _finish(fig, axes, out / name, legend_axes=axes[:1, 0])
 
 
@@ -212,8 +236,9 @@ def _fig_transformed_error(ts: Timeseries, out: Path, title: str) -> Path:
     over the first `_zoom_s` seconds (where the paper's cases come closest to
     the bound) and over the whole run."""
     zoom = _zoom_s(ts)
-    fig, axes = plt.subplots(ts.n_axes, 2, squeeze=False, sharex="col",
-                             figsize=(12.0, _ROW_HEIGHT_IN * ts.n_axes + 0.8))
+    fig, axes = plt.subplots(
+        ts.n_axes, 2, squeeze=False, sharex="col", figsize=(12.0, _ROW_HEIGHT_IN * ts.n_axes + 0.8)
+    )
     fig.suptitle(f"{title}: transformed error z1 (recomputed, eq. 26; paper Fig. 4)")
     z1 = transformed_error(ts)
     t = ts.t
@@ -267,15 +292,13 @@ def _fig_disturbance(ts: Timeseries, out: Path, title: str, subs: list[int]) -> 
             _plot(ax, ts.t, ts.delta_hat[:, k, j], color="tab:orange", label=f"Delta{k + 1} (estimate)")
             if ts.delta_true is not None:
                 # Truth on top, thin and dark, so a noisy estimate cannot hide it.
-                _plot(ax, ts.t, ts.delta_true[:, k, j], color="black", linewidth=1.0,
-                      label=f"Delta{k + 1} (true)")
+                _plot(ax, ts.t, ts.delta_true[:, k, j], color="black", linewidth=1.0, label=f"Delta{k + 1} (true)")
             ax.set_title(name, fontsize="small")
             ax.set_ylabel(f"Delta{k + 1} [{_rate_unit(k + 1)}]")
     return _finish(fig, axes, out / "fig06_disturbance.png")
 
 
-def _fig_control(ts: Timeseries, out: Path, title: str, units: tuple[str, ...],
-                 steady_from_s: float | None) -> Path:
+def _fig_control(ts: Timeseries, out: Path, title: str, units: tuple[str, ...], steady_from_s: float | None) -> Path:
     """Paper Fig. 7 (Fig. 8 under saturation): the input, in two columns per
     axis on linear scales -- the first `_zoom_s` seconds, which hold the
     high-gain start (thousands against a steady input of order 1), and the
@@ -286,8 +309,9 @@ def _fig_control(ts: Timeseries, out: Path, title: str, units: tuple[str, ...],
     sat = ts.saturated
     zoom = _zoom_s(ts)
     steady = _steady_from(ts, steady_from_s)
-    fig, axes = plt.subplots(ts.n_axes, 2, squeeze=False, sharex="col",
-                             figsize=(12.0, _ROW_HEIGHT_IN * ts.n_axes + 0.8))
+    fig, axes = plt.subplots(
+        ts.n_axes, 2, squeeze=False, sharex="col", figsize=(12.0, _ROW_HEIGHT_IN * ts.n_axes + 0.8)
+    )
     fig.suptitle(f"{title}: control input" + (" v and saturated u (paper Fig. 8)" if sat else " u (paper Fig. 7)"))
     t = ts.t
     first = t <= t[0] + zoom
@@ -308,9 +332,14 @@ def _fig_control(ts: Timeseries, out: Path, title: str, units: tuple[str, ...],
                 peak = np.abs(shown[-1])
                 k = int(np.nanargmax(peak))
                 if peak[k] > ax.get_ylim()[1]:
-                    ax.text(0.98, 0.04, f"peak |{'v' if sat else 'u'}| = {peak[k]:.4g} {units[j]} "
-                            f"at t = {t[k]:.3g} s (left column)", transform=ax.transAxes,
-                            ha="right", fontsize="x-small")
+                    ax.text(
+                        0.98,
+                        0.04,
+                        f"peak |{'v' if sat else 'u'}| = {peak[k]:.4g} {units[j]} at t = {t[k]:.3g} s (left column)",
+                        transform=ax.transAxes,
+                        ha="right",
+                        fontsize="x-small",
+                    )
             if sat:
                 ax.axhline(ts.u_bound, color="tab:red", linewidth=1.0, linestyle="--", label="+-u_bound")
                 ax.axhline(-ts.u_bound, color="tab:red", linewidth=1.0, linestyle="--")
@@ -322,8 +351,14 @@ def _fig_control(ts: Timeseries, out: Path, title: str, units: tuple[str, ...],
     return _finish(fig, axes, out / name, legend_axes=axes[:1, 0])
 
 
-def write_figures(ts: Timeseries, out_dir: str | PathLike[str], *, title: str,
-                  input_unit: str | Sequence[str] = "N m", steady_from_s: float | None = None) -> list[Path]:
+def write_figures(
+    ts: Timeseries,
+    out_dir: str | PathLike[str],
+    *,
+    title: str,
+    input_unit: str | Sequence[str] = "N m",
+    steady_from_s: float | None = None,
+) -> list[Path]:
     """Write the paper's figures for `ts` as PNGs into `out_dir` (created if needed).
 
     Always: fig02_attitude, fig03_tracking_error, fig04_transformed_error, and

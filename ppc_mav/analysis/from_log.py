@@ -58,8 +58,10 @@ def _check_is_tlog(path: Path) -> bool:
         raise LogError(f"{path}: too short to be a tlog ({len(data)} bytes)")
     stamp = struct.unpack(">Q", data[:8])[0]
     if not (_PLAUSIBLE_US[0] <= stamp <= _PLAUSIBLE_US[1]) or data[8] not in (0xFD, 0xFE):
-        raise LogError(f"{path}: not a tlog (a tlog record is an 8-byte big-endian microsecond time stamp "
-                       "followed by a MAVLink frame; this file starts otherwise)")
+        raise LogError(
+            f"{path}: not a tlog (a tlog record is an 8-byte big-endian microsecond time stamp "
+            "followed by a MAVLink frame; this file starts otherwise)"
+        )
     _, good_length = scan(data)  # the records that are whole
     return good_length != len(data)
 
@@ -95,14 +97,18 @@ def read_log(path: str | Path) -> tuple[Timeseries, LogSummary]:
     if count == 0:
         raise LogError(f"{path}: no MAVLink messages in the log")
     if not ppc_rows:
-        raise LogError(f"{path}: no controller internals (DEBUG_FLOAT_ARRAY 'PPC') in {count} messages: "
-                       "was the log recorded on the vehicle's ground link?")
+        raise LogError(
+            f"{path}: no controller internals (DEBUG_FLOAT_ARRAY 'PPC') in {count} messages: "
+            "was the log recorded on the vehicle's ground link?"
+        )
     t = np.array(ppc_t)
     rows = np.array(ppc_rows, dtype=float)
     flying = np.all(np.isfinite(rows[:, slice(*INTERNALS["chi_lower"])]), axis=1)
     if not flying.any():
-        raise LogError(f"{path}: the PPC law never flew in this log ({len(rows)} internals samples, none armed "
-                       "with the PPC law active): no setpoints or no arming, nothing to judge against the funnel")
+        raise LogError(
+            f"{path}: the PPC law never flew in this log ({len(rows)} internals samples, none armed "
+            "with the PPC law active): no setpoints or no arming, nothing to judge against the funnel"
+        )
     t, rows = t[flying], rows[flying]
     t, keep = np.unique(t, return_index=True)  # a repeated sample (retransmission) counts once
     rows = rows[keep]
@@ -123,13 +129,29 @@ def read_log(path: str | Path) -> tuple[Timeseries, LogSummary]:
     sat_en = decode_value(sat_en, INT32) if sat_en is not None else 0
     u_bound = float(params["PPC_SAT_UB"]) if (sat_en and "PPC_SAT_UB" in params) else math.nan
     ts = Timeseries.from_arrays(
-        source=str(path), t=t, y=col("y"), yd=col("yd"), chi_lower=col("chi_lower"), chi_upper=col("chi_upper"),
-        v=col("v"), u=col("u"), u_bound=np.float64(u_bound),
+        source=str(path),
+        t=t,
+        y=col("y"),
+        yd=col("yd"),
+        chi_lower=col("chi_lower"),
+        chi_upper=col("chi_upper"),
+        v=col("v"),
+        u=col("u"),
+        u_bound=np.float64(u_bound),
         z=np.stack([col("z1"), col("z2")], axis=1),
         delta_hat=np.stack([nan3, col("delta_hat")], axis=1),
         w_norm=np.stack([nan3, col("w_norm")], axis=1),
-        delta_true=delta_true, axis_names=np.array(["roll", "pitch", "yaw"]),
+        delta_true=delta_true,
+        axis_names=np.array(["roll", "pitch", "yaw"]),
     )
-    summary = LogSummary(path=str(path), messages=count, ppc_samples=n, truth_samples=len(truth_rows),
-                         first_armed_s=float(t[0]), last_s=float(t[-1]), torn_tail=torn, params=params)
+    summary = LogSummary(
+        path=str(path),
+        messages=count,
+        ppc_samples=n,
+        truth_samples=len(truth_rows),
+        first_armed_s=float(t[0]),
+        last_s=float(t[-1]),
+        torn_tail=torn,
+        params=params,
+    )
     return ts, summary

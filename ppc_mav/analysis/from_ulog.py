@@ -63,12 +63,16 @@ def read_ulog(path: str | Path) -> tuple[Timeseries, UlogSummary]:
     try:
         data = log.get_dataset("ppc_internals").data
     except (KeyError, IndexError, ValueError):
-        raise UlogReadError(f"{path}: no ppc_internals samples: the PPC law never ran while this log was written "
-                            f"(topics: {', '.join(sorted({d.name for d in log.data_list})) or 'none'})") from None
+        raise UlogReadError(
+            f"{path}: no ppc_internals samples: the PPC law never ran while this log was written "
+            f"(topics: {', '.join(sorted({d.name for d in log.data_list})) or 'none'})"
+        ) from None
     active = data["active"] == 1
     if not active.any():
-        raise UlogReadError(f"{path}: {len(active)} ppc_internals samples but none with the PPC law flying "
-                            "(the baseline flew throughout)")
+        raise UlogReadError(
+            f"{path}: {len(active)} ppc_internals samples but none with the PPC law flying "
+            "(the baseline flew throughout)"
+        )
     d = {k: v[active] for k, v in data.items()}
     params = dict(log.initial_parameters)
     for _, name, value in log.changed_parameters:
@@ -81,14 +85,30 @@ def read_ulog(path: str | Path) -> tuple[Timeseries, UlogSummary]:
     u_bound = float(params["PPC_SAT_UB"]) if sat_on and "PPC_SAT_UB" in params else math.nan
     t = d["t_s"].astype(np.float64)
     ts = Timeseries.from_arrays(
-        source=str(path), t=t, y=_columns(d, "y"), yd=_columns(d, "yd"),
-        chi_lower=_columns(d, "chi_lower"), chi_upper=_columns(d, "chi_upper"),
-        v=_columns(d, "v"), u=_columns(d, "u"), u_bound=np.float64(u_bound),
-        z=stack("z"), delta_hat=stack("delta_hat"), w_norm=stack("w_norm"), axis_names=np.array(names),
+        source=str(path),
+        t=t,
+        y=_columns(d, "y"),
+        yd=_columns(d, "yd"),
+        chi_lower=_columns(d, "chi_lower"),
+        chi_upper=_columns(d, "chi_upper"),
+        v=_columns(d, "v"),
+        u=_columns(d, "u"),
+        u_bound=np.float64(u_bound),
+        z=stack("z"),
+        delta_hat=stack("delta_hat"),
+        w_norm=stack("w_norm"),
+        axis_names=np.array(names),
     )
-    summary = UlogSummary(path=str(path), samples=len(t), first_active_s=float(t[0]), last_s=float(t[-1]),
-                          params=params, dropouts=len(log.dropouts), corrupt=bool(log.file_corruption),
-                          axis_names=names)
+    summary = UlogSummary(
+        path=str(path),
+        samples=len(t),
+        first_active_s=float(t[0]),
+        last_s=float(t[-1]),
+        params=params,
+        dropouts=len(log.dropouts),
+        corrupt=bool(log.file_corruption),
+        axis_names=names,
+    )
     return ts, summary
 
 

@@ -12,7 +12,8 @@ cannot be computed is None.
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -103,9 +104,9 @@ def _observer_metrics(ts: Timeseries, window: np.ndarray) -> tuple[dict | None, 
     return by_sub[str(observed[-1])], by_sub, observed
 
 
-def compute_metrics(ts: Timeseries, *, transient_s: float,
-                    wall_seconds: float | None = None,
-                    diverged_at_s: float | None = None) -> dict[str, Any]:
+def compute_metrics(
+    ts: Timeseries, *, transient_s: float, wall_seconds: float | None = None, diverged_at_s: float | None = None
+) -> dict[str, Any]:
     """Metrics of a run. See the module docstring for the NaN/None convention.
 
     `transient_s` (s, absolute on the `t` axis) starts the steady-state window
@@ -158,9 +159,11 @@ def compute_metrics(ts: Timeseries, *, transient_s: float,
         # it stopped before the steady state: the verdict stands, the window metrics do not exist
         return _metrics_without_window(ts, transient_s, wall_seconds, diverged_at_s)
     if np.count_nonzero(window) < 2:
-        raise ValueError(f"transient_s={transient_s} s leaves {np.count_nonzero(window)} "
-                         f"sample(s); the run spans t=[{t[0]}, {t[-1]}] s and the window "
-                         f"needs at least 2")
+        raise ValueError(
+            f"transient_s={transient_s} s leaves {np.count_nonzero(window)} "
+            f"sample(s); the run spans t=[{t[0]}, {t[-1]}] s and the window "
+            f"needs at least 2"
+        )
     t_win = t[window]
     window_seconds = float(t_win[-1] - t_win[0])
 
@@ -182,9 +185,10 @@ def compute_metrics(ts: Timeseries, *, transient_s: float,
     du = np.diff(u_win, axis=0)
     tv_per_s = np.sum(variation(u_win[1:], u_win[:-1]), axis=0) / window_seconds
     max_u_win = np.max(np.abs(u_win), axis=0)
-    reversals_per_s = np.array([
-        _reversals(du[:, j], REVERSAL_DEADBAND_REL * max_u_win[j]) for j in range(ts.n_axes)
-    ]) / window_seconds
+    reversals_per_s = (
+        np.array([_reversals(du[:, j], REVERSAL_DEADBAND_REL * max_u_win[j]) for j in range(ts.n_axes)])
+        / window_seconds
+    )
 
     obs_last, obs_by_sub, observed = _observer_metrics(ts, window)
 
@@ -229,8 +233,9 @@ def _funnel_metrics(ts: Timeseries, diverged: bool) -> dict[str, Any]:
     }
 
 
-def _metrics_without_window(ts: Timeseries, transient_s: float, wall_seconds: float | None,
-                            diverged_at_s: float) -> dict[str, Any]:
+def _metrics_without_window(
+    ts: Timeseries, transient_s: float, wall_seconds: float | None, diverged_at_s: float
+) -> dict[str, Any]:
     """`compute_metrics` of a run that diverged before its window: the verdict
     and the whole-run values, None for every windowed one."""
     names = ts.axis_names
@@ -249,7 +254,8 @@ def _metrics_without_window(ts: Timeseries, transient_s: float, wall_seconds: fl
         "u_bound": _num(ts.u_bound),
         "saturation_fraction": float(at_bound(ts.v, ts.u_bound).mean()) if ts.saturated else 0.0,
         "saturation_fraction_per_axis": _per_axis(
-            names, at_bound(ts.v, ts.u_bound).mean(axis=0) if ts.saturated else np.zeros(ts.n_axes)),
+            names, at_bound(ts.v, ts.u_bound).mean(axis=0) if ts.saturated else np.zeros(ts.n_axes)
+        ),
         "input_total_variation_per_s": dict(none),
         "input_reversals_per_s": dict(none),
         "observer_rms_error": None,
@@ -286,25 +292,38 @@ def summary_table(metrics: Mapping[str, Any]) -> str:
     obs = _require(metrics, "observer_rms_error")
     transient = _require(metrics, "transient_s")
 
-    header = (f"{'axis':<10} {'rms e [rad]':>12} {'max|e| [rad]':>13} "
-              f"{'margin [-]':>10} {'max|u| [*]':>10} {'obs rms [rad/s2]':>16}")
+    header = (
+        f"{'axis':<10} {'rms e [rad]':>12} {'max|e| [rad]':>13} "
+        f"{'margin [-]':>10} {'max|u| [*]':>10} {'obs rms [rad/s2]':>16}"
+    )
     lines = [f"window t >= {transient:g} s", header, "-" * len(header)]
     for name in names:
         obs_val = None if obs is None else obs[name]
-        lines.append(f"{name:<10} {_fmt(rms[name]):>12} {_fmt(emax[name]):>13} "
-                     f"{_fmt(margin[name], '.3f'):>10} {_fmt(umax[name]):>10} {_fmt(obs_val):>16}")
-    lines.append("margin: 1 - |z1|, 0 at the bound; [*] u in the model's input units (the paper's rig: N, N, "
-                 "N m); obs rms: observer error on Delta2")
+        lines.append(
+            f"{name:<10} {_fmt(rms[name]):>12} {_fmt(emax[name]):>13} "
+            f"{_fmt(margin[name], '.3f'):>10} {_fmt(umax[name]):>10} {_fmt(obs_val):>16}"
+        )
+    lines.append(
+        "margin: 1 - |z1|, 0 at the bound; [*] u in the model's input units (the paper's rig: N, N, "
+        "N m); obs rms: observer error on Delta2"
+    )
 
     if metrics.get("diverged"):
-        lines.append(f"funnel held: NO (diverged at t = {_fmt(metrics.get('diverged_at_s'), '.4f')} s"
-                     + (f"; first violation at t = {_fmt(metrics['first_violation_s'], '.4f')} s)"
-                        if metrics.get("first_violation_s") is not None else ")"))
+        lines.append(
+            f"funnel held: NO (diverged at t = {_fmt(metrics.get('diverged_at_s'), '.4f')} s"
+            + (
+                f"; first violation at t = {_fmt(metrics['first_violation_s'], '.4f')} s)"
+                if metrics.get("first_violation_s") is not None
+                else ")"
+            )
+        )
     elif _require(metrics, "funnel_held"):
         lines.append(f"funnel held: yes (min margin {_fmt(_require(metrics, 'min_funnel_margin'), '.3f')})")
     else:
-        lines.append(f"funnel held: NO (first violation at t = "
-                     f"{_fmt(_require(metrics, 'first_violation_s'), '.4f')} s, "
-                     f"{100.0 * _require(metrics, 'violation_fraction'):.2f}% of samples)")
+        lines.append(
+            f"funnel held: NO (first violation at t = "
+            f"{_fmt(_require(metrics, 'first_violation_s'), '.4f')} s, "
+            f"{100.0 * _require(metrics, 'violation_fraction'):.2f}% of samples)"
+        )
     lines.append(f"saturation: {100.0 * _require(metrics, 'saturation_fraction'):.2f}% of samples x axes")
     return "\n".join(lines)

@@ -34,14 +34,22 @@ the table are ignored, so producers may store extra arrays in the same file.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from os import PathLike
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 REQUIRED_KEYS: tuple[str, ...] = (
-    "t", "y", "yd", "chi_lower", "chi_upper", "u", "u_bound", "axis_names",
+    "t",
+    "y",
+    "yd",
+    "chi_lower",
+    "chi_upper",
+    "u",
+    "u_bound",
+    "axis_names",
 )
 #: Per-subsystem arrays (N, n, m); any of them may be absent.
 SUBSYSTEM_KEYS: tuple[str, ...] = ("z", "delta_hat", "delta_true", "w_norm")
@@ -101,7 +109,7 @@ class Timeseries:
         return bool(np.isfinite(self.u_bound))
 
     @classmethod
-    def from_arrays(cls, *, source: str = "<arrays>", **arrays: Any) -> "Timeseries":
+    def from_arrays(cls, *, source: str = "<arrays>", **arrays: Any) -> Timeseries:
         """Validate `arrays` (keyed as in the module table) into a Timeseries.
 
         `source` names the origin (usually a file path) in error messages.
@@ -165,8 +173,9 @@ def _build(arrays: Mapping[str, Any], source: str) -> Timeseries:
     steps = np.diff(t)
     if not np.all(steps > 0):
         bad = int(np.argmax(steps <= 0))
-        raise _fail(source, f"key 't' is not strictly increasing at sample {bad + 1} "
-                            f"(t={t[bad]!r} then {t[bad + 1]!r})")
+        raise _fail(
+            source, f"key 't' is not strictly increasing at sample {bad + 1} (t={t[bad]!r} then {t[bad + 1]!r})"
+        )
 
     fields: dict[str, Any] = {"t": t, "axis_names": names}
     for key in _AXIS_KEYS:
@@ -181,16 +190,16 @@ def _build(arrays: Mapping[str, Any], source: str) -> Timeseries:
 
     if not np.all(fields["chi_upper"] > fields["chi_lower"]):
         bad = int(np.argwhere(fields["chi_upper"] <= fields["chi_lower"])[0][0])
-        raise _fail(source, f"keys 'chi_lower'/'chi_upper': bounds not ordered "
-                            f"(chi_upper <= chi_lower) at sample {bad}")
+        raise _fail(
+            source, f"keys 'chi_lower'/'chi_upper': bounds not ordered (chi_upper <= chi_lower) at sample {bad}"
+        )
 
     u_bound = _float_array(arrays, "u_bound", source)
     if u_bound.ndim != 0:
         raise _fail(source, f"key 'u_bound' must be a scalar, got shape {u_bound.shape}")
     u_bound_f = float(u_bound)
     if not (np.isnan(u_bound_f) or (np.isfinite(u_bound_f) and u_bound_f > 0)):
-        raise _fail(source, f"key 'u_bound' must be NaN (no saturation) or finite and > 0, "
-                            f"got {u_bound_f!r}")
+        raise _fail(source, f"key 'u_bound' must be NaN (no saturation) or finite and > 0, got {u_bound_f!r}")
     fields["u_bound"] = u_bound_f
 
     n_sub: int | None = None
@@ -205,8 +214,7 @@ def _build(arrays: Mapping[str, Any], source: str) -> Timeseries:
         if n_sub is None:
             n_sub, n_key = arr.shape[1], key
         elif arr.shape[1] != n_sub:
-            raise _fail(source, f"key '{key}' has n={arr.shape[1]} subsystems "
-                                f"but key '{n_key}' has n={n_sub}")
+            raise _fail(source, f"key '{key}' has n={arr.shape[1]} subsystems but key '{n_key}' has n={n_sub}")
         # NaN means "not observed"; infinities are never meaningful.
         if np.any(np.isinf(arr)):
             raise _fail(source, f"key '{key}' contains infinities")
@@ -231,9 +239,13 @@ def save_timeseries(path: str | PathLike[str], ts: Timeseries) -> None:
     """Write `ts` to `path` (exactly that name; no '.npz' is appended) with
     np.savez_compressed. Absent optional arrays are not written."""
     arrays: dict[str, np.ndarray] = {
-        "t": ts.t, "y": ts.y, "yd": ts.yd,
-        "chi_lower": ts.chi_lower, "chi_upper": ts.chi_upper,
-        "v": ts.v, "u": ts.u,
+        "t": ts.t,
+        "y": ts.y,
+        "yd": ts.yd,
+        "chi_lower": ts.chi_lower,
+        "chi_upper": ts.chi_upper,
+        "v": ts.v,
+        "u": ts.u,
         "u_bound": np.asarray(ts.u_bound, dtype=np.float64),
         "axis_names": np.asarray(ts.axis_names, dtype=str),
     }

@@ -24,8 +24,10 @@ BIG = 1e7
 
 
 def _per_axis(prefix, values, lo, hi, doc, unit=""):
-    return [ParamSpec(f"{prefix}_{a}", REAL32, float(v), lo, hi, f"{doc} ({'roll pitch yaw'.split()[i]})", unit)
-            for i, (a, v) in enumerate(zip(AXES, values))]
+    return [
+        ParamSpec(f"{prefix}_{a}", REAL32, float(v), lo, hi, f"{doc} ({'roll pitch yaw'.split()[i]})", unit)
+        for i, (a, v) in enumerate(zip(AXES, values))
+    ]
 
 
 def ppc_specs(p: PPCParams) -> list[ParamSpec]:
@@ -51,7 +53,9 @@ def ppc_specs(p: PPCParams) -> list[ParamSpec]:
         ParamSpec("PPC_OBS_B", INT32, o.power_den, 1, 99, "fractional power denominator b (odd)"),
         ParamSpec("PPC_SAT_EN", INT32, int(s.enabled), 0, 1, "input saturation and gamma system, Sec. 4"),
         ParamSpec("PPC_SAT_UB", REAL32, s.bound if s.enabled else 1.0, 1e-9, BIG, "saturation bound u_b, eq. (56)"),
-        ParamSpec("PPC_LAW", INT32, 0 if p.law == "projection" else 1, 0, 1, "final law: 0 projection (48), 1 u = b^-1 w"),
+        ParamSpec(
+            "PPC_LAW", INT32, 0 if p.law == "projection" else 1, 0, 1, "final law: 0 projection (48), 1 u = b^-1 w"
+        ),
     ]
     return specs
 
@@ -79,20 +83,33 @@ def ppc_from_values(p: PPCParams, values) -> PPCParams:
     """``p`` with every ``PPC_*`` value of ``values`` (the table) applied at
     once and validated once: the result does not depend on the order the
     values were set in. With saturation off the bound stays ``p``'s."""
+
     def axes(prefix):
         return tuple(float(values[f"{prefix}_{a}"]) for a in AXES)
 
     f, o, s = p.performance, p.observer, p.saturation
     sat_on = bool(values["PPC_SAT_EN"])
     return dataclasses.replace(
-        p, gains=(axes("PPC_K1"), axes("PPC_K2")),
-        performance=dataclasses.replace(f, rho0=axes("PPC_RHO0"), rho_inf=axes("PPC_RHOINF"),
-                                        decay_per_s=axes("PPC_DECAY"), sigma_lower=axes("PPC_SIGLO"),
-                                        sigma_upper=axes("PPC_SIGHI")),
-        observer=dataclasses.replace(o, nu=axes("PPC_OBS_NU"), k0=axes("PPC_OBS_K0"),
-                                     learning_rate=axes("PPC_OBS_GAM"), sigma_mod=axes("PPC_OBS_KAP"),
-                                     tanh_width=float(values["PPC_OBS_THETA"]), power_num=int(values["PPC_OBS_A"]),
-                                     power_den=int(values["PPC_OBS_B"])),
+        p,
+        gains=(axes("PPC_K1"), axes("PPC_K2")),
+        performance=dataclasses.replace(
+            f,
+            rho0=axes("PPC_RHO0"),
+            rho_inf=axes("PPC_RHOINF"),
+            decay_per_s=axes("PPC_DECAY"),
+            sigma_lower=axes("PPC_SIGLO"),
+            sigma_upper=axes("PPC_SIGHI"),
+        ),
+        observer=dataclasses.replace(
+            o,
+            nu=axes("PPC_OBS_NU"),
+            k0=axes("PPC_OBS_K0"),
+            learning_rate=axes("PPC_OBS_GAM"),
+            sigma_mod=axes("PPC_OBS_KAP"),
+            tanh_width=float(values["PPC_OBS_THETA"]),
+            power_num=int(values["PPC_OBS_A"]),
+            power_den=int(values["PPC_OBS_B"]),
+        ),
         saturation=dataclasses.replace(s, enabled=sat_on, bound=float(values["PPC_SAT_UB"]) if sat_on else s.bound),
         law="projection" if int(values["PPC_LAW"]) == 0 else "inverse",
     )
@@ -100,11 +117,18 @@ def ppc_from_values(p: PPCParams, values) -> PPCParams:
 
 def baseline_from_values(b: BaselineParams, values) -> BaselineParams:
     """``b`` with every ``BL_*`` value of ``values`` applied at once."""
+
     def axes(prefix):
         return tuple(float(values[f"{prefix}_{a}"]) for a in AXES)
 
-    return dataclasses.replace(b, angle_p=axes("BL_ANG_P"), rate_p=axes("BL_RATE_P"), rate_i=axes("BL_RATE_I"),
-                               rate_d=axes("BL_RATE_D"), rate_limit_rad_s=axes("BL_RATE_MAX"))
+    return dataclasses.replace(
+        b,
+        angle_p=axes("BL_ANG_P"),
+        rate_p=axes("BL_RATE_P"),
+        rate_i=axes("BL_RATE_I"),
+        rate_d=axes("BL_RATE_D"),
+        rate_limit_rad_s=axes("BL_RATE_MAX"),
+    )
 
 
 def baseline_specs(b: BaselineParams) -> list[ParamSpec]:

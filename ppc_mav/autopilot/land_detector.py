@@ -79,9 +79,20 @@ class LandDetectorState:
     landed: _Hysteresis = _Hysteresis()
 
 
-def update(params: LandDetectorParams, state: LandDetectorState, now: float, *, armed: bool,
-           lpos: VehicleLocalPosition, rates_xy_rad_s: float, thrust: float, hover_thrust: float,
-           climb_rate_controlled: bool, setpoint_vz_m_s: float, hover_estimate_valid: bool = False):
+def update(
+    params: LandDetectorParams,
+    state: LandDetectorState,
+    now: float,
+    *,
+    armed: bool,
+    lpos: VehicleLocalPosition,
+    rates_xy_rad_s: float,
+    thrust: float,
+    hover_thrust: float,
+    climb_rate_controlled: bool,
+    setpoint_vz_m_s: float,
+    hover_estimate_valid: bool = False,
+):
     """One update: ``(VehicleLandDetected, new state)``.
 
     ``thrust``: the collective thrust commanded (normalised); ``rates_xy_rad_s``:

@@ -63,14 +63,21 @@ from .params import INT32, ParamSpec
 DISABLED, ARMED_TO_DISARM, BOOT_TO_DISARM, BOOT_TO_SHUTDOWN = -1, 0, 1, 2
 
 #: SDLOG_MODE for the vehicle's parameter table (PX4's name, values and default)
-SDLOG_MODE_SPEC = ParamSpec("SDLOG_MODE", INT32, ARMED_TO_DISARM, DISABLED, BOOT_TO_SHUTDOWN,
-                            "when the onboard ULog is written: -1 never, 0 arming to disarming, "
-                            "1 boot to disarming, 2 boot to shutdown")
+SDLOG_MODE_SPEC = ParamSpec(
+    "SDLOG_MODE",
+    INT32,
+    ARMED_TO_DISARM,
+    DISABLED,
+    BOOT_TO_SHUTDOWN,
+    "when the onboard ULog is written: -1 never, 0 arming to disarming, 1 boot to disarming, 2 boot to shutdown",
+)
 
 #: PX4 vehicle_status.nav_state for the modes this vehicle flies
 NAV_STATE = {
-    modes.MODES["STABILIZED"]: 15, modes.MODES["OFFBOARD"]: 14,
-    modes.MODES["AUTO.LOITER"]: 4, modes.MODES["AUTO.MISSION"]: 3,
+    modes.MODES["STABILIZED"]: 15,
+    modes.MODES["OFFBOARD"]: 14,
+    modes.MODES["AUTO.LOITER"]: 4,
+    modes.MODES["AUTO.MISSION"]: 3,
 }
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
 MAX_OUTPUTS = 16  #: actuator_outputs.output[16] in PX4
@@ -83,15 +90,33 @@ def _f(t, name, n=0):
 TS = _f("uint64_t", "timestamp")
 
 VEHICLE_ATTITUDE = Format("vehicle_attitude", (TS, _f("uint64_t", "timestamp_sample"), _f("float", "q", 4)))
-VEHICLE_ANGULAR_VELOCITY = Format("vehicle_angular_velocity",
-                                  (TS, _f("uint64_t", "timestamp_sample"), _f("float", "xyz", 3)))
-VEHICLE_ATTITUDE_SETPOINT = Format("vehicle_attitude_setpoint", (
-    TS, _f("float", "roll_body"), _f("float", "pitch_body"), _f("float", "yaw_body"),
-    _f("float", "q_d", 4), _f("float", "thrust_body", 3)))
+VEHICLE_ANGULAR_VELOCITY = Format(
+    "vehicle_angular_velocity", (TS, _f("uint64_t", "timestamp_sample"), _f("float", "xyz", 3))
+)
+VEHICLE_ATTITUDE_SETPOINT = Format(
+    "vehicle_attitude_setpoint",
+    (
+        TS,
+        _f("float", "roll_body"),
+        _f("float", "pitch_body"),
+        _f("float", "yaw_body"),
+        _f("float", "q_d", 4),
+        _f("float", "thrust_body", 3),
+    ),
+)
 ACTUATOR_OUTPUTS = Format("actuator_outputs", (TS, _f("uint32_t", "noutputs"), _f("float", "output", MAX_OUTPUTS)))
-VEHICLE_STATUS = Format("vehicle_status", (
-    TS, _f("uint64_t", "armed_time"), _f("uint8_t", "arming_state"), _f("uint8_t", "nav_state"),
-    _f("bool", "failsafe"), _f("uint8_t", "system_id"), _f("uint8_t", "component_id")))
+VEHICLE_STATUS = Format(
+    "vehicle_status",
+    (
+        TS,
+        _f("uint64_t", "armed_time"),
+        _f("uint8_t", "arming_state"),
+        _f("uint8_t", "nav_state"),
+        _f("bool", "failsafe"),
+        _f("uint8_t", "system_id"),
+        _f("uint8_t", "component_id"),
+    ),
+)
 
 
 BATCH = 200  #: control steps kept in memory at most before they become bytes (0.2 s at 1 kHz)
@@ -118,9 +143,16 @@ def internals_format(order: int, width: int) -> Format:
     saturation compensator (61).
     """
     d = "double"
-    fields = [TS, _f(d, "t_s"), _f("uint8_t", "active"),
-              _f(d, "y", width), _f(d, "yd", width), _f(d, "e", width),
-              _f(d, "chi_lower", width), _f(d, "chi_upper", width)]
+    fields = [
+        TS,
+        _f(d, "t_s"),
+        _f("uint8_t", "active"),
+        _f(d, "y", width),
+        _f(d, "yd", width),
+        _f(d, "e", width),
+        _f(d, "chi_lower", width),
+        _f(d, "chi_upper", width),
+    ]
     fields += [_f(d, f"z{k}", width) for k in range(1, order + 1)]
     fields += [_f(d, f"x{k}", width) for k in range(2, order + 1)]
     fields += [_f(d, f"delta_hat{k}", width) for k in range(1, order + 1)]
@@ -218,9 +250,19 @@ class OnboardLogger:
     ``time_ref_utc`` (injectable for tests).
     """
 
-    def __init__(self, config: LoggerConfig, order: int, width: int, params: dict, defaults: dict | None = None,
-                 info: dict | None = None, system_id: int = 1, component_id: int = 1, wall_utc=time.time,
-                 texts: dict | None = None):
+    def __init__(
+        self,
+        config: LoggerConfig,
+        order: int,
+        width: int,
+        params: dict,
+        defaults: dict | None = None,
+        info: dict | None = None,
+        system_id: int = 1,
+        component_id: int = 1,
+        wall_utc=time.time,
+        texts: dict | None = None,
+    ):
         self.config = config
         self.order, self.width = order, width
         self.params = dict(params)
@@ -311,26 +353,52 @@ class OnboardLogger:
         if d is not None:
             b.head_active[k] = 1
             # a new array then one copy: concatenate's out= into the unaligned row is slower
-            b.body[k] = np.concatenate((y, yd, y - yd, d.lower, d.upper, d.z.ravel(), x[1:].ravel(),
-                                        d.delta_hat.ravel(), d.w_norm.ravel(), d.v, rec.u, d.gamma))
+            b.body[k] = np.concatenate(
+                (
+                    y,
+                    yd,
+                    y - yd,
+                    d.lower,
+                    d.upper,
+                    d.z.ravel(),
+                    x[1:].ravel(),
+                    d.delta_hat.ravel(),
+                    d.w_norm.ravel(),
+                    d.v,
+                    rec.u,
+                    d.gamma,
+                )
+            )
         else:
             b.head_active[k] = 0
             nan_m, nan_nm = self._nan_m, self._nan_nm
-            b.body[k] = np.concatenate((y, yd, y - yd, nan_m, nan_m, nan_nm, x[1:].ravel(), nan_nm, nan_nm,
-                                        rec.u, rec.u, nan_m))
+            b.body[k] = np.concatenate(
+                (y, yd, y - yd, nan_m, nan_m, nan_nm, x[1:].ravel(), nan_nm, nan_nm, rec.u, rec.u, nan_m)
+            )
         b.n["ppc_internals"] = k + 1
         if m == 3:
             q = rec.q if rec.q is not None else euler_to_quat(*y.tolist())
             b.add("vehicle_attitude", ts, ts, q)
             q_d = rec.q_d if rec.q_d is not None else euler_to_quat(*yd.tolist())
-            b.add("vehicle_attitude_setpoint", ts, yd[0], yd[1], yd[2], q_d,
-                  _NAN3 if rec.thrust_body is None else rec.thrust_body)
+            b.add(
+                "vehicle_attitude_setpoint",
+                ts,
+                yd[0],
+                yd[1],
+                yd[2],
+                q_d,
+                _NAN3 if rec.thrust_body is None else rec.thrust_body,
+            )
         if rec.body_rates is not None:
             b.add("vehicle_angular_velocity", ts, ts, rec.body_rates)
         if rec.outputs is not None:
             used = min(len(rec.outputs), MAX_OUTPUTS)
-            b.add("actuator_outputs", ts, used, rec.outputs[:used] if used == MAX_OUTPUTS
-                  else np.concatenate((rec.outputs[:used], _NAN16[used:])))
+            b.add(
+                "actuator_outputs",
+                ts,
+                used,
+                rec.outputs[:used] if used == MAX_OUTPUTS else np.concatenate((rec.outputs[:used], _NAN16[used:])),
+            )
         if k + 1 >= BATCH or rec.t >= self._next_kick or time.monotonic() >= self._next_wall:
             self._flush_batch(rec.t)
 
@@ -383,9 +451,19 @@ class OnboardLogger:
         if key == self._status_key:
             return
         self._status_key = key
-        self._write(self._enc.data(self._ids["vehicle_status"], _us(t), self.armed_time_us,
-                                   ARMING_STATE_ARMED if self.armed else ARMING_STATE_DISARMED, self.nav_state,
-                                   self.failsafe, self.system_id, self.component_id), t)
+        self._write(
+            self._enc.data(
+                self._ids["vehicle_status"],
+                _us(t),
+                self.armed_time_us,
+                ARMING_STATE_ARMED if self.armed else ARMING_STATE_DISARMED,
+                self.nav_state,
+                self.failsafe,
+                self.system_id,
+                self.component_id,
+            ),
+            t,
+        )
 
     def _start(self, t: float) -> None:
         if self.config.mode == DISABLED or self.file is not None:
@@ -394,12 +472,25 @@ class OnboardLogger:
         utc = _dt.datetime.fromtimestamp(wall, tz=_dt.UTC)
         path = log_path(self.config.root, utc)
         enc = UlogEncoder()
-        formats = [VEHICLE_ATTITUDE, VEHICLE_ANGULAR_VELOCITY, VEHICLE_ATTITUDE_SETPOINT, ACTUATOR_OUTPUTS,
-                   VEHICLE_STATUS, self.internals]
-        info = {"sys_name": "PX4", "ver_hw": "PPC_MAV_SITL", "ver_sw": f"ppc-mav {_version()}",
-                "sys_os_name": "Linux", "sys_toolchain": "CPython",
-                "time_ref_utc": 0, "ppc_order": self.order, "ppc_width": self.width,
-                "log_start_utc_s": int(wall)}
+        formats = [
+            VEHICLE_ATTITUDE,
+            VEHICLE_ANGULAR_VELOCITY,
+            VEHICLE_ATTITUDE_SETPOINT,
+            ACTUATOR_OUTPUTS,
+            VEHICLE_STATUS,
+            self.internals,
+        ]
+        info = {
+            "sys_name": "PX4",
+            "ver_hw": "PPC_MAV_SITL",
+            "ver_sw": f"ppc-mav {_version()}",
+            "sys_os_name": "Linux",
+            "sys_toolchain": "CPython",
+            "time_ref_utc": 0,
+            "ppc_order": self.order,
+            "ppc_width": self.width,
+            "log_start_utc_s": int(wall),
+        }
         info.update(self.extra_info)
         head = enc.begin(_us(t), formats, info, self.params, self.defaults, multi_info=self.texts)
         ids = {}
@@ -408,9 +499,12 @@ class OnboardLogger:
             ids[fmt.name], a = enc.subscribe(fmt.name)
             subs.append(a)
         self._enc, self._ids = enc, ids
-        self.file = UlogFile(path, flush_interval_s=self.config.flush_interval_s,
-                             max_buffer_bytes=self.config.max_buffer_bytes,
-                             threaded=self.config.threaded).open(head + b"".join(subs))
+        self.file = UlogFile(
+            path,
+            flush_interval_s=self.config.flush_interval_s,
+            max_buffer_bytes=self.config.max_buffer_bytes,
+            threaded=self.config.threaded,
+        ).open(head + b"".join(subs))
         self.files.append(path)
         self._batch = _Batch({f.name: f for f in formats})
         self._next_kick = t + self.config.flush_sim_s
@@ -446,7 +540,11 @@ class _Batch:
             assert alt.itemsize == internals.dtype.itemsize
             view = self.rows["ppc_internals"].view(alt)
             self.head_ts, self.head_t, self.head_active, self.body = (
-                view["timestamp"], view["t_s"], view["active"], view["body"])
+                view["timestamp"],
+                view["t_s"],
+                view["active"],
+                view["body"],
+            )
         # a field view of a structured array is made once: making it each step costs more than the copy
         self._cols = {name: [self.rows[name][fl.name] for fl in f.fields] for name, f in formats.items()}
 

@@ -72,8 +72,7 @@ class LogServer:
     ``writing()`` names the log the logger has open (or None): LOG_ERASE keeps it.
     """
 
-    def __init__(self, root: str | os.PathLike, writing: Callable[[], Path | None] = lambda: None,
-                 burst: int = 8):
+    def __init__(self, root: str | os.PathLike, writing: Callable[[], Path | None] = lambda: None, burst: int = 8):
         self.root = Path(root)
         self.writing = writing
         self.burst = int(burst)

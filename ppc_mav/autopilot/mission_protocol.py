@@ -56,8 +56,12 @@ M = mavlink
 ITEM_TIMEOUT_S = 0.25  #: the protocol's recommended item timeout
 RETRIES = 5  #: the protocol's recommended maximum
 CAPACITY = 500  #: items; more is MAV_MISSION_NO_SPACE
-TYPE_MISSION, TYPE_FENCE, TYPE_RALLY, TYPE_ALL = (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE,
-                                                  M.MAV_MISSION_TYPE_RALLY, M.MAV_MISSION_TYPE_ALL)
+TYPE_MISSION, TYPE_FENCE, TYPE_RALLY, TYPE_ALL = (
+    M.MAV_MISSION_TYPE_MISSION,
+    M.MAV_MISSION_TYPE_FENCE,
+    M.MAV_MISSION_TYPE_RALLY,
+    M.MAV_MISSION_TYPE_ALL,
+)
 #: items whose position fields are a position (others may use them freely)
 POSITIONAL = frozenset(SUPPORTED_COMMANDS - {DO_CHANGE_SPEED})
 
@@ -76,9 +80,19 @@ def item_from_message(msg) -> MissionItem:
     x, y = float(msg.x), float(msg.y)
     if scaled and frame in GLOBAL_FRAMES | RELATIVE_FRAMES:
         x, y = x * 1e-7, y * 1e-7
-    return MissionItem(seq=int(msg.seq), command=int(msg.command), frame=frame, param1=float(msg.param1),
-                       param2=float(msg.param2), param3=float(msg.param3), param4=float(msg.param4),
-                       lat_deg=x, lon_deg=y, alt_m=float(msg.z), autocontinue=bool(msg.autocontinue))
+    return MissionItem(
+        seq=int(msg.seq),
+        command=int(msg.command),
+        frame=frame,
+        param1=float(msg.param1),
+        param2=float(msg.param2),
+        param3=float(msg.param3),
+        param4=float(msg.param4),
+        lat_deg=x,
+        lon_deg=y,
+        alt_m=float(msg.z),
+        autocontinue=bool(msg.autocontinue),
+    )
 
 
 def check_item(item: MissionItem) -> int | None:
@@ -104,8 +118,22 @@ def message_from_item(item: MissionItem, target_system: int, target_component: i
     x = round(item.lat_deg * scale) if math.isfinite(item.lat_deg) else 0
     y = round(item.lon_deg * scale) if math.isfinite(item.lon_deg) else 0
     return M.MAVLink_mission_item_int_message(
-        target_system, target_component, item.seq, item.frame, item.command, int(current), int(item.autocontinue),
-        item.param1, item.param2, item.param3, item.param4, x, y, item.alt_m, TYPE_MISSION)
+        target_system,
+        target_component,
+        item.seq,
+        item.frame,
+        item.command,
+        int(current),
+        int(item.autocontinue),
+        item.param1,
+        item.param2,
+        item.param3,
+        item.param4,
+        x,
+        y,
+        item.alt_m,
+        TYPE_MISSION,
+    )
 
 
 class MissionServer:
@@ -133,8 +161,9 @@ class MissionServer:
         self.counters[what] = self.counters.get(what, 0) + 1
 
     def _ack(self, msg, result: int, mission_type: int):
-        self.outgoing.append(M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), result,
-                                                           mission_type))
+        self.outgoing.append(
+            M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), result, mission_type)
+        )
 
     @property
     def uploading(self) -> bool:
@@ -143,8 +172,9 @@ class MissionServer:
     def set_current(self, seq: int) -> bool:
         """Make ``seq`` current (MISSION_SET_CURRENT, or the navigator moving on); broadcasts MISSION_CURRENT."""
         if not 0 <= seq < len(self.mission):
-            self.events.append(MissionEvent("refused_current", seq, f"no mission item {seq} "
-                                            f"(the mission has {len(self.mission)})"))
+            self.events.append(
+                MissionEvent("refused_current", seq, f"no mission item {seq} (the mission has {len(self.mission)})")
+            )
             return False
         self.current = seq
         self.outgoing.append(self.mission_current())
@@ -159,10 +189,15 @@ class MissionServer:
         """Handle one message; False when it is not a mission-protocol message."""
         kind = msg.get_type()
         handler = {
-            "MISSION_COUNT": self._on_count, "MISSION_ITEM_INT": self._on_item, "MISSION_ITEM": self._on_item,
-            "MISSION_REQUEST_LIST": self._on_request_list, "MISSION_REQUEST_INT": self._on_request,
-            "MISSION_REQUEST": self._on_request, "MISSION_CLEAR_ALL": self._on_clear,
-            "MISSION_SET_CURRENT": self._on_set_current, "MISSION_ACK": self._on_ack,
+            "MISSION_COUNT": self._on_count,
+            "MISSION_ITEM_INT": self._on_item,
+            "MISSION_ITEM": self._on_item,
+            "MISSION_REQUEST_LIST": self._on_request_list,
+            "MISSION_REQUEST_INT": self._on_request,
+            "MISSION_REQUEST": self._on_request,
+            "MISSION_CLEAR_ALL": self._on_clear,
+            "MISSION_SET_CURRENT": self._on_set_current,
+            "MISSION_ACK": self._on_ack,
         }.get(kind)
         if handler is None:
             return False
@@ -177,8 +212,9 @@ class MissionServer:
         if up["retries"] >= RETRIES:
             self._upload = None
             self._count("upload_timeout")
-            self.outgoing.append(M.MAVLink_mission_ack_message(up["sys"], up["comp"], M.MAV_MISSION_OPERATION_CANCELLED,
-                                                               TYPE_MISSION))
+            self.outgoing.append(
+                M.MAVLink_mission_ack_message(up["sys"], up["comp"], M.MAV_MISSION_OPERATION_CANCELLED, TYPE_MISSION)
+            )
             self.events.append(MissionEvent("upload_failed", up["next"], "no answer to item requests"))
             return
         up["retries"] += 1
@@ -212,14 +248,25 @@ class MissionServer:
             self._clear()
             self._ack(msg, M.MAV_MISSION_ACCEPTED, mtype)
             return
-        self._upload = {"sys": msg.get_srcSystem(), "comp": msg.get_srcComponent(), "count": count, "items": [],
-                        "next": 0, "deadline": 0.0, "retries": 0}
+        self._upload = {
+            "sys": msg.get_srcSystem(),
+            "comp": msg.get_srcComponent(),
+            "count": count,
+            "items": [],
+            "next": 0,
+            "deadline": 0.0,
+            "retries": 0,
+        }
         self._request_next(now)
 
     def _on_item(self, msg, now):
         up = self._upload
         mtype = int(getattr(msg, "mission_type", TYPE_MISSION))
-        if up is None or (up["sys"], up["comp"]) != (msg.get_srcSystem(), msg.get_srcComponent()) or mtype != TYPE_MISSION:
+        if (
+            up is None
+            or (up["sys"], up["comp"]) != (msg.get_srcSystem(), msg.get_srcComponent())
+            or mtype != TYPE_MISSION
+        ):
             self._count("item_unexpected")
             return  # not part of an upload from this sender: ignored (its sender will time out)
         if int(msg.seq) != up["next"]:
@@ -232,8 +279,13 @@ class MissionServer:
         if problem is not None:
             self._upload = None
             self._ack(msg, problem, TYPE_MISSION)
-            self.events.append(MissionEvent("upload_failed", item.seq, f"item {item.seq}: command {item.command}, "
-                                            f"frame {item.frame}: result {problem}"))
+            self.events.append(
+                MissionEvent(
+                    "upload_failed",
+                    item.seq,
+                    f"item {item.seq}: command {item.command}, frame {item.frame}: result {problem}",
+                )
+            )
             return
         up["items"].append(item)
         up["next"] += 1
@@ -261,8 +313,9 @@ class MissionServer:
         if mtype != TYPE_MISSION or not 0 <= seq < len(self.mission):
             self._ack(msg, M.MAV_MISSION_INVALID_SEQUENCE, mtype)
             return
-        self.outgoing.append(message_from_item(self.mission[seq], msg.get_srcSystem(), msg.get_srcComponent(),
-                                               seq == self.current))
+        self.outgoing.append(
+            message_from_item(self.mission[seq], msg.get_srcSystem(), msg.get_srcComponent(), seq == self.current)
+        )
 
     def _on_ack(self, msg, now):
         self._count("ack_received")  # the ground closing a download: nothing to undo

@@ -66,8 +66,9 @@ NAV_LAND = M.MAV_CMD_NAV_LAND
 NAV_TAKEOFF = M.MAV_CMD_NAV_TAKEOFF
 DO_CHANGE_SPEED = M.MAV_CMD_DO_CHANGE_SPEED
 #: the mission items this navigator flies; the mission protocol refuses others
-SUPPORTED_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH,
-                                NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED})
+SUPPORTED_COMMANDS = frozenset(
+    {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED}
+)
 #: frames a mission item's position may be in (PX4 takes global frames only in missions)
 GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT})
 RELATIVE_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
@@ -101,8 +102,16 @@ class NavigatorParams:
                 raise ValueError(f"{f.metadata['px4']}: must be finite, got {v!r}")
             if f.name != "rtl_land_delay_s" and v < 0.0:
                 raise ValueError(f"{f.metadata['px4']}: must be >= 0, got {v!r}")
-        for name in ("tko_speed_m_s", "land_speed_m_s", "xy_cruise_m_s", "z_v_auto_up_m_s", "z_v_auto_dn_m_s",
-                     "acc_hor_m_s2", "acc_rad_m", "mc_alt_rad_m"):
+        for name in (
+            "tko_speed_m_s",
+            "land_speed_m_s",
+            "xy_cruise_m_s",
+            "z_v_auto_up_m_s",
+            "z_v_auto_dn_m_s",
+            "acc_hor_m_s2",
+            "acc_rad_m",
+            "mc_alt_rad_m",
+        ):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{self.__dataclass_fields__[name].metadata['px4']}: must be > 0")
         if self.land_alt2_m > self.land_alt1_m:
@@ -119,8 +128,9 @@ class Line:
     vertically, whichever binds for the line's direction; acceleration
     ``accel`` (also for braking, so it stops on the target)."""
 
-    def __init__(self, start, target, xy_speed: float, up_speed: float, down_speed: float, accel: float,
-                 err_max: float = 0.0):
+    def __init__(
+        self, start, target, xy_speed: float, up_speed: float, down_speed: float, accel: float, err_max: float = 0.0
+    ):
         self.start = np.asarray(start, dtype=float)
         self.target = np.asarray(target, dtype=float)
         d = self.target - self.start
@@ -169,10 +179,16 @@ class Line:
 
 
 # --------------------------------------------------------------------- tasks
-def _setpoint(now: float, position, velocity=(NAN, NAN, NAN), yaw=NAN, acceleration=(NAN, NAN, NAN)) -> TrajectorySetpoint:
-    return TrajectorySetpoint(now, position_ned_m=tuple(float(a) for a in position),
-                              velocity_ned_m_s=tuple(float(a) for a in velocity),
-                              acceleration_ned_m_s2=tuple(float(a) for a in acceleration), yaw_rad=float(yaw))
+def _setpoint(
+    now: float, position, velocity=(NAN, NAN, NAN), yaw=NAN, acceleration=(NAN, NAN, NAN)
+) -> TrajectorySetpoint:
+    return TrajectorySetpoint(
+        now,
+        position_ned_m=tuple(float(a) for a in position),
+        velocity_ned_m_s=tuple(float(a) for a in velocity),
+        acceleration_ned_m_s2=tuple(float(a) for a in acceleration),
+        yaw_rad=float(yaw),
+    )
 
 
 class _Goto:
@@ -183,8 +199,9 @@ class _Goto:
     def __init__(self, nav: Navigator, lpos: VehicleLocalPosition, target, yaw=NAN, from_setpoint=True):
         start = nav.last_position_sp if (from_setpoint and nav.last_position_sp is not None) else lpos.position_ned_m
         p = nav.params
-        self.line = Line(start, target, nav.cruise_m_s, p.z_v_auto_up_m_s, p.z_v_auto_dn_m_s, p.acc_hor_m_s2,
-                         p.xy_err_max_m)
+        self.line = Line(
+            start, target, nav.cruise_m_s, p.z_v_auto_up_m_s, p.z_v_auto_dn_m_s, p.acc_hor_m_s2, p.xy_err_max_m
+        )
         self.yaw = yaw if math.isfinite(yaw) else lpos.heading_rad
 
     def step(self, nav, now, dt, lpos, landed):
@@ -225,8 +242,9 @@ class _Land:
     def step(self, nav, now, dt, lpos, landed):
         height = nav.home.position_ned_m[2] - lpos.position_ned_m[2]
         vz = self.descent_speed(nav, height)
-        sp = TrajectorySetpoint(now, position_ned_m=(self.xy[0], self.xy[1], NAN), velocity_ned_m_s=(NAN, NAN, vz),
-                                yaw_rad=self.yaw)
+        sp = TrajectorySetpoint(
+            now, position_ned_m=(self.xy[0], self.xy[1], NAN), velocity_ned_m_s=(NAN, NAN, vz), yaw_rad=self.yaw
+        )
         return sp, landed
 
 
@@ -320,9 +338,13 @@ class Navigator:
         if position is None:
             self.task = _Hold(lpos.position_ned_m, lpos.heading_rad if not math.isfinite(yaw) else yaw)
         else:
-            self.task = _Sequence([lambda lp: _Goto(self, lp, position, yaw),
-                                   lambda lp: _Hold(position, yaw if math.isfinite(yaw) else lp.heading_rad)],
-                                  [None, None])
+            self.task = _Sequence(
+                [
+                    lambda lp: _Goto(self, lp, position, yaw),
+                    lambda lp: _Hold(position, yaw if math.isfinite(yaw) else lp.heading_rad),
+                ],
+                [None, None],
+            )
 
     def set_mission(self, items: list[MissionItem]):
         self.mission = list(items)
@@ -379,7 +401,8 @@ class Navigator:
         takeoff and land, as ground tools send "here") means the current one."""
         x, y, z = lpos.position_ned_m
         here = not (math.isfinite(item.lat_deg) and math.isfinite(item.lon_deg)) or (
-            item.command in (NAV_TAKEOFF, NAV_LAND) and item.lat_deg == 0.0 and item.lon_deg == 0.0)
+            item.command in (NAV_TAKEOFF, NAV_LAND) and item.lat_deg == 0.0 and item.lon_deg == 0.0
+        )
         if not here:
             x, y = self.projection.project(item.lat_deg, item.lon_deg)
         if math.isfinite(item.alt_m):
@@ -398,8 +421,12 @@ class _Idle:
 
     def step(self, nav, now, dt, lpos, landed):
         x, y, _ = lpos.position_ned_m
-        return TrajectorySetpoint(now, position_ned_m=(x, y, NAN), velocity_ned_m_s=(NAN, NAN, nav.params.land_speed_m_s),
-                                  yaw_rad=lpos.heading_rad), False
+        return TrajectorySetpoint(
+            now,
+            position_ned_m=(x, y, NAN),
+            velocity_ned_m_s=(NAN, NAN, nav.params.land_speed_m_s),
+            yaw_rad=lpos.heading_rad,
+        ), False
 
 
 class _MissionTask:
@@ -429,8 +456,13 @@ class _MissionTask:
             alt = nav.home.position_ned_m[2] - target[2]
             return _Takeoff(nav, lpos, alt)
         if c == NAV_LAND:
-            return _Sequence([lambda lp: _Goto(nav, lp, (target[0], target[1], lp.position_ned_m[2])),
-                              lambda lp: _Land(nav, lp, target[:2])], [None, "land"])
+            return _Sequence(
+                [
+                    lambda lp: _Goto(nav, lp, (target[0], target[1], lp.position_ned_m[2])),
+                    lambda lp: _Land(nav, lp, target[:2]),
+                ],
+                [None, "land"],
+            )
         if c == NAV_RETURN_TO_LAUNCH:
             return _rtl(nav, lpos)
         return _Goto(nav, lpos, target, item.param4)
@@ -486,4 +518,3 @@ class _MissionTask:
         self.item_task = None
         if nav.mission_seq < len(nav.mission):
             nav.events.append(NavEvent("current", nav.mission_seq))
-

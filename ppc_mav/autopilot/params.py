@@ -11,10 +11,11 @@ is refused and the table is unchanged.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from ..mavlink.wire import INT32, REAL32, decode_value, encode_value  # noqa: F401 - the wire encoding, re-exported
+
 
 @dataclass(frozen=True)
 class ParamSpec:
@@ -91,6 +92,9 @@ class ParamTable:
         """PARAM_VALUE for ``name``, built with the pymavlink object ``mav``."""
         spec = self.spec(name)
         return mav.param_value_encode(
-            name.encode("ascii"), encode_value(self.values[name], spec.param_type),
-            spec.param_type, len(self.specs), self.index[name],
+            name.encode("ascii"),
+            encode_value(self.values[name], spec.param_type),
+            spec.param_type,
+            len(self.specs),
+            self.index[name],
         )

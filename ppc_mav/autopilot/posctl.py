@@ -58,7 +58,9 @@ class PositionControlParams:
 
     xy_p_per_s: float = field(default=0.95, metadata=_px4("MPC_XY_P", "horizontal position gain, (m/s)/m"))
     z_p_per_s: float = field(default=1.0, metadata=_px4("MPC_Z_P", "vertical position gain, (m/s)/m"))
-    xy_vel_p_per_s: float = field(default=1.8, metadata=_px4("MPC_XY_VEL_P_ACC", "horizontal velocity P, (m/s^2)/(m/s)"))
+    xy_vel_p_per_s: float = field(
+        default=1.8, metadata=_px4("MPC_XY_VEL_P_ACC", "horizontal velocity P, (m/s^2)/(m/s)")
+    )
     xy_vel_i_per_s2: float = field(default=0.4, metadata=_px4("MPC_XY_VEL_I_ACC", "horizontal velocity I, (m/s^2)/m"))
     xy_vel_d: float = field(default=0.2, metadata=_px4("MPC_XY_VEL_D_ACC", "horizontal velocity D, (m/s^2)/(m/s^2)"))
     z_vel_p_per_s: float = field(default=4.0, metadata=_px4("MPC_Z_VEL_P_ACC", "vertical velocity P, (m/s^2)/(m/s)"))
@@ -67,7 +69,9 @@ class PositionControlParams:
     xy_vel_max_m_s: float = field(default=12.0, metadata=_px4("MPC_XY_VEL_MAX", "horizontal speed limit, m/s"))
     z_vel_max_up_m_s: float = field(default=3.0, metadata=_px4("MPC_Z_VEL_MAX_UP", "climb rate limit, m/s"))
     z_vel_max_dn_m_s: float = field(default=1.5, metadata=_px4("MPC_Z_VEL_MAX_DN", "descent rate limit, m/s"))
-    tilt_max_rad: float = field(default=math.radians(45.0), metadata=_px4("MPC_TILTMAX_AIR", "tilt limit (PX4: deg), rad"))
+    tilt_max_rad: float = field(
+        default=math.radians(45.0), metadata=_px4("MPC_TILTMAX_AIR", "tilt limit (PX4: deg), rad")
+    )
     thr_hover: float = field(default=0.5, metadata=_px4("MPC_THR_HOVER", "initial hover thrust, normalised"))
     thr_min: float = field(default=0.12, metadata=_px4("MPC_THR_MIN", "minimum collective thrust, normalised"))
     thr_max: float = field(default=1.0, metadata=_px4("MPC_THR_MAX", "maximum collective thrust, normalised"))
@@ -78,12 +82,18 @@ class PositionControlParams:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{f.metadata['px4']} ({f.name}): must be finite and >= 0, got {v!r}")
         if self.xy_vel_p_per_s <= 0.0:
-            raise ValueError(f"MPC_XY_VEL_P_ACC: must be > 0 (the anti-windup gain is 2 / it), got {self.xy_vel_p_per_s}")
+            raise ValueError(
+                f"MPC_XY_VEL_P_ACC: must be > 0 (the anti-windup gain is 2 / it), got {self.xy_vel_p_per_s}"
+            )
         if not 0.0 < self.tilt_max_rad < math.pi / 2:
-            raise ValueError(f"MPC_TILTMAX_AIR: must be within (0, 90) deg, got {math.degrees(self.tilt_max_rad):.6g} deg")
+            raise ValueError(
+                f"MPC_TILTMAX_AIR: must be within (0, 90) deg, got {math.degrees(self.tilt_max_rad):.6g} deg"
+            )
         if not 0.0 < self.thr_min < self.thr_hover < self.thr_max <= 1.0:
-            raise ValueError(f"thrust: need 0 < MPC_THR_MIN ({self.thr_min}) < MPC_THR_HOVER ({self.thr_hover}) "
-                             f"< MPC_THR_MAX ({self.thr_max}) <= 1")
+            raise ValueError(
+                f"thrust: need 0 < MPC_THR_MIN ({self.thr_min}) < MPC_THR_HOVER ({self.thr_hover}) "
+                f"< MPC_THR_MAX ({self.thr_max}) <= 1"
+            )
 
     @classmethod
     def px4_names(cls) -> dict[str, str]:
@@ -222,8 +232,13 @@ def _dcm_to_quat(r) -> tuple[float, float, float, float]:
     return tuple(float(c) for c in q)
 
 
-def update(params: PositionControlParams, state: PositionControlState, lpos: VehicleLocalPosition,
-           sp: TrajectorySetpoint, dt: float):
+def update(
+    params: PositionControlParams,
+    state: PositionControlState,
+    lpos: VehicleLocalPosition,
+    sp: TrajectorySetpoint,
+    dt: float,
+):
     """One update: ``(attitude setpoint, new state, output)``; see the module docstring.
 
     Raises ValueError for a non-finite or negative ``dt`` or a setpoint that
@@ -253,8 +268,10 @@ def update(params: PositionControlParams, state: PositionControlState, lpos: Veh
     # 2. velocity PID -> acceleration (an axis controlled by nothing asks for none)
     vel_int = list(state.vel_int)
     vel_err = [s - v for s, v in zip(vel_sp, vel)]
-    acc_sp = [_or0(_add_if_finite(f, e * kp_ + i - a * kd))
-              for f, e, kp_, i, a, kd in zip(acc_ff, vel_err, kvp, vel_int, acc_meas, kvd)]
+    acc_sp = [
+        _or0(_add_if_finite(f, e * kp_ + i - a * kd))
+        for f, e, kp_, i, a, kd in zip(acc_ff, vel_err, kvp, vel_int, acc_meas, kvd)
+    ]
 
     # 3. acceleration -> thrust vector (NED, z < 0 is up thrust)
     bx, by, bz = -acc_sp[0], -acc_sp[1], G
@@ -287,19 +304,27 @@ def update(params: PositionControlParams, state: PositionControlState, lpos: Veh
     yaw = sp.yaw_rad if _fin(sp.yaw_rad) else lpos.heading_rad
     q, (roll, pitch, yaw_e) = body_z_to_attitude((-tx, -ty, -tz), yaw)
     att = VehicleAttitudeSetpoint(
-        timestamp_s=lpos.timestamp_s, q_d=q, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw_e,
+        timestamp_s=lpos.timestamp_s,
+        q_d=q,
+        roll_rad=roll,
+        pitch_rad=pitch,
+        yaw_rad=yaw_e,
         thrust_body=(0.0, 0.0, -math.sqrt(tx * tx + ty * ty + tz * tz)),
         yaw_sp_move_rate_rad_s=sp.yawspeed_rad_s if _fin(sp.yawspeed_rad_s) else 0.0,
     )
     out = PositionControlOutput(
-        velocity_sp_ned_m_s=tuple(_or0(v) for v in vel_sp), acceleration_sp_ned_m_s2=tuple(acc_sp),
-        thrust_sp_ned=(tx, ty, tz), saturated_z=saturated_z, saturated_xy=saturated_xy,
+        velocity_sp_ned_m_s=tuple(_or0(v) for v in vel_sp),
+        acceleration_sp_ned_m_s2=tuple(acc_sp),
+        thrust_sp_ned=(tx, ty, tz),
+        saturated_z=saturated_z,
+        saturated_xy=saturated_xy,
     )
     return att, PositionControlState(tuple(vel_int), state.hover_thrust), out
 
 
-def wants_takeoff(sp: TrajectorySetpoint, lpos: VehicleLocalPosition, climb_m: float = 0.2,
-                  climb_rate_m_s: float = 0.3) -> bool:
+def wants_takeoff(
+    sp: TrajectorySetpoint, lpos: VehicleLocalPosition, climb_m: float = 0.2, climb_rate_m_s: float = 0.3
+) -> bool:
     """Whether a vehicle on the ground is asked to leave it: a position
     setpoint more than ``climb_m`` above it, or a commanded climb faster than
     ``climb_rate_m_s``. Until then PX4's takeoff state machine keeps the motors
@@ -330,12 +355,15 @@ class HoverThrustState:
     variance: float
 
 
-def hover_thrust_initial(params: PositionControlParams, hte: HoverThrustParams = HoverThrustParams()) -> HoverThrustState:
+def hover_thrust_initial(
+    params: PositionControlParams, hte: HoverThrustParams = HoverThrustParams()
+) -> HoverThrustState:
     return HoverThrustState(params.thr_hover, hte.initial_std**2)
 
 
-def estimate_hover_thrust(hte: HoverThrustParams, s: HoverThrustState, thrust_vertical: float,
-                          acc_down_m_s2: float, dt: float) -> HoverThrustState:
+def estimate_hover_thrust(
+    hte: HoverThrustParams, s: HoverThrustState, thrust_vertical: float, acc_down_m_s2: float, dt: float
+) -> HoverThrustState:
     """One Kalman step. Model: the vertical (NED, down) acceleration is
     ``a = g - g T_v / T_h`` for a vertical thrust component ``T_v`` (the
     collective times the cosine of the tilt). Linearised, ``H = g T_v / T_h^2``.

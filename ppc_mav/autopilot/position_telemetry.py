@@ -69,8 +69,16 @@ def _u16(value: float, scale: float) -> int:
 def global_position_int(gpos: VehicleGlobalPosition, lpos: VehicleLocalPosition):
     vx, vy, vz = (round(v * 100.0) for v in lpos.velocity_ned_m_s)
     return M.MAVLink_global_position_int_message(
-        _ms(gpos.timestamp_s), _e7(gpos.lat_deg), _e7(gpos.lon_deg), round(gpos.alt_m * 1000.0),
-        round(gpos.relative_alt_m * 1000.0), vx, vy, vz, _cdeg_heading(lpos.heading_rad))
+        _ms(gpos.timestamp_s),
+        _e7(gpos.lat_deg),
+        _e7(gpos.lon_deg),
+        round(gpos.alt_m * 1000.0),
+        round(gpos.relative_alt_m * 1000.0),
+        vx,
+        vy,
+        vz,
+        _cdeg_heading(lpos.heading_rad),
+    )
 
 
 def local_position_ned(lpos: VehicleLocalPosition):
@@ -85,12 +93,23 @@ def gps_raw_int(gps: SensorGps):
     speed = math.hypot(vn, ve) if has_fix else math.nan
     cog = math.atan2(ve, vn) if has_fix and speed > 0.0 else math.nan
     return M.MAVLink_gps_raw_int_message(
-        int(gps.timestamp_s * 1e6), gps.fix_type,
-        _e7(gps.lat_deg) if has_fix else 0, _e7(gps.lon_deg) if has_fix else 0,
+        int(gps.timestamp_s * 1e6),
+        gps.fix_type,
+        _e7(gps.lat_deg) if has_fix else 0,
+        _e7(gps.lon_deg) if has_fix else 0,
         round(gps.alt_m * 1000.0) if has_fix else 0,
-        _u16(gps.hdop, 100.0), _u16(gps.vdop, 100.0), _u16(speed, 100.0), _cdeg_heading(cog),
-        gps.satellites_used if has_fix else 0, 0,
-        _uint32_mm(gps.eph_m), _uint32_mm(gps.epv_m), 0, 0, 0)
+        _u16(gps.hdop, 100.0),
+        _u16(gps.vdop, 100.0),
+        _u16(speed, 100.0),
+        _cdeg_heading(cog),
+        gps.satellites_used if has_fix else 0,
+        0,
+        _uint32_mm(gps.eph_m),
+        _uint32_mm(gps.epv_m),
+        0,
+        0,
+        0,
+    )
 
 
 def _uint32_mm(m: float) -> int:
@@ -101,8 +120,18 @@ def home_position(home: HomePosition, t_s: float):
     x, y, z = home.position_ned_m
     cy, sy = math.cos(home.yaw_rad / 2.0), math.sin(home.yaw_rad / 2.0)
     return M.MAVLink_home_position_message(
-        _e7(home.lat_deg), _e7(home.lon_deg), round(home.alt_m * 1000.0), x, y, z, [cy, 0.0, 0.0, sy],
-        0.0, 0.0, 0.0, int(t_s * 1e6))
+        _e7(home.lat_deg),
+        _e7(home.lon_deg),
+        round(home.alt_m * 1000.0),
+        x,
+        y,
+        z,
+        [cy, 0.0, 0.0, sy],
+        0.0,
+        0.0,
+        0.0,
+        int(t_s * 1e6),
+    )
 
 
 def extended_sys_state(landed: LandedState):
@@ -123,8 +152,16 @@ def battery_status(bat: BatteryStatus, battery_id: int = 0):
     current = round(bat.current_a * 100.0) if math.isfinite(bat.current_a) else -1
     remaining = round(min(max(bat.remaining, 0.0), 1.0) * 100.0) if math.isfinite(bat.remaining) else -1
     return M.MAVLink_battery_status_message(
-        battery_id, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, INT16_MAX, cells, current,
-        round(bat.discharged_mah), -1, remaining)
+        battery_id,
+        M.MAV_BATTERY_FUNCTION_ALL,
+        M.MAV_BATTERY_TYPE_LIPO,
+        INT16_MAX,
+        cells,
+        current,
+        round(bat.discharged_mah),
+        -1,
+        remaining,
+    )
 
 
 def vfr_hud(lpos: VehicleLocalPosition, gpos: VehicleGlobalPosition, thrust: float):

@@ -47,8 +47,12 @@ class Autopilot:
             "api": UdpEndpoint(("127.0.0.1", cfg.api_local_port), (host, cfg.api_remote_port), name="api"),
             # states are taken from the configured SITL only: anyone else on
             # the machine could otherwise fly the vehicle by sending it attitudes
-            "sim": UdpEndpoint(("127.0.0.1", cfg.sim_local_port), ("127.0.0.1", cfg.sim_remote_port), name="sim",
-                               accept_from=("127.0.0.1", cfg.sim_state_port or cfg.sim_remote_port)),
+            "sim": UdpEndpoint(
+                ("127.0.0.1", cfg.sim_local_port),
+                ("127.0.0.1", cfg.sim_remote_port),
+                name="sim",
+                accept_from=("127.0.0.1", cfg.sim_state_port or cfg.sim_remote_port),
+            ),
         }
         self.vehicle.check_sim_peer = self._check_sim_peer
         self._ground_budget = {name: [GROUND_DATAGRAMS_PER_S / 10, None] for name in ("gcs", "api")}
@@ -74,9 +78,11 @@ class Autopilot:
 
     def describe(self) -> str:
         c = self.cfg
-        return (f"autopilot sysid {c.system_id}: ground station udp:{c.remote_host}:{c.gcs_remote_port} "
-                f"(local {c.gcs_local_port}), offboard API udp:{c.remote_host}:{c.api_remote_port} "
-                f"(local {c.api_local_port}), SITL link {c.sim_local_port} <-> {c.sim_remote_port}")
+        return (
+            f"autopilot sysid {c.system_id}: ground station udp:{c.remote_host}:{c.gcs_remote_port} "
+            f"(local {c.gcs_local_port}), offboard API udp:{c.remote_host}:{c.api_remote_port} "
+            f"(local {c.api_local_port}), SITL link {c.sim_local_port} <-> {c.sim_remote_port}"
+        )
 
     def flush(self) -> None:
         """Send what the vehicle produced, frames packed into datagrams of at

@@ -98,9 +98,13 @@ class ReferenceFilter:
         w3, k2, k1 = w**3, 3 * w * w, 3 * w
         r, rd, rdd = self.state.tolist()
         rddd = [w3 * (c - x) - k2 * v - k1 * a for c, x, v, a in zip(self.command.tolist(), r, rd, rdd)]
-        self.state = np.array([[x + dt * v for x, v in zip(r, rd)],
-                               [v + dt * a for v, a in zip(rd, rdd)],
-                               [a + dt * j for a, j in zip(rdd, rddd)]])
+        self.state = np.array(
+            [
+                [x + dt * v for x, v in zip(r, rd)],
+                [v + dt * a for v, a in zip(rd, rdd)],
+                [a + dt * j for a, j in zip(rdd, rddd)],
+            ]
+        )
 
     def derivatives(self, order: int) -> np.ndarray:
         """[r, r', ..., r^(order)] with zeros beyond what the filter has."""
@@ -144,8 +148,10 @@ class MissionReference:
                 pad = lambda row: [float(v) for v in row] + [0.0] * (h - len(row))
                 phases = reference.phase_rad or [[0.0] * len(a) for a in reference.amplitude]
                 offsets = reference.offset or [0.0] * reference.width
-                self._rows = [(float(c), list(zip(pad(a), pad(w), pad(p))))
-                              for c, a, w, p in zip(offsets, reference.amplitude, reference.frequency_rad_s, phases)]
+                self._rows = [
+                    (float(c), list(zip(pad(a), pad(w), pad(p))))
+                    for c, a, w, p in zip(offsets, reference.amplitude, reference.frequency_rad_s, phases)
+                ]
 
     def derivatives2(self, t: float) -> np.ndarray:
         if self._rows is None:

@@ -31,8 +31,9 @@ class SwarmAutopilot:
         self.aps: list[Autopilot] = []
         try:
             for cfg in cfgs:
-                self.aps.append(Autopilot(scenario, dataclasses.replace(cfg, spin_us=0.0), spin_yield=False,
-                                          stop_at_s=stop_at_s))
+                self.aps.append(
+                    Autopilot(scenario, dataclasses.replace(cfg, spin_us=0.0), spin_yield=False, stop_at_s=stop_at_s)
+                )
         except BaseException:
             self.close()
             raise

@@ -21,7 +21,6 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ..mavlink.wire import INTERNALS, INTERNALS_SIZE  # noqa: F401 - the layout lives with the wire facts
 
-
 MSG = {
     "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,
     "SYS_STATUS": mavlink.MAVLINK_MSG_ID_SYS_STATUS,
@@ -40,12 +39,17 @@ MSG = {
 def default_intervals(rates, has_position: bool) -> dict[int, float]:
     """{message id: interval s} from the configured rates (0 Hz = off)."""
     by_name = {
-        "HEARTBEAT": rates.heartbeat, "SYS_STATUS": rates.sys_status,
-        "EXTENDED_SYS_STATE": rates.extended_sys_state, "ATTITUDE": rates.attitude,
-        "ATTITUDE_QUATERNION": rates.attitude_quaternion, "ATTITUDE_TARGET": rates.attitude_target,
+        "HEARTBEAT": rates.heartbeat,
+        "SYS_STATUS": rates.sys_status,
+        "EXTENDED_SYS_STATE": rates.extended_sys_state,
+        "ATTITUDE": rates.attitude,
+        "ATTITUDE_QUATERNION": rates.attitude_quaternion,
+        "ATTITUDE_TARGET": rates.attitude_target,
         "LOCAL_POSITION_NED": rates.local_position_ned if has_position else 0.0,
-        "ACTUATOR_OUTPUT_STATUS": rates.actuator_output_status, "DEBUG_FLOAT_ARRAY": rates.internals,
-        "SYSTEM_TIME": rates.system_time, "NAMED_VALUE_FLOAT": rates.headlines,
+        "ACTUATOR_OUTPUT_STATUS": rates.actuator_output_status,
+        "DEBUG_FLOAT_ARRAY": rates.internals,
+        "SYSTEM_TIME": rates.system_time,
+        "NAMED_VALUE_FLOAT": rates.headlines,
     }
     return {MSG[k]: (1.0 / hz if hz > 0 else math.inf) for k, hz in by_name.items()}
 

@@ -32,21 +32,29 @@ from sitl.dynamics.frames import (
 )
 
 from ..control.baseline import BaselineController, BaselineParams
+from ..kernels.controller import ppc_controller
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
-from ..kernels.controller import ppc_controller
 from ..mavlink.signing import StreamStore, Verifier, load_key
 from ..mavlink.wire import FORCE_ARM_MAGIC, TRUTH_COMPONENT
 from . import ctrlparams, modes
-from .mixer import QuadMixer, RigMixer
 from .config import AutopilotConfig
+from .mixer import QuadMixer, RigMixer
 from .params import INT32, REAL32, ParamError, ParamSpec, ParamTable, decode_value
-from .setpoint import (IGNORE_ATTITUDE, IGNORE_THRUST, MissionReference, ReferenceFilter, euler_rate_setpoint,
-                       setpoint_from_message)
+from .setpoint import (
+    IGNORE_ATTITUDE,
+    IGNORE_THRUST,
+    MissionReference,
+    ReferenceFilter,
+    euler_rate_setpoint,
+    setpoint_from_message,
+)
 from .telemetry import INTERNALS, INTERNALS_SIZE, MSG, Schedule, default_intervals, statustext_chunks
 
 M = mavlink
-RESULT = {k: getattr(M, f"MAV_RESULT_{k}") for k in ("ACCEPTED", "DENIED", "UNSUPPORTED", "FAILED", "TEMPORARILY_REJECTED")}
+RESULT = {
+    k: getattr(M, f"MAV_RESULT_{k}") for k in ("ACCEPTED", "DENIED", "UNSUPPORTED", "FAILED", "TEMPORARILY_REJECTED")
+}
 MISSION = modes.MODES["AUTO.MISSION"]
 FLYABLE = modes.MODES
 PARAM_STREAM_HZ = 500.0  # PARAM_VALUEs per second per link while a whole list is streamed
@@ -55,13 +63,24 @@ NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below thi
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 _TWO_PI = 2.0 * math.pi
 #: the signing rejection kinds (ppc_mav.mavlink.signing.Verifier) as the STATUSTEXT names them
-SIGNING_LABEL = {"unsigned": "unsigned", "bad_signature": "badsig", "replay": "replay", "mavlink1": "v1",
-                 "stale_timestamp": "stale", "malformed": "malformed", "empty": "empty"}
+SIGNING_LABEL = {
+    "unsigned": "unsigned",
+    "bad_signature": "badsig",
+    "replay": "replay",
+    "mavlink1": "v1",
+    "stale_timestamp": "stale",
+    "malformed": "malformed",
+    "empty": "empty",
+}
 
 #: default baseline used as the fallback when the scenario flies the PPC law
 FALLBACK_BASELINE = BaselineParams(
-    angle_p=(6.5, 6.5, 2.8), rate_p=(40.0, 40.0, 20.0), rate_i=(80.0, 80.0, 40.0), rate_d=(0.0, 0.0, 0.0),
-    integrator_limit=(5.0, 5.0, 5.0), rate_limit_rad_s=(3.84, 3.84, 3.49),
+    angle_p=(6.5, 6.5, 2.8),
+    rate_p=(40.0, 40.0, 20.0),
+    rate_i=(80.0, 80.0, 40.0),
+    rate_d=(0.0, 0.0, 0.0),
+    integrator_limit=(5.0, 5.0, 5.0),
+    rate_limit_rad_s=(3.84, 3.84, 3.49),
 )
 
 
@@ -73,7 +92,11 @@ class Vehicle:
         self.cfg = cfg
         self.sysid = cfg.system_id
         key = load_key(cfg.signing_key_file) if cfg.signing_key_file else None
-        store = StreamStore(cfg.signing_streams_file or f"{cfg.signing_key_file}.sys{cfg.system_id}.streams") if key else None
+        store = (
+            StreamStore(cfg.signing_streams_file or f"{cfg.signing_key_file}.sys{cfg.system_id}.streams")
+            if key
+            else None
+        )
         verifier = Verifier(key, require=cfg.signing_required, store=store) if key else None
         # Ground links are signed when a key is given; the SITL link (loopback,
         # its own process pair) has its own codec and is not.
@@ -146,13 +169,52 @@ class Vehicle:
     def _param_specs(self) -> list[ParamSpec]:
         specs = [
             ParamSpec("MAV_SYS_ID", INT32, self.sysid, 1, 250, "MAVLink system id (read only here)"),
-            ParamSpec("PPC_CTRL", INT32, 0 if self.kind == "ppc" else 1, 0, 1, "attitude law from the next arming: 0 PPC (the paper), 1 baseline PID"),
+            ParamSpec(
+                "PPC_CTRL",
+                INT32,
+                0 if self.kind == "ppc" else 1,
+                0,
+                1,
+                "attitude law from the next arming: 0 PPC (the paper), 1 baseline PID",
+            ),
             ParamSpec("PPC_RATE_HZ", REAL32, self.scenario.run.control_rate_hz, 1.0, 10000.0, "control rate", "Hz"),
-            ParamSpec("COM_OF_LOSS_T", REAL32, self.cfg.offboard_loss_timeout_s, 0.05, 60.0, "offboard setpoint loss timeout", "s"),
-            ParamSpec("COM_DL_LOSS_T", REAL32, self.cfg.gcs_loss_timeout_s, 0.5, 300.0, "ground-station heartbeat loss timeout", "s"),
-            ParamSpec("NAV_DLL_ACT", INT32, self.cfg.gcs_loss_action, 0, 1, "ground-station loss action: 0 warn only (PX4's default), 1 HOLD"),
-            ParamSpec("SIM_LOSS_ACT", INT32, self.cfg.sim_loss_action, 0, 2, "SITL link lost while armed: 0 warn only, 1 HOLD, 2 disarm"),
-            ParamSpec("REF_FILT_W", REAL32, self.cfg.ref_filter_rad_s, 0.1, 500.0, "setpoint filter bandwidth", "rad/s"),
+            ParamSpec(
+                "COM_OF_LOSS_T",
+                REAL32,
+                self.cfg.offboard_loss_timeout_s,
+                0.05,
+                60.0,
+                "offboard setpoint loss timeout",
+                "s",
+            ),
+            ParamSpec(
+                "COM_DL_LOSS_T",
+                REAL32,
+                self.cfg.gcs_loss_timeout_s,
+                0.5,
+                300.0,
+                "ground-station heartbeat loss timeout",
+                "s",
+            ),
+            ParamSpec(
+                "NAV_DLL_ACT",
+                INT32,
+                self.cfg.gcs_loss_action,
+                0,
+                1,
+                "ground-station loss action: 0 warn only (PX4's default), 1 HOLD",
+            ),
+            ParamSpec(
+                "SIM_LOSS_ACT",
+                INT32,
+                self.cfg.sim_loss_action,
+                0,
+                2,
+                "SITL link lost while armed: 0 warn only, 1 HOLD, 2 disarm",
+            ),
+            ParamSpec(
+                "REF_FILT_W", REAL32, self.cfg.ref_filter_rad_s, 0.1, 500.0, "setpoint filter bandwidth", "rad/s"
+            ),
         ]
         if self.kind == "ppc":
             specs += ctrlparams.ppc_specs(self.ctrl_params)
@@ -260,7 +322,7 @@ class Vehicle:
             if last is not None:
                 tokens = min(float(PARAM_STREAM_BURST), tokens + max(0.0, now_wall - last) * PARAM_STREAM_HZ)
             n = min(int(tokens), len(self.params) - index)
-            for spec in self.params.specs[index:index + n]:
+            for spec in self.params.specs[index : index + n]:
                 self._send(link, self.params.value_message(self.mav, spec.name))
             index += n
             if index >= len(self.params):
@@ -349,8 +411,11 @@ class Vehicle:
 
     # ------------------------------------------------------------------ commands
     def _ack(self, link, msg, result: str, param2: int = 0) -> None:
-        frame = self.codec.encode(self.mav.command_ack_encode(
-            msg.command, RESULT[result], 0, param2, msg.get_srcSystem(), msg.get_srcComponent()))
+        frame = self.codec.encode(
+            self.mav.command_ack_encode(
+                msg.command, RESULT[result], 0, param2, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
         self.outgoing.append((link, frame))
 
     def _command(self, link: str, msg) -> None:
@@ -506,8 +571,10 @@ class Vehicle:
         if custom == self.mode:
             return "ACCEPTED", ""
         blocked = self.arm_blocker() if self.t is not None else "no state from the SITL yet"
-        if blocked in ("SITL link lost", "SITL physics diverged", "no state from the SITL yet") \
-                and custom != modes.MODES["AUTO.LOITER"]:
+        if (
+            blocked in ("SITL link lost", "SITL physics diverged", "no state from the SITL yet")
+            and custom != modes.MODES["AUTO.LOITER"]
+        ):
             # every mode but HOLD (the failsafe's) flies a state there is none of
             return "DENIED", f"{modes.name(custom)} refused: {blocked}"[:50]
         if custom == modes.MODES["OFFBOARD"] and not self._setpoint_stream_running():
@@ -597,9 +664,16 @@ class Vehicle:
                 self.counters["param_read_rejected"] += 1
                 # PARAM_ERROR answers a get as a set ("parameter set/get error"): the
                 # client can say the name is unknown instead of timing out
-                self._send(link, self.mav.param_error_encode(
-                    msg.get_srcSystem(), msg.get_srcComponent(), _param_id_bytes(msg.param_id), -1,
-                    M.MAV_PARAM_ERROR_DOES_NOT_EXIST))
+                self._send(
+                    link,
+                    self.mav.param_error_encode(
+                        msg.get_srcSystem(),
+                        msg.get_srcComponent(),
+                        _param_id_bytes(msg.param_id),
+                        -1,
+                        M.MAV_PARAM_ERROR_DOES_NOT_EXIST,
+                    ),
+                )
                 return
         self._send(link, self.params.value_message(self.mav, name))
 
@@ -613,8 +687,9 @@ class Vehicle:
         if name not in self.params.index:
             self.counters["param_set_rejected:unknown"] += 1
             self._warn("param_unknown", f"param {name[:16]!r} unknown")
-            self._send(link, self.mav.param_error_encode(*src, _param_id_bytes(raw), -1,
-                                                         M.MAV_PARAM_ERROR_DOES_NOT_EXIST))
+            self._send(
+                link, self.mav.param_error_encode(*src, _param_id_bytes(raw), -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+            )
             return
         spec = self.params.spec(name)
         error = None
@@ -628,9 +703,15 @@ class Vehicle:
         except ParamError as exc:
             self.counters["param_set_rejected"] += 1
             self._warn("param_refused", str(exc)[:50])
-            self._send(link, self.mav.param_error_encode(
-                *src, name.encode("ascii"), self.params.index[name],
-                error if error is not None else M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE))
+            self._send(
+                link,
+                self.mav.param_error_encode(
+                    *src,
+                    name.encode("ascii"),
+                    self.params.index[name],
+                    error if error is not None else M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
+                ),
+            )
         self._send(link, self.params.value_message(self.mav, name))
 
     def _warn(self, key: str, text: str, every_s: float = 1.0) -> None:
@@ -758,8 +839,11 @@ class Vehicle:
         datagrams of its own, forwarded unchanged to the ground-station link.
         Answers with HIL_ACTUATOR_CONTROLS stamped with the state's time."""
         frames, others = self.sim_link.parse_datagram(data)
-        if ((frames or others) and all(f.src_component == TRUTH_COMPONENT for f in frames)
-                and all(m.get_srcComponent() == TRUTH_COMPONENT for m in others)):
+        if (
+            (frames or others)
+            and all(f.src_component == TRUTH_COMPONENT for f in frames)
+            and all(m.get_srcComponent() == TRUTH_COMPONENT for m in others)
+        ):
             if self.truth_codec is None:
                 self.outgoing.append(("gcs", bytes(data)))
             elif not frames:  # the truth kinds are not lockstep frames: all of it is in ``others``
@@ -847,8 +931,7 @@ class Vehicle:
         in every state once its physics diverged (it then holds the last
         finite state: a frozen vehicle that no command moves)."""
         for m in msgs:
-            if (m.get_type() == "HEARTBEAT" and m.system_status == M.MAV_STATE_EMERGENCY
-                    and self.sim_fault is None):
+            if m.get_type() == "HEARTBEAT" and m.system_status == M.MAV_STATE_EMERGENCY and self.sim_fault is None:
                 self.sim_fault = "SITL physics diverged"
                 self.counters["sim_fault:diverged"] += 1
                 self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL physics diverged: arming refused")
@@ -988,21 +1071,32 @@ class Vehicle:
     def _system_status(self) -> int:
         if self.t is None:
             return M.MAV_STATE_BOOT
-        if self.sim_lost_announced or self.sim_fault is not None or (self.armed and self.active == "baseline" and self.kind == "ppc"):
+        if (
+            self.sim_lost_announced
+            or self.sim_fault is not None
+            or (self.armed and self.active == "baseline" and self.kind == "ppc")
+        ):
             return M.MAV_STATE_CRITICAL
         return M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
 
     def _heartbeat(self):
-        return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, self._base_mode(),
-                                         self.mode, self._system_status())
+        return self.mav.heartbeat_encode(
+            M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, self._base_mode(), self.mode, self._system_status()
+        )
 
     def _heartbeat_now(self) -> None:
         self._broadcast(self._heartbeat())
 
     def _sys_status(self):
-        sensors = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS
-                   | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-                   | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_PREARM_CHECK)
+        sensors = (
+            M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | M.MAV_SYS_STATUS_AHRS
+            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | M.MAV_SYS_STATUS_PREARM_CHECK
+        )
         health = sensors
         if self.t is None or self.sim_lost_announced or self.sim_fault is not None:
             health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS)
@@ -1015,20 +1109,28 @@ class Vehicle:
         # (autopilot-specific) by kind: signing, unknown message id, unknown
         # incompatibility flag, bad CRC (docs/sitl.md)
         rej = self.codec.rejected
-        counts = [min(n, 65535) for n in (sum(rej.values()), rej["signing"], rej["unknown_msgid"],
-                                          rej["incompat_flags"], rej["bad_crc"])]
+        counts = [
+            min(n, 65535)
+            for n in (sum(rej.values()), rej["signing"], rej["unknown_msgid"], rej["incompat_flags"], rej["bad_crc"])
+        ]
         return self.mav.sys_status_encode(sensors, enabled, health, 0, 0, -1, -1, 0, *counts)
 
     def _autopilot_version(self):
-        caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        caps = (
+            M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+            | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        )
         version = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
-        return self.mav.autopilot_version_encode(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-                                                 0x5050434D41560000 + self.sysid)
+        return self.mav.autopilot_version_encode(
+            caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5050434D41560000 + self.sysid
+        )
 
     def _home_position(self):
-        return self.mav.home_position_encode(0, 0, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-                                             int((self.t or 0.0) * 1e6))
+        return self.mav.home_position_encode(
+            0, 0, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int((self.t or 0.0) * 1e6)
+        )
 
     def _stream_message(self, mid: int):
         ms = int((self.t or 0.0) * 1000) & 0xFFFFFFFF

@@ -34,7 +34,7 @@ class Where:
     def key(self, name: str) -> str:
         return f"{self.table}.{name}" if self.table else name
 
-    def child(self, name: str) -> "Where":
+    def child(self, name: str) -> Where:
         return Where(self.source, self.key(name))
 
     def error(self, message: str, key: str | None = None) -> ConfigError:

@@ -76,8 +76,9 @@ def controller_class(kind: str):
     """The controller class ``kind`` names: a built-in or a checked ``module:Class``."""
     if not is_plugin(kind):
         if kind not in CONTROLLERS:
-            raise PluginError(f"unknown controller {kind!r}; one of: {', '.join(sorted(CONTROLLERS))}, "
-                              "or 'package.module:Class'")
+            raise PluginError(
+                f"unknown controller {kind!r}; one of: {', '.join(sorted(CONTROLLERS))}, or 'package.module:Class'"
+            )
         return CONTROLLERS[kind]
     cls = _import(kind)
     if not isinstance(cls, type):
@@ -95,8 +96,7 @@ def plant_entry(model: str):
     """The airframe ``model`` names: a :data:`sitl.dynamics.PLANTS` entry or a checked ``module:Name``."""
     if not is_plugin(model):
         if model not in PLANTS:
-            raise PluginError(f"unknown model {model!r}; one of: {', '.join(sorted(PLANTS))}, "
-                              "or 'package.module:Name'")
+            raise PluginError(f"unknown model {model!r}; one of: {', '.join(sorted(PLANTS))}, or 'package.module:Name'")
         return PLANTS[model]
     entry = _import(model)
     for role, members in (("plant", PLANT_MEMBERS), ("model", MODEL_MEMBERS)):

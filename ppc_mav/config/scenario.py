@@ -39,7 +39,6 @@ from ..trajectories import REFERENCES
 from .loader import ConfigError, Where, build, located, read_toml
 from .registry import PluginError, controller_class, is_plugin, plant_entry
 
-
 MAX_CONTROL_RATE_HZ = 10000.0  # the autopilot's PPC_RATE_HZ range is [1, 10000] Hz
 MAX_DURATION_S = 86400.0  # a day of simulated time
 MAX_SUBSTEPS = 1000  # RK4 sub-steps per control period
@@ -50,16 +49,37 @@ class RunParams:
     """How the run is integrated and recorded."""
 
     name: str = field(metadata={"doc": "scenario name, used in titles and folder names"})
-    duration_s: float = field(metadata={"doc": "simulated time (s), at most a day (86400). Not given by the paper; its figures suggest tens of seconds."})
-    control_rate_hz: float = field(default=1000.0, metadata={"doc": "controller update rate (Hz), zero-order hold in between, in [1, 10000]. Not given by the paper: 1 kHz."})
-    physics_substeps: int = field(default=1, metadata={"doc": "RK4 sub-steps per control period, 1-1000. Not given by the paper: 1 (RK4 at 1 kHz is converged for this model, see tests)."})
-    transient_s: float = field(default=5.0, metadata={"doc": "start of the window for steady-state metrics (s): about 4.5 time constants of the funnel (1/l = 1.1 s)."})
+    duration_s: float = field(
+        metadata={
+            "doc": "simulated time (s), at most a day (86400). Not given by the paper; its figures suggest tens of seconds."
+        }
+    )
+    control_rate_hz: float = field(
+        default=1000.0,
+        metadata={
+            "doc": "controller update rate (Hz), zero-order hold in between, in [1, 10000]. Not given by the paper: 1 kHz."
+        },
+    )
+    physics_substeps: int = field(
+        default=1,
+        metadata={
+            "doc": "RK4 sub-steps per control period, 1-1000. Not given by the paper: 1 (RK4 at 1 kHz is converged for this model, see tests)."
+        },
+    )
+    transient_s: float = field(
+        default=5.0,
+        metadata={
+            "doc": "start of the window for steady-state metrics (s): about 4.5 time constants of the funnel (1/l = 1.1 s)."
+        },
+    )
     record_every: int = field(default=1, metadata={"doc": "keep every k-th control step in the time series"})
 
     def __post_init__(self):
         if not (math.isfinite(self.control_rate_hz) and 1.0 <= self.control_rate_hz <= MAX_CONTROL_RATE_HZ):
-            raise ValueError(f"control_rate_hz: must be in [1, {MAX_CONTROL_RATE_HZ:g}] Hz (PPC_RATE_HZ's range), "
-                             f"got {self.control_rate_hz!r}")
+            raise ValueError(
+                f"control_rate_hz: must be in [1, {MAX_CONTROL_RATE_HZ:g}] Hz (PPC_RATE_HZ's range), "
+                f"got {self.control_rate_hz!r}"
+            )
         if not (math.isfinite(self.duration_s) and 0.0 < self.duration_s <= MAX_DURATION_S):
             raise ValueError(f"duration_s: must be in (0, {MAX_DURATION_S:g}] s, got {self.duration_s!r}")
         if not 1 <= self.physics_substeps <= MAX_SUBSTEPS:
@@ -179,8 +199,12 @@ def scenario_from_table(doc: dict, source: str) -> Scenario:
     if "disturbance" in plant_doc:
         dist_name = plant_doc["disturbance"]
         if dist_name not in DISTURBANCES:
-            raise pw.error(f"unknown disturbance {dist_name!r}; one of: {', '.join(sorted(DISTURBANCES))}", "disturbance")
-        disturbance = build(DISTURBANCES[dist_name], plant_doc.get("disturbance_params", {}), pw.child("disturbance_params"))
+            raise pw.error(
+                f"unknown disturbance {dist_name!r}; one of: {', '.join(sorted(DISTURBANCES))}", "disturbance"
+            )
+        disturbance = build(
+            DISTURBANCES[dist_name], plant_doc.get("disturbance_params", {}), pw.child("disturbance_params")
+        )
     elif "disturbance_params" in plant_doc:
         raise pw.error("needs 'disturbance' to say which model the parameters are for", "disturbance_params")
     else:
@@ -198,10 +222,11 @@ def scenario_from_table(doc: dict, source: str) -> Scenario:
     # that is wrong is named (PerformanceParams alone takes rho0's length as
     # the width and would blame the next key)
     pdoc = doc["performance"]
-    for key, value in (pdoc.items() if isinstance(pdoc, dict) else ()):
+    for key, value in pdoc.items() if isinstance(pdoc, dict) else ():
         if isinstance(value, list) and len(value) != m:
             raise top.child("performance").error(
-                f"needs {m} values (one per channel of {vehicle!r}), got {len(value)}", key)
+                f"needs {m} values (one per channel of {vehicle!r}), got {len(value)}", key
+            )
     performance = build(PerformanceParams, doc["performance"], top.child("performance"))
 
     if performance.width != m:
@@ -211,8 +236,24 @@ def scenario_from_table(doc: dict, source: str) -> Scenario:
     ctrl = doc["controller"]
     kind = ctrl.get("kind") if isinstance(ctrl, dict) else None
     if is_plugin(kind):
-        return _with_plugin_controller(doc, top, cw, ctrl, kind, run, vehicle, nominal, plant_params, disturbance,
-                                       initial, reference, performance, autopilot, sitl, wind)
+        return _with_plugin_controller(
+            doc,
+            top,
+            cw,
+            ctrl,
+            kind,
+            run,
+            vehicle,
+            nominal,
+            plant_params,
+            disturbance,
+            initial,
+            reference,
+            performance,
+            autopilot,
+            sitl,
+            wind,
+        )
     if kind not in ("ppc", "baseline"):
         raise cw.error(f"must be 'ppc', 'baseline' or 'package.module:Class', got {kind!r}", "kind")
     extra = sorted(set(ctrl) - {"kind", kind})
@@ -224,9 +265,13 @@ def scenario_from_table(doc: dict, source: str) -> Scenario:
         section = build(PPCSection, ctrl["ppc"], cw.child("ppc"))
         try:
             ctrl_params = PPCParams(
-                gains=section.gains, performance=performance, observer=section.observer,
-                saturation=section.saturation, law=section.law,
-                projection_threshold=section.projection_threshold, max_dt_s=section.max_dt_s,
+                gains=section.gains,
+                performance=performance,
+                observer=section.observer,
+                saturation=section.saturation,
+                law=section.law,
+                projection_threshold=section.projection_threshold,
+                max_dt_s=section.max_dt_s,
             )
         except ValueError as exc:
             raise located(cw.child("ppc"), exc) from None
@@ -234,10 +279,20 @@ def scenario_from_table(doc: dict, source: str) -> Scenario:
         ctrl_params = build(BaselineParams, ctrl["baseline"], cw.child("baseline"))
 
     scenario = Scenario(
-        source=source, run=run, vehicle_model=vehicle, nominal_params=nominal,
-        plant_params=plant_params, disturbance=disturbance, initial_state=initial,
-        reference=reference, performance=performance, controller_kind=kind,
-        controller_params=ctrl_params, autopilot=autopilot, sitl=sitl, wind=wind,
+        source=source,
+        run=run,
+        vehicle_model=vehicle,
+        nominal_params=nominal,
+        plant_params=plant_params,
+        disturbance=disturbance,
+        initial_state=initial,
+        reference=reference,
+        performance=performance,
+        controller_kind=kind,
+        controller_params=ctrl_params,
+        autopilot=autopilot,
+        sitl=sitl,
+        wind=wind,
     )
     _check_consistency(scenario, top)
     return scenario
@@ -251,21 +306,48 @@ def _resolved(resolve, name: str, where: Where, key: str):
         raise where.error(str(exc), key) from None
 
 
-def _with_plugin_controller(doc, top, cw, ctrl, kind, run, vehicle, nominal, plant_params, disturbance, initial,
-                            reference, performance, autopilot, sitl, wind) -> Scenario:
+def _with_plugin_controller(
+    doc,
+    top,
+    cw,
+    ctrl,
+    kind,
+    run,
+    vehicle,
+    nominal,
+    plant_params,
+    disturbance,
+    initial,
+    reference,
+    performance,
+    autopilot,
+    sitl,
+    wind,
+) -> Scenario:
     """The scenario of a ``[controller] kind = "module:Class"``: its parameters
     are the ``[controller.params]`` table, built into ``Class.Params``."""
     cls = _resolved(controller_class, kind, cw, "kind")
     extra = sorted(set(ctrl) - {"kind", "params"})
     if extra:
-        raise cw.error(f"unknown key {extra[0]!r}; a controller {kind!r} takes its values in [controller.params]",
-                       extra[0])
+        raise cw.error(
+            f"unknown key {extra[0]!r}; a controller {kind!r} takes its values in [controller.params]", extra[0]
+        )
     ctrl_params = build(cls.Params, ctrl.get("params", {}), cw.child("params"))
     scenario = Scenario(
-        source=top.source, run=run, vehicle_model=vehicle, nominal_params=nominal,
-        plant_params=plant_params, disturbance=disturbance, initial_state=initial,
-        reference=reference, performance=performance, controller_kind=kind,
-        controller_params=ctrl_params, autopilot=autopilot, sitl=sitl, wind=wind,
+        source=top.source,
+        run=run,
+        vehicle_model=vehicle,
+        nominal_params=nominal,
+        plant_params=plant_params,
+        disturbance=disturbance,
+        initial_state=initial,
+        reference=reference,
+        performance=performance,
+        controller_kind=kind,
+        controller_params=ctrl_params,
+        autopilot=autopilot,
+        sitl=sitl,
+        wind=wind,
     )
     _check_consistency(scenario, top)
     return scenario
@@ -287,12 +369,20 @@ def _check_consistency(s: Scenario, top: Where) -> None:
     model = s.make_model()
     n, m = model.order, model.width
     if len(s.initial_state) != n * m:
-        raise top.child("plant").error(f"needs {n * m} values (order {n} x width {m}), got {len(s.initial_state)}", "initial_state")
-    for name, obj in (("reference.params", s.reference), ("performance", s.performance), ("plant.disturbance_params", s.disturbance)):
+        raise top.child("plant").error(
+            f"needs {n * m} values (order {n} x width {m}), got {len(s.initial_state)}", "initial_state"
+        )
+    for name, obj in (
+        ("reference.params", s.reference),
+        ("performance", s.performance),
+        ("plant.disturbance_params", s.disturbance),
+    ):
         if obj.width != m:
             raise ConfigError(f"{s.source}: [{name}] has {obj.width} channels, the vehicle has {m}")
     if s.controller_params.width != m:
-        raise ConfigError(f"{s.source}: [controller.{s.controller_kind}] has {s.controller_params.width} channels, the vehicle has {m}")
+        raise ConfigError(
+            f"{s.source}: [controller.{s.controller_kind}] has {s.controller_params.width} channels, the vehicle has {m}"
+        )
     try:
         x0 = np.reshape(s.initial_state, (n, m))
         ref0 = s.reference.derivatives(0.0, n)

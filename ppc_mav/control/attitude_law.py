@@ -86,8 +86,9 @@ def first_step_rates(x1_rate, f1_rate, yd_dot, yd_ddot, z1, width, width_d, widt
     (``backstepping``'s module docstring): ``(z1_rate, alpha1_rate)``.
     ``sum_d, sum_dd`` are chi1 + chi2 differentiated once and twice."""
     z1_rate = (2.0 * (x1_rate - yd_dot) - sum_d - z1 * width_d) / width
-    alpha1_rate = (yd_ddot - f1_rate + 0.5 * sum_dd
-                   + 0.5 * z1_rate * (width_d - k1 * width) + 0.5 * z1 * (width_dd - k1 * width_d))
+    alpha1_rate = (
+        yd_ddot - f1_rate + 0.5 * sum_dd + 0.5 * z1_rate * (width_d - k1 * width) + 0.5 * z1 * (width_dd - k1 * width_d)
+    )
     return z1_rate, alpha1_rate
 
 

@@ -28,12 +28,18 @@ from .ppc import Diagnostics
 class BaselineParams:
     """Gains per channel (roll, pitch, yaw)."""
 
-    angle_p: tuple[float, ...] = field(metadata={"doc": "angle loop P (1/s). PX4 MC_ROLL_P/MC_PITCH_P 6.5, MC_YAW_P 2.8."})
+    angle_p: tuple[float, ...] = field(
+        metadata={"doc": "angle loop P (1/s). PX4 MC_ROLL_P/MC_PITCH_P 6.5, MC_YAW_P 2.8."}
+    )
     rate_p: tuple[float, ...] = field(metadata={"doc": "rate loop P (1/s): angular acceleration per rate error."})
     rate_i: tuple[float, ...] = field(metadata={"doc": "rate loop I (1/s^2)."})
     rate_d: tuple[float, ...] = field(metadata={"doc": "rate loop D on the measured rate (-)."})
-    integrator_limit: tuple[float, ...] = field(metadata={"doc": "clamp of the I contribution (rad/s^2), as PX4 MC_RR_INT_LIM."})
-    rate_limit_rad_s: tuple[float, ...] = field(metadata={"doc": "rate setpoint limit (rad/s), as PX4 MC_ROLLRATE_MAX."})
+    integrator_limit: tuple[float, ...] = field(
+        metadata={"doc": "clamp of the I contribution (rad/s^2), as PX4 MC_RR_INT_LIM."}
+    )
+    rate_limit_rad_s: tuple[float, ...] = field(
+        metadata={"doc": "rate setpoint limit (rad/s), as PX4 MC_ROLLRATE_MAX."}
+    )
     output_limit: float = field(default=math.inf, metadata={"doc": "per-channel bound on u (unit of u); inf for none."})
     max_dt_s: float = field(default=0.02, metadata={"doc": "clamp of the step between updates (s)."})
 
@@ -66,7 +72,9 @@ class BaselineController:
 
     def __init__(self, params: BaselineParams, model):
         if model.order != 2 or model.width != params.width:
-            raise ValueError(f"the baseline flies order-2 models of width {params.width}; got order {model.order}, width {model.width}")
+            raise ValueError(
+                f"the baseline flies order-2 models of width {params.width}; got order {model.order}, width {model.width}"
+            )
         self.params = params
         self.model = model
         self.b_inv = np.linalg.inv(np.asarray(model.input_matrix(), dtype=float))
@@ -98,7 +106,14 @@ class BaselineController:
         u = np.clip(v, -self.params.output_limit, self.params.output_limit)
         nan = np.full((2, self.params.width), np.nan)
         diag = Diagnostics(
-            e=e, lower=np.full_like(e, np.nan), upper=np.full_like(e, np.nan), z=nan,
-            delta_hat=nan, w_norm=nan, v=v, u=u, gamma=np.zeros_like(e),
+            e=e,
+            lower=np.full_like(e, np.nan),
+            upper=np.full_like(e, np.nan),
+            z=nan,
+            delta_hat=nan,
+            w_norm=nan,
+            v=v,
+            u=u,
+            gamma=np.zeros_like(e),
         )
         return u, BaselineState(t=float(t), integral=integral, rate=rate.copy()), diag

@@ -32,14 +32,14 @@ class Jet:
 
     # -- construction -------------------------------------------------------
     @classmethod
-    def constant(cls, value, order: int) -> "Jet":
+    def constant(cls, value, order: int) -> Jet:
         value = np.asarray(value, dtype=float)
         c = np.zeros((order + 1,) + value.shape)
         c[0] = value
         return cls(c)
 
     @classmethod
-    def variable(cls, value, rate, order: int) -> "Jet":
+    def variable(cls, value, rate, order: int) -> Jet:
         """A jet for ``value + rate * tau`` (time itself: rate 1)."""
         jet = cls.constant(value, order)
         if order >= 1:
@@ -47,7 +47,7 @@ class Jet:
         return jet
 
     @classmethod
-    def from_derivatives(cls, derivatives) -> "Jet":
+    def from_derivatives(cls, derivatives) -> Jet:
         """From ``[x, x', x'', ...]`` (shape ``(order + 1,) + shape``)."""
         d = np.asarray(derivatives, dtype=float)
         fact = np.cumprod(np.r_[1.0, np.arange(1, d.shape[0])])
@@ -67,15 +67,15 @@ class Jet:
         fact = np.cumprod(np.r_[1.0, np.arange(1, self.order + 1)])
         return self.c * fact.reshape((-1,) + (1,) * (self.c.ndim - 1))
 
-    def derivative(self) -> "Jet":
+    def derivative(self) -> Jet:
         """The jet of dx/dt, one order lower."""
         k = np.arange(1, self.order + 1).reshape((-1,) + (1,) * (self.c.ndim - 1))
         return Jet(self.c[1:] * k)
 
-    def truncate(self, order: int) -> "Jet":
+    def truncate(self, order: int) -> Jet:
         return Jet(self.c[: order + 1])
 
-    def __getitem__(self, index) -> "Jet":
+    def __getitem__(self, index) -> Jet:
         if not isinstance(index, tuple):
             index = (index,)
         return Jet(self.c[(slice(None),) + index])
@@ -130,7 +130,7 @@ class Jet:
             return result
         return NotImplemented
 
-    def reciprocal(self) -> "Jet":
+    def reciprocal(self) -> Jet:
         """1/x: q_k = -(sum_{j=1..k} x_j q_{k-j}) / x_0."""
         x = self.c
         q = np.empty_like(x)
@@ -139,7 +139,7 @@ class Jet:
             q[k] = -np.sum(x[1 : k + 1] * q[k - 1 :: -1][:k], axis=0) * q[0]
         return Jet(q)
 
-    def exp(self) -> "Jet":
+    def exp(self) -> Jet:
         """exp(x): y_k = (1/k) sum_{j=1..k} j x_j y_{k-j}."""
         x = self.c
         y = np.empty_like(x)
@@ -149,7 +149,7 @@ class Jet:
             y[k] = np.sum(j * x[1 : k + 1] * y[k - 1 :: -1][:k], axis=0) / k
         return Jet(y)
 
-    def tanh(self) -> "Jet":
+    def tanh(self) -> Jet:
         """tanh(x) = 1 - 2 / (exp(2x) + 1)."""
         return 1.0 - 2.0 / ((2.0 * self).exp() + 1.0)
 

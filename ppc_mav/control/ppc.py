@@ -116,10 +116,16 @@ class PPCController:
         k = self.centres.shape[0]
         zeros = np.zeros((self.n, self.m))
         return PPCState(
-            t=float(t), t0=float(t), c_lower=c_lower, c_upper=c_upper,
-            x_hat=x.copy(), x_hat_rate=zeros.copy(),
-            weights=np.zeros((self.n, self.m, k)), weight_rate=np.zeros((self.n, self.m, k)),
-            gamma=np.zeros(self.m), gamma_rate=np.zeros(self.m),
+            t=float(t),
+            t0=float(t),
+            c_lower=c_lower,
+            c_upper=c_upper,
+            x_hat=x.copy(),
+            x_hat_rate=zeros.copy(),
+            weights=np.zeros((self.n, self.m, k)),
+            weight_rate=np.zeros((self.n, self.m, k)),
+            gamma=np.zeros(self.m),
+            gamma_rate=np.zeros(self.m),
         )
 
     def restart_funnel(self, state: PPCState, t: float, x, ref) -> PPCState:
@@ -153,8 +159,13 @@ class PPCController:
         gamma_rate = saturation.gamma_rate(gamma, v, self.u_bound, self.b) if self.saturated else state.gamma_rate
 
         new_state = state._replace(
-            t=float(t), x_hat=x_hat, x_hat_rate=x_hat_rate, weights=weights,
-            weight_rate=weight_rate, gamma=gamma, gamma_rate=gamma_rate,
+            t=float(t),
+            x_hat=x_hat,
+            x_hat_rate=x_hat_rate,
+            weights=weights,
+            weight_rate=weight_rate,
+            gamma=gamma,
+            gamma_rate=gamma_rate,
         )
         w_norm = np.full((self.n, self.m), np.nan)
         dh = np.full((self.n, self.m), np.nan)
@@ -162,8 +173,15 @@ class PPCController:
             w_norm[i] = np.sqrt(np.sum(weights[i] ** 2, axis=-1))
             dh[i] = delta_hat[i]
         diag = Diagnostics(
-            e=x[0] - ref[0], lower=b.lower, upper=b.upper, z=z, delta_hat=dh,
-            w_norm=w_norm, v=v, u=u, gamma=gamma,
+            e=x[0] - ref[0],
+            lower=b.lower,
+            upper=b.upper,
+            z=z,
+            delta_hat=dh,
+            w_norm=w_norm,
+            v=v,
+            u=u,
+            gamma=gamma,
         )
         return u, new_state, diag
 
@@ -183,8 +201,9 @@ class PPCController:
         # Last step (46)-(48), or (60)-(64) with saturation.
         x_n = x[-1]
         z_n = law.last_error(x_n, alpha, gamma, self.gamma_in_error)
-        w = law.last_step(c_n, self.gains[-1], z_n, self.model.drift(self.n, x_n), delta_hat[-1], alpha_dot, gamma,
-                          self.saturated)
+        w = law.last_step(
+            c_n, self.gains[-1], z_n, self.model.drift(self.n, x_n), delta_hat[-1], alpha_dot, gamma, self.saturated
+        )
         v = bs.final_law(w, z_n, self.b_inv, self.b_sym, self.params.law, self.params.projection_threshold)
         return v, np.vstack([z_lead, z_n[None, :]]), b
 
@@ -221,8 +240,19 @@ class PPCController:
             f1_rate = self.model.drift(1, Jet.variable(x1, x1_rate, 1)).c[1]
         # d/dt of alpha1 = yd' - f1 - Delta1_hat + (S' + z1 D')/2 - k1 z1 D/2,
         # Delta1_hat held (see backstepping's module docstring).
-        _, alpha1_rate = law.first_step_rates(x1_rate, f1_rate, yd_dot, yd_ddot, z1, width, width_dot, width_ddot,
-                                              b.lower_dot + b.upper_dot, b.lower_ddot + b.upper_ddot, k1)
+        _, alpha1_rate = law.first_step_rates(
+            x1_rate,
+            f1_rate,
+            yd_dot,
+            yd_ddot,
+            z1,
+            width,
+            width_dot,
+            width_ddot,
+            b.lower_dot + b.upper_dot,
+            b.lower_ddot + b.upper_ddot,
+            k1,
+        )
         q = bs.first_step_coupling(z1, width)
         return z1[None, :], alpha1, alpha1_rate, q
 
@@ -258,8 +288,12 @@ class PPCController:
             z_i = xs[step - 1] - alpha
             c_i = bs.coupling(step, z1, width, z_prev)
             alpha = bs.virtual_control(
-                c_i, self.gains[step - 1], z_i, self.model.drift(step, xs[step - 1]),
-                delta_hat[step - 1], alpha.derivative(),
+                c_i,
+                self.gains[step - 1],
+                z_i,
+                self.model.drift(step, xs[step - 1]),
+                delta_hat[step - 1],
+                alpha.derivative(),
             )
             zs.append(z_i.value)
             z_prev = z_i

@@ -69,9 +69,12 @@ def _thrust(text: str) -> float:
 def _add_flight_options(p, seconds_help: str) -> None:
     p.add_argument("--seconds", type=_positive, help=seconds_help)
     p.add_argument("--rate-hz", type=_rate, default=20.0, help="setpoint rate, >= 2 (MAVLink's minimum); default 20")
-    p.add_argument("--thrust", type=_thrust,
-                   help="collective thrust, normalised [0, 1] (default: none sent, the vehicle's hover thrust; "
-                        "the quadrotor sits on the ground and cannot tilt without more, e.g. 0.6)")
+    p.add_argument(
+        "--thrust",
+        type=_thrust,
+        help="collective thrust, normalised [0, 1] (default: none sent, the vehicle's hover thrust; "
+        "the quadrotor sits on the ground and cannot tilt without more, e.g. 0.6)",
+    )
     p.add_argument("--no-arm", action="store_true", help="do not arm before nor disarm after (already armed)")
 
 
@@ -90,29 +93,47 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     actions.add_parser("arm", help="arm (MAV_CMD_COMPONENT_ARM_DISARM 1)")
     actions.add_parser("disarm", help="disarm")
-    mode = actions.add_parser("mode", help="change flight mode: STABILIZED, OFFBOARD, HOLD (AUTO.LOITER), MISSION (AUTO.MISSION)")
+    mode = actions.add_parser(
+        "mode", help="change flight mode: STABILIZED, OFFBOARD, HOLD (AUTO.LOITER), MISSION (AUTO.MISSION)"
+    )
     mode.add_argument("name")
 
-    hold = actions.add_parser("hold", help="fly OFFBOARD to one attitude and hold it",
-                              description="Arm, stream the attitude for 2 s, switch to OFFBOARD, hold it for "
-                                          "--seconds, then HOLD and disarm.")
+    hold = actions.add_parser(
+        "hold",
+        help="fly OFFBOARD to one attitude and hold it",
+        description="Arm, stream the attitude for 2 s, switch to OFFBOARD, hold it for "
+        "--seconds, then HOLD and disarm.",
+    )
     _add_attitude_options(hold)
     _add_flight_options(hold, "how long to hold, s (default 5)")
 
-    fly = actions.add_parser("fly", help="fly a trajectory OFFBOARD: paper, step, sine or csv",
-                             description="Arm, stream the trajectory's first setpoint for 2 s, switch to "
-                                         "OFFBOARD, fly it for --seconds (t = 0 at the switch), then HOLD "
-                                         "and disarm. csv: columns t_s,roll_deg,pitch_deg,yaw_deg[,thrust], "
-                                         "linearly interpolated.")
+    fly = actions.add_parser(
+        "fly",
+        help="fly a trajectory OFFBOARD: paper, step, sine or csv",
+        description="Arm, stream the trajectory's first setpoint for 2 s, switch to "
+        "OFFBOARD, fly it for --seconds (t = 0 at the switch), then HOLD "
+        "and disarm. csv: columns t_s,roll_deg,pitch_deg,yaw_deg[,thrust], "
+        "linearly interpolated.",
+    )
     fly.add_argument("kind", choices=("paper", "step", "sine", "csv"))
     fly.add_argument("--file", help="csv: the trajectory file")
     _add_attitude_options(fly)
     fly.add_argument("--step-at", type=float, help="step: seconds after the switch to step (default 1); level before")
-    fly.add_argument("--amplitude-deg", type=float, nargs="+",
-                     help="sine: amplitude, deg; one value for roll and pitch, or three (roll pitch yaw); default 10")
-    fly.add_argument("--frequency-hz", type=float, nargs="+",
-                     help="sine: frequency, Hz; one value for all axes or three; default 0.5")
-    _add_flight_options(fly, f"how long to fly, s (default: the file's last time for csv, {DEFAULT_SECONDS:g} otherwise)")
+    fly.add_argument(
+        "--amplitude-deg",
+        type=float,
+        nargs="+",
+        help="sine: amplitude, deg; one value for roll and pitch, or three (roll pitch yaw); default 10",
+    )
+    fly.add_argument(
+        "--frequency-hz",
+        type=float,
+        nargs="+",
+        help="sine: frequency, Hz; one value for all axes or three; default 0.5",
+    )
+    _add_flight_options(
+        fly, f"how long to fly, s (default: the file's last time for csv, {DEFAULT_SECONDS:g} otherwise)"
+    )
 
     param = actions.add_parser("param", help="read, set or list parameters")
     pa = param.add_subparsers(dest="param_action", required=True, metavar="get|set|list")
@@ -130,14 +151,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``gcs`` subcommand to ``ppc-mav``'s subparsers; it runs :func:`run`."""
-    p = subparsers.add_parser("gcs", help="ground client: arm, modes, parameters, fly attitude setpoints",
-                              description=_DESCRIPTION, epilog=_EPILOG,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "gcs",
+        help="ground client: arm, modes, parameters, fly attitude setpoints",
+        description=_DESCRIPTION,
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_arguments(p)
     p.set_defaults(func=run)
     return p
-
-
 
 
 # ---------------------------------------------------------------------- streams from the options
@@ -159,17 +182,25 @@ def build_stream(args, heading_rad: float = 0.0):
         return [n for n in names if getattr(args, n, None) is not None]
 
     def attitude():
-        return (math.radians(args.roll or 0.0), math.radians(args.pitch or 0.0),
-                heading_rad if args.yaw is None else math.radians(args.yaw))
+        return (
+            math.radians(args.roll or 0.0),
+            math.radians(args.pitch or 0.0),
+            heading_rad if args.yaw is None else math.radians(args.yaw),
+        )
 
     level = (0.0, 0.0, heading_rad)
     if args.action == "hold":
         return streams.Step(attitude(), 0.0, level, args.thrust)
     kind = args.kind
-    allowed = {"paper": set(), "step": {"roll", "pitch", "yaw", "step_at"},
-               "sine": {"amplitude_deg", "frequency_hz"}, "csv": {"file"}}[kind]
-    stray = [n for n in given("file", "roll", "pitch", "yaw", "step_at", "amplitude_deg", "frequency_hz")
-             if n not in allowed]
+    allowed = {
+        "paper": set(),
+        "step": {"roll", "pitch", "yaw", "step_at"},
+        "sine": {"amplitude_deg", "frequency_hz"},
+        "csv": {"file"},
+    }[kind]
+    stray = [
+        n for n in given("file", "roll", "pitch", "yaw", "step_at", "amplitude_deg", "frequency_hz") if n not in allowed
+    ]
     if stray:
         raise UsageError(f"fly {kind}: --{stray[0].replace('_', '-')} is not an option of {kind}")
     if kind == "paper":
@@ -221,8 +252,15 @@ class _Session:
         return ack
 
 
-def _fly(session: _Session, stream, seconds: float, rate_hz: float, arm: bool,
-         hold_tolerance_deg: float | None = None, stream_thrust: float | None = None) -> None:
+def _fly(
+    session: _Session,
+    stream,
+    seconds: float,
+    rate_hz: float,
+    arm: bool,
+    hold_tolerance_deg: float | None = None,
+    stream_thrust: float | None = None,
+) -> None:
     """Arm, pre-stream, OFFBOARD, stream for ``seconds``, HOLD, disarm (see the ``fly`` help).
 
     With ``hold_tolerance_deg`` (``hold``: one constant attitude) the attitude
@@ -252,26 +290,38 @@ def _fly(session: _Session, stream, seconds: float, rate_hz: float, arm: bool,
         started[0] = time.monotonic()
         heartbeats = v.heartbeats_received
         end = started[0] + seconds
-        with tqdm(total=round(seconds, 1), unit="s", desc="offboard", file=sys.stderr, mininterval=0.5,
-                  disable=True if seconds <= BAR_ABOVE_S else None,
-                  bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s{postfix}") as bar:
+        with tqdm(
+            total=round(seconds, 1),
+            unit="s",
+            desc="offboard",
+            file=sys.stderr,
+            mininterval=0.5,
+            disable=True if seconds <= BAR_ABOVE_S else None,
+            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s{postfix}",
+        ) as bar:
             while (now := time.monotonic()) < end:
                 v.poll(min(0.1, end - now))
                 if v.heartbeats_received > heartbeats and v.mode != "OFFBOARD":
-                    raise GcsError(f"the vehicle left OFFBOARD for {v.mode} after {time.monotonic() - started[0]:.1f} s "
-                                   "(setpoints lost, or another ground station changed the mode)")
+                    raise GcsError(
+                        f"the vehicle left OFFBOARD for {v.mode} after {time.monotonic() - started[0]:.1f} s "
+                        "(setpoints lost, or another ground station changed the mode)"
+                    )
                 bar.update(round(min(time.monotonic(), end) - started[0], 1) - bar.n)
                 if v.attitude is not None:
                     a = v.attitude
-                    bar.set_postfix_str(f"roll {_deg(a.roll_rad)} pitch {_deg(a.pitch_rad)} yaw {_deg(a.yaw_rad)} deg",
-                                        refresh=False)
+                    bar.set_postfix_str(
+                        f"roll {_deg(a.roll_rad)} pitch {_deg(a.pitch_rad)} yaw {_deg(a.yaw_rad)} deg", refresh=False
+                    )
         sp = stream.at(seconds)
         a = v.attitude
         if a is not None:
-            print(f"final attitude: roll {_deg(a.roll_rad)} pitch {_deg(a.pitch_rad)} yaw {_deg(a.yaw_rad)} deg "
-                  f"(setpoint roll {_deg(sp.roll_rad)} pitch {_deg(sp.pitch_rad)} yaw {_deg(sp.yaw_rad)} deg "
-                  "as streamed; the law tracks it through the vehicle's REF_FILT_W filter, so the two differ while "
-                  "it moves; 'ppc-mav analyze' measures against the filtered reference)", flush=True)
+            print(
+                f"final attitude: roll {_deg(a.roll_rad)} pitch {_deg(a.pitch_rad)} yaw {_deg(a.yaw_rad)} deg "
+                f"(setpoint roll {_deg(sp.roll_rad)} pitch {_deg(sp.pitch_rad)} yaw {_deg(sp.yaw_rad)} deg "
+                "as streamed; the law tracks it through the vehicle's REF_FILT_W filter, so the two differ while "
+                "it moves; 'ppc-mav analyze' measures against the filtered reference)",
+                flush=True,
+            )
             if hold_tolerance_deg is not None:
                 missed = _missed(a, sp, hold_tolerance_deg)
         session.do("mode HOLD", v.set_mode, "HOLD")
@@ -293,8 +343,9 @@ def _fly(session: _Session, stream, seconds: float, rate_hz: float, arm: bool,
     if arm:
         session.do("disarm", v.disarm)
     if missed:
-        hint = ("; a quadrotor sitting on the ground cannot tilt: give --thrust (e.g. 0.6)"
-                if stream_thrust is None else "")
+        hint = (
+            "; a quadrotor sitting on the ground cannot tilt: give --thrust (e.g. 0.6)" if stream_thrust is None else ""
+        )
         raise GcsError(f"the vehicle did not reach the attitude held: {missed}{hint}")
 
 
@@ -302,10 +353,13 @@ HOLD_TOLERANCE_DEG = 2.0  #: hold: the attitude at the end may differ from the s
 
 
 def _missed(a, sp, tolerance_deg: float) -> str | None:
-    """"roll 0.5 deg against 10.0 deg" for each axis further than ``tolerance_deg`` from the setpoint."""
+    """ "roll 0.5 deg against 10.0 deg" for each axis further than ``tolerance_deg`` from the setpoint."""
     out = []
-    for axis, got, want in (("roll", a.roll_rad, sp.roll_rad), ("pitch", a.pitch_rad, sp.pitch_rad),
-                            ("yaw", a.yaw_rad, sp.yaw_rad)):
+    for axis, got, want in (
+        ("roll", a.roll_rad, sp.roll_rad),
+        ("pitch", a.pitch_rad, sp.pitch_rad),
+        ("yaw", a.yaw_rad, sp.yaw_rad),
+    ):
         if abs(math.degrees(math.remainder(got - want, 2 * math.pi))) > tolerance_deg:
             out.append(f"{axis} {_deg(got)} deg against {_deg(want)} deg")
     return ", ".join(out) or None
@@ -332,11 +386,11 @@ def _run(args) -> int:
             key = load_key(args.signing_key)
         except ValueError as exc:
             raise GcsError(str(exc)) from None
+
     def waiting(where, left):  # progress for a person at a terminal; a failure stays one line in a script
         print(f"waiting for a vehicle on {where} (up to {left:.0f} s more)...", file=sys.stderr, flush=True)
 
-    with Vehicle.connect(url, args.timeout, signing_key=key,
-                         waiting=waiting if sys.stderr.isatty() else None) as v:
+    with Vehicle.connect(url, args.timeout, signing_key=key, waiting=waiting if sys.stderr.isatty() else None) as v:
         s = _Session(v)
         if args.action == "arm":
             s.do("arm", v.arm)
@@ -353,9 +407,15 @@ def _run(args) -> int:
             if seconds is None:
                 duration = getattr(stream, "duration_s", None)
                 seconds = duration if duration else (5.0 if args.action == "hold" else DEFAULT_SECONDS)
-            _fly(s, stream, seconds, args.rate_hz, arm=not args.no_arm,
-                 hold_tolerance_deg=HOLD_TOLERANCE_DEG if args.action == "hold" else None,
-                 stream_thrust=args.thrust)
+            _fly(
+                s,
+                stream,
+                seconds,
+                args.rate_hz,
+                arm=not args.no_arm,
+                hold_tolerance_deg=HOLD_TOLERANCE_DEG if args.action == "hold" else None,
+                stream_thrust=args.thrust,
+            )
         elif args.action == "logs":
             from .logs import run as run_logs
 
@@ -382,10 +442,8 @@ def _run(args) -> int:
 
 def run(args) -> int:
     """The ``gcs`` subcommand on parsed ``args``; 0, or 1 with one line on stderr."""
-    from .client import GcsError
+    from .client import GcsError, UnknownMode
     from .streams import TrajectoryFileError
-
-    from .client import UnknownMode
 
     try:
         return _run(args)
@@ -402,8 +460,12 @@ def run(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """``gcs`` as a parser of its own."""
-    parser = argparse.ArgumentParser(prog="ppc-mav gcs", description=_DESCRIPTION, epilog=_EPILOG,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="ppc-mav gcs",
+        description=_DESCRIPTION,
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_arguments(parser)
     return parser
 

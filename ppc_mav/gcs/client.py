@@ -97,17 +97,21 @@ class GcsError(Exception):
 class NoVehicle(GcsError):
     def __init__(self, url: str, timeout_s: float):
         self.url, self.timeout_s = url, timeout_s
-        super().__init__(f"no vehicle on {url}: no HEARTBEAT from an autopilot (component 1) in {timeout_s:g} s; "
-                         "start one with 'ppc-mav sitl configs/paper_case1_inverse_law.toml' (instance N sends to "
-                         "port 14550+N: --instance N here), or point --url at where yours sends")
+        super().__init__(
+            f"no vehicle on {url}: no HEARTBEAT from an autopilot (component 1) in {timeout_s:g} s; "
+            "start one with 'ppc-mav sitl configs/paper_case1_inverse_law.toml' (instance N sends to "
+            "port 14550+N: --instance N here), or point --url at where yours sends"
+        )
 
 
 class PortInUse(GcsError):
     def __init__(self, url: str, holder: str | None = None):
         self.url, self.holder = url, holder
         by = f" by {holder}" if holder else " (another ground station?)"
-        super().__init__(f"{url}: the port is already in use{by}; connect to a different "
-                         "one: the offboard API port 14540+N, or a port MAVProxy forwards to with --out")
+        super().__init__(
+            f"{url}: the port is already in use{by}; connect to a different "
+            "one: the offboard API port 14540+N, or a port MAVProxy forwards to with --out"
+        )
 
 
 class UnknownMode(GcsError, ValueError):
@@ -129,8 +133,9 @@ class CommandDenied(GcsError):
 class CommandTimeout(GcsError):
     def __init__(self, command_name: str, params: tuple, attempts: int, timeout_s: float):
         self.command_name, self.params, self.attempts, self.timeout_s = command_name, params, attempts, timeout_s
-        super().__init__(f"{command_name}{_fmt_args(params)}: no COMMAND_ACK after {attempts} attempts "
-                         f"of {timeout_s:g} s")
+        super().__init__(
+            f"{command_name}{_fmt_args(params)}: no COMMAND_ACK after {attempts} attempts of {timeout_s:g} s"
+        )
 
 
 class ParamError(GcsError):
@@ -140,8 +145,10 @@ class ParamError(GcsError):
 class ParamTimeout(ParamError):
     def __init__(self, name: str, attempts: int):
         self.name, self.attempts = name, attempts
-        super().__init__(f"parameter {name}: no PARAM_VALUE nor PARAM_ERROR after {attempts} requests "
-                         "(the link lost them, or the vehicle does not answer reads of this name)")
+        super().__init__(
+            f"parameter {name}: no PARAM_VALUE nor PARAM_ERROR after {attempts} requests "
+            "(the link lost them, or the vehicle does not answer reads of this name)"
+        )
 
 
 class ParamUnknown(ParamError):
@@ -149,8 +156,10 @@ class ParamUnknown(ParamError):
 
     def __init__(self, name: str):
         self.name = name
-        super().__init__(f"parameter {name}: the vehicle has no such parameter (PARAM_ERROR DOES_NOT_EXIST); "
-                         "'ppc-mav gcs param list' prints them all")
+        super().__init__(
+            f"parameter {name}: the vehicle has no such parameter (PARAM_ERROR DOES_NOT_EXIST); "
+            "'ppc-mav gcs param list' prints them all"
+        )
 
 
 class ParamListIncomplete(ParamError):
@@ -166,8 +175,9 @@ class ParamRefused(ParamError):
     def __init__(self, name: str, requested, kept, reason: str = ""):
         self.name, self.requested, self.kept, self.reason = name, requested, kept, reason
         why = f" ({reason})" if reason else ""
-        super().__init__(f"parameter {name}: the vehicle refused {_fmt_value(requested)} and kept "
-                         f"{_fmt_value(kept)}{why}")
+        super().__init__(
+            f"parameter {name}: the vehicle refused {_fmt_value(requested)} and kept {_fmt_value(kept)}{why}"
+        )
 
 
 def _fmt_value(v) -> str:
@@ -184,7 +194,7 @@ def _port_in_use(url: str) -> bool:
     them gets the datagrams; a probe bind without it fails if anyone is there."""
     if not url.startswith("udpin:"):
         return False
-    host, _, port = url[len("udpin:"):].rpartition(":")
+    host, _, port = url[len("udpin:") :].rpartition(":")
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         probe.bind((host, int(port)))
@@ -231,8 +241,7 @@ class Vehicle:
 
     # -------------------------------------------------------------- connection
     @classmethod
-    def connect(cls, url: str, timeout_s: float = 10.0, signing_key: bytes | None = None,
-                waiting=None) -> "Vehicle":
+    def connect(cls, url: str, timeout_s: float = 10.0, signing_key: bytes | None = None, waiting=None) -> Vehicle:
         """Listen on ``url`` until an autopilot's HEARTBEAT arrives; :class:`NoVehicle` after ``timeout_s``.
 
         With ``signing_key`` (32 bytes) everything sent is MAVLink 2 signed, as
@@ -246,8 +255,9 @@ class Vehicle:
 
             raise PortInUse(url, holder(int(url.rpartition(":")[2])))
         try:
-            conn = mavutil.mavlink_connection(url, source_system=SOURCE_SYSTEM, source_component=SOURCE_COMPONENT,
-                                              dialect="common")
+            conn = mavutil.mavlink_connection(
+                url, source_system=SOURCE_SYSTEM, source_component=SOURCE_COMPONENT, dialect="common"
+            )
         except (OSError, ValueError) as exc:
             raise GcsError(f"cannot open {url}: {exc}") from None
         end = time.monotonic() + timeout_s
@@ -261,8 +271,11 @@ class Vehicle:
                 conn.close()
                 raise NoVehicle(url, timeout_s)
             hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=min(left, 0.5))
-            if (hb is not None and hb.get_srcComponent() == AUTOPILOT_COMPONENT
-                    and hb.autopilot != M.MAV_AUTOPILOT_INVALID):
+            if (
+                hb is not None
+                and hb.get_srcComponent() == AUTOPILOT_COMPONENT
+                and hb.autopilot != M.MAV_AUTOPILOT_INVALID
+            ):
                 conn.target_system, conn.target_component = hb.get_srcSystem(), hb.get_srcComponent()
                 if signing_key is not None:
                     from ..mavlink.signing import enable_signing
@@ -294,8 +307,11 @@ class Vehicle:
     @property
     def mode(self) -> str:
         """The flight mode by PX4 name (AUTO.LOITER, OFFBOARD, ...), from the last HEARTBEAT."""
-        return "AUTO.MISSION" if self.custom_mode == modes.custom_mode(*MODES["AUTO.MISSION"]) \
+        return (
+            "AUTO.MISSION"
+            if self.custom_mode == modes.custom_mode(*MODES["AUTO.MISSION"])
             else modes.name(self.custom_mode)
+        )
 
     def _recv(self, deadline: float):
         """The next message from the vehicle, waiting until ``deadline`` (monotonic) at most; None
@@ -340,7 +356,7 @@ class Vehicle:
     def statustexts_since(self, count: int) -> list[str]:
         """The STATUSTEXTs that arrived after the ``count``-th (of :attr:`statustexts_received`)."""
         new = min(self.statustexts_received - count, len(self.statustexts))
-        return list(self.statustexts)[len(self.statustexts) - new:] if new > 0 else []
+        return list(self.statustexts)[len(self.statustexts) - new :] if new > 0 else []
 
     def poll(self, seconds: float) -> None:
         """Read what the vehicle sends for ``seconds`` (keeps :attr:`attitude`, :attr:`mode`, ... fresh)."""
@@ -383,10 +399,13 @@ class Vehicle:
             self.conn.mav.command_long_send(self.system_id, self.component_id, cmd, confirmation, *p)
             deadline = time.monotonic() + timeout_s
             while (m := self._recv(deadline)) is not None:
-                if (m.get_type() != "COMMAND_ACK" or m.command != cmd
-                        or m.get_srcComponent() != self.component_id
-                        or m.target_system not in (0, SOURCE_SYSTEM)
-                        or m.target_component not in (0, SOURCE_COMPONENT)):
+                if (
+                    m.get_type() != "COMMAND_ACK"
+                    or m.command != cmd
+                    or m.get_srcComponent() != self.component_id
+                    or m.target_system not in (0, SOURCE_SYSTEM)
+                    or m.target_component not in (0, SOURCE_COMPONENT)
+                ):
                     continue
                 if m.result == M.MAV_RESULT_IN_PROGRESS:
                     deadline = time.monotonic() + timeout_s
@@ -474,14 +493,14 @@ class Vehicle:
         answer = None
         refused = False
         for _ in range(max(retries, 1)):
-            self.conn.mav.param_set_send(self.system_id, self.component_id, name.encode("ascii"),
-                                         encode_value(value, ptype), ptype)
+            self.conn.mav.param_set_send(
+                self.system_id, self.component_id, name.encode("ascii"), encode_value(value, ptype), ptype
+            )
             # PARAM_VALUE is the answer; PARAM_ERROR for this name, where the
             # vehicle sends it, is a definite refusal. On a link that reorders,
             # an older PARAM_VALUE can arrive first: a mismatch is only final
             # once retried, or once the vehicle said PARAM_ERROR.
-            m = self.wait_for(["PARAM_VALUE", "PARAM_ERROR"],
-                              lambda m: _param_id(m) == name, timeout_s)
+            m = self.wait_for(["PARAM_VALUE", "PARAM_ERROR"], lambda m: _param_id(m) == name, timeout_s)
             if m is None:
                 continue
             if m.get_type() == "PARAM_ERROR":
@@ -544,8 +563,9 @@ class Vehicle:
     def stop_stream(self) -> None:
         self._stream = None
 
-    def send_attitude(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float | None = None,
-                      body_rates_rad_s=None) -> None:
+    def send_attitude(
+        self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float | None = None, body_rates_rad_s=None
+    ) -> None:
         """One SET_ATTITUDE_TARGET: the attitude as Euler angles (rad, 3-2-1), thrust normalised [0, 1].
 
         ``thrust=None`` sets the ignore-thrust bit (the vehicle applies its
@@ -567,8 +587,9 @@ class Vehicle:
         elif not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
             raise ValueError(f"thrust must be in [0, 1], got {thrust!r}")
         ms = int(time.monotonic() * 1000) & 0xFFFFFFFF
-        self.conn.mav.set_attitude_target_send(ms, self.system_id, self.component_id, mask, q, *rates,
-                                               0.0 if thrust is None else float(thrust))
+        self.conn.mav.set_attitude_target_send(
+            ms, self.system_id, self.component_id, mask, q, *rates, 0.0 if thrust is None else float(thrust)
+        )
 
 
 def _param_id(m) -> str:

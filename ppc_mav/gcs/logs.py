@@ -81,8 +81,9 @@ def list_logs(v, timeout_s: float = 5.0, retries: int = 3) -> list[LogEntry]:
     raise LogTransferError(f"logs list: {got} after {retries + 1} requests of {timeout_s:g} s")
 
 
-def download_log(v, entry: LogEntry, path: str | os.PathLike, gap_s: float = 0.15, timeout_s: float = 30.0,
-                 progress=None) -> Path:
+def download_log(
+    v, entry: LogEntry, path: str | os.PathLike, gap_s: float = 0.15, timeout_s: float = 30.0, progress=None
+) -> Path:
     """Download ``entry`` to ``path`` (whole or not at all); returns ``path``.
 
     The whole log is requested at once; the bins that did not arrive are then
@@ -112,7 +113,7 @@ def download_log(v, entry: LogEntry, path: str | os.PathLike, gap_s: float = 0.1
         search = first
         # to the last missing bin within RETRY_WINDOW_BINS: one round trip for
         # a cluster of holes, at the price of re-sending what lies between
-        window = have[first:first + RETRY_WINDOW_BINS]
+        window = have[first : first + RETRY_WINDOW_BINS]
         last = first + len(window) - 1 - window[::-1].index(0)
         v.conn.mav.log_request_data_send(*_target(v), entry.id, first * DATA_LEN, (last + 1 - first) * DATA_LEN)
         last_bin = last
@@ -123,8 +124,9 @@ def download_log(v, entry: LogEntry, path: str | os.PathLike, gap_s: float = 0.1
         if m is None:
             if now - last_new > timeout_s:
                 v.conn.mav.log_request_end_send(*_target(v))
-                raise LogTransferError(f"logs download {entry.id}: {got * DATA_LEN} of {size} bytes, "
-                                       f"then nothing for {timeout_s:g} s")
+                raise LogTransferError(
+                    f"logs download {entry.id}: {got * DATA_LEN} of {size} bytes, then nothing for {timeout_s:g} s"
+                )
             next_request()
             continue
         if m.count == 0 or m.ofs % DATA_LEN or m.ofs >= size:
@@ -132,7 +134,7 @@ def download_log(v, entry: LogEntry, path: str | os.PathLike, gap_s: float = 0.1
         k = m.ofs // DATA_LEN
         n = min(m.count, size - m.ofs)
         if not have[k]:
-            data[m.ofs:m.ofs + n] = bytes(m.data[:n])
+            data[m.ofs : m.ofs + n] = bytes(m.data[:n])
             have[k] = 1
             got += 1
             last_new = now
@@ -161,8 +163,11 @@ def erase_logs(v, timeout_s: float = 5.0) -> tuple[int, list[LogEntry]]:
 # ---------------------------------------------------------------------- the command line
 def add_parser(actions) -> None:
     """``logs`` under ``ppc-mav gcs``."""
-    logs = actions.add_parser("logs", help="list, download or erase the vehicle's onboard logs (.ulg)",
-                              description="The MAVLink log protocol (LOG_REQUEST_LIST/DATA/END, LOG_ERASE).")
+    logs = actions.add_parser(
+        "logs",
+        help="list, download or erase the vehicle's onboard logs (.ulg)",
+        description="The MAVLink log protocol (LOG_REQUEST_LIST/DATA/END, LOG_ERASE).",
+    )
     la = logs.add_subparsers(dest="logs_action", required=True, metavar="list|download|erase")
     la.add_parser("list", help="print id, date (UTC), size of every log")
     dl = la.add_parser("download", help="download one log ('latest' for the last)")
@@ -189,8 +194,9 @@ def run(v, args) -> int:
             try:
                 entry = entries[int(args.id)]
             except (ValueError, IndexError):
-                raise LogTransferError(f"logs download: no log {args.id!r} (ids 0..{len(entries) - 1}, or latest)") \
-                    from None
+                raise LogTransferError(
+                    f"logs download: no log {args.id!r} (ids 0..{len(entries) - 1}, or latest)"
+                ) from None
         stamp = entry.date.replace(":", "-") if entry.time_utc else "nodate"
         out = Path(args.out) if args.out else Path(args.out_dir) / f"log_{entry.id}_{stamp}.ulg"
         t0 = time.monotonic()
@@ -204,8 +210,9 @@ def run(v, args) -> int:
         dt = max(time.monotonic() - t0, 1e-9)
         if show:
             print(file=sys.stderr)
-        print(f"log {entry.id}: {entry.size_bytes} bytes to {out} in {dt:.1f} s "
-              f"({entry.size_bytes / dt / 1e3:.0f} kB/s)")
+        print(
+            f"log {entry.id}: {entry.size_bytes} bytes to {out} in {dt:.1f} s ({entry.size_bytes / dt / 1e3:.0f} kB/s)"
+        )
         return 0
     had, left = erase_logs(v)
     kept = f"; kept {len(left)} (the log being written)" if left else ""

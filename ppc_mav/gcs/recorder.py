@@ -63,9 +63,19 @@ class _ParamRequest:
     answered: bool = False
 
 
-def record(url_listen: tuple[str, int], path, append: bool = False, duration_s: float | None = None,
-           request_params: bool = True, stop=lambda: False, *, status_every_s: float = 5.0,
-           flush_interval_s: float = 1.0, out=sys.stderr, signing_key: bytes | None = None) -> RecordSummary:
+def record(
+    url_listen: tuple[str, int],
+    path,
+    append: bool = False,
+    duration_s: float | None = None,
+    request_params: bool = True,
+    stop=lambda: False,
+    *,
+    status_every_s: float = 5.0,
+    flush_interval_s: float = 1.0,
+    out=sys.stderr,
+    signing_key: bytes | None = None,
+) -> RecordSummary:
     """Record until ``stop()`` is true or ``duration_s`` wall seconds have passed.
 
     Binds UDP ``url_listen`` first (so a port in use fails before an existing
@@ -109,14 +119,22 @@ def record(url_listen: tuple[str, int], path, append: bool = False, duration_s: 
                         summary.systems.add(sysid)
                         if msgid == MSG_PARAM_VALUE and sysid in requests:
                             requests[sysid].answered = True
-                        elif (request_params and msgid == MSG_HEARTBEAT and compid == AUTOPILOT_COMPONENT
-                              and sysid not in requests and codec.parse_datagram(frame)):
+                        elif (
+                            request_params
+                            and msgid == MSG_HEARTBEAT
+                            and compid == AUTOPILOT_COMPONENT
+                            and sysid not in requests
+                            and codec.parse_datagram(frame)
+                        ):
                             # parsed only to see the CRC is good before answering
                             requests[sysid] = _ParamRequest((addr[0], addr[1]))
             now = time.monotonic()
             for sysid, req in requests.items():
-                if not req.answered and req.attempts < PARAM_ATTEMPTS and (
-                        req.attempts == 0 or now - req.sent_s >= PARAM_RETRY_S):
+                if (
+                    not req.answered
+                    and req.attempts < PARAM_ATTEMPTS
+                    and (req.attempts == 0 or now - req.sent_s >= PARAM_RETRY_S)
+                ):
                     frame = codec.encode(codec.mav.param_request_list_encode(sysid, AUTOPILOT_COMPONENT))
                     link.send(frame, to=req.target)
                     writer.write(tlog.stamp_us(time.time(), tlog.LINK_SENT), frame)
@@ -125,8 +143,12 @@ def record(url_listen: tuple[str, int], path, append: bool = False, duration_s: 
             writer.maybe_flush(now)
             if now - last_status >= status_every_s:
                 rate = (writer.records - records_at_status) / (now - last_status)
-                print(f"ppc-mav log: {writer.records} records, {writer.bytes / 1e3:.1f} kB, {rate:.0f} msg/s, "
-                      f"systems {sorted(summary.systems)}", file=out, flush=True)
+                print(
+                    f"ppc-mav log: {writer.records} records, {writer.bytes / 1e3:.1f} kB, {rate:.0f} msg/s, "
+                    f"systems {sorted(summary.systems)}",
+                    file=out,
+                    flush=True,
+                )
                 last_status, records_at_status = now, writer.records
     finally:
         summary.records, summary.bytes = writer.records, writer.bytes
@@ -152,12 +174,23 @@ def parse_listen(text: str) -> tuple[str, int]:
 
 def _add_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="FLIGHT.tlog", help="the telemetry log to write")
-    p.add_argument("--listen", type=parse_listen, default=DEFAULT_LISTEN, metavar="HOST:PORT",
-                   help="UDP address the vehicle sends to (default: 0.0.0.0:14550, MAVProxy's udpin)")
-    p.add_argument("--instance", type=int, default=0, metavar="N",
-                   help="add N to the listen port: instance N's vehicle sends to 14550 + N")
-    p.add_argument("--append", action="store_true",
-                   help="keep an existing log and add to it (a torn last record is cut off first)")
+    p.add_argument(
+        "--listen",
+        type=parse_listen,
+        default=DEFAULT_LISTEN,
+        metavar="HOST:PORT",
+        help="UDP address the vehicle sends to (default: 0.0.0.0:14550, MAVProxy's udpin)",
+    )
+    p.add_argument(
+        "--instance",
+        type=int,
+        default=0,
+        metavar="N",
+        help="add N to the listen port: instance N's vehicle sends to 14550 + N",
+    )
+    p.add_argument(
+        "--append", action="store_true", help="keep an existing log and add to it (a torn last record is cut off first)"
+    )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S wall-clock seconds")
     p.add_argument("--no-params", action="store_true", help="do not request the parameter list")
     p.add_argument("--signing-key", metavar="FILE", help="sign the parameter requests with this 32-byte MAVLink 2 key")
@@ -165,10 +198,13 @@ def _add_options(p: argparse.ArgumentParser) -> None:
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``log`` subcommand to the ``ppc-mav`` parser's subparsers."""
-    p = subparsers.add_parser("log", help="record a vehicle's telemetry to a .tlog",
-                              description="Listen where the vehicle sends (like MAVProxy's udpin), write every "
-                                          "frame to a .tlog that pymavlink, mavlogdump.py and MAVProxy read, and "
-                                          "request the parameters once. Ctrl-C or SIGTERM closes the log cleanly.")
+    p = subparsers.add_parser(
+        "log",
+        help="record a vehicle's telemetry to a .tlog",
+        description="Listen where the vehicle sends (like MAVProxy's udpin), write every "
+        "frame to a .tlog that pymavlink, mavlogdump.py and MAVProxy read, and "
+        "request the parameters once. Ctrl-C or SIGTERM closes the log cleanly.",
+    )
     _add_options(p)
     p.set_defaults(func=_cmd_log)
     return p
@@ -196,16 +232,26 @@ def _cmd_log(args) -> int:
             return 2
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        summary = record((host, port), args.out, append=args.append, duration_s=args.duration,
-                         request_params=not args.no_params, stop=lambda: bool(stopping), signing_key=key)
+        summary = record(
+            (host, port),
+            args.out,
+            append=args.append,
+            duration_s=args.duration,
+            request_params=not args.no_params,
+            stop=lambda: bool(stopping),
+            signing_key=key,
+        )
     except (OSError, ValueError) as exc:
         print(f"ppc-mav log: {exc}", file=sys.stderr)
         return 2
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
-    print(f"ppc-mav log: stopped, wrote {summary.records} records ({summary.bytes / 1e3:.1f} kB) from "
-          f"{summary.datagrams} datagrams in {summary.seconds:.1f} s to {summary.path}", file=sys.stderr)
+    print(
+        f"ppc-mav log: stopped, wrote {summary.records} records ({summary.bytes / 1e3:.1f} kB) from "
+        f"{summary.datagrams} datagrams in {summary.seconds:.1f} s to {summary.path}",
+        file=sys.stderr,
+    )
     return 0
 
 

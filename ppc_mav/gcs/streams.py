@@ -110,8 +110,7 @@ def sine(amplitude_rad, frequency_hz, thrust: float | None = None, offset_rad=(0
     _check_angles("offset_rad", c)
     if any(v < 0.0 for v in f):
         raise ValueError(f"frequency_hz: must be >= 0, got {f}")
-    ref = SumOfSines(amplitude=tuple((v,) for v in a), frequency_rad_s=tuple((2.0 * math.pi * v,) for v in f),
-                     offset=c)
+    ref = SumOfSines(amplitude=tuple((v,) for v in a), frequency_rad_s=tuple((2.0 * math.pi * v,) for v in f), offset=c)
     return ReferenceStream(ref, thrust)
 
 
@@ -208,8 +207,9 @@ def parse_csv(text: str, path="<text>") -> Table:
         if header is None:
             header = tuple(cells)
             if header not in (CSV_COLUMNS, CSV_COLUMNS + (CSV_THRUST,)):
-                raise TrajectoryFileError(path, line, f"header must be {','.join(CSV_COLUMNS)}[,{CSV_THRUST}], "
-                                                      f"got {','.join(cells)}")
+                raise TrajectoryFileError(
+                    path, line, f"header must be {','.join(CSV_COLUMNS)}[,{CSV_THRUST}], got {','.join(cells)}"
+                )
             continue
         if len(cells) != len(header):
             raise TrajectoryFileError(path, line, f"{len(cells)} columns, the header has {len(header)}")
@@ -245,7 +245,9 @@ def load_csv(path) -> Table:
     try:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise TrajectoryFileError(path, 0, f"cannot read: {exc.strerror if isinstance(exc, OSError) else exc}") from None
+        raise TrajectoryFileError(
+            path, 0, f"cannot read: {exc.strerror if isinstance(exc, OSError) else exc}"
+        ) from None
     return parse_csv(text, path)
 
 

@@ -29,8 +29,16 @@ import struct
 from pathlib import Path
 
 from ..mavlink.frames import (  # noqa: F401  (re-exported: the tlog API)
-    CRC_LEN, HEADER_LEN_V1, HEADER_LEN_V2, IFLAG_SIGNED, MAGIC_V1, MAGIC_V2, MAX_FRAME_LEN, SIGNATURE_LEN,
-    frame_length, split_frames,
+    CRC_LEN,
+    HEADER_LEN_V1,
+    HEADER_LEN_V2,
+    IFLAG_SIGNED,
+    MAGIC_V1,
+    MAGIC_V2,
+    MAX_FRAME_LEN,
+    SIGNATURE_LEN,
+    frame_length,
+    split_frames,
 )
 
 STAMP_LEN = 8
@@ -76,7 +84,7 @@ def scan(data: bytes) -> tuple[list[tuple[int, bytes]], int]:
         if n is None:
             break
         (stamp,) = _STAMP.unpack_from(data, off)
-        records.append((stamp, bytes(data[off + STAMP_LEN:off + STAMP_LEN + n])))
+        records.append((stamp, bytes(data[off + STAMP_LEN : off + STAMP_LEN + n])))
         off += STAMP_LEN + n
     return records, off
 
@@ -134,14 +142,17 @@ class TlogWriter:
         records, good = scan(data)
         tail = data[good:]
         if data and not records:
-            raise ValueError(f"{self.path} does not look like a tlog (no whole record in {len(data)} bytes); "
-                             "not appending to it")
+            raise ValueError(
+                f"{self.path} does not look like a tlog (no whole record in {len(data)} bytes); not appending to it"
+            )
         # One torn record is what a kill leaves; zeros are blocks the file
         # system allocated but never wrote before a power loss. Anything else
         # means damage inside the log, and cutting there would destroy the rest.
         if len(tail) > MAX_RECORD_LEN and tail.count(0) != len(tail):
-            raise ValueError(f"{self.path} is damaged at byte {good} ({len(tail)} bytes follow the last whole "
-                             "record, more than one torn record); not appending to it")
+            raise ValueError(
+                f"{self.path} is damaged at byte {good} ({len(tail)} bytes follow the last whole "
+                "record, more than one torn record); not appending to it"
+            )
         if tail:
             os.ftruncate(self._fd, good)
             os.fsync(self._fd)

@@ -26,8 +26,17 @@ from ppc_mav.autopilot import modes
 from ppc_mav.autopilot.telemetry import INTERNALS
 
 AXES = ("roll", "pitch", "yaw")
-_STATES = {0: "UNINIT", 1: "BOOT", 2: "CALIBRATING", 3: "STANDBY", 4: "ACTIVE", 5: "CRITICAL", 6: "EMERGENCY",
-           7: "POWEROFF", 8: "TERMINATION"}
+_STATES = {
+    0: "UNINIT",
+    1: "BOOT",
+    2: "CALIBRATING",
+    3: "STANDBY",
+    4: "ACTIVE",
+    5: "CRITICAL",
+    6: "EMERGENCY",
+    7: "POWEROFF",
+    8: "TERMINATION",
+}
 ARMED_FLAG = 128  #: MAV_MODE_FLAG_SAFETY_ARMED
 _WATCHED = ("HEARTBEAT", "DEBUG_FLOAT_ARRAY", "STATUSTEXT", "NAMED_VALUE_FLOAT")
 
@@ -134,9 +143,15 @@ def render(state: WatchState, width: int = 100, height: int = 50):
     from rich.text import Text
 
     armed = Text("ARMED", style="bold red") if state.armed else Text("DISARMED", style="green")
-    head = Text.assemble("mode ", (state.mode, "bold"), "  ", armed, "  status ",
-                         (state.system_status, "bold red" if state.failsafe else "bold"),
-                         f"  heartbeats {state.heartbeats}")
+    head = Text.assemble(
+        "mode ",
+        (state.mode, "bold"),
+        "  ",
+        armed,
+        "  status ",
+        (state.system_status, "bold red" if state.failsafe else "bold"),
+        f"  heartbeats {state.heartbeats}",
+    )
     if state.failsafe:
         head.append("  FAILSAFE", style="bold white on red")
     parts = [head]
@@ -144,8 +159,12 @@ def render(state: WatchState, width: int = 100, height: int = 50):
         parts.append(Text(f"last: {state.last_failsafe}", style="red"))
     last = state.samples[-1] if state.samples else None
     if last is None or not _finite(last.get("chi_lower", 0)):
-        parts.append(Text("no PPC flight in view: waiting for DEBUG_FLOAT_ARRAY 'PPC' with finite bounds "
-                          "(armed, PPC law active)", style="yellow"))
+        parts.append(
+            Text(
+                "no PPC flight in view: waiting for DEBUG_FLOAT_ARRAY 'PPC' with finite bounds (armed, PPC law active)",
+                style="yellow",
+            )
+        )
     else:
         table = Table(box=None, pad_edge=False)
         for col in ("axis", "e [deg]", "lower", "upper", "margin", "obs est", "u", "at bound"):
@@ -156,30 +175,51 @@ def render(state: WatchState, width: int = 100, height: int = 50):
             mstyle = "red" if margin < 0.1 else ("yellow" if margin < 0.3 else "green")
             u, v = last.get("u", j), last.get("v", j)
             at_bound = "yes" if (_finite(u) and _finite(v) and abs(v) > abs(u) + 1e-9) else "no"
-            table.add_row(name, _deg(last.get("e", j)), _deg(last.get("chi_lower", j)), _deg(last.get("chi_upper", j)),
-                          Text(f"{margin:.3f}", style=mstyle), f"{last.get('delta_hat', j):+.4g}", f"{u:+.4g}",
-                          at_bound)
+            table.add_row(
+                name,
+                _deg(last.get("e", j)),
+                _deg(last.get("chi_lower", j)),
+                _deg(last.get("chi_upper", j)),
+                Text(f"{margin:.3f}", style=mstyle),
+                f"{last.get('delta_hat', j):+.4g}",
+                f"{u:+.4g}",
+                at_bound,
+            )
         parts.append(table)
         sat = "-" if state.sat_fraction is None else f"{100 * state.sat_fraction:.0f}%"
-        parts.append(Text(f"t = {last.t:.2f} s   min margin {min(1 - abs(last.get('z1', j)) for j in range(3)):.3f}"
-                          f"   channels at the bound {sat}"))
+        parts.append(
+            Text(
+                f"t = {last.t:.2f} s   min margin {min(1 - abs(last.get('z1', j)) for j in range(3)):.3f}"
+                f"   channels at the bound {sat}"
+            )
+        )
         cw = max(20, width - 14)
         # header, table and footer take about 13 rows; each chart 2 rows of frame
         chart_rows = max(3, min(9, (height - 13) // 3 - 2))
         for j, name in enumerate(AXES):
             rows = chart(state.samples, j, cw, chart_rows)
-            parts.append(Panel("\n".join(rows), title=f"{name}: e (*) within chi_lower..chi_upper (-), "
-                               f"last {state.window_s:g} s", title_align="left", width=cw + 4, padding=(0, 1)))
+            parts.append(
+                Panel(
+                    "\n".join(rows),
+                    title=f"{name}: e (*) within chi_lower..chi_upper (-), last {state.window_s:g} s",
+                    title_align="left",
+                    width=cw + 4,
+                    padding=(0, 1),
+                )
+            )
     if state.texts:
         parts.append(Text("\n".join(f"> {t}" for t in state.texts), style="dim"))
     return Group(*parts)
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("watch", help="live view of the funnel, margin, observer, saturation and mode (terminal UI)",
-                       description="Watch a flying vehicle from its ground link: per axis the error against its "
-                                   "prescribed bounds, the margin, observer estimate, saturation, mode, armed state "
-                                   "and failsafes. Needs the 'watch' extra (rich).")
+    p = sub.add_parser(
+        "watch",
+        help="live view of the funnel, margin, observer, saturation and mode (terminal UI)",
+        description="Watch a flying vehicle from its ground link: per axis the error against its "
+        "prescribed bounds, the margin, observer estimate, saturation, mode, armed state "
+        "and failsafes. Needs the 'watch' extra (rich).",
+    )
     p.add_argument("--url", help="pymavlink URL to listen on (default: udpin:0.0.0.0:14550+N)")
     p.add_argument("--instance", type=int, help="vehicle instance N (ground port 14550+N)")
     p.add_argument("--window", type=float, default=10.0, help="seconds of history in the charts (default 10)")
@@ -212,7 +252,12 @@ def main(args) -> int:
     state.feed(v.heartbeat)
     end = math.inf if args.seconds is None else time.monotonic() + args.seconds
     try:
-        with v, Live(render(state, console.width, console.height), console=console, screen=True, auto_refresh=False) as live:
+        with (
+            v,
+            Live(
+                render(state, console.width, console.height), console=console, screen=True, auto_refresh=False
+            ) as live,
+        ):
             next_draw = 0.0
             while time.monotonic() < end:
                 m = v.wait_for(_WATCHED, timeout_s=0.05)

@@ -33,8 +33,11 @@ from .layout import (
 
 _offsets = inline(state_offsets)
 # the (2, 3) fields of Diagnostics in the output block (layout.OUT_ROWS)
-_Z, _DELTA_HAT, _W_NORM = (slice(OUT.z1, OUT.z2 + 1), slice(OUT.nan_1, OUT.delta_hat + 1),
-                           slice(OUT.nan_2, OUT.w_norm + 1))
+_Z, _DELTA_HAT, _W_NORM = (
+    slice(OUT.z1, OUT.z2 + 1),
+    slice(OUT.nan_1, OUT.delta_hat + 1),
+    slice(OUT.nan_2, OUT.w_norm + 1),
+)
 
 
 @scalar_kernel
@@ -70,27 +73,29 @@ def ppc_step(P, sc, centres, state, t, x, ref, scratch, out):
             act = math.exp(-(d0 * d0 + d1 * d1) / (cw * cw))  # observer.rbf, eq. (11)
             scratch[a, q] = act
             nn += state[WW + a * k + q] * act
-        out[OUT.delta_hat, a] = L.disturbance_estimate(nn, s, P[AXIS.nu, a], theta, P[AXIS.k0, a], alpha,
-                                                       L.tanh, L.sig)
+        out[OUT.delta_hat, a] = L.disturbance_estimate(nn, s, P[AXIS.nu, a], theta, P[AXIS.k0, a], alpha, L.tanh, L.sig)
     # the law, per axis: funnel, step 1 in closed form, the last step
     tau = t - state[T0]
     zz = zw = zbz = 0.0
     for a in range(3):
-        lo, hi, lo_d, hi_d, lo_dd, hi_dd = L.bounds(tau, P[AXIS.rho0, a], P[AXIS.rho_inf, a], P[AXIS.decay, a],
-                                                    state[CL + a], state[CU + a], L.exp)
+        lo, hi, lo_d, hi_d, lo_dd, hi_dd = L.bounds(
+            tau, P[AXIS.rho0, a], P[AXIS.rho_inf, a], P[AXIS.decay, a], state[CL + a], state[CU + a], L.exp
+        )
         width = hi - lo
         e = x[a] - ref[0, a]
         z1 = L.transform(e, lo, hi)
         k1 = P[AXIS.k1, a]
         alpha1 = L.virtual_control_first(0.0, 0.0, ref[1, a], z1, L.iota(e, lo, hi, lo_d, hi_d), width, k1)
-        _, alpha1_rate = L.first_step_rates(x[3 + a], 0.0, ref[1, a], ref[2, a], z1, width, hi_d - lo_d,
-                                            hi_dd - lo_dd, lo_d + hi_d, lo_dd + hi_dd, k1)
+        _, alpha1_rate = L.first_step_rates(
+            x[3 + a], 0.0, ref[1, a], ref[2, a], z1, width, hi_d - lo_d, hi_dd - lo_dd, lo_d + hi_d, lo_dd + hi_dd, k1
+        )
         gam = state[GM + a]
         z2 = L.last_error(x[3 + a], alpha1, gam, gamma_in_error)
         b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
         f2 = L.known_drift_axis(x[3 + b0], x[3 + b1], P[AXIS.m_drift, a])
-        w = L.last_step(L.first_step_coupling(z1, width), P[AXIS.k2, a], z2, f2, out[OUT.delta_hat, a],
-                        alpha1_rate, gam, saturated)
+        w = L.last_step(
+            L.first_step_coupling(z1, width), P[AXIS.k2, a], z2, f2, out[OUT.delta_hat, a], alpha1_rate, gam, saturated
+        )
         out[OUT.e, a], out[OUT.lower, a], out[OUT.upper, a] = e, lo, hi
         out[OUT.z1, a], out[OUT.z2, a], out[OUT.v, a] = z1, z2, w  # v holds w until the final law
         dz, dw, db = L.projection_terms(z2, w, P[AXIS.m_gain, a])
@@ -233,14 +238,15 @@ class CompiledPPC:
             rows = self.out.copy()
             return rows[OUT.u], st, self._diagnostics(rows)
         rows = self.out.copy()
-        rows[OUT.z1:OUT.u + 1] = np.nan
+        rows[OUT.z1 : OUT.u + 1] = np.nan
         rows[OUT.e], rows[OUT.gamma] = xs[:3] - ref[0], st.gam
         return rows[OUT.u], state, self._diagnostics(rows)
 
     def _diagnostics(self, r: np.ndarray):
         """The :class:`~ppc_mav.control.ppc.Diagnostics` of an output block: views of ``r``."""
-        return self._Diagnostics(r[OUT.e], r[OUT.lower], r[OUT.upper], r[_Z], r[_DELTA_HAT], r[_W_NORM], r[OUT.v],
-                                 r[OUT.u], r[OUT.gamma])
+        return self._Diagnostics(
+            r[OUT.e], r[OUT.lower], r[OUT.upper], r[_Z], r[_DELTA_HAT], r[_W_NORM], r[OUT.v], r[OUT.u], r[OUT.gamma]
+        )
 
     def step_into(self, state: CompiledPPCState, t: float, x: np.ndarray, ref: np.ndarray) -> bool:
         """:meth:`step` in place: ``state`` advances to ``t`` and the outputs
@@ -252,8 +258,9 @@ class CompiledPPC:
         """
         if x.shape != (6,) or ref.shape != (3, 3):
             raise ValueError(f"step_into takes x of shape (6,) and ref of shape (3, 3), got {x.shape} and {ref.shape}")
-        return _step_in_place(self.P, self.sc, self.centres, state.buf, float(t), x, ref, self._scratch, self.out,
-                              self._saved)
+        return _step_in_place(
+            self.P, self.sc, self.centres, state.buf, float(t), x, ref, self._scratch, self.out, self._saved
+        )
 
     def snapshot(self, state: CompiledPPCState, x: np.ndarray, ref: np.ndarray):
         """The diagnostics of the last successful :meth:`step_into` (a copy)."""

@@ -33,7 +33,7 @@ except ImportError:  # pragma: no cover - the compiled engine is then unavailabl
 
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
-_INV_LN2 = 1.44269504088896338700e+00
+_INV_LN2 = 1.44269504088896338700e00
 _MAGIC = 6755399441055744.0  # 1.5 * 2**52: adding it rounds to an integer held in the low mantissa bits
 _MAGIC_BITS = 0x4338000000000000
 _SQRT2 = 1.4142135623730951
@@ -41,22 +41,28 @@ _TINY = 2.2250738585072014e-308  # smallest normal double
 _EXP_LO, _EXP_HI = -708.0, 709.0
 
 if numba is not None:
+
     @intrinsic
     def _i2f(typingctx, src):
         """The float64 whose bits are the int64 ``src``."""
+
         def codegen(context, builder, signature, args):
             return builder.bitcast(args[0], context.get_value_type(types.float64))
+
         return types.float64(types.int64), codegen
 
     @intrinsic
     def _f2i(typingctx, src):
         """The int64 holding the bits of the float64 ``src``."""
+
         def codegen(context, builder, signature, args):
             return builder.bitcast(args[0], context.get_value_type(types.int64))
+
         return types.int64(types.float64), codegen
 
     _inline = numba.njit(inline="always", cache=True)
 else:  # pragma: no cover
+
     def _inline(f):
         return f
 
@@ -72,10 +78,46 @@ def vexp(x):
     kf = xc * _INV_LN2 + _MAGIC
     n = kf - _MAGIC  # round(x / ln 2), exactly
     r = (xc - n * _LN2_HI) - n * _LN2_LO  # |r| <= ln2 / 2
-    p = 1.0 + r * (1.0 + r * (0.5 + r * (1.6666666666666666e-01 + r * (4.1666666666666664e-02
-        + r * (8.3333333333333332e-03 + r * (1.3888888888888889e-03 + r * (1.9841269841269841e-04
-        + r * (2.4801587301587302e-05 + r * (2.7557319223985893e-06 + r * (2.7557319223985888e-07
-        + r * (2.5052108385441720e-08 + r * 2.0876756987868100e-09)))))))))))
+    p = 1.0 + r * (
+        1.0
+        + r
+        * (
+            0.5
+            + r
+            * (
+                1.6666666666666666e-01
+                + r
+                * (
+                    4.1666666666666664e-02
+                    + r
+                    * (
+                        8.3333333333333332e-03
+                        + r
+                        * (
+                            1.3888888888888889e-03
+                            + r
+                            * (
+                                1.9841269841269841e-04
+                                + r
+                                * (
+                                    2.4801587301587302e-05
+                                    + r
+                                    * (
+                                        2.7557319223985893e-06
+                                        + r
+                                        * (
+                                            2.7557319223985888e-07
+                                            + r * (2.5052108385441720e-08 + r * 2.0876756987868100e-09)
+                                        )
+                                    )
+                                )
+                            )
+                        )
+                    )
+                )
+            )
+        )
+    )
     y = p * _i2f((_f2i(kf) - _MAGIC_BITS + 1023) << 52)
     y = 0.0 if x < _EXP_LO else y
     return x if x != x else y  # noqa: PLR0124 - NaN test that vectorises
@@ -94,8 +136,27 @@ def vlog(x):
     ef = float(e) + (1.0 if big else 0.0) - (54.0 if small else 0.0)
     s = (m - 1.0) / (m + 1.0)  # |s| <= 0.1716
     s2 = s * s
-    q = s2 * (1.0 / 3.0 + s2 * (1.0 / 5.0 + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0 + s2 * (1.0 / 11.0
-        + s2 * (1.0 / 13.0 + s2 * (1.0 / 15.0 + s2 * (1.0 / 17.0 + s2 * (1.0 / 19.0 + s2 * (1.0 / 21.0))))))))))
+    q = s2 * (
+        1.0 / 3.0
+        + s2
+        * (
+            1.0 / 5.0
+            + s2
+            * (
+                1.0 / 7.0
+                + s2
+                * (
+                    1.0 / 9.0
+                    + s2
+                    * (
+                        1.0 / 11.0
+                        + s2
+                        * (1.0 / 13.0 + s2 * (1.0 / 15.0 + s2 * (1.0 / 17.0 + s2 * (1.0 / 19.0 + s2 * (1.0 / 21.0)))))
+                    )
+                )
+            )
+        )
+    )
     y = ef * _LN2_HI + (2.0 * s + (2.0 * s * q + ef * _LN2_LO))
     y = -math.inf if x == 0.0 else y
     y = math.nan if x < 0.0 else y

@@ -46,11 +46,13 @@ def block_width(n: int, threads: int) -> int:
     narrower when there are not. A vehicle's results do not depend on it."""
     return max(1, min(LANES, -(-n // max(1, threads))))
 
+
 # Columns of the per-vehicle metric accumulators.
 M_SAMPLES, M_VIOLATIONS, M_FIRST_VIOLATION, M_WINDOW, M_WINDOW_T0, M_WINDOW_T1, M_DIVERGED = range(7)
 M_SCALARS = 7
 A_MARGIN, A_SUM_E2, A_MAX_E, A_MAX_U, A_MAX_V, A_SATURATED, A_TV, A_LAST_U = range(8)
 A_COLUMNS = 8
+
 
 @_kernel
 def sine_tables(r_w, r_p, d_w, d_p, steps, dt, substeps, rsn, rcs, dsn):
@@ -247,15 +249,29 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch):
                     acc3[b] += wq * sq
                     Wr[a, q, b] = law.weight_rate(P[AXIS.learn, a, b], sq, s[a, b], P[AXIS.kappa, a, b], wq)
         for b in range(nb):
-            dh[a, b] = law.disturbance_estimate(acc3[b], s[a, b], P[AXIS.nu, a, b], sc[SCALAR.tanh_width, b],
-                                                P[AXIS.k0, a, b], sc[SCALAR.alpha, b], vtanh, law.vsig)
+            dh[a, b] = law.disturbance_estimate(
+                acc3[b],
+                s[a, b],
+                P[AXIS.nu, a, b],
+                sc[SCALAR.tanh_width, b],
+                P[AXIS.k0, a, b],
+                sc[SCALAR.alpha, b],
+                vtanh,
+                law.vsig,
+            )
     # the law: funnel, step 1 in closed form, the last step
     for a in range(3):
         b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
         for b in range(nb):
-            lo_, hi_, lo_d, hi_d, lo_dd, hi_dd = law.bounds(t, P[AXIS.rho0, a, b], P[AXIS.rho_inf, a, b],
-                                                            P[AXIS.decay, a, b], P[AXIS.c_lower, a, b],
-                                                            P[AXIS.c_upper, a, b], vexp)
+            lo_, hi_, lo_d, hi_d, lo_dd, hi_dd = law.bounds(
+                t,
+                P[AXIS.rho0, a, b],
+                P[AXIS.rho_inf, a, b],
+                P[AXIS.decay, a, b],
+                P[AXIS.c_lower, a, b],
+                P[AXIS.c_upper, a, b],
+                vexp,
+            )
             lo[a, b], hi[a, b] = lo_, hi_
             width = hi_ - lo_
             e = x[a, b] - yd[a, b]
@@ -263,13 +279,32 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch):
             z1[a, b] = zq
             kk = P[AXIS.k1, a, b]
             alpha1 = law.virtual_control_first(0.0, 0.0, yd1[a, b], zq, law.iota(e, lo_, hi_, lo_d, hi_d), width, kk)
-            _, alpha1_rate = law.first_step_rates(x[3 + a, b], 0.0, yd1[a, b], yd2[a, b], zq, width, hi_d - lo_d,
-                                                  hi_dd - lo_dd, lo_d + hi_d, lo_dd + hi_dd, kk)
+            _, alpha1_rate = law.first_step_rates(
+                x[3 + a, b],
+                0.0,
+                yd1[a, b],
+                yd2[a, b],
+                zq,
+                width,
+                hi_d - lo_d,
+                hi_dd - lo_dd,
+                lo_d + hi_d,
+                lo_dd + hi_dd,
+                kk,
+            )
             zn = law.last_error(x[3 + a, b], alpha1, gam[a, b], sc[SCALAR.gamma_in_error, b] > 0.5)
             z2[a, b] = zn
             fn = law.known_drift_axis(x[3 + b0, b], x[3 + b1, b], P[AXIS.m_drift, a, b])
-            w[a, b] = law.last_step(law.first_step_coupling(zq, width), P[AXIS.k2, a, b], zn, fn, dh[a, b],
-                                    alpha1_rate, gam[a, b], sc[SCALAR.saturated, b] > 0.5)
+            w[a, b] = law.last_step(
+                law.first_step_coupling(zq, width),
+                P[AXIS.k2, a, b],
+                zn,
+                fn,
+                dh[a, b],
+                alpha1_rate,
+                gam[a, b],
+                sc[SCALAR.saturated, b] > 0.5,
+            )
     for b in range(nb):
         zz0, zw0, zb0 = law.projection_terms(z2[0, b], w[0, b], P[AXIS.m_gain, 0, b])
         zz1, zw1, zb1 = law.projection_terms(z2[1, b], w[1, b], P[AXIS.m_gain, 1, b])
@@ -349,8 +384,13 @@ def _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metr
     lo, hi = np.zeros((3, nb)), np.zeros((3, nb))
     yd, yd1, yd2 = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
     acc3, ratio = np.zeros(nb), np.zeros(nb)
-    k1, k2, k3, k4, tmp = (np.zeros((6, nb)), np.zeros((6, nb)), np.zeros((6, nb)), np.zeros((6, nb)),
-                           np.zeros((6, nb)))
+    k1, k2, k3, k4, tmp = (
+        np.zeros((6, nb)),
+        np.zeros((6, nb)),
+        np.zeros((6, nb)),
+        np.zeros((6, nb)),
+        np.zeros((6, nb)),
+    )
     d0, d1, d2 = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
     grid, ref = (c0, c1), (yd, yd1, yd2)
     obs = (xhat, xhr, W, Wr, gam, gamr, tprev)
@@ -384,8 +424,7 @@ def _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metr
         for b in range(nb):
             c = 0.0
             for a in range(3):
-                c += ((u[a, b] - u[a, b]) + (v[a, b] - v[a, b]) + (x[a, b] - x[a, b])
-                      + (x[3 + a, b] - x[3 + a, b]))
+                c += (u[a, b] - u[a, b]) + (v[a, b] - v[a, b]) + (x[a, b] - x[a, b]) + (x[3 + a, b] - x[3 + a, b])
             check[b] = c
         for b in range(real):
             if live[b] > 0.0 and check[b] != 0.0:
@@ -416,8 +455,10 @@ def _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metr
                             acc += W[a, q, b] * W[a, q, b]
                         own[i, j, a] = math.sqrt(acc)
                         b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
-                        odt[i, j, a] = k1[3 + a, b] - (P[AXIS.m_gain, a, b] * u[a, b]
-                                                      + law.known_drift_axis(x[3 + b0, b], x[3 + b1, b], P[AXIS.m_drift, a, b]))
+                        odt[i, j, a] = k1[3 + a, b] - (
+                            P[AXIS.m_gain, a, b] * u[a, b]
+                            + law.known_drift_axis(x[3 + b0, b], x[3 + b1, b], P[AXIS.m_drift, a, b])
+                        )
             j += 1
         if k == steps:
             break

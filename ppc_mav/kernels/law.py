@@ -26,9 +26,27 @@ from . import inline
 from .lanemath import vpow
 
 #: The inner-ring functions the kernels call, compiled below under the same names.
-LAW = ("performance", "bounds", "transform", "iota", "virtual_control_first", "first_step_coupling",
-       "first_step_rates", "last_error", "last_step", "projection_terms", "projects", "final_command", "saturate",
-       "compensator_rate", "propagate", "signed_power", "disturbance_estimate", "observer_rate", "weight_rate")
+LAW = (
+    "performance",
+    "bounds",
+    "transform",
+    "iota",
+    "virtual_control_first",
+    "first_step_coupling",
+    "first_step_rates",
+    "last_error",
+    "last_step",
+    "projection_terms",
+    "projects",
+    "final_command",
+    "saturate",
+    "compensator_rate",
+    "propagate",
+    "signed_power",
+    "disturbance_estimate",
+    "observer_rate",
+    "weight_rate",
+)
 PLANT = ("known_drift_axis", "acceleration_axis")
 METRICS = ("funnel_margin", "violates", "at_bound", "variation")
 REFERENCE = ("harmonic",)
@@ -68,7 +86,7 @@ def tanh(x):
 
 @inline
 def _pow(x, a):
-    return x ** a
+    return x**a
 
 
 @inline
@@ -86,6 +104,3 @@ def sig(s, a):
 def vsig(s, a):
     """sig^a(s) with :func:`.lanemath.vpow`."""
     return signed_power(s, a, vpow, _sign)  # noqa: F821 - compiled above
-
-
-

@@ -27,13 +27,40 @@ def _index(name: str, names: tuple[str, ...]):
 #: ``m_*`` the controller's model (b's diagonal, f2's coefficients), ``p_*`` the plant's,
 #: ``k1, k2`` the backstepping gains, ``rho0 .. c_upper`` the funnel, ``nu .. kappa`` the
 #: observer, ``d_off``/``r_off`` the constant parts of the disturbance and the reference.
-AXIS_ROWS = ("m_gain", "m_drift", "p_gain", "k1", "k2", "rho0", "rho_inf", "decay", "c_lower", "c_upper",
-             "nu", "k0", "learn", "kappa", "p_drift", "p_gyro", "d_off", "r_off")
+AXIS_ROWS = (
+    "m_gain",
+    "m_drift",
+    "p_gain",
+    "k1",
+    "k2",
+    "rho0",
+    "rho_inf",
+    "decay",
+    "c_lower",
+    "c_upper",
+    "nu",
+    "k0",
+    "learn",
+    "kappa",
+    "p_drift",
+    "p_gyro",
+    "d_off",
+    "r_off",
+)
 AXIS = _index("AxisRow", AXIS_ROWS)
 
 #: Per-vehicle scalars, ``sc[column]``; flags are 1.0 (on) or 0.0 (off).
-SCALARS = ("alpha", "tanh_width", "centre_width", "projection", "projection_threshold", "saturated", "bound",
-           "gamma_in_error", "max_dt")
+SCALARS = (
+    "alpha",
+    "tanh_width",
+    "centre_width",
+    "projection",
+    "projection_threshold",
+    "saturated",
+    "bound",
+    "gamma_in_error",
+    "max_dt",
+)
 SCALAR = _index("Scalar", SCALARS)
 
 #: Outputs of one single-vehicle step, ``out[row, axis]``, laid out so that every
@@ -79,20 +106,34 @@ def axis_rows(params, nominal, performance=None) -> dict[str, np.ndarray]:
     model; ``performance`` instead of ``params.performance`` when given (a
     scenario's own [performance])."""
     o, f = params.observer, performance or params.performance
-    rows = {"m_gain": nominal.input_gains, "m_drift": nominal.drift_coefficients,
-            "k1": params.gains[0], "k2": params.gains[1],
-            "rho0": f.rho0, "rho_inf": f.rho_inf, "decay": f.decay_per_s,
-            "nu": o.nu, "k0": o.k0, "learn": o.learning_rate, "kappa": o.sigma_mod}
+    rows = {
+        "m_gain": nominal.input_gains,
+        "m_drift": nominal.drift_coefficients,
+        "k1": params.gains[0],
+        "k2": params.gains[1],
+        "rho0": f.rho0,
+        "rho_inf": f.rho_inf,
+        "decay": f.decay_per_s,
+        "nu": o.nu,
+        "k0": o.k0,
+        "learn": o.learning_rate,
+        "kappa": o.sigma_mod,
+    }
     return {name: np.asarray(value, dtype=float) for name, value in rows.items()}
 
 
 def scalar_row(params) -> np.ndarray:
     """The :data:`SCALARS` of a controller, in that order."""
     o, sat = params.observer, params.saturation
-    values = {"alpha": o.alpha, "tanh_width": o.tanh_width, "centre_width": o.centre_width,
-              "projection": 1.0 if params.law == "projection" else 0.0,
-              "projection_threshold": params.projection_threshold,
-              "saturated": 1.0 if sat.enabled else 0.0, "bound": sat.bound if sat.enabled else 1.0,
-              "gamma_in_error": 1.0 if (sat.enabled and sat.gamma_in_error) else 0.0,
-              "max_dt": params.max_dt_s}
+    values = {
+        "alpha": o.alpha,
+        "tanh_width": o.tanh_width,
+        "centre_width": o.centre_width,
+        "projection": 1.0 if params.law == "projection" else 0.0,
+        "projection_threshold": params.projection_threshold,
+        "saturated": 1.0 if sat.enabled else 0.0,
+        "bound": sat.bound if sat.enabled else 1.0,
+        "gamma_in_error": 1.0 if (sat.enabled and sat.gamma_in_error) else 0.0,
+        "max_dt": params.max_dt_s,
+    }
     return np.array([values[name] for name in SCALARS], dtype=float)

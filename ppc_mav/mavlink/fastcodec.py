@@ -119,9 +119,18 @@ class _Spec:
         return tuple(out)
 
 
-SPECS = {s.msgid: s for s in map(_Spec, (mavlink.MAVLink_attitude_message, mavlink.MAVLink_system_time_message,
-                                           mavlink.MAVLink_local_position_ned_message,
-                                           mavlink.MAVLink_hil_actuator_controls_message))}
+SPECS = {
+    s.msgid: s
+    for s in map(
+        _Spec,
+        (
+            mavlink.MAVLink_attitude_message,
+            mavlink.MAVLink_system_time_message,
+            mavlink.MAVLink_local_position_ned_message,
+            mavlink.MAVLink_hil_actuator_controls_message,
+        ),
+    )
+}
 _SPEC_ATT, _SPEC_TIME = SPECS[ATTITUDE], SPECS[SYSTEM_TIME]
 _SPEC_POS, _SPEC_HIL = SPECS[LOCAL_POSITION_NED], SPECS[HIL_ACTUATOR_CONTROLS]
 
@@ -154,8 +163,12 @@ class LockstepCodec:
         if payload[-1] == 0:  # MAVLink 2 drops trailing zeros, keeping at least one byte
             payload = payload.rstrip(b"\x00") or payload[:1]
         seq = mav.seq
-        body = _HEADER.pack(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent,
-                            spec.msgid & 0xFFFF, spec.msgid >> 16) + payload
+        body = (
+            _HEADER.pack(
+                len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, spec.msgid & 0xFFFF, spec.msgid >> 16
+            )
+            + payload
+        )
         mav.seq = (seq + 1) % 256
         return b"\xfd" + body + _CRC.pack(_mcrf4xx(body + spec.crc_extra))
 
@@ -196,7 +209,7 @@ class LockstepCodec:
             if spec is None:
                 return None
             crc_at = stop - CRC_LEN
-            if _mcrf4xx(data[i + 1:crc_at] + spec.crc_extra) != data[crc_at] | data[crc_at + 1] << 8:
+            if _mcrf4xx(data[i + 1 : crc_at] + spec.crc_extra) != data[crc_at] | data[crc_at + 1] << 8:
                 return None
             start = i + HEADER_LEN
             if plen >= spec.size:
@@ -232,6 +245,7 @@ class LockstepCodec:
 
 def frame_of(msg) -> Frame:
     """A pymavlink message of one of the four lockstep kinds as a :class:`Frame`."""
-    fields = tuple(tuple(v) if isinstance(v, (list, tuple)) else v
-                   for v in (getattr(msg, name) for name in msg.fieldnames))
+    fields = tuple(
+        tuple(v) if isinstance(v, (list, tuple)) else v for v in (getattr(msg, name) for name in msg.fieldnames)
+    )
     return Frame(msg.get_msgId(), msg.get_srcSystem(), msg.get_srcComponent(), fields)

@@ -61,8 +61,7 @@ def split_frames(datagram: bytes, on_incompat=None) -> list[bytes]:
     frames = []
     i, end = 0, len(datagram)
     while i < end:
-        if (on_incompat is not None and datagram[i] == MAGIC_V2 and i + 3 <= end
-                and datagram[i + 2] & ~IFLAG_SIGNED):
+        if on_incompat is not None and datagram[i] == MAGIC_V2 and i + 3 <= end and datagram[i + 2] & ~IFLAG_SIGNED:
             on_incompat()
             signed = SIGNATURE_LEN if datagram[i + 2] & IFLAG_SIGNED else 0
             i += HEADER_LEN_V2 + datagram[i + 1] + CRC_LEN + signed
@@ -71,6 +70,6 @@ def split_frames(datagram: bytes, on_incompat=None) -> list[bytes]:
         if n is None:
             i += 1
             continue
-        frames.append(bytes(datagram[i:i + n]))
+        frames.append(bytes(datagram[i : i + n]))
         i += n
     return frames

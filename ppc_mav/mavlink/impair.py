@@ -50,7 +50,7 @@ class Proxy:
         self.stop_flag = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
 
-    def start(self) -> "Proxy":
+    def start(self) -> Proxy:
         self.thread.start()
         return self
 
@@ -110,8 +110,13 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m ppc_mav.mavlink.impair", description=__doc__.splitlines()[0])
     p.add_argument("--listen", type=int, required=True, metavar="PORT", help="the proxy's UDP port on 127.0.0.1")
-    p.add_argument("--vehicle", type=_address, required=True, metavar="HOST:PORT",
-                   help="datagrams from this address go to --tool; all others go here")
+    p.add_argument(
+        "--vehicle",
+        type=_address,
+        required=True,
+        metavar="HOST:PORT",
+        help="datagrams from this address go to --tool; all others go here",
+    )
     p.add_argument("--tool", type=_address, required=True, metavar="HOST:PORT")
     p.add_argument("--loss", type=float, default=0.0)
     p.add_argument("--duplicate", type=float, default=0.0)

@@ -80,7 +80,7 @@ class StreamStore:
         self.fd = None
         self.last_sync = time.monotonic()
 
-    def load(self) -> tuple["OrderedDict[tuple[int, int, int], int]", int]:
+    def load(self) -> tuple[OrderedDict[tuple[int, int, int], int], int]:
         """(streams, floor) saved in the file, or empty ones when it does not
         exist yet; ValueError naming the file when it cannot be used."""
         streams: OrderedDict[tuple[int, int, int], int] = OrderedDict()
@@ -92,8 +92,9 @@ class StreamStore:
         if not data:
             return streams, 0
         if len(data) != self.size or data[:8] != self.MAGIC:
-            raise ValueError(f"{self.path}: not a signing stream file of this version ({len(data)} bytes); "
-                             "delete it to start over")
+            raise ValueError(
+                f"{self.path}: not a signing stream file of this version ({len(data)} bytes); delete it to start over"
+            )
         _, floor = self.HEADER.unpack_from(data)
         for i in range(self.slots):
             used, system, comp, link, stamp = self.RECORD.unpack_from(data, self.HEADER.size + i * self.RECORD.size)
@@ -104,7 +105,7 @@ class StreamStore:
     def save(self, streams, floor: int) -> None:
         buf = bytearray(self.size)
         self.HEADER.pack_into(buf, 0, self.MAGIC, floor)
-        for i, ((system, comp, link), stamp) in enumerate(list(streams.items())[-self.slots:]):
+        for i, ((system, comp, link), stamp) in enumerate(list(streams.items())[-self.slots :]):
             self.RECORD.pack_into(buf, self.HEADER.size + i * self.RECORD.size, 1, system, comp, link, stamp)
         os.pwrite(self.fd, bytes(buf), 0)
         now = time.monotonic()

@@ -15,8 +15,14 @@ import time
 
 
 class UdpEndpoint:
-    def __init__(self, local: tuple[str, int], remote: tuple[str, int] | None, *, name: str = "",
-                 accept_from: tuple[str, int] | None = None):
+    def __init__(
+        self,
+        local: tuple[str, int],
+        remote: tuple[str, int] | None,
+        *,
+        name: str = "",
+        accept_from: tuple[str, int] | None = None,
+    ):
         self.name = name or f"{local[0]}:{local[1]}"
         self.remote = remote
         self.accept_from = accept_from

@@ -21,10 +21,21 @@ from . import compiled
 from .closed_loop import axis_names, simulate
 
 #: The metrics a sweep row keeps, with per-axis entries expanded by axis name.
-SCALAR_KEYS = ("funnel_held", "diverged", "min_funnel_margin", "first_violation_s", "violation_fraction",
-               "saturation_fraction")
-PER_AXIS_KEYS = ("rms_error_rad", "max_abs_error_rad", "max_abs_u", "input_total_variation_per_s",
-                 "min_funnel_margin_per_axis")
+SCALAR_KEYS = (
+    "funnel_held",
+    "diverged",
+    "min_funnel_margin",
+    "first_violation_s",
+    "violation_fraction",
+    "saturation_fraction",
+)
+PER_AXIS_KEYS = (
+    "rms_error_rad",
+    "max_abs_error_rad",
+    "max_abs_u",
+    "input_total_variation_per_s",
+    "min_funnel_margin_per_axis",
+)
 
 
 def flatten(metrics: dict) -> dict:
@@ -153,6 +164,7 @@ def _fly_compiled(scenarios) -> list[dict]:
     if len(runs) != 1:
         raise compiled.NotCompilable("a batch must share steps, control rate, sub-steps, record_every and transient_s")
     steps, rate, substeps, every, transient = runs.pop()
-    out = compiled.run(packed, steps=steps, dt=1.0 / rate, substeps=substeps, record_every=every,
-                       record=False, transient_s=transient)
+    out = compiled.run(
+        packed, steps=steps, dt=1.0 / rate, substeps=substeps, record_every=every, record=False, transient_s=transient
+    )
     return kernel_rows(scenarios, out)

@@ -151,15 +151,17 @@ def _ppc(p, st, t, x, yd, yd1, yd2):
     nn = np.einsum("nak,nak->na", W, S)
     dh = law.disturbance_estimate(nn, s, p["nu"], p["theta"], p["k0"], p["alpha"], np.tanh, signed_power)
     # funnel (eq. 25) and step 1, PPCController._chain_two
-    lo, hi, lo_d, hi_d, lo_dd, hi_dd = law.bounds(t, p["rho0"], p["rho_inf"], p["decay"], p["c_lower"],
-                                                  p["c_upper"], np.exp)
+    lo, hi, lo_d, hi_d, lo_dd, hi_dd = law.bounds(
+        t, p["rho0"], p["rho_inf"], p["decay"], p["c_lower"], p["c_upper"], np.exp
+    )
     width = hi - lo
     e = x1 - yd
     z1 = law.transform(e, lo, hi)
     k1 = p["k1"]
     alpha1 = law.virtual_control_first(0.0, 0.0, yd1, z1, law.iota(e, lo, hi, lo_d, hi_d), width, k1)
-    _, alpha1_rate = law.first_step_rates(x2, 0.0, yd1, yd2, z1, width, hi_d - lo_d, hi_dd - lo_dd, lo_d + hi_d,
-                                          lo_dd + hi_dd, k1)
+    _, alpha1_rate = law.first_step_rates(
+        x2, 0.0, yd1, yd2, z1, width, hi_d - lo_d, hi_dd - lo_dd, lo_d + hi_d, lo_dd + hi_dd, k1
+    )
     qc = law.first_step_coupling(z1, width)
     # last step (46)-(48), or (60)-(64) with saturation
     sat, gie = p["sat"], p["gie"]
@@ -228,8 +230,15 @@ def _fly(p, out, steps, dt, substeps, every):
     x = p["x0"].copy()
     n, k_centres = x.shape[0], p["centres"].shape[1]
     zeros = np.zeros((n, 3))
-    st = (x[:, 3:].copy(), zeros.copy(), np.zeros((n, 3, k_centres)), np.zeros((n, 3, k_centres)),
-          zeros.copy(), zeros.copy(), 0.0)
+    st = (
+        x[:, 3:].copy(),
+        zeros.copy(),
+        np.zeros((n, 3, k_centres)),
+        np.zeros((n, 3, k_centres)),
+        zeros.copy(),
+        zeros.copy(),
+        0.0,
+    )
     rows = np.arange(n)  # original index of each vehicle still flying
     j = 0
     h = dt / substeps
@@ -256,8 +265,9 @@ def _fly(p, out, steps, dt, substeps, every):
             out["z"][rows, j, 1] = z2
             out["delta_hat"][rows, j] = dh
             out["w_norm"][rows, j] = np.sqrt(np.einsum("nak,nak->na", st[2], st[2]))
-            out["delta_true"][rows, j] = accel - (p["m_gain"] * u + known_drift_axis(x2[:, _B0], x2[:, _B1],
-                                                                                     p["m_drift"]))
+            out["delta_true"][rows, j] = accel - (
+                p["m_gain"] * u + known_drift_axis(x2[:, _B0], x2[:, _B1], p["m_drift"])
+            )
             j += 1
         if k == steps:
             break

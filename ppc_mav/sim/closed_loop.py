@@ -16,16 +16,16 @@ when it covers the scenario and numba is installed.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
 from sitl.integrators import zoh_step
 
 from ..analysis.timeseries import Timeseries
-from ..control import funnel
 from ..config.scenario import Scenario
+from ..control import funnel
 from . import compiled
 
 
@@ -43,8 +43,9 @@ class RunResult:
 ENGINES = ("auto", "numpy", "compiled")
 
 
-def simulate(scenario: Scenario, progress: Callable[[int, int], None] | None = None,
-             engine: str = "numpy") -> RunResult:
+def simulate(
+    scenario: Scenario, progress: Callable[[int, int], None] | None = None, engine: str = "numpy"
+) -> RunResult:
     """Fly ``scenario`` offline; ``progress(done, total)`` is called now and then.
 
     ``engine``: ``"numpy"`` (reference), ``"compiled"`` (raises
@@ -73,10 +74,15 @@ def _simulate_numpy(scenario: Scenario, progress) -> RunResult:
     rec = np.arange(0, steps + 1, run.record_every)
     nrec = rec.size
     out = {
-        "t": np.empty(nrec), "y": np.empty((nrec, m)), "yd": np.empty((nrec, m)),
-        "v": np.empty((nrec, m)), "u": np.empty((nrec, m)),
-        "z": np.empty((nrec, n, m)), "delta_hat": np.empty((nrec, n, m)),
-        "delta_true": np.empty((nrec, n, m)), "w_norm": np.empty((nrec, n, m)),
+        "t": np.empty(nrec),
+        "y": np.empty((nrec, m)),
+        "yd": np.empty((nrec, m)),
+        "v": np.empty((nrec, m)),
+        "u": np.empty((nrec, m)),
+        "z": np.empty((nrec, n, m)),
+        "delta_hat": np.empty((nrec, n, m)),
+        "delta_true": np.empty((nrec, n, m)),
+        "w_norm": np.empty((nrec, n, m)),
     }
     ref = scenario.reference
     x = np.array(scenario.initial_state, dtype=float)
@@ -143,7 +149,11 @@ def simulate_compiled(scenarios, progress=None) -> list[RunResult]:
     for i, s in enumerate(scenarios):
         j = int(out["recorded"][i])
         arrays = {
-            "t": out["t"], "y": out["y"][i], "yd": out["yd"][i], "v": out["v"][i], "u": out["u"][i],
+            "t": out["t"],
+            "y": out["y"][i],
+            "yd": out["yd"][i],
+            "v": out["v"][i],
+            "u": out["u"][i],
             "z": out["z"][i],
             "delta_hat": np.concatenate([nan_row, out["delta_hat"][i][:, None, :]], axis=1),
             "w_norm": np.concatenate([nan_row, out["w_norm"][i][:, None, :]], axis=1),
@@ -151,8 +161,15 @@ def simulate_compiled(scenarios, progress=None) -> list[RunResult]:
         }
         arrays = {k: v[:j] for k, v in arrays.items()}
         diverged = None if j == out["t"].size else float(out["t"][j])
-        results.append(RunResult(timeseries=_timeseries(s, arrays), wall_seconds=wall / len(scenarios),
-                                 steps=j - 1, diverged_at_s=diverged, engine="compiled"))
+        results.append(
+            RunResult(
+                timeseries=_timeseries(s, arrays),
+                wall_seconds=wall / len(scenarios),
+                steps=j - 1,
+                diverged_at_s=diverged,
+                engine="compiled",
+            )
+        )
     return results
 
 
@@ -161,9 +178,18 @@ def _timeseries(scenario: Scenario, out: dict) -> Timeseries:
     x0 = np.array(scenario.initial_state)[:m]
     lower, upper = scenario_bounds(scenario, out["t"], x0=x0)
     return Timeseries.from_arrays(
-        t=out["t"], y=out["y"], yd=out["yd"], chi_lower=lower, chi_upper=upper,
-        v=out["v"], u=out["u"], u_bound=np.float64(_u_bound(scenario)), z=out["z"],
-        delta_hat=out["delta_hat"], delta_true=out["delta_true"], w_norm=out["w_norm"],
+        t=out["t"],
+        y=out["y"],
+        yd=out["yd"],
+        chi_lower=lower,
+        chi_upper=upper,
+        v=out["v"],
+        u=out["u"],
+        u_bound=np.float64(_u_bound(scenario)),
+        z=out["z"],
+        delta_hat=out["delta_hat"],
+        delta_true=out["delta_true"],
+        w_norm=out["w_norm"],
         axis_names=np.array(axis_names(m)),
     )
 
@@ -173,7 +199,9 @@ def scenario_bounds(scenario: Scenario, t: np.ndarray, x0: np.ndarray):
     p = scenario.performance
     e0 = x0 - scenario.reference.derivatives(0.0, 0)[0]
     c_lower, c_upper = funnel.bound_scales(e0, np.asarray(p.sigma_lower), np.asarray(p.sigma_upper))
-    b = funnel.bounds(t[:, None], np.asarray(p.rho0), np.asarray(p.rho_inf), np.asarray(p.decay_per_s), c_lower, c_upper)
+    b = funnel.bounds(
+        t[:, None], np.asarray(p.rho0), np.asarray(p.rho_inf), np.asarray(p.decay_per_s), c_lower, c_upper
+    )
     return b.lower, b.upper
 
 

@@ -59,8 +59,7 @@ def _harmonics(rows_a, rows_w, rows_p, offset, m=3):
 
 def _reference_arrays(ref):
     if isinstance(ref, SumOfSines):
-        return _harmonics(ref.amplitude, ref.frequency_rad_s, ref.phase_rad or None,
-                          ref.offset or np.zeros(ref.width))
+        return _harmonics(ref.amplitude, ref.frequency_rad_s, ref.phase_rad or None, ref.offset or np.zeros(ref.width))
     if isinstance(ref, Hold):
         z = np.zeros((3, 1))
         return np.asarray(ref.value, dtype=float), z, z.copy(), z.copy()
@@ -146,15 +145,31 @@ def _grid_axes(centres):
 def empty_record(n: int, samples: int) -> dict:
     """The time series of ``n`` vehicles, ``samples`` long, all NaN, and
     ``recorded`` (samples each vehicle filled) at zero."""
-    shapes = {"y": (3,), "yd": (3,), "v": (3,), "u": (3,), "z": (2, 3), "delta_hat": (3,), "w_norm": (3,),
-              "delta_true": (3,)}
+    shapes = {
+        "y": (3,),
+        "yd": (3,),
+        "v": (3,),
+        "u": (3,),
+        "z": (2, 3),
+        "delta_hat": (3,),
+        "w_norm": (3,),
+        "delta_true": (3,),
+    }
     out = {key: np.full((n, samples, *shape), np.nan) for key, shape in shapes.items()}
     out["recorded"] = np.zeros(n, dtype=np.int64)
     return out
 
 
-def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: int,
-        record: bool = True, transient_s: float = 0.0):
+def run(
+    packed: Packed,
+    *,
+    steps: int,
+    dt: float,
+    substeps: int,
+    record_every: int,
+    record: bool = True,
+    transient_s: float = 0.0,
+):
     """Fly the packed vehicles in the batch kernel (:mod:`ppc_mav.sim.lanes`).
 
     Returns a dict of arrays with a leading axis of N: the time series
@@ -183,23 +198,39 @@ def run(packed: Packed, *, steps: int, dt: float, substeps: int, record_every: i
     rsn = np.zeros((r_first.size, steps + 1, 3, hr))
     rcs = np.zeros_like(rsn)
     dsn = np.zeros((d_first.size, steps + 1, substeps, 3, 3, hd))
-    lanes.sine_tables(np.ascontiguousarray(a["r_w"][r_first]), np.ascontiguousarray(a["r_p"][r_first]),
-                      np.ascontiguousarray(a["d_w"][d_first]), np.ascontiguousarray(a["d_p"][d_first]),
-                      steps, dt, substeps, rsn, rcs, dsn)
+    lanes.sine_tables(
+        np.ascontiguousarray(a["r_w"][r_first]),
+        np.ascontiguousarray(a["r_p"][r_first]),
+        np.ascontiguousarray(a["d_w"][d_first]),
+        np.ascontiguousarray(a["d_p"][d_first]),
+        steps,
+        dt,
+        substeps,
+        rsn,
+        rcs,
+        dsn,
+    )
     mf = np.zeros((n, lanes.M_SCALARS))
     mf[:, [lanes.M_FIRST_VIOLATION, lanes.M_WINDOW_T0, lanes.M_WINDOW_T1, lanes.M_DIVERGED]] = np.nan
     ma = np.zeros((n, 3, lanes.A_COLUMNS))
     ma[:, :, lanes.A_MARGIN] = np.inf
     ma[:, :, lanes.A_LAST_U] = np.nan
-    record_arrays = tuple(out[key] for key in ("y", "yd", "v", "u", "z", "delta_hat", "w_norm", "delta_true",
-                                               "recorded"))
+    record_arrays = tuple(
+        out[key] for key in ("y", "yd", "v", "u", "z", "delta_hat", "w_norm", "delta_true", "recorded")
+    )
     threads = kernels.threads()
     width = lanes.block_width(n, threads)
     # one block, or one thread to run the blocks on: the kernel without the parallel pass
     fly = lanes.fly if (n > width and threads > 1) else lanes.fly_serial
-    fly(width, (P, a["scalars"], c0, c1, a["x0"]),
-        (a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs), (a["d_a"], a["d_w"], a["d_p"], d_group, dsn),
-        (int(steps), float(dt), int(substeps), int(record_every), float(transient_s)), record_arrays, (mf, ma))
+    fly(
+        width,
+        (P, a["scalars"], c0, c1, a["x0"]),
+        (a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs),
+        (a["d_a"], a["d_w"], a["d_p"], d_group, dsn),
+        (int(steps), float(dt), int(substeps), int(record_every), float(transient_s)),
+        record_arrays,
+        (mf, ma),
+    )
     out["t"] = np.arange(nrec) * (record_every * dt)
     out["metrics_scalar"], out["metrics_axis"] = mf, ma
     return out

@@ -48,14 +48,14 @@ class SweepResult:
 def _chunks(done: np.ndarray, chunk: int):
     """(index, runs) of the runs not done, by the fixed blocks [k chunk, (k + 1) chunk), lazily."""
     for k in range(-(-done.size // chunk)):
-        runs = np.flatnonzero(~done[k * chunk:(k + 1) * chunk])
+        runs = np.flatnonzero(~done[k * chunk : (k + 1) * chunk])
         if runs.size:
             yield k, [int(i) + k * chunk for i in runs]
 
 
 def _count_chunks(done: np.ndarray, chunk: int) -> int:
     pad = np.ones(-(-done.size // chunk) * chunk, dtype=bool)
-    pad[:done.size] = done
+    pad[: done.size] = done
     return int((~pad.reshape(-1, chunk)).any(axis=1).sum())
 
 
@@ -68,24 +68,42 @@ def _prepare(out: Path, plan: Plan, fmt: str | None, workers: int) -> dict:
         except (OSError, ValueError) as exc:
             raise ConfigError(f"{meta_path}: unreadable ({exc}); move the folder away to start over") from None
         if meta.get("digest") != plan.digest:
-            raise ConfigError(f"{out}: holds runs of a different sweep (the sweep file or its base scenario "
-                              f"changed since {meta_path} was written); use another --out or delete {out}")
+            raise ConfigError(
+                f"{out}: holds runs of a different sweep (the sweep file or its base scenario "
+                f"changed since {meta_path} was written); use another --out or delete {out}"
+            )
         if fmt is not None and fmt != meta["format"]:
-            raise ConfigError(f"{out}: holds a {meta['format']} table; run with --format {meta['format']} "
-                              f"or use another --out")
+            raise ConfigError(
+                f"{out}: holds a {meta['format']} table; run with --format {meta['format']} or use another --out"
+            )
         return meta
     for name in ("runs.csv", "runs.parquet", "runs.parts"):
         if (out / name).exists():
             raise ConfigError(f"{out}: holds {name} but no sweep.json; move them away or use another --out")
     meta = {
-        "sweep": plan.name, "sweep_file": plan.source, "base": plan.base_source, "digest": plan.digest,
-        "format": fmt or "csv", "runs": plan.total, "samples": plan.samples, "grid_points": plan.grid_size,
-        "seed": plan.seed, "chunk": plan.chunk or auto_chunk(plan, workers),
+        "sweep": plan.name,
+        "sweep_file": plan.source,
+        "base": plan.base_source,
+        "digest": plan.digest,
+        "format": fmt or "csv",
+        "runs": plan.total,
+        "samples": plan.samples,
+        "grid_points": plan.grid_size,
+        "seed": plan.seed,
+        "chunk": plan.chunk or auto_chunk(plan, workers),
         "column_types": plan.column_types(),
         "run_order": "run = sample * grid_points + grid index (last grid parameter fastest)",
-        "params": [{"key": p.key, "name": p.name, "op": p.op, "kind": p.kind, "columns": list(p.columns),
-                    "args": [np.asarray(a).tolist() if isinstance(a, np.ndarray) else a for a in p.args]}
-                   for p in plan.params],
+        "params": [
+            {
+                "key": p.key,
+                "name": p.name,
+                "op": p.op,
+                "kind": p.kind,
+                "columns": list(p.columns),
+                "args": [np.asarray(a).tolist() if isinstance(a, np.ndarray) else a for a in p.args],
+            }
+            for p in plan.params
+        ],
         "definition": plan.definition,
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -106,8 +124,18 @@ def read_rows(out: str | Path, columns=None):
     return STORES[meta["format"]](out, meta["column_types"]).rows(columns)
 
 
-def run_sweep(path, out, *, engine: str = "embedded", scheduler: str | None = None, workers: int | None = None,
-              fmt: str | None = None, progress: bool = True, figures: bool = True, log=None) -> SweepResult:
+def run_sweep(
+    path,
+    out,
+    *,
+    engine: str = "embedded",
+    scheduler: str | None = None,
+    workers: int | None = None,
+    fmt: str | None = None,
+    progress: bool = True,
+    figures: bool = True,
+    log=None,
+) -> SweepResult:
     """Fly the runs of the sweep file ``path`` missing from ``out``, then summarise all of them.
 
     ``engine``: "embedded" (``workers`` local processes, default one per
@@ -154,8 +182,16 @@ def run_sweep(path, out, *, engine: str = "embedded", scheduler: str | None = No
     t0 = time.perf_counter()
     flown = 0
     waiting = {}
-    with tqdm(total=plan.total, initial=done_before, unit="run", desc=plan.name, disable=not progress,
-              file=sys.stderr, mininterval=0.5, smoothing=0.1) as bar:
+    with tqdm(
+        total=plan.total,
+        initial=done_before,
+        unit="run",
+        desc=plan.name,
+        disable=not progress,
+        file=sys.stderr,
+        mininterval=0.5,
+        smoothing=0.1,
+    ) as bar:
         try:
             for k, rows in source:
                 waiting[k] = rows
@@ -172,9 +208,15 @@ def run_sweep(path, out, *, engine: str = "embedded", scheduler: str | None = No
     store.finish()
 
     summary = summarise(store, plan)
-    summary.update(flown_now=flown, engine=label, workers=nworkers, wall_s=wall,
-                   runs_per_s=flown / wall if wall > 0 and flown else None,
-                   table=str(store.path.name), format=meta["format"])
+    summary.update(
+        flown_now=flown,
+        engine=label,
+        workers=nworkers,
+        wall_s=wall,
+        runs_per_s=flown / wall if wall > 0 and flown else None,
+        table=str(store.path.name),
+        format=meta["format"],
+    )
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n")
     written = tuple(write_figures(summary, plan, store, out)) if figures else ()
     return SweepResult(summary=summary, flown=flown, done_before=done_before, out=out, figures=written)

@@ -77,8 +77,9 @@ def embedded(plan, chunks, workers: int):
     import multiprocessing
 
     # spawn, not fork: the parent may hold numba's thread pool, which does not survive a fork
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init)
+    pool = ProcessPoolExecutor(
+        max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init
+    )
     finished = False
     try:
         todo = iter(chunks)

@@ -196,7 +196,7 @@ def load_sweep(path: str | Path) -> Plan:
     table = copy.deepcopy(base_doc)
     overrides = sw.get("overrides", {})
     if not isinstance(overrides, dict):
-        raise where.error("must be a table of \"dotted.key\" = value", "overrides")
+        raise where.error('must be a table of "dotted.key" = value', "overrides")
     ow = where.child("overrides")
     for key, value in _flatten(overrides):
         path_ = _parse_key(key, ow, key)
@@ -210,19 +210,33 @@ def load_sweep(path: str | Path) -> Plan:
     for i, p in enumerate(params):
         if _is_metric(p.name):
             raise Where(source, f"sweep.param[{i}]").error(
-                f"column name {p.name!r} is that of a metric; give the parameter another 'name'", "name")
+                f"column name {p.name!r} is that of a metric; give the parameter another 'name'", "name"
+            )
         if p.name in seen:
             raise Where(source, f"sweep.param[{i}]").error(
-                f"column name {p.name!r} is also sweep.param[{seen[p.name]}]'s; give one a distinct 'name'", "name")
+                f"column name {p.name!r} is also sweep.param[{seen[p.name]}]'s; give one a distinct 'name'", "name"
+            )
         seen[p.name] = i
     if samples > 1 and not any(p.random for p in params):
-        raise where.error(f"is {samples} but no parameter is random: every sample would repeat the same runs",
-                          "samples")
+        raise where.error(
+            f"is {samples} but no parameter is random: every sample would repeat the same runs", "samples"
+        )
 
-    digest = hashlib.sha256(json.dumps({"sweep": sw, "base": base_doc}, sort_keys=True, default=str)
-                            .encode()).hexdigest()
-    plan = Plan(source=source, base_source=str(base_path), name=name, base=table, params=params,
-                samples=samples, seed=seed, chunk=chunk, digest=digest, definition=sw)
+    digest = hashlib.sha256(
+        json.dumps({"sweep": sw, "base": base_doc}, sort_keys=True, default=str).encode()
+    ).hexdigest()
+    plan = Plan(
+        source=source,
+        base_source=str(base_path),
+        name=name,
+        base=table,
+        params=params,
+        samples=samples,
+        seed=seed,
+        chunk=chunk,
+        digest=digest,
+        definition=sw,
+    )
     for point in range(min(plan.grid_size, 64)):  # sample 0 at each grid point: catches static mistakes now
         plan.scenario(point)
     return plan
@@ -279,8 +293,9 @@ def _parse_key(key, where: Where, at: str) -> tuple:
     for seg in key.split("."):
         m = _SEGMENT.fullmatch(seg)
         if not m:
-            raise where.error(f"{key!r} is not a dotted key (segments of letters, digits, _ and -, "
-                              f"optionally indexed as name[i])", at)
+            raise where.error(
+                f"{key!r} is not a dotted key (segments of letters, digits, _ and -, optionally indexed as name[i])", at
+            )
         out.append(m.group(1))
         out.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
     return tuple(out)
@@ -413,9 +428,10 @@ def _param(raw: dict, where: Where, table: dict) -> Param:
     key = raw["key"]
     path = _parse_key(key, where, "key")
     name = raw.get("name", key)
-    if not isinstance(name, str) or not name or any(c in name for c in ",\n\"") or name == "run":
-        raise where.error(f"must be a non-empty string without commas, quotes or newlines, "
-                          f"and not 'run'; got {name!r}", "name")
+    if not isinstance(name, str) or not name or any(c in name for c in ',\n"') or name == "run":
+        raise where.error(
+            f"must be a non-empty string without commas, quotes or newlines, and not 'run'; got {name!r}", "name"
+        )
     ops = [op for op in OPS if op in raw]
     if len(ops) != 1:
         raise where.error(f"needs exactly one of {', '.join(OPS)}, got {ops or 'none'}")
@@ -423,8 +439,10 @@ def _param(raw: dict, where: Where, table: dict) -> Param:
     dist = raw[op]
     dw = where.child(op)
     if not isinstance(dist, dict) or len(dist) != 1:
-        raise dw.error(f"must be a table with one distribution, e.g. {{ uniform = [0.8, 1.2] }}; one of: {', '.join(KINDS)}")
-    (kind, args), = dist.items()
+        raise dw.error(
+            f"must be a table with one distribution, e.g. {{ uniform = [0.8, 1.2] }}; one of: {', '.join(KINDS)}"
+        )
+    ((kind, args),) = dist.items()
     if kind not in KINDS:
         raise dw.error(f"unknown distribution {kind!r}; one of: {', '.join(KINDS)}", kind)
 
@@ -435,8 +453,10 @@ def _param(raw: dict, where: Where, table: dict) -> Param:
     if current is _MISSING and (op != "value" or _leaf_path(path) != path):
         if _get(scratch, _leaf_path(path)) is not _MISSING:
             raise where.error(f"{key!r}: index out of range in the base scenario", "key")
-        raise where.error(f"{key!r} is not in the base scenario and has no default to {op}; "
-                          f"set it under [sweep.overrides] first", "key")
+        raise where.error(
+            f"{key!r} is not in the base scenario and has no default to {op}; set it under [sweep.overrides] first",
+            "key",
+        )
     if op != "value" and not _numeric(current):
         raise where.error(f"{key!r} holds {current!r} in the base scenario: only numbers can be {op}d", "key")
     target = np.shape(current) if _numeric(current) else None
@@ -457,7 +477,7 @@ def _param(raw: dict, where: Where, table: dict) -> Param:
                 raise dw.error(f"element {i} must be one of: {allowed}; got {v!r}", kind)
         if len(shapes) != 1:
             raise dw.error("elements must all be of one kind and shape", kind)
-        (what, shape), = shapes
+        ((what, shape),) = shapes
         if what == "num":
             dtype = "int" if not shape and all(isinstance(x, int) for x in args) else "float"
             values = tuple(args) if not shape else tuple(np.asarray(v, dtype=float) for v in args)

@@ -122,7 +122,9 @@ class CsvStore:
                         if done[run]:
                             raise ValueError(f"run {run} appears twice")
                     except ValueError as exc:
-                        raise StoreError(f"{self.path}: line {number}: {exc}; move the file away to start over") from None
+                        raise StoreError(
+                            f"{self.path}: line {number}: {exc}; move the file away to start over"
+                        ) from None
                     done[run] = True
                     if run < last:
                         self._blocks.append((start, keep))
@@ -148,8 +150,10 @@ class CsvStore:
             if len(set(self.columns)) != len(self.columns):
                 raise StoreError(f"{self.path}: a parameter column has the name of a metric: {self.columns}")
         elif list(rows[0]) != self.columns:
-            raise StoreError(f"{self.path}: its columns are not those of the rows flown now "
-                             f"(was the project updated mid-sweep?); use another --out")
+            raise StoreError(
+                f"{self.path}: its columns are not those of the rows flown now "
+                f"(was the project updated mid-sweep?); use another --out"
+            )
         types = self._types()
         buf = io.StringIO()
         writer = csv.writer(buf, lineterminator="\n")

@@ -83,8 +83,11 @@ def summarise(store, plan) -> dict:
                 else:
                     e = np.linspace(lo[c], hi[c] if hi[c] > lo[c] else lo[c] + 1e-12, BINS + 1)
                 edges[c] = e
-                tables[c] = {"bins": [[float(a), float(b)] for a, b in pairwise(e)],
-                             "runs": [0] * BINS, "held": [0] * BINS}
+                tables[c] = {
+                    "bins": [[float(a), float(b)] for a, b in pairwise(e)],
+                    "runs": [0] * BINS,
+                    "held": [0] * BINS,
+                }
     if tables:
         for row in store.rows(["funnel_held", "diverged_at_s", *tables]):
             ok = bool(row["funnel_held"]) and row["diverged_at_s"] is None
@@ -101,18 +104,30 @@ def summarise(store, plan) -> dict:
             t["held_fraction_95ci"] = [list(wilson(h, r)) if r else None for h, r in zip(t["held"], t["runs"])]
 
     ms = np.frombuffer(margins, dtype=float) if len(margins) else np.zeros(0)
-    quant = {k: (float(np.quantile(ms, q)) if ms.size else None)
-             for k, q in (("min", 0.0), ("p05", 0.05), ("median", 0.5), ("max", 1.0))}
+    quant = {
+        k: (float(np.quantile(ms, q)) if ms.size else None)
+        for k, q in (("min", 0.0), ("p05", 0.05), ("median", 0.5), ("max", 1.0))
+    }
     worst_row = None
     if worst is not None:
         r = worst[1]
-        worst_row = {"run": r["run"], "min_funnel_margin": r["min_funnel_margin"],
-                     "first_violation_s": r["first_violation_s"], "diverged_at_s": r["diverged_at_s"],
-                     "params": {c: r[c] for c in plan.param_columns}}
+        worst_row = {
+            "run": r["run"],
+            "min_funnel_margin": r["min_funnel_margin"],
+            "first_violation_s": r["first_violation_s"],
+            "diverged_at_s": r["diverged_at_s"],
+            "params": {c: r[c] for c in plan.param_columns},
+        }
     return {
-        "sweep": plan.name, "runs_total": plan.total, "runs_done": n,
-        "funnel_held": held, "held_fraction": held / n if n else None, "diverged": diverged,
-        "min_funnel_margin": quant, "worst_run": worst_row, "held_vs_param": tables,
+        "sweep": plan.name,
+        "runs_total": plan.total,
+        "runs_done": n,
+        "funnel_held": held,
+        "held_fraction": held / n if n else None,
+        "diverged": diverged,
+        "min_funnel_margin": quant,
+        "worst_run": worst_row,
+        "held_vs_param": tables,
     }
 
 
@@ -124,8 +139,9 @@ def format_summary(s: dict) -> str:
     """The printed summary: a few lines a person reads at the end of a sweep."""
     q = s["min_funnel_margin"]
     if s["flown_now"]:
-        how = f"{s['engine']} engine" + (f", {s['workers']} worker{'s' if s['workers'] != 1 else ''}"
-                                        if s["workers"] else "")
+        how = f"{s['engine']} engine" + (
+            f", {s['workers']} worker{'s' if s['workers'] != 1 else ''}" if s["workers"] else ""
+        )
         before = s["runs_done"] - s["flown_now"]
         what = f"{s['flown_now']} flown now" + (f", {before} already done" if before else "") + f"; {how}"
     else:
@@ -138,10 +154,16 @@ def format_summary(s: dict) -> str:
     ]
     w = s["worst_run"]
     if w is not None:
-        what = (f"diverged at {_fmt(w['diverged_at_s'], '.3f')} s" if w["diverged_at_s"] is not None
-                else f"margin {_fmt(w['min_funnel_margin'])}"
-                + (f", first violation at {_fmt(w['first_violation_s'], '.3f')} s"
-                   if w["first_violation_s"] is not None else ""))
+        what = (
+            f"diverged at {_fmt(w['diverged_at_s'], '.3f')} s"
+            if w["diverged_at_s"] is not None
+            else f"margin {_fmt(w['min_funnel_margin'])}"
+            + (
+                f", first violation at {_fmt(w['first_violation_s'], '.3f')} s"
+                if w["first_violation_s"] is not None
+                else ""
+            )
+        )
         params = ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}" for k, v in w["params"].items())
         lines.append(f"worst run {w['run']}: {what}" + (f"; {params}" if params else ""))
     if s["flown_now"]:
@@ -197,7 +219,7 @@ def write_figures(s: dict, plan, store, out: Path) -> list[Path]:
             ax.grid(True, alpha=0.3)
         for ax in axes[:, 0]:
             ax.set_ylabel("fraction held")
-        for ax in list(axes.flat)[len(cols):]:
+        for ax in list(axes.flat)[len(cols) :]:
             ax.set_visible(False)
         fig.suptitle(f"{s['sweep']}: runs that held the bounds (95 % interval; n per bar)")
         fig.tight_layout()

@@ -46,9 +46,18 @@ MULTI_PIECE = 1000  #: bytes of a long text per 'M' message
 
 #: ULog base types: (struct code, size in bytes)
 TYPES = {
-    "int8_t": ("b", 1), "uint8_t": ("B", 1), "int16_t": ("h", 2), "uint16_t": ("H", 2),
-    "int32_t": ("i", 4), "uint32_t": ("I", 4), "int64_t": ("q", 8), "uint64_t": ("Q", 8),
-    "float": ("f", 4), "double": ("d", 8), "bool": ("?", 1), "char": ("c", 1),
+    "int8_t": ("b", 1),
+    "uint8_t": ("B", 1),
+    "int16_t": ("h", 2),
+    "uint16_t": ("H", 2),
+    "int32_t": ("i", 4),
+    "uint32_t": ("I", 4),
+    "int64_t": ("q", 8),
+    "uint64_t": ("Q", 8),
+    "float": ("f", 4),
+    "double": ("d", 8),
+    "bool": ("?", 1),
+    "char": ("c", 1),
 }
 
 #: syslog levels as PX4 writes them into 'L' ('0' + level)
@@ -64,8 +73,7 @@ class UlogError(ValueError):
 
 def _msg(kind: str, payload: bytes) -> bytes:
     if len(payload) > READER_MAX_PAYLOAD:
-        raise UlogError(f"ULog '{kind}' message of {len(payload)} bytes: readers refuse more than "
-                        f"{READER_MAX_PAYLOAD}")
+        raise UlogError(f"ULog '{kind}' message of {len(payload)} bytes: readers refuse more than {READER_MAX_PAYLOAD}")
     return struct.pack("<HB", len(payload), ord(kind)) + payload
 
 
@@ -112,8 +120,10 @@ class Format:
         if not self.name.isidentifier():
             raise UlogError(f"format name {self.name!r} is not an identifier")
         if not self.fields or self.fields[0] != Field("uint64_t", "timestamp"):
-            raise UlogError(f"format {self.name!r}: the first field must be 'uint64_t timestamp' "
-                            "(readers take the sample time from it)")
+            raise UlogError(
+                f"format {self.name!r}: the first field must be 'uint64_t timestamp' "
+                "(readers take the sample time from it)"
+            )
         names = [f.name for f in self.fields]
         if len(set(names)) != len(names):
             raise UlogError(f"format {self.name!r}: a field name repeats ({names})")
@@ -125,14 +135,21 @@ class Format:
     @property
     def struct(self) -> struct.Struct:
         """Packs the fields without gaps, in order (ULog data has no alignment)."""
-        return struct.Struct("<" + "".join(f"{f.count}{TYPES[f.type][0]}" if f.length else TYPES[f.type][0]
-                                           for f in self.fields))
+        return struct.Struct(
+            "<" + "".join(f"{f.count}{TYPES[f.type][0]}" if f.length else TYPES[f.type][0] for f in self.fields)
+        )
 
     @property
     def dtype(self) -> np.dtype:
         """The same layout as a numpy record, for packing whole arrays at once."""
-        return np.dtype([(f.name, "<" + TYPES[f.type][0].replace("?", "b1"), (f.length,)) if f.length
-                         else (f.name, "<" + TYPES[f.type][0].replace("?", "b1")) for f in self.fields])
+        return np.dtype(
+            [
+                (f.name, "<" + TYPES[f.type][0].replace("?", "b1"), (f.length,))
+                if f.length
+                else (f.name, "<" + TYPES[f.type][0].replace("?", "b1"))
+                for f in self.fields
+            ]
+        )
 
 
 def header(timestamp_us: int) -> bytes:
@@ -152,8 +169,8 @@ def _typed_value(key: str, value) -> tuple[str, bytes]:
         return f"char[{len(raw)}]", raw
     if isinstance(value, (bool, int, np.integer)):
         v = int(value)
-        if not -(2 ** 31) <= v < 2 ** 31:
-            if 0 <= v < 2 ** 32:
+        if not -(2**31) <= v < 2**31:
+            if 0 <= v < 2**32:
                 return "uint32_t", struct.pack("<I", v)
             raise UlogError(f"{key!r}: integer {v} does not fit int32/uint32")
         return "int32_t", struct.pack("<i", v)
@@ -252,8 +269,15 @@ class UlogEncoder:
         self._next_id = 0
         self._begun = False
 
-    def begin(self, timestamp_us: int, formats, info_values: dict, params: dict,
-              defaults: dict | None = None, multi_info: dict | None = None) -> bytes:
+    def begin(
+        self,
+        timestamp_us: int,
+        formats,
+        info_values: dict,
+        params: dict,
+        defaults: dict | None = None,
+        multi_info: dict | None = None,
+    ) -> bytes:
         """The definitions section. ``multi_info``: long texts (name -> str) as 'M' pieces of at most
         :data:`MULTI_PIECE` bytes (readers join them: pyulog's ``msg_info_multiple_dict``)."""
         if self._begun:
@@ -262,7 +286,7 @@ class UlogEncoder:
         parts += [info(k, v) for k, v in info_values.items()]
         for key, text in (multi_info or {}).items():
             raw = text.encode("utf-8")
-            pieces = [raw[i:i + MULTI_PIECE] for i in range(0, len(raw), MULTI_PIECE)] or [b""]
+            pieces = [raw[i : i + MULTI_PIECE] for i in range(0, len(raw), MULTI_PIECE)] or [b""]
             for i, piece in enumerate(pieces):
                 k = _ascii(f"char[{len(piece)}] {key}", "info key")
                 parts.append(_msg("M", bytes([1 if i else 0, len(k)]) + k + piece))
@@ -310,8 +334,9 @@ class UlogEncoder:
         size = self._sizes[msg_id]
         if rows.dtype.itemsize != size:
             raise UlogError(f"msg_id {msg_id}: rows of {rows.dtype.itemsize} bytes, the format has {size}")
-        full = np.empty(rows.shape[0], dtype=np.dtype([("size", "<u2"), ("type", "u1"), ("msg_id", "<u2"),
-                                                       ("sample", rows.dtype)]))
+        full = np.empty(
+            rows.shape[0], dtype=np.dtype([("size", "<u2"), ("type", "u1"), ("msg_id", "<u2"), ("sample", rows.dtype)])
+        )
         full["size"] = size + 2
         full["type"] = 0x44
         full["msg_id"] = msg_id

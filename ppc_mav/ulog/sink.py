@@ -27,8 +27,13 @@ from pathlib import Path
 class UlogFile:
     """Append-only ULog file with a writer thread. Not reusable after :meth:`close`."""
 
-    def __init__(self, path: str | os.PathLike, flush_interval_s: float = 0.2,
-                 max_buffer_bytes: int = 16 * 1024 * 1024, threaded: bool = True):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        flush_interval_s: float = 0.2,
+        max_buffer_bytes: int = 16 * 1024 * 1024,
+        threaded: bool = True,
+    ):
         if not flush_interval_s > 0:
             raise ValueError(f"flush_interval_s must be > 0, got {flush_interval_s}")
         self.path = Path(path)

@@ -39,13 +39,10 @@ from functools import cached_property
 import numpy as np
 
 from ..checks import readonly
-
 from ..disturbances import NoDisturbance
 from .paper_attitude import Disturbance, strict_feedback_residual
 
 __all__ = ["Chain3Params", "known_drift", "Chain3Model", "Chain3Plant"]
-
-
 
 
 @dataclass(frozen=True)

@@ -63,12 +63,14 @@ def quat_multiply(a, b) -> np.ndarray:
     """
     aw, ax, ay, az = _four("a", a)
     bw, bx, by, bz = _four("b", b)
-    return np.array((
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ))
+    return np.array(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        )
+    )
 
 
 def quat_to_dcm(q) -> np.ndarray:
@@ -87,11 +89,13 @@ def quat_to_dcm(q) -> np.ndarray:
     if not n2 > 0.0 or not math.isfinite(n2):
         raise ValueError(f"q must be a finite, non-zero quaternion, got {q!r}")
     s = 2.0 / n2
-    return np.array((
-        (1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)),
-        (s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)),
-        (s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)),
-    ))
+    return np.array(
+        (
+            (1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)),
+            (s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)),
+            (s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)),
+        )
+    )
 
 
 def wrap_pi(a):
@@ -169,12 +173,14 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
     cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
     cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return np.array((
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ))
+    return np.array(
+        (
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        )
+    )
 
 
 def body_rates_to_euler_rates(euler, omega) -> tuple[float, float, float]:
@@ -225,8 +231,10 @@ def euler_rates_to_body_rates(euler, euler_rates) -> np.ndarray:
     dphi, dtheta, dpsi = _three("euler_rates", euler_rates)
     sphi, cphi = math.sin(phi), math.cos(phi)
     st, ct = math.sin(theta), math.cos(theta)
-    return np.array((
-        dphi - st * dpsi,
-        cphi * dtheta + sphi * ct * dpsi,
-        -sphi * dtheta + cphi * ct * dpsi,
-    ))
+    return np.array(
+        (
+            dphi - st * dpsi,
+            cphi * dtheta + sphi * ct * dpsi,
+            -sphi * dtheta + cphi * ct * dpsi,
+        )
+    )

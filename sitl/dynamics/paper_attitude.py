@@ -23,14 +23,13 @@ Taylor-series jet objects as well as plain vectors.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Callable
 
 import numpy as np
 
 from ..checks import positive_triple, readonly, real
-
 from ..disturbances import ConstantDisturbance, NoDisturbance, PaperDisturbance, SinusoidDisturbance
 
 __all__ = [
@@ -48,12 +47,6 @@ __all__ = [
 ]
 
 Disturbance = Callable[[float, np.ndarray], np.ndarray]
-
-
-
-
-
-
 
 
 @dataclass(frozen=True)
@@ -185,9 +178,7 @@ def lumped_disturbance(t: float, x: np.ndarray, p: AttitudeParams, disturbance: 
     return gyroscopic(x[3:], p) + disturbance(t, x)
 
 
-def derivative(
-    t: float, x: np.ndarray, u: np.ndarray, p: AttitudeParams, disturbance: Disturbance
-) -> np.ndarray:
+def derivative(t: float, x: np.ndarray, u: np.ndarray, p: AttitudeParams, disturbance: Disturbance) -> np.ndarray:
     """X' of eqs. (72)-(74): [x2, B u + f2(x2) + Delta2(t, x)], a new (6,) ndarray.
 
     Args:
@@ -205,8 +196,9 @@ def derivative(
     d = disturbance(t, x)
     out = np.empty(6)
     out[:3] = x2
-    out[3:] = acceleration_axis(p.input_gains, u, x2[_I120], x2[_I201], p.drift_coefficients, x2[_I102],
-                                p.gyro_coefficients, d)
+    out[3:] = acceleration_axis(
+        p.input_gains, u, x2[_I120], x2[_I201], p.drift_coefficients, x2[_I102], p.gyro_coefficients, d
+    )
     return out
 
 
@@ -263,9 +255,7 @@ def strict_feedback_residual(plant, t: float, x, u, model) -> np.ndarray:
     """
     n, m = plant.order, plant.width
     if (model.order, model.width) != (n, m):
-        raise ValueError(
-            f"model (order, width) = {(model.order, model.width)} does not match plant {(n, m)}"
-        )
+        raise ValueError(f"model (order, width) = {(model.order, model.width)} does not match plant {(n, m)}")
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     xs = x.reshape(n, m)
@@ -321,8 +311,16 @@ class PaperAttitudePlant:
 # that: this ring imports only numpy), costs about 1 us.
 
 DISTURBANCE_CONSTANT, DISTURBANCE_SIN_PHASE, DISTURBANCE_COS, DISTURBANCE_SIN = 0.0, 1.0, 2.0, 3.0
-KERNEL_ROWS = ("input_gains", "drift_coefficients", "gyro_coefficients", "disturbance_kind",
-               "disturbance_offset", "disturbance_amplitude", "disturbance_frequency_rad_s", "disturbance_phase_rad")
+KERNEL_ROWS = (
+    "input_gains",
+    "drift_coefficients",
+    "gyro_coefficients",
+    "disturbance_kind",
+    "disturbance_offset",
+    "disturbance_amplitude",
+    "disturbance_frequency_rad_s",
+    "disturbance_phase_rad",
+)
 
 
 def kernel_coefficients(plant) -> np.ndarray | None:

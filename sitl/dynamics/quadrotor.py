@@ -64,14 +64,14 @@ exactly, and lift-off happens as soon as thrust exceeds weight (a_z < 0).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
 from ..checks import non_negative, positive, positive_triple, readonly
-
 from ..disturbances import NoDisturbance
 from .frames import euler_to_quat, quat_to_euler
 
@@ -98,21 +98,15 @@ STATE_SIZE = 17
 
 # Slices of X, for readers (the hot path unpacks scalars instead).
 POSITION, VELOCITY, QUATERNION, RATES, MOTORS = (
-    slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17),
+    slice(0, 3),
+    slice(3, 6),
+    slice(6, 10),
+    slice(10, 13),
+    slice(13, 17),
 )
 
 HOVER_MARGIN = 1.2
 """Required ratio of maximum total thrust to weight (below it the vehicle cannot manoeuvre)."""
-
-
-
-
-
-
-
-
-
-
 
 
 class _Coefficients(NamedTuple):
@@ -260,12 +254,14 @@ def allocation_matrix(p: QuadrotorParams) -> np.ndarray:
     for the geometry and the yaw sign).
     """
     d, k = p._c.d, p._c.kappa
-    return np.array((
-        (1.0, 1.0, 1.0, 1.0),
-        (-d, d, d, -d),
-        (d, -d, d, -d),
-        (k, k, -k, -k),
-    ))
+    return np.array(
+        (
+            (1.0, 1.0, 1.0, 1.0),
+            (-d, d, d, -d),
+            (d, -d, d, -d),
+            (k, k, -k, -k),
+        )
+    )
 
 
 def hover_motor_speed(p: QuadrotorParams) -> float:
@@ -330,8 +326,7 @@ def derivative(
     c3 = 0.0 if c3 < 0.0 else (1.0 if c3 > 1.0 else c3)
     c4 = 0.0 if c4 < 0.0 else (1.0 if c4 > 1.0 else c4)
     # One tuple unpack is cheaper than sixteen attribute look-ups.
-    (kf, wm, inv_tau, inv_mass, drag, g, d, kappa,
-     inv_jx, inv_jy, inv_jz, jy_jz, jz_jx, jx_jy, ground, damp) = p._c
+    (kf, wm, inv_tau, inv_mass, drag, g, d, kappa, inv_jx, inv_jy, inv_jz, jy_jz, jz_jx, jx_jy, ground, damp) = p._c
     t1, t2, t3, t4 = kf * m1 * m1, kf * m2 * m2, kf * m3 * m3, kf * m4 * m4
 
     # Specific thrust -T/m along body z, rotated to NED by the third column of R(q).
@@ -359,20 +354,28 @@ def derivative(
         dwy = (ty + jz_jx * wz * wx) * inv_jy
         dwz = (tz + jx_jy * wx * wy) * inv_jz
 
-    return np.array((
-        vn, ve, vd,
-        an, ae, ad,
-        # q' = 1/2 q (x) [0, omega]
-        0.5 * (-qx * wx - qy * wy - qz * wz),
-        0.5 * (qw * wx + qy * wz - qz * wy),
-        0.5 * (qw * wy + qz * wx - qx * wz),
-        0.5 * (qw * wz + qx * wy - qy * wx),
-        dwx, dwy, dwz,
-        (wm * c1 - m1) * inv_tau,
-        (wm * c2 - m2) * inv_tau,
-        (wm * c3 - m3) * inv_tau,
-        (wm * c4 - m4) * inv_tau,
-    ))
+    return np.array(
+        (
+            vn,
+            ve,
+            vd,
+            an,
+            ae,
+            ad,
+            # q' = 1/2 q (x) [0, omega]
+            0.5 * (-qx * wx - qy * wy - qz * wz),
+            0.5 * (qw * wx + qy * wz - qz * wy),
+            0.5 * (qw * wy + qz * wx - qx * wz),
+            0.5 * (qw * wz + qx * wy - qy * wx),
+            dwx,
+            dwy,
+            dwz,
+            (wm * c1 - m1) * inv_tau,
+            (wm * c2 - m2) * inv_tau,
+            (wm * c3 - m3) * inv_tau,
+            (wm * c4 - m4) * inv_tau,
+        )
+    )
 
 
 def normalise_state(x: np.ndarray, ground_contact: bool = True) -> np.ndarray:
@@ -472,7 +475,9 @@ class QuadrotorPlant:
     state_size = STATE_SIZE
     input_size = 4
 
-    def __init__(self, p: QuadrotorParams = QuadrotorParams(), torque_disturbance: TorqueDisturbance | None = None) -> None:
+    def __init__(
+        self, p: QuadrotorParams = QuadrotorParams(), torque_disturbance: TorqueDisturbance | None = None
+    ) -> None:
         if not isinstance(p, QuadrotorParams):
             raise TypeError(f"p must be QuadrotorParams, got {type(p).__name__}")
         if torque_disturbance is not None:

@@ -47,9 +47,11 @@ class Reaction:
         return self.setting_s - self.early_s < self.measured_s <= self.setting_s + self.margin_s
 
     def line(self) -> str:
-        return (f"{self.what:<28} setting {self.setting_s * 1e3:7.1f} ms  measured {self.measured_s * 1e3:8.3f} ms  "
-                f"(+{(self.measured_s - self.setting_s) * 1e3:.3f} ms; allowed +{self.margin_s * 1e3:.1f} ms, "
-                f"{self.clock} clock)")
+        return (
+            f"{self.what:<28} setting {self.setting_s * 1e3:7.1f} ms  measured {self.measured_s * 1e3:8.3f} ms  "
+            f"(+{(self.measured_s - self.setting_s) * 1e3:.3f} ms; allowed +{self.margin_s * 1e3:.1f} ms, "
+            f"{self.clock} clock)"
+        )
 
 
 def set_param(conn, name: str, value, kind=REAL32, timeout: float = 3.0):
@@ -100,8 +102,9 @@ def _fast_stamps(conn, on: bool) -> None:
 
 def _setpoint(conn):
     # level attitude, thrust ignored (the rig has none)
-    return conn.mav.set_attitude_target_encode(0, conn.target_system, conn.target_component, 0b01000111,
-                                               [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0)
+    return conn.mav.set_attitude_target_encode(
+        0, conn.target_system, conn.target_component, 0b01000111, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0
+    )
 
 
 def _pump(conn, seconds: float, send=None, period_s: float = 0.05, until=None):
@@ -132,18 +135,33 @@ def offboard_loss(conn, timeout_s: float = 0.5, step_s: float = 1e-3) -> Reactio
         _fast_stamps(conn, True)
         setpoint = lambda: _setpoint(conn)
         _pump(conn, 2.0, setpoint)  # 20 Hz before the switch: OFFBOARD wants 1 s of stream (sim clock)
-        conn.mav.command_long_send(conn.target_system, conn.target_component, M.MAV_CMD_DO_SET_MODE, 0,
-                                   M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.OFFBOARD, 0, 0, 0, 0, 0)
-        ack = _pump(conn, 1.0, setpoint, until=lambda m: m.get_type() == "COMMAND_ACK"
-                    and m.command == M.MAV_CMD_DO_SET_MODE)
+        conn.mav.command_long_send(
+            conn.target_system,
+            conn.target_component,
+            M.MAV_CMD_DO_SET_MODE,
+            0,
+            M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            modes.OFFBOARD,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+        ack = _pump(
+            conn, 1.0, setpoint, until=lambda m: m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_DO_SET_MODE
+        )
         if ack is None or ack.result != M.MAV_RESULT_ACCEPTED:
             raise AssertionError(f"OFFBOARD refused: {ack}")
         _pump(conn, 0.3, setpoint)
         marker, sync = _timesync(conn)
         send_together(conn, _setpoint(conn), sync)
         last = _sim_time_of(conn, marker)
-        react = _stamp_after(conn, lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
-                             and m.custom_mode == LOITER, timeout=timeout_s + 3.0)
+        react = _stamp_after(
+            conn,
+            lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and m.custom_mode == LOITER,
+            timeout=timeout_s + 3.0,
+        )
     finally:
         _fast_stamps(conn, False)
         command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
@@ -166,8 +184,9 @@ def ground_station_loss(conn, timeout_s: float = 1.0, step_s: float = 1e-3) -> R
         marker, sync = _timesync(conn)
         send_together(conn, beat, sync)
         last = _sim_time_of(conn, marker)
-        react = _stamp_after(conn, lambda m: m.get_type() == "STATUSTEXT" and "ground station lost" in m.text,
-                             timeout=timeout_s + 3.0)
+        react = _stamp_after(
+            conn, lambda m: m.get_type() == "STATUSTEXT" and "ground station lost" in m.text, timeout=timeout_s + 3.0
+        )
     finally:
         _fast_stamps(conn, False)
         command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
@@ -225,8 +244,12 @@ def main() -> int:
     with Pair() as pair:
         conn = connect(pair)
         try:
-            figures = [offboard_loss(conn), offboard_loss(conn, 1.0), ground_station_loss(conn),
-                       sitl_link_quiet(pair, conn)[0]]
+            figures = [
+                offboard_loss(conn),
+                offboard_loss(conn, 1.0),
+                ground_station_loss(conn),
+                sitl_link_quiet(pair, conn)[0],
+            ]
         finally:
             conn.close()
     for r in figures:

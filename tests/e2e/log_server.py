@@ -29,8 +29,9 @@ def main() -> None:
     ap.add_argument("--drop-every", type=int, default=0)
     ap.add_argument("--writing")
     args = ap.parse_args()
-    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{args.port}", source_system=args.sysid,
-                                      source_component=1, dialect="common")
+    conn = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{args.port}", source_system=args.sysid, source_component=1, dialect="common"
+    )
     conn.mav.WIRE_PROTOCOL_VERSION = "2.0"
     writing = Path(args.writing) if args.writing else None
     server = LogServer(args.root, writing=lambda: writing)

@@ -23,12 +23,27 @@ _instances = itertools.count(3 + (os.getpid() % 20) * 5)
 
 
 class Pair:
-    def __init__(self, config: str = "paper_case1_inverse_law.toml", *, speed: float = 1.0,
-                 autostart: str | None = None, extra: list[str] | None = None):
+    def __init__(
+        self,
+        config: str = "paper_case1_inverse_law.toml",
+        *,
+        speed: float = 1.0,
+        autostart: str | None = None,
+        extra: list[str] | None = None,
+    ):
         self.instance = next(_instances)
         self.config = str(CONFIGS / config)
-        cmd = [sys.executable, "-m", "ppc_mav.cli", "sitl", self.config, "--instance", str(self.instance),
-               "--speed", str(speed)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "ppc_mav.cli",
+            "sitl",
+            self.config,
+            "--instance",
+            str(self.instance),
+            "--speed",
+            str(speed),
+        ]
         if autostart:
             cmd += ["--autostart", autostart]
         cmd += extra or []
@@ -39,14 +54,16 @@ class Pair:
         self.api_port = 14540 + self.instance
 
     def start(self):
-        self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     start_new_session=True)
+        self.proc = subprocess.Popen(
+            self.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+        )
         return self
 
     def connect(self, port: int | None = None, timeout: float = 20.0):
         """A pymavlink connection that listens where the vehicle sends, after its first heartbeat."""
-        m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port or self.gcs_port}", source_system=255,
-                                       source_component=190, dialect="common")
+        m = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{port or self.gcs_port}", source_system=255, source_component=190, dialect="common"
+        )
         hb = m.wait_heartbeat(timeout=timeout)
         if hb is None:
             raise TimeoutError(f"no heartbeat from instance {self.instance} in {timeout} s:\n{self.output()}")
@@ -117,8 +134,13 @@ def command(conn, cmd: int, *params, timeout: float = 3.0):
             acks.append(m)
             if len(acks) == 1:
                 end = min(end, time.monotonic() + 0.5)  # listen on a little for duplicates
-        elif acks and m.get_type() not in ("ATTITUDE", "ATTITUDE_QUATERNION", "DEBUG_FLOAT_ARRAY",
-                                           "NAMED_VALUE_FLOAT", "HIL_STATE_QUATERNION"):
+        elif acks and m.get_type() not in (
+            "ATTITUDE",
+            "ATTITUDE_QUATERNION",
+            "DEBUG_FLOAT_ARRAY",
+            "NAMED_VALUE_FLOAT",
+            "HIL_STATE_QUATERNION",
+        ):
             stash.append(m)  # a reply that came with the ACK: keep it for wait_for
     return acks
 
@@ -134,7 +156,7 @@ def child_processes(pid: int) -> dict[int, str]:
             cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
         except OSError:
             continue  # gone meanwhile
-        fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) ": state, ppid, ...
+        fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) ": state, ppid, ...
         if int(fields[1]) == pid and fields[0] != "Z":
             out[int(entry.name)] = cmdline
     return out

@@ -70,8 +70,9 @@ class SetpointStream:
     def _run(self):
         dest = ("127.0.0.1", 18570 + self.pair.instance)
         while not self.stop_flag.is_set():
-            msg = self.mav.set_attitude_target_encode(0, self.pair.sysid, 1, 0b00000111, [1.0, 0.0, 0.0, 0.0],
-                                                      0.0, 0.0, 0.0, 0.5)
+            msg = self.mav.set_attitude_target_encode(
+                0, self.pair.sysid, 1, 0b00000111, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.5
+            )
             self.sock.sendto(msg.pack(self.mav), dest)
             self.mav.seq = (self.mav.seq + 1) % 256
             time.sleep(self.period)
@@ -87,6 +88,7 @@ class SetpointStream:
 
 
 # -- 1. a repeated request is carried out, never answered from a cache -------------------------
+
 
 def test_disarm_arm_disarm_and_offboard_hold_offboard_quarter_second_apart_end_where_they_say():
     """pymavlink's arducopter_arm/disarm send confirmation 0 every time: three
@@ -121,8 +123,10 @@ def test_disarm_arm_disarm_and_offboard_hold_offboard_quarter_second_apart_end_w
                     time.sleep(0.25)
                 mode_acks = [a.result for a in acks_until(conn, 0.5) if a.command == SET_MODE]
                 hb = heartbeat(conn)
-                print(f"OFFBOARD/HOLD/OFFBOARD 0.25 s apart: ACKs {mode_acks}, mode at the end: "
-                      f"{modes.name(hb.custom_mode)}")
+                print(
+                    f"OFFBOARD/HOLD/OFFBOARD 0.25 s apart: ACKs {mode_acks}, mode at the end: "
+                    f"{modes.name(hb.custom_mode)}"
+                )
                 assert mode_acks == [M.MAV_RESULT_ACCEPTED] * 3
                 assert hb.custom_mode == OFFBOARD and is_armed(hb)
         finally:
@@ -130,6 +134,7 @@ def test_disarm_arm_disarm_and_offboard_hold_offboard_quarter_second_apart_end_w
 
 
 # -- 2. actuator commands from anyone but the autopilot; a diverged physics ----------------------
+
 
 def spray_actuators(pair: Pair, conn, seconds: float, torque: float) -> int:
     """Send HIL_ACTUATOR_CONTROLS (``torque`` on roll, the armed flag set) to
@@ -177,12 +182,13 @@ def test_a_stranger_spraying_actuator_commands_moves_nothing_and_is_counted():
             conn.close()
     out = pair.output()
     moved = abs(after.roll - before.roll) + abs(after.rollspeed - before.rollspeed)
-    print(f"\nactuator stranger: {sent} datagrams; roll {before.roll:.4f} -> {after.roll:.4f} rad, "
-          f"roll rate {before.rollspeed:.4f} -> {after.rollspeed:.4f} rad/s; SITL: "
-          f"{[line for line in out.splitlines() if 'sitl stopped' in line]}")
+    print(
+        f"\nactuator stranger: {sent} datagrams; roll {before.roll:.4f} -> {after.roll:.4f} rad, "
+        f"roll rate {before.rollspeed:.4f} -> {after.rollspeed:.4f} rad/s; SITL: "
+        f"{[line for line in out.splitlines() if 'sitl stopped' in line]}"
+    )
     assert moved < 1e-6, f"the stranger moved the rig by {moved}"
     assert "rejecting datagrams from addresses other than the autopilot's" in out, out
-
 
 
 class Split:
@@ -197,20 +203,29 @@ class Split:
         self.ap = self.sim = None
 
     def start_autopilot(self):
-        self.ap = subprocess.Popen(CLI + ["autopilot", self.ap_config, "--instance", str(self.instance)],
-                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                   start_new_session=True)
+        self.ap = subprocess.Popen(
+            CLI + ["autopilot", self.ap_config, "--instance", str(self.instance)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         return self.ap
 
     def start_sim(self, *extra: str):
-        self.sim = subprocess.Popen(CLI + ["sim", self.sim_config, "--instance", str(self.instance), *extra],
-                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                    start_new_session=True)
+        self.sim = subprocess.Popen(
+            CLI + ["sim", self.sim_config, "--instance", str(self.instance), *extra],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         return self.sim
 
     def connect(self, timeout: float = 30.0):
-        m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.gcs_port}", source_system=255,
-                                       source_component=190, dialect="common")
+        m = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{self.gcs_port}", source_system=255, source_component=190, dialect="common"
+        )
         hb = m.wait_heartbeat(timeout=timeout)
         assert hb is not None, "no heartbeat from the autopilot"
         m.target_system, m.target_component = hb.get_srcSystem(), hb.get_srcComponent()
@@ -284,8 +299,9 @@ class PoisoningProxy(threading.Thread):
             if self.left > 0:
                 for m in self.mav.parse_buffer(data) or []:
                     if m.get_type() == "HIL_ACTUATOR_CONTROLS":
-                        data = self.mav.hil_actuator_controls_encode(m.time_usec, [1e12] * 16, m.mode | 128,
-                                                                      m.flags).pack(self.mav)
+                        data = self.mav.hil_actuator_controls_encode(
+                            m.time_usec, [1e12] * 16, m.mode | 128, m.flags
+                        ).pack(self.mav)
                         self.left -= 1
                         self.poisoned += 1
             try:
@@ -303,8 +319,9 @@ def test_a_diverged_physics_is_announced_and_refuses_arming(tmp_path):
     """10 steps of 1e12 N m through a configured proxy make the physics
     diverge; the SITL then holds its last finite state. The autopilot must
     say so and refuse to arm, even forced."""
-    ap = config_with(tmp_path, "paper_case1_inverse_law.toml",
-                     "[autopilot]\nsim_remote_port = 4565\nsim_state_port = 4560\n")
+    ap = config_with(
+        tmp_path, "paper_case1_inverse_law.toml", "[autopilot]\nsim_remote_port = 4565\nsim_state_port = 4560\n"
+    )
     sim = config_with(tmp_path, "paper_case1_inverse_law.toml", "[sitl]\nactuator_port = 4565\n")
     split = Split(ap, sim)
     proxy = PoisoningProxy(4565 + 10 * split.instance, 4560 + 10 * split.instance, split.sysid)
@@ -318,9 +335,11 @@ def test_a_diverged_physics_is_announced_and_refuses_arming(tmp_path):
         announced = wait_text(conn, "diverged", 3.0)
         result, texts = command_result(conn, ARM, 1, 21196)  # forced
         hb = heartbeat(conn)
-        print(f"\ndiverged physics: {proxy.poisoned} poisoned commands; announced: "
-              f"{announced.text if announced else None!r}; forced arm -> {result} {texts}; "
-              f"system_status {hb.system_status}")
+        print(
+            f"\ndiverged physics: {proxy.poisoned} poisoned commands; announced: "
+            f"{announced.text if announced else None!r}; forced arm -> {result} {texts}; "
+            f"system_status {hb.system_status}"
+        )
         assert proxy.poisoned == 10
         assert announced is not None
         assert result == M.MAV_RESULT_TEMPORARILY_REJECTED and any("diverged" in t for t in texts), texts
@@ -382,8 +401,11 @@ def test_sitl_killed_while_armed_a_stranger_on_its_port_is_refused_and_a_restart
 
         # a stranger of another user binds the dead SITL's port and sends a 0.3 rad roll
         as_other = os.getuid() == 0
-        stranger = subprocess.Popen([sys.executable, "-c", STRANGER, str(port), str(split.sysid), "2", "0",
-                                     "65534" if as_other else "-1"], stderr=subprocess.PIPE, text=True)
+        stranger = subprocess.Popen(
+            [sys.executable, "-c", STRANGER, str(port), str(split.sysid), "2", "0", "65534" if as_other else "-1"],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         figures["stranger_texts"] = texts_for(conn, 2.0)
         stranger.wait(timeout=10)
         hb = heartbeat(conn)
@@ -460,8 +482,11 @@ def test_a_param_request_list_flood_keeps_the_clock_and_the_heartbeat_and_is_cou
             time.sleep(2.0)  # the setpoint stream has run long enough for OFFBOARD
             assert command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))[0] == M.MAV_RESULT_ACCEPTED
             drain(api)
-            flood = subprocess.Popen([sys.executable, "-c", PARAM_FLOOD, str(18570 + pair.instance), str(pair.sysid),
-                                      str(seconds), "1000"], stdout=subprocess.PIPE, text=True)
+            flood = subprocess.Popen(
+                [sys.executable, "-c", PARAM_FLOOD, str(18570 + pair.instance), str(pair.sysid), str(seconds), "1000"],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
             texts = texts_for(api, 0.3)  # the flood is on
             beats, clock = [], []
             end = time.monotonic() + seconds - 0.8
@@ -485,9 +510,11 @@ def test_a_param_request_list_flood_keeps_the_clock_and_the_heartbeat_and_is_cou
     window = seconds - 1.1
     gaps = [b - a for a, b in zip([time.monotonic() - window] + beats, beats)] if beats else [window]
     rate = (clock[-1][1] - clock[0][1]) / 1000.0 / (clock[-1][0] - clock[0][0]) if len(clock) > 1 else 0.0
-    print(f"\nparam flood: {sent} PARAM_REQUEST_LIST in {seconds} s; simulation {rate:.2f} s per wall s; "
-          f"{len(beats)} heartbeats, longest gap {max(gaps):.2f} s; mode after {modes.name(hb.custom_mode)}; "
-          f"texts {texts}")
+    print(
+        f"\nparam flood: {sent} PARAM_REQUEST_LIST in {seconds} s; simulation {rate:.2f} s per wall s; "
+        f"{len(beats)} heartbeats, longest gap {max(gaps):.2f} s; mode after {modes.name(hb.custom_mode)}; "
+        f"texts {texts}"
+    )
     assert sent > 0.9 * 1000 * seconds  # it really was 1000/s
     assert rate > 0.5, f"the simulation clock ran at {rate:.2f}x under the flood"
     assert max(gaps) < 1.6, f"no heartbeat for {max(gaps):.2f} s"
@@ -603,13 +630,16 @@ def test_a_captured_frame_stays_a_replay_after_64_other_streams_evict_its_stream
         conn.close()
     finally:
         split.close()
-    print(f"\nreplay after eviction: live {[m.result for m in live]}; replayed arm answered "
-          f"{[m.result for m in replay if m.get_type() == 'COMMAND_ACK']}; armed {is_armed(hb)}")
+    print(
+        f"\nreplay after eviction: live {[m.result for m in live]}; replayed arm answered "
+        f"{[m.result for m in replay if m.get_type() == 'COMMAND_ACK']}; armed {is_armed(hb)}"
+    )
     assert [m.result for m in live] == [M.MAV_RESULT_ACCEPTED] * 2
     assert replay == [] and not is_armed(hb)
 
 
 # -- 8. OFFBOARD only after the setpoint stream has run ---------------------------------------
+
 
 def test_offboard_needs_a_second_of_a_two_hertz_stream_not_two_setpoints(tmp_path):
     """With ``offboard_stream_s = 1`` (PX4's documented rule) two setpoints
@@ -631,8 +661,7 @@ def test_offboard_needs_a_second_of_a_two_hertz_stream_not_two_setpoints(tmp_pat
                 ran = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
         finally:
             conn.close()
-    print(f"\nOFFBOARD after two setpoints 0.1 s apart: {early}; after 0.6 s of 20 Hz: {short}; "
-          f"after 2 s: {ran}")
+    print(f"\nOFFBOARD after two setpoints 0.1 s apart: {early}; after 0.6 s of 20 Hz: {short}; after 2 s: {ran}")
     assert early[0] == M.MAV_RESULT_DENIED and short[0] == M.MAV_RESULT_DENIED
     assert ran[0] == M.MAV_RESULT_ACCEPTED
 
@@ -656,6 +685,7 @@ def test_by_default_offboard_follows_px4s_code_one_fresh_setpoint_as_mavsdk_send
 
 
 # -- 7. with signing required, everything on the ground link is signed ------------------------
+
 
 def test_with_signing_required_every_frame_on_the_ground_link_is_signed_ground_truth_included(tmp_path):
     from ppc_mav.mavlink.frames import split_frames
@@ -698,6 +728,7 @@ def test_with_signing_required_every_frame_on_the_ground_link_is_signed_ground_t
 
 # -- 9. broken configuration: one line naming the file and the key, never a traceback ----------
 
+
 def _broken_configs(tmp_path):
     base = (CONFIGS / "paper_case1_inverse_law.toml").read_text()
 
@@ -726,8 +757,14 @@ def _broken_configs(tmp_path):
         (binary, "UTF-8"),
         (deep, "nested"),
         (with_("rate", "control_rate_hz = 1000.0", "control_rate_hz = 1e12"), "control_rate_hz"),
-        (with_("centres", "centres = [-2.0, -1.0, 0.0, 1.0, 2.0]",
-               "centres = [" + ", ".join(str(i * 1e-4) for i in range(20000)) + "]"), "centres"),
+        (
+            with_(
+                "centres",
+                "centres = [-2.0, -1.0, 0.0, 1.0, 2.0]",
+                "centres = [" + ", ".join(str(i * 1e-4) for i in range(20000)) + "]",
+            ),
+            "centres",
+        ),
         (appended("delay", "[sitl]\ntransport_delay_steps = 1000000000000\n"), "transport_delay_steps"),
         (appended("key16", f'[autopilot]\nsigning_key_file = "{keys["16"]}"\n'), "signing_key_file"),
         (appended("key33", f'[autopilot]\nsigning_key_file = "{keys["33"]}"\n'), "signing_key_file"),
@@ -744,17 +781,23 @@ def test_broken_configuration_files_get_one_line_naming_file_and_key(tmp_path):
     allocation)."""
     results = []
     cases = _broken_configs(tmp_path)
-    for path, key in cases:
+    for path, _key in cases:
         t0 = time.monotonic()
         try:
-            r = subprocess.run(CLI + ["autopilot", str(path), "--instance", str(next(_instances))],
-                               capture_output=True, text=True, timeout=20, check=False)
+            r = subprocess.run(
+                CLI + ["autopilot", str(path), "--instance", str(next(_instances))],
+                capture_output=True,
+                text=True,
+                timeout=20,
+                check=False,
+            )
         except subprocess.TimeoutExpired:  # it started (or is still allocating): no error at all
             results.append((path.name, None, 0, 20.0, "(still running after 20 s)"))
             continue
         lines = [line for line in r.stderr.strip().splitlines() if line]
-        results.append((path.name, r.returncode, len(lines), round(time.monotonic() - t0, 1),
-                        (lines[-1] if lines else "")[:160]))
+        results.append(
+            (path.name, r.returncode, len(lines), round(time.monotonic() - t0, 1), (lines[-1] if lines else "")[:160])
+        )
     print()
     for row in results:
         print(f"config {row[0]}: exit {row[1]}, {row[2]} stderr lines, {row[3]} s: {row[4]}")

@@ -12,13 +12,24 @@ import sys
 
 
 def test_bench_smoke_runs_every_measurement_and_writes_them(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "bench", "--smoke", "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=420)
+    proc = subprocess.run(
+        [sys.executable, "-m", "ppc_mav.cli", "bench", "--smoke", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=420,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     text = proc.stdout
-    for heading in ("machine: ", "double-precision peak", "one offline closed-loop step", "batch engines, N vehicles at once",
-                    "the batch kernel against the machine's peak", "lockstep through the SITL pair",
-                    "a swarm in real time", "largest K whose slowest vehicle holds real time"):
+    for heading in (
+        "machine: ",
+        "double-precision peak",
+        "one offline closed-loop step",
+        "batch engines, N vehicles at once",
+        "the batch kernel against the machine's peak",
+        "lockstep through the SITL pair",
+        "a swarm in real time",
+        "largest K whose slowest vehicle holds real time",
+    ):
         assert heading in text, text
     report = json.loads((tmp_path / "bench.json").read_text())
     engines = {r["engine"]: r for r in report["step_cost"]}
@@ -41,8 +52,12 @@ def test_bench_smoke_runs_every_measurement_and_writes_them(tmp_path):
 
 
 def test_bench_swarm_runs_alone():
-    proc = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "bench", "--smoke", "--swarm"],
-                          capture_output=True, text=True, timeout=240)
+    proc = subprocess.run(
+        [sys.executable, "-m", "ppc_mav.cli", "bench", "--smoke", "--swarm"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "a swarm in real time" in proc.stdout and "machine: " in proc.stdout
     assert "batch engines" not in proc.stdout and "lockstep through the SITL pair" not in proc.stdout

@@ -40,9 +40,25 @@ def compiled_into(env) -> int:
 def test_demo_case1_on_an_empty_numba_cache_flies_its_mission_throughout(tmp_path):
     env = cold_env(tmp_path)
     out = tmp_path / "demo"
-    run = subprocess.run(CLI + ["demo", "--only", "paper_case1", "--seconds", "4", "--out", str(out),
-                                "--instance", str(next(_instances)), "--quiet"],
-                         env=env, capture_output=True, text=True, timeout=400)
+    run = subprocess.run(
+        CLI
+        + [
+            "demo",
+            "--only",
+            "paper_case1",
+            "--seconds",
+            "4",
+            "--out",
+            str(out),
+            "--instance",
+            str(next(_instances)),
+            "--quiet",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
     assert run.returncode == 0, run.stdout + run.stderr
     assert compiled_into(env) > 0, "nothing compiled: the cache was not cold"
     assert "autopilot: compiling the controller, first run only: about" in run.stderr, run.stderr
@@ -57,13 +73,32 @@ def test_arm_and_offboard_on_an_empty_numba_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("NUMBA_CACHE_DIR", env["NUMBA_CACHE_DIR"])  # the pair's processes inherit it
     log = tmp_path / "flight.tlog"
     with Pair("paper_case1_inverse_law.toml") as pair:
-        rec = subprocess.Popen(CLI + ["log", "--out", str(log), "--instance", str(pair.instance)],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        rec = subprocess.Popen(
+            CLI + ["log", "--out", str(log), "--instance", str(pair.instance)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         try:
             # the first command a user types, while the pair still compiles: it waits for the heartbeat
-            hold = subprocess.run(CLI + ["gcs", "--url", f"udpin:127.0.0.1:{pair.api_port}", "--timeout", "300",
-                                         "hold", "--roll", "10", "--seconds", "3"],
-                                  capture_output=True, text=True, timeout=360)
+            hold = subprocess.run(
+                CLI
+                + [
+                    "gcs",
+                    "--url",
+                    f"udpin:127.0.0.1:{pair.api_port}",
+                    "--timeout",
+                    "300",
+                    "hold",
+                    "--roll",
+                    "10",
+                    "--seconds",
+                    "3",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=360,
+            )
             time.sleep(0.5)
         finally:
             rec.send_signal(signal.SIGINT)
@@ -73,7 +108,7 @@ def test_arm_and_offboard_on_an_empty_numba_cache(tmp_path, monkeypatch):
     assert compiled_into(env) > 0, "nothing compiled: the cache was not cold"
     events = read_events(log)
     flown = events.modes_flown()
-    assert "OFFBOARD" in flown and flown[flown.index("OFFBOARD"):] == ["OFFBOARD", "AUTO.LOITER"], events.lines()
+    assert "OFFBOARD" in flown and flown[flown.index("OFFBOARD") :] == ["OFFBOARD", "AUTO.LOITER"], events.lines()
     assert not (events.failsafes or events.fallbacks or events.errors), events.lines()
 
 
@@ -88,10 +123,27 @@ def descendants(pid: int) -> dict[int, str]:
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_to_the_demo_process_alone_stops_every_child(tmp_path, sig):
-    demo = subprocess.Popen(CLI + ["demo", "--only", "paper_case1", "--seconds", "60", "--speed", "1",
-                                   "--out", str(tmp_path / "demo"), "--instance", str(next(_instances)), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)  # its own group: the signal reaches it alone
+    demo = subprocess.Popen(
+        CLI
+        + [
+            "demo",
+            "--only",
+            "paper_case1",
+            "--seconds",
+            "60",
+            "--speed",
+            "1",
+            "--out",
+            str(tmp_path / "demo"),
+            "--instance",
+            str(next(_instances)),
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )  # its own group: the signal reaches it alone
     try:
         end = time.monotonic() + 120
         seen = {}
@@ -121,10 +173,11 @@ def test_a_port_clash_is_one_line_naming_the_port_its_holder_and_a_free_instance
     squatter = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     squatter.bind(("127.0.0.1", port))
     try:
-        for cmd in (["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--duration", "1"],
-                    ["demo", "--only", "paper_case1", "--seconds", "1"]):
-            run = subprocess.run(CLI + cmd + ["--instance", str(instance)], capture_output=True, text=True,
-                                 timeout=60)
+        for cmd in (
+            ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--duration", "1"],
+            ["demo", "--only", "paper_case1", "--seconds", "1"],
+        ):
+            run = subprocess.run(CLI + cmd + ["--instance", str(instance)], capture_output=True, text=True, timeout=60)
             assert run.returncode == 1, run.stdout + run.stderr
             lines = run.stderr.strip().splitlines()
             assert len(lines) == 1, run.stderr

@@ -26,8 +26,9 @@ SECONDS = 10.0
 
 
 def gcs(pair, *args):
-    out = subprocess.run(CLI + ["gcs", "--url", f"udpin:127.0.0.1:{pair.api_port}", *args],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        CLI + ["gcs", "--url", f"udpin:127.0.0.1:{pair.api_port}", *args], capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 0, out.stdout + out.stderr
     return out.stdout
 
@@ -35,8 +36,12 @@ def gcs(pair, *args):
 def test_fly_with_gcs_record_analyse_and_compare(tmp_path):
     log = tmp_path / "flight.tlog"
     with Pair("paper_case1_inverse_law.toml") as pair:
-        rec = subprocess.Popen(CLI + ["log", "--out", str(log), "--instance", str(pair.instance)],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        rec = subprocess.Popen(
+            CLI + ["log", "--out", str(log), "--instance", str(pair.instance)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         time.sleep(1.5)
         assert "accepted" in gcs(pair, "arm")
         assert "accepted" in gcs(pair, "mode", "MISSION")  # the autopilot flies the paper's reference
@@ -46,8 +51,18 @@ def test_fly_with_gcs_record_analyse_and_compare(tmp_path):
         rec.send_signal(signal.SIGINT)
         rec_out, _ = rec.communicate(timeout=20)
     assert rec.returncode == 0, rec_out
-    dump = subprocess.run([sys.executable, str(Path(sys.executable).with_name("mavlogdump.py")),
-                           "--types", "DEBUG_FLOAT_ARRAY", str(log)], capture_output=True, text=True, timeout=120)
+    dump = subprocess.run(
+        [
+            sys.executable,
+            str(Path(sys.executable).with_name("mavlogdump.py")),
+            "--types",
+            "DEBUG_FLOAT_ARRAY",
+            str(log),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert dump.returncode == 0 and dump.stdout.count("PPC") > 100, dump.stderr
     out = tmp_path / "analysis"
     an = subprocess.run(CLI + ["analyze", str(log), "--out", str(out)], capture_output=True, text=True, timeout=120)

@@ -41,9 +41,22 @@ def flood(ports, seconds, stop, stats, seed=7, max_datagrams=60000):
 def test_flood_does_not_stop_heartbeat_or_control_loop():
     instance = next(_instances)
     seconds = 6.0
-    pair = subprocess.Popen(CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(instance),
-                                   "--autostart", "mission", "--duration", str(seconds + 2)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    pair = subprocess.Popen(
+        CLI
+        + [
+            "sitl",
+            str(CONFIGS / "paper_case1_inverse_law.toml"),
+            "--instance",
+            str(instance),
+            "--autostart",
+            "mission",
+            "--duration",
+            str(seconds + 2),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14550 + instance}", source_system=255)
     assert conn.wait_heartbeat(timeout=20) is not None
     ports = [18570 + instance, 14580 + instance, 4561 + 10 * instance]
@@ -65,8 +78,10 @@ def test_flood_does_not_stop_heartbeat_or_control_loop():
     conn.close()
     assert pair.returncode == 0, out
     m = re.search(r"after (\d+) steps in ([\d.]+) s wall \((\d+) steps/s", out)
-    print(f"\nflood: {stats['datagrams']} datagrams, {stats['bytes']} bytes in {seconds} s on 3 ports; "
-          f"heartbeats seen {len(beats)}; ATTITUDE seen {len(attitudes)}; SITL {m.group(0) if m else '?'}")
+    print(
+        f"\nflood: {stats['datagrams']} datagrams, {stats['bytes']} bytes in {seconds} s on 3 ports; "
+        f"heartbeats seen {len(beats)}; ATTITUDE seen {len(attitudes)}; SITL {m.group(0) if m else '?'}"
+    )
     assert len(beats) >= seconds - 2  # 1 Hz, allowing for the edges of the window
     assert len(attitudes) > 25 * seconds  # the 50 Hz stream kept flowing (control loop alive)
     assert stats["datagrams"] > 10000  # it really was a flood

@@ -94,8 +94,12 @@ def last_heartbeat(conn, seconds: float):
 def test_hold_reaches_the_attitude_while_the_ground_port_watches(pair, ground):
     while ground.recv_match(blocking=False) is not None:
         pass  # what queued up during the other tests
-    proc = subprocess.Popen(gcs_argv(pair, "hold", "--roll", "10", "--seconds", "3"),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        gcs_argv(pair, "hold", "--roll", "10", "--seconds", "3"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     rolls, custom_modes = [], []
     try:
         end = time.monotonic() + 60
@@ -130,8 +134,12 @@ def test_hold_reaches_the_attitude_while_the_ground_port_watches(pair, ground):
 
 def test_another_ground_station_taking_over_stops_the_flight(pair, ground):
     """Beside MAVProxy: a mode change from the ground link ends the gcs flight with one clear line."""
-    proc = subprocess.Popen(gcs_argv(pair, "hold", "--pitch", "5", "--seconds", "30"),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        gcs_argv(pair, "hold", "--pitch", "5", "--seconds", "30"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         offboard = None
         end = time.monotonic() + 20
@@ -141,8 +149,12 @@ def test_another_ground_station_taking_over_stops_the_flight(pair, ground):
                 offboard = m
         assert offboard is not None
         time.sleep(1.0)
-        acks = command(ground, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED,
-                       modes.STABILIZED)
+        acks = command(
+            ground,
+            M.MAV_CMD_DO_SET_MODE,
+            M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED,
+            modes.STABILIZED,
+        )
         assert [a.result for a in acks] == [M.MAV_RESULT_ACCEPTED]
         out, err = proc.communicate(timeout=30)
     finally:
@@ -154,8 +166,10 @@ def test_another_ground_station_taking_over_stops_the_flight(pair, ground):
     assert line.startswith("ppc-mav gcs: the vehicle left OFFBOARD for STABILIZED after"), line
     assert "mode HOLD: accepted (stopped early; still armed)" in out, out
     assert command(ground, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)[0].result == M.MAV_RESULT_ACCEPTED
-    assert command(ground, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                   modes.STABILIZED)[0].result == M.MAV_RESULT_ACCEPTED
+    assert (
+        command(ground, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.STABILIZED)[0].result
+        == M.MAV_RESULT_ACCEPTED
+    )
 
 
 def test_malformed_csv_names_the_line(pair, tmp_path):
@@ -178,8 +192,10 @@ def test_no_vehicle_on_an_unused_port(pair):
 def test_an_unknown_parameter_is_named_from_the_vehicles_param_error(pair, ground):
     t0 = time.monotonic()
     line = one_line_error(gcs(pair, "param", "get", "NO_SUCH_PARAM"))
-    assert line == ("ppc-mav gcs: parameter NO_SUCH_PARAM: the vehicle has no such parameter "
-                    "(PARAM_ERROR DOES_NOT_EXIST); 'ppc-mav gcs param list' prints them all"), line
+    assert line == (
+        "ppc-mav gcs: parameter NO_SUCH_PARAM: the vehicle has no such parameter "
+        "(PARAM_ERROR DOES_NOT_EXIST); 'ppc-mav gcs param list' prints them all"
+    ), line
     assert time.monotonic() - t0 < 3.0  # the vehicle's answer, not a timeout of 3 x 1 s
     line = one_line_error(gcs(pair, "param", "set", "NO_SUCH_PARAM", "1"))
     assert "no such parameter (PARAM_ERROR DOES_NOT_EXIST)" in line, line
@@ -189,8 +205,12 @@ def test_no_vehicle_says_how_to_start_one():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]  # a port nobody sends to
-    r = subprocess.run([sys.executable, "-c", GCS, "--url", f"udpin:127.0.0.1:{port}", "--timeout", "1.5", "arm"],
-                       capture_output=True, text=True, timeout=30)
+    r = subprocess.run(
+        [sys.executable, "-c", GCS, "--url", f"udpin:127.0.0.1:{port}", "--timeout", "1.5", "arm"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     line = one_line_error(r)
     assert line.startswith(f"ppc-mav gcs: no vehicle on udpin:127.0.0.1:{port}"), line
     assert "start one with 'ppc-mav sitl configs/" in line, line

@@ -19,11 +19,18 @@ pytestmark = pytest.mark.timeout(180)
 
 def mavproxy_session(pair: Pair, commands: list[str], workdir: Path, settle_s: float = 4.0, gap_s: float = 1.5) -> str:
     exe = Path(sys.executable).with_name("mavproxy.py")
-    cmd = [sys.executable, str(exe), f"--master=udpin:127.0.0.1:{pair.gcs_port}", "--nowait",
-           "--default-modules=param,arm,mode,cmdlong", f"--target-system={pair.sysid}",
-           f"--state-basedir={workdir}"]
-    mp = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                          text=True, cwd=workdir)
+    cmd = [
+        sys.executable,
+        str(exe),
+        f"--master=udpin:127.0.0.1:{pair.gcs_port}",
+        "--nowait",
+        "--default-modules=param,arm,mode,cmdlong",
+        f"--target-system={pair.sysid}",
+        f"--state-basedir={workdir}",
+    ]
+    mp = subprocess.Popen(
+        cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=workdir
+    )
     try:
         time.sleep(settle_s)
         for c in commands:
@@ -44,14 +51,18 @@ def test_mavproxy_sees_vehicle_lists_sets_params_arms_and_disarms(tmp_path):
     with Pair() as pair:
         # the vehicle is up (its kernel loaded, 3-5 s on a busy machine) before MAVProxy's fixed settle starts
         pair.connect(port=pair.api_port).close()
-        out = mavproxy_session(pair, [
-            "param show PPC_K1_R",
-            "param set PPC_K1_R 57",
-            "param show PPC_K1_R",
-            "arm throttle",
-            "long DO_SET_MODE 1 4 3",  # AUTO.LOITER; see docs/sitl.md on MAVProxy's 'mode NAME'
-            "disarm",
-        ], tmp_path)
+        out = mavproxy_session(
+            pair,
+            [
+                "param show PPC_K1_R",
+                "param set PPC_K1_R 57",
+                "param show PPC_K1_R",
+                "arm throttle",
+                "long DO_SET_MODE 1 4 3",  # AUTO.LOITER; see docs/sitl.md on MAVProxy's 'mode NAME'
+                "disarm",
+            ],
+            tmp_path,
+        )
     assert f"Detected vehicle {pair.sysid}:1" in out, out
     assert "Mode STABILIZED" in out, out
     assert "Received" in out and "parameters" in out, out

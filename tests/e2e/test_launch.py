@@ -25,8 +25,12 @@ def test_count_starts_vehicles_with_offset_ports_and_ids(layout):
     first = next(_instances)
     next(_instances)
     extra = ["--process-per-vehicle"] if layout == "process-per-vehicle" else []
-    proc = subprocess.Popen(CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(first),
-                                   "--count", "2"] + extra, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(first), "--count", "2"] + extra,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         seen = {}
         for i in (first, first + 1):
@@ -49,8 +53,13 @@ def test_count_starts_vehicles_with_offset_ports_and_ids(layout):
 
 
 def test_a_shared_swarm_refuses_free_running_with_one_line():
-    proc = subprocess.run(CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--count", "2",
-                                 "--no-lockstep"], check=False, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--count", "2", "--no-lockstep"],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode != 0
     assert "--process-per-vehicle" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
 
@@ -72,8 +81,19 @@ def test_signal_stops_every_process(sig):
 
 def free_run(tmp_path, config):
     out = tmp_path / "free.npz"
-    cmd = CLI + ["sitl", str(CONFIGS / config), "--instance", str(next(_instances)),
-                 "--no-lockstep", "--autostart", "mission", "--duration", "3", "--record", str(out)]
+    cmd = CLI + [
+        "sitl",
+        str(CONFIGS / config),
+        "--instance",
+        str(next(_instances)),
+        "--no-lockstep",
+        "--autostart",
+        "mission",
+        "--duration",
+        "3",
+        "--record",
+        str(out),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return np.load(out), proc.stderr
@@ -111,8 +131,12 @@ def test_a_diverging_simulation_is_held_and_reported(capsys):
 
 def test_sitl_waits_for_an_autopilot_that_never_answered_and_holds_its_state():
     instance = next(_instances)
-    sim = subprocess.Popen(CLI + ["sim", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(instance)],
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    sim = subprocess.Popen(
+        CLI + ["sim", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(instance)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     lines = []
     reader = threading.Thread(target=lambda: lines.extend(sim.stdout), daemon=True)
     reader.start()

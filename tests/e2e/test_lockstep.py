@@ -21,8 +21,23 @@ CONFIG = "paper_case1_inverse_law.toml"
 
 def fly(tmp_path, name, speed, seconds):
     out = tmp_path / f"{name}.npz"
-    cmd = [sys.executable, "-m", "ppc_mav.cli", "sitl", str(CONFIGS / CONFIG), "--instance", str(next(_instances)),
-           "--autostart", "mission", "--speed", str(speed), "--duration", str(seconds), "--record", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "ppc_mav.cli",
+        "sitl",
+        str(CONFIGS / CONFIG),
+        "--instance",
+        str(next(_instances)),
+        "--autostart",
+        "mission",
+        "--speed",
+        str(speed),
+        "--duration",
+        str(seconds),
+        "--record",
+        str(out),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return np.load(out)

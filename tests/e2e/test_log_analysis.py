@@ -30,19 +30,39 @@ def flight(tmp_path_factory):
     out = tmp_path_factory.mktemp("flight")
     log = out / "flight.tlog"
     instance = next(_instances)
-    rec = subprocess.Popen(CLI + ["log", "--out", str(log), "--instance", str(instance)],
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rec = subprocess.Popen(
+        CLI + ["log", "--out", str(log), "--instance", str(instance)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     time.sleep(1.0)
-    pair = subprocess.run(CLI + ["sitl", str(CONFIGS / CONFIG), "--instance", str(instance), "--speed", "0",
-                                 "--autostart", "mission", "--duration", str(SECONDS)],
-                          capture_output=True, text=True, timeout=180)
+    pair = subprocess.run(
+        CLI
+        + [
+            "sitl",
+            str(CONFIGS / CONFIG),
+            "--instance",
+            str(instance),
+            "--speed",
+            "0",
+            "--autostart",
+            "mission",
+            "--duration",
+            str(SECONDS),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     time.sleep(0.5)
     rec.send_signal(signal.SIGINT)
     rec_out, _ = rec.communicate(timeout=20)
     assert pair.returncode == 0, pair.stdout + pair.stderr
     assert rec.returncode == 0, rec_out
-    analysed = subprocess.run(CLI + ["analyze", str(log), "--out", str(out / "analysis")],
-                              capture_output=True, text=True, timeout=120)
+    analysed = subprocess.run(
+        CLI + ["analyze", str(log), "--out", str(out / "analysis")], capture_output=True, text=True, timeout=120
+    )
     assert analysed.returncode == 0, analysed.stdout + analysed.stderr
     return log, out / "analysis", analysed.stdout
 
@@ -50,8 +70,12 @@ def flight(tmp_path_factory):
 def test_mavlogdump_reads_the_log(flight):
     log, _, _ = flight
     dump = Path(sys.executable).with_name("mavlogdump.py")
-    out = subprocess.run([sys.executable, str(dump), "--types", "HEARTBEAT,ATTITUDE", str(log)],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, str(dump), "--types", "HEARTBEAT,ATTITUDE", str(log)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.count("HEARTBEAT") >= 5 and out.stdout.count("ATTITUDE") > 100
 
@@ -60,8 +84,12 @@ def test_analysis_writes_metrics_figures_and_a_summary(flight):
     _, analysis, stdout = flight
     metrics = json.loads((analysis / "metrics.json").read_text())
     assert metrics["funnel_held"] is True
-    assert {p.name for p in analysis.glob("*.png")} >= {"fig02_attitude.png", "fig03_tracking_error.png",
-                                                        "fig06_disturbance.png", "fig07_control.png"}
+    assert {p.name for p in analysis.glob("*.png")} >= {
+        "fig02_attitude.png",
+        "fig03_tracking_error.png",
+        "fig06_disturbance.png",
+        "fig07_control.png",
+    }
     assert "funnel held: yes" in stdout
 
 

@@ -27,14 +27,23 @@ from .pair import ROOT, _instances
 
 def _write_log(root: Path, steps: int) -> Path:
     """A real onboard log: the logger fed ``steps`` control steps of a made-up motion."""
-    log = lg.OnboardLogger(lg.LoggerConfig(root=root), 2, 3, {"PPC_K1_R": 20.0, "SDLOG_MODE": 0},
-                           wall_utc=lambda: 1_767_000_000.0)
+    log = lg.OnboardLogger(
+        lg.LoggerConfig(root=root), 2, 3, {"PPC_K1_R": 20.0, "SDLOG_MODE": 0}, wall_utc=lambda: 1_767_000_000.0
+    )
     log.arming(0.0, True)
     for k in range(steps):
         t = k * 1e-3
         y = np.array([0.1 * np.sin(t), 0.05 * np.cos(t), 0.2 * t])
-        log.control_step(lg.ControlRecord(t=t, x=np.stack([y, np.zeros(3)]), yd=y * 0.9, u=y * 3.0,
-                                          body_rates=np.zeros(3), outputs=np.full(4, 0.5)))
+        log.control_step(
+            lg.ControlRecord(
+                t=t,
+                x=np.stack([y, np.zeros(3)]),
+                yd=y * 0.9,
+                u=y * 3.0,
+                body_rates=np.zeros(3),
+                outputs=np.full(4, 0.5),
+            )
+        )
     log.arming(steps * 1e-3, False)
     log.shutdown()
     return log.files[0]
@@ -45,8 +54,12 @@ class Server:
         self.instance = next(_instances)
         self.port = 14550 + self.instance
         self.sysid = 1 + self.instance
-        self.proc = subprocess.Popen([sys.executable, "-m", "tests.e2e.log_server", str(root), str(self.port),
-                                      str(self.sysid), *extra], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "tests.e2e.log_server", str(root), str(self.port), str(self.sysid), *extra],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         assert self.proc.stdout.readline().strip() == "serving"
 
     def stop(self):
@@ -55,9 +68,25 @@ class Server:
 
 
 def _gcs(server: Server, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ppc_mav.cli", "gcs", "--url", f"udpin:127.0.0.1:{server.port}",
-                           "--timeout", "10", "logs", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, check=False)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ppc_mav.cli",
+            "gcs",
+            "--url",
+            f"udpin:127.0.0.1:{server.port}",
+            "--timeout",
+            "10",
+            "logs",
+            *args,
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
 
 
 @pytest.mark.parametrize("drop", [0, 20], ids=["clean link", "every 20th LOG_DATA lost"])
@@ -128,7 +157,7 @@ def test_mavsdk_log_files_downloads_the_same_bytes(tmp_path):
             entries = await logs.get_entries()
             assert [e.size_bytes for e in entries] == [path.stat().st_size]
             last = None
-            async for result, progress in logs.download_log_file(entries[0], str(out)):
+            async for result, _progress in logs.download_log_file(entries[0], str(out)):
                 last = result
             return entries, last
 

@@ -68,7 +68,17 @@ def test_arm_and_disarm_get_exactly_one_ack_each(gcs):
 
 def test_set_mode_command_tolerates_nan_and_heartbeat_follows(gcs):
     nan = math.nan
-    acks = command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.AUTO, modes.AUTO_LOITER, nan, nan, nan, nan)
+    acks = command(
+        gcs,
+        M.MAV_CMD_DO_SET_MODE,
+        M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        modes.AUTO,
+        modes.AUTO_LOITER,
+        nan,
+        nan,
+        nan,
+        nan,
+    )
     assert [a.result for a in acks] == [M.MAV_RESULT_ACCEPTED]
     assert heartbeat(gcs, lambda m: m.custom_mode == modes.MODES["AUTO.LOITER"]) is not None
     acks = command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.STABILIZED)
@@ -92,8 +102,17 @@ def test_unknown_mode_and_unknown_command_are_refused(gcs):
 def send_setpoint(gcs, roll=0.0, pitch=0.0, yaw=0.0, mask=0b00000111, thrust=0.5):
     from sitl.dynamics.frames import euler_to_quat
 
-    gcs.mav.set_attitude_target_send(0, gcs.target_system, gcs.target_component, mask,
-                                     [float(v) for v in euler_to_quat(roll, pitch, yaw)], 0, 0, 0, thrust)
+    gcs.mav.set_attitude_target_send(
+        0,
+        gcs.target_system,
+        gcs.target_component,
+        mask,
+        [float(v) for v in euler_to_quat(roll, pitch, yaw)],
+        0,
+        0,
+        0,
+        thrust,
+    )
 
 
 def test_offboard_needs_a_running_stream_then_follows_it(gcs):
@@ -112,8 +131,9 @@ def test_offboard_needs_a_running_stream_then_follows_it(gcs):
         send_setpoint(gcs, roll=0.1)
         target = wait_for(gcs, "ATTITUDE_TARGET", 0.05) or target
     assert target is not None
-    roll_target = math.atan2(2 * (target.q[0] * target.q[1] + target.q[2] * target.q[3]),
-                             1 - 2 * (target.q[1] ** 2 + target.q[2] ** 2))
+    roll_target = math.atan2(
+        2 * (target.q[0] * target.q[1] + target.q[2] * target.q[3]), 1 - 2 * (target.q[1] ** 2 + target.q[2] ** 2)
+    )
     assert abs(roll_target - 0.1) < 0.01  # the filtered reference has settled on the setpoint
     att = wait_for(gcs, "ATTITUDE")
     assert abs(att.roll - 0.1) < 0.05

@@ -45,10 +45,28 @@ def test_hold_without_thrust_on_the_ground_is_not_reported_as_done():
 
     with Pair("quad_x_ppc.toml") as pair:
         pair.connect().close()
-        r = subprocess.run([sys.executable, "-m", "ppc_mav.cli", "gcs", "--url", f"udpin:127.0.0.1:{pair.api_port}",
-                            "hold", "--roll", "10", "--seconds", "2"], capture_output=True, text=True, timeout=60)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "ppc_mav.cli",
+                "gcs",
+                "--url",
+                f"udpin:127.0.0.1:{pair.api_port}",
+                "hold",
+                "--roll",
+                "10",
+                "--seconds",
+                "2",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     assert r.returncode == 1, (r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("ppc-mav gcs: the vehicle did not reach the attitude held: roll"), lines
+    assert len(lines) == 1 and lines[0].startswith("ppc-mav gcs: the vehicle did not reach the attitude held: roll"), (
+        lines
+    )
     assert "give --thrust" in lines[0], lines
     assert "disarm: accepted" in r.stdout, r.stdout  # and it was left as it was found

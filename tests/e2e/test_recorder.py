@@ -127,7 +127,7 @@ def test_kill_minus_nine_keeps_every_whole_record(pair, tmp_path):
     final, good = tlog.scan(data)
     assert good == len(data), "a torn or garbled tail in the final log"
     for k, before in enumerate(after_kills):
-        assert final[:len(before)] == before, f"records written before kill {k + 1} changed"
+        assert final[: len(before)] == before, f"records written before kill {k + 1} changed"
     sizes = [len(r) for r in after_kills] + [len(final)]
     assert sizes == sorted(sizes) and sizes[0] > 0, sizes
     msgs = read_with_pymavlink(path)
@@ -141,6 +141,7 @@ def test_kill_minus_nine_keeps_every_whole_record(pair, tmp_path):
 
 
 # -- errors: one line on stderr, exit code 2 -------------------------------------------------
+
 
 def run_recorder(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(RECORDER + list(args), capture_output=True, text=True, timeout=30)
@@ -182,9 +183,15 @@ def test_add_parser_builds_the_log_subcommand():
     args = parser.parse_args(["log", "--out", "x.tlog"])
     assert args.func is recorder._cmd_log
     assert (args.out, args.listen, args.instance, args.append, args.duration) == (
-        "x.tlog", ("0.0.0.0", 14550), 0, False, None)
-    args = parser.parse_args(["log", "--out", "x.tlog", "--listen", "127.0.0.1:15000", "--instance", "3",
-                              "--append", "--duration", "2.5"])
+        "x.tlog",
+        ("0.0.0.0", 14550),
+        0,
+        False,
+        None,
+    )
+    args = parser.parse_args(
+        ["log", "--out", "x.tlog", "--listen", "127.0.0.1:15000", "--instance", "3", "--append", "--duration", "2.5"]
+    )
     assert (args.listen, args.instance, args.append, args.duration) == (("127.0.0.1", 15000), 3, True, 2.5)
     with pytest.raises(SystemExit):
         parser.parse_args(["log"])  # --out is required

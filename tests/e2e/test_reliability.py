@@ -68,20 +68,23 @@ def wait_records(path, n: int, kinds: set[int] = frozenset(), timeout: float = 2
 
 # -- a signal stops the recording pair and the recorder; every log is whole ------------------
 
+
 @pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
 def test_a_signal_stops_pair_and_recorder_and_leaves_complete_logs(tmp_path, how):
     npz, flight = tmp_path / "sitl.npz", tmp_path / "flight.tlog"
     pair = Pair(extra=["--record", str(npz)])
     # the launcher leads a process group and the recorder joins it: a
     # terminal's Ctrl-C reaches the whole group, as killpg does here
-    pair.proc = subprocess.Popen(pair.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                 process_group=0)
+    pair.proc = subprocess.Popen(pair.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, process_group=0)
     recorder = None
     try:
-        recorder = subprocess.Popen(CLI + ["log", "--out", str(flight), "--listen", "127.0.0.1:14550",
-                                           "--instance", str(pair.instance)],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                                    process_group=pair.proc.pid)
+        recorder = subprocess.Popen(
+            CLI + ["log", "--out", str(flight), "--listen", "127.0.0.1:14550", "--instance", str(pair.instance)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            process_group=pair.proc.pid,
+        )
         line = read_line(recorder.stderr, 20.0, "the recorder")
         assert f"listening on udp 127.0.0.1:{pair.gcs_port}" in line, line
         wait_records(flight, 300, {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_PARAM_VALUE})
@@ -123,6 +126,7 @@ def test_a_signal_stops_pair_and_recorder_and_leaves_complete_logs(tmp_path, how
 
 # -- failsafe reaction times ----------------------------------------------------------------
 
+
 def test_failsafes_react_after_their_timeout_and_within_a_step_or_a_tick():
     with Pair() as pair:
         conn = failsafe_times.connect(pair)
@@ -155,8 +159,12 @@ def test_sitl_link_lost_in_the_air_holds_and_the_heartbeat_says_so():
             os.kill(pid, signal.SIGSTOP)
             try:
                 text = wait_for(conn, "STATUSTEXT", 3.0, lambda m: "Failsafe: SITL link lost, HOLD" in m.text)
-                beat = wait_for(conn, "HEARTBEAT", 3.0, lambda m: m.get_srcComponent() == 1
-                                and m.custom_mode == modes.MODES["AUTO.LOITER"])
+                beat = wait_for(
+                    conn,
+                    "HEARTBEAT",
+                    3.0,
+                    lambda m: m.get_srcComponent() == 1 and m.custom_mode == modes.MODES["AUTO.LOITER"],
+                )
             finally:
                 os.kill(pid, signal.SIGCONT)
             assert text is not None and beat is not None
@@ -169,6 +177,7 @@ def test_sitl_link_lost_in_the_air_holds_and_the_heartbeat_says_so():
 
 # -- lost actuator messages in real time (no lockstep): a measurement -----------------------
 
+
 def fly_with_actuator_loss(tmp_path, loss: float, seconds: float, seed: int) -> dict:
     """The paper's Case 1 (inverse law) flown as a MISSION in real time, the
     SITL free-running, with ``loss`` of the autopilot's actuator datagrams
@@ -176,30 +185,59 @@ def fly_with_actuator_loss(tmp_path, loss: float, seconds: float, seed: int) -> 
     funnel figures from the recorded telemetry (the controller's internals
     at 250 Hz)."""
     i = next(_instances)
-    config = config_with(tmp_path, "paper_case1_inverse_law.toml",
-                         "[autopilot]\nsim_remote_port = 4565  # the proxy, + 10 i\n"
-                         "sim_state_port = 4560  # states come from the SITL itself\n\n[autopilot.rates]\ninternals = 250.0\n")
+    config = config_with(
+        tmp_path,
+        "paper_case1_inverse_law.toml",
+        "[autopilot]\nsim_remote_port = 4565  # the proxy, + 10 i\n"
+        "sim_state_port = 4560  # states come from the SITL itself\n\n[autopilot.rates]\ninternals = 250.0\n",
+    )
     flight = tmp_path / f"loss_{loss:g}.tlog"
     procs = {}
     try:
         procs["proxy"] = subprocess.Popen(
-            [sys.executable, "-m", "ppc_mav.mavlink.impair", "--listen", str(4565 + 10 * i),
-             "--vehicle", f"127.0.0.1:{4561 + 10 * i}", "--tool", f"127.0.0.1:{4560 + 10 * i}",
-             "--loss", str(loss), "--seed", str(seed)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            [
+                sys.executable,
+                "-m",
+                "ppc_mav.mavlink.impair",
+                "--listen",
+                str(4565 + 10 * i),
+                "--vehicle",
+                f"127.0.0.1:{4561 + 10 * i}",
+                "--tool",
+                f"127.0.0.1:{4560 + 10 * i}",
+                "--loss",
+                str(loss),
+                "--seed",
+                str(seed),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         assert "listening" in read_line(procs["proxy"].stderr, 10.0, "the proxy")
-        procs["log"] = subprocess.Popen(CLI + ["log", "--out", str(flight), "--listen", "127.0.0.1:14550",
-                                               "--instance", str(i)], stdout=subprocess.DEVNULL,
-                                        stderr=subprocess.PIPE, text=True)
+        procs["log"] = subprocess.Popen(
+            CLI + ["log", "--out", str(flight), "--listen", "127.0.0.1:14550", "--instance", str(i)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         assert "listening" in read_line(procs["log"].stderr, 20.0, "the recorder")
-        procs["autopilot"] = subprocess.Popen(CLI + ["autopilot", str(config), "--instance", str(i),
-                                                     "--autostart", "mission"],
-                                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        procs["autopilot"] = subprocess.Popen(
+            CLI + ["autopilot", str(config), "--instance", str(i), "--autostart", "mission"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         assert "autopilot sysid" in read_line(procs["autopilot"].stdout, 30.0, "the autopilot")
         # the SITL takes actuator commands from the proxy, which sits where the autopilot would
         sim_config = config_with(tmp_path, "paper_case1_inverse_law.toml", "[sitl]\nactuator_port = 4565\n")
-        sim = subprocess.run(CLI + ["sim", str(sim_config), "--instance", str(i),
-                                    "--no-lockstep", "--duration", str(seconds)],
-                             capture_output=True, text=True, timeout=seconds + 30, check=False)
+        sim = subprocess.run(
+            CLI + ["sim", str(sim_config), "--instance", str(i), "--no-lockstep", "--duration", str(seconds)],
+            capture_output=True,
+            text=True,
+            timeout=seconds + 30,
+            check=False,
+        )
         assert sim.returncode == 0, sim.stdout + sim.stderr
     finally:
         outs = {}
@@ -220,24 +258,37 @@ def fly_with_actuator_loss(tmp_path, loss: float, seconds: float, seed: int) -> 
     settled = ts.t >= ts.t[0] + 1.0
     margin_settled = float(np.min(1.0 - np.abs(ts.z[settled, 0, :]))) if settled.any() else math.nan
     rms_settled = float(np.sqrt(np.mean((ts.y[settled] - ts.yd[settled]) ** 2))) if settled.any() else math.nan
-    return {"loss": loss, "counts": counts, "samples": info.ppc_samples, "flown_s": info.last_s - info.first_armed_s,
-            "min_margin": metrics["min_funnel_margin"], "margin_settled": margin_settled, "rms_settled": rms_settled,
-            "funnel_held": metrics["funnel_held"], "faults": faults, "diverged": "diverged" in sim.stderr}
+    return {
+        "loss": loss,
+        "counts": counts,
+        "samples": info.ppc_samples,
+        "flown_s": info.last_s - info.first_armed_s,
+        "min_margin": metrics["min_funnel_margin"],
+        "margin_settled": margin_settled,
+        "rms_settled": rms_settled,
+        "funnel_held": metrics["funnel_held"],
+        "faults": faults,
+        "diverged": "diverged" in sim.stderr,
+    }
 
 
 def test_lost_actuator_messages_in_real_time_are_measured(tmp_path):
     seconds = 3.0
     rows = [fly_with_actuator_loss(tmp_path, loss, seconds, seed=17 + k) for k, loss in enumerate((0.0, 0.05, 0.2))]
     print(f"\nactuator-message loss, paper Case 1 (inverse law), real time, no lockstep, {seconds:g} s:")
-    print(f"{'loss':>5} {'datagrams':>9} {'dropped':>8} {'PPC flew':>9} {'min margin':>11} {'after 1 s':>10} "
-          f"{'rms e after 1 s':>16} {'held':>5}  fault")
+    print(
+        f"{'loss':>5} {'datagrams':>9} {'dropped':>8} {'PPC flew':>9} {'min margin':>11} {'after 1 s':>10} "
+        f"{'rms e after 1 s':>16} {'held':>5}  fault"
+    )
     for r in rows:
         c = r["counts"]
         held = r["funnel_held"] and not r["faults"] and not r["diverged"]
-        print(f"{r['loss']:>5.0%} {c['in']:>9} {c['dropped'] / c['in']:>8.1%} {r['flown_s']:>8.2f}s "
-              f"{r['min_margin']:>11.3f} {r['margin_settled']:>10.3f} {r['rms_settled'] * 1e3:>11.2f} mrad "
-              f"{'yes' if held else 'NO':>5}  "
-              f"{r['faults'][0] if r['faults'] else ''}")
+        print(
+            f"{r['loss']:>5.0%} {c['in']:>9} {c['dropped'] / c['in']:>8.1%} {r['flown_s']:>8.2f}s "
+            f"{r['min_margin']:>11.3f} {r['margin_settled']:>10.3f} {r['rms_settled'] * 1e3:>11.2f} mrad "
+            f"{'yes' if held else 'NO':>5}  "
+            f"{r['faults'][0] if r['faults'] else ''}"
+        )
     for r in rows:
         c = r["counts"]
         # the proxy saw the actuator stream (1 kHz for the run) and dropped what it was asked to
@@ -257,6 +308,7 @@ def test_lost_actuator_messages_in_real_time_are_measured(tmp_path):
 
 # -- pre-arm checks and forced arming, on one pair ------------------------------------------
 
+
 def set_param(conn, name: str, value, kind=REAL32):
     """(value the vehicle answered with, PARAM_ERROR codes) for one PARAM_SET."""
     drain(conn)
@@ -274,8 +326,12 @@ def set_param(conn, name: str, value, kind=REAL32):
 
 
 def armed_heartbeat(conn, armed: bool, timeout: float = 3.0):
-    return wait_for(conn, "HEARTBEAT", timeout, lambda m: m.get_srcComponent() == 1
-                    and bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) == armed)
+    return wait_for(
+        conn,
+        "HEARTBEAT",
+        timeout,
+        lambda m: m.get_srcComponent() == 1 and bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) == armed,
+    )
 
 
 REJECTED = M.MAV_RESULT_TEMPORARILY_REJECTED  # what PX4's commander answers a refused arm with
@@ -295,12 +351,15 @@ def test_controller_parameters_that_contradict_each_other_refuse_arming_even_for
     assert set_param(ground, "PPC_RHOINF_R", 11.0) == (9.0, [M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE])
     assert answer(ground, ARM, 0)[0] == [M.MAV_RESULT_ACCEPTED]
     assert set_param(ground, "PPC_RHOINF_R", 0.5)[1] == [] and set_param(ground, "PPC_RHO0_R", 8.0)[1] == []
-    assert wait_for(ground, "SYS_STATUS", 3.0,
-                    lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK) is not None
+    assert (
+        wait_for(ground, "SYS_STATUS", 3.0, lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK)
+        is not None
+    )
 
 
-@pytest.mark.parametrize("name,value,kind", [("PPC_OBS_A", 8, INT32), ("PPC_SAT_UB", 0.0, REAL32),
-                                             ("PPC_K2_R", 0.0, REAL32)])
+@pytest.mark.parametrize(
+    "name,value,kind", [("PPC_OBS_A", 8, INT32), ("PPC_SAT_UB", 0.0, REAL32), ("PPC_K2_R", 0.0, REAL32)]
+)
 def test_a_value_wrong_by_itself_is_refused_when_set(ground, name, value, kind):
     ground.mav.param_request_read_send(ground.target_system, ground.target_component, name.encode(), -1)
     before = wait_for(ground, "PARAM_VALUE", 3.0, lambda m: m.param_id == name)
@@ -315,8 +374,9 @@ def test_a_rate_the_sitl_does_not_run_refuses_arming_force_arms_and_force_disarm
         assert acks == [REJECTED] and "PreArm: PPC_RATE_HZ 1500 > SITL rate 1000 Hz" in texts, texts
         acks, texts = answer(ground, ARM, 1, FORCE)
         assert acks == [M.MAV_RESULT_ACCEPTED] and "Armed (forced)" in texts, texts
-        assert answer(ground, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.AUTO,
-                      modes.AUTO_MISSION)[0] == [M.MAV_RESULT_ACCEPTED]
+        assert answer(
+            ground, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.AUTO, modes.AUTO_MISSION
+        )[0] == [M.MAV_RESULT_ACCEPTED]
         flying = wait_for(ground, "NAMED_VALUE_FLOAT", 3.0, lambda m: m.name == "PPC_ACTIVE" and m.value == 1.0)
         assert flying is not None and armed_heartbeat(ground, True) is not None
         assert answer(ground, ARM, 0, FORCE)[0] == [M.MAV_RESULT_ACCEPTED]  # in flight, mid-mission
@@ -331,9 +391,14 @@ def test_a_rate_the_sitl_does_not_run_refuses_arming_force_arms_and_force_disarm
 
 def test_an_autopilot_and_a_sitl_of_different_airframes_refuse_to_arm():
     instance = next(_instances)
-    procs = [subprocess.Popen(CLI + [kind, str(CONFIGS / config), "--instance", str(instance)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for kind, config in (("autopilot", "quad_x_ppc.toml"), ("sim", "paper_case1_inverse_law.toml"))]
+    procs = [
+        subprocess.Popen(
+            CLI + [kind, str(CONFIGS / config), "--instance", str(instance)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        for kind, config in (("autopilot", "quad_x_ppc.toml"), ("sim", "paper_case1_inverse_law.toml"))
+    ]
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14550 + instance}", source_system=255, source_component=190)
     try:
         hb = conn.wait_heartbeat(timeout=20)
@@ -350,6 +415,7 @@ def test_an_autopilot_and_a_sitl_of_different_airframes_refuse_to_arm():
 
 
 # -- frames with unknown incompatibility flags or message ids ---------------------------------
+
 
 def reframe(frame: bytes, *, incompat: int | None = None, msgid: int | None = None) -> bytes:
     """An unsigned MAVLink 2 frame with new incompat flags or message id and a
@@ -381,13 +447,17 @@ def test_unknown_incompat_flags_and_message_ids_are_dropped_counted_and_never_ac
     assert armed_heartbeat(ground, False) is not None
     after = wait_for(ground, "SYS_STATUS", 3.0, lambda m: m.errors_count3 >= before.errors_count3 + 2)
     assert after is not None, "SYS_STATUS does not count the frames with unknown incompat flags"
-    dropped = {"all": after.errors_comm - before.errors_comm, "unknown_msgid": after.errors_count2 - before.errors_count2,
-               "incompat_flags": after.errors_count3 - before.errors_count3}
+    dropped = {
+        "all": after.errors_comm - before.errors_comm,
+        "unknown_msgid": after.errors_count2 - before.errors_count2,
+        "incompat_flags": after.errors_count3 - before.errors_count3,
+    }
     print(f"\ndropped frames by kind (SYS_STATUS): {dropped}")
     assert dropped == {"all": 3, "unknown_msgid": 1, "incompat_flags": 2}
 
 
 # -- telemetry only to the configured endpoints ------------------------------------------------
+
 
 def test_a_datagram_from_an_unknown_address_never_makes_it_a_destination(pair, ground):
     stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -396,10 +466,13 @@ def test_a_datagram_from_an_unknown_address_never_makes_it_a_destination(pair, g
     api.bind(("127.0.0.1", pair.api_port))  # the offboard API's configured endpoint
     try:
         mav = M.MAVLink(None, 77, 190)
-        hello = (mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav)
-                 + mav.param_request_read_encode(pair.sysid, 1, b"PPC_K1_R", -1).pack(mav)
-                 + mav.command_long_encode(pair.sysid, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
-                                           M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0).pack(mav))
+        hello = (
+            mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav)
+            + mav.param_request_read_encode(pair.sysid, 1, b"PPC_K1_R", -1).pack(mav)
+            + mav.command_long_encode(
+                pair.sysid, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0
+            ).pack(mav)
+        )
         drain(ground)
         for port in (18570 + pair.instance, 14580 + pair.instance):  # the ground and API links
             stranger.sendto(hello, ("127.0.0.1", port))
@@ -412,8 +485,11 @@ def test_a_datagram_from_an_unknown_address_never_makes_it_a_destination(pair, g
         end = time.monotonic() + 3.0
         while not api_acks and time.monotonic() < end:
             data = api.recv(65535)
-            api_acks = [m for m in (api_codec.parse_buffer(data) or [])
-                        if m.get_type() == "COMMAND_ACK" and m.target_system == 77]
+            api_acks = [
+                m
+                for m in (api_codec.parse_buffer(data) or [])
+                if m.get_type() == "COMMAND_ACK" and m.target_system == 77
+            ]
         assert api_acks, "the API link did not answer at its configured endpoint"
         stranger.settimeout(2.5)  # telemetry runs at 50 Hz: 2.5 s would bring over 100 datagrams
         try:
@@ -440,8 +516,9 @@ def test_states_from_anyone_but_the_sitl_are_ignored(pair, ground):
         assert before is not None
         for k in range(200):
             t_us = 3_600_000_000 + 1000 * k
-            forged = (mav.attitude_encode(t_us // 1000, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav)
-                      + mav.system_time_encode(t_us, t_us // 1000).pack(mav))
+            forged = mav.attitude_encode(t_us // 1000, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav) + mav.system_time_encode(
+                t_us, t_us // 1000
+            ).pack(mav)
             stranger.sendto(forged, ("127.0.0.1", 4561 + 10 * pair.instance))
             time.sleep(0.001)
         drain(ground)

@@ -73,12 +73,26 @@ class Sender:
         return self.frame(self.mav.param_request_read_encode(self.sysid, 1, name.encode(), -1))
 
     def setpoint(self, roll: float = 0.0) -> bytes:
-        return self.frame(self.mav.set_attitude_target_encode(0, self.sysid, 1, 0b01000111,
-                                                              [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0))
+        return self.frame(
+            self.mav.set_attitude_target_encode(0, self.sysid, 1, 0b01000111, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0)
+        )
 
     def mode(self, main: int, sub: int = 0, confirmation: int = 0) -> bytes:
-        return self.frame(self.mav.command_long_encode(self.sysid, 1, M.MAV_CMD_DO_SET_MODE, confirmation,
-                                                       M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, 0, 0, 0, 0))
+        return self.frame(
+            self.mav.command_long_encode(
+                self.sysid,
+                1,
+                M.MAV_CMD_DO_SET_MODE,
+                confirmation,
+                M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                main,
+                sub,
+                0,
+                0,
+                0,
+                0,
+            )
+        )
 
 
 def reply_value(conn, name: str) -> float:
@@ -129,8 +143,11 @@ def test_unsigned_wrongly_signed_replayed_and_v1_frames_do_nothing_and_are_count
     good.send(captured)
     assert reply_value(conn, "PPC_K1_R") == 43.0
     assert set_param(conn, good, "PPC_K1_R", 44.0) == 44.0
-    bad = {"unsigned": Sender(conn, pair.sysid), "badsig": Sender(conn, pair.sysid, OTHER),
-           "v1": Sender(conn, pair.sysid, v1=True)}
+    bad = {
+        "unsigned": Sender(conn, pair.sysid),
+        "badsig": Sender(conn, pair.sysid, OTHER),
+        "v1": Sender(conn, pair.sysid, v1=True),
+    }
     texts = []
     for who in bad.values():
         who.send(who.arm(1), who.set_param("PPC_K1_R", 7.0), who.setpoint(0.3))
@@ -147,13 +164,19 @@ def test_unsigned_wrongly_signed_replayed_and_v1_frames_do_nothing_and_are_count
     after = wait_for(conn, "SYS_STATUS", 3.0, lambda m: m.errors_count1 >= before.errors_count1 + 10)
     assert after is not None, "SYS_STATUS errors_count1 does not count the rejected frames"
     reports = [t for t in texts if t.startswith("sig rejected:")]
-    print(f"\nsigning rejections: SYS_STATUS errors_count1 +{after.errors_count1 - before.errors_count1}; "
-          f"last STATUSTEXT {reports[-1]!r}")
+    print(
+        f"\nsigning rejections: SYS_STATUS errors_count1 +{after.errors_count1 - before.errors_count1}; "
+        f"last STATUSTEXT {reports[-1]!r}"
+    )
     assert after.errors_count1 - before.errors_count1 == 10
     # each new kind is reported at once: the last report has them all
     last = dict(zip(reports[-1].split()[2::2], map(int, reports[-1].split()[3::2])))
     assert {k: last.get(k) for k in ("unsigned", "badsig", "v1", "replay")} == {
-        "unsigned": 3, "badsig": 3, "v1": 3, "replay": 1}, reports
+        "unsigned": 3,
+        "badsig": 3,
+        "v1": 3,
+        "replay": 1,
+    }, reports
     assert set_param(conn, good, "PPC_K1_R", 60.0) == 60.0
 
 

@@ -27,18 +27,38 @@ _base = 120 + (os.getpid() % 5) * 18
 
 
 def sitl(instance: int, count: int, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "ppc_mav.cli", "sitl", CONFIG, "--instance", str(instance),
-            "--count", str(count), *extra]
+    return [
+        sys.executable,
+        "-m",
+        "ppc_mav.cli",
+        "sitl",
+        CONFIG,
+        "--instance",
+        str(instance),
+        "--count",
+        str(count),
+        *extra,
+    ]
 
 
 def test_a_vehicle_flies_bit_for_bit_the_same_alone_and_in_a_swarm(tmp_path):
     me = _base + 1
     common = ["--autostart", "mission", "--speed", "0", "--duration", "2"]
-    alone = subprocess.run(sitl(me, 1, *common, "--record", str(tmp_path / "alone.npz")),
-                           check=False, capture_output=True, text=True, timeout=200)
+    alone = subprocess.run(
+        sitl(me, 1, *common, "--record", str(tmp_path / "alone.npz")),
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=200,
+    )
     assert alone.returncode == 0, alone.stdout + alone.stderr
-    swarm = subprocess.run(sitl(me - 1, 3, *common, "--record", str(tmp_path / "swarm.npz")),
-                           check=False, capture_output=True, text=True, timeout=200)
+    swarm = subprocess.run(
+        sitl(me - 1, 3, *common, "--record", str(tmp_path / "swarm.npz")),
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=200,
+    )
     assert swarm.returncode == 0, swarm.stdout + swarm.stderr
     assert "sitl swarm: 3 vehicles" in swarm.stderr, swarm.stderr
     a = np.load(tmp_path / "alone.npz")
@@ -63,8 +83,13 @@ def test_mavproxy_and_mavsdk_fly_a_vehicle_in_the_middle_of_a_16_swarm(tmp_path)
     # so a ground station of vehicles 0-5 would also hear vehicles 10-15.
     j = _base + 8
     me = SimpleNamespace(gcs_port=14550 + j, api_port=14540 + j, sysid=1 + j)
-    proc = subprocess.Popen(sitl(_base, 16, "--speed", "1"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        sitl(_base, 16, "--speed", "1"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
         out = mavproxy_session(me, ["arm throttle", "disarm"], tmp_path, settle_s=8.0, gap_s=3.0)
         assert f"Detected vehicle {me.sysid}:1" in out, out

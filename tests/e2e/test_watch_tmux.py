@@ -17,8 +17,9 @@ def test_tmux_is_there():
 
 
 def _capture(session: str) -> str:
-    return subprocess.run(["tmux", "capture-pane", "-p", "-t", session], capture_output=True, text=True,
-                          check=False).stdout
+    return subprocess.run(
+        ["tmux", "capture-pane", "-p", "-t", session], capture_output=True, text=True, check=False
+    ).stdout
 
 
 def test_watch_shows_the_funnel_of_a_flying_vehicle(tmp_path):
@@ -34,8 +35,11 @@ def test_watch_shows_the_funnel_of_a_flying_vehicle(tmp_path):
             while time.monotonic() < deadline:
                 time.sleep(0.5)
                 screen = _capture(session)
-                whole = "AUTO.MISSION" in screen and all(f"{a}: e (*)" in screen for a in ("roll", "pitch", "yaw")) \
-                    and screen.count("╰") == 3  # a whole frame, not one caught mid-redraw
+                whole = (
+                    "AUTO.MISSION" in screen
+                    and all(f"{a}: e (*)" in screen for a in ("roll", "pitch", "yaw"))
+                    and screen.count("╰") == 3
+                )  # a whole frame, not one caught mid-redraw
                 if whole and seen_at is None:
                     seen_at = time.monotonic()
                 if whole and time.monotonic() - seen_at > 2.0:  # a couple of seconds of chart scrolled in
@@ -43,8 +47,10 @@ def test_watch_shows_the_funnel_of_a_flying_vehicle(tmp_path):
         finally:
             subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True, check=False)
     lines = screen.splitlines()
-    assert "mode AUTO.MISSION" in screen and " ARMED" in screen and "status ACTIVE" in screen, \
-        (screen, err.read_text() if err.exists() else "")
+    assert "mode AUTO.MISSION" in screen and " ARMED" in screen and "status ACTIVE" in screen, (
+        screen,
+        err.read_text() if err.exists() else "",
+    )
     rows = {ln.split()[0]: ln.split() for ln in lines if ln.split()[:1] in (["roll"], ["pitch"], ["yaw"])}
     assert set(rows) == {"roll", "pitch", "yaw"}, screen
     for name, cols in rows.items():
