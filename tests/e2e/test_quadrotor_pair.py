@@ -8,7 +8,7 @@ from pymavlink import mavutil
 
 from ppc_mav.autopilot import modes
 
-from .pair import Pair, command, wait_for
+from .pair import Pair, command, drain, wait_for
 from .test_pymavlink import send_setpoint
 
 M = mavutil.mavlink
@@ -22,10 +22,11 @@ def test_quadrotor_takes_off_and_holds_the_offboard_attitude():
         assert pos is not None and abs(pos.z) < 1e-6  # on the ground
         assert wait_for(gcs, "EXTENDED_SYS_STATE", 3.0).landed_state == M.MAV_LANDED_STATE_ON_GROUND
         assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
-        for _ in range(40):  # OFFBOARD wants 1 s of stream on the sim clock, which may run slow
+        for _ in range(40):  # 2 s of stream: enough for either OFFBOARD rule on a slowed sim clock
             send_setpoint(gcs, thrust=0.6)
             time.sleep(0.05)
-        assert command(gcs, M.MAV_CMD_DO_SET_MODE, 129, modes.OFFBOARD, timeout=1.0)[0].result == M.MAV_RESULT_ACCEPTED
+            drain(gcs)  # a socket buffer left full would drop the mode change's ACK
+        assert command(gcs, M.MAV_CMD_DO_SET_MODE, 129, modes.OFFBOARD, timeout=2.0)[0].result == M.MAV_RESULT_ACCEPTED
         end = time.monotonic() + 4.0
         while time.monotonic() < end:
             send_setpoint(gcs, roll=0.1, yaw=0.3, thrust=0.56)
