@@ -36,7 +36,7 @@ from ..kernels.controller import ppc_controller
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
-from ..mavlink.wire import FORCE_ARM_MAGIC, TRUTH_COMPONENT
+from ..mavlink.wire import FORCE_ARM_MAGIC, TRUTH_COMPONENT, param_id_bytes, param_name
 from . import ctrlparams, modes
 from .config import AutopilotConfig
 from .mixer import QuadMixer, RigMixer
@@ -659,7 +659,7 @@ class Vehicle:
                 return
             name = self.params.specs[msg.param_index].name
         else:
-            name = _param_name(msg.param_id)
+            name = param_name(msg.param_id)
             if name not in self.params.index:
                 self.counters["param_read_rejected"] += 1
                 # PARAM_ERROR answers a get as a set ("parameter set/get error"): the
@@ -669,7 +669,7 @@ class Vehicle:
                     self.mav.param_error_encode(
                         msg.get_srcSystem(),
                         msg.get_srcComponent(),
-                        _param_id_bytes(msg.param_id),
+                        param_id_bytes(msg.param_id),
                         -1,
                         M.MAV_PARAM_ERROR_DOES_NOT_EXIST,
                     ),
@@ -682,13 +682,13 @@ class Vehicle:
         unchanged PARAM_VALUE and a PARAM_ERROR saying why; an unknown name
         (no value to send) with PARAM_ERROR alone."""
         raw = msg.param_id
-        name = _param_name(raw)
+        name = param_name(raw)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if name not in self.params.index:
             self.counters["param_set_rejected:unknown"] += 1
             self._warn("param_unknown", f"param {name[:16]!r} unknown")
             self._send(
-                link, self.mav.param_error_encode(*src, _param_id_bytes(raw), -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+                link, self.mav.param_error_encode(*src, param_id_bytes(raw), -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             )
             return
         spec = self.params.spec(name)
@@ -1197,15 +1197,3 @@ def _int(value: float, default: int = 0) -> int:
     if not math.isfinite(value) or abs(value) > 2**31:
         return default
     return int(value)
-
-
-def _param_id_bytes(raw) -> bytes:
-    if isinstance(raw, bytes):
-        return raw.split(b"\x00", 1)[0][:16]
-    return str(raw).split("\x00", 1)[0].encode("ascii", "replace")[:16]
-
-
-def _param_name(raw) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return str(raw).split("\x00", 1)[0]

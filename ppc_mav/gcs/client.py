@@ -33,6 +33,7 @@ from pymavlink import mavutil
 
 from ppc_mav.autopilot import modes
 from ppc_mav.autopilot.params import INT32, REAL32, decode_value, encode_value
+from ppc_mav.mavlink.wire import FORCE_ARM_MAGIC, IGNORE_THRUST, param_name
 from sitl.dynamics.frames import euler_to_quat
 
 M = mavutil.mavlink
@@ -67,7 +68,6 @@ RESULT_WORDS = {
 
 #: SET_ATTITUDE_TARGET.type_mask bits (MAVLink ATTITUDE_TARGET_TYPEMASK)
 IGNORE_BODY_RATES = 0b111
-IGNORE_THRUST = 64
 
 
 def ack_text(result: int) -> str:
@@ -417,10 +417,10 @@ class Vehicle:
 
     def arm(self, force: bool = False):
         """MAV_CMD_COMPONENT_ARM_DISARM(1); ``force`` skips the pre-arm checks (param2 = 21196)."""
-        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196 if force else 0)
+        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, FORCE_ARM_MAGIC if force else 0)
 
     def disarm(self, force: bool = False):
-        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
+        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_ARM_MAGIC if force else 0)
 
     def set_mode(self, name: str):
         """MAV_CMD_DO_SET_MODE to a PX4 mode by name (STABILIZED, OFFBOARD, HOLD/AUTO.LOITER,
@@ -593,10 +593,7 @@ class Vehicle:
 
 
 def _param_id(m) -> str:
-    raw = m.param_id
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return str(raw).split("\x00", 1)[0]
+    return param_name(m.param_id)
 
 
 def _check_name(name: str) -> None:

@@ -95,3 +95,10 @@ def param_name(raw) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return str(raw).split("\x00", 1)[0]
+
+
+def param_id_bytes(raw) -> bytes:
+    """A param_id field (bytes or str) as the at most 16 bytes sent back in PARAM_ERROR."""
+    if isinstance(raw, bytes):
+        return raw.split(b"\x00", 1)[0][:16]
+    return str(raw).split("\x00", 1)[0].encode("ascii", "replace")[:16]
