@@ -236,47 +236,9 @@ def scenario_from_table(doc: dict, source: str) -> Scenario:
     ctrl = doc["controller"]
     kind = ctrl.get("kind") if isinstance(ctrl, dict) else None
     if is_plugin(kind):
-        return _with_plugin_controller(
-            doc,
-            top,
-            cw,
-            ctrl,
-            kind,
-            run,
-            vehicle,
-            nominal,
-            plant_params,
-            disturbance,
-            initial,
-            reference,
-            performance,
-            autopilot,
-            sitl,
-            wind,
-        )
-    if kind not in ("ppc", "baseline"):
-        raise cw.error(f"must be 'ppc', 'baseline' or 'package.module:Class', got {kind!r}", "kind")
-    extra = sorted(set(ctrl) - {"kind", kind})
-    if extra:
-        raise cw.error(f"unknown key {extra[0]!r} for kind {kind!r}", extra[0])
-    if kind not in ctrl:
-        raise cw.error("is required", kind)
-    if kind == "ppc":
-        section = build(PPCSection, ctrl["ppc"], cw.child("ppc"))
-        try:
-            ctrl_params = PPCParams(
-                gains=section.gains,
-                performance=performance,
-                observer=section.observer,
-                saturation=section.saturation,
-                law=section.law,
-                projection_threshold=section.projection_threshold,
-                max_dt_s=section.max_dt_s,
-            )
-        except ValueError as exc:
-            raise located(cw.child("ppc"), exc) from None
+        ctrl_params = _plugin_controller_params(ctrl, kind, cw)
     else:
-        ctrl_params = build(BaselineParams, ctrl["baseline"], cw.child("baseline"))
+        ctrl_params = _builtin_controller_params(ctrl, kind, cw, performance)
 
     scenario = Scenario(
         source=source,
@@ -306,51 +268,44 @@ def _resolved(resolve, name: str, where: Where, key: str):
         raise where.error(str(exc), key) from None
 
 
-def _with_plugin_controller(
-    doc,
-    top,
-    cw,
-    ctrl,
-    kind,
-    run,
-    vehicle,
-    nominal,
-    plant_params,
-    disturbance,
-    initial,
-    reference,
-    performance,
-    autopilot,
-    sitl,
-    wind,
-) -> Scenario:
-    """The scenario of a ``[controller] kind = "module:Class"``: its parameters
-    are the ``[controller.params]`` table, built into ``Class.Params``."""
+def _builtin_controller_params(ctrl, kind, cw: Where, performance):
+    """The parameters of ``[controller] kind = "ppc"`` or ``"baseline"``, from its own table."""
+    if kind not in ("ppc", "baseline"):
+        raise cw.error(f"must be 'ppc', 'baseline' or 'package.module:Class', got {kind!r}", "kind")
+    extra = sorted(set(ctrl) - {"kind", kind})
+    if extra:
+        raise cw.error(f"unknown key {extra[0]!r} for kind {kind!r}", extra[0])
+    if kind not in ctrl:
+        raise cw.error("is required", kind)
+    if kind == "ppc":
+        section = build(PPCSection, ctrl["ppc"], cw.child("ppc"))
+        try:
+            ctrl_params = PPCParams(
+                gains=section.gains,
+                performance=performance,
+                observer=section.observer,
+                saturation=section.saturation,
+                law=section.law,
+                projection_threshold=section.projection_threshold,
+                max_dt_s=section.max_dt_s,
+            )
+        except ValueError as exc:
+            raise located(cw.child("ppc"), exc) from None
+    else:
+        ctrl_params = build(BaselineParams, ctrl["baseline"], cw.child("baseline"))
+    return ctrl_params
+
+
+def _plugin_controller_params(ctrl, kind, cw: Where):
+    """The parameters of a ``[controller] kind = "module:Class"``: the
+    ``[controller.params]`` table, built into ``Class.Params``."""
     cls = _resolved(controller_class, kind, cw, "kind")
     extra = sorted(set(ctrl) - {"kind", "params"})
     if extra:
         raise cw.error(
             f"unknown key {extra[0]!r}; a controller {kind!r} takes its values in [controller.params]", extra[0]
         )
-    ctrl_params = build(cls.Params, ctrl.get("params", {}), cw.child("params"))
-    scenario = Scenario(
-        source=top.source,
-        run=run,
-        vehicle_model=vehicle,
-        nominal_params=nominal,
-        plant_params=plant_params,
-        disturbance=disturbance,
-        initial_state=initial,
-        reference=reference,
-        performance=performance,
-        controller_kind=kind,
-        controller_params=ctrl_params,
-        autopilot=autopilot,
-        sitl=sitl,
-        wind=wind,
-    )
-    _check_consistency(scenario, top)
-    return scenario
+    return build(cls.Params, ctrl.get("params", {}), cw.child("params"))
 
 
 def _numbers(value, where: Where, key: str) -> tuple[float, ...]:
