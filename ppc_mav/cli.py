@@ -205,10 +205,9 @@ def _cmd_analyze(args) -> int:
         )
     save_timeseries(out / "timeseries.npz", ts)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    # the autopilot's law acts on the paper's attitude model (72): its u is in N, N, N m
-    from sitl.dynamics.paper_attitude import PaperAttitudeModel
+    from .analysis.figures import flight_input_units
 
-    units = PaperAttitudeModel.input_units if ts.n_axes == 3 else "-"
+    units = flight_input_units(ts.n_axes)
     figures = (
         []
         if args.no_figures

@@ -16,24 +16,11 @@ import ast
 from pathlib import Path
 
 import pytest
-from test_architecture import ROOT
+from test_architecture import FORBIDDEN_STDLIB, ROOT
 
 AUTOPILOT = ROOT / "ppc_mav" / "autopilot"
 NO_MAVLINK = ["topics.py", "posctl.py", "land_detector.py"]
 MAY_USE_PYMAVLINK = ["navigator.py", "mission_protocol.py", "position_telemetry.py"]
-FORBIDDEN_STDLIB = {
-    "socket",
-    "asyncio",
-    "selectors",
-    "threading",
-    "subprocess",
-    "multiprocessing",
-    "time",
-    "random",
-    "logging",
-    "os",
-    "io",
-}
 FORBIDDEN_PROJECT = (
     "ppc_mav.sim",
     "ppc_mav.control",

@@ -13,7 +13,7 @@ from pathlib import Path
 
 
 def run(args) -> int:
-    from .figures import write_figures
+    from .figures import flight_input_units, write_figures
     from .from_ulog import UlogReadError, export_table, read_ulog
     from .metrics import compute_metrics, summary_table
     from .timeseries import save_timeseries
@@ -55,7 +55,13 @@ def run(args) -> int:
         )
     save_timeseries(out / "timeseries.npz", ts)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    figures = [] if args.no_figures else write_figures(ts, out, title=Path(args.log).stem)
+    figures = (
+        []
+        if args.no_figures
+        else write_figures(
+            ts, out, title=Path(args.log).stem, input_unit=flight_input_units(ts.n_axes), steady_from_s=window
+        )
+    )
     print(summary_table(metrics))
     extra = f", {len(tables)} tables in {out / 'tables'}/" if tables else ""
     print(f"wrote {out / 'metrics.json'}, {out / 'timeseries.npz'} and {len(figures)} figures in {out}/{extra}")

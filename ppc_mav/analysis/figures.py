@@ -351,6 +351,14 @@ def _fig_control(ts: Timeseries, out: Path, title: str, units: tuple[str, ...], 
     return _finish(fig, axes, out / name, legend_axes=axes[:1, 0])
 
 
+def flight_input_units(n_axes: int):
+    """The units of u in a flight's log: the autopilot's law acts on the
+    paper's attitude model (72), whose u is in N, N, N m."""
+    from sitl.dynamics.paper_attitude import PaperAttitudeModel
+
+    return PaperAttitudeModel.input_units if n_axes == 3 else "-"
+
+
 def write_figures(
     ts: Timeseries,
     out_dir: str | PathLike[str],
