@@ -526,3 +526,14 @@ def test_a_sitl_whose_clock_restarts_after_the_link_was_lost_is_a_new_session_an
     state(0.0, 2.0)  # a restarted SITL
     assert not h.v.armed and h.v.t == 0.0 and h.v.mode == modes.MODES["STABILIZED"]
     assert any("SITL restarted" in t for t in h.texts())
+
+
+def test_a_timeout_counts_whole_microseconds_so_exactly_the_setting_is_not_yet_lost():
+    from ppc_mav.autopilot.vehicle import timed_out
+
+    # 2.003 - 1.003 is 1.0000000000000002 in floats: a state exactly 1 s on is not a 1 s timeout
+    assert 2.003 - 1.003 > 1.0
+    assert not timed_out(2.003, 1.003, 1.0)
+    assert timed_out(2.004, 1.003, 1.0)
+    assert not timed_out(1.503, 1.003, 0.5)
+    assert timed_out(1.504, 1.003, 0.5)

@@ -965,7 +965,7 @@ class Vehicle:
         offboard = modes.MODES["OFFBOARD"]
         if self.mode == offboard:
             sp = self.setpoint
-            if sp is None or self.t - sp.t_sim > self.params["COM_OF_LOSS_T"] or self._stream_too_slow():
+            if sp is None or timed_out(self.t, sp.t_sim, self.params["COM_OF_LOSS_T"]) or self._stream_too_slow():
                 self._enter_mode(modes.MODES["AUTO.LOITER"])
                 self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard setpoints lost, HOLD")
                 self.filter.set_command(self._hold_reference())
@@ -993,7 +993,7 @@ class Vehicle:
         and does not restore the old mode."""
         if not self.armed or not self.gcs_seen or self.gcs_lost:
             return
-        if self.t - max(self.gcs_seen.values()) > self.params["COM_DL_LOSS_T"]:
+        if timed_out(self.t, max(self.gcs_seen.values()), self.params["COM_DL_LOSS_T"]):
             self.gcs_lost = True
             self.counters["failsafe:gcs_lost"] += 1
             if self.params["NAV_DLL_ACT"] == 0:
@@ -1189,6 +1189,14 @@ class Vehicle:
             put("v", d.v)
             put("gamma", d.gamma)
         return data[:INTERNALS_SIZE] + [math.nan] * (58 - INTERNALS_SIZE)
+
+
+def timed_out(now_s: float, then_s: float, timeout_s: float) -> bool:
+    """More than ``timeout_s`` has passed from ``then_s`` to ``now_s``, counted
+    in whole microseconds as the simulation clock ticks (PX4's hrt_abstime), so
+    a state exactly ``timeout_s`` after the last message is not yet a timeout
+    whatever the floats round to."""
+    return round((now_s - then_s) * 1e6) > round(timeout_s * 1e6)
 
 
 def _int(value: float, default: int = 0) -> int:
