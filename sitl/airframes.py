@@ -42,7 +42,7 @@ class Rig:
         self.x = np.array(initial_state, dtype=float)
         coef = paper_attitude.kernel_coefficients(plant) if step_kernel is not None else None
         self.step_kernel = step_kernel if coef is not None else None
-        self._coef, self._scratch = coef, np.zeros((5, 6))
+        self._coef = coef
         self._checked = None  # the (dt, substeps) last validated
 
     def advance(self, t, u, dt, substeps, armed):
@@ -58,7 +58,7 @@ class Rig:
             integer("substeps", substeps, 1)
             self._checked = (dt, substeps)
         out = np.empty(6)
-        self.step_kernel(float(t), self.x, u, float(dt), int(substeps), self._coef, out, self._scratch)
+        self.step_kernel(float(t), self.x, u, float(dt), int(substeps), self._coef, out)
         self.x = out
 
     def attitude(self):

@@ -19,15 +19,14 @@ from .checks import integer
 
 RightHandSide = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 
-__all__ = ["RightHandSide", "rk4_step", "zoh_step"]
+__all__ = ["RightHandSide", "rk4_combine", "rk4_step", "rk4_substeps", "zoh_step"]
 
 
 def rk4_combine(x, h, k1, k2, k3, k4):
     """The RK4 update x + h/6 (k1 + 2 k2 + 2 k3 + k4), summed in one order,
     ``((k2 + k3) 2 + k1 + k4) h/6 + x``, that every integrator of the plant
-    uses (:func:`rk4_step` on arrays, the compiled lanes on floats; the rig's
-    compiled kernel writes the same order out, held to it bit for bit by
-    ``tests/test_hot_path.py``). Plain arithmetic."""
+    uses (:func:`rk4_step` on arrays, and through it the rig's compiled
+    kernel; the compiled lanes on floats). Plain arithmetic."""
     return ((k2 + k3) * 2.0 + k1 + k4) * (h / 6.0) + x
 
 
@@ -88,7 +87,14 @@ def zoh_step(
     """
     if not (dt > 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt must be finite and > 0, got {dt!r}")
-    n = integer("substeps", substeps, 1)
+    return rk4_substeps(f, t, x, u, dt, integer("substeps", substeps, 1))
+
+
+def rk4_substeps(f, t, x, u, dt, n):
+    """:func:`zoh_step` without its checks: ``n`` RK4 steps of h = dt / n,
+    sub-step i from t + i h. Plain arithmetic on arrays, so the rig's compiled
+    kernel (``paper_attitude.rk4_zoh_kernel``) evaluates this very loop, with
+    a compiled ``f``; callers check ``dt`` and ``n`` (``zoh_step`` does)."""
     h = dt / n
     for i in range(n):
         x = rk4_step(f, t + i * h, x, u, h)

@@ -125,14 +125,21 @@ def projects(zz, threshold, projection_law):
 
 
 # --------------------------------------------------------------- saturation
-def saturate(v, bound):
-    """sat(v) = clip(v, -bound, bound), per channel (Sec. 4)."""
-    return min(max(v, -bound), bound)
+def clip(v, bound, minimum, maximum):
+    """sat(v) = min(max(v, -u_b), u_b), per channel (eq. 56 read per channel:
+    ``saturation``'s module docstring). ``minimum, maximum`` are the caller's
+    two-argument min and max: numpy's ufuncs on arrays, the builtins on floats."""
+    return minimum(maximum(v, -bound), bound)
+
+
+def smooth(v, bound, tanh):
+    """h(v) = u_b tanh(v / u_b), eq. (57)."""
+    return bound * tanh(v / bound)
 
 
 def compensator_rate(gamma, gain, bound, v, tanh):
-    """gamma' = -gamma + b (bound tanh(v / bound) - v), eq. (61), b diagonal."""
-    return -gamma + gain * (bound * tanh(v / bound) - v)
+    """gamma' = -gamma + b (h(v) - v), eq. (61), b diagonal."""
+    return -gamma + gain * (smooth(v, bound, tanh) - v)
 
 
 # ------------------------------------------------------------------ observer

@@ -28,17 +28,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import attitude_law as law
+
 TANH_1 = float(np.tanh(1.0))
 
 
 def saturate(v, bound):
-    """u_s = sat(v), per channel (eq. 56, see the module docstring)."""
-    return np.clip(v, -bound, bound)
+    """u_s = sat(v), per channel (eq. 56, see the module docstring): the law's
+    :func:`~ppc_mav.control.attitude_law.clip` on arrays."""
+    return law.clip(v, bound, np.minimum, np.maximum)
 
 
 def smooth(v, bound):
-    """h(v) = u_b tanh(v / u_b), eq. (57)."""
-    return bound * np.tanh(v / bound)
+    """h(v) = u_b tanh(v / u_b), eq. (57): :func:`~ppc_mav.control.attitude_law.smooth` on arrays."""
+    return law.smooth(v, bound, np.tanh)
 
 
 def residual(v, bound):
@@ -52,5 +55,7 @@ def residual_bound(bound) -> float:
 
 
 def gamma_rate(gamma, v, bound, b):
-    """dgamma/dt = -gamma + b (h(v) - v), eq. (61). ``b``: ``(m, m)``."""
+    """dgamma/dt = -gamma + b (h(v) - v), eq. (61), for a full ``(m, m)`` ``b``
+    (:func:`~ppc_mav.control.attitude_law.compensator_rate` is the per-channel
+    form for a diagonal b)."""
     return -gamma + (smooth(v, bound) - v) @ b.T

@@ -119,9 +119,10 @@ if numba is not None:
 
 @functools.cache
 def rig_step():
-    """``sitl.dynamics.paper_attitude.rk4_zoh_kernel`` compiled, or None without numba."""
+    """``sitl.dynamics.paper_attitude.rk4_zoh_kernel`` compiled (with the
+    integrator of ``sitl.integrators`` it calls), or None without numba."""
     if numba is None:
         return None
-    from sitl.dynamics import paper_attitude
+    from .rig import rig_step as kernel
 
-    return scalar_kernel(paper_attitude.rk4_zoh_kernel)
+    return kernel

@@ -8,7 +8,8 @@ vectorises. Nothing is rewritten: to change the law, edit the inner ring.
 The elementary functions come in two flavours, passed to the law where it
 needs one: ``math``'s (``exp, tanh, sig``) for the single-vehicle kernel, and
 the branch-free polynomials of :mod:`.lanemath` (``vexp, vtanh, vsig``) for the
-lanes, whose loops must vectorise.
+lanes, whose loops must vectorise; both clip with the builtin min and max
+(``saturate``).
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ LAW = (
     "projection_terms",
     "projects",
     "final_command",
-    "saturate",
+    "clip",
+    "smooth",
     "compensator_rate",
     "propagate",
     "signed_power",
@@ -48,17 +50,21 @@ LAW = (
     "weight_rate",
 )
 PLANT = ("known_drift_axis", "acceleration_axis")
+#: the rig's RK4 of the paper's plant (:func:`ppc_mav.kernels.rig_step`)
+RIG = ("kernel_disturbance", "kernel_derivative", "rk4_zoh_kernel")
 METRICS = ("funnel_margin", "violates", "at_bound", "variation")
 REFERENCE = ("harmonic",)
-INTEGRATOR = ("rk4_combine",)
+INTEGRATOR = ("rk4_combine", "rk4_step", "rk4_substeps")
 
 
-def _compiled(module, names):
+def _compiled(module, names, **given):
     """``names`` of ``module`` compiled for inlining: a copy of each function
-    over a copy of the module's globals in which the named siblings are
-    replaced by their compiled copies, so a law function may call another.
-    The inner-ring module itself stays plain Python."""
+    over a copy of the module's globals in which the named siblings (and the
+    ``given`` names, already compiled) are replaced by their compiled copies,
+    so a law function may call another. The inner-ring module itself stays
+    plain Python."""
     space = dict(vars(module))
+    space.update(given)
     out = {}
     for name in names:
         f = getattr(module, name)
@@ -68,10 +74,16 @@ def _compiled(module, names):
 
 
 globals().update(_compiled(law, LAW))
-globals().update(_compiled(paper_attitude, PLANT))
 globals().update(_compiled(metrics, METRICS))
 globals().update(_compiled(trajectories, REFERENCE))
 globals().update(_compiled(integrators, INTEGRATOR))
+globals().update(
+    _compiled(
+        paper_attitude,
+        PLANT + RIG,
+        rk4_substeps=rk4_substeps,  # noqa: F821 - compiled above
+    )
+)
 
 
 @inline
@@ -92,6 +104,22 @@ def _pow(x, a):
 @inline
 def _sign(s):
     return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+
+
+@inline
+def _min(a, b):
+    return min(a, b)
+
+
+@inline
+def _max(a, b):
+    return max(a, b)
+
+
+@inline
+def saturate(v, bound):
+    """sat(v) with the builtin min and max (the clip of the law)."""
+    return clip(v, bound, _min, _max)  # noqa: F821 - compiled above
 
 
 @inline

@@ -180,7 +180,7 @@ def _ppc(p, st, t, x, yd, yd1, yd2):
         use_proj = p["proj"] & (zz[:, 0] + zz[:, 1] + zz[:, 2] > p["thr2"])
         v = np.where(use_proj[:, None], law.final_command(z2, w, m_gain, ratio[:, None], True), v)
     ub = p["ub"]
-    u = np.where(sat[:, None], np.clip(v, -ub, ub), v) if sat.any() else v
+    u = np.where(sat[:, None], law.clip(v, ub, np.minimum, np.maximum), v) if sat.any() else v
     ok = np.isfinite(u).all(axis=1) & np.isfinite(x).all(axis=1)
     # rates for the next propagation: observer (14), adaptive law (16), eq. (61)
     xhat_rate = law.observer_rate(m_gain * u, fn, dh)

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..checks import positive_triple, readonly, real
 from ..disturbances import ConstantDisturbance, NoDisturbance, PaperDisturbance, SinusoidDisturbance
+from ..integrators import rk4_substeps
 
 __all__ = [
     "AttitudeParams",
@@ -306,9 +307,10 @@ class PaperAttitudePlant:
 # ---------------------------------------------------------------- compiled RK4
 # The SITL steps this plant a thousand times per simulated second. The numpy
 # path (derivative + integrators.zoh_step) costs about 25 us a step, nearly
-# all of it numpy's per-call overhead on 6-vectors; the same arithmetic in
-# scalar loops, compiled by numba where it is installed (sitl/server.py does
-# that: this ring imports only numpy), costs about 1 us.
+# all of it numpy's per-call overhead on 6-vectors; the same integrator with
+# a scalar right-hand side, compiled by numba where it is installed
+# (ppc_mav.kernels.rig_step does that: this ring imports only numpy), costs
+# about 1 us.
 
 DISTURBANCE_CONSTANT, DISTURBANCE_SIN_PHASE, DISTURBANCE_COS, DISTURBANCE_SIN = 0.0, 1.0, 2.0, 3.0
 KERNEL_ROWS = (
@@ -352,53 +354,44 @@ def kernel_coefficients(plant) -> np.ndarray | None:
     return coef
 
 
-def rk4_zoh_kernel(t, x, u, dt, substeps, coef, out, k):
+def kernel_disturbance(t, coef, j):
+    """Axis ``j`` of the disturbance at ``t`` from the table of
+    :func:`kernel_coefficients` (the expression of the plant's disturbance
+    class, rad/s^2). Plain arithmetic, for the compiled kernel."""
+    kind = coef[3, j]
+    if kind == DISTURBANCE_SIN_PHASE:
+        return coef[5, j] * math.sin(coef[6, j] * t + coef[7, j])
+    if kind == DISTURBANCE_COS:
+        return coef[5, j] * math.cos(coef[6, j] * t)
+    if kind == DISTURBANCE_SIN:
+        return coef[5, j] * math.sin(coef[6, j] * t)
+    return coef[4, j]
+
+
+def kernel_derivative(t, x, held):
+    """:func:`derivative` for a plant with a kernel form, a new (6,) ndarray:
+    ``held`` = (u, coef), what :func:`rk4_zoh_kernel` holds over the step.
+    Each acceleration is :func:`acceleration_axis` with the rates
+    :func:`derivative` gives it."""
+    u, coef = held
+    r0, r1, r2 = x[3], x[4], x[5]
+    out = np.empty(6)
+    out[0], out[1], out[2] = r0, r1, r2
+    out[3] = acceleration_axis(coef[0, 0], u[0], r1, r2, coef[1, 0], r1, coef[2, 0], kernel_disturbance(t, coef, 0))
+    out[4] = acceleration_axis(coef[0, 1], u[1], r2, r0, coef[1, 1], r0, coef[2, 1], kernel_disturbance(t, coef, 1))
+    out[5] = acceleration_axis(coef[0, 2], u[2], r0, r1, coef[1, 2], r2, coef[2, 2], kernel_disturbance(t, coef, 2))
+    return out
+
+
+def rk4_zoh_kernel(t, x, u, dt, substeps, coef, out):
     """``integrators.zoh_step(derivative, t, x, u, dt, substeps)`` for this
     plant: ``out`` (6,) becomes the state at ``t + dt``; ``x`` is not changed.
 
-    ``coef`` from :func:`kernel_coefficients`; ``k`` (5, 6) is scratch (the
-    four RK4 slopes and the stage state). The operations and their order are
-    those of :func:`derivative` and ``integrators.rk4_step``, so the result is
-    theirs bit for bit (numba without fastmath does not reorder them). One
-    function with no calls, so that numba compiles it alone.
+    ``coef`` from :func:`kernel_coefficients`. The integrator is
+    ``integrators.rk4_substeps`` itself (the loop of ``zoh_step``, with
+    :func:`kernel_derivative` as the right-hand side), so the result is the
+    numpy path's bit for bit (numba without fastmath does not reorder the
+    operations). The caller checks ``dt`` and ``substeps`` as ``zoh_step``
+    does. ``ppc_mav.kernels.rig_step`` compiles it with its callees.
     """
-    tmp = k[4]
-    for i in range(6):
-        out[i] = x[i]
-    h = dt / substeps
-    half = 0.5 * h
-    for n in range(substeps):
-        ti = t + n * h
-        for stage in range(4):
-            ts = ti if stage == 0 else (ti + h if stage == 3 else ti + half)
-            src = out if stage == 0 else tmp
-            rate = k[stage]
-            for j in range(3):
-                rate[j] = src[3 + j]
-            for j in range(3):
-                # derivative(): B u + x2[I120] x2[I201] drift + x2[I102] gyro + d, added in that order
-                if j == 0:
-                    a, b, g = 4, 5, 4
-                elif j == 1:
-                    a, b, g = 5, 3, 3
-                else:
-                    a, b, g = 3, 4, 5
-                acc = coef[0, j] * u[j]
-                acc += src[a] * src[b] * coef[1, j]
-                acc += src[g] * coef[2, j]
-                kind = coef[3, j]
-                if kind == DISTURBANCE_SIN_PHASE:
-                    acc += coef[5, j] * math.sin(coef[6, j] * ts + coef[7, j])
-                elif kind == DISTURBANCE_COS:
-                    acc += coef[5, j] * math.cos(coef[6, j] * ts)
-                elif kind == DISTURBANCE_SIN:
-                    acc += coef[5, j] * math.sin(coef[6, j] * ts)
-                else:
-                    acc += coef[4, j]
-                rate[3 + j] = acc
-            if stage < 3:
-                c = h if stage == 2 else half
-                for i in range(6):
-                    tmp[i] = out[i] + c * rate[i]
-        for i in range(6):
-            out[i] = (((k[1, i] + k[2, i]) * 2.0 + k[0, i]) + k[3, i]) * (h / 6.0) + out[i]
+    out[:] = rk4_substeps(kernel_derivative, t, x, (u, coef), dt, substeps)
