@@ -143,6 +143,14 @@ def compensator_rate(gamma, gain, bound, v, tanh):
 
 
 # ------------------------------------------------------------------ observer
+def elapsed(t, t_prev, max_dt, minimum, maximum):
+    """The step the states are propagated over: t - t_prev clamped to
+    [0, max_dt], s (``ppc``'s module docstring: a late or repeated update
+    does not integrate a long or negative step). ``minimum, maximum`` as in
+    :func:`clip`."""
+    return minimum(maximum(t - t_prev, 0.0), max_dt)
+
+
 def propagate(value, rate, dt):
     """Forward Euler over the time since the last step (``ppc``'s module docstring)."""
     return value + dt * rate

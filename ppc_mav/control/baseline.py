@@ -20,6 +20,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import attitude_law as law
+from . import saturation
 from .params import _vector, check_width
 from .ppc import Diagnostics
 
@@ -94,7 +96,7 @@ class BaselineController:
     def step(self, state: BaselineState, t: float, x, ref):
         x = np.asarray(x, dtype=float)
         ref = np.asarray(ref, dtype=float)
-        dt = min(max(t - state.t, 0.0), self.params.max_dt_s)
+        dt = law.elapsed(t, state.t, self.params.max_dt_s, min, max)  # the PPC law's clamped step
         angle, rate = x[0], x[1]
         e = angle - ref[0]
         rate_sp = np.clip(-self.angle_p * e + ref[1], -self.rate_lim, self.rate_lim)
@@ -103,7 +105,7 @@ class BaselineController:
         rate_dot = (rate - state.rate) / dt if dt > 0.0 else np.zeros_like(rate)
         accel_sp = self.rate_p * rate_err + integral - self.rate_d * rate_dot
         v = self.b_inv @ accel_sp
-        u = np.clip(v, -self.params.output_limit, self.params.output_limit)
+        u = saturation.saturate(v, self.params.output_limit)  # the actuators' per-channel clip (56)
         nan = np.full((2, self.params.width), np.nan)
         diag = Diagnostics(
             e=e,

@@ -140,7 +140,7 @@ class PPCController:
         """One control update; see the module docstring."""
         x = np.asarray(x, dtype=float)
         ref = np.asarray(ref, dtype=float)
-        dt = min(max(t - state.t, 0.0), self.params.max_dt_s)
+        dt = law.elapsed(t, state.t, self.params.max_dt_s, min, max)
         x_hat = state.x_hat + dt * state.x_hat_rate
         weights = state.weights + dt * state.weight_rate
         gamma = state.gamma + dt * state.gamma_rate

@@ -58,7 +58,7 @@ def ppc_step(P, sc, centres, state, t, x, ref, scratch, out):
     projection, threshold = sc[SCALAR.projection] > 0.5, sc[SCALAR.projection_threshold]
     saturated, bound = sc[SCALAR.saturated] > 0.5, sc[SCALAR.bound]
     gamma_in_error = sc[SCALAR.gamma_in_error] > 0.5
-    dt = min(max(t - state[TP], 0.0), sc[SCALAR.max_dt])
+    dt = L.elapsed(t, state[TP], sc[SCALAR.max_dt], L.minimum, L.maximum)
     for i in range(XH, XR):  # observer, compensator and weights to t (forward Euler)
         state[i] = L.propagate(state[i], state[i + XR - XH], dt)
     # observer estimate, eq. (14) read as (15): W^T S + nu tanh(s/theta) + k0 sig(s)
@@ -107,7 +107,7 @@ def ppc_step(P, sc, centres, state, t, x, ref, scratch, out):
     for a in range(3):
         v = L.final_command(out[OUT.z2, a], out[OUT.v, a], P[AXIS.m_gain, a], ratio, projecting)
         out[OUT.v, a] = v
-        out[OUT.u, a] = L.saturate(v, bound) if saturated else v
+        out[OUT.u, a] = L.clip(v, bound, L.minimum, L.maximum) if saturated else v
     for a in range(3):
         if not (math.isfinite(out[OUT.u, a]) and math.isfinite(x[a]) and math.isfinite(x[3 + a])):
             return False

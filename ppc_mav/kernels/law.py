@@ -43,6 +43,7 @@ LAW = (
     "clip",
     "smooth",
     "compensator_rate",
+    "elapsed",
     "propagate",
     "signed_power",
     "disturbance_estimate",
@@ -107,19 +108,19 @@ def _sign(s):
 
 
 @inline
-def _min(a, b):
+def minimum(a, b):
     return min(a, b)
 
 
 @inline
-def _max(a, b):
+def maximum(a, b):
     return max(a, b)
 
 
 @inline
 def saturate(v, bound):
-    """sat(v) with the builtin min and max (the clip of the law)."""
-    return clip(v, bound, _min, _max)  # noqa: F821 - compiled above
+    """sat(v): the law's clip with the builtin min and max."""
+    return clip(v, bound, minimum, maximum)  # noqa: F821 - compiled above
 
 
 @inline

@@ -138,7 +138,7 @@ def _ppc(p, st, t, x, yd, yd1, yd2):
     ``ok[i]`` is False where the command or the state is not finite.
     """
     xhat, xhat_rate, W, W_rate, gam, gam_rate, t_prev = st
-    dtc = np.minimum(max(t - t_prev, 0.0), p["max_dt"])
+    dtc = law.elapsed(t, t_prev, p["max_dt"], np.minimum, max)
     xhat = law.propagate(xhat, xhat_rate, dtc[:, None])
     gam = law.propagate(gam, gam_rate, dtc[:, None])
     W = law.propagate(W, W_rate, dtc[:, None, None])
