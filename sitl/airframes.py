@@ -19,7 +19,7 @@ import numpy as np
 from .checks import integer
 from .dynamics import paper_attitude
 from .dynamics import quadrotor as quad
-from .dynamics.frames import body_rates_to_euler_rates, euler_rates_to_body_rates, euler_to_quat
+from .frames import body_rates_to_euler_rates, euler_rates_to_body_rates, euler_to_quat
 from .integrators import zoh_step
 
 

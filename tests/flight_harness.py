@@ -30,7 +30,7 @@ from ppc_mav.autopilot.topics import VehicleLocalPosition
 from ppc_mav.config.scenario import load_scenario
 from ppc_mav.control.ppc import PPCController
 from sitl.airframes import Quadrotor
-from sitl.dynamics.frames import body_rates_to_euler_rates, unwrap_angle
+from sitl.frames import body_rates_to_euler_rates, unwrap_angle
 
 
 @dataclass

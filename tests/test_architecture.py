@@ -5,7 +5,9 @@ other -- no sockets, no MAVLink, no threads, no plotting, no clocks."""
 from __future__ import annotations
 
 import ast
+import re
 import sys
+import tokenize
 from pathlib import Path
 
 import pytest
@@ -131,3 +133,115 @@ def test_the_rules_see_what_they_forbid():
     assert "numba" in lanes
     cli = {m for m, _ in full_imports(ROOT / "ppc_mav" / "cli.py")}
     assert "ppc_mav.gcs.cli" in cli or "ppc_mav.gcs.cli.add_parser" in cli
+
+
+# ---------------------------------------------------------------- one written form
+def top_level_functions(path: Path) -> dict[str, ast.FunctionDef]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    return {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
+
+
+#: the inner-ring modules whose functions the kernels compile (ppc_mav/kernels/law.py)
+COMPILED_FROM = [
+    ROOT / "ppc_mav" / "control" / "attitude_law.py",
+    ROOT / "sitl" / "dynamics" / "paper_attitude.py",
+    ROOT / "sitl" / "integrators.py",
+    ROOT / "ppc_mav" / "trajectories.py",
+    ROOT / "ppc_mav" / "analysis" / "metrics.py",
+]
+#: the files that evaluate the attitude law (the reference, the kernels, the numpy batch);
+#: lanemath clamps exp's argument, which is not the law's clip
+LAW_EVALUATORS = (
+    sorted(p for p in KERNELS.glob("*.py") if p.name != "lanemath.py")
+    + [ROOT / "ppc_mav" / "control" / n for n in ("ppc.py", "saturation.py", "backstepping.py", "observer.py")]
+    + [ROOT / "ppc_mav" / "sim" / n for n in ("batch_numpy.py", "compiled.py")]
+)
+#: the lanes' clamped step is still written out (kernels/lanes.py belongs to the
+#: kernels' performance work; the one-line change is ``law.elapsed(t, tprev[b],
+#: sc[SCALAR.max_dt, b], law.minimum, law.maximum)``)
+ELAPSED_WRITTEN_OUT = {KERNELS / "lanes.py"}
+
+
+def code_only(path: Path) -> str:
+    """The file's text with its strings and comments blanked (lines kept), so
+    that a rule on code is not tripped by a docstring quoting the formula."""
+    lines = path.read_text().splitlines(keepends=True)
+    with path.open("rb") as f:
+        for tok in tokenize.tokenize(f.readline):
+            if tok.type in (tokenize.STRING, tokenize.COMMENT):
+                (r0, c0), (r1, c1) = tok.start, tok.end
+                for r in range(r0, r1 + 1):
+                    line = lines[r - 1]
+                    a, b = (c0 if r == r0 else 0), (c1 if r == r1 else len(line.rstrip("\n")))
+                    lines[r - 1] = line[:a] + " " * (b - a) + line[b:]
+    return "".join(lines)
+
+
+def occurrences(path: Path, pattern: str):
+    text = code_only(path)
+    for m in re.finditer(pattern, text):
+        yield f"{path.relative_to(ROOT)}:{text.count(chr(10), 0, m.start()) + 1}: {m.group(0)!r}"
+
+
+@pytest.mark.parametrize("path", sorted(KERNELS.glob("*.py")), ids=lambda p: p.name)
+def test_the_kernels_define_none_of_the_inner_rings_functions(path):
+    """The kernels compile the inner ring's functions (ppc_mav/kernels/law.py);
+    a kernel module defining one of their names again is a second copy."""
+    theirs = {name: src for src in COMPILED_FROM for name in top_level_functions(src)}
+    for name, node in top_level_functions(path).items():
+        assert name not in theirs, f"{path.relative_to(ROOT)}:{node.lineno} defines {name} again ({theirs.get(name)})"
+
+
+@pytest.mark.parametrize("path", LAW_EVALUATORS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_clips_of_the_law_are_written_once(path):
+    """sat(v) (56), h(v) (57) and the clamped step are attitude_law.clip,
+    .smooth and .elapsed: an evaluator passes them its min and max (or tanh),
+    it does not clip, squash or clamp by itself."""
+    patterns = [r"np\.clip\(", r"min\(\s*max\(\s*\w+,\s*-", r"np\.minimum\(", r"tanh\(\s*\w+\s*/\s*(bound|ub|u_b)\b"]
+    if path not in ELAPSED_WRITTEN_OUT:
+        patterns.append(r"min\(\s*max\(\s*t\s*-")
+    found = [hit for pattern in patterns for hit in occurrences(path, pattern)]
+    assert not found, f"{found} (call attitude_law's)"
+
+
+def test_the_one_clip_is_where_the_rule_looks():
+    law = top_level_functions(ROOT / "ppc_mav" / "control" / "attitude_law.py")
+    assert {"clip", "smooth", "elapsed", "compensator_rate"} <= set(law)
+    assert "clip" not in top_level_functions(ROOT / "ppc_mav" / "control" / "saturation.py")
+
+
+def test_the_rig_kernel_is_the_integrators_loop():
+    """The rig's compiled RK4 calls sitl.integrators.rk4_substeps (the loop of
+    zoh_step) rather than writing the stages out again: no loop of its own,
+    and no other module of the plant or the SITL sums the RK4 slopes."""
+    kernel = top_level_functions(ROOT / "sitl" / "dynamics" / "paper_attitude.py")["rk4_zoh_kernel"]
+    assert not [n for n in ast.walk(kernel) if isinstance(n, (ast.For, ast.While))]
+    calls = {n.func.id for n in ast.walk(kernel) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+    assert "rk4_substeps" in calls
+    for path in sorted((ROOT / "sitl").rglob("*.py")) + sorted((ROOT / "ppc_mav").rglob("*.py")):
+        if path == ROOT / "sitl" / "integrators.py":
+            continue
+        text = path.read_text()
+        assert not re.search(r"/ ?6\.0\)\s*\+", text), f"{path.relative_to(ROOT)} sums RK4 slopes itself"
+
+
+#: names that only a rotation-conversion function has
+ROTATION_NAMES = re.compile(r"quat|dcm|euler_to|to_euler|wrap_pi|unwrap")
+
+
+@pytest.mark.parametrize("path", PROJECT, ids=lambda p: str(p.relative_to(ROOT)))
+def test_frame_conversions_live_in_sitl_frames(path):
+    """Quaternions, DCMs and Euler angles are converted in sitl/frames.py only
+    (the physics, the autopilot and the ground tools import it)."""
+    if path == ROOT / "sitl" / "frames.py":
+        return
+    for name, node in top_level_functions(path).items():
+        assert not ROTATION_NAMES.search(name), f"{path.relative_to(ROOT)}:{node.lineno} defines {name}"
+    for module, line in full_imports(path):
+        assert module != "sitl.dynamics" + ".frames", where(path, line, module)  # the old home
+
+
+def test_the_frame_rule_sees_the_conversions():
+    names = set(top_level_functions(ROOT / "sitl" / "frames.py"))
+    assert {"quat_to_euler", "euler_to_quat", "quat_to_dcm", "dcm_to_quat", "wrap_pi", "unwrap_angle"} <= names
+    assert all(ROTATION_NAMES.search(n) for n in ("quat_to_euler", "dcm_to_quat", "wrap_pi", "unwrap_angle"))

@@ -58,11 +58,11 @@ def test_new_modules_are_sans_io_and_stand_alone(name):
         if name in NO_MAVLINK:
             assert top != "pymavlink", where
         if top == "sitl":
-            assert module in ("sitl.dynamics.frames", "sitl.geo"), where  # math only, never the plant
+            assert module in ("sitl.frames", "sitl.geo"), where  # math only, never the plant
 
 
 def test_the_rule_sees_the_files_and_their_imports():
     for name in NO_MAVLINK + MAY_USE_PYMAVLINK:
         assert (AUTOPILOT / name).is_file(), name
     seen = {m for m, _ in full_imports(AUTOPILOT / "posctl.py")}
-    assert {"sitl.dynamics.frames", "ppc_mav.autopilot.topics", "math"} <= seen
+    assert {"sitl.frames", "ppc_mav.autopilot.topics", "math"} <= seen

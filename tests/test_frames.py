@@ -1,4 +1,4 @@
-"""Tests of sitl.dynamics.frames: quaternions, DCMs, 3-2-1 Euler angles and their rates."""
+"""Tests of sitl.frames: quaternions, DCMs, 3-2-1 Euler angles and their rates."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from sitl.dynamics.frames import (
+from sitl.frames import (
     SINGULARITY_TOLERANCE_RAD,
     body_rates_to_euler_rates,
+    dcm_to_quat,
     euler_rates_to_body_rates,
     euler_to_quat,
     quat_multiply,
@@ -299,3 +300,23 @@ def test_unwrap_angle_table(previous, wrapped, expected):
 def test_unwrap_angle_rejects_non_finite():
     with pytest.raises(ValueError, match="finite"):
         unwrap_angle(math.nan, 0.0)
+
+
+# -- dcm_to_quat: the inverse of quat_to_dcm -------------------------------------------------
+@pytest.mark.parametrize("roll,pitch,yaw", GRID[::5])
+def test_dcm_to_quat_inverts_quat_to_dcm(roll, pitch, yaw):
+    q = euler_to_quat(roll, pitch, yaw)
+    q = q if q[0] >= 0.0 else -q  # the same rotation, with the sign dcm_to_quat picks
+    got = dcm_to_quat(quat_to_dcm(q))
+    np.testing.assert_allclose(got, q, atol=1e-15, rtol=0)
+    assert got[0] >= 0.0
+
+
+@pytest.mark.parametrize("axis", range(4))
+def test_dcm_to_quat_takes_every_branch_of_shepperds_method(axis):
+    """Half-turns about x, y, z (trace -1: w = 0) and the identity: each a different
+    largest component, so each branch runs, and a nested-tuple matrix is accepted."""
+    q = np.zeros(4)
+    q[axis] = 1.0
+    r = tuple(tuple(row) for row in quat_to_dcm(q).tolist())
+    np.testing.assert_allclose(dcm_to_quat(r), q, atol=1e-15, rtol=0)

@@ -15,7 +15,7 @@ from pymavlink import mavutil
 from ppc_mav.gcs import client, streams
 from ppc_mav.gcs.cli import UsageError, build_parser, build_stream, main
 from ppc_mav.trajectories import paper_reference
-from sitl.dynamics.frames import quat_to_euler
+from sitl.frames import quat_to_euler
 
 M = mavutil.mavlink
 D = math.radians

@@ -297,7 +297,7 @@ def test_vehicle_fast_path_faults_as_the_general_path_does():
 
 
 def test_vehicle_unwraps_as_unwrap_angle_does():
-    from sitl.dynamics.frames import unwrap_angle, wrap_pi
+    from sitl.frames import unwrap_angle, wrap_pi
 
     s = load_scenario(CONFIGS / "paper_case1_inverse_law.toml")
     v = Vehicle(s, s.autopilot)

@@ -9,7 +9,7 @@ import pytest
 
 from ppc_mav.autopilot import posctl as pc
 from ppc_mav.autopilot.topics import NAN, TrajectorySetpoint, VehicleLocalPosition
-from sitl.dynamics.frames import quat_to_dcm
+from sitl.frames import quat_to_dcm
 
 P = pc.PositionControlParams()
 

@@ -11,7 +11,6 @@ import pytest
 
 from sitl.disturbances import Sinusoids
 from sitl.dynamics import quadrotor as quad
-from sitl.dynamics.frames import euler_to_quat, quat_to_dcm
 from sitl.dynamics.quadrotor import (
     ENTRY_NAME,
     MOTORS,
@@ -27,6 +26,7 @@ from sitl.dynamics.quadrotor import (
     normalise_state,
     thrust_to_command,
 )
+from sitl.frames import euler_to_quat, quat_to_dcm
 from sitl.integrators import rk4_step
 from sitl.sensors import RateNoise, TransportDelay
 from sitl.wind import WIND, ConstantTorque, GustTorque, SinusoidTorque, TurbulenceTorque

@@ -16,7 +16,7 @@ from ppc_mav.autopilot.vehicle import Vehicle
 from ppc_mav.config import load_scenario
 from ppc_mav.mavlink.codec import Codec
 from ppc_mav.mavlink.fastcodec import LockstepCodec
-from sitl.dynamics.frames import euler_to_quat
+from sitl.frames import euler_to_quat
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 

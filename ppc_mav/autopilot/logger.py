@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.dynamics.frames import euler_to_quat
+from sitl.frames import euler_to_quat
 
 from ..ulog import encoder as ul
 from ..ulog.encoder import Field, Format, UlogEncoder

@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 
-from sitl.dynamics.frames import quat_to_euler
+from sitl.frames import dcm_to_quat, quat_to_euler
 
 from .topics import TrajectorySetpoint, VehicleAttitudeSetpoint, VehicleLocalPosition
 
@@ -208,28 +208,8 @@ def body_z_to_attitude(body_z, yaw_rad: float) -> tuple[tuple[float, float, floa
     x_b = (x_b[0] / nx, x_b[1] / nx, x_b[2] / nx)
     y_b = _cross(z_b, x_b)
     r = ((x_b[0], y_b[0], z_b[0]), (x_b[1], y_b[1], z_b[1]), (x_b[2], y_b[2], z_b[2]))
-    q = _dcm_to_quat(r)
+    q = dcm_to_quat(r)
     return q, quat_to_euler(q)
-
-
-def _dcm_to_quat(r) -> tuple[float, float, float, float]:
-    """Quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd's method)."""
-    tr = r[0][0] + r[1][1] + r[2][2]
-    if tr > 0.0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        q = (0.25 * s, (r[2][1] - r[1][2]) / s, (r[0][2] - r[2][0]) / s, (r[1][0] - r[0][1]) / s)
-    elif r[0][0] > r[1][1] and r[0][0] > r[2][2]:
-        s = math.sqrt(1.0 + r[0][0] - r[1][1] - r[2][2]) * 2.0
-        q = ((r[2][1] - r[1][2]) / s, 0.25 * s, (r[0][1] + r[1][0]) / s, (r[0][2] + r[2][0]) / s)
-    elif r[1][1] > r[2][2]:
-        s = math.sqrt(1.0 + r[1][1] - r[0][0] - r[2][2]) * 2.0
-        q = ((r[0][2] - r[2][0]) / s, (r[0][1] + r[1][0]) / s, 0.25 * s, (r[1][2] + r[2][1]) / s)
-    else:
-        s = math.sqrt(1.0 + r[2][2] - r[0][0] - r[1][1]) * 2.0
-        q = ((r[1][0] - r[0][1]) / s, (r[0][2] + r[2][0]) / s, (r[1][2] + r[2][1]) / s, 0.25 * s)
-    if q[0] < 0.0:
-        q = tuple(-c for c in q)
-    return tuple(float(c) for c in q)
 
 
 def update(

@@ -30,6 +30,8 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.frames import euler_to_quat
+
 from .topics import (
     BatteryStatus,
     HomePosition,
@@ -118,7 +120,6 @@ def _uint32_mm(m: float) -> int:
 
 def home_position(home: HomePosition, t_s: float):
     x, y, z = home.position_ned_m
-    cy, sy = math.cos(home.yaw_rad / 2.0), math.sin(home.yaw_rad / 2.0)
     return M.MAVLink_home_position_message(
         _e7(home.lat_deg),
         _e7(home.lon_deg),
@@ -126,7 +127,7 @@ def home_position(home: HomePosition, t_s: float):
         x,
         y,
         z,
-        [cy, 0.0, 0.0, sy],
+        euler_to_quat(0.0, 0.0, home.yaw_rad).tolist(),
         0.0,
         0.0,
         0.0,

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.dynamics.frames import body_rates_to_euler_rates, quat_to_euler, unwrap_angle
+from sitl.frames import body_rates_to_euler_rates, quat_to_euler, unwrap_angle
 
 from ..mavlink.wire import (
     IGNORE_ATTITUDE,

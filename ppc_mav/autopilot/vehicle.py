@@ -22,7 +22,7 @@ from collections import Counter, deque
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.dynamics.frames import (
+from sitl.frames import (
     SINGULARITY_TOLERANCE_RAD,
     body_rates_to_euler_rates,
     euler_rates_to_body_rates,

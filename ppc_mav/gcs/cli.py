@@ -354,13 +354,15 @@ HOLD_TOLERANCE_DEG = 2.0  #: hold: the attitude at the end may differ from the s
 
 def _missed(a, sp, tolerance_deg: float) -> str | None:
     """ "roll 0.5 deg against 10.0 deg" for each axis further than ``tolerance_deg`` from the setpoint."""
+    from sitl.frames import wrap_pi
+
     out = []
     for axis, got, want in (
         ("roll", a.roll_rad, sp.roll_rad),
         ("pitch", a.pitch_rad, sp.pitch_rad),
         ("yaw", a.yaw_rad, sp.yaw_rad),
     ):
-        if abs(math.degrees(math.remainder(got - want, 2 * math.pi))) > tolerance_deg:
+        if abs(math.degrees(wrap_pi(got - want))) > tolerance_deg:
             out.append(f"{axis} {_deg(got)} deg against {_deg(want)} deg")
     return ", ".join(out) or None
 

@@ -34,7 +34,7 @@ from pymavlink import mavutil
 from ppc_mav.autopilot import modes
 from ppc_mav.autopilot.params import INT32, REAL32, decode_value, encode_value
 from ppc_mav.mavlink.wire import FORCE_ARM_MAGIC, IGNORE_THRUST, param_name
-from sitl.dynamics.frames import euler_to_quat
+from sitl.frames import euler_to_quat
 
 M = mavutil.mavlink
 

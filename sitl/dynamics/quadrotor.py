@@ -73,7 +73,7 @@ import numpy as np
 
 from ..checks import non_negative, positive, positive_triple, readonly
 from ..disturbances import NoDisturbance
-from .frames import euler_to_quat, quat_to_euler
+from ..frames import euler_to_quat, quat_to_euler
 
 __all__ = [
     "QuadrotorParams",

@@ -100,7 +100,7 @@ def test_unknown_mode_and_unknown_command_are_refused(gcs):
 
 
 def send_setpoint(gcs, roll=0.0, pitch=0.0, yaw=0.0, mask=0b00000111, thrust=0.5):
-    from sitl.dynamics.frames import euler_to_quat
+    from sitl.frames import euler_to_quat
 
     gcs.mav.set_attitude_target_send(
         0,
