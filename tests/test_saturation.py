@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ppc_mav.control import saturation
+from ppc_mav.control import attitude_law, saturation
 
 TANH_1 = np.tanh(1.0)
 
@@ -137,3 +137,37 @@ def test_gamma_rate_batched():
     for k in range(10):
         expected = -gamma[k] + B_NONSYM @ (0.3 * np.tanh(v[k] / 0.3) - v[k])
         np.testing.assert_allclose(got[k], expected, rtol=1e-13, atol=1e-15)
+
+
+# ------------------------------------------- one clip, two evaluations (floats and arrays)
+EDGES = [0.0, -0.0, 0.3, -0.3, 0.2999999999999999, 1e300, -1e300, np.inf, -np.inf, np.nan, 5e-324]
+
+
+def test_the_float_clip_is_the_array_clip_bit_for_bit():
+    """attitude_law.clip with the builtin min and max (what the compiled kernels
+    evaluate) and saturation.saturate (numpy's ufuncs, the reference) give the
+    same bits, signed zeros, infinities and NaN included."""
+    rng = np.random.default_rng(56)
+    v = np.concatenate([EDGES, rng.normal(scale=0.5, size=200)])
+    bound = 0.3
+    floats = np.array([attitude_law.clip(float(a), bound, min, max) for a in v])
+    arrays = saturation.saturate(v, bound)
+    assert floats.tobytes() == arrays.tobytes()
+    assert arrays.tobytes() == np.clip(v, -bound, bound).tobytes()  # and what np.clip gives
+
+
+def test_the_float_and_array_smooth_and_compensator_agree():
+    """h(v) and gamma' on floats are saturation.smooth / gamma_rate on arrays:
+    bit for bit with the same tanh, within an ulp of tanh with math's (the
+    compiled step's choice)."""
+    import math
+
+    rng = np.random.default_rng(57)
+    v, gamma = rng.normal(scale=0.5, size=50), rng.normal(size=50)
+    same = np.array([attitude_law.smooth(float(a), 0.3, np.tanh) for a in v])
+    assert same.tobytes() == saturation.smooth(v, 0.3).tobytes()
+    floats = np.array([attitude_law.smooth(float(a), 0.3, math.tanh) for a in v])
+    np.testing.assert_allclose(floats, saturation.smooth(v, 0.3), rtol=4.5e-16, atol=0)
+    b = np.array([[2.0]])
+    rate = [attitude_law.compensator_rate(float(g), 2.0, 0.3, float(a), np.tanh) for g, a in zip(gamma, v)]
+    np.testing.assert_array_equal(rate, saturation.gamma_rate(gamma[:, None], v[:, None], 0.3, b)[:, 0])
