@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from sitl.dynamics.paper_attitude import acceleration_axis, known_drift_axis
-from sitl.integrators import rk4_combine
+from sitl.integrators import rk4_substeps
 
 from ..control import attitude_law as law
 from ..control.observer import signed_power
@@ -91,20 +91,12 @@ def _accel(x, u, d, p):
     return acceleration_axis(p["p_gain"], u, x2[:, _B0], x2[:, _B1], p["p_drift"], x2[:, _GYRO], p["p_gyro"], d)
 
 
-def _rk4(x, u, t, h, p, accel):
-    """lanes._rk4: one RK4 step of h with the input ``u`` held;
-    ``accel`` is the acceleration at (t, x), already computed."""
-    half = 0.5 * h
-    d_mid = _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], t + half)
-    d_end = _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], t + h)
-    k1 = np.concatenate([x[:, 3:], accel], axis=1)
-    x2 = x + half * k1
-    k2 = np.concatenate([x2[:, 3:], _accel(x2, u, d_mid, p)], axis=1)
-    x3 = x + half * k2
-    k3 = np.concatenate([x3[:, 3:], _accel(x3, u, d_mid, p)], axis=1)
-    x4 = x + h * k3
-    k4 = np.concatenate([x4[:, 3:], _accel(x4, u, d_end, p)], axis=1)
-    return rk4_combine(x, h, k1, k2, k3, k4)
+def _rate(t, x, held):
+    """X' of eq. (72) for every vehicle, (N, 6): the right-hand side that
+    ``sitl.integrators.rk4_substeps`` integrates (``held`` = (u, p))."""
+    u, p = held
+    d = _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], t)
+    return np.concatenate([x[:, 3:], _accel(x, u, d, p)], axis=1)
 
 
 def _constants(a: dict) -> dict:
@@ -241,7 +233,6 @@ def _fly(p, out, steps, dt, substeps, every):
     )
     rows = np.arange(n)  # original index of each vehicle still flying
     j = 0
-    h = dt / substeps
     for k in range(steps + 1):
         t = k * dt
         yd, yd1, yd2 = _reference(p, t)
@@ -254,8 +245,8 @@ def _fly(p, out, steps, dt, substeps, every):
             p = {key: (val[ok] if isinstance(val, np.ndarray) and val.ndim else val) for key, val in p.items()}
             st = tuple(s[ok] if isinstance(s, np.ndarray) else s for s in st)
             x, yd, v, u, z1, z2, dh = (a[ok] for a in (x, yd, v, u, z1, z2, dh))
-        accel = _accel(x, u, _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], t), p)
         if k % every == 0:
+            accel = _accel(x, u, _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], t), p)
             x2 = x[:, 3:]
             out["y"][rows, j] = x[:, :3]
             out["yd"][rows, j] = yd
@@ -271,9 +262,5 @@ def _fly(p, out, steps, dt, substeps, every):
             j += 1
         if k == steps:
             break
-        for sub in range(substeps):
-            ts = t + sub * h
-            if sub:
-                accel = _accel(x, u, _sines(p["d_off"], p["d_a"], p["d_w"], p["d_p"], ts), p)
-            x = _rk4(x, u, ts, h, p, accel)
+        x = rk4_substeps(_rate, t, x, (u, p), dt, substeps)
     out["recorded"][rows] = j
