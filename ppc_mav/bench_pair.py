@@ -286,12 +286,17 @@ def _median(values: list[float]) -> float:
 
 
 def run(
-    config: str, seconds: float = 10.0, round_trips: int = 5000, waits: tuple[str, ...] | None = None, repeats: int = 3
+    config: str,
+    seconds: float = 10.0,
+    round_trips: int = 5000,
+    waits: tuple[str, ...] | None = None,
+    repeats: int = 3,
+    instance: int = 60,
 ) -> dict:
     """Floor and pair for each waiting strategy, ``repeats`` rounds, and the
     fast-codec floor with the default strategy (the last of :data:`WAITS`).
     ``floor[w]`` and ``pair[w]`` hold the medians and, under ``all``, each
-    round's figure."""
+    round's figure. ``instance``: the pair's ports (see :func:`pair`)."""
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats!r}")
     names = waits or tuple(w.name for w in WAITS)
@@ -301,7 +306,7 @@ def run(
     for _ in range(repeats):
         for name in names:
             floor_runs[name].append(floor(round_trips, wait=name)["round_trips_per_s"])
-            pair_runs[name].append(pair(config, seconds, wait=name)["steps_per_s"])
+            pair_runs[name].append(pair(config, seconds, instance=instance, wait=name)["steps_per_s"])
         fast_runs.append(floor(round_trips, wait=WAITS[-1].name, fast_codec=True)["round_trips_per_s"])
     compute = in_process(config, steps=min(5000, max(200, int(seconds * 1000))))
     floors = {w: {"wait": w, "round_trips_per_s": _median(floor_runs[w]), "all": floor_runs[w]} for w in names}

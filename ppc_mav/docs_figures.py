@@ -1,8 +1,9 @@
-"""Every measured number in docs/paper-decisions.md, regenerated from the code.
+"""Every measured number in README.md and docs/*.md, regenerated from the code.
 
-    python -m ppc_mav.docs_figures            # measure, print the blocks
-    python -m ppc_mav.docs_figures --write    # ... and rewrite docs/figures.json, the blocks and docs/figures/*.png
-    python -m ppc_mav.docs_figures --render   # only re-render the blocks from docs/figures.json
+    python -m ppc_mav.docs_figures                  # measure, print the blocks
+    python -m ppc_mav.docs_figures --write          # ... and rewrite docs/figures.json, the blocks and docs/figures/*.png
+    python -m ppc_mav.docs_figures --bench --write  # the machine's timings instead: docs/bench.json and its blocks
+    python -m ppc_mav.docs_figures --render         # only re-render every page from docs/figures.json and docs/bench.json
 
 The page's measured tables and paragraphs live between markers
 ``<!-- BEGIN docs_figures:NAME -->`` and ``<!-- END docs_figures:NAME -->``;
@@ -12,9 +13,11 @@ exactly what the committed numbers render to, and re-measures the cheap
 part of them (compiled runs, the feasibility bound) against the stored
 values within :data:`TOLERANCE`; ``-m bench`` re-measures all of it.
 
-Nothing here is machine-dependent except the wall times, which are not
-written to the page: the bench table of the README is ``ppc-mav bench``'s own
-output, pasted with the machine it ran on.
+Nothing in ``figures.json`` is machine-dependent (wall times are not written
+to the pages). The timings of the README and ``docs/sitl.md`` are measured by
+:mod:`ppc_mav.docs_bench` into ``docs/bench.json``, with the machine they ran
+on; their blocks are rendered from that file the same way, and the test
+checks the pages against it (it cannot re-measure them).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import re
 import sys
 import tempfile
@@ -35,7 +39,10 @@ CONFIGS = ROOT / "configs"
 DOCS = ROOT / "docs"
 PAGE = DOCS / "paper-decisions.md"
 SWEEPS_PAGE = DOCS / "sweeps.md"
+SITL_PAGE = DOCS / "sitl.md"
+README = ROOT / "README.md"
 STORE = DOCS / "figures.json"
+BENCH_STORE = DOCS / "bench.json"
 FIGURES = DOCS / "figures"
 
 #: Steady-state windows: the metrics window of the configs, and a late one
@@ -719,14 +726,43 @@ BLOCKS = {
 OTHER_PAGES = {"sweep_example": (SWEEPS_PAGE, render_sweep_example)}
 
 
-def render(d: dict, page: Path = PAGE) -> dict[str, str]:
-    """The blocks of ``page`` rendered from the stored numbers ``d``."""
+def _bench_blocks() -> dict:
+    """name -> (page, renderer) of the blocks rendered from ``docs/bench.json``."""
+    from . import docs_bench as b
+
+    return {
+        "bench": (README, b.render_readme_bench),
+        "bench_offline_step": (README, b.render_readme_offline_step),
+        "times": (README, b.render_readme_times),
+        "pair": (SITL_PAGE, b.render_sitl_pair),
+        "pair_prose": (SITL_PAGE, b.render_sitl_pair_prose),
+        "parts": (SITL_PAGE, b.render_sitl_parts),
+        "agreement": (SITL_PAGE, b.render_sitl_agreement),
+        "actuator_loss": (SITL_PAGE, b.render_sitl_actuator_loss),
+        "failsafes": (SITL_PAGE, b.render_sitl_failsafes),
+    }
+
+
+def render(page: Path = PAGE, figures: dict | None = None, bench: dict | None = None) -> dict[str, str]:
+    """The generated blocks of ``page``: those of the results from ``figures``
+    (default: the stored docs/figures.json), those of the machine's timings
+    from ``bench`` (default: the stored docs/bench.json)."""
+    out = {}
     if page == PAGE:
-        return {name: f(d) for name, f in BLOCKS.items()}
-    return {name: f(d) for name, (p, f) in OTHER_PAGES.items() if p == page}
+        figures = figures if figures is not None else json.loads(STORE.read_text())
+        out.update({name: f(figures) for name, f in BLOCKS.items()})
+    for name, (p, f) in OTHER_PAGES.items():
+        if p == page:
+            figures = figures if figures is not None else json.loads(STORE.read_text())
+            out[name] = f(figures)
+    for name, (p, f) in _bench_blocks().items():
+        if p == page:
+            bench = bench if bench is not None else json.loads(BENCH_STORE.read_text())
+            out[name] = f(bench)
+    return out
 
 
-PAGES = (PAGE, SWEEPS_PAGE)
+PAGES = (PAGE, SWEEPS_PAGE, README, SITL_PAGE)
 
 
 _BLOCK = re.compile(r"(<!-- BEGIN docs_figures:(\w+) -->\n)(.*?)(<!-- END docs_figures:\2 -->)", re.DOTALL)
@@ -759,39 +795,70 @@ def _clean(x):
     return x
 
 
+def _store(data: dict) -> str:
+    return json.dumps(_clean(data), indent=1, sort_keys=True) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m ppc_mav.docs_figures", description=__doc__.splitlines()[0])
-    ap.add_argument("--write", action="store_true", help="rewrite docs/figures.json, the page's blocks and figures")
+    ap.add_argument("--write", action="store_true", help="rewrite the store, the pages' blocks (and the figures)")
+    ap.add_argument(
+        "--bench",
+        nargs="*",
+        metavar="PART",
+        help="measure the machine's timings (docs/bench.json: the README's bench and times tables and "
+        "docs/sitl.md's tables) instead of the code's results (docs/figures.json); PARTs: only those "
+        "(step_cost batch pair pair_loaded parts times), the others kept from docs/bench.json; "
+        "none: all but times",
+    )
     ap.add_argument(
         "--render",
         action="store_true",
-        help="measure nothing: rewrite the page's blocks from the stored docs/figures.json",
+        help="measure nothing: rewrite every page's blocks from the stored docs/figures.json and docs/bench.json",
     )
     args = ap.parse_args(argv)
     if args.render:
-        data = json.loads(STORE.read_text())
         for page in PAGES:
-            page.write_text(rewrite(page.read_text(), render(data, page)))
-        print(
-            f"rendered {', '.join(str(p.relative_to(ROOT)) for p in PAGES)} from {STORE.relative_to(ROOT)}",
-            file=sys.stderr,
-        )
+            page.write_text(rewrite(page.read_text(), render(page)))
+        print(f"rendered {', '.join(str(p.relative_to(ROOT)) for p in PAGES)}", file=sys.stderr)
         return 0
-    text = json.dumps(_clean(measure(figures=FIGURES if args.write else None)), indent=1, sort_keys=True) + "\n"
-    data = json.loads(text)  # render what the stored file renders to, exactly
+    if args.bench is not None:
+        from . import docs_bench
+
+        parts = tuple(args.bench) or docs_bench.DEFAULT_PARTS
+        keep = json.loads(BENCH_STORE.read_text()) if BENCH_STORE.exists() else None
+        print(f"measuring {', '.join(parts)} (load average {os.getloadavg()[0]:.2f})", file=sys.stderr)
+        save = (lambda d: BENCH_STORE.write_text(_store(d))) if args.write else None
+        store, text = BENCH_STORE, _store(docs_bench.measure(parts, keep=keep, save=save))
+        data = json.loads(text)
+        kwargs = {"bench": data}
+    else:
+        store = STORE
+        text = _store(measure(figures=FIGURES if args.write else None))
+        data = json.loads(text)  # render what the stored file renders to, exactly
+        kwargs = {"figures": data}
+    if args.write:
+        store.write_text(text)  # first: a page that cannot be rendered leaves the measurement kept
+        print(f"wrote {store.relative_to(ROOT)}", file=sys.stderr)
     for page in PAGES:
-        blocks = render(data, page)
+        blocks = render(page, **kwargs) if args.write else _render_only(page, kwargs)
         for name, block in blocks.items():
             print(f"--- {name}\n{block}\n")
         if args.write:
             page.write_text(rewrite(page.read_text(), blocks))
     if args.write:
-        STORE.write_text(text)
-        print(
-            f"wrote {STORE.relative_to(ROOT)}, {PAGE.relative_to(ROOT)} and {FIGURES.relative_to(ROOT)}/",
-            file=sys.stderr,
-        )
+        print(f"rewrote the blocks of {', '.join(str(p.relative_to(ROOT)) for p in PAGES)}", file=sys.stderr)
     return 0
+
+
+def _render_only(page: Path, kwargs: dict) -> dict[str, str]:
+    """The blocks of ``page`` that come from the store just measured."""
+    full = render(page, **kwargs)
+    if "bench" in kwargs:
+        names = {n for n, (p, _) in _bench_blocks().items() if p == page}
+    else:
+        names = set(full) - {n for n, (p, _) in _bench_blocks().items() if p == page}
+    return {n: full[n] for n in names}
 
 
 if __name__ == "__main__":

@@ -11,13 +11,14 @@ was filled. Warm: the same command again with that directory. Every command
 runs from the repository root, output to a temporary folder, on the same
 instance number (so run nothing else on that instance meanwhile).
 
-The README's "Times" table comes from
-this script's output on the 2-core development machine.
+The README's "Times" table is rendered from this script's ``--json`` output,
+kept in ``docs/bench.json`` by ``python -m ppc_mav.docs_figures --bench times --write``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -69,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--only", nargs="+", help="names: demo run_case1 run_case2 sweep bench_smoke bench tests")
     p.add_argument("--tests", action="store_true", help="also time the test suite (about a quarter of an hour)")
     p.add_argument("--instance", type=int, default=31, help="vehicle instance for the demo (ports)")
+    p.add_argument("--json", metavar="FILE", help="also write the rows to FILE (read by ppc_mav.docs_bench)")
     args = p.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -100,6 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     for shown, cold, warm, _filled, rc1, rc2 in rows:
         bad = "" if rc1 == rc2 == 0 else " (failed)"
         print(f"| `{shown}` | {cold:.0f} s | {warm:.0f} s{bad} |")
+    if args.json:
+        keys = ("command", "cold_s", "warm_s", "cache_files", "exit_cold", "exit_warm")
+        report = {"cores": os.cpu_count(), "python": sys.version.split()[0], "rows": [dict(zip(keys, r)) for r in rows]}
+        Path(args.json).write_text(json.dumps(report, indent=1) + "\n")
     return 0 if all(r[4] == r[5] == 0 for r in rows) else 1
 
 

@@ -1,9 +1,12 @@
-"""The measured numbers of docs/paper-decisions.md are the code's.
+"""The measured numbers of README.md and docs/*.md are the code's and the machine's.
 
 Three layers, cheapest first:
 
-* the page's generated blocks are exactly what ``docs/figures.json``
-  renders to (no hand edit, no stale paste);
+* each page's generated blocks are exactly what ``docs/figures.json`` (the
+  code's results) and ``docs/bench.json`` (the machine's timings) render
+  to (no hand edit, no stale paste); the timings cannot be re-measured on a
+  shared machine, so the committed file must say where, when, under what
+  load and by which command they were taken;
 * the cheap part of ``figures.json`` -- the compiled runs marked cheap and
   the feasibility bound, a few seconds -- is re-measured now and must agree
   within :data:`ppc_mav.docs_figures.TOLERANCE`;
@@ -11,13 +14,16 @@ Three layers, cheapest first:
   and two sweeps).
 
 A failure means the code's behaviour changed: rerun
-``python -m ppc_mav.docs_figures --write`` and read the diff of the page.
+``python -m ppc_mav.docs_figures --write`` and read the diff of the page;
+for a timing table edited by hand, ``python -m ppc_mav.docs_figures --render``
+(or ``--bench --write`` to measure again).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 
 import pytest
 
@@ -31,10 +37,37 @@ def stored() -> dict:
 @pytest.mark.parametrize("page", df.PAGES, ids=lambda p: p.name)
 def test_the_page_holds_what_the_stored_numbers_render_to(page):
     blocks = df.page_blocks(page.read_text())
-    rendered = df.render(stored(), page)
+    rendered = df.render(page)
     assert rendered and set(blocks) == set(rendered), "blocks on the page and blocks the script renders differ"
     for name, text in rendered.items():
         assert blocks[name] == text, f"block {name!r} of {page.name} is not what the script renders"
+
+
+def test_a_hand_edit_of_a_timing_table_is_caught():
+    """The check above is not vacuous for the timings: one digit changed in
+    the stored measurement changes what the README must hold."""
+    bench = json.loads(df.BENCH_STORE.read_text())
+    bench["step_cost"][0]["us_per_step"] *= 1.5
+    assert df.render(df.README, bench=bench)["bench"] != df.page_blocks(df.README.read_text())["bench"]
+
+
+def test_the_stored_timings_say_where_when_and_how():
+    from ppc_mav import docs_bench
+
+    bench = json.loads(df.BENCH_STORE.read_text())
+    assert bench["command"].startswith(docs_bench.COMMAND)
+    m = bench["machine_info"]
+    assert m["cpu"] and m["cores"] >= 1
+    rendered = {n for page in df.PAGES for n in df.render(page)}
+    for part in ("step_cost", "batch", "pair", "pair_loaded", "parts", "agreement", "failsafes", "actuator_loss"):
+        assert part in bench, part
+        when = bench["measured"][part]
+        assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", when["date_utc"]), part
+        assert len(when["load_average"]) == 3, part
+    assert {"bench", "pair", "parts"} <= rendered
+    # what the blocks say about the machine is the file's
+    assert m["cpu"] in df.page_blocks(df.README.read_text())["bench"]
+    assert m["cpu"] in df.page_blocks(df.SITL_PAGE.read_text())["pair"]
 
 
 def test_every_figure_the_page_shows_is_one_the_script_writes():

@@ -240,7 +240,13 @@ def connect(pair: Pair):
     return conn
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(prog="python -m tests.e2e.failsafe_times", description=__doc__.splitlines()[0])
+    ap.add_argument("--json", metavar="FILE", help="also write the figures to FILE (read by ppc_mav.docs_bench)")
+    args = ap.parse_args(argv)
     with Pair() as pair:
         conn = connect(pair)
         try:
@@ -254,6 +260,10 @@ def main() -> int:
             conn.close()
     for r in figures:
         print(r.line(), "" if r.within else "  OUTSIDE")
+    if args.json:
+        rows = [dict(vars(r), within=r.within) for r in figures]
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
     return 0 if all(r.within for r in figures) else 1
 
 
