@@ -122,7 +122,9 @@ def step_parts(config: str = PAIR_CONFIG) -> dict:
             "sitl_physics": _best_us(lambda: sim.advance(u), calls=500),
         }
         law = f"{type(ctrl).__name__}.step"
-        assert np.all(np.isfinite(sim.air.state())), "the SITL diverged while its parts were timed"
+        if sim.diverged_at is not None or not np.all(np.isfinite(sim.air.state())):
+            # a held state would time the diverged path, not the physics
+            raise RuntimeError(f"the rig diverged while its physics was timed ({config}, constant input)")
     finally:
         sim.close()
     return {"config": config, "law": law, "whole_step_in_loop": whole, "us": parts}
@@ -130,7 +132,24 @@ def step_parts(config: str = PAIR_CONFIG) -> dict:
 
 #: What :func:`measure` can measure, by name; ``--bench NAME ...`` measures
 #: only those and keeps the rest of the committed file.
-PARTS = ("step_cost", "batch", "pair", "pair_loaded", "parts", "agreement", "failsafes", "actuator_loss", "times")
+PARTS = (
+    "step_cost",
+    "batch",
+    "pair",
+    "pair_loaded",
+    "parts",
+    "agreement",
+    "failsafes",
+    "actuator_loss",
+    "sweep",
+    "times",
+)
+#: The commands of the README's Times table (names of ``scripts/first_run_times.py``). Not
+#: ``bench_smoke``: its pair binds instance 60's ports, which another ``ppc-mav bench`` on a
+#: shared machine may hold.
+TIMES_COMMANDS = ("demo", "run_case1", "run_case2", "sweep")
+#: The sweep whose speed docs/sweeps.md gives (its example).
+SWEEP = "configs/sweep_case1_inertia.toml"
 #: Parts measured by default: ``times`` (cold numba compiles of whole
 #: commands, minutes) only when named.
 DEFAULT_PARTS = PARTS[:-1]
@@ -181,7 +200,8 @@ def times() -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "times.json"
         script = str(ROOT / "scripts" / "first_run_times.py")
-        subprocess.run([sys.executable, script, "--json", str(out), "--instance", str(_instance())], cwd=ROOT)
+        cmd = [sys.executable, script, "--json", str(out), "--instance", str(_instance()), "--only", *TIMES_COMMANDS]
+        subprocess.run(cmd, cwd=ROOT)
         return json.loads(out.read_text())
 
 
@@ -218,6 +238,18 @@ def agreement(config: str = PAIR_CONFIG) -> dict:
         "seconds": AGREEMENT_SECONDS,
         "max_angle_difference_rad": float(np.abs(y_pair - y_off).max()),
     }
+
+
+def sweep_speed() -> dict:
+    """Wall time of the example sweep of docs/sweeps.md, flown as ``ppc-mav
+    sweep`` flies it (default workers and engine) into a fresh folder."""
+    import tempfile
+
+    from .sweep import run_sweep
+
+    with tempfile.TemporaryDirectory() as tmp:
+        s = run_sweep(ROOT / SWEEP, Path(tmp) / "out", progress=False, figures=False).summary
+    return {"sweep": SWEEP, **{k: s[k] for k in ("runs_done", "flown_now", "wall_s", "engine", "workers")}}
 
 
 def failsafes() -> list[dict]:
@@ -323,6 +355,8 @@ def measure(parts=DEFAULT_PARTS, keep: dict | None = None, save=None) -> dict:
             run(name, failsafes)
         elif name == "actuator_loss":
             run(name, actuator_loss)
+        elif name == "sweep":
+            run(name, sweep_speed)
         elif name == "times":
             run(name, times)
     out["measured"]["end"] = {"date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "load_average": _load()}
@@ -362,8 +396,14 @@ def render_readme_bench(d: dict) -> str:
         f"On {_machine(d)} (the development machine, shared with other work), `ppc-mav bench` "
         f"printed, for the offline step ({_when(d, 'step_cost')}), the batch engines and the pair "
         f"({_when(d, 'pair')}):\n\n```\n" + "\n\n".join(parts) + "\n```\n\n"
-        f"(`{d['measured']['pair']['command']}` measured these into `docs/bench.json` and wrote this table; on a loaded "
-        f"machine they move by tens of percent from run to run.)"
+        f"(`{d['measured']['pair']['command']}` measured these into `docs/bench.json` and wrote this table; "
+        f"on a loaded machine they move by tens of percent from run to run.)"
+        + (
+            ""
+            if any(r["engine"] == "rotorpy" for r in d["step_cost"])
+            else " RotorPy was not installed for this measurement: its row, and the speed-up against it, "
+            "appear when it is (`pip install -e '.[rotorpy]'`)."
+        )
     )
 
 
@@ -383,7 +423,8 @@ def render_readme_times(d: dict) -> str:
         return "(not measured yet: `python -m ppc_mav.docs_figures --bench times --write`)"
     lines = [
         f"Wall time on {_machine(d)}, first run (an empty numba cache: every kernel compiles) and later "
-        f"runs, from `python scripts/first_run_times.py` ({_when(d, 'times')}; on a shared machine the "
+        f"runs, from `scripts/first_run_times.py` as `{d['measured']['times']['command']}` runs it "
+        f"({_when(d, 'times')}; on a shared machine the "
         f"figures move by tens of percent):",
         "",
         "| command | first run (cold numba cache) | later runs |",
@@ -392,6 +433,12 @@ def render_readme_times(d: dict) -> str:
     for r in t["rows"]:
         bad = "" if r["exit_cold"] == r["exit_warm"] == 0 else " (failed)"
         lines.append(f"| `{r['command']}` | {r['cold_s']:.0f} s | {r['warm_s']:.0f} s{bad} |")
+    if any(r["exit_cold"] or r["exit_warm"] for r in t["rows"]):
+        lines += [
+            "",
+            "(failed: the command exited non-zero in one of its two runs; `python scripts/first_run_times.py "
+            "--only NAME` prints why.)",
+        ]
     return "\n".join(lines)
 
 
@@ -447,7 +494,10 @@ def render_sitl_pair_prose(d: dict) -> str:
     sel, spin = _us(f["select"]["round_trips_per_s"]), _us(f["spin"]["round_trips_per_s"])
     load = d["measured"]["pair"]["load_average"][0]
     cores = d["machine_info"]["cores"]
-    text = f"How a process waits decides more than its compute. The select floor's round trip took {sel:.0f} us against {spin:.0f} us busy-polling"
+    text = (
+        f"How a process waits decides more than its compute. The select floor's round trip took {sel:.0f} us "
+        f"against {spin:.0f} us busy-polling"
+    )
     if sel > spin:
         text += f": each of its two wake-ups cost some {(sel - spin) / 2:.0f} us"
     else:
@@ -612,4 +662,14 @@ def render_sitl_agreement(d: dict) -> str:
         f"the pair agrees with the offline loop to {_sci(a['max_angle_difference_rad'])} rad over "
         f"{a['seconds']:g} s (MAVLink's\nfloat32 fields; `tests/e2e/test_lockstep.py`, measured "
         f"{d['measured']['agreement']['date_utc'][:10]})."
+    )
+
+
+def render_sweeps_speed(d: dict) -> str:
+    s = d["sweep"]
+    workers = f", {s['workers']} worker{'s' if s['workers'] != 1 else ''}" if s["workers"] else ""
+    return (
+        f"On {_machine(d)} ({_when(d, 'sweep')}) `ppc-mav sweep {s['sweep']}` flew its {s['flown_now']} runs "
+        f"in {s['wall_s']:.1f} s, {s['flown_now'] / s['wall_s']:.1f} runs/s ({s['engine']} engine{workers}; "
+        f"measured by `{d['measured']['sweep']['command']}` into `docs/bench.json`)."
     )

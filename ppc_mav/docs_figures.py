@@ -700,9 +700,9 @@ def render_sweep_example(d: dict) -> str:
         f"worst run {w['run']}: margin {w['min_funnel_margin']:.3f}; {params}\n"
         "wall time ... s, ... runs/s\n"
         "```\n\n"
-        f"({s['runs_done']} runs of 10 s; the engine, worker count and wall time, elided here, depend on the "
-        f"machine. {'Every run held' if held == s['runs_done'] else f'{held} runs held'}: within +-20 % on each "
-        f"axis of the plant's inertia and from initial errors up to 75 % (roll, pitch) and 80 % (yaw) of the "
+        f"({s['runs_done']} runs of 10 s; the engine, worker count and wall time, elided here, depend on the machine "
+        f"(one machine's: below). {'Every run held' if held == s['runs_done'] else f'{held} runs held'}: "
+        f"within +-20 % on each axis of the plant's inertia and from initial errors up to 75 % (roll, pitch) and 80 % (yaw) of the "
         f"initial bound. The smallest margin, {w['min_funnel_margin']:.3f}, is "
         + (
             "the one its initial yaw error leaves at t = 0"
@@ -740,6 +740,7 @@ def _bench_blocks() -> dict:
         "agreement": (SITL_PAGE, b.render_sitl_agreement),
         "actuator_loss": (SITL_PAGE, b.render_sitl_actuator_loss),
         "failsafes": (SITL_PAGE, b.render_sitl_failsafes),
+        "sweep_speed": (SWEEPS_PAGE, b.render_sweeps_speed),
     }
 
 

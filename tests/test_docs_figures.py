@@ -59,7 +59,17 @@ def test_the_stored_timings_say_where_when_and_how():
     m = bench["machine_info"]
     assert m["cpu"] and m["cores"] >= 1
     rendered = {n for page in df.PAGES for n in df.render(page)}
-    for part in ("step_cost", "batch", "pair", "pair_loaded", "parts", "agreement", "failsafes", "actuator_loss"):
+    for part in (
+        "step_cost",
+        "batch",
+        "pair",
+        "pair_loaded",
+        "parts",
+        "agreement",
+        "failsafes",
+        "actuator_loss",
+        "sweep",
+    ):
         assert part in bench, part
         when = bench["measured"][part]
         assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", when["date_utc"]), part

@@ -4,8 +4,11 @@ flight as the offline loop up to MAVLink's float32 fields."""
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +20,7 @@ from .pair import CONFIGS, _instances
 
 pytestmark = pytest.mark.timeout(240)
 CONFIG = "paper_case1_inverse_law.toml"
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def fly(tmp_path, name, speed, seconds):
@@ -66,3 +70,10 @@ def test_pair_agrees_with_the_offline_loop(tmp_path):
     # with this law (measured: about 1e-6 rad).
     assert err < 1e-4, err
     print(f"largest angle difference pair vs offline over {seconds} s: {err:.3g} rad")
+    # lockstep makes it independent of timing: docs/sitl.md states it, from docs/bench.json
+    stored = json.loads((ROOT / "docs" / "bench.json").read_text())["agreement"]
+    assert stored["seconds"] == seconds and stored["config"] == f"configs/{CONFIG}"
+    assert math.isclose(err, stored["max_angle_difference_rad"], rel_tol=5e-3), (
+        f"{err:.3g} rad, docs/sitl.md says {stored['max_angle_difference_rad']:.3g}: "
+        "python -m ppc_mav.docs_figures --bench agreement --write"
+    )
