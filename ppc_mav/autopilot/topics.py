@@ -27,6 +27,7 @@ VehicleLandDetected           land detector           commander, telemetry
 VehicleStatus                 commander               everyone
 MissionItem                   mission protocol        navigator
 MissionResult                 navigator               telemetry, commander
+MavlinkLog                    any module              facade (STATUSTEXT)
 ============================  ======================  =========================
 """
 
@@ -236,3 +237,16 @@ class MissionResult:
     seq_reached: int  #: -1 before the first item is reached
     finished: bool
     count: int
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkLog:
+    """PX4 ``mavlink_log``: a text a module has to say to the ground.
+
+    Modules return these instead of sending: the facade turns each into a
+    STATUSTEXT, and counts ``counter`` (when not empty) in its counters.
+    ``severity`` is a MAV_SEVERITY value (0 emergency .. 7 debug)."""
+
+    severity: int
+    text: str
+    counter: str = ""

@@ -31,13 +31,12 @@ from sitl.dynamics.frames import (
     wrap_pi,
 )
 
-from ..control.baseline import BaselineController, BaselineParams
-from ..kernels.controller import ppc_controller
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
 from ..mavlink.wire import FORCE_ARM_MAGIC, TRUTH_COMPONENT, param_id_bytes, param_name
 from . import ctrlparams, modes
+from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .config import AutopilotConfig
 from .mixer import QuadMixer, RigMixer
 from .params import INT32, REAL32, ParamError, ParamSpec, ParamTable, decode_value
@@ -73,16 +72,6 @@ SIGNING_LABEL = {
     "empty": "empty",
 }
 
-#: default baseline used as the fallback when the scenario flies the PPC law
-FALLBACK_BASELINE = BaselineParams(
-    angle_p=(6.5, 6.5, 2.8),
-    rate_p=(40.0, 40.0, 20.0),
-    rate_i=(80.0, 80.0, 40.0),
-    rate_d=(0.0, 0.0, 0.0),
-    integrator_limit=(5.0, 5.0, 5.0),
-    rate_limit_rad_s=(3.84, 3.84, 3.49),
-)
-
 
 class Vehicle:
     """See the module docstring. ``scenario`` gives the controller and model."""
@@ -112,8 +101,10 @@ class Vehicle:
         if self.model.order != 2 or self.model.width != 3:
             raise ValueError("the autopilot flies attitude models: order 2, width 3")
         self.kind = scenario.controller_kind
-        self.ctrl_params = scenario.controller_params
-        self.baseline_params = self.ctrl_params if self.kind == "baseline" else FALLBACK_BASELINE
+        ctrl_params = scenario.controller_params
+        self.attitude = AttitudeControl(
+            self.kind, ctrl_params, ctrl_params if self.kind == "baseline" else FALLBACK_BASELINE, self.model
+        )
         self.params = ParamTable(self._param_specs(), on_change=self._param_changed)
         self.airframe = scenario.sitl.airframe
         self.mixer = QuadMixer(scenario.sitl.quadrotor) if self.airframe == "quadrotor" else RigMixer()
@@ -137,12 +128,7 @@ class Vehicle:
         self.stream_start = None  # sim time the current unbroken setpoint stream began
         self.mission_t0 = 0.0
         self.yaw_hold = 0.0
-        self.active = None  # "ppc" | "baseline" while armed
-        self.ctrl = self.ctrl_state = None
-        self.u = np.zeros(3)
         self.ref = np.zeros((3, 3))  # [yd, yd', yd''] of the current step
-        self.diag = None
-        self.next_control_t = 0.0
         self.sim_lost_announced = False
         self.sim_fault: str | None = None  # the SITL reported its physics broken (diverged)
         self.sim_sessions = 0  # SITL sessions seen: a restarted SITL starts its clock at 0 again
@@ -163,7 +149,6 @@ class Vehicle:
         self.sim_steps_s: deque = deque(maxlen=32)  # recent steps of the SITL's clock, s
         self.sim_position_states = 0  # SITL states with LOCAL_POSITION_NED: only the quadrotor sends it
         self._signing_kinds_reported: set[str] = set()
-        self._build_controllers()
 
     # ------------------------------------------------------------------ params
     def _param_specs(self) -> list[ParamSpec]:
@@ -217,8 +202,8 @@ class Vehicle:
             ),
         ]
         if self.kind == "ppc":
-            specs += ctrlparams.ppc_specs(self.ctrl_params)
-        specs += ctrlparams.baseline_specs(self.baseline_params)
+            specs += ctrlparams.ppc_specs(self.attitude.ctrl_params)
+        specs += ctrlparams.baseline_specs(self.attitude.baseline_params)
         return specs
 
     def _param_changed(self, name: str, value) -> None:
@@ -248,7 +233,7 @@ class Vehicle:
         if problem is None:
             try:
                 ppc = ctrlparams.ppc_from_values(self.ctrl_params, values) if self.kind == "ppc" else None
-                base = ctrlparams.baseline_from_values(self.baseline_params, values)
+                base = ctrlparams.baseline_from_values(self.attitude.baseline_params, values)
             except ValueError as exc:
                 problem = str(exc)
         if problem is not None:
@@ -258,20 +243,15 @@ class Vehicle:
             self._warn("config", f"{problem}: arming refused"[:50])
             return
         self.config_problem = None
-        if ppc is not None:
-            self.ctrl_params = ppc
-        self.baseline_params = base
-        self._build_controllers(keep_state=True)
+        self.attitude.set_params(ppc, base)
 
-    def _build_controllers(self, keep_state: bool = False) -> None:
-        ppc = None
-        if self.kind == "ppc":
-            # compiled where it covers the case (compiled now, not in the middle of arming)
-            ppc = ppc_controller(self.ctrl_params, self.model)
-        base = BaselineController(self.baseline_params, self.model)
-        self.controllers = {"ppc": ppc, "baseline": base}
-        if keep_state and self.active is not None:
-            self.ctrl = self.controllers[self.active]
+    # the attitude controller's state, as the tests and tools read it
+    ctrl_params = property(lambda self: self.attitude.ctrl_params)
+    controllers = property(lambda self: self.attitude.controllers)
+    ctrl = property(lambda self: self.attitude.ctrl)
+    active = property(lambda self: self.attitude.active)
+    u = property(lambda self: self.attitude.u)
+    diag = property(lambda self: self.attitude.diag)
 
     # ------------------------------------------------------------------ output
     def _send(self, link: str, msg) -> None:
@@ -285,6 +265,14 @@ class Vehicle:
     def take_outgoing(self) -> list[tuple[str, bytes]]:
         out, self.outgoing = self.outgoing, []
         return out
+
+    def _say(self, log) -> None:
+        """A module's :class:`~.topics.MavlinkLog` (None: nothing to say) as a STATUSTEXT."""
+        if log is None:
+            return
+        if log.counter:
+            self.counters[log.counter] += 1
+        self.statustext(log.severity, log.text)
 
     def statustext(self, severity: int, text: str) -> None:
         for chunk in statustext_chunks(text):
@@ -531,8 +519,7 @@ class Vehicle:
             if not self.armed:
                 return True, ""
             self.armed = False
-            self.active = None
-            self.u = np.zeros(3)
+            self.attitude.disengage()
             self._heartbeat_now()
             return True, "Disarmed"
         if self.armed:
@@ -542,7 +529,8 @@ class Vehicle:
             return False, f"PreArm: {why}"[:50]
         try:
             # PPC_CTRL picks the law for the flight; it takes effect at arming
-            self._engage("ppc" if self.kind == "ppc" and self.params["PPC_CTRL"] == 0 else "baseline")
+            law = "ppc" if self.kind == "ppc" and self.params["PPC_CTRL"] == 0 else "baseline"
+            self.attitude.engage(law, self.t, self._x(), self._reference())
         except ValueError as exc:
             return False, f"PreArm: {exc}"[:50]
         self.armed = True
@@ -553,15 +541,6 @@ class Vehicle:
 
     def _hold_reference(self):
         return np.array([0.0, 0.0, self.yaw_hold])
-
-    def _engage(self, which: str) -> None:
-        """Start ``which`` controller from the current state and reference."""
-        ctrl = self.controllers[which]
-        ref = self._reference()
-        self.ctrl_state = ctrl.init(self.t, self._x(), ref)
-        self.ctrl = ctrl
-        self.active = which
-        self.next_control_t = self.t
 
     def _set_mode(self, base_mode: int, custom: int) -> tuple[str, str]:
         if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -593,11 +572,8 @@ class Vehicle:
                 # continue smoothly from wherever the reference was
                 start = self.filter.state[0].copy() if previous != MISSION else self._reference()[0]
                 self.filter.reset(start)
-            if self.armed and self.active is not None:
-                try:
-                    self.ctrl_state = self.ctrl.restart_funnel(self.ctrl_state, self.t, self._x(), self._reference())
-                except ValueError as exc:
-                    self._fallback(f"funnel restart failed: {exc}")
+            if self.armed:
+                self._say(self.attitude.restart_funnel(self.t, self._x(), self._reference()))
         self._heartbeat_now()
         self.statustext(M.MAV_SEVERITY_INFO, f"Mode {modes.name(previous)} -> {modes.name(custom)}"[:50])
 
@@ -789,12 +765,14 @@ class Vehicle:
                 self._autostart()
         self._update_reference(dt)
         self.ref = self._reference()  # once per step: the law and the telemetry read it
-        if self.armed and t + 1e-9 >= self.next_control_t:
-            self._control_step()
-            self.next_control_t = t + 1.0 / self.params["PPC_RATE_HZ"]
-            self.outputs = self.mixer.mix(self.u, self._thrust())
+        att = self.attitude
+        if self.armed and att.due(t):
+            log = att.step(t, self._x(), self.ref, self.params["PPC_RATE_HZ"])
+            if log is not None:
+                self._say(log)
+            self.outputs = self.mixer.mix(att.u, self._thrust())
         elif not self.armed:
-            self.u = np.zeros(3)
+            att.u = np.zeros(3)
             self.outputs = np.zeros(self.mixer.outputs)
         for mid in self.schedule.take_due(t):
             msg = self._stream_message(mid)
@@ -1003,28 +981,6 @@ class Vehicle:
             if self.mode != modes.MODES["AUTO.LOITER"]:
                 self._enter_mode(modes.MODES["AUTO.LOITER"])
 
-    def _control_step(self) -> None:
-        ref = self.ref
-        with np.errstate(all="ignore"):
-            u, state, diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), ref)
-        fault = None
-        if not np.all(np.isfinite(u)):
-            fault = "non-finite command"
-        elif self.active == "ppc" and not np.all(np.abs(diag.z[0]) < 1.0):
-            fault = "error left the prescribed bounds"
-        if fault:
-            self._fallback(fault)
-            return
-        self.u, self.ctrl_state, self.diag = u, state, diag
-
-    def _fallback(self, why: str) -> None:
-        """Controller fault: the baseline flies from here; the command is never NaN."""
-        self.counters["controller_fault"] += 1
-        self.statustext(M.MAV_SEVERITY_CRITICAL, f"PPC fault: {why}; baseline engaged"[:50])
-        self._engage("baseline")
-        u, self.ctrl_state, self.diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), self.ref)
-        self.u = u if np.all(np.isfinite(u)) else np.zeros(3)
-
     def on_wall_tick(self, now_wall: float) -> None:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
         if self.param_lists:
@@ -1074,7 +1030,7 @@ class Vehicle:
         if (
             self.sim_lost_announced
             or self.sim_fault is not None
-            or (self.armed and self.active == "baseline" and self.kind == "ppc")
+            or (self.armed and self.attitude.degraded)
         ):
             return M.MAV_STATE_CRITICAL
         return M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
@@ -1102,7 +1058,7 @@ class Vehicle:
             health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS)
         if self.prearm_failure() is not None:
             health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
-        if self.armed and self.active == "baseline" and self.kind == "ppc":
+        if self.armed and self.attitude.degraded:
             health &= ~M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
         enabled = sensors if self.armed else sensors & ~(M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
         # errors_comm: every frame the ground links dropped; errors_count1-4
