@@ -529,7 +529,7 @@ def test_a_sitl_whose_clock_restarts_after_the_link_was_lost_is_a_new_session_an
 
 
 def test_a_timeout_counts_whole_microseconds_so_exactly_the_setting_is_not_yet_lost():
-    from ppc_mav.autopilot.vehicle import timed_out
+    from ppc_mav.autopilot.commander import timed_out
 
     # 2.003 - 1.003 is 1.0000000000000002 in floats: a state exactly 1 s on is not a 1 s timeout
     assert 2.003 - 1.003 > 1.0

@@ -28,6 +28,8 @@ VehicleStatus                 commander               everyone
 MissionItem                   mission protocol        navigator
 MissionResult                 navigator               telemetry, commander
 MavlinkLog                    any module              facade (STATUSTEXT)
+PreflightState                facade (SITL link)      commander (arm checks)
+ModeChange, ArmingChange      commander               facade (funnel, heartbeat)
 ============================  ======================  =========================
 """
 
@@ -250,3 +252,35 @@ class MavlinkLog:
     severity: int
     text: str
     counter: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class PreflightState:
+    """What the commander's arming checks read (PX4's ``failsafe_flags`` and
+    health report, the parts this vehicle has), gathered by the facade from
+    the SITL link when a check is asked for, not every step."""
+
+    timestamp_s: float | None  #: simulation time of the last state, None before the first
+    sim_link_lost: bool  #: no new state for the SITL timeout (wall clock)
+    sim_fault: str | None  #: the SITL said its physics broke
+    attitude_finite: bool  #: the angles and their rates are finite
+    pitch_rad: float  #: wrapped to (-pi, pi]
+    config_problem: str | None  #: a broken rule between controller parameters
+    sitl_has_position: bool  #: the SITL sends a local position (the quadrotor does, the rig does not)
+    sim_rate_hz: float | None  #: the SITL's fastest recent step rate, None before two states
+
+
+@dataclass(frozen=True, slots=True)
+class ModeChange:
+    """The commander entered a new mode (custom-mode numbers, :mod:`.modes`):
+    the reference starts again from here and the funnel with it."""
+
+    previous: int
+    current: int
+
+
+@dataclass(frozen=True, slots=True)
+class ArmingChange:
+    """The commander armed or disarmed: the attitude law is engaged or released."""
+
+    armed: bool

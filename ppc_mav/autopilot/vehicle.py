@@ -37,6 +37,7 @@ from ..mavlink.signing import StreamStore, Verifier, load_key
 from ..mavlink.wire import FORCE_ARM_MAGIC, TRUTH_COMPONENT, param_id_bytes, param_name
 from . import ctrlparams, modes
 from .attitude import FALLBACK_BASELINE, AttitudeControl
+from .commander import Commander
 from .config import AutopilotConfig
 from .mixer import QuadMixer, RigMixer
 from .params import INT32, REAL32, ParamError, ParamSpec, ParamTable, decode_value
@@ -49,13 +50,14 @@ from .setpoint import (
     setpoint_from_message,
 )
 from .telemetry import INTERNALS, INTERNALS_SIZE, MSG, Schedule, default_intervals, statustext_chunks
+from .topics import ArmingChange, MavlinkLog, ModeChange, PreflightState
 
 M = mavlink
 RESULT = {
     k: getattr(M, f"MAV_RESULT_{k}") for k in ("ACCEPTED", "DENIED", "UNSUPPORTED", "FAILED", "TEMPORARILY_REJECTED")
 }
 MISSION = modes.MODES["AUTO.MISSION"]
-FLYABLE = modes.MODES
+OFFBOARD = modes.MODES["OFFBOARD"]
 PARAM_STREAM_HZ = 500.0  # PARAM_VALUEs per second per link while a whole list is streamed
 PARAM_STREAM_BURST = 25  # ... and at most this many at once
 NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below this (us) restarted
@@ -107,25 +109,24 @@ class Vehicle:
         )
         self.params = ParamTable(self._param_specs(), on_change=self._param_changed)
         self.airframe = scenario.sitl.airframe
+        self.counters = Counter()
+        self.commander = Commander(
+            self.params, self.airframe, cfg.setpoint_min_rate_hz, cfg.offboard_stream_s, self.counters
+        )
         self.mixer = QuadMixer(scenario.sitl.quadrotor) if self.airframe == "quadrotor" else RigMixer()
         self.outputs = np.zeros(self.mixer.outputs)
         self.position = np.zeros(3)
         self.velocity = np.zeros(3)
         self.schedule = Schedule(default_intervals(cfg.rates, has_position=self.airframe == "quadrotor"))
         self.filter = ReferenceFilter(3, cfg.ref_filter_rad_s)
-        self.counters = Counter()
         self.outgoing: list[tuple[str, bytes]] = []
         # vehicle state
-        self.armed = False
-        self.mode = modes.MODES["STABILIZED"]
         self.t = None  # simulation time of the last state, s
         self.t_wall = None  # wall time it arrived
         self.euler = np.zeros(3)  # unwrapped
         self.euler_rates = np.zeros(3)
         self.body_rates = np.zeros(3)
         self.setpoint = None
-        self.setpoint_times: deque = deque(maxlen=8)
-        self.stream_start = None  # sim time the current unbroken setpoint stream began
         self.mission_t0 = 0.0
         self.yaw_hold = 0.0
         self.ref = np.zeros((3, 3))  # [yd, yd', yd''] of the current step
@@ -141,8 +142,6 @@ class Vehicle:
         self.param_lists: dict[str, list] = {}
         self.last_wall_heartbeat = -math.inf
         self._last_warning: dict[str, float] = {}
-        self.gcs_seen: dict[int, float] = {}  # ground-station system id -> sim time of its last heartbeat
-        self.gcs_lost = False
         self.last_stamp = None  # time_usec of the last state answered
         self.last_actuator = None
         self.config_problem: str | None = None  # a broken rule between controller parameters
@@ -351,10 +350,8 @@ class Vehicle:
         self.counters[f"rx:{kind}"] += 1
         if kind == "HEARTBEAT":
             if msg.type == M.MAV_TYPE_GCS:
-                self.gcs_seen[msg.get_srcSystem()] = self.t if self.t is not None else 0.0
-                if self.gcs_lost:
-                    self.gcs_lost = False
-                    self.statustext(M.MAV_SEVERITY_NOTICE, "Ground station regained")
+                t = self.t if self.t is not None else 0.0
+                self._apply(self.commander.ground_station_heartbeat(msg.get_srcSystem(), t))
             return
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             if self._for_us(msg):
@@ -469,135 +466,93 @@ class Vehicle:
         return None
 
     # ------------------------------------------------------------------ arming and modes
+    def _preflight(self) -> PreflightState:
+        """What the commander's checks read, gathered now from the SITL link and the parameters."""
+        steps = [d for d in self.sim_steps_s if d > 0.0]
+        finite = bool(np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates)))
+        return PreflightState(
+            timestamp_s=self.t,
+            sim_link_lost=self.sim_lost_announced,
+            sim_fault=self.sim_fault,
+            attitude_finite=finite,
+            pitch_rad=wrap_pi(self.euler[1]) if finite else math.nan,
+            config_problem=self.config_problem,
+            sitl_has_position=self.sim_position_states > 0,
+            sim_rate_hz=1.0 / min(steps) if steps else None,
+        )
+
     def arm_blocker(self) -> str | None:
-        """What even a forced arm (param2 = 21196) cannot bypass: without a
-        live, finite state and a controller its parameters can build there is
-        nothing to fly. (PX4 likewise refuses a forced arm while calibrating,
-        and without a simulator connection.)"""
-        if self.t is None:
-            return "no state from the SITL yet"
-        if self.sim_lost_announced:
-            return "SITL link lost"
-        if self.sim_fault is not None:
-            return self.sim_fault
-        if not (np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates))):
-            return "attitude state is not finite"
-        if self.config_problem is not None:
-            return self.config_problem
-        return None
+        return self.commander.arm_blocker(self._preflight())
 
     def prearm_failure(self) -> str | None:
-        """The first failed pre-arm check, None when ready. A forced arm
-        skips all but those of :meth:`arm_blocker`."""
-        why = self.arm_blocker()
-        if why is not None:
-            return why
-        sitl_is_quad = self.sim_position_states > 0
-        if sitl_is_quad != (self.airframe == "quadrotor"):
-            return "SITL is a quadrotor, not a rig" if sitl_is_quad else "SITL is a rig, not a quadrotor"
-        if abs(wrap_pi(self.euler[1])) > math.radians(89.0) and self.airframe == "quadrotor":
-            return "pitch near 90 deg: Euler rates undefined"
-        return self._rate_problem()
+        return self.commander.prearm_failure(self._preflight())
 
-    def _rate_problem(self) -> str | None:
-        """PPC_RATE_HZ against the SITL's step: the law steps at most once per
-        state, so it runs at the rate it is set to only when that is the
-        SITL's rate divided by a whole number."""
-        steps = [d for d in self.sim_steps_s if d > 0.0]
-        if not steps:
-            return None
-        sim_hz = 1.0 / min(steps)
-        rate = self.params["PPC_RATE_HZ"]
-        if rate > sim_hz * (1.0 + 1e-6):
-            return f"PPC_RATE_HZ {rate:g} > SITL rate {sim_hz:.6g} Hz"
-        if abs(sim_hz / round(sim_hz / rate) - rate) > 1e-3 * rate:
-            return f"PPC_RATE_HZ {rate:g} is not {sim_hz:.6g} Hz / n"
-        return None
+    # the commander's state, as the tests and tools read it
+    armed = property(lambda self: self.commander.armed)
+    mode = property(lambda self: self.commander.mode)
+    gcs_seen = property(lambda self: self.commander.gcs_seen)
+    gcs_lost = property(lambda self: self.commander.gcs_lost)
+    setpoint_times = property(lambda self: self.commander.setpoint_times)
 
     def arm(self, arm: bool, force: bool = False) -> tuple[bool, str]:
-        if not arm:
-            if not self.armed:
-                return True, ""
-            self.armed = False
+        ok, why, events = self.commander.arm(arm, force, self._preflight() if arm else None)
+        for event in events:
+            refused = self._arming_changed(event)
+            if refused:
+                return False, refused
+        return ok, why
+
+    def _arming_changed(self, event: ArmingChange) -> str | None:
+        """Engage the law for an arming (its refusal, when it cannot start: the arming is undone) or release it."""
+        if event.armed:
+            try:
+                # PPC_CTRL picks the law for the flight; it takes effect at arming
+                law = "ppc" if self.kind == "ppc" and self.params["PPC_CTRL"] == 0 else "baseline"
+                self.attitude.engage(law, self.t, self._x(), self._reference())
+            except ValueError as exc:
+                self.commander.cancel_arming()
+                return f"PreArm: {exc}"[:50]
+            self.yaw_hold = float(self.euler[2])
+            self.filter.reset(self._hold_reference())
+        else:
             self.attitude.disengage()
-            self._heartbeat_now()
-            return True, "Disarmed"
-        if self.armed:
-            return True, ""
-        why = self.arm_blocker() if force else self.prearm_failure()
-        if why:
-            return False, f"PreArm: {why}"[:50]
-        try:
-            # PPC_CTRL picks the law for the flight; it takes effect at arming
-            law = "ppc" if self.kind == "ppc" and self.params["PPC_CTRL"] == 0 else "baseline"
-            self.attitude.engage(law, self.t, self._x(), self._reference())
-        except ValueError as exc:
-            return False, f"PreArm: {exc}"[:50]
-        self.armed = True
-        self.yaw_hold = float(self.euler[2])
-        self.filter.reset(self._hold_reference())
         self._heartbeat_now()
-        return True, "Armed" + (" (forced)" if force else "")
+        return None
 
     def _hold_reference(self):
         return np.array([0.0, 0.0, self.yaw_hold])
 
     def _set_mode(self, base_mode: int, custom: int) -> tuple[str, str]:
-        if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return "DENIED", "mode change needs the custom-mode flag"
-        if custom not in FLYABLE.values():
-            return "DENIED", f"mode {modes.name(custom)} is not supported"
-        if custom == self.mode:
-            return "ACCEPTED", ""
-        blocked = self.arm_blocker() if self.t is not None else "no state from the SITL yet"
-        if (
-            blocked in ("SITL link lost", "SITL physics diverged", "no state from the SITL yet")
-            and custom != modes.MODES["AUTO.LOITER"]
-        ):
-            # every mode but HOLD (the failsafe's) flies a state there is none of
-            return "DENIED", f"{modes.name(custom)} refused: {blocked}"[:50]
-        if custom == modes.MODES["OFFBOARD"] and not self._setpoint_stream_running():
-            return "DENIED", "OFFBOARD needs a running setpoint stream"
-        self._enter_mode(custom)
-        return "ACCEPTED", ""
+        result, why, events = self.commander.set_mode(base_mode, custom, self._preflight())
+        self._apply(events)
+        return result, why
 
-    def _enter_mode(self, custom: int) -> None:
-        previous = self.mode
-        self.mode = custom
+    def _mode_changed(self, change: ModeChange) -> None:
+        """The commander entered a mode: the reference starts from here, and the funnel with it."""
         if self.t is not None:
             self.yaw_hold = float(self.euler[2])
-            if custom == MISSION:
+            if change.current == MISSION:
                 self.mission_t0 = self.t
             else:
                 # continue smoothly from wherever the reference was
-                start = self.filter.state[0].copy() if previous != MISSION else self._reference()[0]
+                start = self.filter.state[0].copy() if change.previous != MISSION else self._reference()[0]
                 self.filter.reset(start)
             if self.armed:
                 self._say(self.attitude.restart_funnel(self.t, self._x(), self._reference()))
         self._heartbeat_now()
-        self.statustext(M.MAV_SEVERITY_INFO, f"Mode {modes.name(previous)} -> {modes.name(custom)}"[:50])
 
-    def _setpoint_stream_running(self) -> bool:
-        """A stream counts as running when its last setpoint is younger than
-        one period of the minimum rate (2 Hz: 0.5 s), the recent ones came at
-        least that often, and it has run without such a gap for
-        ``offboard_stream_s``. With the default 0 this is PX4's code (one
-        setpoint younger than COM_OF_LOSS_T enables OFFBOARD), under which
-        MAVSDK's set-one-setpoint-then-``start()`` works; 1.0 is PX4's
-        documented rule ("enables offboard control only after receiving the
-        signal for more than a second")."""
-        if self.t is None or not self.setpoint_times:
-            return False
-        period = 1.0 / self.cfg.setpoint_min_rate_hz
-        if self.t - self.setpoint_times[-1] > period:
-            return False
-        need = self.cfg.offboard_stream_s
-        if need > 0.0 and (self.stream_start is None or self.t - self.stream_start < need):
-            return False
-        recent = [t for t in self.setpoint_times if self.t - t <= 4 * period]
-        if len(recent) >= 2 and (recent[-1] - recent[0]) / (len(recent) - 1) > period:
-            return False
-        return True
+    def _apply(self, events) -> None:
+        """Carry out a module's decisions, in their order."""
+        for event in events:
+            kind = type(event)
+            if kind is MavlinkLog:
+                self._say(event)
+            elif kind is ModeChange:
+                self._mode_changed(event)
+            elif kind is ArmingChange:
+                self._arming_changed(event)
+            else:
+                raise TypeError(f"no action for {kind.__name__}")
 
     # ------------------------------------------------------------------ setpoints
     def _set_attitude_target(self, msg) -> None:
@@ -618,10 +573,8 @@ class Vehicle:
         if not msg.type_mask & IGNORE_THRUST and not 0.0 <= msg.thrust <= 1.0:
             return self._reject_setpoint("thrust", f"setpoint rejected: thrust {msg.thrust:.4g} outside [0, 1]")
         t = self.t if self.t is not None else 0.0
-        if not self.setpoint_times or t - self.setpoint_times[-1] > 1.0 / self.cfg.setpoint_min_rate_hz:
-            self.stream_start = t  # a gap longer than the minimum rate allows: a new stream
+        self.commander.setpoint_received(t)
         self.setpoint = setpoint_from_message(msg, t)
-        self.setpoint_times.append(t)
 
     def _reject_setpoint(self, why: str, text: str) -> None:
         self.counters[f"setpoint_rejected:{why}"] += 1
@@ -885,18 +838,12 @@ class Vehicle:
         mode (STABILIZED), as PX4 comes back disarmed from a simulator
         restart; autostart is for the first session only."""
         self.counters["sim_sessions:restarted"] += 1
-        if self.armed:
-            self.arm(False)
-        self.mode = modes.MODES["STABILIZED"]
+        self._apply(self.commander.new_session())
         self.t = self.t_wall = None
         self.last_stamp = self.last_actuator = None
         self.sim_steps_s.clear()
         self.setpoint = None
-        self.setpoint_times.clear()
-        self.stream_start = None
-        self.next_control_t = 0.0
-        self.gcs_seen = {}
-        self.gcs_lost = False
+        self.attitude.next_control_t = 0.0
         self._last_warning.clear()
         self.sim_fault = None
         self.sim_position_states = 0
@@ -914,7 +861,7 @@ class Vehicle:
                 self.counters["sim_fault:diverged"] += 1
                 self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL physics diverged: arming refused")
                 if self.armed:
-                    self._sim_loss_action()
+                    self._apply(self.commander.sim_loss_action())
 
     def _thrust(self) -> float:
         """Collective thrust (fraction of the maximum): the offboard setpoint's
@@ -934,18 +881,21 @@ class Vehicle:
         if not ok:
             self.statustext(M.MAV_SEVERITY_CRITICAL, f"autostart: {why}"[:50])
             return
-        self._enter_mode(MISSION if target == "mission" else modes.MODES["STABILIZED"])
+        self._apply(self.commander.enter_mode(MISSION if target == "mission" else modes.MODES["STABILIZED"]))
 
     def _update_reference(self, dt: float) -> None:
-        self._check_ground_station()  # in every mode, AUTO.MISSION too (PX4's COM_DLL_EXCEPT = 0)
-        if self.mode == MISSION:
+        t = self.t
+        events = self.commander.check_ground_station(t)  # in every mode, AUTO.MISSION too (PX4's COM_DLL_EXCEPT = 0)
+        if events:
+            self._apply(events)
+        mode = self.commander.mode
+        if mode == MISSION:
             return
-        offboard = modes.MODES["OFFBOARD"]
-        if self.mode == offboard:
+        if mode == OFFBOARD:
             sp = self.setpoint
-            if sp is None or timed_out(self.t, sp.t_sim, self.params["COM_OF_LOSS_T"]) or self._stream_too_slow():
-                self._enter_mode(modes.MODES["AUTO.LOITER"])
-                self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard setpoints lost, HOLD")
+            events = self.commander.check_offboard(t, None if sp is None else sp.t_sim)
+            if events:
+                self._apply(events)
                 self.filter.set_command(self._hold_reference())
             elif sp.euler is not None:
                 self.filter.set_command(sp.euler)
@@ -954,32 +904,6 @@ class Vehicle:
         else:
             self.filter.set_command(self._hold_reference())
         self.filter.advance(dt)
-
-    def _stream_too_slow(self) -> bool:
-        """A stream whose recent setpoints came slower than the minimum rate
-        (2 Hz) counts as lost, even before COM_OF_LOSS_T runs out."""
-        recent = [t for t in self.setpoint_times if self.t - t <= 2.0]
-        if len(recent) < 3:
-            return False
-        return (recent[-1] - recent[0]) / (len(recent) - 1) > 1.0 / self.cfg.setpoint_min_rate_hz
-
-    def _check_ground_station(self) -> None:
-        """Ground-station loss (as ArduPilot's FS_GCS_TIMEOUT): armed, some
-        ground station was heard before, and none for COM_DL_LOSS_T. Only
-        heartbeats of MAV_TYPE_GCS count. With NAV_DLL_ACT = 1 the vehicle
-        holds; by default (0, as PX4) it only says so. Recovery is announced
-        and does not restore the old mode."""
-        if not self.armed or not self.gcs_seen or self.gcs_lost:
-            return
-        if timed_out(self.t, max(self.gcs_seen.values()), self.params["COM_DL_LOSS_T"]):
-            self.gcs_lost = True
-            self.counters["failsafe:gcs_lost"] += 1
-            if self.params["NAV_DLL_ACT"] == 0:
-                self.statustext(M.MAV_SEVERITY_WARNING, "Connection to ground station lost")
-                return
-            self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: ground station lost, HOLD")
-            if self.mode != modes.MODES["AUTO.LOITER"]:
-                self._enter_mode(modes.MODES["AUTO.LOITER"])
 
     def on_wall_tick(self, now_wall: float) -> None:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
@@ -992,26 +916,11 @@ class Vehicle:
             self.last_wall_heartbeat = -math.inf
             self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL link lost: no new state")
             if self.armed:
-                self._sim_loss_action()
+                self._apply(self.commander.sim_loss_action())
         if now_wall - self.last_wall_heartbeat >= 1.0:
             self.last_wall_heartbeat = now_wall
             self._broadcast(self._heartbeat())
             self._broadcast(self._sys_status())
-
-    def _sim_loss_action(self) -> None:
-        """Armed with no usable state (none, frozen, garbage): the law flies
-        blind, so SIM_LOSS_ACT decides. HOLD takes effect from the first
-        good state back (level, the yaw then); disarm is flight termination,
-        as PX4 and ArduPilot offer for a lost attitude estimate."""
-        self.counters["failsafe:sim_lost"] += 1
-        action = self.params["SIM_LOSS_ACT"]
-        if action == 1:
-            self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: SITL link lost, HOLD")
-            if self.mode != modes.MODES["AUTO.LOITER"]:
-                self._enter_mode(modes.MODES["AUTO.LOITER"])
-        elif action == 2:
-            self.statustext(M.MAV_SEVERITY_EMERGENCY, "Failsafe: SITL link lost, disarming")
-            self.arm(False)
 
     # ------------------------------------------------------------------ messages
     def _base_mode(self) -> int:
@@ -1027,11 +936,7 @@ class Vehicle:
     def _system_status(self) -> int:
         if self.t is None:
             return M.MAV_STATE_BOOT
-        if (
-            self.sim_lost_announced
-            or self.sim_fault is not None
-            or (self.armed and self.attitude.degraded)
-        ):
+        if self.sim_lost_announced or self.sim_fault is not None or (self.armed and self.attitude.degraded):
             return M.MAV_STATE_CRITICAL
         return M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
 
@@ -1145,14 +1050,6 @@ class Vehicle:
             put("v", d.v)
             put("gamma", d.gamma)
         return data[:INTERNALS_SIZE] + [math.nan] * (58 - INTERNALS_SIZE)
-
-
-def timed_out(now_s: float, then_s: float, timeout_s: float) -> bool:
-    """More than ``timeout_s`` has passed from ``then_s`` to ``now_s``, counted
-    in whole microseconds as the simulation clock ticks (PX4's hrt_abstime), so
-    a state exactly ``timeout_s`` after the last message is not yet a timeout
-    whatever the floats round to."""
-    return round((now_s - then_s) * 1e6) > round(timeout_s * 1e6)
 
 
 def _int(value: float, default: int = 0) -> int:
