@@ -34,32 +34,25 @@ from sitl.dynamics.frames import (
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
-from ..mavlink.wire import FORCE_ARM_MAGIC, TRUTH_COMPONENT, param_id_bytes, param_name
-from . import ctrlparams, modes
+from ..mavlink.wire import TRUTH_COMPONENT
+from . import ctrlparams, handlers, modes
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
 from .config import AutopilotConfig
+from .handlers import PARAM_STREAM_BURST, PARAM_STREAM_HZ, Ground
 from .mixer import QuadMixer, RigMixer
-from .params import INT32, REAL32, ParamError, ParamSpec, ParamTable, decode_value
+from .params import INT32, REAL32, ParamSpec, ParamTable
 from .setpoint import (
-    IGNORE_ATTITUDE,
-    IGNORE_THRUST,
     MissionReference,
     ReferenceFilter,
     euler_rate_setpoint,
-    setpoint_from_message,
 )
 from .telemetry import INTERNALS, INTERNALS_SIZE, MSG, Schedule, default_intervals, statustext_chunks
 from .topics import ArmingChange, MavlinkLog, ModeChange, PreflightState
 
 M = mavlink
-RESULT = {
-    k: getattr(M, f"MAV_RESULT_{k}") for k in ("ACCEPTED", "DENIED", "UNSUPPORTED", "FAILED", "TEMPORARILY_REJECTED")
-}
 MISSION = modes.MODES["AUTO.MISSION"]
 OFFBOARD = modes.MODES["OFFBOARD"]
-PARAM_STREAM_HZ = 500.0  # PARAM_VALUEs per second per link while a whole list is streamed
-PARAM_STREAM_BURST = 25  # ... and at most this many at once
 NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below this (us) restarted
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 _TWO_PI = 2.0 * math.pi
@@ -126,7 +119,6 @@ class Vehicle:
         self.euler = np.zeros(3)  # unwrapped
         self.euler_rates = np.zeros(3)
         self.body_rates = np.zeros(3)
-        self.setpoint = None
         self.mission_t0 = 0.0
         self.yaw_hold = 0.0
         self.ref = np.zeros((3, 3))  # [yd, yd', yd''] of the current step
@@ -137,9 +129,6 @@ class Vehicle:
         #: to refuse or None. The process wires in what the machine can verify (the port's owner).
         self.check_sim_peer = lambda: None
         self._peer_refused: str | None = None
-        # link -> [index of the next parameter, tokens, wall time of the last refill]: the
-        # PARAM_REQUEST_LIST being answered there, at PARAM_STREAM_HZ
-        self.param_lists: dict[str, list] = {}
         self.last_wall_heartbeat = -math.inf
         self._last_warning: dict[str, float] = {}
         self.last_stamp = None  # time_usec of the last state answered
@@ -148,6 +137,20 @@ class Vehicle:
         self.sim_steps_s: deque = deque(maxlen=32)  # recent steps of the SITL's clock, s
         self.sim_position_states = 0  # SITL states with LOCAL_POSITION_NED: only the quadrotor sends it
         self._signing_kinds_reported: set[str] = set()
+        self.ground = Ground(
+            sysid=self.sysid,
+            mav=self.mav,
+            commander=self.commander,
+            params=self.params,
+            schedule=self.schedule,
+            counters=self.counters,
+            send=self._send,
+            apply=self._apply,
+            warn=self._warn,
+            now=lambda: self.t,
+            preflight=self._preflight,
+            one_off=self._one_off,
+        )
 
     # ------------------------------------------------------------------ params
     def _param_specs(self) -> list[ParamSpec]:
@@ -285,7 +288,7 @@ class Vehicle:
             self._report_signing()
         for msg in msgs:
             try:
-                self._handle(link, msg)
+                handlers.handle(self.ground, link, msg)
             except Exception as exc:  # a handler bug must not take the vehicle down
                 self.counters[f"handler_error:{msg.get_type()}"] += 1
                 self.statustext(M.MAV_SEVERITY_ERROR, f"handler error {msg.get_type()}: {type(exc).__name__}")
@@ -293,12 +296,7 @@ class Vehicle:
             self.pump_params(now_wall)
 
     def shed(self, what: str, n: int = 1) -> None:
-        """Work a ground link asked for and did not get (a repeated request,
-        datagrams beyond the link's budget): counted, and said at most every
-        5 s of simulation time."""
-        self.counters[f"shed:{what}"] += n
-        total = sum(v for k, v in self.counters.items() if k.startswith("shed:"))
-        self._warn("shed", f"ground link busy: {total} requests shed", every_s=5.0)
+        self.ground.shed(what, n)
 
     def pump_params(self, now_wall: float) -> None:
         """Stream the parameter lists asked for, at most PARAM_STREAM_HZ per
@@ -340,123 +338,8 @@ class Vehicle:
             line += item
         self.statustext(M.MAV_SEVERITY_WARNING, line)
 
-    def _for_us(self, msg, comp_field: str | None = "target_component") -> bool:
-        target = getattr(msg, "target_system", 0)
-        comp = getattr(msg, comp_field, 0) if comp_field else 0
-        return target in (0, self.sysid) and comp in (0, M.MAV_COMP_ID_AUTOPILOT1)
-
-    def _handle(self, link: str, msg) -> None:
-        kind = msg.get_type()
-        self.counters[f"rx:{kind}"] += 1
-        if kind == "HEARTBEAT":
-            if msg.type == M.MAV_TYPE_GCS:
-                t = self.t if self.t is not None else 0.0
-                self._apply(self.commander.ground_station_heartbeat(msg.get_srcSystem(), t))
-            return
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            if self._for_us(msg):
-                self._command(link, msg)
-            return
-        if kind == "SET_MODE":
-            if msg.target_system in (0, self.sysid):
-                result, why = self._set_mode(int(msg.base_mode), int(msg.custom_mode))
-                if why:
-                    self.statustext(M.MAV_SEVERITY_WARNING, why)
-            return
-        if kind == "PARAM_REQUEST_LIST":
-            if self._for_us(msg):
-                if link in self.param_lists:
-                    # the whole list is on its way to this link's one destination already
-                    self.shed("PARAM_REQUEST_LIST")
-                else:
-                    self.param_lists[link] = [0, float(PARAM_STREAM_BURST), None]
-            return
-        if kind == "PARAM_REQUEST_READ":
-            if self._for_us(msg):
-                self._param_read(link, msg)
-            return
-        if kind == "PARAM_SET":
-            if self._for_us(msg):
-                self._param_set(link, msg)
-            return
-        if kind == "SET_ATTITUDE_TARGET":
-            self._set_attitude_target(msg)
-            return
-        if kind == "TIMESYNC":
-            if msg.tc1 == 0:
-                now_ns = int(round((self.t or 0.0) * 1e9))
-                self._send(link, self.mav.timesync_encode(now_ns, msg.ts1))
-            return
-        if kind == "FILE_TRANSFER_PROTOCOL":
-            self._ftp_nak(link, msg)
-            return
-        if kind == "REQUEST_DATA_STREAM":
-            return  # MAVProxy asks; streams are set by SET_MESSAGE_INTERVAL, as on PX4
-        self.counters[f"ignored:{kind}"] += 1
-
-    # ------------------------------------------------------------------ commands
-    def _ack(self, link, msg, result: str, param2: int = 0) -> None:
-        frame = self.codec.encode(
-            self.mav.command_ack_encode(
-                msg.command, RESULT[result], 0, param2, msg.get_srcSystem(), msg.get_srcComponent()
-            )
-        )
-        self.outgoing.append((link, frame))
-
-    def _command(self, link: str, msg) -> None:
-        """Carry out every command received, copies included, as PX4's
-        commander and ArduPilot do. There is no duplicate cache: a copy
-        cannot be told from a repeated request (pymavlink's arm and disarm
-        helpers send confirmation 0 every time), and answering a repeated
-        request from a cache would ACK what was not done. The commands here
-        set a target state (armed, a mode, an interval), so a network
-        duplicate carried out again changes nothing and its ACCEPTED is
-        true."""
-        self._command_once(link, msg)
-
-    def _command_once(self, link: str, msg) -> None:
-        cmd = int(msg.command)
-        p = [msg.param1, msg.param2, msg.param3, msg.param4]
-        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            # a refused arm is TEMPORARILY_REJECTED, as PX4 answers it: the state may change
-            if math.isfinite(p[0]):
-                ok, why = self.arm(p[0] > 0.5, force=_int(p[1]) == FORCE_ARM_MAGIC)
-                result = "ACCEPTED" if ok else "TEMPORARILY_REJECTED"
-            else:
-                ok, why, result = False, "arm: param1 is NaN", "DENIED"
-            if why:
-                self.statustext(M.MAV_SEVERITY_CRITICAL if not ok else M.MAV_SEVERITY_INFO, why)
-            self._ack(link, msg, result)
-        elif cmd == M.MAV_CMD_DO_SET_MODE:
-            base, main, sub = _int(p[0]), _int(p[1]), _int(p[2])
-            result, why = self._set_mode(base, modes.custom_mode(main, sub))
-            if why:
-                self.statustext(M.MAV_SEVERITY_WARNING, why)
-            self._ack(link, msg, result)
-        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = math.isfinite(p[0]) and math.isfinite(p[1]) and self.schedule.set_interval(_int(p[0], -1), p[1])
-            self._ack(link, msg, "ACCEPTED" if ok else "DENIED")
-        elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = _int(p[0], -1)
-            self._ack(link, msg, "ACCEPTED")
-            self._send(link, self.mav.message_interval_encode(mid, int(self.schedule.interval_us(mid))))
-        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            mid = _int(p[0], -1)
-            reply = self._one_off(mid)
-            self._ack(link, msg, "ACCEPTED" if reply is not None else "UNSUPPORTED")
-            if reply is not None:
-                self._send(link, reply)
-        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._ack(link, msg, "ACCEPTED")
-            self._send(link, self._autopilot_version())
-        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
-            self._ack(link, msg, "ACCEPTED")
-            self._send(link, self._home_position())
-        else:
-            self.counters[f"unsupported_command:{cmd}"] += 1
-            self._ack(link, msg, "UNSUPPORTED")
-
     def _one_off(self, mid: int):
+        """The message REQUEST_MESSAGE (or a command answered by one) asks for, None if not offered."""
         if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._autopilot_version()
         if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
@@ -465,7 +348,6 @@ class Vehicle:
             return self._stream_message(mid)
         return None
 
-    # ------------------------------------------------------------------ arming and modes
     def _preflight(self) -> PreflightState:
         """What the commander's checks read, gathered now from the SITL link and the parameters."""
         steps = [d for d in self.sim_steps_s if d > 0.0]
@@ -493,14 +375,20 @@ class Vehicle:
     gcs_seen = property(lambda self: self.commander.gcs_seen)
     gcs_lost = property(lambda self: self.commander.gcs_lost)
     setpoint_times = property(lambda self: self.commander.setpoint_times)
+    # the receiver's state, as the tests and tools read it
+    param_lists = property(lambda self: self.ground.param_lists)
+
+    @property
+    def setpoint(self):
+        """The last accepted SET_ATTITUDE_TARGET (:class:`~.setpoint.Setpoint`), None before one."""
+        return self.ground.setpoint
+
+    @setpoint.setter
+    def setpoint(self, value) -> None:
+        self.ground.setpoint = value
 
     def arm(self, arm: bool, force: bool = False) -> tuple[bool, str]:
-        ok, why, events = self.commander.arm(arm, force, self._preflight() if arm else None)
-        for event in events:
-            refused = self._arming_changed(event)
-            if refused:
-                return False, refused
-        return ok, why
+        return handlers.arm(self.ground, arm, force)
 
     def _arming_changed(self, event: ArmingChange) -> str | None:
         """Engage the law for an arming (its refusal, when it cannot start: the arming is undone) or release it."""
@@ -522,11 +410,6 @@ class Vehicle:
     def _hold_reference(self):
         return np.array([0.0, 0.0, self.yaw_hold])
 
-    def _set_mode(self, base_mode: int, custom: int) -> tuple[str, str]:
-        result, why, events = self.commander.set_mode(base_mode, custom, self._preflight())
-        self._apply(events)
-        return result, why
-
     def _mode_changed(self, change: ModeChange) -> None:
         """The commander entered a mode: the reference starts from here, and the funnel with it."""
         if self.t is not None:
@@ -541,8 +424,9 @@ class Vehicle:
                 self._say(self.attitude.restart_funnel(self.t, self._x(), self._reference()))
         self._heartbeat_now()
 
-    def _apply(self, events) -> None:
-        """Carry out a module's decisions, in their order."""
+    def _apply(self, events) -> str | None:
+        """Carry out a module's decisions, in their order; the refusal of an arming, if any."""
+        refused = None
         for event in events:
             kind = type(event)
             if kind is MavlinkLog:
@@ -550,99 +434,12 @@ class Vehicle:
             elif kind is ModeChange:
                 self._mode_changed(event)
             elif kind is ArmingChange:
-                self._arming_changed(event)
+                refused = self._arming_changed(event) or refused
             else:
                 raise TypeError(f"no action for {kind.__name__}")
+        return refused
 
     # ------------------------------------------------------------------ setpoints
-    def _set_attitude_target(self, msg) -> None:
-        """Accept a setpoint only if it is for us and makes sense: finite,
-        a unit quaternion (within 1e-3, then normalised), thrust in [0, 1].
-        Anything else is counted and warned about (at most once a second)."""
-        if msg.target_system != self.sysid or msg.target_component not in (0, M.MAV_COMP_ID_AUTOPILOT1):
-            return self._reject_setpoint("target", f"setpoint for system {msg.target_system}, not {self.sysid}")
-        q = [float(v) for v in msg.q]
-        values = q + [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust]
-        if not all(math.isfinite(v) for v in values):
-            return self._reject_setpoint("not_finite", "setpoint rejected: NaN or infinite value")
-        if not msg.type_mask & IGNORE_ATTITUDE:
-            norm = math.sqrt(sum(v * v for v in q))
-            if abs(norm - 1.0) > 1e-3:
-                return self._reject_setpoint("quaternion", f"setpoint rejected: |q| = {norm:.4g}, not 1")
-            msg.q = [v / norm for v in q]
-        if not msg.type_mask & IGNORE_THRUST and not 0.0 <= msg.thrust <= 1.0:
-            return self._reject_setpoint("thrust", f"setpoint rejected: thrust {msg.thrust:.4g} outside [0, 1]")
-        t = self.t if self.t is not None else 0.0
-        self.commander.setpoint_received(t)
-        self.setpoint = setpoint_from_message(msg, t)
-
-    def _reject_setpoint(self, why: str, text: str) -> None:
-        self.counters[f"setpoint_rejected:{why}"] += 1
-        self._warn(f"setpoint_{why}", text[:50])
-
-    # ------------------------------------------------------------------ parameters
-    def _param_read(self, link: str, msg) -> None:
-        if msg.param_index >= 0:
-            if msg.param_index >= len(self.params):
-                self.counters["param_read_rejected"] += 1
-                return
-            name = self.params.specs[msg.param_index].name
-        else:
-            name = param_name(msg.param_id)
-            if name not in self.params.index:
-                self.counters["param_read_rejected"] += 1
-                # PARAM_ERROR answers a get as a set ("parameter set/get error"): the
-                # client can say the name is unknown instead of timing out
-                self._send(
-                    link,
-                    self.mav.param_error_encode(
-                        msg.get_srcSystem(),
-                        msg.get_srcComponent(),
-                        param_id_bytes(msg.param_id),
-                        -1,
-                        M.MAV_PARAM_ERROR_DOES_NOT_EXIST,
-                    ),
-                )
-                return
-        self._send(link, self.params.value_message(self.mav, name))
-
-    def _param_set(self, link: str, msg) -> None:
-        """Set a parameter; always answer. A refused set is answered with the
-        unchanged PARAM_VALUE and a PARAM_ERROR saying why; an unknown name
-        (no value to send) with PARAM_ERROR alone."""
-        raw = msg.param_id
-        name = param_name(raw)
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if name not in self.params.index:
-            self.counters["param_set_rejected:unknown"] += 1
-            self._warn("param_unknown", f"param {name[:16]!r} unknown")
-            self._send(
-                link, self.mav.param_error_encode(*src, param_id_bytes(raw), -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
-            )
-            return
-        spec = self.params.spec(name)
-        error = None
-        try:
-            if name == "MAV_SYS_ID":
-                error = M.MAV_PARAM_ERROR_READ_ONLY
-                raise ParamError(f"{name}: read only")
-            if msg.param_type != spec.param_type:
-                raise ParamError(f"{name}: type {msg.param_type}, the parameter is type {spec.param_type}")
-            self.params.set(name, decode_value(msg.param_value, spec.param_type), param_type=int(msg.param_type))
-        except ParamError as exc:
-            self.counters["param_set_rejected"] += 1
-            self._warn("param_refused", str(exc)[:50])
-            self._send(
-                link,
-                self.mav.param_error_encode(
-                    *src,
-                    name.encode("ascii"),
-                    self.params.index[name],
-                    error if error is not None else M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
-                ),
-            )
-        self._send(link, self.params.value_message(self.mav, name))
-
     def _warn(self, key: str, text: str, every_s: float = 1.0) -> None:
         """A STATUSTEXT warning, at most once per ``every_s`` of simulation
         time per kind, so a flood of bad input cannot flood the link."""
@@ -651,21 +448,6 @@ class Vehicle:
         if last is None or now - last >= every_s:
             self._last_warning[key] = now
             self.statustext(M.MAV_SEVERITY_WARNING, text)
-
-    def _ftp_nak(self, link: str, msg) -> None:
-        """MAVFTP is not offered: NAK with 'unknown command' so that MAVProxy
-        and QGroundControl fall back to the parameter protocol at once."""
-        payload = list(msg.payload)
-        reply = [0] * 251
-        reply[0:2] = payload[0:2]  # sequence: echoed; the client expects seq + 1
-        seq = (payload[0] | payload[1] << 8) + 1
-        reply[0], reply[1] = seq & 0xFF, (seq >> 8) & 0xFF
-        reply[2] = payload[2]  # session
-        reply[3] = 129  # RspNak
-        reply[4] = 1  # size of data
-        reply[5] = payload[3]  # the opcode refused
-        reply[12] = 9  # MAV_FTP_ERR_UNKNOWNCOMMAND
-        self._send(link, self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), reply))
 
     # ------------------------------------------------------------------ the control step
     def _x(self) -> np.ndarray:
@@ -1050,11 +832,3 @@ class Vehicle:
             put("v", d.v)
             put("gamma", d.gamma)
         return data[:INTERNALS_SIZE] + [math.nan] * (58 - INTERNALS_SIZE)
-
-
-def _int(value: float, default: int = 0) -> int:
-    """A command parameter as an integer; NaN (unused, per the spec) and
-    absurd values give ``default``."""
-    if not math.isfinite(value) or abs(value) > 2**31:
-        return default
-    return int(value)
