@@ -23,7 +23,7 @@ from collections import Counter, deque
 from pymavlink.dialects.v20 import common as M
 
 from . import modes
-from .topics import ArmingChange, MavlinkLog, ModeChange, PreflightState
+from .topics import ArmingChange, HomePosition, MavlinkLog, ModeChange, PreflightState
 
 HOLD = modes.MODES["AUTO.LOITER"]
 OFFBOARD = modes.MODES["OFFBOARD"]
@@ -59,6 +59,7 @@ class Commander:
         self.gcs_lost = False
         self.setpoint_times: deque = deque(maxlen=8)  # sim times of the last accepted offboard setpoints
         self.stream_start = None  # sim time the current unbroken setpoint stream began
+        self.home = HomePosition(0.0, 0.0, 0.0)  # the local origin; no GNSS yet, so no coordinates
 
     def new_session(self) -> list:
         """A restarted SITL: disarmed, in the boot mode, every link forgotten."""

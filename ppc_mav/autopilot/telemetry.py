@@ -11,15 +11,26 @@ layout is :data:`ppc_mav.mavlink.wire.INTERNALS` (per axis roll, pitch, yaw). A 
 values also go as ``NAMED_VALUE_FLOAT``: ``PPC_MARGIN`` (min over axes of
 1 - |z1|), ``PPC_SAT`` (fraction of channels at the bound), ``PPC_ACTIVE``
 (1 while the PPC law flies, 0 when the fallback does), ``PPC_RHO_R/P/Y``.
+
+The builders below are functions from the vehicle's state (records of
+:mod:`.topics`, arrays with their units) to pymavlink message objects, which
+the facade encodes; the position ones are in :mod:`.position_telemetry`.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mavlink.wire import INTERNALS, INTERNALS_SIZE  # noqa: F401 - the layout lives with the wire facts
+from sitl.dynamics.frames import euler_rates_to_body_rates, euler_to_quat, wrap_pi
+
+from ..mavlink.wire import INTERNALS, INTERNALS_SIZE
+from . import modes
+from .topics import LandedState, VehicleLocalPosition
+
+M = mavlink
 
 MSG = {
     "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,
@@ -111,3 +122,167 @@ def statustext_chunks(text: str) -> list[bytes]:
     (ground tools show the first chunk; chunking is optional in the spec)."""
     raw = text.encode("ascii", "replace")
     return [raw[:50]]
+
+
+# ---------------------------------------------------------------------- builders
+def _ms(t_s: float) -> int:
+    return int(t_s * 1000) & 0xFFFFFFFF
+
+
+def base_mode(armed: bool, custom_mode: int) -> int:
+    """HEARTBEAT.base_mode as PX4 sets it: custom mode and stabilize always,
+    armed, guided in OFFBOARD, auto in the AUTO modes."""
+    base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+    if armed:
+        base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+    if custom_mode == modes.MODES["OFFBOARD"]:
+        base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+    elif modes.decode(custom_mode)[0] == modes.AUTO:
+        base |= M.MAV_MODE_FLAG_AUTO_ENABLED
+    return base
+
+
+def system_state(booted: bool, state_ok: bool, degraded: bool, armed: bool) -> int:
+    """MAV_STATE: BOOT before the first SITL state; CRITICAL without a usable
+    state (link lost, physics diverged) or with the PPC law replaced by the
+    fallback in flight; else ACTIVE armed, STANDBY disarmed."""
+    if not booted:
+        return M.MAV_STATE_BOOT
+    if not state_ok or (armed and degraded):
+        return M.MAV_STATE_CRITICAL
+    return M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
+
+
+def heartbeat(armed: bool, custom_mode: int, state: int):
+    return M.MAVLink_heartbeat_message(
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base_mode(armed, custom_mode), custom_mode, state, 3
+    )
+
+
+SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_AHRS
+    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | M.MAV_SYS_STATUS_PREARM_CHECK
+)
+
+
+def sys_status(state_ok: bool, prearm_ok: bool, degraded: bool, armed: bool, rejected):
+    """SYS_STATUS: the sensors present, enabled and healthy. The attitude
+    sensors are unhealthy without a usable SITL state, attitude stabilisation
+    while the fallback flies, the pre-arm bit while a check fails; motor
+    outputs are enabled while armed. errors_comm: every frame the ground
+    links dropped; errors_count1-4 (autopilot-specific) by kind: signing,
+    unknown message id, unknown incompatibility flag, bad CRC (docs/sitl.md),
+    from ``rejected`` (the codec's counts by kind)."""
+    health = SENSORS
+    if not state_ok:
+        health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS)
+    if not prearm_ok:
+        health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
+    if armed and degraded:
+        health &= ~M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    enabled = SENSORS if armed else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    counts = [
+        min(n, 65535)
+        for n in (
+            sum(rejected.values()),
+            rejected["signing"],
+            rejected["unknown_msgid"],
+            rejected["incompat_flags"],
+            rejected["bad_crc"],
+        )
+    ]
+    return M.MAVLink_sys_status_message(SENSORS, enabled, health, 0, 0, -1, -1, 0, *counts)
+
+
+def autopilot_version(sysid: int):
+    caps = (
+        M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    )
+    version = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+    return M.MAVLink_autopilot_version_message(
+        caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5050434D41560000 + sysid, [0] * 18
+    )
+
+
+def landed_state(airframe: str, armed: bool, lpos: VehicleLocalPosition) -> LandedState:
+    """ON_GROUND or IN_AIR: the quadrotor is in the air above 5 cm or moving
+    vertically faster than 0.1 m/s; the rig (no position) while armed."""
+    if airframe == "quadrotor":
+        airborne = lpos.position_ned_m[2] < -0.05 or abs(lpos.velocity_ned_m_s[2]) > 0.1
+    else:
+        airborne = armed
+    return LandedState.IN_AIR if airborne else LandedState.ON_GROUND
+
+
+def attitude(t_s: float, euler, body_rates_rad_s):
+    """ATTITUDE: angles wrapped to (-pi, pi], rad; body rates, rad/s."""
+    return M.MAVLink_attitude_message(_ms(t_s), *[wrap_pi(a) for a in euler], *body_rates_rad_s)
+
+
+def attitude_quaternion(t_s: float, euler, body_rates_rad_s):
+    q = euler_to_quat(*[wrap_pi(a) for a in euler])
+    return M.MAVLink_attitude_quaternion_message(_ms(t_s), *q, *body_rates_rad_s, [0.0] * 4)
+
+
+def attitude_target(t_s: float, ref, thrust: float):
+    """ATTITUDE_TARGET from the reference ``[yd, yd', yd'']`` the law tracks:
+    the attitude as a quaternion, the body rates of ``yd'``, the thrust."""
+    q = euler_to_quat(*[wrap_pi(a) for a in ref[0]])
+    rates = euler_rates_to_body_rates(tuple(ref[0]), tuple(ref[1]))
+    return M.MAVLink_attitude_target_message(_ms(t_s), 0, q, *rates, thrust)
+
+
+def actuator_output_status(t_s: float, outputs):
+    act = [0.0] * 32
+    act[: len(outputs)] = [float(v) for v in outputs]
+    return M.MAVLink_actuator_output_status_message(int(t_s * 1e6), (1 << len(outputs)) - 1, act)
+
+
+def system_time(t_s: float):
+    return M.MAVLink_system_time_message(0, _ms(t_s))
+
+
+def internals(t_s: float, euler, euler_rates, ref, u, diag):
+    """DEBUG_FLOAT_ARRAY "PPC": the law's internals (:data:`INTERNALS`); the
+    funnel's entries NaN when ``diag`` is None (disarmed, or no PPC law)."""
+    data = [math.nan] * 58
+    put = lambda key, values: data.__setitem__(slice(*INTERNALS[key]), [float(v) for v in values])
+    put("y", euler)
+    put("yd", ref[0])
+    put("e", euler - ref[0])
+    put("x2", euler_rates)
+    put("u", u)
+    if diag is not None:
+        put("chi_lower", diag.lower)
+        put("chi_upper", diag.upper)
+        put("z1", diag.z[0])
+        put("z2", diag.z[1])
+        put("delta_hat", diag.delta_hat[1])
+        put("w_norm", diag.w_norm[1])
+        put("v", diag.v)
+        put("gamma", diag.gamma)
+    values = data[:INTERNALS_SIZE] + [math.nan] * (58 - INTERNALS_SIZE)
+    return M.MAVLink_debug_float_array_message(int(t_s * 1e6), b"PPC", 0, values)
+
+
+def headlines(t_s: float, ppc_active: bool, diag, saturation) -> list:
+    """NAMED_VALUE_FLOATs: PPC_ACTIVE, and while the PPC law flies its margin
+    (min over axes of 1 - |z1|), the fraction of channels at the saturation
+    bound and the funnel half-widths rho per axis."""
+    out = [(b"PPC_ACTIVE", 1.0 if ppc_active else 0.0)]
+    if diag is not None and ppc_active:
+        out.append((b"PPC_MARGIN", float(np.min(1.0 - np.abs(diag.z[0])))))
+        frac = float(np.mean(np.abs(diag.v) >= saturation.bound)) if saturation.enabled else 0.0
+        out.append((b"PPC_SAT", frac))
+        for axis, lo, hi in zip("RPY", diag.lower, diag.upper):
+            out.append((f"PPC_RHO_{axis}".encode(), float(hi - lo) / 2.0))
+    ms = _ms(t_s)
+    return [M.MAVLink_named_value_float_message(ms, name, value) for name, value in out]

@@ -25,8 +25,6 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl.dynamics.frames import (
     SINGULARITY_TOLERANCE_RAD,
     body_rates_to_euler_rates,
-    euler_rates_to_body_rates,
-    euler_to_quat,
     unwrap_angle,
     wrap_pi,
 )
@@ -35,7 +33,7 @@ from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
 from ..mavlink.wire import TRUTH_COMPONENT
-from . import ctrlparams, handlers, modes
+from . import ctrlparams, handlers, modes, position_telemetry, telemetry
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
 from .config import AutopilotConfig
@@ -47,8 +45,8 @@ from .setpoint import (
     ReferenceFilter,
     euler_rate_setpoint,
 )
-from .telemetry import INTERNALS, INTERNALS_SIZE, MSG, Schedule, default_intervals, statustext_chunks
-from .topics import ArmingChange, MavlinkLog, ModeChange, PreflightState
+from .telemetry import MSG, Schedule, default_intervals, statustext_chunks
+from .topics import ArmingChange, MavlinkLog, ModeChange, PreflightState, VehicleLocalPosition
 
 M = mavlink
 MISSION = modes.MODES["AUTO.MISSION"]
@@ -514,22 +512,11 @@ class Vehicle:
             if msg is not None:
                 self._broadcast(msg)
             if mid == MSG["NAMED_VALUE_FLOAT"]:
-                for name, value in self._headlines():
-                    self._broadcast(self.mav.named_value_float_encode(int(t * 1000) & 0xFFFFFFFF, name, value))
+                att = self.attitude
+                ppc_active = self.armed and att.active == "ppc"
+                for msg in telemetry.headlines(t, ppc_active, att.diag, att.ctrl_params.saturation):
+                    self._broadcast(msg)
         return self.outputs
-
-    def _headlines(self):
-        d = self.diag
-        active = 1.0 if (self.armed and self.active == "ppc") else 0.0
-        out = [(b"PPC_ACTIVE", active)]
-        if d is not None and self.armed and self.active == "ppc":
-            out.append((b"PPC_MARGIN", float(np.min(1.0 - np.abs(d.z[0])))))
-            sat = self.ctrl_params.saturation
-            frac = float(np.mean(np.abs(d.v) >= sat.bound)) if sat.enabled else 0.0
-            out.append((b"PPC_SAT", frac))
-            for axis, lo, hi in zip("RPY", d.lower, d.upper):
-                out.append((f"PPC_RHO_{axis}".encode(), float(hi - lo) / 2.0))
-        return out
 
     # ------------------------------------------------------------------ the SITL link
     def _euler_rates(self, angles, rates) -> tuple[float, float, float]:
@@ -706,129 +693,62 @@ class Vehicle:
 
     # ------------------------------------------------------------------ messages
     def _base_mode(self) -> int:
-        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if self.armed:
-            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.mode == modes.MODES["OFFBOARD"]:
-            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
-        elif modes.decode(self.mode)[0] == modes.AUTO:
-            base |= M.MAV_MODE_FLAG_AUTO_ENABLED
-        return base
+        return telemetry.base_mode(self.armed, self.mode)
 
-    def _system_status(self) -> int:
-        if self.t is None:
-            return M.MAV_STATE_BOOT
-        if self.sim_lost_announced or self.sim_fault is not None or (self.armed and self.attitude.degraded):
-            return M.MAV_STATE_CRITICAL
-        return M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
+    def _state_ok(self) -> bool:
+        """A live, sane SITL state to fly on."""
+        return self.t is not None and not self.sim_lost_announced and self.sim_fault is None
 
     def _heartbeat(self):
-        return self.mav.heartbeat_encode(
-            M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, self._base_mode(), self.mode, self._system_status()
-        )
+        state = telemetry.system_state(self.t is not None, self._state_ok(), self.attitude.degraded, self.armed)
+        return telemetry.heartbeat(self.armed, self.mode, state)
 
     def _heartbeat_now(self) -> None:
         self._broadcast(self._heartbeat())
 
     def _sys_status(self):
-        sensors = (
-            M.MAV_SYS_STATUS_SENSOR_3D_GYRO
-            | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | M.MAV_SYS_STATUS_AHRS
-            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-            | M.MAV_SYS_STATUS_PREARM_CHECK
+        prearm_ok = self.prearm_failure() is None
+        return telemetry.sys_status(
+            self._state_ok(), prearm_ok, self.attitude.degraded, self.armed, self.codec.rejected
         )
-        health = sensors
-        if self.t is None or self.sim_lost_announced or self.sim_fault is not None:
-            health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS)
-        if self.prearm_failure() is not None:
-            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
-        if self.armed and self.attitude.degraded:
-            health &= ~M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-        enabled = sensors if self.armed else sensors & ~(M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
-        # errors_comm: every frame the ground links dropped; errors_count1-4
-        # (autopilot-specific) by kind: signing, unknown message id, unknown
-        # incompatibility flag, bad CRC (docs/sitl.md)
-        rej = self.codec.rejected
-        counts = [
-            min(n, 65535)
-            for n in (sum(rej.values()), rej["signing"], rej["unknown_msgid"], rej["incompat_flags"], rej["bad_crc"])
-        ]
-        return self.mav.sys_status_encode(sensors, enabled, health, 0, 0, -1, -1, 0, *counts)
 
     def _autopilot_version(self):
-        caps = (
-            M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-            | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-            | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-        )
-        version = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
-        return self.mav.autopilot_version_encode(
-            caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5050434D41560000 + self.sysid
-        )
+        return telemetry.autopilot_version(self.sysid)
 
     def _home_position(self):
-        return self.mav.home_position_encode(
-            0, 0, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int((self.t or 0.0) * 1e6)
+        return position_telemetry.home_position(self.commander.home, self.t or 0.0)
+
+    def _local_position(self) -> VehicleLocalPosition:
+        """The SITL's local position (zeros from the rig, which sends none)."""
+        return VehicleLocalPosition(
+            self.t or 0.0, tuple(self.position.tolist()), tuple(self.velocity.tolist()), heading_rad=self.euler[2]
         )
 
     def _stream_message(self, mid: int):
-        ms = int((self.t or 0.0) * 1000) & 0xFFFFFFFF
-        us = int((self.t or 0.0) * 1e6)
-        wrapped = [wrap_pi(a) for a in self.euler]
+        t = self.t or 0.0
         if mid == MSG["HEARTBEAT"]:
             return self._heartbeat()
         if mid == MSG["SYS_STATUS"]:
             return self._sys_status()
         if mid == MSG["EXTENDED_SYS_STATE"]:
-            if self.airframe == "quadrotor":
-                airborne = self.position[2] < -0.05 or abs(self.velocity[2]) > 0.1
-            else:
-                airborne = self.armed
-            landed = M.MAV_LANDED_STATE_IN_AIR if airborne else M.MAV_LANDED_STATE_ON_GROUND
-            return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
+            landed = telemetry.landed_state(self.airframe, self.armed, self._local_position())
+            return position_telemetry.extended_sys_state(landed)
         if mid == MSG["ATTITUDE"]:
-            return self.mav.attitude_encode(ms, *wrapped, *self.body_rates)
+            return telemetry.attitude(t, self.euler, self.body_rates)
         if mid == MSG["ATTITUDE_QUATERNION"]:
-            return self.mav.attitude_quaternion_encode(ms, *euler_to_quat(*wrapped), *self.body_rates)
+            return telemetry.attitude_quaternion(t, self.euler, self.body_rates)
         if mid == MSG["ATTITUDE_TARGET"]:
-            ref = self.ref
-            q = euler_to_quat(*[wrap_pi(a) for a in ref[0]])
-            rates = euler_rates_to_body_rates(tuple(ref[0]), tuple(ref[1]))
-            thrust = self.setpoint.thrust if (self.setpoint is not None and self.setpoint.thrust is not None) else 0.0
-            return self.mav.attitude_target_encode(ms, 0, q, *rates, thrust)
+            sp = self.setpoint
+            return telemetry.attitude_target(
+                t, self.ref, sp.thrust if sp is not None and sp.thrust is not None else 0.0
+            )
         if mid == MSG["ACTUATOR_OUTPUT_STATUS"]:
-            act = [0.0] * 32
-            act[: len(self.outputs)] = [float(v) for v in self.outputs]
-            return self.mav.actuator_output_status_encode(us, (1 << len(self.outputs)) - 1, act)
+            return telemetry.actuator_output_status(t, self.outputs)
         if mid == MSG["LOCAL_POSITION_NED"]:
-            return self.mav.local_position_ned_encode(ms, *self.position, *self.velocity)
+            return position_telemetry.local_position_ned(self._local_position())
         if mid == MSG["DEBUG_FLOAT_ARRAY"]:
-            return self.mav.debug_float_array_encode(us, b"PPC", 0, self._internals())
+            diag = self.attitude.diag if self.armed else None
+            return telemetry.internals(t, self.euler, self.euler_rates, self.ref, self.attitude.u, diag)
         if mid == MSG["SYSTEM_TIME"]:
-            return self.mav.system_time_encode(0, ms)
+            return telemetry.system_time(t)
         return None
-
-    def _internals(self) -> list[float]:
-        data = [math.nan] * 58
-        ref = self.ref
-        put = lambda key, values: data.__setitem__(slice(*INTERNALS[key]), [float(v) for v in values])
-        put("y", self.euler)
-        put("yd", ref[0])
-        put("e", self.euler - ref[0])
-        put("x2", self.euler_rates)
-        put("u", self.u)
-        d = self.diag
-        if d is not None and self.armed:
-            put("chi_lower", d.lower)
-            put("chi_upper", d.upper)
-            put("z1", d.z[0])
-            put("z2", d.z[1])
-            put("delta_hat", d.delta_hat[1])
-            put("w_norm", d.w_norm[1])
-            put("v", d.v)
-            put("gamma", d.gamma)
-        return data[:INTERNALS_SIZE] + [math.nan] * (58 - INTERNALS_SIZE)
