@@ -40,11 +40,7 @@ from .config import AutopilotConfig
 from .handlers import PARAM_STREAM_BURST, PARAM_STREAM_HZ, Ground
 from .mixer import QuadMixer, RigMixer
 from .params import INT32, REAL32, ParamSpec, ParamTable
-from .setpoint import (
-    MissionReference,
-    ReferenceFilter,
-    euler_rate_setpoint,
-)
+from .reference import AttitudeReference
 from .telemetry import MSG, Schedule, default_intervals, statustext_chunks
 from .topics import ArmingChange, MavlinkLog, ModeChange, PreflightState, VehicleLocalPosition
 
@@ -88,7 +84,6 @@ class Vehicle:
         # signed ground link is unsigned (it keeps the SITL's component id)
         self.truth_codec = Codec(cfg.system_id, TRUTH_COMPONENT, sign_key=key) if key else None
         self.sim_link = LockstepCodec(self.sim_codec)  # its state and actuator messages without pymavlink objects
-        self.mission_reference = MissionReference(scenario.reference)
         self.mav = self.codec.mav
         self.model = scenario.make_model()
         if self.model.order != 2 or self.model.width != 3:
@@ -109,7 +104,7 @@ class Vehicle:
         self.position = np.zeros(3)
         self.velocity = np.zeros(3)
         self.schedule = Schedule(default_intervals(cfg.rates, has_position=self.airframe == "quadrotor"))
-        self.filter = ReferenceFilter(3, cfg.ref_filter_rad_s)
+        self.reference = AttitudeReference(scenario.reference, cfg.ref_filter_rad_s)
         self.outgoing: list[tuple[str, bytes]] = []
         # vehicle state
         self.t = None  # simulation time of the last state, s
@@ -117,8 +112,6 @@ class Vehicle:
         self.euler = np.zeros(3)  # unwrapped
         self.euler_rates = np.zeros(3)
         self.body_rates = np.zeros(3)
-        self.mission_t0 = 0.0
-        self.yaw_hold = 0.0
         self.ref = np.zeros((3, 3))  # [yd, yd', yd''] of the current step
         self.sim_lost_announced = False
         self.sim_fault: str | None = None  # the SITL reported its physics broken (diverged)
@@ -211,7 +204,7 @@ class Vehicle:
         if name == "MAV_SYS_ID":
             raise ValueError("the system id is fixed for the life of the process")
         if name == "REF_FILT_W":
-            self.filter.bandwidth = float(value)
+            self.reference.filter.bandwidth = float(value)
         elif name == "PPC_CTRL":
             if value == 0 and self.kind != "ppc":
                 raise ValueError("this scenario has no PPC configuration")
@@ -398,26 +391,16 @@ class Vehicle:
             except ValueError as exc:
                 self.commander.cancel_arming()
                 return f"PreArm: {exc}"[:50]
-            self.yaw_hold = float(self.euler[2])
-            self.filter.reset(self._hold_reference())
+            self.reference.start(self.euler[2])
         else:
             self.attitude.disengage()
         self._heartbeat_now()
         return None
 
-    def _hold_reference(self):
-        return np.array([0.0, 0.0, self.yaw_hold])
-
     def _mode_changed(self, change: ModeChange) -> None:
         """The commander entered a mode: the reference starts from here, and the funnel with it."""
         if self.t is not None:
-            self.yaw_hold = float(self.euler[2])
-            if change.current == MISSION:
-                self.mission_t0 = self.t
-            else:
-                # continue smoothly from wherever the reference was
-                start = self.filter.state[0].copy() if change.previous != MISSION else self._reference()[0]
-                self.filter.reset(start)
+            self.reference.mode_changed(change.previous, change.current, self.t, self.euler[2])
             if self.armed:
                 self._say(self.attitude.restart_funnel(self.t, self._x(), self._reference()))
         self._heartbeat_now()
@@ -455,9 +438,7 @@ class Vehicle:
     def _reference(self) -> np.ndarray:
         """[yd, yd', yd''] for the current mode (rad), computed now; the
         control step and the telemetry of a step share ``self.ref``."""
-        if self.mode == MISSION:
-            return self.mission_reference.derivatives2(self.t - self.mission_t0)
-        return self.filter.derivatives(2)
+        return self.reference.derivatives(self.mode, self.t)
 
     def on_sim_state(self, t: float, euler, body_rates, now_wall: float) -> np.ndarray:
         """One state from the SITL at simulation time ``t``; returns the
@@ -492,8 +473,7 @@ class Vehicle:
                 self.statustext(M.MAV_SEVERITY_NOTICE, "SITL link regained")
         if first:
             self.sim_sessions += 1
-            self.yaw_hold = float(self.euler[2])
-            self.filter.reset(self._hold_reference())
+            self.reference.start(self.euler[2])
             if self.sim_sessions == 1:
                 self._autostart()
         self._update_reference(dt)
@@ -653,26 +633,16 @@ class Vehicle:
         self._apply(self.commander.enter_mode(MISSION if target == "mission" else modes.MODES["STABILIZED"]))
 
     def _update_reference(self, dt: float) -> None:
+        """The failsafes of the step, then the mode's reference moved on by ``dt``."""
         t = self.t
         events = self.commander.check_ground_station(t)  # in every mode, AUTO.MISSION too (PX4's COM_DLL_EXCEPT = 0)
         if events:
             self._apply(events)
-        mode = self.commander.mode
-        if mode == MISSION:
-            return
-        if mode == OFFBOARD:
-            sp = self.setpoint
-            events = self.commander.check_offboard(t, None if sp is None else sp.t_sim)
-            if events:
-                self._apply(events)
-                self.filter.set_command(self._hold_reference())
-            elif sp.euler is not None:
-                self.filter.set_command(sp.euler)
-            else:
-                self.filter.integrate_rates(euler_rate_setpoint(sp, self.euler), dt)
-        else:
-            self.filter.set_command(self._hold_reference())
-        self.filter.advance(dt)
+        sp = self.setpoint
+        events = self.commander.check_offboard(t, None if sp is None else sp.t_sim)
+        if events:
+            self._apply(events)
+        self.reference.update(self.commander.mode, sp, self.euler, dt)
 
     def on_wall_tick(self, now_wall: float) -> None:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
