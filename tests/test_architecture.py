@@ -125,9 +125,60 @@ def test_nothing_imports_the_command_line(path):
 
 def test_the_rules_see_what_they_forbid():
     """The import walker finds the imports the rules are about, so a rule cannot pass by seeing nothing."""
+    attitude = dict(full_imports(AUTOPILOT / "attitude.py"))
+    assert "ppc_mav.kernels.controller" in attitude and "ppc_mav.control.baseline" in attitude
     vehicle = dict(full_imports(AUTOPILOT / "vehicle.py"))
-    assert "ppc_mav.kernels.controller" in vehicle
+    assert "ppc_mav.autopilot.handlers" in vehicle and "ppc_mav.autopilot.commander" in vehicle
     lanes = {m for m, _ in full_imports(KERNELS / "lanemath.py")}
     assert "numba" in lanes
     cli = {m for m, _ in full_imports(ROOT / "ppc_mav" / "cli.py")}
     assert "ppc_mav.gcs.cli" in cli or "ppc_mav.gcs.cli.add_parser" in cli
+
+
+# ---------------------------------------------------------------- the vehicle's modules
+#: the modules the facade (vehicle.py) wires; each stands alone (docs/vehicle-modules.md)
+VEHICLE_MODULES = ["attitude.py", "commander.py", "handlers.py", "reference.py", "telemetry.py", "topics.py"]
+#: the vehicle's own I/O ring and the processes: no module imports them
+ABOVE_THE_MODULES = ("ppc_mav.autopilot.vehicle", "ppc_mav.autopilot.process", "ppc_mav.autopilot.swarm")
+CONTROLLERS = ("ppc_mav.control", "ppc_mav.kernels", "ppc_mav.autopilot.attitude")
+
+
+def _is(module: str, prefixes) -> bool:
+    return any(module == p or module.startswith(p + ".") for p in prefixes)
+
+
+@pytest.mark.parametrize("name", VEHICLE_MODULES)
+def test_the_vehicle_modules_do_not_import_the_facade(name):
+    path = AUTOPILOT / name
+    for module, line in full_imports(path):
+        assert not _is(module, ABOVE_THE_MODULES), where(path, line, module)
+
+
+@pytest.mark.parametrize("name", ["commander.py", "handlers.py", "telemetry.py", "reference.py"])
+def test_only_the_attitude_controller_imports_the_controllers(name):
+    """The commander decides (arm, modes, failsafes) on records; a mode change
+    comes back as a record and the facade restarts the funnel: no module but
+    attitude.py reaches the laws."""
+    path = AUTOPILOT / name
+    for module, line in full_imports(path):
+        assert not _is(module, CONTROLLERS), where(path, line, module)
+
+
+@pytest.mark.parametrize("name", VEHICLE_MODULES)
+def test_the_vehicle_modules_are_sans_io(name):
+    path = AUTOPILOT / name
+    for module, line in full_imports(path):
+        assert module.split(".")[0] not in FORBIDDEN_STDLIB, where(path, line, module)
+        assert not _is(module, ("ppc_mav.mavlink.codec", "ppc_mav.mavlink.fastcodec", "ppc_mav.mavlink.signing")), (
+            where(path, line, module) + " (only the facade encodes and decodes)"
+        )
+
+
+def test_the_module_rules_see_what_they_forbid():
+    for name in VEHICLE_MODULES:
+        assert (AUTOPILOT / name).is_file(), name
+    assert _is("ppc_mav.autopilot.attitude", CONTROLLERS) and _is("ppc_mav.control.ppc", CONTROLLERS)
+    handlers = {m for m, _ in full_imports(AUTOPILOT / "handlers.py")}
+    assert "ppc_mav.autopilot.commander" in handlers  # the walker sees the modules' imports
+    facade = {m for m, _ in full_imports(AUTOPILOT / "vehicle.py")}
+    assert any(_is(m, ("ppc_mav.mavlink.codec",)) for m in facade)
