@@ -1,5 +1,13 @@
 """The vehicle: a sans-I/O state machine that a PX4-minded ground tool accepts.
 
+This is the facade that wires the vehicle's modules (docs/vehicle-modules.md)
+on the simulation clock: :mod:`.handlers` (the MAVLink receiver),
+:mod:`.commander` (arming, modes, failsafes), :mod:`.reference` (the
+attitude-only modes' reference), :mod:`.attitude` (the paper's law, the
+baseline as fallback) and :mod:`.telemetry` (the builders). They talk in the
+records of :mod:`.topics`; the facade keeps the codecs, the SITL link and the
+wall tick, and carries out what the modules return (``_apply``).
+
 Inputs are datagrams (from a ground link or from the SITL) with the wall time
 they arrived; outputs are pulled with :meth:`Vehicle.take_outgoing` as
 ``(link, bytes)`` pairs, ``link`` one of ``"gcs"``, ``"api"`` or ``"sim"``.
@@ -494,7 +502,8 @@ class Vehicle:
             if mid == MSG["NAMED_VALUE_FLOAT"]:
                 att = self.attitude
                 ppc_active = self.armed and att.active == "ppc"
-                for msg in telemetry.headlines(t, ppc_active, att.diag, att.ctrl_params.saturation):
+                saturation = att.ctrl_params.saturation if ppc_active else None  # a baseline scenario has none
+                for msg in telemetry.headlines(t, ppc_active, att.diag, saturation):
                     self._broadcast(msg)
         return self.outputs
 
