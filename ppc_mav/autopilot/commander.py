@@ -22,6 +22,8 @@ from collections import Counter, deque
 
 from pymavlink.dialects.v20 import common as M
 
+from sitl.geo import PX4_HOME_ALT_M, PX4_HOME_LAT_DEG, PX4_HOME_LON_DEG
+
 from . import modes
 from .topics import ArmingChange, HomePosition, MavlinkLog, ModeChange, PreflightState
 
@@ -59,7 +61,9 @@ class Commander:
         self.gcs_lost = False
         self.setpoint_times: deque = deque(maxlen=8)  # sim times of the last accepted offboard setpoints
         self.stream_start = None  # sim time the current unbroken setpoint stream began
-        self.home = HomePosition(0.0, 0.0, 0.0)  # the local origin; no GNSS yet, so no coordinates
+        #: home: the local origin, at PX4 SITL's default coordinates until a GNSS says otherwise
+        self.home = HomePosition(PX4_HOME_LAT_DEG, PX4_HOME_LON_DEG, PX4_HOME_ALT_M)
+        self.landed_since: float | None = None  # sim time the land detector first said landed, armed
 
     def new_session(self) -> list:
         """A restarted SITL: disarmed, in the boot mode, every link forgotten."""
@@ -135,6 +139,23 @@ class Commander:
     def cancel_arming(self) -> None:
         self.armed = False
 
+    # ------------------------------------------------------------------ landed: auto-disarm
+    def check_landed(self, t: float, landed: bool):
+        """COM_DISARM_LAND (PX4): disarm once the land detector has said
+        landed for that long (s); a negative value never disarms. Called only
+        while the position loop flies (docs/vehicle-modules.md says why)."""
+        if not self.armed or not landed:
+            self.landed_since = None
+            return NOTHING
+        if self.landed_since is None:
+            self.landed_since = t
+        delay = self.params["COM_DISARM_LAND"]
+        if delay < 0.0 or not timed_out(t, self.landed_since, delay):
+            return NOTHING
+        self.landed_since = None
+        self.counters["auto_disarm:landed"] += 1
+        return [MavlinkLog(M.MAV_SEVERITY_INFO, "Landing detected, disarming")] + self.arm(False)[2]
+
     def set_mode(self, base_mode: int, custom: int, pf: PreflightState) -> tuple[str, str, list]:
         """A mode asked for by a ground station: (MAV_RESULT name, why refused, events)."""
         if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -148,7 +169,21 @@ class Commander:
             return "DENIED", f"{modes.name(custom)} refused: {blocked}"[:50], []
         if custom == OFFBOARD and not self.setpoint_stream_running(pf.timestamp_s):
             return "DENIED", "OFFBOARD needs a running setpoint stream", []
+        why = self.position_mode_problem(custom, pf)
+        if why is not None:
+            return "DENIED", why, []
         return "ACCEPTED", "", self.enter_mode(custom)
+
+    def position_mode_problem(self, custom: int, pf: PreflightState) -> str | None:
+        """Why a mode that flies positions cannot be entered: the rig has no
+        position at all; the quadrotor none until the SITL has sent one."""
+        if custom not in modes.POSITION_ONLY:
+            return None
+        if self.airframe != "quadrotor":
+            return f"{modes.name(custom)} refused: the rig flies attitude only"[:50]
+        if not pf.sitl_has_position:
+            return f"{modes.name(custom)} refused: no local position"[:50]
+        return None
 
     def enter_mode(self, custom: int) -> list:
         previous = self.mode

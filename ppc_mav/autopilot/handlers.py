@@ -23,10 +23,12 @@ from pymavlink.dialects.v20 import common as M
 from ..mavlink.wire import FORCE_ARM_MAGIC, param_id_bytes, param_name
 from . import modes
 from .commander import Commander
+from .mission_protocol import MissionServer
 from .params import ParamError, ParamTable, decode_value
+from .position_loop import PositionLoop
 from .setpoint import IGNORE_ATTITUDE, IGNORE_THRUST, Setpoint, setpoint_from_message
 from .telemetry import Schedule
-from .topics import MavlinkLog, PreflightState
+from .topics import NAN, HomePosition, MavlinkLog, PreflightState, TrajectorySetpoint, VehicleLocalPosition
 
 RESULT = {
     k: getattr(M, f"MAV_RESULT_{k}") for k in ("ACCEPTED", "DENIED", "UNSUPPORTED", "FAILED", "TEMPORARILY_REJECTED")
@@ -55,6 +57,13 @@ class Ground:
     #: PARAM_REQUEST_LIST being answered there (paced by the facade on the wall clock)
     param_lists: dict = field(default_factory=dict)
     setpoint: Setpoint | None = None  #: the last accepted SET_ATTITUDE_TARGET (PX4's offboard topic)
+    #: the quadrotor's position loop (None on the rig: it cannot translate) and the local position now
+    position_loop: PositionLoop | None = None
+    local_position: Callable[[], VehicleLocalPosition | None] = lambda: None
+    mission: MissionServer | None = None
+    #: the last accepted SET_POSITION_TARGET_*, and whether it is newer than the last attitude target
+    trajectory_setpoint: TrajectorySetpoint | None = None
+    offboard_position: bool = False
 
     def say(self, severity: int, text: str) -> None:
         self.apply([MavlinkLog(severity, text)])
@@ -201,6 +210,7 @@ def _set_attitude_target(g: Ground, link: str, msg) -> None:
     t = t if t is not None else 0.0
     g.commander.setpoint_received(t)
     g.setpoint = setpoint_from_message(msg, t)
+    g.offboard_position = False
 
 
 def _reject_setpoint(g: Ground, why: str, text: str) -> None:
@@ -229,6 +239,142 @@ def _ftp_nak(g: Ground, link: str, msg) -> None:
     g.send(link, g.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), reply))
 
 
+# SET_POSITION_TARGET_* type_mask bits (common.xml POSITION_TARGET_TYPEMASK)
+_IGNORE_POS, _IGNORE_VEL, _IGNORE_ACC = 0b111, 0b111 << 3, 0b111 << 6
+_FORCE, _IGNORE_YAW, _IGNORE_YAW_RATE = 512, 1024, 2048
+LOCAL_FRAMES = {
+    M.MAV_FRAME_LOCAL_NED: (False, False),  # (position relative to the vehicle, vectors rotated by the heading)
+    M.MAV_FRAME_LOCAL_OFFSET_NED: (True, False),
+    M.MAV_FRAME_BODY_NED: (False, True),
+    M.MAV_FRAME_BODY_OFFSET_NED: (True, True),
+}
+GLOBAL_TARGET_FRAMES = {
+    M.MAV_FRAME_GLOBAL_INT,
+    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    M.MAV_FRAME_GLOBAL,
+    M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+}
+
+
+def _masked(values, mask: int, bits: int):
+    """The three components, NaN where ``mask`` ignores them (bit per axis from ``bits``' lowest)."""
+    low = bits & -bits
+    return tuple(NAN if mask & (low << i) else float(v) for i, v in enumerate(values))
+
+
+def _target_common(g: Ground, msg, kind: str):
+    """Checks shared by both position targets; the local position, or None (rejected)."""
+    if msg.target_system != g.sysid or msg.target_component not in (0, M.MAV_COMP_ID_AUTOPILOT1):
+        _reject_setpoint(g, "target", f"setpoint for system {msg.target_system}, not {g.sysid}")
+        return None
+    if g.position_loop is None:
+        _reject_setpoint(g, "no_position", f"{kind} refused: the rig flies attitude only")
+        return None
+    lpos = g.local_position()
+    if lpos is None:
+        _reject_setpoint(g, "no_position", f"{kind} refused: no local position")
+        return None
+    mask = int(msg.type_mask)
+    if mask & _FORCE:
+        _reject_setpoint(g, "force", f"{kind}: force setpoints are not supported")
+        return None
+    return lpos
+
+
+def _accept_trajectory(g: Ground, sp: TrajectorySetpoint) -> None:
+    if not any(math.isfinite(v) for v in sp.position_ned_m + sp.velocity_ned_m_s + sp.acceleration_ned_m_s2):
+        _reject_setpoint(g, "empty", "position target controls nothing (type_mask)")
+        return
+    g.commander.setpoint_received(sp.timestamp_s)
+    g.trajectory_setpoint = sp
+    g.offboard_position = True
+
+
+def _set_position_target_local_ned(g: Ground, link: str, msg) -> None:
+    """SET_POSITION_TARGET_LOCAL_NED into a TrajectorySetpoint, type_mask
+    honoured (an ignored component is NaN: not controlled). Frames as
+    common.xml defines them: LOCAL_NED absolute; LOCAL_OFFSET_NED positions
+    relative to the vehicle; BODY_NED velocities and accelerations in the
+    body frame; BODY_OFFSET_NED both. The body frame is taken rotated by the
+    heading only (a multicopter's, as PX4 does)."""
+    lpos = _target_common(g, msg, "LOCAL_NED target")
+    if lpos is None:
+        return
+    frame = int(msg.coordinate_frame)
+    if frame not in LOCAL_FRAMES:
+        return _reject_setpoint(g, "frame", f"position target frame {frame} not supported")
+    values = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz, msg.yaw, msg.yaw_rate]
+    mask = int(msg.type_mask)
+    pos = _masked(values[0:3], mask, _IGNORE_POS)
+    vel = _masked(values[3:6], mask, _IGNORE_VEL)
+    acc = _masked(values[6:9], mask, _IGNORE_ACC)
+    used = [v for v in pos + vel + acc if math.isfinite(v)] or [0.0]
+    if not all(math.isfinite(float(v)) for v in used):
+        return _reject_setpoint(g, "not_finite", "setpoint rejected: NaN or infinite value")
+    relative, rotated = LOCAL_FRAMES[frame]
+    yaw_now = lpos.heading_rad
+    c, s_ = math.cos(yaw_now), math.sin(yaw_now)
+    rot = (lambda v: (c * v[0] - s_ * v[1], s_ * v[0] + c * v[1], v[2])) if rotated else (lambda v: v)
+    if relative:
+        off = rot(pos)
+        pos = tuple(p + o for p, o in zip(lpos.position_ned_m, off))
+    vel, acc = rot(vel), rot(acc)
+    yaw = NAN if mask & _IGNORE_YAW else float(msg.yaw)
+    yaw_rate = NAN if mask & _IGNORE_YAW_RATE else float(msg.yaw_rate)
+    t = g.now() or 0.0
+    _accept_trajectory(g, TrajectorySetpoint(t, pos, vel, acc, yaw, yaw_rate))
+
+
+def _set_position_target_global_int(g: Ground, link: str, msg) -> None:
+    """SET_POSITION_TARGET_GLOBAL_INT: lat/lon (degE7) projected into the local
+    frame about its origin, the altitude AMSL (GLOBAL_INT) or above home
+    (GLOBAL_RELATIVE_ALT_INT); velocities and accelerations NED."""
+    lpos = _target_common(g, msg, "GLOBAL_INT target")
+    if lpos is None:
+        return
+    frame = int(msg.coordinate_frame)
+    if frame not in GLOBAL_TARGET_FRAMES:
+        return _reject_setpoint(g, "frame", f"global target frame {frame} not supported")
+    mask = int(msg.type_mask)
+    nav = g.position_loop.nav
+    x = y = z = NAN
+    if not mask & 0b11:
+        lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
+        try:
+            x, y = nav.projection.project(lat, lon)
+        except ValueError as exc:
+            return _reject_setpoint(g, "latlon", f"global target: {exc}"[:50])
+    if not mask & 0b100:
+        rel = frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+        z = (nav.home.position_ned_m[2] if rel else nav.projection.alt0_m) - float(msg.alt)
+    vel = _masked([msg.vx, msg.vy, msg.vz], mask, _IGNORE_VEL)
+    acc = _masked([msg.afx, msg.afy, msg.afz], mask, _IGNORE_ACC)
+    if not all(math.isfinite(v) for v in (x, y, z) + vel + acc if not math.isnan(v)):
+        return _reject_setpoint(g, "not_finite", "setpoint rejected: NaN or infinite value")
+    yaw = NAN if mask & _IGNORE_YAW else float(msg.yaw)
+    yaw_rate = NAN if mask & _IGNORE_YAW_RATE else float(msg.yaw_rate)
+    _accept_trajectory(g, TrajectorySetpoint(g.now() or 0.0, (x, y, z), vel, acc, yaw, yaw_rate))
+
+
+def _mission_message(g: Ground, link: str, msg) -> None:
+    """The mission protocol (MissionServer); its replies go back on the link asked on."""
+    if g.mission is None or not for_us(g, msg):
+        return
+    now = g.now() or 0.0
+    g.mission.link = link
+    g.mission.on_message(msg, now)
+    for reply in g.mission.take_outgoing():
+        g.send(link, reply)
+    nav = g.position_loop.nav if g.position_loop is not None else None
+    for ev in g.mission.take_events():
+        if ev.kind in ("uploaded", "cleared") and nav is not None:
+            nav.set_mission(g.mission.mission)
+        elif ev.kind == "current" and nav is not None and nav.mission:
+            nav.set_current(ev.seq)
+        elif ev.kind in ("refused_current", "upload_failed"):
+            g.warn(f"mission_{ev.kind}", f"mission: {ev.detail}"[:50])
+
+
 def _nothing(g: Ground, link: str, msg) -> None:
     """MAVProxy asks for REQUEST_DATA_STREAM; streams are set by SET_MESSAGE_INTERVAL, as on PX4."""
 
@@ -245,6 +391,22 @@ MESSAGES: dict[str, Callable[[Ground, str, object], None]] = {
     "TIMESYNC": _timesync,
     "FILE_TRANSFER_PROTOCOL": _ftp_nak,
     "REQUEST_DATA_STREAM": _nothing,
+    "SET_POSITION_TARGET_LOCAL_NED": _set_position_target_local_ned,
+    "SET_POSITION_TARGET_GLOBAL_INT": _set_position_target_global_int,
+    **dict.fromkeys(
+        (
+            "MISSION_COUNT",
+            "MISSION_ITEM_INT",
+            "MISSION_ITEM",
+            "MISSION_REQUEST_LIST",
+            "MISSION_REQUEST_INT",
+            "MISSION_REQUEST",
+            "MISSION_CLEAR_ALL",
+            "MISSION_SET_CURRENT",
+            "MISSION_ACK",
+        ),
+        _mission_message,
+    ),
 }
 
 
@@ -323,6 +485,169 @@ def _one_off_of(mid: int):
     return lambda g, msg, p: ("ACCEPTED", g.one_off(mid))
 
 
+# ---------------------------------------------------------------------- flight commands
+CUSTOM = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+def _no_position(g: Ground, what: str) -> str | None:
+    """Why ``what`` cannot be done: the rig has no position; the quadrotor none yet."""
+    if g.position_loop is None:
+        return f"{what} refused: the rig flies attitude only"[:50]
+    if g.local_position() is None:
+        return f"{what} refused: no local position"[:50]
+    return None
+
+
+def _refuse(g: Ground, result: str, why: str):
+    g.say(M.MAV_SEVERITY_CRITICAL, why)
+    return result, None
+
+
+def _enter(g: Ground, name: str, what: str):
+    """Switch to mode ``name`` for a command, PX4's way: refused -> TEMPORARILY_REJECTED
+    (the state may change), the rig -> DENIED (it never will)."""
+    why = _no_position(g, what)
+    if why is not None:
+        return _refuse(g, "DENIED" if g.position_loop is None else "TEMPORARILY_REJECTED", why)
+    result, why = _set_mode(g, CUSTOM, modes.MODES[name])
+    if result != "ACCEPTED":
+        return _refuse(g, "TEMPORARILY_REJECTED", why or f"{what} refused")
+    return "ACCEPTED", None
+
+
+def _global_param(msg, i: int) -> float:
+    """param5/6 as degrees from COMMAND_LONG (float) or COMMAND_INT (x, y in degE7); param7 as is."""
+    if msg.get_type() == "COMMAND_INT":
+        raw = (msg.x, msg.y, msg.z)[i - 5]
+        if i < 7:
+            return NAN if raw == 2**31 - 1 else raw * 1e-7  # INT32_MAX: not given
+        return float(raw)
+    return float((msg.param5, msg.param6, msg.param7)[i - 5])
+
+
+def _relative_alt(msg) -> bool:
+    return msg.get_type() == "COMMAND_INT" and int(msg.frame) in (
+        M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    )
+
+
+def _nav_takeoff(g: Ground, msg, p):
+    """NAV_TAKEOFF: AUTO.TAKEOFF to param7 (altitude AMSL; NaN: MIS_TAKEOFF_ALT above home)."""
+    why = _no_position(g, "takeoff")
+    if why is not None:
+        return _refuse(g, "DENIED" if g.position_loop is None else "TEMPORARILY_REJECTED", why)
+    loop = g.position_loop
+    alt = _global_param(msg, 7)
+    above_home = None
+    if math.isfinite(alt):
+        home = loop.nav.home
+        above_home = alt if _relative_alt(msg) else alt - (loop.nav.projection.alt0_m - home.position_ned_m[2])
+        if above_home <= 0.0:
+            return _refuse(g, "DENIED", f"takeoff to {alt:.1f} m: not above home"[:50])
+    loop.takeoff_alt_m = above_home
+    return _enter(g, "AUTO.TAKEOFF", "takeoff")
+
+
+def _reposition(g: Ground, msg, p):
+    """DO_REPOSITION: hold at lat/lon/alt (NaN: where the vehicle is) in
+    AUTO.LOITER; param2 bit MAV_DO_REPOSITION_FLAGS_CHANGE_MODE switches to it,
+    without it only a vehicle already holding moves; param4 the yaw (NaN: kept)."""
+    why = _no_position(g, "reposition")
+    if why is not None:
+        return _refuse(g, "DENIED" if g.position_loop is None else "TEMPORARILY_REJECTED", why)
+    loop, lpos = g.position_loop, g.local_position()
+    nav = loop.nav
+    lat, lon, alt = _global_param(msg, 5), _global_param(msg, 6), _global_param(msg, 7)
+    x, y, z = lpos.position_ned_m
+    if math.isfinite(lat) and math.isfinite(lon):
+        try:
+            x, y = nav.projection.project(lat, lon)
+        except ValueError as exc:
+            return _refuse(g, "DENIED", f"reposition: {exc}"[:50])
+    if math.isfinite(alt):
+        z = (nav.home.position_ned_m[2] if _relative_alt(msg) else nav.projection.alt0_m) - alt
+    change_mode = as_int(p[1]) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+    hold = modes.MODES["AUTO.LOITER"]
+    if not change_mode and g.commander.mode != hold:
+        return _refuse(g, "DENIED", "reposition outside HOLD needs the change-mode flag")
+    if math.isfinite(p[0]) and p[0] > 0.0:
+        nav.cruise_m_s = min(float(p[0]), loop.pos_params.xy_vel_max_m_s)
+    yaw = float(p[3]) if math.isfinite(p[3]) else NAN
+    if g.commander.mode == hold:
+        nav.loiter(lpos, (x, y, z), yaw)
+        return "ACCEPTED", None
+    loop.reposition = (x, y, z)
+    return _enter(g, "AUTO.LOITER", "reposition")
+
+
+def _mission_start(g: Ground, msg, p):
+    """MISSION_START: AUTO.MISSION from item param1 (PX4: and arm)."""
+    why = _no_position(g, "mission")
+    if why is not None:
+        return _refuse(g, "DENIED" if g.position_loop is None else "TEMPORARILY_REJECTED", why)
+    nav = g.position_loop.nav
+    if not nav.mission:
+        return _refuse(g, "DENIED", "mission start refused: no mission uploaded")
+    first = as_int(p[0], -1)
+    if math.isfinite(p[0]) and 0 <= first < len(nav.mission):
+        nav.set_current(first)
+        if g.mission is not None:
+            g.mission.current = first
+    result, reply = _enter(g, "AUTO.MISSION", "mission")
+    if result != "ACCEPTED" or g.commander.armed:
+        return result, reply
+    ok, why = arm(g, True)
+    if not ok:
+        return _refuse(g, "TEMPORARILY_REJECTED", why)
+    return "ACCEPTED", None
+
+
+def _change_speed(g: Ground, msg, p):
+    """DO_CHANGE_SPEED: param1 0/1 (air/ground speed) sets the horizontal
+    cruise speed of the auto modes to param2 (m/s, at most MPC_XY_VEL_MAX);
+    -1 leaves it, -2 restores MPC_XY_CRUISE. Climb and descent speeds
+    (param1 2/3) are not changed by this vehicle: DENIED, said why."""
+    why = _no_position(g, "change speed")
+    if why is not None:
+        return _refuse(g, "DENIED" if g.position_loop is None else "TEMPORARILY_REJECTED", why)
+    loop = g.position_loop
+    kind, speed = as_int(p[0], -1), p[1]
+    if kind not in (0, 1):
+        return _refuse(g, "DENIED", f"change speed: type {kind} not supported")
+    if not math.isfinite(speed) or (speed <= 0.0 and speed not in (-1.0, -2.0)):
+        return _refuse(g, "DENIED", f"change speed: {speed:g} m/s is not a speed")
+    if speed == -2.0:
+        loop.nav.cruise_m_s = loop.nav.params.xy_cruise_m_s
+    elif speed > 0.0:
+        loop.nav.cruise_m_s = min(float(speed), loop.pos_params.xy_vel_max_m_s)
+    return "ACCEPTED", None
+
+
+def _set_home(g: Ground, msg, p):
+    """DO_SET_HOME: param1 = 1 here, else lat/lon/alt (AMSL). The local
+    frame's origin does not move; home's place in it does (RTL returns there)."""
+    why = _no_position(g, "set home")
+    if why is not None:
+        return _refuse(g, "DENIED" if g.position_loop is None else "TEMPORARILY_REJECTED", why)
+    loop, lpos = g.position_loop, g.local_position()
+    proj = loop.nav.projection
+    if as_int(p[0]) == 1:
+        x, y, z = lpos.position_ned_m
+    else:
+        lat, lon, alt = _global_param(msg, 5), _global_param(msg, 6), _global_param(msg, 7)
+        if not all(math.isfinite(v) for v in (lat, lon, alt)):
+            return _refuse(g, "DENIED", "set home: latitude, longitude and altitude needed")
+        try:
+            x, y, z = proj.to_local(lat, lon, alt)
+        except ValueError as exc:
+            return _refuse(g, "DENIED", f"set home: {exc}"[:50])
+    lat, lon, alt = proj.to_global((x, y, z))
+    home = HomePosition(lat, lon, alt, (x, y, z), lpos.heading_rad)
+    loop.nav.home = g.commander.home = home
+    return "ACCEPTED", None
+
+
 COMMANDS: dict[int, Callable] = {
     M.MAV_CMD_COMPONENT_ARM_DISARM: _arm_disarm,
     M.MAV_CMD_DO_SET_MODE: _do_set_mode,
@@ -331,6 +656,13 @@ COMMANDS: dict[int, Callable] = {
     M.MAV_CMD_REQUEST_MESSAGE: _request_message,
     M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _one_off_of(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
     M.MAV_CMD_GET_HOME_POSITION: _one_off_of(M.MAVLINK_MSG_ID_HOME_POSITION),
+    M.MAV_CMD_NAV_TAKEOFF: _nav_takeoff,
+    M.MAV_CMD_NAV_LAND: lambda g, msg, p: _enter(g, "AUTO.LAND", "land"),
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda g, msg, p: _enter(g, "AUTO.RTL", "return"),
+    M.MAV_CMD_DO_REPOSITION: _reposition,
+    M.MAV_CMD_MISSION_START: _mission_start,
+    M.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
+    M.MAV_CMD_DO_SET_HOME: _set_home,
 }
 
 

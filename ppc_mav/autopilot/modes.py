@@ -27,8 +27,17 @@ MODES = {
     "OFFBOARD": custom_mode(OFFBOARD),
     "AUTO.LOITER": custom_mode(AUTO, AUTO_LOITER),
     "AUTO.MISSION": custom_mode(AUTO, AUTO_MISSION),
+    "ALTCTL": custom_mode(ALTCTL),
+    "POSCTL": custom_mode(POSCTL),
+    "AUTO.TAKEOFF": custom_mode(AUTO, AUTO_TAKEOFF),
+    "AUTO.RTL": custom_mode(AUTO, AUTO_RTL),
+    "AUTO.LAND": custom_mode(AUTO, AUTO_LAND),
 }
 NAMES = {v: k for k, v in MODES.items()}
+#: the modes that fly the position controller: they need a local position (the quadrotor's)
+#: and refuse on the rig. AUTO.LOITER and AUTO.MISSION hold or fly positions on the
+#: quadrotor and keep their attitude-only meaning on the rig (docs/vehicle-modules.md).
+POSITION_ONLY = frozenset(MODES[k] for k in ("ALTCTL", "POSCTL", "AUTO.TAKEOFF", "AUTO.RTL", "AUTO.LAND"))
 
 
 def name(custom: int) -> str:

@@ -9,7 +9,9 @@ rad/s^2, rows the derivatives, columns roll, pitch, yaw. Per mode:
   integrated into the command) through the REF_FILT_W filter
   (:class:`~.setpoint.ReferenceFilter`);
 * every other mode -- level, holding the yaw the mode was entered with,
-  through the same filter.
+  through the same filter;
+* :data:`POSITION` (any mode the position loop flies, :mod:`.position_loop`)
+  -- the position controller's attitude setpoint, through the same filter.
 
 A mode change starts the filter from wherever the reference was, so the
 reference is continuous; the funnel restarts from the error then (the
@@ -25,6 +27,7 @@ from .setpoint import MissionReference, ReferenceFilter, Setpoint, euler_rate_se
 
 MISSION = modes.MODES["AUTO.MISSION"]
 OFFBOARD = modes.MODES["OFFBOARD"]
+POSITION = -1  #: not a custom mode: "the position loop gives the command"
 
 
 class AttitudeReference:
@@ -52,12 +55,16 @@ class AttitudeReference:
         start = self.mission.derivatives2(t - self.mission_t0)[0] if previous == MISSION else self.filter.state[0]
         self.filter.reset(start.copy())
 
-    def update(self, mode: int, setpoint: Setpoint | None, euler, dt: float) -> None:
+    def update(self, mode: int, setpoint: Setpoint | None, euler, dt: float, command=None) -> None:
         """Move the filter on by ``dt`` (s) toward the mode's command; in
-        OFFBOARD ``setpoint`` is the live setpoint (the commander has checked it)."""
+        OFFBOARD ``setpoint`` is the live setpoint (the commander has checked it);
+        under :data:`POSITION`, ``command`` the position loop's Euler setpoint (rad;
+        None before its first update: level)."""
         if mode == MISSION:
             return
-        if mode == OFFBOARD and setpoint is not None:
+        if mode == POSITION:
+            self.filter.set_command(command if command is not None else self.hold_command())
+        elif mode == OFFBOARD and setpoint is not None:
             if setpoint.euler is not None:
                 self.filter.set_command(setpoint.euler)
             else:

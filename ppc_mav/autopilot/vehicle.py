@@ -41,20 +41,28 @@ from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
 from ..mavlink.wire import TRUTH_COMPONENT
-from . import ctrlparams, handlers, modes, position_telemetry, telemetry
+from . import ctrlparams, handlers, modes, position_loop, position_telemetry, telemetry
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
 from .config import AutopilotConfig
 from .handlers import PARAM_STREAM_BURST, PARAM_STREAM_HZ, Ground
+from .land_detector import LandDetectorParams
+from .mission_protocol import MissionServer
 from .mixer import QuadMixer, RigMixer
+from .navigator import NavigatorParams
 from .params import INT32, REAL32, ParamSpec, ParamTable
-from .reference import AttitudeReference
+from .posctl import PositionControlParams
+from .position_loop import PositionLoop
+from .reference import POSITION, AttitudeReference
 from .telemetry import MSG, Schedule, default_intervals, statustext_chunks
 from .topics import ArmingChange, MavlinkLog, ModeChange, PreflightState, VehicleLocalPosition
 
 M = mavlink
 MISSION = modes.MODES["AUTO.MISSION"]
 OFFBOARD = modes.MODES["OFFBOARD"]
+TAKEOFF, HOLD = modes.MODES["AUTO.TAKEOFF"], modes.MODES["AUTO.LOITER"]
+#: the position loop's rate on the simulation clock (PX4 runs it at the local position's rate)
+POSITION_RATE_HZ = 100.0
 NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below this (us) restarted
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 _TWO_PI = 2.0 * math.pi
@@ -101,12 +109,22 @@ class Vehicle:
         self.attitude = AttitudeControl(
             self.kind, ctrl_params, ctrl_params if self.kind == "baseline" else FALLBACK_BASELINE, self.model
         )
-        self.params = ParamTable(self._param_specs(), on_change=self._param_changed)
         self.airframe = scenario.sitl.airframe
+        quad = self.airframe == "quadrotor"
+        #: the multicopter's PX4 parameter groups (navigator, position controller, land detector) with
+        #: PX4's defaults; the rig, which cannot translate, has none of them
+        self._mc_defaults = (NavigatorParams(), PositionControlParams(), LandDetectorParams()) if quad else None
+        self.params = ParamTable(self._param_specs(), on_change=self._param_changed)
         self.counters = Counter()
         self.commander = Commander(
             self.params, self.airframe, cfg.setpoint_min_rate_hz, cfg.offboard_stream_s, self.counters
         )
+        self.position_loop = PositionLoop(*self._mc_defaults, self.commander.home) if quad else None
+        self.mission = MissionServer()
+        self.mission.link = "gcs"  # where its unprompted messages (request retries) go: the last asker
+        self.next_position_t = 0.0  # sim time the position loop is next due, s
+        self._ref_mode = None  # the reference's mode last step (reference.POSITION under the position loop)
+        self._lpos: VehicleLocalPosition | None = None
         self.mixer = QuadMixer(scenario.sitl.quadrotor) if self.airframe == "quadrotor" else RigMixer()
         self.outputs = np.zeros(self.mixer.outputs)
         self.position = np.zeros(3)
@@ -149,6 +167,9 @@ class Vehicle:
             now=lambda: self.t,
             preflight=self._preflight,
             one_off=self._one_off,
+            position_loop=self.position_loop,
+            local_position=lambda: self.local_position,
+            mission=self.mission,
         )
 
     # ------------------------------------------------------------------ params
@@ -205,6 +226,8 @@ class Vehicle:
         if self.kind == "ppc":
             specs += ctrlparams.ppc_specs(self.attitude.ctrl_params)
         specs += ctrlparams.baseline_specs(self.attitude.baseline_params)
+        if self._mc_defaults is not None:
+            specs += position_loop.param_specs(*self._mc_defaults, ParamSpec, REAL32)
         return specs
 
     def _param_changed(self, name: str, value) -> None:
@@ -219,6 +242,11 @@ class Vehicle:
         elif (name.startswith("PPC_") and name != "PPC_RATE_HZ") or name.startswith("BL_"):
             ctrlparams.check_value(name, value)
             self._apply_controller_params()
+        elif self.position_loop is not None and position_loop.is_param(name) and name != "COM_DISARM_LAND":
+            loop = self.position_loop
+            loop.set_params(
+                *position_loop.params_from_values(self.params.values, loop.nav.params, loop.pos_params, loop.ld_params)
+            )
 
     def _apply_controller_params(self) -> None:
         """Rebuild the controllers from the whole parameter table.
@@ -400,18 +428,65 @@ class Vehicle:
                 self.commander.cancel_arming()
                 return f"PreArm: {exc}"[:50]
             self.reference.start(self.euler[2])
+            if self.position_loop is not None:
+                self.position_loop.reset()
+                self.next_position_t = 0.0
+                if self._position_controlled():
+                    self.position_loop.start(self.mode, self.local_position or self._still())
         else:
             self.attitude.disengage()
         self._heartbeat_now()
         return None
 
     def _mode_changed(self, change: ModeChange) -> None:
-        """The commander entered a mode: the reference starts from here, and the funnel with it."""
+        """The commander entered a mode: its behaviour starts from here (the
+        position loop's, when it flies the mode), the reference with it, and the funnel."""
         if self.t is not None:
-            self.reference.mode_changed(change.previous, change.current, self.t, self.euler[2])
-            if self.armed:
-                self._say(self.attitude.restart_funnel(self.t, self._x(), self._reference()))
+            if self.armed and self._position_controlled():
+                self.position_loop.start(change.current, self.local_position or self._still())
+            self._restart_reference()
         self._heartbeat_now()
+
+    def _restart_reference(self) -> None:
+        """The reference starts again from where it was (a new mode, or the
+        position loop taking over or giving back a mode), the funnel with it."""
+        now = self._reference_mode()
+        previous = self._ref_mode if self._ref_mode is not None else now
+        self.reference.mode_changed(previous, now, self.t, self.euler[2])
+        self._ref_mode = now
+        if self.armed:
+            self._say(self.attitude.restart_funnel(self.t, self._x(), self._reference()))
+
+    def _position_controlled(self) -> bool:
+        """The current mode is flown by the position loop (the quadrotor's; see :mod:`.position_loop`)."""
+        loop = self.position_loop
+        return loop is not None and loop.flies(self.commander.mode, self.ground.offboard_position)
+
+    def _reference_mode(self) -> int:
+        return POSITION if self._position_controlled() else self.commander.mode
+
+    @property
+    def local_position(self) -> VehicleLocalPosition | None:
+        """PX4's ``vehicle_local_position`` of the last SITL state: NED position
+        (m) and velocity (m/s) from the SITL's LOCAL_POSITION_NED, the heading
+        (rad, wrapped); None on the rig, which sends none, and before the
+        first. Built once per state, when first asked for."""
+        if self.sim_position_states == 0 or self.t is None:
+            return None
+        if self._lpos is None or self._lpos.timestamp_s != self.t:
+            self._lpos = VehicleLocalPosition(
+                self.t,
+                tuple(self.position.tolist()),
+                tuple(self.velocity.tolist()),
+                heading_rad=wrap_pi(float(self.euler[2])),
+            )
+        return self._lpos
+
+    def _still(self) -> VehicleLocalPosition:
+        """At the origin, at rest: before the SITL has sent a position."""
+        return VehicleLocalPosition(
+            self.t or 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), heading_rad=wrap_pi(float(self.euler[2]))
+        )
 
     def _apply(self, events) -> str | None:
         """Carry out a module's decisions, in their order; the refusal of an arming, if any."""
@@ -446,7 +521,7 @@ class Vehicle:
     def _reference(self) -> np.ndarray:
         """[yd, yd', yd''] for the current mode (rad), computed now; the
         control step and the telemetry of a step share ``self.ref``."""
-        return self.reference.derivatives(self.mode, self.t)
+        return self.reference.derivatives(self._reference_mode(), self.t)
 
     def on_sim_state(self, t: float, euler, body_rates, now_wall: float) -> np.ndarray:
         """One state from the SITL at simulation time ``t``; returns the
@@ -495,6 +570,10 @@ class Vehicle:
         elif not self.armed:
             att.u = np.zeros(3)
             self.outputs = np.zeros(self.mixer.outputs)
+        if self.mission.uploading:  # an item request unanswered: asked again, or the upload given up
+            self.mission.on_tick(t)
+            for msg in self.mission.take_outgoing():
+                self._send(self.mission.link, msg)
         for mid in self.schedule.take_due(t):
             msg = self._stream_message(mid)
             if msg is not None:
@@ -597,6 +676,8 @@ class Vehicle:
         restart; autostart is for the first session only."""
         self.counters["sim_sessions:restarted"] += 1
         self._apply(self.commander.new_session())
+        self.ground.trajectory_setpoint, self.ground.offboard_position = None, False
+        self._ref_mode = None
         self.t = self.t_wall = None
         self.last_stamp = self.last_actuator = None
         self.sim_steps_s.clear()
@@ -625,6 +706,9 @@ class Vehicle:
         """Collective thrust (fraction of the maximum): the offboard setpoint's
         when it has one, otherwise the tilt-compensated hover thrust."""
         sp = self.setpoint
+        if self._position_controlled():
+            out = self.position_loop.out
+            return out.thrust if out is not None else self.position_loop.pos_params.thr_min
         if self.mode == modes.MODES["OFFBOARD"] and sp is not None and sp.thrust is not None:
             return sp.thrust
         if isinstance(self.mixer, QuadMixer):
@@ -647,11 +731,40 @@ class Vehicle:
         events = self.commander.check_ground_station(t)  # in every mode, AUTO.MISSION too (PX4's COM_DLL_EXCEPT = 0)
         if events:
             self._apply(events)
-        sp = self.setpoint
-        events = self.commander.check_offboard(t, None if sp is None else sp.t_sim)
+        times = self.commander.setpoint_times
+        events = self.commander.check_offboard(t, times[-1] if times else None)
         if events:
             self._apply(events)
-        self.reference.update(self.commander.mode, sp, self.euler, dt)
+        mode = self._reference_mode()
+        if mode != self._ref_mode:  # the position loop took a mode over or gave it back
+            self._restart_reference()
+        command = None
+        if mode == POSITION and self.armed:
+            command = self._position_step(t)
+        self.reference.update(mode, self.setpoint, self.euler, dt, command)
+
+    def _position_step(self, t: float):
+        """The position loop, at POSITION_RATE_HZ: the Euler command (rad) it gives the reference."""
+        loop = self.position_loop
+        if t + 1e-9 >= self.next_position_t:
+            self.next_position_t = t + 1.0 / POSITION_RATE_HZ
+            lpos = self.local_position or self._still()
+            rates_xy = math.hypot(self.body_rates[0], self.body_rates[1])
+            loop.update(t, self.commander.mode, lpos, rates_xy, self.ground.trajectory_setpoint)
+            for ev in loop.nav.take_events():
+                if ev.kind == "current" and self.mode == MISSION:
+                    self.mission.current = ev.seq
+                    self._broadcast(self.mission.mission_current())
+                elif ev.kind == "reached" and self.mode == MISSION:
+                    self._broadcast(position_telemetry.mission_item_reached(ev.seq))
+            if self.mode == TAKEOFF and loop.takeoff_done(lpos):
+                # PX4 holds at the takeoff altitude once it is reached
+                loop.reposition = tuple(loop.nav.task.line.target)
+                self._apply(self.commander.enter_mode(HOLD))
+            events = self.commander.check_landed(t, loop.detected.landed)
+            if events:
+                self._apply(events)
+        return None if loop.out is None else np.array(loop.out.euler_rad)
 
     def on_wall_tick(self, now_wall: float) -> None:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
@@ -698,10 +811,8 @@ class Vehicle:
         return position_telemetry.home_position(self.commander.home, self.t or 0.0)
 
     def _local_position(self) -> VehicleLocalPosition:
-        """The SITL's local position (zeros from the rig, which sends none)."""
-        return VehicleLocalPosition(
-            self.t or 0.0, tuple(self.position.tolist()), tuple(self.velocity.tolist()), heading_rad=self.euler[2]
-        )
+        """The SITL's local position for telemetry (at rest at the origin from the rig, which sends none)."""
+        return self.local_position or self._still()
 
     def _stream_message(self, mid: int):
         t = self.t or 0.0
