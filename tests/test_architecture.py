@@ -137,7 +137,15 @@ def test_the_rules_see_what_they_forbid():
 
 # ---------------------------------------------------------------- the vehicle's modules
 #: the modules the facade (vehicle.py) wires; each stands alone (docs/vehicle-modules.md)
-VEHICLE_MODULES = ["attitude.py", "commander.py", "handlers.py", "reference.py", "telemetry.py", "topics.py"]
+VEHICLE_MODULES = [
+    "attitude.py",
+    "commander.py",
+    "handlers.py",
+    "position_loop.py",
+    "reference.py",
+    "telemetry.py",
+    "topics.py",
+]
 #: the vehicle's own I/O ring and the processes: no module imports them
 ABOVE_THE_MODULES = ("ppc_mav.autopilot.vehicle", "ppc_mav.autopilot.process", "ppc_mav.autopilot.swarm")
 CONTROLLERS = ("ppc_mav.control", "ppc_mav.kernels", "ppc_mav.autopilot.attitude")
@@ -154,7 +162,7 @@ def test_the_vehicle_modules_do_not_import_the_facade(name):
         assert not _is(module, ABOVE_THE_MODULES), where(path, line, module)
 
 
-@pytest.mark.parametrize("name", ["commander.py", "handlers.py", "telemetry.py", "reference.py"])
+@pytest.mark.parametrize("name", ["commander.py", "handlers.py", "position_loop.py", "telemetry.py", "reference.py"])
 def test_only_the_attitude_controller_imports_the_controllers(name):
     """The commander decides (arm, modes, failsafes) on records; a mode change
     comes back as a record and the facade restarts the funnel: no module but
