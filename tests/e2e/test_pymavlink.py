@@ -12,7 +12,7 @@ from pymavlink import mavutil
 
 from ppc_mav.autopilot import modes
 
-from .pair import command, wait_for
+from .pair import answer, command, wait_for
 
 M = mavutil.mavlink
 pytestmark = pytest.mark.timeout(120)
@@ -93,10 +93,18 @@ def test_set_mode_message_changes_mode(gcs):
 
 
 def test_unknown_mode_and_unknown_command_are_refused(gcs):
-    acks = command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.ALTCTL)
+    acks = command(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.ACRO)
     assert [a.result for a in acks] == [M.MAV_RESULT_DENIED]
-    acks = command(gcs, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10)
+    acks = command(gcs, M.MAV_CMD_DO_SET_SERVO, 1, 1500)
     assert [a.result for a in acks] == [M.MAV_RESULT_UNSUPPORTED]
+
+
+def test_the_rig_refuses_position_modes_and_takeoff_saying_why(gcs):
+    """The rig (the paper's attitude model) cannot translate: ALTCTL and a takeoff are DENIED, with the reason."""
+    acks, texts = answer(gcs, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.ALTCTL)
+    assert acks == [M.MAV_RESULT_DENIED] and "ALTCTL refused: the rig flies attitude only" in texts
+    acks, texts = answer(gcs, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10)
+    assert acks == [M.MAV_RESULT_DENIED] and "takeoff refused: the rig flies attitude only" in texts
 
 
 def send_setpoint(gcs, roll=0.0, pitch=0.0, yaw=0.0, mask=0b00000111, thrust=0.5):
