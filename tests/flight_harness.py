@@ -1,8 +1,8 @@
 """A whole multicopter in one process, no sockets: navigator -> position
 controller -> the paper's PPC attitude law -> mixer -> the 6-DOF quadrotor.
 
-The wiring is the one docs/vehicle-modules.md draws for the vehicle facade,
-minus the MAVLink ring: the attitude loop runs at the scenario's control rate
+The position side is the vehicle's own :class:`~ppc_mav.autopilot.position_loop.PositionLoop`
+(what the facade runs), minus the MAVLink ring: the attitude loop runs at the scenario's control rate
 (1 kHz for configs/quad_x_ppc.toml) on the controller the scenario builds
 (the numpy reference :class:`~ppc_mav.control.ppc.PPCController`), its
 reference the position controller's Euler setpoint through the vehicle's own
@@ -22,15 +22,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ppc_mav.autopilot import land_detector as ldet
-from ppc_mav.autopilot import posctl
+from ppc_mav.autopilot import modes, posctl
 from ppc_mav.autopilot.mixer import QuadMixer
-from ppc_mav.autopilot.navigator import Navigator, NavigatorParams
+from ppc_mav.autopilot.navigator import NavigatorParams
+from ppc_mav.autopilot.position_loop import PositionLoop
 from ppc_mav.autopilot.setpoint import ReferenceFilter
 from ppc_mav.autopilot.topics import VehicleLocalPosition
 from ppc_mav.config.scenario import load_scenario
 from ppc_mav.control.ppc import PPCController
 from sitl.airframes import Quadrotor
 from sitl.dynamics.frames import body_rates_to_euler_rates, unwrap_angle
+
+NAVIGATED = modes.MODES["AUTO.LOITER"]  #: a mode whose setpoint is the navigator's
 
 
 @dataclass
@@ -62,15 +65,9 @@ class Flight:
         self.mixer = QuadMixer(qp)
         self.ppc = PPCController(s.controller_params, self.model)
         self.filter = ReferenceFilter(3, s.autopilot.ref_filter_rad_s)
-        self.nav = Navigator(nav_params)
+        self.loop = PositionLoop(nav_params, pos_params, ldet.LandDetectorParams(thr_min=pos_params.thr_min), None)
+        self.nav = self.loop.nav
         self.pos_params = pos_params
-        self.pc_state = posctl.initial_state(pos_params)
-        self.hte_params = posctl.HoverThrustParams()
-        self.hte = posctl.hover_thrust_initial(pos_params, self.hte_params)
-        self.acc_filter = posctl.AccelerationFilter()
-        self.ld_params = ldet.LandDetectorParams(thr_min=pos_params.thr_min)
-        self.ld_state = ldet.LandDetectorState()
-        self.detected = None
         self.t = 0.0
         self.k = 0
         self.euler = np.zeros(3)
@@ -90,65 +87,32 @@ class Flight:
         self.body_rates = np.array(rates)
         return np.array([e, body_rates_to_euler_rates(tuple(e), tuple(rates))])
 
+    pc_state = property(lambda self: self.loop.pc_state)
+    detected = property(lambda self: self.loop.detected)
+
     def local_position(self) -> VehicleLocalPosition:
         p, v = self.plant.position()
         return VehicleLocalPosition(
-            self.t, tuple(p.tolist()), tuple(v.tolist()), self.acc_filter.acceleration, heading_rad=float(self.euler[2])
+            self.t,
+            tuple(p.tolist()),
+            tuple(v.tolist()),
+            self.loop.acc_filter.acceleration,
+            heading_rad=float(self.euler[2]),
         )
 
     # ------------------------------------------------------------------
     def _position_step(self, dt_pos):
-        p, v = self.plant.position()
-        self.acc_filter = self.acc_filter.update(v, dt_pos)
-        lpos = self.local_position()
-        landed = self.detected.landed if self.detected is not None else True
-        sp = self.nav.step(self.t, lpos, landed)
-        self.last_sp = sp
+        """The vehicle's position loop, as the facade runs it in AUTO.LOITER (the navigator's setpoint)."""
+        p, _ = self.plant.position()
+        rates_xy = float(math.hypot(self.body_rates[0], self.body_rates[1]))
+        out = self.loop.update(self.t, NAVIGATED, self.local_position(), rates_xy, attitude_rad=self.euler[:2])
         for ev in self.nav.take_events():
             self.events.append((self.t, ev, p.copy()))
-        att, self.pc_state, out = posctl.update(self.pos_params, self.pc_state, lpos, sp, dt_pos)
-        thrust = att.collective_thrust
-        euler_sp = np.array([att.roll_rad, att.pitch_rad, att.yaw_rad])
-        # PX4's takeoff state machine idles on the ground until a climb is
-        # asked for; its position controller idles at "maybe landed" while
-        # landing. Idle: level, minimum thrust, integrators reset.
-        waiting = landed and not posctl.wants_takeoff(sp, lpos)
-        touching_down = (
-            self.detected is not None
-            and self.detected.maybe_landed
-            and self.nav.phase != "takeoff"
-            and (self.nav.phase == "land" or self.nav.task.__class__.__name__ == "_Idle")
-        )
-        if waiting or touching_down:
-            thrust = self.pos_params.thr_min
-            euler_sp = np.array([0.0, 0.0, att.yaw_rad])
-            self.pc_state = posctl.PositionControlState(hover_thrust=self.pc_state.hover_thrust)
-        self.thrust = thrust
-        self.att_sp_euler = euler_sp
-        self.filter.set_command(euler_sp)
-        # hover thrust: only in air (the ground holds the vehicle up)
-        if self.detected is not None and not self.detected.ground_contact and -p[2] > 0.3:
-            tv = thrust * math.cos(self.euler[0]) * math.cos(self.euler[1])
-            self.hte = posctl.estimate_hover_thrust(
-                self.hte_params, self.hte, tv, self.acc_filter.acceleration[2], dt_pos
-            )
-            self.pc_state = posctl.PositionControlState(self.pc_state.vel_int, self.hte.hover_thrust)
-        rates_xy = float(math.hypot(self.body_rates[0], self.body_rates[1]))
-        self.detected, self.ld_state = ldet.update(
-            self.ld_params,
-            self.ld_state,
-            self.t,
-            armed=True,
-            lpos=lpos,
-            rates_xy_rad_s=rates_xy,
-            thrust=thrust,
-            hover_thrust=self.pc_state.hover_thrust,
-            climb_rate_controlled=True,
-            setpoint_vz_m_s=sp.velocity_ned_m_s[2]
-            if math.isfinite(sp.velocity_ned_m_s[2])
-            else out.velocity_sp_ned_m_s[2],
-        )
-        return sp
+        self.last_sp = out.setpoint
+        self.thrust = out.thrust
+        self.att_sp_euler = np.array(out.euler_rad)
+        self.filter.set_command(self.att_sp_euler)
+        return out.setpoint
 
     def run(self, seconds: float, until=None):
         """Fly ``seconds`` (or until ``until(flight)`` is true, checked at the position rate)."""

@@ -147,10 +147,12 @@ class PositionLoop:
         lpos: VehicleLocalPosition,
         rates_xy_rad_s: float,
         offboard: TrajectorySetpoint | None = None,
+        attitude_rad=(0.0, 0.0),
     ) -> PositionOutput:
         """One update at ``t`` (s) in ``mode``; ``lpos`` without its
         acceleration (this loop's filter gives it); ``rates_xy_rad_s`` the
-        norm of the roll and pitch body rates."""
+        norm of the roll and pitch body rates; ``attitude_rad`` the measured
+        roll and pitch (the hover-thrust estimator's vertical thrust)."""
         dt = 0.0 if self.last_t is None else max(t - self.last_t, 0.0)
         self.last_t = t
         self.acc_filter = self.acc_filter.update(lpos.velocity_ned_m_s, dt)
@@ -177,7 +179,7 @@ class PositionLoop:
         # the hover thrust is learnt in the air only (on the ground, the ground holds the vehicle up)
         height_m = self.nav.home.position_ned_m[2] - lpos.position_ned_m[2]
         if not self.detected.ground_contact and height_m > 0.3:
-            tilt = math.cos(euler[0]) * math.cos(euler[1])
+            tilt = math.cos(attitude_rad[0]) * math.cos(attitude_rad[1])
             self.hte = posctl.estimate_hover_thrust(
                 self.hte_params, self.hte, thrust * tilt, self.acc_filter.acceleration[2], dt
             )

@@ -750,7 +750,7 @@ class Vehicle:
             self.next_position_t = t + 1.0 / POSITION_RATE_HZ
             lpos = self.local_position or self._still()
             rates_xy = math.hypot(self.body_rates[0], self.body_rates[1])
-            loop.update(t, self.commander.mode, lpos, rates_xy, self.ground.trajectory_setpoint)
+            loop.update(t, self.commander.mode, lpos, rates_xy, self.ground.trajectory_setpoint, self.euler[:2])
             for ev in loop.nav.take_events():
                 if ev.kind == "current" and self.mode == MISSION:
                     self.mission.current = ev.seq
