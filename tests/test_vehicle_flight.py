@@ -200,6 +200,13 @@ def test_position_targets_honour_type_mask_and_frames(quad):
         )
     )
     assert f.v.counters["setpoint_rejected:frame"] == 1
+    f.send(
+        mav.set_position_target_local_ned_encode(0, f.v.sysid, 1, 1, POS_ONLY, math.inf, 0, -1, 0, 0, 0, 0, 0, 0, 0, 0)
+    )
+    assert (
+        f.v.counters["setpoint_rejected:not_finite"] == 1
+        and f.v.ground.trajectory_setpoint.position_ned_m[0] != math.inf
+    )
 
 
 def test_the_commands_each_answer_once_and_correctly(quad):

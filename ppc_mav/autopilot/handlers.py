@@ -281,12 +281,20 @@ def _target_common(g: Ground, msg, kind: str):
     return lpos
 
 
-def _accept_trajectory(g: Ground, sp: TrajectorySetpoint) -> None:
-    if not any(math.isfinite(v) for v in sp.position_ned_m + sp.velocity_ned_m_s + sp.acceleration_ned_m_s2):
-        _reject_setpoint(g, "empty", "position target controls nothing (type_mask)")
-        return
-    g.commander.setpoint_received(sp.timestamp_s)
-    g.trajectory_setpoint = sp
+def _accept_trajectory(g: Ground, msg, pos, vel, acc) -> None:
+    """The target's yaw and yaw rate (type_mask honoured), then accepted unless
+    a value is infinite or nothing is controlled. NaN in a used component is
+    "not controlled", as PX4 takes it."""
+    mask = int(msg.type_mask)
+    yaw = NAN if mask & _IGNORE_YAW else float(msg.yaw)
+    yaw_rate = NAN if mask & _IGNORE_YAW_RATE else float(msg.yaw_rate)
+    if any(math.isinf(v) for v in (*pos, *vel, *acc, yaw, yaw_rate)):
+        return _reject_setpoint(g, "not_finite", "setpoint rejected: infinite value")
+    if not any(math.isfinite(v) for v in (*pos, *vel, *acc)):
+        return _reject_setpoint(g, "empty", "position target controls nothing (type_mask)")
+    t = g.now() or 0.0
+    g.commander.setpoint_received(t)
+    g.trajectory_setpoint = TrajectorySetpoint(t, pos, vel, acc, yaw, yaw_rate)
     g.offboard_position = True
 
 
@@ -303,14 +311,10 @@ def _set_position_target_local_ned(g: Ground, link: str, msg) -> None:
     frame = int(msg.coordinate_frame)
     if frame not in LOCAL_FRAMES:
         return _reject_setpoint(g, "frame", f"position target frame {frame} not supported")
-    values = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz, msg.yaw, msg.yaw_rate]
     mask = int(msg.type_mask)
-    pos = _masked(values[0:3], mask, _IGNORE_POS)
-    vel = _masked(values[3:6], mask, _IGNORE_VEL)
-    acc = _masked(values[6:9], mask, _IGNORE_ACC)
-    used = [v for v in pos + vel + acc if math.isfinite(v)] or [0.0]
-    if not all(math.isfinite(float(v)) for v in used):
-        return _reject_setpoint(g, "not_finite", "setpoint rejected: NaN or infinite value")
+    pos = _masked([msg.x, msg.y, msg.z], mask, _IGNORE_POS)
+    vel = _masked([msg.vx, msg.vy, msg.vz], mask, _IGNORE_VEL)
+    acc = _masked([msg.afx, msg.afy, msg.afz], mask, _IGNORE_ACC)
     relative, rotated = LOCAL_FRAMES[frame]
     yaw_now = lpos.heading_rad
     c, s_ = math.cos(yaw_now), math.sin(yaw_now)
@@ -318,11 +322,7 @@ def _set_position_target_local_ned(g: Ground, link: str, msg) -> None:
     if relative:
         off = rot(pos)
         pos = tuple(p + o for p, o in zip(lpos.position_ned_m, off))
-    vel, acc = rot(vel), rot(acc)
-    yaw = NAN if mask & _IGNORE_YAW else float(msg.yaw)
-    yaw_rate = NAN if mask & _IGNORE_YAW_RATE else float(msg.yaw_rate)
-    t = g.now() or 0.0
-    _accept_trajectory(g, TrajectorySetpoint(t, pos, vel, acc, yaw, yaw_rate))
+    _accept_trajectory(g, msg, pos, rot(vel), rot(acc))
 
 
 def _set_position_target_global_int(g: Ground, link: str, msg) -> None:
@@ -349,11 +349,7 @@ def _set_position_target_global_int(g: Ground, link: str, msg) -> None:
         z = (nav.home.position_ned_m[2] if rel else nav.projection.alt0_m) - float(msg.alt)
     vel = _masked([msg.vx, msg.vy, msg.vz], mask, _IGNORE_VEL)
     acc = _masked([msg.afx, msg.afy, msg.afz], mask, _IGNORE_ACC)
-    if not all(math.isfinite(v) for v in (x, y, z) + vel + acc if not math.isnan(v)):
-        return _reject_setpoint(g, "not_finite", "setpoint rejected: NaN or infinite value")
-    yaw = NAN if mask & _IGNORE_YAW else float(msg.yaw)
-    yaw_rate = NAN if mask & _IGNORE_YAW_RATE else float(msg.yaw_rate)
-    _accept_trajectory(g, TrajectorySetpoint(g.now() or 0.0, (x, y, z), vel, acc, yaw, yaw_rate))
+    _accept_trajectory(g, msg, (x, y, z), vel, acc)
 
 
 def _mission_message(g: Ground, link: str, msg) -> None:
