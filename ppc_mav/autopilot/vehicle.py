@@ -521,7 +521,8 @@ class Vehicle:
     def _reference(self) -> np.ndarray:
         """[yd, yd', yd''] for the current mode (rad), computed now; the
         control step and the telemetry of a step share ``self.ref``."""
-        return self.reference.derivatives(self._reference_mode(), self.t)
+        mode = self._ref_mode if self._ref_mode is not None else self._reference_mode()  # kept by each step
+        return self.reference.derivatives(mode, self.t)
 
     def on_sim_state(self, t: float, euler, body_rates, now_wall: float) -> np.ndarray:
         """One state from the SITL at simulation time ``t``; returns the
@@ -562,15 +563,18 @@ class Vehicle:
         self._update_reference(dt)
         self.ref = self._reference()  # once per step: the law and the telemetry read it
         att = self.attitude
-        if self.armed and att.due(t):
+        armed = self.commander.armed
+        if armed and att.due(t):
             log = att.step(t, self._x(), self.ref, self.params["PPC_RATE_HZ"])
             if log is not None:
                 self._say(log)
             self.outputs = self.mixer.mix(att.u, self._thrust())
-        elif not self.armed:
+        elif not armed:
             att.u = np.zeros(3)
             self.outputs = np.zeros(self.mixer.outputs)
-        if self.mission.uploading:  # an item request unanswered: asked again, or the upload given up
+        if (
+            self.mission._upload is not None
+        ):  # (.uploading, inlined on the hot path) an item request unanswered: asked again, or the upload given up
             self.mission.on_tick(t)
             for msg in self.mission.take_outgoing():
                 self._send(self.mission.link, msg)
