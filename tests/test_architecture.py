@@ -11,6 +11,7 @@ import tokenize
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink_common
 
 ROOT = Path(__file__).resolve().parent.parent
 # sitl/server.py and sitl/swarm.py are the SITL's own thin I/O ring around the physics
@@ -227,6 +228,8 @@ def test_the_rig_kernel_is_the_integrators_loop():
         assert not re.search(r"/ ?6\.0\)\s*\+", text), f"{path.relative_to(ROOT)} sums RK4 slopes itself"
 
 
+#: the MAVLink messages' names: a builder of one may carry a rotation word in its name
+MAVLINK_MESSAGES = {cls.msgname for cls in mavlink_common.mavlink_map.values()}
 #: names that only a rotation-conversion function has
 ROTATION_NAMES = re.compile(r"quat|dcm|euler_to|to_euler|wrap_pi|unwrap")
 
@@ -238,6 +241,8 @@ def test_frame_conversions_live_in_sitl_frames(path):
     if path == ROOT / "sitl" / "frames.py":
         return
     for name, node in top_level_functions(path).items():
+        if name.upper() in MAVLINK_MESSAGES:  # a telemetry builder named after its message (ATTITUDE_QUATERNION)
+            continue
         assert not ROTATION_NAMES.search(name), f"{path.relative_to(ROOT)}:{node.lineno} defines {name}"
     for module, line in full_imports(path):
         assert module != "sitl.dynamics" + ".frames", where(path, line, module)  # the old home
