@@ -20,7 +20,19 @@ HIL_STATE_QUATERNION and DEBUG_FLOAT_ARRAY 'TRUTH' from component 200; the
 autopilot forwards it to the ground-station link. TRUTH.data is laid out by
 :data:`ppc_mav.mavlink.wire.TRUTH` (true Delta2, Euler angles and rates, NED
 position and velocity). The quadrotor also sends
-LOCAL_POSITION_NED in each state datagram.
+LOCAL_POSITION_NED in each state datagram (the true state: the autopilot's
+estimate, as PX4 SITL's ground-truth-fed estimator would have it), and, as
+PX4's simulator interface receives them, its sensors: HIL_GPS from the GNSS
+(``[sitl.gnss]``, at ``gnss.rate_hz``) and HIL_SENSOR with the barometer
+group only (``[sitl.baro]``, at ``baro_rate_hz``), each in the state
+datagram of the step it samples, its noise addressed by the sample's index
+(step ``k`` carries GNSS sample ``k // every``): lockstep runs stay
+reproducible, a repeated state repeats its samples. Field scalings are in
+:mod:`ppc_mav.mavlink.wire`. The battery is not here: as PX4 SITL's
+``battery_simulator``, it runs in the autopilot, from the motor commands it
+sends. The rig (a vehicle on a test stand that cannot translate) sends no
+position, no GNSS and no barometer: the autopilot then reports no position
+estimate, and the ground tools see exactly that.
 
 The rig (the paper's attitude model) sends its Euler angles unwrapped: the
 model (72) has no wrapping and the paper starts at 4.5 rad. While the
@@ -32,6 +44,7 @@ unpowered rig up before anyone armed it. The clock runs on.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import select
 import signal
@@ -45,9 +58,10 @@ from ppc_mav.kernels import rig_step
 from ppc_mav.mavlink.codec import Codec
 from ppc_mav.mavlink.fastcodec import HIL_ACTUATOR_CONTROLS, LockstepCodec
 from ppc_mav.mavlink.udp import UdpEndpoint
-from ppc_mav.mavlink.wire import TRUTH, TRUTH_COMPONENT, pack_floats
+from ppc_mav.mavlink.wire import TRUTH, TRUTH_COMPONENT, hil_gps_args, hil_sensor_baro_args, pack_floats
 
 from .airframes import Quadrotor, Rig
+from .gnss import Barometer, Gnss
 from .sensors import RateNoise, TransportDelay
 
 SAFETY_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
@@ -101,6 +115,14 @@ class Sitl:
                     Rig(
                         scenario.make_plant(), self.model, scenario.initial_state, step_kernel=self.air.step_kernel
                     ).advance(0.0, np.zeros(3), self.dt, 1, True)
+        self.gnss = self.baro = None  # the quadrotor's sensors; the rig has none
+        if sitl_cfg.airframe == "quadrotor":
+            rate = scenario.run.control_rate_hz
+            self.home = sitl_cfg.home
+            self.gnss = Gnss(dataclasses.replace(sitl_cfg.gnss, home=sitl_cfg.home))
+            self.baro = Barometer(dataclasses.replace(sitl_cfg.baro, home_alt_m=sitl_cfg.home.alt0_m))
+            self.gnss_every = max(1, int(round(rate / sitl_cfg.gnss.rate_hz)))
+            self.baro_every = max(1, int(round(rate / sitl_cfg.baro_rate_hz)))
         self.k = 0
         self.u = np.zeros(self.air.inputs)
         # actuator commands from the configured autopilot address only (or the
@@ -156,23 +178,57 @@ class Sitl:
         pos = self.air.position()
         if pos is not None:
             frames += self.fast.encode_local_position_ned(ms, *pos[0], *pos[1])
+            if self.gnss is not None:
+                frames += self.sensor_frames(pos)
         if self.diverged_at is not None:
             frames += self.diverged_frame  # in every state: the autopilot must not fly a frozen physics
         return frames
+
+    def sensor_frames(self, pos) -> bytes:
+        """HIL_GPS and HIL_SENSOR (baro) when step k samples them, else b""."""
+        out = b""
+        k = self.k
+        if k % self.gnss_every == 0:
+            fix = self.gnss.sample(k // self.gnss_every, self.t, pos[0], pos[1])
+            out += self.fast.encode_hil_gps(
+                *hil_gps_args(
+                    self.t_us(),
+                    fix.fix_type,
+                    fix.satellites_visible,
+                    fix.lat_deg,
+                    fix.lon_deg,
+                    fix.alt_m,
+                    fix.velocity_ned_m_s,
+                    fix.eph_m,
+                    fix.epv_m,
+                )
+            )
+        if k % self.baro_every == 0:
+            try:
+                b = self.baro.sample(k // self.baro_every, pos[0][2])
+            except ValueError:  # outside the ISA troposphere (a diverged flight): no sample
+                return out
+            out += self.fast.encode_hil_sensor(
+                *hil_sensor_baro_args(self.t_us(), b.pressure_pa, b.altitude_m, b.temperature_k)
+            )
+        return out
 
     def truth_datagram(self) -> bytes:
         mav = self.truth_codec.mav
         tr = self.air.truth(self.t, self.u)
         data = pack_floats(TRUTH, tr)
         vel_cm = [int(max(-32767, min(32767, round(100 * v)))) for v in tr["velocity"]]
+        if self.gnss is not None:  # where the quadrotor truly is on the Earth (degE7, mm AMSL)
+            lat, lon, alt = self.home.to_global(tr["position"])
+            geo = (int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)))
+        else:  # the rig has no place on the Earth: lat/lon 0, altitude relative (mm)
+            geo = (0, 0, int(round(-1000 * tr["position"][2])))
         return self.truth_codec.encode(
             mav.hil_state_quaternion_encode(
                 self.t_us(),
                 [float(v) for v in tr["q"]],
                 *tr["body_rates"],
-                0,
-                0,
-                int(round(-1000 * tr["position"][2])),
+                *geo,
                 *vel_cm,
                 0,
                 0,

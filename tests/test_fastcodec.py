@@ -19,7 +19,8 @@ from ppc_mav.mavlink.fastcodec import Frame, LockstepCodec
 
 F32 = st.floats(width=32)  # every float32, NaN, +-inf and -0.0 included
 F64 = st.floats()  # doubles, rounded to float32 on the wire (or too large for it)
-U8, U32, U64 = (st.integers(0, 2**n - 1) for n in (8, 32, 64))
+U8, U16, U32, U64 = (st.integers(0, 2**n - 1) for n in (8, 16, 32, 64))
+I16, I32 = (st.integers(-(2 ** (n - 1)), 2 ** (n - 1) - 1) for n in (16, 32))
 ANY_FLOAT = st.one_of(F32, F64, st.sampled_from([0.0, -0.0, math.nan, -math.nan, math.inf, -math.inf, 1e-45]))
 CONTROLS = st.lists(st.one_of(ANY_FLOAT, st.just(0.0)), min_size=16, max_size=16)
 
@@ -28,6 +29,11 @@ MESSAGES = {
     "system_time": (st.tuples(U64, U32), mavlink.MAVLink.system_time_encode),
     "local_position_ned": (st.tuples(U32, *[ANY_FLOAT] * 6), mavlink.MAVLink.local_position_ned_encode),
     "hil_actuator_controls": (st.tuples(U64, CONTROLS, U8, U64), mavlink.MAVLink.hil_actuator_controls_encode),
+    "hil_gps": (
+        st.tuples(U64, U8, I32, I32, I32, U16, U16, U16, I16, I16, I16, U16, U8, U8, U16),
+        mavlink.MAVLink.hil_gps_encode,
+    ),
+    "hil_sensor": (st.tuples(U64, *[ANY_FLOAT] * 13, U32, U8), mavlink.MAVLink.hil_sensor_encode),
 }
 SETTINGS = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -87,6 +93,8 @@ def test_specs_come_from_the_dialect():
         mavlink.MAVLink_system_time_message,
         mavlink.MAVLink_local_position_ned_message,
         mavlink.MAVLink_hil_actuator_controls_message,
+        mavlink.MAVLink_hil_gps_message,
+        mavlink.MAVLink_hil_sensor_message,
     ):
         spec = fastcodec.SPECS[cls.id]
         assert spec.crc_extra == bytes([cls.crc_extra])

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from sitl.dynamics.quadrotor import QuadrotorParams
+from sitl.geo import PX4_HOME_ALT_M, MapProjection
+from sitl.gnss import BaroParams, GnssParams
 
 
 def _positive(name, value):
@@ -261,6 +263,25 @@ class SitlConfig:
     initial_position_ned_m: tuple[float, float, float] = field(
         default=(0.0, 0.0, 0.0), metadata={"doc": "quadrotor start position; z = 0 is on the ground"}
     )
+    home: MapProjection = field(
+        default_factory=MapProjection,
+        metadata={
+            "doc": "where the quadrotor's NED origin is on the Earth: lat0_deg, lon0_deg (deg), alt0_m (m AMSL); PX4 SITL's default home (PX4_HOME_LAT/LON/ALT: 47.397742, 8.545594, 488 m)"
+        },
+    )
+    gnss: GnssParams = field(
+        default_factory=GnssParams,
+        metadata={
+            "doc": "the quadrotor's GNSS receiver (sitl/gnss.py): rate_hz, satellites, horizontal/vertical/velocity noise std, time_to_fix_s, hdop, vdop, seed; its home is [sitl.home]. Sent as HIL_GPS; the rig has none"
+        },
+    )
+    baro: BaroParams = field(
+        default_factory=BaroParams,
+        metadata={
+            "doc": "the quadrotor's barometer (ISA, sitl/gnss.py): noise_std_m, bias_m, seed; its home altitude is [sitl.home] alt0_m. Sent as HIL_SENSOR; the rig has none"
+        },
+    )
+    baro_rate_hz: float = field(default=50.0, metadata={"doc": "rate of the barometer samples (HIL_SENSOR), Hz"})
     wind: str = field(
         default="none",
         metadata={"doc": "torque disturbance on the quadrotor: none, or a sitl.wind.WIND name with [sitl.wind_params]"},
@@ -301,3 +322,11 @@ class SitlConfig:
             )
         _positive("quiet_timeout_s", self.quiet_timeout_s)
         _at_most("quiet_timeout_s", self.quiet_timeout_s, 3600.0, " s")
+        # one home: the receiver's and the barometer's come from [sitl.home]
+        if self.gnss.home != MapProjection():
+            raise ValueError("gnss.home: the GNSS's home is [sitl.home] (lat0_deg, lon0_deg, alt0_m)")
+        if self.baro.home_alt_m != PX4_HOME_ALT_M:
+            raise ValueError("baro.home_alt_m: the barometer's home altitude is [sitl.home] alt0_m")
+        _at_most("gnss.rate_hz", self.gnss.rate_hz, MAX_STREAM_HZ, " Hz")
+        _positive("baro_rate_hz", self.baro_rate_hz)
+        _at_most("baro_rate_hz", self.baro_rate_hz, MAX_STREAM_HZ, " Hz")

@@ -1,8 +1,9 @@
-"""Struct-level MAVLink 2 for the lockstep link's four messages.
+"""Struct-level MAVLink 2 for the lockstep link's messages.
 
 Every control step the SITL sends ATTITUDE and SYSTEM_TIME (and, for the
 quadrotor, LOCAL_POSITION_NED) and the autopilot answers with
-HIL_ACTUATOR_CONTROLS. pymavlink spends 4-5 us encoding and 5-10 us decoding
+HIL_ACTUATOR_CONTROLS; the quadrotor's state datagram also carries the GNSS
+(HIL_GPS) and barometer (HIL_SENSOR) samples at their rates. pymavlink spends 4-5 us encoding and 5-10 us decoding
 each of these frames in Python object machinery; :class:`LockstepCodec` does
 the same framing with one ``struct`` call and one CRC call per frame.
 
@@ -18,7 +19,7 @@ the two on random fields and on damaged frames):
   in order. Field orders, struct formats and ``crc_extra`` come from
   pymavlink's generated dialect, not from this file.
 * Decoding: a datagram is decoded here only when it is nothing but whole,
-  unsigned MAVLink 2 frames of these four messages with incompat flags 0 and
+  unsigned MAVLink 2 frames of these six messages with incompat flags 0 and
   good CRCs; pymavlink accepts each such frame (compat flags are ignored by
   both), zero-extends a short payload and ignores bytes beyond the message's
   size, and so does this. Any other datagram -- another message, a v1 frame,
@@ -51,6 +52,8 @@ ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
 SYSTEM_TIME = mavlink.MAVLINK_MSG_ID_SYSTEM_TIME
 LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+HIL_GPS = mavlink.MAVLINK_MSG_ID_HIL_GPS
+HIL_SENSOR = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
 
 MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
 HEADER_LEN = mavlink.HEADER_LEN_V2  # 10 bytes, magic included
@@ -128,11 +131,14 @@ SPECS = {
             mavlink.MAVLink_system_time_message,
             mavlink.MAVLink_local_position_ned_message,
             mavlink.MAVLink_hil_actuator_controls_message,
+            mavlink.MAVLink_hil_gps_message,
+            mavlink.MAVLink_hil_sensor_message,
         ),
     )
 }
 _SPEC_ATT, _SPEC_TIME = SPECS[ATTITUDE], SPECS[SYSTEM_TIME]
 _SPEC_POS, _SPEC_HIL = SPECS[LOCAL_POSITION_NED], SPECS[HIL_ACTUATOR_CONTROLS]
+_SPEC_GPS, _SPEC_SENSOR = SPECS[HIL_GPS], SPECS[HIL_SENSOR]
 
 
 class LockstepCodec:
@@ -190,6 +196,37 @@ class LockstepCodec:
             raise ValueError(f"HIL_ACTUATOR_CONTROLS.controls: needs 16 values, got {len(controls)}")
         return self._encode(_SPEC_HIL, (time_usec, controls, mode, flags))
 
+    def encode_hil_gps(
+        self, time_usec, fix_type, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, satellites_visible, id=0, yaw=0
+    ) -> bytes:
+        """HIL_GPS (113): the SITL's GNSS fix; scalings in :func:`ppc_mav.mavlink.wire.hil_gps_args`."""
+        args = (time_usec, fix_type, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, satellites_visible, id, yaw)
+        return self._encode(_SPEC_GPS, args)
+
+    def encode_hil_sensor(
+        self,
+        time_usec,
+        xacc,
+        yacc,
+        zacc,
+        xgyro,
+        ygyro,
+        zgyro,
+        xmag,
+        ymag,
+        zmag,
+        abs_pressure,
+        diff_pressure,
+        pressure_alt,
+        temperature,
+        fields_updated,
+        id=0,
+    ) -> bytes:
+        """HIL_SENSOR (107): the SITL's barometer (see :data:`ppc_mav.mavlink.wire.HIL_SENSOR_BARO`)."""
+        args = (time_usec, xacc, yacc, zacc, xgyro, ygyro, zgyro, xmag, ymag, zmag)
+        args += (abs_pressure, diff_pressure, pressure_alt, temperature, fields_updated, id)
+        return self._encode(_SPEC_SENSOR, args)
+
     # ------------------------------------------------------------------ decode
     def decode_fast(self, data) -> list[Frame] | None:
         """The datagram's frames if it is nothing but good lockstep frames
@@ -244,7 +281,7 @@ class LockstepCodec:
 
 
 def frame_of(msg) -> Frame:
-    """A pymavlink message of one of the four lockstep kinds as a :class:`Frame`."""
+    """A pymavlink message of one of the lockstep kinds as a :class:`Frame`."""
     fields = tuple(
         tuple(v) if isinstance(v, (list, tuple)) else v for v in (getattr(msg, name) for name in msg.fieldnames)
     )

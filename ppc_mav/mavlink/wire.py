@@ -9,6 +9,7 @@ ground client, the tests) import them from here.
 
 from __future__ import annotations
 
+import math
 import struct
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -102,3 +103,118 @@ def param_id_bytes(raw) -> bytes:
     if isinstance(raw, bytes):
         return raw.split(b"\x00", 1)[0][:16]
     return str(raw).split("\x00", 1)[0].encode("ascii", "replace")[:16]
+
+
+# ---------------------------------------------------------------- SITL sensors
+# The SITL's GNSS and barometer reach the autopilot as PX4's simulator
+# interface receives them (src/modules/simulation/simulator_mavlink,
+# SimulatorMavlink.cpp: handle_message_hil_gps, update_sensors), in the state
+# datagram of the step they were sampled at.
+
+HIL_GPS = mavlink.MAVLINK_MSG_ID_HIL_GPS  # 113
+HIL_SENSOR = mavlink.MAVLINK_MSG_ID_HIL_SENSOR  # 107
+
+#: HIL_SENSOR.fields_updated of a barometer sample: PX4 takes the baro group
+#: (SensorSource::BARO = absolute pressure | pressure altitude | temperature,
+#: 0x1A00) only when all three bits are set; accel, gyro and mag bits stay
+#: clear (the attitude and rates travel in ATTITUDE, as before).
+HIL_SENSOR_BARO = (
+    mavlink.HIL_SENSOR_UPDATED_ABS_PRESSURE
+    | mavlink.HIL_SENSOR_UPDATED_PRESSURE_ALT
+    | mavlink.HIL_SENSOR_UPDATED_TEMPERATURE
+)
+
+UINT16_UNKNOWN = 65535  # HIL_GPS eph/epv/vel/cog "unknown"
+_KELVIN_0C = 273.15
+
+
+def _u16(value: float, scale: float) -> int:
+    if not math.isfinite(value):
+        return UINT16_UNKNOWN
+    return max(0, min(int(round(value * scale)), UINT16_UNKNOWN - 1))
+
+
+def _i16(value: float, scale: float) -> int:
+    return max(-32767, min(int(round(value * scale)), 32767)) if math.isfinite(value) else 0
+
+
+def hil_gps_args(
+    time_us: int,
+    fix_type: int,
+    satellites: int,
+    lat_deg: float,
+    lon_deg: float,
+    alt_m: float,
+    velocity_ned_m_s,
+    eph_m: float,
+    epv_m: float,
+) -> tuple:
+    """HIL_GPS fields in ``hil_gps_encode`` order, from SI and degrees.
+
+    Scalings (PX4 reads them back so): lat/lon degE7, alt mm AMSL, eph/epv cm
+    (PX4: ``gps.eph = eph * 1e-2`` m, an accuracy, not MAVLink's "HDOP x 100"),
+    vel and vn/ve/vd cm/s, cog cdeg [0, 36000) (UINT16_MAX unknown),
+    satellites_visible (PX4's satellites_used), id 0, yaw 0 (no heading)."""
+    if not math.isfinite(lat_deg):  # no fix: zeros, unknown accuracies
+        return (time_us, fix_type, 0, 0, 0, UINT16_UNKNOWN, UINT16_UNKNOWN, UINT16_UNKNOWN, 0, 0, 0,
+                UINT16_UNKNOWN, satellites, 0, 0)  # fmt: skip
+    vn, ve, vd = (float(v) for v in velocity_ned_m_s)
+    speed = math.hypot(vn, ve)
+    cog = (math.degrees(math.atan2(ve, vn)) % 360.0) if speed > 0.0 else math.nan
+    return (
+        time_us,
+        fix_type,
+        int(round(lat_deg * 1e7)),
+        int(round(lon_deg * 1e7)),
+        int(round(alt_m * 1000.0)),
+        _u16(eph_m, 100.0),
+        _u16(epv_m, 100.0),
+        _u16(speed, 100.0),
+        _i16(vn, 100.0),
+        _i16(ve, 100.0),
+        _i16(vd, 100.0),
+        _u16(cog, 100.0) % 36000 if math.isfinite(cog) else UINT16_UNKNOWN,
+        satellites,
+        0,
+        0,
+    )
+
+
+def hil_gps_values(fields: tuple) -> dict:
+    """The inverse of :func:`hil_gps_args`: HIL_GPS fields (``fieldnames``
+    order) as SI and degrees; NaN where the field says unknown or there is no fix."""
+    time_us, fix_type, lat, lon, alt, eph, epv, _vel, vn, ve, vd, _cog, sats = fields[:13]
+    fix = fix_type >= mavlink.GPS_FIX_TYPE_2D_FIX
+    nan = math.nan
+    return {
+        "time_us": time_us,
+        "fix_type": fix_type,
+        "satellites": sats,
+        "lat_deg": lat * 1e-7 if fix else nan,
+        "lon_deg": lon * 1e-7 if fix else nan,
+        "alt_m": alt * 1e-3 if fix else nan,
+        "velocity_ned_m_s": (vn * 1e-2, ve * 1e-2, vd * 1e-2) if fix else (nan, nan, nan),
+        "eph_m": eph * 1e-2 if eph != UINT16_UNKNOWN else nan,
+        "epv_m": epv * 1e-2 if epv != UINT16_UNKNOWN else nan,
+    }
+
+
+def hil_sensor_baro_args(time_us: int, pressure_pa: float, altitude_m: float, temperature_k: float) -> tuple:
+    """HIL_SENSOR fields (``hil_sensor_encode`` order) of a barometer sample:
+    abs_pressure hPa (PX4: ``* 100`` to Pa), pressure_alt m, temperature degC,
+    fields_updated :data:`HIL_SENSOR_BARO`, id 0; the IMU fields zero."""
+    return (time_us, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            pressure_pa / 100.0, 0.0, altitude_m, temperature_k - _KELVIN_0C, HIL_SENSOR_BARO, 0)  # fmt: skip
+
+
+def hil_sensor_baro_values(fields: tuple) -> dict | None:
+    """A HIL_SENSOR's barometer sample in SI (Pa, m, K), or None without the baro group."""
+    (time_us, *_imu, abs_pressure, _diff, pressure_alt, temperature, updated, _id) = fields
+    if updated & HIL_SENSOR_BARO != HIL_SENSOR_BARO:
+        return None
+    return {
+        "time_us": time_us,
+        "pressure_pa": abs_pressure * 100.0,
+        "altitude_m": pressure_alt,
+        "temperature_k": temperature + _KELVIN_0C,
+    }
