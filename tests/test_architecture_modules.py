@@ -19,7 +19,7 @@ import pytest
 from test_architecture import FORBIDDEN_STDLIB, ROOT
 
 AUTOPILOT = ROOT / "ppc_mav" / "autopilot"
-NO_MAVLINK = ["topics.py", "posctl.py", "land_detector.py"]
+NO_MAVLINK = ["topics.py", "posctl.py", "land_detector.py", "estimator.py", "battery.py"]
 MAY_USE_PYMAVLINK = ["navigator.py", "mission_protocol.py", "position_telemetry.py"]
 FORBIDDEN_PROJECT = (
     "ppc_mav.sim",
@@ -58,7 +58,9 @@ def test_new_modules_are_sans_io_and_stand_alone(name):
         if name in NO_MAVLINK:
             assert top != "pymavlink", where
         if top == "sitl":
-            assert module in ("sitl.dynamics.frames", "sitl.geo"), where  # math only, never the plant
+            # math only, never the plant; the battery model runs in the autopilot (PX4's battery_simulator)
+            allowed = ("sitl.dynamics.frames", "sitl.geo") + (("sitl.battery",) if name == "battery.py" else ())
+            assert module in allowed, where
 
 
 def test_the_rule_sees_the_files_and_their_imports():

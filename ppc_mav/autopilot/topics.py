@@ -19,7 +19,10 @@ Which module publishes what (docs/vehicle-modules.md has the wiring):
 record                        published by            read by
 ============================  ======================  =========================
 VehicleLocalPosition          facade (SITL state)     navigator, posctl, land
-VehicleGlobalPosition         facade (via geo)        telemetry
+VehicleGlobalPosition         estimator               telemetry
+SensorGps                     estimator (HIL_GPS)     telemetry
+VehicleAirData                estimator (HIL_SENSOR)  telemetry
+BatteryStatus                 battery (simulated)     commander, telemetry
 HomePosition                  commander               navigator, telemetry
 TrajectorySetpoint            navigator / offboard    posctl, land detector
 VehicleAttitudeSetpoint       posctl / offboard       attitude controller
@@ -92,6 +95,16 @@ class SensorGps:
     epv_m: float  #: vertical, m
     hdop: float = NAN  #: horizontal dilution of precision (unitless), NaN unknown
     vdop: float = NAN
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleAirData:
+    """PX4 ``vehicle_air_data``: the barometer's pressure altitude."""
+
+    timestamp_s: float
+    baro_alt_m: float  #: pressure altitude AMSL (ISA), m
+    baro_pressure_pa: float
+    baro_temp_c: float  #: degC
 
 
 @dataclass(frozen=True, slots=True)

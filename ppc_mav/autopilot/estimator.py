@@ -1,0 +1,198 @@
+"""The position estimate the ground tools read, from the SITL's state and sensors.
+
+PX4 SITL runs EKF2 on the simulated IMU, GNSS and barometer. Here the SITL
+sends the true local state (LOCAL_POSITION_NED, NED metres from its origin)
+and the GNSS fixes (HIL_GPS) and barometer samples (HIL_SENSOR) besides; this
+module turns them into the records PX4's estimator and sensor modules
+publish (:mod:`.topics`), with PX4's gating of when a position counts as valid:
+
+* **vertical** (``z_valid``, ``v_z_valid``): from the first barometer sample
+  (PX4 fuses baro height from the start, EKF2_HGT_REF = baro);
+* **horizontal** (``xy_valid``, ``v_xy_valid``) and the **global position**:
+  once the GNSS has passed PX4's quality checks without a break for
+  EKF2_REQ_GPS_H (10 s): a 3D fix, at least EKF2_REQ_NSATS (6) satellites,
+  eph <= EKF2_REQ_EPH (3 m), epv <= EKF2_REQ_EPV (5 m). A failing fix
+  restarts the wait; once valid, a lost fix makes xy invalid again after
+  EKF2_NOAID_TOUT (5 s, PX4's dead-reckoning time).
+
+The local frame's origin on the Earth (PX4's EKF origin) is not configured in
+the autopilot: it is learnt from the fixes taken during the wait, each one
+mapped back through the local position it was taken at (origin = fix
+projected by minus the local position, :mod:`sitl.geo`), averaged. With n
+fixes of horizontal noise sigma the origin is off by about sigma / sqrt(n)
+(3 cm with the defaults). The global position is then the local position
+projected from that origin: latitude/longitude from PX4's azimuthal
+equidistant map, altitude AMSL = origin altitude - z.
+
+Home (PX4 commander, ``home_position``): set at the first valid global
+position while disarmed, and again at each arming with a valid global
+position (PX4's COM_HOME_EN behaviour); its local ``position_ned_m`` is the
+local position it was set at.
+
+Not modelled: EKF2's filter dynamics, innovations and resets (the local
+state is the SITL's truth), the height reference switching, the GNSS yaw.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from sitl.geo import MapProjection
+
+from .topics import HomePosition, SensorGps, VehicleAirData, VehicleGlobalPosition, VehicleLocalPosition
+
+FIX_3D = 3  # GPS_FIX_TYPE_3D_FIX
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """PX4's EKF2 GNSS checks (names and defaults of PX4's parameters)."""
+
+    req_gps_h_s: float = 10.0  #: EKF2_REQ_GPS_H: checks passed this long before GNSS is used, s
+    req_nsats: int = 6  #: EKF2_REQ_NSATS
+    req_eph_m: float = 3.0  #: EKF2_REQ_EPH
+    req_epv_m: float = 5.0  #: EKF2_REQ_EPV
+    noaid_tout_s: float = 5.0  #: EKF2_NOAID_TOUT: horizontal stays valid this long without GNSS, s
+
+    def __post_init__(self):
+        for name in ("req_gps_h_s", "req_eph_m", "req_epv_m", "noaid_tout_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+        if not (isinstance(self.req_nsats, int) and 0 <= self.req_nsats <= 255):
+            raise ValueError(f"req_nsats: must be an integer 0-255, got {self.req_nsats!r}")
+
+
+def sensor_gps(t: float, fix: dict) -> SensorGps:
+    """PX4's ``sensor_gps`` from one HIL_GPS, given as SI values (the keys of
+    :func:`ppc_mav.mavlink.wire.hil_gps_values`). HIL_GPS carries no dilution
+    of precision: hdop/vdop stay unknown (PX4 SITL sets them to 0)."""
+    return SensorGps(
+        t,
+        int(fix["fix_type"]),
+        int(fix["satellites"]),
+        fix["lat_deg"],
+        fix["lon_deg"],
+        fix["alt_m"],
+        tuple(fix["velocity_ned_m_s"]),
+        fix["eph_m"],
+        fix["epv_m"],
+    )
+
+
+def gps_passes(p: EstimatorParams, gps: SensorGps) -> bool:
+    """PX4's GNSS quality checks (EKF2 ``gps_checks``: fix, satellites, eph, epv)."""
+    return (
+        gps.fix_type >= FIX_3D
+        and gps.satellites_used >= p.req_nsats
+        and math.isfinite(gps.lat_deg)
+        and gps.eph_m <= p.req_eph_m
+        and gps.epv_m <= p.req_epv_m
+    )
+
+
+class Estimator:
+    """Feed it with :meth:`on_state`, :meth:`on_gps`, :meth:`on_baro` (any
+    order, simulation time in seconds); read :attr:`local`, :attr:`global_position`,
+    :attr:`gps`, :attr:`air_data`, :attr:`home`. Each is a record, or None
+    until there is one."""
+
+    def __init__(self, params: EstimatorParams = EstimatorParams()):
+        self.p = params
+        self.local: VehicleLocalPosition | None = None
+        self.gps: SensorGps | None = None
+        self.air_data: VehicleAirData | None = None
+        self.global_position: VehicleGlobalPosition | None = None
+        self.home: HomePosition | None = None
+        self.origin: MapProjection | None = None  #: the local frame's place on the Earth, once learnt
+        self._checks_since: float | None = None  # first of the unbroken run of passing fixes
+        self._origin_sum = [0.0, 0.0, 0.0]
+        self._origin_n = 0
+        self._last_good_gps: float | None = None
+
+    # ------------------------------------------------------------------ inputs
+    def on_gps(self, t: float, gps: SensorGps) -> None:
+        """One GNSS fix (as HIL_GPS gave it), taken at local position ``self.local``."""
+        self.gps = gps
+        if not gps_passes(self.p, gps):
+            self._checks_since = None
+            if self.origin is None:  # the wait restarts, and with it the origin's average
+                self._origin_sum, self._origin_n = [0.0, 0.0, 0.0], 0
+            return
+        self._last_good_gps = t
+        if self._checks_since is None:
+            self._checks_since = t
+        if self.origin is None and self.local is not None:
+            n, e, d = self.local.position_ned_m
+            # the origin this fix implies: the point (-n, -e) metres from the fix
+            lat0, lon0 = MapProjection(gps.lat_deg, gps.lon_deg, gps.alt_m).reproject(-n, -e)
+            self._origin_sum = [a + b for a, b in zip(self._origin_sum, (lat0, lon0, gps.alt_m + d))]
+            self._origin_n += 1
+            if t - self._checks_since >= self.p.req_gps_h_s:
+                lat0, lon0, alt0 = (v / self._origin_n for v in self._origin_sum)
+                self.origin = MapProjection(lat0, lon0, alt0)
+        self._publish(t)
+
+    def on_baro(self, t: float, pressure_pa: float, altitude_m: float, temperature_k: float) -> None:
+        self.air_data = VehicleAirData(t, altitude_m, pressure_pa, temperature_k - 273.15)
+        self._publish(t)
+
+    def on_state(self, t: float, position_ned_m, velocity_ned_m_s, heading_rad: float) -> None:
+        """The SITL's local state (LOCAL_POSITION_NED, and the yaw from ATTITUDE)."""
+        xy = self._xy_valid(t)
+        z = self.air_data is not None
+        self.local = VehicleLocalPosition(
+            t,
+            tuple(float(v) for v in position_ned_m),
+            tuple(float(v) for v in velocity_ned_m_s),
+            heading_rad=float(heading_rad),
+            xy_valid=xy,
+            z_valid=z,
+            v_xy_valid=xy,
+            v_z_valid=z,
+        )
+        self._publish(t)
+
+    def arm(self) -> HomePosition | None:
+        """At arming: home moves to where the vehicle is (PX4), if the global position is valid."""
+        if self.global_position is not None and self.local is not None:
+            self.home = self._home_here()
+        return self.home
+
+    def set_home(self, lat_deg: float, lon_deg: float, alt_m: float) -> HomePosition:
+        """DO_SET_HOME to a given point: needs the origin, to place home in the local frame."""
+        if self.origin is None:
+            raise ValueError("no global position yet: the local frame has no place on the Earth")
+        x, y, z = self.origin.to_local(lat_deg, lon_deg, alt_m)
+        yaw = self.home.yaw_rad if self.home is not None else 0.0
+        self.home = HomePosition(lat_deg, lon_deg, alt_m, (x, y, z), yaw)
+        return self.home
+
+    # ------------------------------------------------------------------ state
+    def _xy_valid(self, t: float) -> bool:
+        if self.origin is None or self._last_good_gps is None:
+            return False
+        return t - self._last_good_gps <= self.p.noaid_tout_s
+
+    def _publish(self, t: float) -> None:
+        lpos = self.local
+        if lpos is None:
+            return
+        xy = self._xy_valid(t)
+        if xy != lpos.xy_valid or (self.air_data is not None) != lpos.z_valid:
+            z = self.air_data is not None
+            lpos = self.local = replace(lpos, xy_valid=xy, v_xy_valid=xy, z_valid=z, v_z_valid=z)
+        if not (lpos.xy_valid and lpos.z_valid):
+            self.global_position = None
+            return
+        lat, lon, alt = self.origin.to_global(lpos.position_ned_m)
+        home_alt = self.home.alt_m if self.home is not None else self.origin.alt0_m
+        self.global_position = VehicleGlobalPosition(lpos.timestamp_s, lat, lon, alt, alt - home_alt)
+        if self.home is None:  # PX4: home at the first valid global position
+            self.home = self._home_here()
+            self.global_position = replace(self.global_position, relative_alt_m=alt - self.home.alt_m)
+
+    def _home_here(self) -> HomePosition:
+        g, lpos = self.global_position, self.local
+        return HomePosition(g.lat_deg, g.lon_deg, g.alt_m, lpos.position_ned_m, lpos.heading_rad)
