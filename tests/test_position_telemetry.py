@@ -120,3 +120,59 @@ def test_vfr_hud():
     m = wire(pt.vfr_hud(LPOS, GPOS, 0.55))
     assert m.groundspeed == pytest.approx(math.hypot(0.5, -0.25)) and m.climb == pytest.approx(1.0)
     assert (m.heading, m.throttle) == (round(math.degrees(-0.5)) % 360, 55) and m.alt == pytest.approx(491.5)
+
+
+def test_local_position_ned_says_nothing_until_xy_is_valid():
+    import dataclasses
+
+    assert pt.local_position_ned(dataclasses.replace(LPOS, xy_valid=False)) is None
+    assert pt.local_position_ned(dataclasses.replace(LPOS, v_xy_valid=False)) is None
+
+
+def test_global_position_int_velocities_stay_in_int16():
+    fast = VehicleLocalPosition(0.0, (0, 0, 0), (400.0, -400.0, 1.0))
+    m = wire(pt.global_position_int(GPOS, fast))
+    assert (m.vx, m.vy, m.vz) == (32767, -32767, 100)
+
+
+def test_altitude_as_px4_fills_it():
+    from ppc_mav.autopilot.topics import VehicleAirData
+
+    air = VehicleAirData(1.0, 491.4, 95000.0, 12.0)
+    home = HomePosition(47.0, 8.0, 488.0, (0.0, 0.0, -1.0))
+    m = wire(pt.altitude(12.345, LPOS, air, GPOS, home))
+    assert m.altitude_monotonic == pytest.approx(491.4) and m.altitude_amsl == pytest.approx(491.5)
+    assert m.altitude_local == pytest.approx(3.5) and m.altitude_relative == pytest.approx(2.5)
+    assert math.isnan(m.altitude_terrain) and math.isnan(m.bottom_clearance)
+    baro_only = wire(pt.altitude(1.0, None, air, None, None))
+    assert baro_only.altitude_monotonic == pytest.approx(491.4) and math.isnan(baro_only.altitude_local)
+    assert pt.altitude(1.0, None, None, None, None) is None
+
+
+def test_sys_status_bits_say_position_valid_only_once_it_is():
+    import dataclasses
+
+    from ppc_mav.autopilot.topics import VehicleAirData
+
+    gps = SensorGps(1.0, 3, 10, 47.0, 8.0, 488.0, (0.0, 0.0, 0.0), 0.3, 0.5)
+    air = VehicleAirData(1.0, 488.0, 95000.0, 12.0)
+    bat = BatteryStatus(1.0, 16.0, 10.0, 100.0, 0.9, 4)
+    GPS, XY = M.MAV_SYS_STATUS_SENSOR_GPS, M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    BARO, BAT = M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, M.MAV_SYS_STATUS_SENSOR_BATTERY
+    waiting = dataclasses.replace(LPOS, xy_valid=False, v_xy_valid=False)
+    present, enabled, health = pt.sys_status_sensors(gps, waiting, air, bat)
+    assert present == GPS | XY | BARO | BAT and enabled == present
+    assert health & (GPS | XY) == 0 and health & (BARO | BAT) == BARO | BAT
+    present, enabled, health = pt.sys_status_sensors(gps, LPOS, air, bat)
+    assert health & present == present  # all healthy: MAVSDK's global and local position ok
+    # the rig: nothing present, nothing failing (MAVSDK falls back to GPS_RAW_INT, which the rig does not send)
+    present, enabled, health = pt.sys_status_sensors(None, None, None, None)
+    assert present == 0 and enabled == 0 and health == GPS | XY | BARO | BAT
+    low = dataclasses.replace(bat, remaining=0.1)
+    assert pt.sys_status_sensors(gps, LPOS, air, low)[2] & BAT == 0
+
+
+def test_sys_status_battery_fields():
+    bat = BatteryStatus(1.0, 15.8768, 12.3456, 100.0, 0.871, 4)
+    assert pt.sys_status_battery(bat) == (15876, 1234, 88)  # mV, cA truncated, % rounded up, as PX4 does
+    assert pt.sys_status_battery(None) == (pt.UINT16_MAX, -1, -1)

@@ -7,7 +7,9 @@ message                fields and units
 =====================  ==========================================================
 GLOBAL_POSITION_INT    lat/lon degE7, alt and relative_alt mm, vx/vy/vz cm/s NED,
                        hdg cdeg [0, 35999] (UINT16_MAX unknown)
-LOCAL_POSITION_NED     x/y/z m, vx/vy/vz m/s
+LOCAL_POSITION_NED     x/y/z m, vx/vy/vz m/s; only while xy and v_xy are valid (PX4's stream)
+ALTITUDE               monotonic = baro altitude, amsl, local (-z), relative (to home) m;
+                       terrain and bottom clearance NaN (no distance sensor); PX4's stream
 GPS_RAW_INT            fix_type, lat/lon degE7, alt mm AMSL, eph/epv = HDOP/VDOP x 100
                        (UINT16_MAX unknown), vel cm/s, cog cdeg (UINT16_MAX unknown),
                        h_acc/v_acc/vel_acc mm and mm/s (extensions)
@@ -22,6 +24,20 @@ VFR_HUD                airspeed 0 (no airspeed sensor), groundspeed m/s, heading
 
 PX4 fills GPS_RAW_INT's eph/epv with the dilution of precision and its
 h_acc/v_acc with the accuracies in millimetres; so do these.
+
+SYS_STATUS's position bits (:func:`sys_status_sensors`) follow PX4's
+SYS_STATUS stream, which fills each bit from its health report: a sensor is
+*present* when it exists, *healthy* when it reports no error, *enabled* when
+present or unhealthy. MAVSDK's ``is_global_position_ok`` is GPS present and
+healthy; its ``is_local_position_ok`` is the same (or flow / vision) -- and
+any LOCAL_POSITION_NED sets it until the next SYS_STATUS, which is why that
+stream, as PX4's, says nothing until the horizontal position is valid.
+
+Default rates (Hz), PX4's normal link / onboard link (``mavlink_main.cpp``,
+``configure_streams``): GLOBAL_POSITION_INT 5 / 50, GPS_RAW_INT 1 / unlimited,
+HOME_POSITION 0.5 / 0.5, EXTENDED_SYS_STATE 1 / 5, BATTERY_STATUS 0.5 / 0.5,
+VFR_HUD 4 / 10, ALTITUDE 1 / 10, SYS_STATUS 1 / 5, LOCAL_POSITION_NED 1 / 30
+(the extvision links' figure; the onboard list leaves it to the client).
 """
 
 from __future__ import annotations
@@ -35,6 +51,7 @@ from .topics import (
     HomePosition,
     LandedState,
     SensorGps,
+    VehicleAirData,
     VehicleGlobalPosition,
     VehicleLocalPosition,
 )
@@ -42,6 +59,7 @@ from .topics import (
 M = mavlink
 UINT16_MAX = 65535
 INT16_MAX = 32767
+BAT_LOW_THR = 0.15  #: PX4's BAT_LOW_THR: below this remaining charge the battery reports a warning
 
 
 def _ms(t_s: float) -> int:
@@ -66,8 +84,13 @@ def _u16(value: float, scale: float) -> int:
     return max(0, min(round(value * scale), UINT16_MAX - 1))
 
 
+def _i16(value: float, scale: float) -> int:
+    """An int16 field: value x scale, clamped to +-INT16_MAX."""
+    return max(-INT16_MAX, min(round(value * scale), INT16_MAX))
+
+
 def global_position_int(gpos: VehicleGlobalPosition, lpos: VehicleLocalPosition):
-    vx, vy, vz = (round(v * 100.0) for v in lpos.velocity_ned_m_s)
+    vx, vy, vz = (_i16(v, 100.0) for v in lpos.velocity_ned_m_s)
     return M.MAVLink_global_position_int_message(
         _ms(gpos.timestamp_s),
         _e7(gpos.lat_deg),
@@ -82,6 +105,9 @@ def global_position_int(gpos: VehicleGlobalPosition, lpos: VehicleLocalPosition)
 
 
 def local_position_ned(lpos: VehicleLocalPosition):
+    """None until the horizontal position and velocity are valid (PX4's stream)."""
+    if not (lpos.xy_valid and lpos.v_xy_valid):
+        return None
     x, y, z = lpos.position_ned_m
     vx, vy, vz = lpos.velocity_ned_m_s
     return M.MAVLink_local_position_ned_message(_ms(lpos.timestamp_s), x, y, z, vx, vy, vz)
@@ -169,6 +195,70 @@ def vfr_hud(lpos: VehicleLocalPosition, gpos: VehicleGlobalPosition, thrust: flo
     heading = round(math.degrees(lpos.heading_rad)) % 360
     throttle = round(min(max(thrust, 0.0), 1.0) * 100.0)
     return M.MAVLink_vfr_hud_message(0.0, math.hypot(vn, ve), heading, throttle, gpos.alt_m, -vd)
+
+
+def altitude(
+    t_s: float,
+    lpos: VehicleLocalPosition | None,
+    air: VehicleAirData | None,
+    gpos: VehicleGlobalPosition | None,
+    home: HomePosition | None,
+):
+    """ALTITUDE as PX4's stream fills it; None with neither a local position nor a baro."""
+    if lpos is None and air is None:
+        return None
+    nan = math.nan
+    monotonic = air.baro_alt_m if air is not None else nan
+    amsl = local = relative = nan
+    if lpos is not None and lpos.z_valid:
+        amsl = gpos.alt_m if gpos is not None else monotonic
+        local = -lpos.position_ned_m[2]
+        relative = local + home.position_ned_m[2] if home is not None else local
+    return M.MAVLink_altitude_message(int(t_s * 1e6), monotonic, amsl, local, relative, nan, nan)
+
+
+def sys_status_sensors(
+    gps: SensorGps | None,
+    lpos: VehicleLocalPosition | None,
+    air: VehicleAirData | None,
+    battery: BatteryStatus | None,
+) -> tuple[int, int, int]:
+    """(present, enabled, health) bits of SYS_STATUS for GNSS, position
+    estimate, barometer and battery (PX4's health-report mapping, see the
+    module doc). A sensor that is absent reports healthy and not present,
+    as PX4's does when nothing requires it."""
+    present = health = 0
+    bits = (
+        (M.MAV_SYS_STATUS_SENSOR_GPS, gps is not None, lpos is not None and lpos.xy_valid),
+        (M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL, lpos is not None, lpos is not None and lpos.xy_valid),
+        (M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, air is not None, air is not None),
+        (
+            M.MAV_SYS_STATUS_SENSOR_BATTERY,
+            battery is not None,
+            battery is not None and not (battery.remaining < BAT_LOW_THR),
+        ),
+    )
+    for bit, is_present, ok in bits:
+        if is_present:
+            present |= bit
+            health |= bit if ok else 0
+        else:
+            health |= bit
+    enabled = present | (~health & sum(b for b, _, _ in bits))
+    return present, enabled, health
+
+
+def sys_status_battery(battery: BatteryStatus | None) -> tuple[int, int, int]:
+    """SYS_STATUS (voltage_battery mV, current_battery cA, battery_remaining %),
+    as PX4 fills them (float to integer: truncated; remaining rounded up);
+    unknown: UINT16_MAX, -1, -1."""
+    if battery is None:
+        return UINT16_MAX, -1, -1
+    v, i = battery.voltage_v, battery.current_a
+    mv = max(0, min(int(v * 1000.0), UINT16_MAX - 1)) if math.isfinite(v) else UINT16_MAX
+    ca = max(-INT16_MAX, min(int(i * 100.0), INT16_MAX)) if math.isfinite(i) else -1
+    pct = math.ceil(min(max(battery.remaining, 0.0), 1.0) * 100.0) if math.isfinite(battery.remaining) else -1
+    return mv, ca, pct
 
 
 def mission_item_reached(seq: int):
