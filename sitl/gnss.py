@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -40,12 +40,31 @@ LAPSE_K_M = 0.0065
 EXPONENT = 5.255876  # g M / (R L)
 
 
+#: samples per Philox block: the noise of sample k is row k % BLOCK of the
+#: block k // BLOCK, drawn at once (building a keyed generator costs ~40 us,
+#: a sample at 50 Hz would pay it each time on the lockstep path)
+BLOCK = 256
+
+
+@lru_cache(maxsize=16)
+def _key(seed: int) -> np.ndarray:
+    # hashing the seed spreads nearby seeds (0, 1, 2, ...) over Philox's key space
+    return np.random.SeedSequence(seed).generate_state(2, dtype=np.uint64)
+
+
+@lru_cache(maxsize=16)
+def _block(seed: int, block: int, n: int) -> np.ndarray:
+    bits = np.random.Philox(key=_key(seed), counter=np.array([0, block, n, 0], dtype=np.uint64))
+    out = np.random.Generator(bits).standard_normal((BLOCK, n))
+    out.flags.writeable = False  # shared by every caller of the block
+    return out
+
+
 def _normal(seed: int, index: int, n: int) -> np.ndarray:
-    """n standard normals, a pure function of (seed, index)."""
-    key = np.random.SeedSequence(seed).generate_state(2, dtype=np.uint64)
+    """n standard normals, a pure function of (seed, index, n): row
+    ``index % BLOCK`` of the block ``index // BLOCK`` (its own Philox counter)."""
     k = integer("sample index", index, 0, 2**64)
-    bits = np.random.Philox(key=key, counter=np.array([0, k, 0, 0], dtype=np.uint64))
-    return np.random.Generator(bits).standard_normal(n)
+    return _block(seed, k // BLOCK, n)[k % BLOCK]
 
 
 @dataclass(frozen=True)

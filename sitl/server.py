@@ -178,7 +178,7 @@ class Sitl:
         pos = self.air.position()
         if pos is not None:
             frames += self.fast.encode_local_position_ned(ms, *pos[0], *pos[1])
-            if self.gnss is not None:
+            if self.gnss is not None and (self.k % self.gnss_every == 0 or self.k % self.baro_every == 0):
                 frames += self.sensor_frames(pos)
         if self.diverged_at is not None:
             frames += self.diverged_frame  # in every state: the autopilot must not fly a frozen physics
