@@ -36,7 +36,7 @@ state is the SITL's truth), the height reference switching, the GNSS yaw.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from sitl.geo import MapProjection
 
@@ -96,25 +96,34 @@ class Estimator:
     """Feed it with :meth:`on_state`, :meth:`on_gps`, :meth:`on_baro` (any
     order, simulation time in seconds); read :attr:`local`, :attr:`global_position`,
     :attr:`gps`, :attr:`air_data`, :attr:`home`. Each is a record, or None
-    until there is one."""
+    until there is one.
+
+    :meth:`on_state` runs at every control step (1 kHz), so it only keeps the
+    state; the local and global records are built when read, once per state."""
 
     def __init__(self, params: EstimatorParams = EstimatorParams()):
         self.p = params
-        self.local: VehicleLocalPosition | None = None
         self.gps: SensorGps | None = None
         self.air_data: VehicleAirData | None = None
-        self.global_position: VehicleGlobalPosition | None = None
         self.home: HomePosition | None = None
         self.origin: MapProjection | None = None  #: the local frame's place on the Earth, once learnt
+        self._state = None  # (t, position, velocity, heading) of the last state
+        self._local = self._global = None  # the records of ``_built`` (a state)
+        self._built = None
         self._checks_since: float | None = None  # first of the unbroken run of passing fixes
         self._origin_sum = [0.0, 0.0, 0.0]
         self._origin_n = 0
         self._last_good_gps: float | None = None
 
     # ------------------------------------------------------------------ inputs
+    def on_state(self, t: float, position_ned_m, velocity_ned_m_s, heading_rad: float) -> None:
+        """The SITL's local state (LOCAL_POSITION_NED, and the yaw from ATTITUDE)."""
+        self._state = (t, position_ned_m, velocity_ned_m_s, heading_rad)
+
     def on_gps(self, t: float, gps: SensorGps) -> None:
-        """One GNSS fix (as HIL_GPS gave it), taken at local position ``self.local``."""
+        """One GNSS fix (as HIL_GPS gave it), taken at the last state's position."""
         self.gps = gps
+        self._built = None  # validity may change
         if not gps_passes(self.p, gps):
             self._checks_since = None
             if self.origin is None:  # the wait restarts, and with it the origin's average
@@ -123,8 +132,8 @@ class Estimator:
         self._last_good_gps = t
         if self._checks_since is None:
             self._checks_since = t
-        if self.origin is None and self.local is not None:
-            n, e, d = self.local.position_ned_m
+        if self.origin is None and self._state is not None:
+            n, e, d = (float(v) for v in self._state[1])
             # the origin this fix implies: the point (-n, -e) metres from the fix
             lat0, lon0 = MapProjection(gps.lat_deg, gps.lon_deg, gps.alt_m).reproject(-n, -e)
             self._origin_sum = [a + b for a, b in zip(self._origin_sum, (lat0, lon0, gps.alt_m + d))]
@@ -132,32 +141,20 @@ class Estimator:
             if t - self._checks_since >= self.p.req_gps_h_s:
                 lat0, lon0, alt0 = (v / self._origin_n for v in self._origin_sum)
                 self.origin = MapProjection(lat0, lon0, alt0)
-        self._publish(t)
+        if self.home is None and self.global_position is not None:  # PX4: home at the first valid global position
+            self.home = self._home_here()
+            self._built = None  # the relative altitude is to this home
 
     def on_baro(self, t: float, pressure_pa: float, altitude_m: float, temperature_k: float) -> None:
+        if self.air_data is None:
+            self._built = None  # z becomes valid
         self.air_data = VehicleAirData(t, altitude_m, pressure_pa, temperature_k - 273.15)
-        self._publish(t)
-
-    def on_state(self, t: float, position_ned_m, velocity_ned_m_s, heading_rad: float) -> None:
-        """The SITL's local state (LOCAL_POSITION_NED, and the yaw from ATTITUDE)."""
-        xy = self._xy_valid(t)
-        z = self.air_data is not None
-        self.local = VehicleLocalPosition(
-            t,
-            tuple(float(v) for v in position_ned_m),
-            tuple(float(v) for v in velocity_ned_m_s),
-            heading_rad=float(heading_rad),
-            xy_valid=xy,
-            z_valid=z,
-            v_xy_valid=xy,
-            v_z_valid=z,
-        )
-        self._publish(t)
 
     def arm(self) -> HomePosition | None:
         """At arming: home moves to where the vehicle is (PX4), if the global position is valid."""
-        if self.global_position is not None and self.local is not None:
+        if self.global_position is not None:
             self.home = self._home_here()
+            self._built = None
         return self.home
 
     def set_home(self, lat_deg: float, lon_deg: float, alt_m: float) -> HomePosition:
@@ -167,31 +164,47 @@ class Estimator:
         x, y, z = self.origin.to_local(lat_deg, lon_deg, alt_m)
         yaw = self.home.yaw_rad if self.home is not None else 0.0
         self.home = HomePosition(lat_deg, lon_deg, alt_m, (x, y, z), yaw)
+        self._built = None
         return self.home
 
-    # ------------------------------------------------------------------ state
+    # ------------------------------------------------------------------ outputs
+    @property
+    def local(self) -> VehicleLocalPosition | None:
+        self._build()
+        return self._local
+
+    @property
+    def global_position(self) -> VehicleGlobalPosition | None:
+        self._build()
+        return self._global
+
     def _xy_valid(self, t: float) -> bool:
         if self.origin is None or self._last_good_gps is None:
             return False
         return t - self._last_good_gps <= self.p.noaid_tout_s
 
-    def _publish(self, t: float) -> None:
-        lpos = self.local
-        if lpos is None:
+    def _build(self) -> None:
+        state = self._state
+        if state is None or state is self._built:
             return
-        xy = self._xy_valid(t)
-        if xy != lpos.xy_valid or (self.air_data is not None) != lpos.z_valid:
-            z = self.air_data is not None
-            lpos = self.local = replace(lpos, xy_valid=xy, v_xy_valid=xy, z_valid=z, v_z_valid=z)
-        if not (lpos.xy_valid and lpos.z_valid):
-            self.global_position = None
-            return
-        lat, lon, alt = self.origin.to_global(lpos.position_ned_m)
-        home_alt = self.home.alt_m if self.home is not None else self.origin.alt0_m
-        self.global_position = VehicleGlobalPosition(lpos.timestamp_s, lat, lon, alt, alt - home_alt)
-        if self.home is None:  # PX4: home at the first valid global position
-            self.home = self._home_here()
-            self.global_position = replace(self.global_position, relative_alt_m=alt - self.home.alt_m)
+        t, position, velocity, heading = state
+        xy, z = self._xy_valid(t), self.air_data is not None
+        lpos = VehicleLocalPosition(
+            t,
+            tuple(float(v) for v in position),
+            tuple(float(v) for v in velocity),
+            heading_rad=float(heading),
+            xy_valid=xy,
+            z_valid=z,
+            v_xy_valid=xy,
+            v_z_valid=z,
+        )
+        gpos = None
+        if xy and z:
+            lat, lon, alt = self.origin.to_global(lpos.position_ned_m)
+            home_alt = self.home.alt_m if self.home is not None else alt
+            gpos = VehicleGlobalPosition(t, lat, lon, alt, alt - home_alt)
+        self._local, self._global, self._built = lpos, gpos, state
 
     def _home_here(self) -> HomePosition:
         g, lpos = self.global_position, self.local
