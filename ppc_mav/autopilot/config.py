@@ -67,7 +67,17 @@ class TelemetryRates:
     )
     attitude_quaternion: float = 50.0
     attitude_target: float = 10.0
-    local_position_ned: float = 30.0
+    local_position_ned: float = field(
+        default=30.0, metadata={"doc": "LOCAL_POSITION_NED, once the horizontal position is valid (PX4 onboard: 30 Hz)"}
+    )
+    global_position_int: float = field(
+        default=5.0, metadata={"doc": "GLOBAL_POSITION_INT, once the global position is valid (PX4 normal link: 5 Hz)"}
+    )
+    gps_raw_int: float = field(default=1.0, metadata={"doc": "GPS_RAW_INT, with a GNSS (PX4 normal link: 1 Hz)"})
+    home_position: float = field(default=0.5, metadata={"doc": "HOME_POSITION, once home is set (PX4: 0.5 Hz)"})
+    battery_status: float = field(default=0.5, metadata={"doc": "BATTERY_STATUS (PX4: 0.5 Hz)"})
+    vfr_hud: float = field(default=4.0, metadata={"doc": "VFR_HUD (PX4 normal link: 4 Hz)"})
+    altitude: float = field(default=1.0, metadata={"doc": "ALTITUDE (PX4 normal link: 1 Hz)"})
     actuator_output_status: float = 10.0
     internals: float = field(default=50.0, metadata={"doc": "DEBUG_FLOAT_ARRAY 'PPC'"})
     headlines: float = field(default=10.0, metadata={"doc": "the NAMED_VALUE_FLOAT headline values"})
