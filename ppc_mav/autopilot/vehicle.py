@@ -1,5 +1,13 @@
 """The vehicle: a sans-I/O state machine that a PX4-minded ground tool accepts.
 
+This is the facade that wires the vehicle's modules (docs/vehicle-modules.md)
+on the simulation clock: :mod:`.handlers` (the MAVLink receiver),
+:mod:`.commander` (arming, modes, failsafes), :mod:`.reference` (the
+attitude-only modes' reference), :mod:`.attitude` (the paper's law, the
+baseline as fallback) and :mod:`.telemetry` (the builders). They talk in the
+records of :mod:`.topics`; the facade keeps the codecs, the SITL link and the
+wall tick, and carries out what the modules return (``_apply``).
+
 Inputs are datagrams (from a ground link or from the SITL) with the wall time
 they arrived; outputs are pulled with :meth:`Vehicle.take_outgoing` as
 ``(link, bytes)`` pairs, ``link`` one of ``"gcs"``, ``"api"`` or ``"sim"``.
@@ -25,40 +33,28 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl.dynamics.frames import (
     SINGULARITY_TOLERANCE_RAD,
     body_rates_to_euler_rates,
-    euler_rates_to_body_rates,
-    euler_to_quat,
     unwrap_angle,
     wrap_pi,
 )
 
-from ..control.baseline import BaselineController, BaselineParams
-from ..kernels.controller import ppc_controller
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
-from ..mavlink.wire import FORCE_ARM_MAGIC, TRUTH_COMPONENT, param_id_bytes, param_name
-from . import ctrlparams, modes
+from ..mavlink.wire import TRUTH_COMPONENT
+from . import ctrlparams, handlers, modes, position_telemetry, telemetry
+from .attitude import FALLBACK_BASELINE, AttitudeControl
+from .commander import Commander
 from .config import AutopilotConfig
+from .handlers import PARAM_STREAM_BURST, PARAM_STREAM_HZ, Ground
 from .mixer import QuadMixer, RigMixer
-from .params import INT32, REAL32, ParamError, ParamSpec, ParamTable, decode_value
-from .setpoint import (
-    IGNORE_ATTITUDE,
-    IGNORE_THRUST,
-    MissionReference,
-    ReferenceFilter,
-    euler_rate_setpoint,
-    setpoint_from_message,
-)
-from .telemetry import INTERNALS, INTERNALS_SIZE, MSG, Schedule, default_intervals, statustext_chunks
+from .params import INT32, REAL32, ParamSpec, ParamTable
+from .reference import AttitudeReference
+from .telemetry import MSG, Schedule, default_intervals, statustext_chunks
+from .topics import ArmingChange, MavlinkLog, ModeChange, PreflightState, VehicleLocalPosition
 
 M = mavlink
-RESULT = {
-    k: getattr(M, f"MAV_RESULT_{k}") for k in ("ACCEPTED", "DENIED", "UNSUPPORTED", "FAILED", "TEMPORARILY_REJECTED")
-}
 MISSION = modes.MODES["AUTO.MISSION"]
-FLYABLE = modes.MODES
-PARAM_STREAM_HZ = 500.0  # PARAM_VALUEs per second per link while a whole list is streamed
-PARAM_STREAM_BURST = 25  # ... and at most this many at once
+OFFBOARD = modes.MODES["OFFBOARD"]
 NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below this (us) restarted
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
 _TWO_PI = 2.0 * math.pi
@@ -72,16 +68,6 @@ SIGNING_LABEL = {
     "malformed": "malformed",
     "empty": "empty",
 }
-
-#: default baseline used as the fallback when the scenario flies the PPC law
-FALLBACK_BASELINE = BaselineParams(
-    angle_p=(6.5, 6.5, 2.8),
-    rate_p=(40.0, 40.0, 20.0),
-    rate_i=(80.0, 80.0, 40.0),
-    rate_d=(0.0, 0.0, 0.0),
-    integrator_limit=(5.0, 5.0, 5.0),
-    rate_limit_rad_s=(3.84, 3.84, 3.49),
-)
 
 
 class Vehicle:
@@ -106,43 +92,35 @@ class Vehicle:
         # signed ground link is unsigned (it keeps the SITL's component id)
         self.truth_codec = Codec(cfg.system_id, TRUTH_COMPONENT, sign_key=key) if key else None
         self.sim_link = LockstepCodec(self.sim_codec)  # its state and actuator messages without pymavlink objects
-        self.mission_reference = MissionReference(scenario.reference)
         self.mav = self.codec.mav
         self.model = scenario.make_model()
         if self.model.order != 2 or self.model.width != 3:
             raise ValueError("the autopilot flies attitude models: order 2, width 3")
         self.kind = scenario.controller_kind
-        self.ctrl_params = scenario.controller_params
-        self.baseline_params = self.ctrl_params if self.kind == "baseline" else FALLBACK_BASELINE
+        ctrl_params = scenario.controller_params
+        self.attitude = AttitudeControl(
+            self.kind, ctrl_params, ctrl_params if self.kind == "baseline" else FALLBACK_BASELINE, self.model
+        )
         self.params = ParamTable(self._param_specs(), on_change=self._param_changed)
         self.airframe = scenario.sitl.airframe
+        self.counters = Counter()
+        self.commander = Commander(
+            self.params, self.airframe, cfg.setpoint_min_rate_hz, cfg.offboard_stream_s, self.counters
+        )
         self.mixer = QuadMixer(scenario.sitl.quadrotor) if self.airframe == "quadrotor" else RigMixer()
         self.outputs = np.zeros(self.mixer.outputs)
         self.position = np.zeros(3)
         self.velocity = np.zeros(3)
         self.schedule = Schedule(default_intervals(cfg.rates, has_position=self.airframe == "quadrotor"))
-        self.filter = ReferenceFilter(3, cfg.ref_filter_rad_s)
-        self.counters = Counter()
+        self.reference = AttitudeReference(scenario.reference, cfg.ref_filter_rad_s)
         self.outgoing: list[tuple[str, bytes]] = []
         # vehicle state
-        self.armed = False
-        self.mode = modes.MODES["STABILIZED"]
         self.t = None  # simulation time of the last state, s
         self.t_wall = None  # wall time it arrived
         self.euler = np.zeros(3)  # unwrapped
         self.euler_rates = np.zeros(3)
         self.body_rates = np.zeros(3)
-        self.setpoint = None
-        self.setpoint_times: deque = deque(maxlen=8)
-        self.stream_start = None  # sim time the current unbroken setpoint stream began
-        self.mission_t0 = 0.0
-        self.yaw_hold = 0.0
-        self.active = None  # "ppc" | "baseline" while armed
-        self.ctrl = self.ctrl_state = None
-        self.u = np.zeros(3)
         self.ref = np.zeros((3, 3))  # [yd, yd', yd''] of the current step
-        self.diag = None
-        self.next_control_t = 0.0
         self.sim_lost_announced = False
         self.sim_fault: str | None = None  # the SITL reported its physics broken (diverged)
         self.sim_sessions = 0  # SITL sessions seen: a restarted SITL starts its clock at 0 again
@@ -150,20 +128,28 @@ class Vehicle:
         #: to refuse or None. The process wires in what the machine can verify (the port's owner).
         self.check_sim_peer = lambda: None
         self._peer_refused: str | None = None
-        # link -> [index of the next parameter, tokens, wall time of the last refill]: the
-        # PARAM_REQUEST_LIST being answered there, at PARAM_STREAM_HZ
-        self.param_lists: dict[str, list] = {}
         self.last_wall_heartbeat = -math.inf
         self._last_warning: dict[str, float] = {}
-        self.gcs_seen: dict[int, float] = {}  # ground-station system id -> sim time of its last heartbeat
-        self.gcs_lost = False
         self.last_stamp = None  # time_usec of the last state answered
         self.last_actuator = None
         self.config_problem: str | None = None  # a broken rule between controller parameters
         self.sim_steps_s: deque = deque(maxlen=32)  # recent steps of the SITL's clock, s
         self.sim_position_states = 0  # SITL states with LOCAL_POSITION_NED: only the quadrotor sends it
         self._signing_kinds_reported: set[str] = set()
-        self._build_controllers()
+        self.ground = Ground(
+            sysid=self.sysid,
+            mav=self.mav,
+            commander=self.commander,
+            params=self.params,
+            schedule=self.schedule,
+            counters=self.counters,
+            send=self._send,
+            apply=self._apply,
+            warn=self._warn,
+            now=lambda: self.t,
+            preflight=self._preflight,
+            one_off=self._one_off,
+        )
 
     # ------------------------------------------------------------------ params
     def _param_specs(self) -> list[ParamSpec]:
@@ -217,8 +203,8 @@ class Vehicle:
             ),
         ]
         if self.kind == "ppc":
-            specs += ctrlparams.ppc_specs(self.ctrl_params)
-        specs += ctrlparams.baseline_specs(self.baseline_params)
+            specs += ctrlparams.ppc_specs(self.attitude.ctrl_params)
+        specs += ctrlparams.baseline_specs(self.attitude.baseline_params)
         return specs
 
     def _param_changed(self, name: str, value) -> None:
@@ -226,7 +212,7 @@ class Vehicle:
         if name == "MAV_SYS_ID":
             raise ValueError("the system id is fixed for the life of the process")
         if name == "REF_FILT_W":
-            self.filter.bandwidth = float(value)
+            self.reference.filter.bandwidth = float(value)
         elif name == "PPC_CTRL":
             if value == 0 and self.kind != "ppc":
                 raise ValueError("this scenario has no PPC configuration")
@@ -248,7 +234,7 @@ class Vehicle:
         if problem is None:
             try:
                 ppc = ctrlparams.ppc_from_values(self.ctrl_params, values) if self.kind == "ppc" else None
-                base = ctrlparams.baseline_from_values(self.baseline_params, values)
+                base = ctrlparams.baseline_from_values(self.attitude.baseline_params, values)
             except ValueError as exc:
                 problem = str(exc)
         if problem is not None:
@@ -258,20 +244,15 @@ class Vehicle:
             self._warn("config", f"{problem}: arming refused"[:50])
             return
         self.config_problem = None
-        if ppc is not None:
-            self.ctrl_params = ppc
-        self.baseline_params = base
-        self._build_controllers(keep_state=True)
+        self.attitude.set_params(ppc, base)
 
-    def _build_controllers(self, keep_state: bool = False) -> None:
-        ppc = None
-        if self.kind == "ppc":
-            # compiled where it covers the case (compiled now, not in the middle of arming)
-            ppc = ppc_controller(self.ctrl_params, self.model)
-        base = BaselineController(self.baseline_params, self.model)
-        self.controllers = {"ppc": ppc, "baseline": base}
-        if keep_state and self.active is not None:
-            self.ctrl = self.controllers[self.active]
+    # the attitude controller's state, as the tests and tools read it
+    ctrl_params = property(lambda self: self.attitude.ctrl_params)
+    controllers = property(lambda self: self.attitude.controllers)
+    ctrl = property(lambda self: self.attitude.ctrl)
+    active = property(lambda self: self.attitude.active)
+    u = property(lambda self: self.attitude.u)
+    diag = property(lambda self: self.attitude.diag)
 
     # ------------------------------------------------------------------ output
     def _send(self, link: str, msg) -> None:
@@ -286,6 +267,14 @@ class Vehicle:
         out, self.outgoing = self.outgoing, []
         return out
 
+    def _say(self, log) -> None:
+        """A module's :class:`~.topics.MavlinkLog` (None: nothing to say) as a STATUSTEXT."""
+        if log is None:
+            return
+        if log.counter:
+            self.counters[log.counter] += 1
+        self.statustext(log.severity, log.text)
+
     def statustext(self, severity: int, text: str) -> None:
         for chunk in statustext_chunks(text):
             self._broadcast(self.mav.statustext_encode(severity, chunk))
@@ -298,7 +287,7 @@ class Vehicle:
             self._report_signing()
         for msg in msgs:
             try:
-                self._handle(link, msg)
+                handlers.handle(self.ground, link, msg)
             except Exception as exc:  # a handler bug must not take the vehicle down
                 self.counters[f"handler_error:{msg.get_type()}"] += 1
                 self.statustext(M.MAV_SEVERITY_ERROR, f"handler error {msg.get_type()}: {type(exc).__name__}")
@@ -306,12 +295,7 @@ class Vehicle:
             self.pump_params(now_wall)
 
     def shed(self, what: str, n: int = 1) -> None:
-        """Work a ground link asked for and did not get (a repeated request,
-        datagrams beyond the link's budget): counted, and said at most every
-        5 s of simulation time."""
-        self.counters[f"shed:{what}"] += n
-        total = sum(v for k, v in self.counters.items() if k.startswith("shed:"))
-        self._warn("shed", f"ground link busy: {total} requests shed", every_s=5.0)
+        self.ground.shed(what, n)
 
     def pump_params(self, now_wall: float) -> None:
         """Stream the parameter lists asked for, at most PARAM_STREAM_HZ per
@@ -353,125 +337,8 @@ class Vehicle:
             line += item
         self.statustext(M.MAV_SEVERITY_WARNING, line)
 
-    def _for_us(self, msg, comp_field: str | None = "target_component") -> bool:
-        target = getattr(msg, "target_system", 0)
-        comp = getattr(msg, comp_field, 0) if comp_field else 0
-        return target in (0, self.sysid) and comp in (0, M.MAV_COMP_ID_AUTOPILOT1)
-
-    def _handle(self, link: str, msg) -> None:
-        kind = msg.get_type()
-        self.counters[f"rx:{kind}"] += 1
-        if kind == "HEARTBEAT":
-            if msg.type == M.MAV_TYPE_GCS:
-                self.gcs_seen[msg.get_srcSystem()] = self.t if self.t is not None else 0.0
-                if self.gcs_lost:
-                    self.gcs_lost = False
-                    self.statustext(M.MAV_SEVERITY_NOTICE, "Ground station regained")
-            return
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            if self._for_us(msg):
-                self._command(link, msg)
-            return
-        if kind == "SET_MODE":
-            if msg.target_system in (0, self.sysid):
-                result, why = self._set_mode(int(msg.base_mode), int(msg.custom_mode))
-                if why:
-                    self.statustext(M.MAV_SEVERITY_WARNING, why)
-            return
-        if kind == "PARAM_REQUEST_LIST":
-            if self._for_us(msg):
-                if link in self.param_lists:
-                    # the whole list is on its way to this link's one destination already
-                    self.shed("PARAM_REQUEST_LIST")
-                else:
-                    self.param_lists[link] = [0, float(PARAM_STREAM_BURST), None]
-            return
-        if kind == "PARAM_REQUEST_READ":
-            if self._for_us(msg):
-                self._param_read(link, msg)
-            return
-        if kind == "PARAM_SET":
-            if self._for_us(msg):
-                self._param_set(link, msg)
-            return
-        if kind == "SET_ATTITUDE_TARGET":
-            self._set_attitude_target(msg)
-            return
-        if kind == "TIMESYNC":
-            if msg.tc1 == 0:
-                now_ns = int(round((self.t or 0.0) * 1e9))
-                self._send(link, self.mav.timesync_encode(now_ns, msg.ts1))
-            return
-        if kind == "FILE_TRANSFER_PROTOCOL":
-            self._ftp_nak(link, msg)
-            return
-        if kind == "REQUEST_DATA_STREAM":
-            return  # MAVProxy asks; streams are set by SET_MESSAGE_INTERVAL, as on PX4
-        self.counters[f"ignored:{kind}"] += 1
-
-    # ------------------------------------------------------------------ commands
-    def _ack(self, link, msg, result: str, param2: int = 0) -> None:
-        frame = self.codec.encode(
-            self.mav.command_ack_encode(
-                msg.command, RESULT[result], 0, param2, msg.get_srcSystem(), msg.get_srcComponent()
-            )
-        )
-        self.outgoing.append((link, frame))
-
-    def _command(self, link: str, msg) -> None:
-        """Carry out every command received, copies included, as PX4's
-        commander and ArduPilot do. There is no duplicate cache: a copy
-        cannot be told from a repeated request (pymavlink's arm and disarm
-        helpers send confirmation 0 every time), and answering a repeated
-        request from a cache would ACK what was not done. The commands here
-        set a target state (armed, a mode, an interval), so a network
-        duplicate carried out again changes nothing and its ACCEPTED is
-        true."""
-        self._command_once(link, msg)
-
-    def _command_once(self, link: str, msg) -> None:
-        cmd = int(msg.command)
-        p = [msg.param1, msg.param2, msg.param3, msg.param4]
-        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            # a refused arm is TEMPORARILY_REJECTED, as PX4 answers it: the state may change
-            if math.isfinite(p[0]):
-                ok, why = self.arm(p[0] > 0.5, force=_int(p[1]) == FORCE_ARM_MAGIC)
-                result = "ACCEPTED" if ok else "TEMPORARILY_REJECTED"
-            else:
-                ok, why, result = False, "arm: param1 is NaN", "DENIED"
-            if why:
-                self.statustext(M.MAV_SEVERITY_CRITICAL if not ok else M.MAV_SEVERITY_INFO, why)
-            self._ack(link, msg, result)
-        elif cmd == M.MAV_CMD_DO_SET_MODE:
-            base, main, sub = _int(p[0]), _int(p[1]), _int(p[2])
-            result, why = self._set_mode(base, modes.custom_mode(main, sub))
-            if why:
-                self.statustext(M.MAV_SEVERITY_WARNING, why)
-            self._ack(link, msg, result)
-        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = math.isfinite(p[0]) and math.isfinite(p[1]) and self.schedule.set_interval(_int(p[0], -1), p[1])
-            self._ack(link, msg, "ACCEPTED" if ok else "DENIED")
-        elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = _int(p[0], -1)
-            self._ack(link, msg, "ACCEPTED")
-            self._send(link, self.mav.message_interval_encode(mid, int(self.schedule.interval_us(mid))))
-        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            mid = _int(p[0], -1)
-            reply = self._one_off(mid)
-            self._ack(link, msg, "ACCEPTED" if reply is not None else "UNSUPPORTED")
-            if reply is not None:
-                self._send(link, reply)
-        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._ack(link, msg, "ACCEPTED")
-            self._send(link, self._autopilot_version())
-        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
-            self._ack(link, msg, "ACCEPTED")
-            self._send(link, self._home_position())
-        else:
-            self.counters[f"unsupported_command:{cmd}"] += 1
-            self._ack(link, msg, "UNSUPPORTED")
-
     def _one_off(self, mid: int):
+        """The message REQUEST_MESSAGE (or a command answered by one) asks for, None if not offered."""
         if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._autopilot_version()
         if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
@@ -480,240 +347,88 @@ class Vehicle:
             return self._stream_message(mid)
         return None
 
-    # ------------------------------------------------------------------ arming and modes
+    def _preflight(self) -> PreflightState:
+        """What the commander's checks read, gathered now from the SITL link and the parameters."""
+        steps = [d for d in self.sim_steps_s if d > 0.0]
+        finite = bool(np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates)))
+        return PreflightState(
+            timestamp_s=self.t,
+            sim_link_lost=self.sim_lost_announced,
+            sim_fault=self.sim_fault,
+            attitude_finite=finite,
+            pitch_rad=wrap_pi(self.euler[1]) if finite else math.nan,
+            config_problem=self.config_problem,
+            sitl_has_position=self.sim_position_states > 0,
+            sim_rate_hz=1.0 / min(steps) if steps else None,
+        )
+
     def arm_blocker(self) -> str | None:
-        """What even a forced arm (param2 = 21196) cannot bypass: without a
-        live, finite state and a controller its parameters can build there is
-        nothing to fly. (PX4 likewise refuses a forced arm while calibrating,
-        and without a simulator connection.)"""
-        if self.t is None:
-            return "no state from the SITL yet"
-        if self.sim_lost_announced:
-            return "SITL link lost"
-        if self.sim_fault is not None:
-            return self.sim_fault
-        if not (np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates))):
-            return "attitude state is not finite"
-        if self.config_problem is not None:
-            return self.config_problem
-        return None
+        return self.commander.arm_blocker(self._preflight())
 
     def prearm_failure(self) -> str | None:
-        """The first failed pre-arm check, None when ready. A forced arm
-        skips all but those of :meth:`arm_blocker`."""
-        why = self.arm_blocker()
-        if why is not None:
-            return why
-        sitl_is_quad = self.sim_position_states > 0
-        if sitl_is_quad != (self.airframe == "quadrotor"):
-            return "SITL is a quadrotor, not a rig" if sitl_is_quad else "SITL is a rig, not a quadrotor"
-        if abs(wrap_pi(self.euler[1])) > math.radians(89.0) and self.airframe == "quadrotor":
-            return "pitch near 90 deg: Euler rates undefined"
-        return self._rate_problem()
+        return self.commander.prearm_failure(self._preflight())
 
-    def _rate_problem(self) -> str | None:
-        """PPC_RATE_HZ against the SITL's step: the law steps at most once per
-        state, so it runs at the rate it is set to only when that is the
-        SITL's rate divided by a whole number."""
-        steps = [d for d in self.sim_steps_s if d > 0.0]
-        if not steps:
-            return None
-        sim_hz = 1.0 / min(steps)
-        rate = self.params["PPC_RATE_HZ"]
-        if rate > sim_hz * (1.0 + 1e-6):
-            return f"PPC_RATE_HZ {rate:g} > SITL rate {sim_hz:.6g} Hz"
-        if abs(sim_hz / round(sim_hz / rate) - rate) > 1e-3 * rate:
-            return f"PPC_RATE_HZ {rate:g} is not {sim_hz:.6g} Hz / n"
-        return None
+    # the commander's state, as the tests and tools read it
+    armed = property(lambda self: self.commander.armed)
+    mode = property(lambda self: self.commander.mode)
+    gcs_seen = property(lambda self: self.commander.gcs_seen)
+    gcs_lost = property(lambda self: self.commander.gcs_lost)
+    setpoint_times = property(lambda self: self.commander.setpoint_times)
+    # the receiver's state, as the tests and tools read it
+    param_lists = property(lambda self: self.ground.param_lists)
+
+    @property
+    def setpoint(self):
+        """The last accepted SET_ATTITUDE_TARGET (:class:`~.setpoint.Setpoint`), None before one."""
+        return self.ground.setpoint
+
+    @setpoint.setter
+    def setpoint(self, value) -> None:
+        self.ground.setpoint = value
 
     def arm(self, arm: bool, force: bool = False) -> tuple[bool, str]:
-        if not arm:
-            if not self.armed:
-                return True, ""
-            self.armed = False
-            self.active = None
-            self.u = np.zeros(3)
-            self._heartbeat_now()
-            return True, "Disarmed"
-        if self.armed:
-            return True, ""
-        why = self.arm_blocker() if force else self.prearm_failure()
-        if why:
-            return False, f"PreArm: {why}"[:50]
-        try:
-            # PPC_CTRL picks the law for the flight; it takes effect at arming
-            self._engage("ppc" if self.kind == "ppc" and self.params["PPC_CTRL"] == 0 else "baseline")
-        except ValueError as exc:
-            return False, f"PreArm: {exc}"[:50]
-        self.armed = True
-        self.yaw_hold = float(self.euler[2])
-        self.filter.reset(self._hold_reference())
+        return handlers.arm(self.ground, arm, force)
+
+    def _arming_changed(self, event: ArmingChange) -> str | None:
+        """Engage the law for an arming (its refusal, when it cannot start: the arming is undone) or release it."""
+        if event.armed:
+            try:
+                # PPC_CTRL picks the law for the flight; it takes effect at arming
+                law = "ppc" if self.kind == "ppc" and self.params["PPC_CTRL"] == 0 else "baseline"
+                self.attitude.engage(law, self.t, self._x(), self._reference())
+            except ValueError as exc:
+                self.commander.cancel_arming()
+                return f"PreArm: {exc}"[:50]
+            self.reference.start(self.euler[2])
+        else:
+            self.attitude.disengage()
         self._heartbeat_now()
-        return True, "Armed" + (" (forced)" if force else "")
+        return None
 
-    def _hold_reference(self):
-        return np.array([0.0, 0.0, self.yaw_hold])
-
-    def _engage(self, which: str) -> None:
-        """Start ``which`` controller from the current state and reference."""
-        ctrl = self.controllers[which]
-        ref = self._reference()
-        self.ctrl_state = ctrl.init(self.t, self._x(), ref)
-        self.ctrl = ctrl
-        self.active = which
-        self.next_control_t = self.t
-
-    def _set_mode(self, base_mode: int, custom: int) -> tuple[str, str]:
-        if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return "DENIED", "mode change needs the custom-mode flag"
-        if custom not in FLYABLE.values():
-            return "DENIED", f"mode {modes.name(custom)} is not supported"
-        if custom == self.mode:
-            return "ACCEPTED", ""
-        blocked = self.arm_blocker() if self.t is not None else "no state from the SITL yet"
-        if (
-            blocked in ("SITL link lost", "SITL physics diverged", "no state from the SITL yet")
-            and custom != modes.MODES["AUTO.LOITER"]
-        ):
-            # every mode but HOLD (the failsafe's) flies a state there is none of
-            return "DENIED", f"{modes.name(custom)} refused: {blocked}"[:50]
-        if custom == modes.MODES["OFFBOARD"] and not self._setpoint_stream_running():
-            return "DENIED", "OFFBOARD needs a running setpoint stream"
-        self._enter_mode(custom)
-        return "ACCEPTED", ""
-
-    def _enter_mode(self, custom: int) -> None:
-        previous = self.mode
-        self.mode = custom
+    def _mode_changed(self, change: ModeChange) -> None:
+        """The commander entered a mode: the reference starts from here, and the funnel with it."""
         if self.t is not None:
-            self.yaw_hold = float(self.euler[2])
-            if custom == MISSION:
-                self.mission_t0 = self.t
-            else:
-                # continue smoothly from wherever the reference was
-                start = self.filter.state[0].copy() if previous != MISSION else self._reference()[0]
-                self.filter.reset(start)
-            if self.armed and self.active is not None:
-                try:
-                    self.ctrl_state = self.ctrl.restart_funnel(self.ctrl_state, self.t, self._x(), self._reference())
-                except ValueError as exc:
-                    self._fallback(f"funnel restart failed: {exc}")
+            self.reference.mode_changed(change.previous, change.current, self.t, self.euler[2])
+            if self.armed:
+                self._say(self.attitude.restart_funnel(self.t, self._x(), self._reference()))
         self._heartbeat_now()
-        self.statustext(M.MAV_SEVERITY_INFO, f"Mode {modes.name(previous)} -> {modes.name(custom)}"[:50])
 
-    def _setpoint_stream_running(self) -> bool:
-        """A stream counts as running when its last setpoint is younger than
-        one period of the minimum rate (2 Hz: 0.5 s), the recent ones came at
-        least that often, and it has run without such a gap for
-        ``offboard_stream_s``. With the default 0 this is PX4's code (one
-        setpoint younger than COM_OF_LOSS_T enables OFFBOARD), under which
-        MAVSDK's set-one-setpoint-then-``start()`` works; 1.0 is PX4's
-        documented rule ("enables offboard control only after receiving the
-        signal for more than a second")."""
-        if self.t is None or not self.setpoint_times:
-            return False
-        period = 1.0 / self.cfg.setpoint_min_rate_hz
-        if self.t - self.setpoint_times[-1] > period:
-            return False
-        need = self.cfg.offboard_stream_s
-        if need > 0.0 and (self.stream_start is None or self.t - self.stream_start < need):
-            return False
-        recent = [t for t in self.setpoint_times if self.t - t <= 4 * period]
-        if len(recent) >= 2 and (recent[-1] - recent[0]) / (len(recent) - 1) > period:
-            return False
-        return True
+    def _apply(self, events) -> str | None:
+        """Carry out a module's decisions, in their order; the refusal of an arming, if any."""
+        refused = None
+        for event in events:
+            kind = type(event)
+            if kind is MavlinkLog:
+                self._say(event)
+            elif kind is ModeChange:
+                self._mode_changed(event)
+            elif kind is ArmingChange:
+                refused = self._arming_changed(event) or refused
+            else:
+                raise TypeError(f"no action for {kind.__name__}")
+        return refused
 
     # ------------------------------------------------------------------ setpoints
-    def _set_attitude_target(self, msg) -> None:
-        """Accept a setpoint only if it is for us and makes sense: finite,
-        a unit quaternion (within 1e-3, then normalised), thrust in [0, 1].
-        Anything else is counted and warned about (at most once a second)."""
-        if msg.target_system != self.sysid or msg.target_component not in (0, M.MAV_COMP_ID_AUTOPILOT1):
-            return self._reject_setpoint("target", f"setpoint for system {msg.target_system}, not {self.sysid}")
-        q = [float(v) for v in msg.q]
-        values = q + [msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust]
-        if not all(math.isfinite(v) for v in values):
-            return self._reject_setpoint("not_finite", "setpoint rejected: NaN or infinite value")
-        if not msg.type_mask & IGNORE_ATTITUDE:
-            norm = math.sqrt(sum(v * v for v in q))
-            if abs(norm - 1.0) > 1e-3:
-                return self._reject_setpoint("quaternion", f"setpoint rejected: |q| = {norm:.4g}, not 1")
-            msg.q = [v / norm for v in q]
-        if not msg.type_mask & IGNORE_THRUST and not 0.0 <= msg.thrust <= 1.0:
-            return self._reject_setpoint("thrust", f"setpoint rejected: thrust {msg.thrust:.4g} outside [0, 1]")
-        t = self.t if self.t is not None else 0.0
-        if not self.setpoint_times or t - self.setpoint_times[-1] > 1.0 / self.cfg.setpoint_min_rate_hz:
-            self.stream_start = t  # a gap longer than the minimum rate allows: a new stream
-        self.setpoint = setpoint_from_message(msg, t)
-        self.setpoint_times.append(t)
-
-    def _reject_setpoint(self, why: str, text: str) -> None:
-        self.counters[f"setpoint_rejected:{why}"] += 1
-        self._warn(f"setpoint_{why}", text[:50])
-
-    # ------------------------------------------------------------------ parameters
-    def _param_read(self, link: str, msg) -> None:
-        if msg.param_index >= 0:
-            if msg.param_index >= len(self.params):
-                self.counters["param_read_rejected"] += 1
-                return
-            name = self.params.specs[msg.param_index].name
-        else:
-            name = param_name(msg.param_id)
-            if name not in self.params.index:
-                self.counters["param_read_rejected"] += 1
-                # PARAM_ERROR answers a get as a set ("parameter set/get error"): the
-                # client can say the name is unknown instead of timing out
-                self._send(
-                    link,
-                    self.mav.param_error_encode(
-                        msg.get_srcSystem(),
-                        msg.get_srcComponent(),
-                        param_id_bytes(msg.param_id),
-                        -1,
-                        M.MAV_PARAM_ERROR_DOES_NOT_EXIST,
-                    ),
-                )
-                return
-        self._send(link, self.params.value_message(self.mav, name))
-
-    def _param_set(self, link: str, msg) -> None:
-        """Set a parameter; always answer. A refused set is answered with the
-        unchanged PARAM_VALUE and a PARAM_ERROR saying why; an unknown name
-        (no value to send) with PARAM_ERROR alone."""
-        raw = msg.param_id
-        name = param_name(raw)
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if name not in self.params.index:
-            self.counters["param_set_rejected:unknown"] += 1
-            self._warn("param_unknown", f"param {name[:16]!r} unknown")
-            self._send(
-                link, self.mav.param_error_encode(*src, param_id_bytes(raw), -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
-            )
-            return
-        spec = self.params.spec(name)
-        error = None
-        try:
-            if name == "MAV_SYS_ID":
-                error = M.MAV_PARAM_ERROR_READ_ONLY
-                raise ParamError(f"{name}: read only")
-            if msg.param_type != spec.param_type:
-                raise ParamError(f"{name}: type {msg.param_type}, the parameter is type {spec.param_type}")
-            self.params.set(name, decode_value(msg.param_value, spec.param_type), param_type=int(msg.param_type))
-        except ParamError as exc:
-            self.counters["param_set_rejected"] += 1
-            self._warn("param_refused", str(exc)[:50])
-            self._send(
-                link,
-                self.mav.param_error_encode(
-                    *src,
-                    name.encode("ascii"),
-                    self.params.index[name],
-                    error if error is not None else M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
-                ),
-            )
-        self._send(link, self.params.value_message(self.mav, name))
-
     def _warn(self, key: str, text: str, every_s: float = 1.0) -> None:
         """A STATUSTEXT warning, at most once per ``every_s`` of simulation
         time per kind, so a flood of bad input cannot flood the link."""
@@ -723,21 +438,6 @@ class Vehicle:
             self._last_warning[key] = now
             self.statustext(M.MAV_SEVERITY_WARNING, text)
 
-    def _ftp_nak(self, link: str, msg) -> None:
-        """MAVFTP is not offered: NAK with 'unknown command' so that MAVProxy
-        and QGroundControl fall back to the parameter protocol at once."""
-        payload = list(msg.payload)
-        reply = [0] * 251
-        reply[0:2] = payload[0:2]  # sequence: echoed; the client expects seq + 1
-        seq = (payload[0] | payload[1] << 8) + 1
-        reply[0], reply[1] = seq & 0xFF, (seq >> 8) & 0xFF
-        reply[2] = payload[2]  # session
-        reply[3] = 129  # RspNak
-        reply[4] = 1  # size of data
-        reply[5] = payload[3]  # the opcode refused
-        reply[12] = 9  # MAV_FTP_ERR_UNKNOWNCOMMAND
-        self._send(link, self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), reply))
-
     # ------------------------------------------------------------------ the control step
     def _x(self) -> np.ndarray:
         """The controller's measurement [angles; their rates], (2, 3), rad and rad/s (a new array)."""
@@ -746,9 +446,7 @@ class Vehicle:
     def _reference(self) -> np.ndarray:
         """[yd, yd', yd''] for the current mode (rad), computed now; the
         control step and the telemetry of a step share ``self.ref``."""
-        if self.mode == MISSION:
-            return self.mission_reference.derivatives2(self.t - self.mission_t0)
-        return self.filter.derivatives(2)
+        return self.reference.derivatives(self.mode, self.t)
 
     def on_sim_state(self, t: float, euler, body_rates, now_wall: float) -> np.ndarray:
         """One state from the SITL at simulation time ``t``; returns the
@@ -783,40 +481,31 @@ class Vehicle:
                 self.statustext(M.MAV_SEVERITY_NOTICE, "SITL link regained")
         if first:
             self.sim_sessions += 1
-            self.yaw_hold = float(self.euler[2])
-            self.filter.reset(self._hold_reference())
+            self.reference.start(self.euler[2])
             if self.sim_sessions == 1:
                 self._autostart()
         self._update_reference(dt)
         self.ref = self._reference()  # once per step: the law and the telemetry read it
-        if self.armed and t + 1e-9 >= self.next_control_t:
-            self._control_step()
-            self.next_control_t = t + 1.0 / self.params["PPC_RATE_HZ"]
-            self.outputs = self.mixer.mix(self.u, self._thrust())
+        att = self.attitude
+        if self.armed and att.due(t):
+            log = att.step(t, self._x(), self.ref, self.params["PPC_RATE_HZ"])
+            if log is not None:
+                self._say(log)
+            self.outputs = self.mixer.mix(att.u, self._thrust())
         elif not self.armed:
-            self.u = np.zeros(3)
+            att.u = np.zeros(3)
             self.outputs = np.zeros(self.mixer.outputs)
         for mid in self.schedule.take_due(t):
             msg = self._stream_message(mid)
             if msg is not None:
                 self._broadcast(msg)
             if mid == MSG["NAMED_VALUE_FLOAT"]:
-                for name, value in self._headlines():
-                    self._broadcast(self.mav.named_value_float_encode(int(t * 1000) & 0xFFFFFFFF, name, value))
+                att = self.attitude
+                ppc_active = self.armed and att.active == "ppc"
+                saturation = att.ctrl_params.saturation if ppc_active else None  # a baseline scenario has none
+                for msg in telemetry.headlines(t, ppc_active, att.diag, saturation):
+                    self._broadcast(msg)
         return self.outputs
-
-    def _headlines(self):
-        d = self.diag
-        active = 1.0 if (self.armed and self.active == "ppc") else 0.0
-        out = [(b"PPC_ACTIVE", active)]
-        if d is not None and self.armed and self.active == "ppc":
-            out.append((b"PPC_MARGIN", float(np.min(1.0 - np.abs(d.z[0])))))
-            sat = self.ctrl_params.saturation
-            frac = float(np.mean(np.abs(d.v) >= sat.bound)) if sat.enabled else 0.0
-            out.append((b"PPC_SAT", frac))
-            for axis, lo, hi in zip("RPY", d.lower, d.upper):
-                out.append((f"PPC_RHO_{axis}".encode(), float(hi - lo) / 2.0))
-        return out
 
     # ------------------------------------------------------------------ the SITL link
     def _euler_rates(self, angles, rates) -> tuple[float, float, float]:
@@ -907,18 +596,12 @@ class Vehicle:
         mode (STABILIZED), as PX4 comes back disarmed from a simulator
         restart; autostart is for the first session only."""
         self.counters["sim_sessions:restarted"] += 1
-        if self.armed:
-            self.arm(False)
-        self.mode = modes.MODES["STABILIZED"]
+        self._apply(self.commander.new_session())
         self.t = self.t_wall = None
         self.last_stamp = self.last_actuator = None
         self.sim_steps_s.clear()
         self.setpoint = None
-        self.setpoint_times.clear()
-        self.stream_start = None
-        self.next_control_t = 0.0
-        self.gcs_seen = {}
-        self.gcs_lost = False
+        self.attitude.next_control_t = 0.0
         self._last_warning.clear()
         self.sim_fault = None
         self.sim_position_states = 0
@@ -936,7 +619,7 @@ class Vehicle:
                 self.counters["sim_fault:diverged"] += 1
                 self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL physics diverged: arming refused")
                 if self.armed:
-                    self._sim_loss_action()
+                    self._apply(self.commander.sim_loss_action())
 
     def _thrust(self) -> float:
         """Collective thrust (fraction of the maximum): the offboard setpoint's
@@ -956,74 +639,19 @@ class Vehicle:
         if not ok:
             self.statustext(M.MAV_SEVERITY_CRITICAL, f"autostart: {why}"[:50])
             return
-        self._enter_mode(MISSION if target == "mission" else modes.MODES["STABILIZED"])
+        self._apply(self.commander.enter_mode(MISSION if target == "mission" else modes.MODES["STABILIZED"]))
 
     def _update_reference(self, dt: float) -> None:
-        self._check_ground_station()  # in every mode, AUTO.MISSION too (PX4's COM_DLL_EXCEPT = 0)
-        if self.mode == MISSION:
-            return
-        offboard = modes.MODES["OFFBOARD"]
-        if self.mode == offboard:
-            sp = self.setpoint
-            if sp is None or timed_out(self.t, sp.t_sim, self.params["COM_OF_LOSS_T"]) or self._stream_too_slow():
-                self._enter_mode(modes.MODES["AUTO.LOITER"])
-                self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard setpoints lost, HOLD")
-                self.filter.set_command(self._hold_reference())
-            elif sp.euler is not None:
-                self.filter.set_command(sp.euler)
-            else:
-                self.filter.integrate_rates(euler_rate_setpoint(sp, self.euler), dt)
-        else:
-            self.filter.set_command(self._hold_reference())
-        self.filter.advance(dt)
-
-    def _stream_too_slow(self) -> bool:
-        """A stream whose recent setpoints came slower than the minimum rate
-        (2 Hz) counts as lost, even before COM_OF_LOSS_T runs out."""
-        recent = [t for t in self.setpoint_times if self.t - t <= 2.0]
-        if len(recent) < 3:
-            return False
-        return (recent[-1] - recent[0]) / (len(recent) - 1) > 1.0 / self.cfg.setpoint_min_rate_hz
-
-    def _check_ground_station(self) -> None:
-        """Ground-station loss (as ArduPilot's FS_GCS_TIMEOUT): armed, some
-        ground station was heard before, and none for COM_DL_LOSS_T. Only
-        heartbeats of MAV_TYPE_GCS count. With NAV_DLL_ACT = 1 the vehicle
-        holds; by default (0, as PX4) it only says so. Recovery is announced
-        and does not restore the old mode."""
-        if not self.armed or not self.gcs_seen or self.gcs_lost:
-            return
-        if timed_out(self.t, max(self.gcs_seen.values()), self.params["COM_DL_LOSS_T"]):
-            self.gcs_lost = True
-            self.counters["failsafe:gcs_lost"] += 1
-            if self.params["NAV_DLL_ACT"] == 0:
-                self.statustext(M.MAV_SEVERITY_WARNING, "Connection to ground station lost")
-                return
-            self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: ground station lost, HOLD")
-            if self.mode != modes.MODES["AUTO.LOITER"]:
-                self._enter_mode(modes.MODES["AUTO.LOITER"])
-
-    def _control_step(self) -> None:
-        ref = self.ref
-        with np.errstate(all="ignore"):
-            u, state, diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), ref)
-        fault = None
-        if not np.all(np.isfinite(u)):
-            fault = "non-finite command"
-        elif self.active == "ppc" and not np.all(np.abs(diag.z[0]) < 1.0):
-            fault = "error left the prescribed bounds"
-        if fault:
-            self._fallback(fault)
-            return
-        self.u, self.ctrl_state, self.diag = u, state, diag
-
-    def _fallback(self, why: str) -> None:
-        """Controller fault: the baseline flies from here; the command is never NaN."""
-        self.counters["controller_fault"] += 1
-        self.statustext(M.MAV_SEVERITY_CRITICAL, f"PPC fault: {why}; baseline engaged"[:50])
-        self._engage("baseline")
-        u, self.ctrl_state, self.diag = self.ctrl.step(self.ctrl_state, self.t, self._x(), self.ref)
-        self.u = u if np.all(np.isfinite(u)) else np.zeros(3)
+        """The failsafes of the step, then the mode's reference moved on by ``dt``."""
+        t = self.t
+        events = self.commander.check_ground_station(t)  # in every mode, AUTO.MISSION too (PX4's COM_DLL_EXCEPT = 0)
+        if events:
+            self._apply(events)
+        sp = self.setpoint
+        events = self.commander.check_offboard(t, None if sp is None else sp.t_sim)
+        if events:
+            self._apply(events)
+        self.reference.update(self.commander.mode, sp, self.euler, dt)
 
     def on_wall_tick(self, now_wall: float) -> None:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
@@ -1036,172 +664,70 @@ class Vehicle:
             self.last_wall_heartbeat = -math.inf
             self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL link lost: no new state")
             if self.armed:
-                self._sim_loss_action()
+                self._apply(self.commander.sim_loss_action())
         if now_wall - self.last_wall_heartbeat >= 1.0:
             self.last_wall_heartbeat = now_wall
             self._broadcast(self._heartbeat())
             self._broadcast(self._sys_status())
 
-    def _sim_loss_action(self) -> None:
-        """Armed with no usable state (none, frozen, garbage): the law flies
-        blind, so SIM_LOSS_ACT decides. HOLD takes effect from the first
-        good state back (level, the yaw then); disarm is flight termination,
-        as PX4 and ArduPilot offer for a lost attitude estimate."""
-        self.counters["failsafe:sim_lost"] += 1
-        action = self.params["SIM_LOSS_ACT"]
-        if action == 1:
-            self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: SITL link lost, HOLD")
-            if self.mode != modes.MODES["AUTO.LOITER"]:
-                self._enter_mode(modes.MODES["AUTO.LOITER"])
-        elif action == 2:
-            self.statustext(M.MAV_SEVERITY_EMERGENCY, "Failsafe: SITL link lost, disarming")
-            self.arm(False)
-
     # ------------------------------------------------------------------ messages
     def _base_mode(self) -> int:
-        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if self.armed:
-            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.mode == modes.MODES["OFFBOARD"]:
-            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
-        elif modes.decode(self.mode)[0] == modes.AUTO:
-            base |= M.MAV_MODE_FLAG_AUTO_ENABLED
-        return base
+        return telemetry.base_mode(self.armed, self.mode)
 
-    def _system_status(self) -> int:
-        if self.t is None:
-            return M.MAV_STATE_BOOT
-        if (
-            self.sim_lost_announced
-            or self.sim_fault is not None
-            or (self.armed and self.active == "baseline" and self.kind == "ppc")
-        ):
-            return M.MAV_STATE_CRITICAL
-        return M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
+    def _state_ok(self) -> bool:
+        """A live, sane SITL state to fly on."""
+        return self.t is not None and not self.sim_lost_announced and self.sim_fault is None
 
     def _heartbeat(self):
-        return self.mav.heartbeat_encode(
-            M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, self._base_mode(), self.mode, self._system_status()
-        )
+        state = telemetry.system_state(self.t is not None, self._state_ok(), self.attitude.degraded, self.armed)
+        return telemetry.heartbeat(self.armed, self.mode, state)
 
     def _heartbeat_now(self) -> None:
         self._broadcast(self._heartbeat())
 
     def _sys_status(self):
-        sensors = (
-            M.MAV_SYS_STATUS_SENSOR_3D_GYRO
-            | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | M.MAV_SYS_STATUS_AHRS
-            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-            | M.MAV_SYS_STATUS_PREARM_CHECK
+        prearm_ok = self.prearm_failure() is None
+        return telemetry.sys_status(
+            self._state_ok(), prearm_ok, self.attitude.degraded, self.armed, self.codec.rejected
         )
-        health = sensors
-        if self.t is None or self.sim_lost_announced or self.sim_fault is not None:
-            health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS)
-        if self.prearm_failure() is not None:
-            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK
-        if self.armed and self.active == "baseline" and self.kind == "ppc":
-            health &= ~M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-        enabled = sensors if self.armed else sensors & ~(M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
-        # errors_comm: every frame the ground links dropped; errors_count1-4
-        # (autopilot-specific) by kind: signing, unknown message id, unknown
-        # incompatibility flag, bad CRC (docs/sitl.md)
-        rej = self.codec.rejected
-        counts = [
-            min(n, 65535)
-            for n in (sum(rej.values()), rej["signing"], rej["unknown_msgid"], rej["incompat_flags"], rej["bad_crc"])
-        ]
-        return self.mav.sys_status_encode(sensors, enabled, health, 0, 0, -1, -1, 0, *counts)
 
     def _autopilot_version(self):
-        caps = (
-            M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-            | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-            | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-        )
-        version = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
-        return self.mav.autopilot_version_encode(
-            caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x5050434D41560000 + self.sysid
-        )
+        return telemetry.autopilot_version(self.sysid)
 
     def _home_position(self):
-        return self.mav.home_position_encode(
-            0, 0, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int((self.t or 0.0) * 1e6)
+        return position_telemetry.home_position(self.commander.home, self.t or 0.0)
+
+    def _local_position(self) -> VehicleLocalPosition:
+        """The SITL's local position (zeros from the rig, which sends none)."""
+        return VehicleLocalPosition(
+            self.t or 0.0, tuple(self.position.tolist()), tuple(self.velocity.tolist()), heading_rad=self.euler[2]
         )
 
     def _stream_message(self, mid: int):
-        ms = int((self.t or 0.0) * 1000) & 0xFFFFFFFF
-        us = int((self.t or 0.0) * 1e6)
-        wrapped = [wrap_pi(a) for a in self.euler]
+        t = self.t or 0.0
         if mid == MSG["HEARTBEAT"]:
             return self._heartbeat()
         if mid == MSG["SYS_STATUS"]:
             return self._sys_status()
         if mid == MSG["EXTENDED_SYS_STATE"]:
-            if self.airframe == "quadrotor":
-                airborne = self.position[2] < -0.05 or abs(self.velocity[2]) > 0.1
-            else:
-                airborne = self.armed
-            landed = M.MAV_LANDED_STATE_IN_AIR if airborne else M.MAV_LANDED_STATE_ON_GROUND
-            return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
+            landed = telemetry.landed_state(self.airframe, self.armed, self._local_position())
+            return position_telemetry.extended_sys_state(landed)
         if mid == MSG["ATTITUDE"]:
-            return self.mav.attitude_encode(ms, *wrapped, *self.body_rates)
+            return telemetry.attitude(t, self.euler, self.body_rates)
         if mid == MSG["ATTITUDE_QUATERNION"]:
-            return self.mav.attitude_quaternion_encode(ms, *euler_to_quat(*wrapped), *self.body_rates)
+            return telemetry.attitude_quaternion(t, self.euler, self.body_rates)
         if mid == MSG["ATTITUDE_TARGET"]:
-            ref = self.ref
-            q = euler_to_quat(*[wrap_pi(a) for a in ref[0]])
-            rates = euler_rates_to_body_rates(tuple(ref[0]), tuple(ref[1]))
-            thrust = self.setpoint.thrust if (self.setpoint is not None and self.setpoint.thrust is not None) else 0.0
-            return self.mav.attitude_target_encode(ms, 0, q, *rates, thrust)
+            sp = self.setpoint
+            return telemetry.attitude_target(
+                t, self.ref, sp.thrust if sp is not None and sp.thrust is not None else 0.0
+            )
         if mid == MSG["ACTUATOR_OUTPUT_STATUS"]:
-            act = [0.0] * 32
-            act[: len(self.outputs)] = [float(v) for v in self.outputs]
-            return self.mav.actuator_output_status_encode(us, (1 << len(self.outputs)) - 1, act)
+            return telemetry.actuator_output_status(t, self.outputs)
         if mid == MSG["LOCAL_POSITION_NED"]:
-            return self.mav.local_position_ned_encode(ms, *self.position, *self.velocity)
+            return position_telemetry.local_position_ned(self._local_position())
         if mid == MSG["DEBUG_FLOAT_ARRAY"]:
-            return self.mav.debug_float_array_encode(us, b"PPC", 0, self._internals())
+            diag = self.attitude.diag if self.armed else None
+            return telemetry.internals(t, self.euler, self.euler_rates, self.ref, self.attitude.u, diag)
         if mid == MSG["SYSTEM_TIME"]:
-            return self.mav.system_time_encode(0, ms)
+            return telemetry.system_time(t)
         return None
-
-    def _internals(self) -> list[float]:
-        data = [math.nan] * 58
-        ref = self.ref
-        put = lambda key, values: data.__setitem__(slice(*INTERNALS[key]), [float(v) for v in values])
-        put("y", self.euler)
-        put("yd", ref[0])
-        put("e", self.euler - ref[0])
-        put("x2", self.euler_rates)
-        put("u", self.u)
-        d = self.diag
-        if d is not None and self.armed:
-            put("chi_lower", d.lower)
-            put("chi_upper", d.upper)
-            put("z1", d.z[0])
-            put("z2", d.z[1])
-            put("delta_hat", d.delta_hat[1])
-            put("w_norm", d.w_norm[1])
-            put("v", d.v)
-            put("gamma", d.gamma)
-        return data[:INTERNALS_SIZE] + [math.nan] * (58 - INTERNALS_SIZE)
-
-
-def timed_out(now_s: float, then_s: float, timeout_s: float) -> bool:
-    """More than ``timeout_s`` has passed from ``then_s`` to ``now_s``, counted
-    in whole microseconds as the simulation clock ticks (PX4's hrt_abstime), so
-    a state exactly ``timeout_s`` after the last message is not yet a timeout
-    whatever the floats round to."""
-    return round((now_s - then_s) * 1e6) > round(timeout_s * 1e6)
-
-
-def _int(value: float, default: int = 0) -> int:
-    """A command parameter as an integer; NaN (unused, per the spec) and
-    absurd values give ``default``."""
-    if not math.isfinite(value) or abs(value) > 2**31:
-        return default
-    return int(value)
