@@ -314,13 +314,25 @@ def _get_message_interval(g: Ground, msg, p):
 
 
 def _request_message(g: Ground, msg, p):
-    reply = g.one_off(as_int(p[0], -1))
-    return ("ACCEPTED" if reply is not None else "UNSUPPORTED"), reply
+    """ACCEPTED and the message; FAILED for one this vehicle has but cannot
+    say now (HOME_POSITION before home has coordinates, a position stream
+    before the estimate is valid); UNSUPPORTED for any other."""
+    mid = as_int(p[0], -1)
+    reply = g.one_off(mid)
+    if reply is not None:
+        return "ACCEPTED", reply
+    known = mid in g.schedule.defaults or mid == M.MAVLINK_MSG_ID_HOME_POSITION
+    return ("FAILED" if known else "UNSUPPORTED"), None
 
 
 def _one_off_of(mid: int):
-    """A command answered by one message: ACCEPTED and the message."""
-    return lambda g, msg, p: ("ACCEPTED", g.one_off(mid))
+    """A command answered by one message: ACCEPTED and the message, FAILED when there is none to give."""
+
+    def handler(g, msg, p):
+        reply = g.one_off(mid)
+        return ("ACCEPTED" if reply is not None else "FAILED"), reply
+
+    return handler
 
 
 COMMANDS: dict[int, Callable] = {

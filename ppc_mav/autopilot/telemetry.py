@@ -170,14 +170,25 @@ SENSORS = (
 )
 
 
-def sys_status(state_ok: bool, prearm_ok: bool, degraded: bool, armed: bool, rejected):
+def sys_status(
+    state_ok: bool,
+    prearm_ok: bool,
+    degraded: bool,
+    armed: bool,
+    rejected,
+    position_bits: tuple[int, int, int] = (0, 0, 0),
+    battery: tuple[int, int, int] = (0, -1, -1),
+):
     """SYS_STATUS: the sensors present, enabled and healthy. The attitude
     sensors are unhealthy without a usable SITL state, attitude stabilisation
     while the fallback flies, the pre-arm bit while a check fails; motor
     outputs are enabled while armed. errors_comm: every frame the ground
     links dropped; errors_count1-4 (autopilot-specific) by kind: signing,
     unknown message id, unknown incompatibility flag, bad CRC (docs/sitl.md),
-    from ``rejected`` (the codec's counts by kind)."""
+    from ``rejected`` (the codec's counts by kind). ``position_bits``:
+    (present, enabled, health) of the GNSS, position estimate, barometer and
+    battery (:func:`.position_telemetry.sys_status_sensors`), or-ed in;
+    ``battery``: (voltage mV, current cA, remaining %)."""
     health = SENSORS
     if not state_ok:
         health &= ~(M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS)
@@ -196,7 +207,11 @@ def sys_status(state_ok: bool, prearm_ok: bool, degraded: bool, armed: bool, rej
             rejected["bad_crc"],
         )
     ]
-    return M.MAVLink_sys_status_message(SENSORS, enabled, health, 0, 0, -1, -1, 0, *counts)
+    present = SENSORS | position_bits[0]
+    enabled |= position_bits[1]
+    health |= position_bits[2]
+    mv, ca, pct = battery
+    return M.MAVLink_sys_status_message(present, enabled, health, 0, mv, ca, pct, 0, *counts)
 
 
 def autopilot_version(sysid: int):

@@ -40,7 +40,7 @@ from sitl.dynamics.frames import (
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
-from ..mavlink.wire import TRUTH_COMPONENT
+from ..mavlink.wire import HIL_GPS, HIL_SENSOR, TRUTH_COMPONENT
 from . import ctrlparams, handlers, modes, position_telemetry, telemetry
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
@@ -48,6 +48,9 @@ from .config import AutopilotConfig
 from .handlers import PARAM_STREAM_BURST, PARAM_STREAM_HZ, Ground
 from .mixer import QuadMixer, RigMixer
 from .params import INT32, REAL32, ParamSpec, ParamTable
+from .position_state import STREAMS as POSITION_STREAMS
+from .position_state import PositionState
+from .position_state import default_intervals as position_intervals
 from .reference import AttitudeReference
 from .telemetry import MSG, Schedule, default_intervals, statustext_chunks
 from .topics import ArmingChange, MavlinkLog, ModeChange, PreflightState, VehicleLocalPosition
@@ -68,6 +71,9 @@ SIGNING_LABEL = {
     "malformed": "malformed",
     "empty": "empty",
 }
+
+
+POSITION_STREAMS_IDS = frozenset(POSITION_STREAMS.values())
 
 
 class Vehicle:
@@ -107,11 +113,17 @@ class Vehicle:
         self.commander = Commander(
             self.params, self.airframe, cfg.setpoint_min_rate_hz, cfg.offboard_stream_s, self.counters
         )
+        self._boot_home = self.commander.home  # the local origin, without coordinates, until the GNSS gives them
         self.mixer = QuadMixer(scenario.sitl.quadrotor) if self.airframe == "quadrotor" else RigMixer()
         self.outputs = np.zeros(self.mixer.outputs)
         self.position = np.zeros(3)
         self.velocity = np.zeros(3)
-        self.schedule = Schedule(default_intervals(cfg.rates, has_position=self.airframe == "quadrotor"))
+        has_position = self.airframe == "quadrotor"
+        #: GNSS, baro, the estimate, home and the battery (the rig has none of them)
+        self.position_state = PositionState(has_position)
+        self.schedule = Schedule(
+            default_intervals(cfg.rates, has_position=has_position) | position_intervals(cfg.rates, has_position)
+        )
         self.reference = AttitudeReference(scenario.reference, cfg.ref_filter_rad_s)
         self.outgoing: list[tuple[str, bytes]] = []
         # vehicle state
@@ -343,7 +355,7 @@ class Vehicle:
             return self._autopilot_version()
         if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
             return self._home_position()
-        if mid in MSG.values() and self.t is not None:
+        if (mid in MSG.values() or mid in POSITION_STREAMS.values()) and self.t is not None:
             return self._stream_message(mid)
         return None
 
@@ -400,6 +412,7 @@ class Vehicle:
                 self.commander.cancel_arming()
                 return f"PreArm: {exc}"[:50]
             self.reference.start(self.euler[2])
+            self._take_home(self.position_state.arm())  # PX4: home where the vehicle arms
         else:
             self.attitude.disengage()
         self._heartbeat_now()
@@ -495,6 +508,8 @@ class Vehicle:
         elif not self.armed:
             att.u = np.zeros(3)
             self.outputs = np.zeros(self.mixer.outputs)
+        if self.position_state.battery is not None:
+            self.position_state.on_step(t, self.outputs, self.armed)
         for mid in self.schedule.take_due(t):
             msg = self._stream_message(mid)
             if msg is not None:
@@ -540,7 +555,8 @@ class Vehicle:
             return
         if others:
             self._sim_messages(others)
-        att = stamp = None
+        att = stamp = local = None
+        sensors = []
         for f in frames:
             kind = f.msgid
             if kind == ATTITUDE:
@@ -549,8 +565,11 @@ class Vehicle:
                 stamp = f.fields[0]  # time_unix_usec
             elif kind == LOCAL_POSITION_NED:
                 self.sim_position_states += 1
+                local = f.fields
                 self.position = np.array(f.fields[1:4])
                 self.velocity = np.array(f.fields[4:7])
+            elif kind == HIL_GPS or kind == HIL_SENSOR:
+                sensors.append(f)
         if att is None or stamp is None:
             self.counters["sim_rejected:incomplete"] += 1
             return
@@ -582,6 +601,13 @@ class Vehicle:
                 self.counters["sim_rejected:old"] += 1
                 return
             self._new_sim_session()
+        if local is not None:  # the estimate first: a fix is taken where this state is
+            ps = self.position_state
+            ps.on_state(stamp * 1e-6, local[1:4], local[4:7], values[2])
+            if sensors:
+                for f in sensors:
+                    ps.on_sensor_frame(stamp * 1e-6, f.msgid, f.fields)
+                self._take_home(ps.home)
         self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
         controls = np.asarray(self.outputs, dtype=float).tolist()
         controls += [0.0] * (16 - len(controls))
@@ -605,6 +631,8 @@ class Vehicle:
         self._last_warning.clear()
         self.sim_fault = None
         self.sim_position_states = 0
+        self.position_state.reset()
+        self.commander.home = self._boot_home
         self.schedule.due = dict.fromkeys(self.schedule.due, 0.0)
         self.schedule._update_next()
         self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL restarted: new session, disarmed")
@@ -687,15 +715,30 @@ class Vehicle:
 
     def _sys_status(self):
         prearm_ok = self.prearm_failure() is None
+        ps = self.position_state
         return telemetry.sys_status(
-            self._state_ok(), prearm_ok, self.attitude.degraded, self.armed, self.codec.rejected
+            self._state_ok(),
+            prearm_ok,
+            self.attitude.degraded,
+            self.armed,
+            self.codec.rejected,
+            ps.sys_status_sensors(),
+            ps.sys_status_battery(),
         )
 
     def _autopilot_version(self):
         return telemetry.autopilot_version(self.sysid)
 
+    def _take_home(self, home) -> None:
+        """The estimator's home (set at the first valid global position and at
+        arming) becomes the commander's, which the navigator returns to."""
+        if home is not None and home is not self.commander.home:
+            self.commander.home = home
+
     def _home_position(self):
-        return position_telemetry.home_position(self.commander.home, self.t or 0.0)
+        """HOME_POSITION once home has coordinates (PX4 sends none before); None until then, and for the rig."""
+        home = self.position_state.home
+        return position_telemetry.home_position(home, self.t or 0.0) if home is not None else None
 
     def _local_position(self) -> VehicleLocalPosition:
         """The SITL's local position (zeros from the rig, which sends none)."""
@@ -723,8 +766,8 @@ class Vehicle:
             )
         if mid == MSG["ACTUATOR_OUTPUT_STATUS"]:
             return telemetry.actuator_output_status(t, self.outputs)
-        if mid == MSG["LOCAL_POSITION_NED"]:
-            return position_telemetry.local_position_ned(self._local_position())
+        if mid in POSITION_STREAMS_IDS:  # LOCAL_POSITION_NED too: only once the estimate is valid
+            return self.position_state.message(mid, t, self._thrust() if self.armed else 0.0)
         if mid == MSG["DEBUG_FLOAT_ARRAY"]:
             diag = self.attitude.diag if self.armed else None
             return telemetry.internals(t, self.euler, self.euler_rates, self.ref, self.attitude.u, diag)

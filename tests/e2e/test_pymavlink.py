@@ -203,8 +203,10 @@ def test_message_interval_and_requests(gcs):
     assert v.capabilities & M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     assert not v.capabilities & M.MAV_PROTOCOL_CAPABILITY_FTP  # not offered, so not claimed
     assert command(gcs, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)[0].result == M.MAV_RESULT_ACCEPTED
-    assert command(gcs, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)[0].result == M.MAV_RESULT_ACCEPTED
-    assert wait_for(gcs, "HOME_POSITION", 2.0) is not None
+    # the rig has no GNSS, so no home with coordinates: not ACCEPTED, and no HOME_POSITION
+    assert command(gcs, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)[0].result == M.MAV_RESULT_FAILED
+    assert command(gcs, M.MAV_CMD_GET_HOME_POSITION)[0].result == M.MAV_RESULT_FAILED
+    assert wait_for(gcs, "HOME_POSITION", 1.0) is None
     assert command(gcs, M.MAV_CMD_REQUEST_MESSAGE, 9999)[0].result == M.MAV_RESULT_UNSUPPORTED
 
 
