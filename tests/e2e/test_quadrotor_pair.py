@@ -18,7 +18,8 @@ pytestmark = pytest.mark.timeout(120)
 def test_quadrotor_takes_off_and_holds_the_offboard_attitude():
     with Pair("quad_x_ppc.toml") as pair:
         gcs = pair.connect()
-        pos = wait_for(gcs, "LOCAL_POSITION_NED", 3.0)
+        # LOCAL_POSITION_NED streams once the estimate is valid: PX4's GNSS check, EKF2_REQ_GPS_H = 10 s
+        pos = wait_for(gcs, "LOCAL_POSITION_NED", 40.0)  # 10 s of simulated time; more wall time under load
         assert pos is not None and abs(pos.z) < 1e-6  # on the ground
         assert wait_for(gcs, "EXTENDED_SYS_STATE", 3.0).landed_state == M.MAV_LANDED_STATE_ON_GROUND
         assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)[0].result == M.MAV_RESULT_ACCEPTED
