@@ -66,7 +66,7 @@ def test_gnss_and_baro_arrive_at_their_rates_in_the_state_datagram(quad):
     every_baro = round(s.run.control_rate_hz / s.sitl.baro_rate_hz)
     assert [k for k, _ in of_kind(quad, "HIL_GPS")] == list(range(0, 400, every_gps))
     assert [k for k, _ in of_kind(quad, "HIL_SENSOR")] == list(range(0, 400, every_baro))
-    for k, msgs in quad:  # always beside the state it samples
+    for _k, msgs in quad:  # always beside the state it samples
         assert {"ATTITUDE", "SYSTEM_TIME", "LOCAL_POSITION_NED"} <= {m.get_type() for m in msgs}
 
 
