@@ -46,7 +46,7 @@ from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
 from .config import AutopilotConfig
 from .handlers import PARAM_STREAM_BURST, PARAM_STREAM_HZ, Ground
-from .land_detector import LandDetectorParams
+from .land_detector import LandDetectorParams, landed_state
 from .mission_protocol import MissionServer
 from .mixer import QuadMixer, RigMixer
 from .navigator import NavigatorParams
@@ -853,6 +853,15 @@ class Vehicle:
             if origin is not None:
                 self.position_loop.nav.projection = origin
 
+    def _landed_state(self):
+        """MAV_LANDED_STATE: the land detector's, with the navigator's takeoff /
+        landing phase, while the position loop flies (PX4); otherwise (attitude
+        modes, the rig) the state-based guess of :func:`.telemetry.landed_state`."""
+        loop = self.position_loop
+        if loop is not None and self.armed and self._position_controlled():
+            return landed_state(loop.detected, loop.nav.phase)
+        return telemetry.landed_state(self.airframe, self.armed, self._local_position())
+
     def _home_position(self):
         """HOME_POSITION (the commander's: DO_SET_HOME moves it) once home has
         coordinates from the GNSS (PX4 sends none before); None until then, and for the rig."""
@@ -871,8 +880,7 @@ class Vehicle:
         if mid == MSG["SYS_STATUS"]:
             return self._sys_status()
         if mid == MSG["EXTENDED_SYS_STATE"]:
-            landed = telemetry.landed_state(self.airframe, self.armed, self._local_position())
-            return position_telemetry.extended_sys_state(landed)
+            return position_telemetry.extended_sys_state(self._landed_state())
         if mid == MSG["ATTITUDE"]:
             return telemetry.attitude(t, self.euler, self.body_rates)
         if mid == MSG["ATTITUDE_QUATERNION"]:
