@@ -64,7 +64,9 @@ def test_takeoff_to_mis_takeoff_alt_hold_land_and_auto_disarm():
     with Pair("quad_x_ppc.toml", speed=2.0) as pair:
         gcs = pair.connect()
         w = Watch(gcs)
-        assert w.pump(3.0, until=lambda w: w.z is not None) and abs(w.z) < 0.05  # on the ground
+        # LOCAL_POSITION_NED streams once the estimate is valid: PX4's GNSS check (EKF2_REQ_GPS_H, 10 s of
+        # simulated time, 5 s here; more wall time under load)
+        assert w.pump(30.0, until=lambda w: w.z is not None) and abs(w.z) < 0.05  # on the ground
         assert one_ack(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
         assert one_ack(gcs, M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == M.MAV_RESULT_ACCEPTED
         assert w.pump(30.0, until=lambda w: w.mode == HOLD), (w.z, w.texts)  # the takeoff done: HOLD
