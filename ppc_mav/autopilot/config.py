@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from sitl.dynamics.quadrotor import QuadrotorParams
+from sitl.geo import PX4_HOME_ALT_M, MapProjection
+from sitl.gnss import BaroParams, GnssParams
 
 
 def _positive(name, value):
@@ -65,7 +67,17 @@ class TelemetryRates:
     )
     attitude_quaternion: float = 50.0
     attitude_target: float = 10.0
-    local_position_ned: float = 30.0
+    local_position_ned: float = field(
+        default=30.0, metadata={"doc": "LOCAL_POSITION_NED, once the horizontal position is valid (PX4 onboard: 30 Hz)"}
+    )
+    global_position_int: float = field(
+        default=5.0, metadata={"doc": "GLOBAL_POSITION_INT, once the global position is valid (PX4 normal link: 5 Hz)"}
+    )
+    gps_raw_int: float = field(default=1.0, metadata={"doc": "GPS_RAW_INT, with a GNSS (PX4 normal link: 1 Hz)"})
+    home_position: float = field(default=0.5, metadata={"doc": "HOME_POSITION, once home is set (PX4: 0.5 Hz)"})
+    battery_status: float = field(default=0.5, metadata={"doc": "BATTERY_STATUS (PX4: 0.5 Hz)"})
+    vfr_hud: float = field(default=4.0, metadata={"doc": "VFR_HUD (PX4 normal link: 4 Hz)"})
+    altitude: float = field(default=1.0, metadata={"doc": "ALTITUDE (PX4 normal link: 1 Hz)"})
     actuator_output_status: float = 10.0
     internals: float = field(default=50.0, metadata={"doc": "DEBUG_FLOAT_ARRAY 'PPC'"})
     headlines: float = field(default=10.0, metadata={"doc": "the NAMED_VALUE_FLOAT headline values"})
@@ -261,6 +273,25 @@ class SitlConfig:
     initial_position_ned_m: tuple[float, float, float] = field(
         default=(0.0, 0.0, 0.0), metadata={"doc": "quadrotor start position; z = 0 is on the ground"}
     )
+    home: MapProjection = field(
+        default_factory=MapProjection,
+        metadata={
+            "doc": "where the quadrotor's NED origin is on the Earth: lat0_deg, lon0_deg (deg), alt0_m (m AMSL); PX4 SITL's default home (PX4_HOME_LAT/LON/ALT: 47.397742, 8.545594, 488 m)"
+        },
+    )
+    gnss: GnssParams = field(
+        default_factory=GnssParams,
+        metadata={
+            "doc": "the quadrotor's GNSS receiver (sitl/gnss.py): rate_hz, satellites, horizontal/vertical/velocity noise std, time_to_fix_s, hdop, vdop, seed; its home is [sitl.home]. Sent as HIL_GPS; the rig has none"
+        },
+    )
+    baro: BaroParams = field(
+        default_factory=BaroParams,
+        metadata={
+            "doc": "the quadrotor's barometer (ISA, sitl/gnss.py): noise_std_m, bias_m, seed; its home altitude is [sitl.home] alt0_m. Sent as HIL_SENSOR; the rig has none"
+        },
+    )
+    baro_rate_hz: float = field(default=50.0, metadata={"doc": "rate of the barometer samples (HIL_SENSOR), Hz"})
     wind: str = field(
         default="none",
         metadata={"doc": "torque disturbance on the quadrotor: none, or a sitl.wind.WIND name with [sitl.wind_params]"},
@@ -301,3 +332,11 @@ class SitlConfig:
             )
         _positive("quiet_timeout_s", self.quiet_timeout_s)
         _at_most("quiet_timeout_s", self.quiet_timeout_s, 3600.0, " s")
+        # one home: the receiver's and the barometer's come from [sitl.home]
+        if self.gnss.home != MapProjection():
+            raise ValueError("gnss.home: the GNSS's home is [sitl.home] (lat0_deg, lon0_deg, alt0_m)")
+        if self.baro.home_alt_m != PX4_HOME_ALT_M:
+            raise ValueError("baro.home_alt_m: the barometer's home altitude is [sitl.home] alt0_m")
+        _at_most("gnss.rate_hz", self.gnss.rate_hz, MAX_STREAM_HZ, " Hz")
+        _positive("baro_rate_hz", self.baro_rate_hz)
+        _at_most("baro_rate_hz", self.baro_rate_hz, MAX_STREAM_HZ, " Hz")

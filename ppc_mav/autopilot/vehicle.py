@@ -40,19 +40,22 @@ from sitl.frames import (
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
-from ..mavlink.wire import TRUTH_COMPONENT
+from ..mavlink.wire import HIL_GPS, HIL_SENSOR, TRUTH_COMPONENT
 from . import ctrlparams, handlers, modes, position_loop, position_telemetry, telemetry
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
 from .config import AutopilotConfig
 from .handlers import PARAM_STREAM_BURST, PARAM_STREAM_HZ, Ground
-from .land_detector import LandDetectorParams
+from .land_detector import LandDetectorParams, landed_state
 from .mission_protocol import MissionServer
 from .mixer import QuadMixer, RigMixer
 from .navigator import NavigatorParams
 from .params import INT32, REAL32, ParamSpec, ParamTable
 from .posctl import PositionControlParams
 from .position_loop import PositionLoop
+from .position_state import STREAMS as POSITION_STREAMS
+from .position_state import PositionState
+from .position_state import default_intervals as position_intervals
 from .reference import POSITION, AttitudeReference
 from .telemetry import MSG, Schedule, default_intervals, statustext_chunks
 from .topics import ArmingChange, MavlinkLog, ModeChange, PreflightState, VehicleLocalPosition
@@ -76,6 +79,9 @@ SIGNING_LABEL = {
     "malformed": "malformed",
     "empty": "empty",
 }
+
+
+POSITION_STREAMS_IDS = frozenset(POSITION_STREAMS.values())
 
 
 class Vehicle:
@@ -119,6 +125,8 @@ class Vehicle:
         self.commander = Commander(
             self.params, self.airframe, cfg.setpoint_min_rate_hz, cfg.offboard_stream_s, self.counters
         )
+        self._boot_home = self.commander.home  # until the GNSS gives the real one
+        self._estimated_home = None  # the estimator's last home (coordinates from the GNSS), None before
         self.position_loop = PositionLoop(*self._mc_defaults, self.commander.home) if quad else None
         self.mission = MissionServer()
         self.mission.link = "gcs"  # where its unprompted messages (request retries) go: the last asker
@@ -129,7 +137,12 @@ class Vehicle:
         self.outputs = np.zeros(self.mixer.outputs)
         self.position = np.zeros(3)
         self.velocity = np.zeros(3)
-        self.schedule = Schedule(default_intervals(cfg.rates, has_position=self.airframe == "quadrotor"))
+        has_position = self.airframe == "quadrotor"
+        #: GNSS, baro, the estimate, home and the battery (the rig has none of them)
+        self.position_state = PositionState(has_position)
+        self.schedule = Schedule(
+            default_intervals(cfg.rates, has_position=has_position) | position_intervals(cfg.rates, has_position)
+        )
         self.reference = AttitudeReference(scenario.reference, cfg.ref_filter_rad_s)
         self.outgoing: list[tuple[str, bytes]] = []
         # vehicle state
@@ -371,7 +384,7 @@ class Vehicle:
             return self._autopilot_version()
         if mid == M.MAVLINK_MSG_ID_HOME_POSITION:
             return self._home_position()
-        if mid in MSG.values() and self.t is not None:
+        if (mid in MSG.values() or mid in POSITION_STREAMS.values()) and self.t is not None:
             return self._stream_message(mid)
         return None
 
@@ -428,6 +441,7 @@ class Vehicle:
                 self.commander.cancel_arming()
                 return f"PreArm: {exc}"[:50]
             self.reference.start(self.euler[2])
+            self._take_home(self.position_state.arm())  # PX4: home where the vehicle arms
             if self.position_loop is not None:
                 self.position_loop.reset()
                 self.next_position_t = 0.0
@@ -473,14 +487,9 @@ class Vehicle:
         first. Built once per state, when first asked for."""
         if self.sim_position_states == 0 or self.t is None:
             return None
-        if self._lpos is None or self._lpos.timestamp_s != self.t:
-            self._lpos = VehicleLocalPosition(
-                self.t,
-                tuple(self.position.tolist()),
-                tuple(self.velocity.tolist()),
-                heading_rad=wrap_pi(float(self.euler[2])),
-            )
-        return self._lpos
+        # the estimator's record: the same state, with PX4's validity flags
+        # (xy only once the GNSS has passed its checks, z from the first baro sample)
+        return self.position_state.estimator.local
 
     def _still(self) -> VehicleLocalPosition:
         """At the origin, at rest: before the SITL has sent a position."""
@@ -572,6 +581,8 @@ class Vehicle:
         elif not armed:
             att.u = np.zeros(3)
             self.outputs = np.zeros(self.mixer.outputs)
+        if self.position_state.battery is not None:
+            self.position_state.on_step(t, self.outputs, armed)
         if (
             self.mission._upload is not None
         ):  # (.uploading, inlined on the hot path) an item request unanswered: asked again, or the upload given up
@@ -623,7 +634,8 @@ class Vehicle:
             return
         if others:
             self._sim_messages(others)
-        att = stamp = None
+        att = stamp = local = None
+        sensors = []
         for f in frames:
             kind = f.msgid
             if kind == ATTITUDE:
@@ -632,8 +644,11 @@ class Vehicle:
                 stamp = f.fields[0]  # time_unix_usec
             elif kind == LOCAL_POSITION_NED:
                 self.sim_position_states += 1
+                local = f.fields
                 self.position = np.array(f.fields[1:4])
                 self.velocity = np.array(f.fields[4:7])
+            elif kind == HIL_GPS or kind == HIL_SENSOR:
+                sensors.append(f)
         if att is None or stamp is None:
             self.counters["sim_rejected:incomplete"] += 1
             return
@@ -665,6 +680,13 @@ class Vehicle:
                 self.counters["sim_rejected:old"] += 1
                 return
             self._new_sim_session()
+        if local is not None:  # the estimate first: a fix is taken where this state is
+            ps = self.position_state
+            ps.on_state(stamp * 1e-6, local[1:4], local[4:7], wrap_pi(values[2]))
+            if sensors:
+                for f in sensors:
+                    ps.on_sensor_frame(stamp * 1e-6, f.msgid, f.fields)
+                self._take_home(ps.home)
         self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
         controls = np.asarray(self.outputs, dtype=float).tolist()
         controls += [0.0] * (16 - len(controls))
@@ -690,6 +712,9 @@ class Vehicle:
         self._last_warning.clear()
         self.sim_fault = None
         self.sim_position_states = 0
+        self.position_state.reset()
+        self.commander.home = self._boot_home
+        self._estimated_home = None
         self.schedule.due = dict.fromkeys(self.schedule.due, 0.0)
         self.schedule._update_next()
         self.statustext(M.MAV_SEVERITY_CRITICAL, "SITL restarted: new session, disarmed")
@@ -804,14 +829,48 @@ class Vehicle:
 
     def _sys_status(self):
         prearm_ok = self.prearm_failure() is None
+        ps = self.position_state
         return telemetry.sys_status(
-            self._state_ok(), prearm_ok, self.attitude.degraded, self.armed, self.codec.rejected
+            self._state_ok(),
+            prearm_ok,
+            self.attitude.degraded,
+            self.armed,
+            self.codec.rejected,
+            ps.sys_status_sensors(),
+            ps.sys_status_battery(),
         )
 
     def _autopilot_version(self):
         return telemetry.autopilot_version(self.sysid)
 
+    def _take_home(self, home) -> None:
+        """The estimator's home (set at the first valid global position and at
+        arming) becomes the commander's and the navigator's (where RTL
+        returns); the local frame's learnt place on the Earth becomes the
+        navigator's projection (mission and reposition coordinates)."""
+        if home is None or home is self._estimated_home:
+            return
+        self._estimated_home = self.commander.home = home
+        if self.position_loop is not None:
+            self.position_loop.nav.home = home
+            origin = self.position_state.estimator.origin
+            if origin is not None:
+                self.position_loop.nav.projection = origin
+
+    def _landed_state(self):
+        """MAV_LANDED_STATE: the land detector's, with the navigator's takeoff /
+        landing phase, while the position loop flies (PX4); otherwise (attitude
+        modes, the rig) the state-based guess of :func:`.telemetry.landed_state`."""
+        loop = self.position_loop
+        if loop is not None and self.armed and self._position_controlled():
+            return landed_state(loop.detected, loop.nav.phase)
+        return telemetry.landed_state(self.airframe, self.armed, self._local_position())
+
     def _home_position(self):
+        """HOME_POSITION (the commander's: DO_SET_HOME moves it) once home has
+        coordinates from the GNSS (PX4 sends none before); None until then, and for the rig."""
+        if self._estimated_home is None:
+            return None
         return position_telemetry.home_position(self.commander.home, self.t or 0.0)
 
     def _local_position(self) -> VehicleLocalPosition:
@@ -825,8 +884,7 @@ class Vehicle:
         if mid == MSG["SYS_STATUS"]:
             return self._sys_status()
         if mid == MSG["EXTENDED_SYS_STATE"]:
-            landed = telemetry.landed_state(self.airframe, self.armed, self._local_position())
-            return position_telemetry.extended_sys_state(landed)
+            return position_telemetry.extended_sys_state(self._landed_state())
         if mid == MSG["ATTITUDE"]:
             return telemetry.attitude(t, self.euler, self.body_rates)
         if mid == MSG["ATTITUDE_QUATERNION"]:
@@ -838,8 +896,8 @@ class Vehicle:
             )
         if mid == MSG["ACTUATOR_OUTPUT_STATUS"]:
             return telemetry.actuator_output_status(t, self.outputs)
-        if mid == MSG["LOCAL_POSITION_NED"]:
-            return position_telemetry.local_position_ned(self._local_position())
+        if mid in POSITION_STREAMS_IDS:  # LOCAL_POSITION_NED too: only once the estimate is valid
+            return self.position_state.message(mid, t, self._thrust() if self.armed else 0.0)
         if mid == MSG["DEBUG_FLOAT_ARRAY"]:
             diag = self.attitude.diag if self.armed else None
             return telemetry.internals(t, self.euler, self.euler_rates, self.ref, self.attitude.u, diag)
