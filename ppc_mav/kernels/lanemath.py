@@ -78,46 +78,19 @@ def vexp(x):
     kf = xc * _INV_LN2 + _MAGIC
     n = kf - _MAGIC  # round(x / ln 2), exactly
     r = (xc - n * _LN2_HI) - n * _LN2_LO  # |r| <= ln2 / 2
-    p = 1.0 + r * (
-        1.0
-        + r
-        * (
-            0.5
-            + r
-            * (
-                1.6666666666666666e-01
-                + r
-                * (
-                    4.1666666666666664e-02
-                    + r
-                    * (
-                        8.3333333333333332e-03
-                        + r
-                        * (
-                            1.3888888888888889e-03
-                            + r
-                            * (
-                                1.9841269841269841e-04
-                                + r
-                                * (
-                                    2.4801587301587302e-05
-                                    + r
-                                    * (
-                                        2.7557319223985893e-06
-                                        + r
-                                        * (
-                                            2.7557319223985888e-07
-                                            + r * (2.5052108385441720e-08 + r * 2.0876756987868100e-09)
-                                        )
-                                    )
-                                )
-                            )
-                        )
-                    )
-                )
-            )
-        )
-    )
+    # 1 + r + r^2/2 + r^3 T(r): Horner for the three leading terms (they set the
+    # rounding), Estrin's scheme for the tail T, so the dependency chain is five
+    # multiply-adds deep instead of twelve and the loop over lanes is not
+    # latency-bound
+    r2 = r * r
+    r4 = r2 * r2
+    t01 = 1.6666666666666666e-01 + r * 4.1666666666666664e-02
+    t23 = 8.3333333333333332e-03 + r * 1.3888888888888889e-03
+    t45 = 1.9841269841269841e-04 + r * 2.4801587301587302e-05
+    t67 = 2.7557319223985893e-06 + r * 2.7557319223985888e-07
+    t89 = 2.5052108385441720e-08 + r * 2.0876756987868100e-09
+    tail = (t01 + r2 * t23) + r4 * ((t45 + r2 * t67) + r4 * t89)
+    p = 1.0 + r * (1.0 + r * (0.5 + r * tail))
     y = p * _i2f((_f2i(kf) - _MAGIC_BITS + 1023) << 52)
     y = 0.0 if x < _EXP_LO else y
     return x if x != x else y  # noqa: PLR0124 - NaN test that vectorises
@@ -171,27 +144,24 @@ def vpow(x, a):
     return 0.0 if x == 0.0 else y
 
 
+# 1/k! for k = 4 .. 18, the tail of expm1's series (numba reads them as constants)
+_F4, _F5, _F6, _F7, _F8, _F9, _F10, _F11, _F12, _F13, _F14, _F15, _F16, _F17, _F18 = (
+    1.0 / math.factorial(k) for k in range(4, 19)
+)
+
+
 @_inline
 def vexpm1_small(y):
-    """``exp(y) - 1`` for ``|y| <= 1``, by the nested Taylor series (18 terms)."""
-    p = 1.0 + y * (1.0 / 18.0)
-    p = 1.0 + y * (1.0 / 17.0) * p
-    p = 1.0 + y * (1.0 / 16.0) * p
-    p = 1.0 + y * (1.0 / 15.0) * p
-    p = 1.0 + y * (1.0 / 14.0) * p
-    p = 1.0 + y * (1.0 / 13.0) * p
-    p = 1.0 + y * (1.0 / 12.0) * p
-    p = 1.0 + y * (1.0 / 11.0) * p
-    p = 1.0 + y * (1.0 / 10.0) * p
-    p = 1.0 + y * (1.0 / 9.0) * p
-    p = 1.0 + y * (1.0 / 8.0) * p
-    p = 1.0 + y * (1.0 / 7.0) * p
-    p = 1.0 + y * (1.0 / 6.0) * p
-    p = 1.0 + y * (1.0 / 5.0) * p
-    p = 1.0 + y * (1.0 / 4.0) * p
-    p = 1.0 + y * (1.0 / 3.0) * p
-    p = 1.0 + y * 0.5 * p
-    return y * p
+    """``exp(y) - 1`` for ``|y| <= 1``: the Taylor series to y^18, the three
+    leading terms by Horner's rule and the tail by Estrin's scheme (a short
+    dependency chain, as in :func:`vexp`)."""
+    y2 = y * y
+    y4 = y2 * y2
+    y8 = y4 * y4
+    d0 = ((_F4 + y * _F5) + y2 * (_F6 + y * _F7)) + y4 * ((_F8 + y * _F9) + y2 * (_F10 + y * _F11))
+    d1 = ((_F12 + y * _F13) + y2 * (_F14 + y * _F15)) + y4 * ((_F16 + y * _F17) + y2 * _F18)
+    tail = d0 + y8 * d1
+    return y * (1.0 + y * (0.5 + y * (1.6666666666666666e-01 + y * tail)))
 
 
 @_inline

@@ -35,23 +35,33 @@ from . import law
 from . import parallel_kernel as _parallel
 from . import prange as _prange
 from .lanemath import vexp, vtanh
-from .layout import AXIS, SCALAR
+from .layout import AXIS, MA, MS, SCALAR
 
 LANES = 64  #: vehicles per block at most: enough for LLVM's vector loops (4 doubles x 4 interleaved)
+#: The block widths the kernel is compiled for. The width is a constant of each
+#: compilation (:func:`lane_tag`), so every loop over the lanes has a trip count
+#: LLVM knows: the loops vectorise without run-time checks and remainders, and
+#: a one-lane block has no loops at all. Measured side by side with a width
+#: read at run time (the kernel before this change), one compiled vehicle
+#: flies several times faster and a block of 64 about twice as fast.
+WIDTHS = (1, 16, LANES)
 
 
 def block_width(n: int, threads: int) -> int:
-    """Vehicles per block for a batch of ``n`` on ``threads`` cores: as wide
-    as ``LANES`` when there are vehicles enough to keep every core busy,
-    narrower when there are not. A vehicle's results do not depend on it."""
-    return max(1, min(LANES, -(-n // max(1, threads))))
+    """Vehicles per block for a batch of ``n`` on ``threads`` cores: the
+    widest of :data:`WIDTHS` that still gives every core a block, one lane
+    when even 16 would not. A vehicle's results do not depend on it."""
+    share = -(-n // max(1, threads))
+    return max(w for w in WIDTHS if w <= max(1, share))
 
 
-# Columns of the per-vehicle metric accumulators.
-M_SAMPLES, M_VIOLATIONS, M_FIRST_VIOLATION, M_WINDOW, M_WINDOW_T0, M_WINDOW_T1, M_DIVERGED = range(7)
-M_SCALARS = 7
-A_MARGIN, A_SUM_E2, A_MAX_E, A_MAX_U, A_MAX_V, A_SATURATED, A_TV, A_LAST_U = range(8)
-A_COLUMNS = 8
+def lane_tag(width: int) -> tuple:
+    """The argument that carries a block's width into the kernel as its type:
+    a tuple of ``width`` zeros, whose length numba knows at compile time
+    (one compilation per width of :data:`WIDTHS`)."""
+    if width not in WIDTHS:
+        raise ValueError(f"block width {width} is not one the kernel is compiled for ({WIDTHS})")
+    return (0,) * width
 
 
 @_kernel
@@ -82,12 +92,12 @@ def sine_tables(r_w, r_p, d_w, d_p, steps, dt, substeps, rsn, rcs, dsn):
 
 
 @_kernel
-def _disturbance(k, sub, stage, t, d_off, harmonics, g, dsn, out):
+def _disturbance(k, sub, stage, t, d_off, harmonics, g, dsn, out, tag):
     """The disturbance of every lane at a stage time, into ``out[axis, lane]``:
     from the shared sine table when the block shares one (``g >= 0``), else
     each lane's own sines. ``harmonics``: amplitude, frequency, phase, each ``[axis, h, lane]``."""
     da, dw, dp = harmonics
-    nb = out.shape[1]
+    nb = len(tag)
     for a in range(3):
         for b in range(nb):
             out[a, b] = d_off[a, b]
@@ -102,7 +112,7 @@ def _disturbance(k, sub, stage, t, d_off, harmonics, g, dsn, out):
 
 
 @_kernel
-def _reference(k, t, r_off, harmonics, g, tables, ref):
+def _reference(k, t, r_off, harmonics, g, tables, ref, tag):
     """y_d and its first two derivatives for every lane (``trajectories.SumOfSines.derivatives``),
     from the shared sine table when the block shares one (``g >= 0``).
     ``harmonics``: amplitude, frequency, phase ``[axis, h, lane]``; ``tables``:
@@ -110,7 +120,7 @@ def _reference(k, t, r_off, harmonics, g, tables, ref):
     ra, rw, rp = harmonics
     rsn, rcs = tables
     yd, yd1, yd2 = ref
-    nb = yd.shape[1]
+    nb = len(tag)
     for a in range(3):
         for b in range(nb):
             yd[a, b] = r_off[a, b]
@@ -157,11 +167,11 @@ def _shared_group(groups, idx, table_rows):
 
 
 @_kernel
-def _plant_rate(x, u, plant, d, out):
+def _plant_rate(x, u, plant, d, out, tag):
     """sitl.dynamics.paper_attitude.derivative, eq. (72), for every lane (its
     ``acceleration_axis``); ``plant``: the (gain, drift, gyro) rows ``[axis, lane]``."""
     pg, pd, py = plant
-    for b in range(x.shape[1]):
+    for b in range(len(tag)):
         r0, r1, r2 = x[3, b], x[4, b], x[5, b]
         out[0, b], out[1, b], out[2, b] = r0, r1, r2
         out[3, b] = law.acceleration_axis(pg[0, b], u[0, b], r1, r2, pd[0, b], r1, py[0, b], d[0, b])
@@ -170,33 +180,33 @@ def _plant_rate(x, u, plant, d, out):
 
 
 @_kernel
-def _rk4(x, u, h, plant, dist, slopes):
+def _rk4(x, u, h, plant, dist, slopes, tag):
     """sitl.integrators.rk4_step with the input held, every lane; ``d0, d1,
     d2`` (``dist``) the disturbance at the start, middle and end of the
     step; ``slopes``: the scratch ``(k1, k2, k3, k4, stage state)``."""
     d0, d1, d2 = dist
     k1, k2, k3, k4, tmp = slopes
-    nb = x.shape[1]
-    _plant_rate(x, u, plant, d0, k1)
+    nb = len(tag)
+    _plant_rate(x, u, plant, d0, k1, tag)
     for i in range(6):
         for b in range(nb):
             tmp[i, b] = x[i, b] + 0.5 * h * k1[i, b]
-    _plant_rate(tmp, u, plant, d1, k2)
+    _plant_rate(tmp, u, plant, d1, k2, tag)
     for i in range(6):
         for b in range(nb):
             tmp[i, b] = x[i, b] + 0.5 * h * k2[i, b]
-    _plant_rate(tmp, u, plant, d1, k3)
+    _plant_rate(tmp, u, plant, d1, k3, tag)
     for i in range(6):
         for b in range(nb):
             tmp[i, b] = x[i, b] + h * k3[i, b]
-    _plant_rate(tmp, u, plant, d2, k4)
+    _plant_rate(tmp, u, plant, d2, k4, tag)
     for i in range(6):
         for b in range(nb):
             x[i, b] = law.rk4_combine(x[i, b], h, k1[i, b], k2[i, b], k3[i, b], k4[i, b])
 
 
 @_kernel
-def _ppc(t, P, sc, grid, x, ref, obs, out, scratch):
+def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
     """One PPC update for every lane: the law of :mod:`ppc_mav.control.attitude_law`
     through :mod:`.law`, as :func:`.controller.ppc_step` calls it, with the lanes'
     elementary functions and two choices of evaluation order (module docstring).
@@ -215,7 +225,7 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch):
     xhat, xhr, W, Wr, gam, gamr, tprev = obs
     dh, v, u, z1, z2, w, lo, hi = out
     g0, g1, s, acc3, ratio = scratch
-    nb = x.shape[1]
+    nb = len(tag)
     L = c0.shape[0]
     # propagate the observer and gamma to t (PPCController.step); the
     # weights are propagated below, in the same pass that uses them
@@ -336,7 +346,7 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch):
 
 
 @_kernel
-def _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metrics):
+def _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metrics):
     """Fly block ``blk`` of :func:`fly`'s vehicles; arguments as there."""
     Pall, SCall, C0, C1, X0 = vehicles
     r_a, r_w, r_p, rgrp, rsn, rcs = reference
@@ -345,8 +355,8 @@ def _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metr
     oy, oyd, ov, ou, oz, odh, own, odt, orec = record
     mf, ma = metrics
     n = X0.shape[0]
-    nb = min(width, n)
-    i0 = blk * width
+    nb = len(tag)  # the block's width, a constant of this compilation (lane_tag)
+    i0 = blk * nb
     real = min(nb, n - i0)
     idx = np.empty(nb, dtype=np.int64)
     for b in range(nb):
@@ -399,16 +409,17 @@ def _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metr
     live = np.zeros(nb)  # 1.0 while the lane's vehicle flies; spare lanes of a short block never count
     live[:real] = 1.0
     check = np.zeros(nb)
-    mS = np.empty((M_SCALARS, nb))
-    mA = np.empty((A_COLUMNS, 3, nb))
+    mS = np.empty((mf.shape[1], nb))
+    mA = np.empty((ma.shape[2], 3, nb))
     for b in range(nb):
         i = idx[b]
-        for c in range(M_SCALARS):
+        for c in range(mf.shape[1]):
             mS[c, b] = mf[i, c]
         for a in range(3):
-            for c in range(A_COLUMNS):
+            for c in range(ma.shape[2]):
                 mA[c, a, b] = ma[i, a, c]
     plant = (P[AXIS.p_gain], P[AXIS.p_drift], P[AXIS.p_gyro])
+    r_off, d_off = P[AXIS.r_off], P[AXIS.d_off]
     dharm, dist, slopes = (da, dw, dp), (d0, d1, d2), (k1, k2, k3, k4, tmp)
     record = oy.shape[1] > 0
     every_dt = every * dt
@@ -416,8 +427,8 @@ def _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metr
     j = 0
     for k in range(steps + 1):
         t = k * dt
-        _reference(k, t, P[AXIS.r_off], (ra, rw, rp), rg, (rsn, rcs), ref)
-        _ppc(t, P, sc, grid, x, ref, obs, law_out, law_scratch)
+        _reference(k, t, r_off, (ra, rw, rp), rg, (rsn, rcs), ref, tag)
+        _ppc(t, P, sc, grid, x, ref, obs, law_out, law_scratch, tag)
         # retire a lane whose command or state is not finite (x - x is NaN
         # exactly for NaN and infinity, so one vector loop finds them); the
         # commanded v too: under saturation it can be infinite while u is not
@@ -430,13 +441,13 @@ def _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metr
             if live[b] > 0.0 and check[b] != 0.0:
                 live[b] = 0.0
                 orec[i0 + b] = j
-                mS[M_DIVERGED, b] = t
+                mS[MS.diverged, b] = t
         if k % every == 0:
             t_rec = j * every_dt
-            _metrics(t_rec, t_rec >= transient, live, x, yd, z1, u, v, sc, mS, mA)
+            _metrics(t_rec, t_rec >= transient, live, x, yd, z1, u, v, sc, mS, mA, tag)
             if record:
-                _disturbance(k, 0, 0, t, P[AXIS.d_off], dharm, dg, dsn, d0)
-                _plant_rate(x, u, plant, d0, k1)
+                _disturbance(k, 0, 0, t, d_off, dharm, dg, dsn, d0, tag)
+                _plant_rate(x, u, plant, d0, k1, tag)
             for b in range(real):
                 if live[b] == 0.0:
                     continue
@@ -464,59 +475,60 @@ def _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metr
             break
         for sub in range(substeps):
             ts = t + sub * hstep
-            _disturbance(k, sub, 0, ts, P[AXIS.d_off], dharm, dg, dsn, d0)
-            _disturbance(k, sub, 1, ts + 0.5 * hstep, P[AXIS.d_off], dharm, dg, dsn, d1)
-            _disturbance(k, sub, 2, ts + hstep, P[AXIS.d_off], dharm, dg, dsn, d2)
-            _rk4(x, u, hstep, plant, dist, slopes)
+            _disturbance(k, sub, 0, ts, d_off, dharm, dg, dsn, d0, tag)
+            _disturbance(k, sub, 1, ts + 0.5 * hstep, d_off, dharm, dg, dsn, d1, tag)
+            _disturbance(k, sub, 2, ts + hstep, d_off, dharm, dg, dsn, d2, tag)
+            _rk4(x, u, hstep, plant, dist, slopes, tag)
     for b in range(real):
         if live[b] > 0.0:
             orec[i0 + b] = j
-        for c in range(M_SCALARS):
+        for c in range(mf.shape[1]):
             mf[i0 + b, c] = mS[c, b]
         for a in range(3):
-            for c in range(A_COLUMNS):
+            for c in range(ma.shape[2]):
                 ma[i0 + b, a, c] = mA[c, a, b]
 
 
 @_kernel
-def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA):
+def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA, tag):
     """Fold one recorded sample into every live lane's metrics, as
     ``analysis.metrics.compute_metrics`` reads a time series; lanes with
     ``live`` 0 keep theirs. ``mS[column, lane]``, ``mA[column, axis, lane]``."""
-    nb = live.size
+    nb = len(tag)
     for b in range(nb):
         lv = live[b] > 0.0
         viol = 0.0
         for a in range(3):
             viol = 1.0 if law.violates(z1[a, b]) else viol
-            mA[A_MARGIN, a, b] = min(mA[A_MARGIN, a, b], law.funnel_margin(z1[a, b])) if lv else mA[A_MARGIN, a, b]
-            mA[A_MAX_U, a, b] = max(mA[A_MAX_U, a, b], abs(u[a, b])) if lv else mA[A_MAX_U, a, b]
-            mA[A_MAX_V, a, b] = max(mA[A_MAX_V, a, b], abs(v[a, b])) if lv else mA[A_MAX_V, a, b]
+            mA[MA.margin, a, b] = min(mA[MA.margin, a, b], law.funnel_margin(z1[a, b])) if lv else mA[MA.margin, a, b]
+            mA[MA.max_u, a, b] = max(mA[MA.max_u, a, b], abs(u[a, b])) if lv else mA[MA.max_u, a, b]
+            mA[MA.max_v, a, b] = max(mA[MA.max_v, a, b], abs(v[a, b])) if lv else mA[MA.max_v, a, b]
             sat = lv and sc[SCALAR.saturated, b] > 0.5 and law.at_bound(v[a, b], sc[SCALAR.bound, b])
-            mA[A_SATURATED, a, b] += 1.0 if sat else 0.0
-        mS[M_SAMPLES, b] += 1.0 if lv else 0.0
-        mS[M_VIOLATIONS, b] += viol if lv else 0.0
-        first = mS[M_FIRST_VIOLATION, b]
-        mS[M_FIRST_VIOLATION, b] = t if (lv and viol > 0.0 and first != first) else first  # noqa: PLR0124
+            mA[MA.saturated, a, b] += 1.0 if sat else 0.0
+        mS[MS.samples, b] += 1.0 if lv else 0.0
+        mS[MS.violations, b] += viol if lv else 0.0
+        first = mS[MS.first_violation, b]
+        mS[MS.first_violation, b] = t if (lv and viol > 0.0 and first != first) else first  # noqa: PLR0124
     if not in_window:
         return
     for b in range(nb):
         lv = live[b] > 0.0
-        n = mS[M_WINDOW, b] + (1.0 if lv else 0.0)
-        mS[M_WINDOW_T0, b] = t if (lv and n == 1.0) else mS[M_WINDOW_T0, b]
-        mS[M_WINDOW_T1, b] = t if lv else mS[M_WINDOW_T1, b]
+        n = mS[MS.window, b] + (1.0 if lv else 0.0)
+        mS[MS.window_t0, b] = t if (lv and n == 1.0) else mS[MS.window_t0, b]
+        mS[MS.window_t1, b] = t if lv else mS[MS.window_t1, b]
         for a in range(3):
             e = x[a, b] - yd[a, b]
-            mA[A_SUM_E2, a, b] += e * e if lv else 0.0
-            mA[A_MAX_E, a, b] = max(mA[A_MAX_E, a, b], abs(e)) if lv else mA[A_MAX_E, a, b]
-            mA[A_TV, a, b] += law.variation(u[a, b], mA[A_LAST_U, a, b]) if (lv and n > 1.0) else 0.0
-            mA[A_LAST_U, a, b] = u[a, b] if lv else mA[A_LAST_U, a, b]
-        mS[M_WINDOW, b] = n
+            mA[MA.sum_e2, a, b] += e * e if lv else 0.0
+            mA[MA.max_e, a, b] = max(mA[MA.max_e, a, b], abs(e)) if lv else mA[MA.max_e, a, b]
+            mA[MA.tv, a, b] += law.variation(u[a, b], mA[MA.last_u, a, b]) if (lv and n > 1.0) else 0.0
+            mA[MA.last_u, a, b] = u[a, b] if lv else mA[MA.last_u, a, b]
+        mS[MS.window, b] = n
 
 
 @_parallel
-def fly(width, vehicles, reference, disturbance, clock, record, metrics):
-    """Fly every vehicle, ``width`` at a time, the blocks spread over the cores.
+def fly(tag, vehicles, reference, disturbance, clock, record, metrics):
+    """Fly every vehicle, ``len(tag)`` at a time (``tag``: :func:`lane_tag`),
+    the blocks spread over the cores.
 
     ``vehicles``: ``(P, sc, c0, c1, x0)`` per vehicle -- the ``AXIS`` rows
     ``P[i, row, axis]``, the ``SCALAR`` columns, the centre grid's axes, the
@@ -527,17 +539,17 @@ def fly(width, vehicles, reference, disturbance, clock, record, metrics):
     ``record``: the time series ``(y, yd, v, u, z, delta_hat, w_norm,
     delta_true, recorded)`` (empty second axis: none); ``metrics``: the
     accumulators ``(scalar, per axis)``."""
-    blocks = (vehicles[4].shape[0] + width - 1) // width
+    blocks = (vehicles[4].shape[0] + len(tag) - 1) // len(tag)
     for blk in _prange(blocks):
-        _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metrics)
+        _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metrics)
 
 
 @_kernel
-def fly_serial(width, vehicles, reference, disturbance, clock, record, metrics):
+def fly_serial(tag, vehicles, reference, disturbance, clock, record, metrics):
     """:func:`fly` on one thread, for a batch that is one block (one vehicle,
     a sweep worker's one thread): without numba's parallel pass, which costs
     40 % of :func:`fly`'s compile (CPU seconds, cold cache: 54 against 33 for
     paper Case 2) and nothing at run time for a single block."""
-    blocks = (vehicles[4].shape[0] + width - 1) // width
+    blocks = (vehicles[4].shape[0] + len(tag) - 1) // len(tag)
     for blk in range(blocks):
-        _fly_block(blk, width, vehicles, reference, disturbance, clock, record, metrics)
+        _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metrics)

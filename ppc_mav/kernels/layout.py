@@ -71,6 +71,46 @@ OUT_ROWS = ("e", "lower", "upper", "z1", "z2", "nan_1", "delta_hat", "nan_2", "w
 OUT = _index("OutRow", OUT_ROWS)
 
 
+#: The metrics the batch kernel folds as it flies, per vehicle (``mf[vehicle, column]``),
+#: each with the value it starts from: samples folded, violations of |z1| < 1 and the
+#: time of the first, samples in the metrics window and its first and last time, the
+#: time the vehicle diverged (NaN: never). ``analysis.metrics.compute_metrics`` takes
+#: the same quantities from a recorded time series.
+METRIC_SCALARS = {
+    "samples": 0.0,
+    "violations": 0.0,
+    "first_violation": float("nan"),
+    "window": 0.0,
+    "window_t0": float("nan"),
+    "window_t1": float("nan"),
+    "diverged": float("nan"),
+}
+MS = _index("MetricScalar", tuple(METRIC_SCALARS))
+
+#: Per axis (``ma[vehicle, axis, column]``): the least funnel margin, the windowed sum of
+#: squared errors and largest error, the largest |u| and |v|, samples at the saturation
+#: bound, the windowed total variation of u and the last u it was taken from.
+METRIC_AXIS = {
+    "margin": float("inf"),
+    "sum_e2": 0.0,
+    "max_e": 0.0,
+    "max_u": 0.0,
+    "max_v": 0.0,
+    "saturated": 0.0,
+    "tv": 0.0,
+    "last_u": float("nan"),
+}
+MA = _index("MetricAxis", tuple(METRIC_AXIS))
+
+
+def metric_accumulators(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The accumulators of :data:`METRIC_SCALARS` ``(n, columns)`` and
+    :data:`METRIC_AXIS` ``(n, 3, columns)`` at their starting values."""
+    mf = np.tile(np.array(list(METRIC_SCALARS.values())), (n, 1))
+    ma = np.tile(np.array(list(METRIC_AXIS.values())), (n, 3, 1))
+    return mf, ma
+
+
 def state_offsets(k):
     """Where each slot of the single-vehicle controller's state buffer starts,
     for ``k`` neurons per axis, and its length: the funnel's start ``t0``, the

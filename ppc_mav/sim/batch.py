@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from ..analysis.metrics import compute_metrics
-from ..kernels import lanes
+from ..kernels.layout import MA, MS
 from . import compiled
 from .closed_loop import axis_names, simulate
 
@@ -80,31 +80,31 @@ def kernel_rows(scenarios, out) -> list[dict]:
     names = axis_names(3)
     rows = []
     for i, s in enumerate(scenarios):
-        diverged = _num(mf[i, lanes.M_DIVERGED])
-        samples, window = mf[i, lanes.M_SAMPLES], mf[i, lanes.M_WINDOW]
+        diverged = _num(mf[i, MS.diverged])
+        samples, window = mf[i, MS.samples], mf[i, MS.window]
         if samples < 2:
             row = _diverged_row(names, diverged)
         else:
             # a run that diverged before its window has whole-run metrics but no windowed ones,
             # as compute_metrics gives it
             gone = np.full(3, np.nan) if window < 2 else None
-            seconds = mf[i, lanes.M_WINDOW_T1] - mf[i, lanes.M_WINDOW_T0]
+            seconds = mf[i, MS.window_t1] - mf[i, MS.window_t0]
             a = ma[i]
             sat = s.controller_params.saturation.enabled
             row = {
-                "funnel_held": bool(mf[i, lanes.M_VIOLATIONS] == 0),
+                "funnel_held": bool(mf[i, MS.violations] == 0),
                 "diverged": diverged is not None,
-                "min_funnel_margin": _num(a[:, lanes.A_MARGIN].min()),
-                "first_violation_s": _num(mf[i, lanes.M_FIRST_VIOLATION]),
-                "violation_fraction": float(mf[i, lanes.M_VIOLATIONS] / samples),
-                "saturation_fraction": float(a[:, lanes.A_SATURATED].sum() / (3 * samples)) if sat else 0.0,
+                "min_funnel_margin": _num(a[:, MA.margin].min()),
+                "first_violation_s": _num(mf[i, MS.first_violation]),
+                "violation_fraction": float(mf[i, MS.violations] / samples),
+                "saturation_fraction": float(a[:, MA.saturated].sum() / (3 * samples)) if sat else 0.0,
             }
             per_axis = {
-                "rms_error_rad": gone if gone is not None else np.sqrt(a[:, lanes.A_SUM_E2] / window),
-                "max_abs_error_rad": gone if gone is not None else a[:, lanes.A_MAX_E],
-                "max_abs_u": a[:, lanes.A_MAX_U],
-                "input_total_variation_per_s": gone if gone is not None else a[:, lanes.A_TV] / seconds,
-                "min_funnel_margin_per_axis": a[:, lanes.A_MARGIN],
+                "rms_error_rad": gone if gone is not None else np.sqrt(a[:, MA.sum_e2] / window),
+                "max_abs_error_rad": gone if gone is not None else a[:, MA.max_e],
+                "max_abs_u": a[:, MA.max_u],
+                "input_total_variation_per_s": gone if gone is not None else a[:, MA.tv] / seconds,
+                "min_funnel_margin_per_axis": a[:, MA.margin],
             }
             for key in PER_AXIS_KEYS:
                 for axis, value in zip(names, per_axis[key]):

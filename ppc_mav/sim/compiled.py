@@ -32,7 +32,7 @@ from .. import kernels
 from ..control import funnel
 from ..control.observer import rbf_centres
 from ..kernels import NotCompilable, available
-from ..kernels.layout import AXIS_ROWS, axis_rows, scalar_row
+from ..kernels.layout import AXIS_ROWS, axis_rows, metric_accumulators, scalar_row
 from ..trajectories import Hold, SumOfSines
 
 __all__ = ["NotCompilable", "Packed", "available", "empty_record", "pack", "run"]
@@ -210,11 +210,7 @@ def run(
         rcs,
         dsn,
     )
-    mf = np.zeros((n, lanes.M_SCALARS))
-    mf[:, [lanes.M_FIRST_VIOLATION, lanes.M_WINDOW_T0, lanes.M_WINDOW_T1, lanes.M_DIVERGED]] = np.nan
-    ma = np.zeros((n, 3, lanes.A_COLUMNS))
-    ma[:, :, lanes.A_MARGIN] = np.inf
-    ma[:, :, lanes.A_LAST_U] = np.nan
+    mf, ma = metric_accumulators(n)
     record_arrays = tuple(
         out[key] for key in ("y", "yd", "v", "u", "z", "delta_hat", "w_norm", "delta_true", "recorded")
     )
@@ -223,7 +219,7 @@ def run(
     # one block, or one thread to run the blocks on: the kernel without the parallel pass
     fly = lanes.fly if (n > width and threads > 1) else lanes.fly_serial
     fly(
-        width,
+        lanes.lane_tag(width),
         (P, a["scalars"], c0, c1, a["x0"]),
         (a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs),
         (a["d_a"], a["d_w"], a["d_p"], d_group, dsn),
