@@ -194,3 +194,40 @@ def test_a_run_that_diverges_before_its_window_gives_the_same_row_in_both_engine
         else:
             assert got == pytest.approx(want, rel=1e-6), key
     assert folded["rms_error_rad.roll"] is None and folded["min_funnel_margin"] is not None
+
+
+def test_the_separable_gaussians_are_the_references_to_rounding():
+    """law.rbf_factor, the kernels' one form of eq. (11): a neuron's Gaussian
+    as the product of one factor per input, against observer.rbf's
+    exp(-|varsigma - c|^2 / b^2). exp(A) is conditioned by |A|: an exponent
+    that moves by one ulp moves the result by about |A| ulp, so the two forms,
+    whose exponents round differently, agree to a relative error of a few
+    |A| eps; measured here at most 1.7 (1 + |A|) eps for libm's exp and the
+    lanes' vexp, bound at 4 (1 + |A|) eps."""
+    from ppc_mav.control.observer import rbf, rbf_centres
+    from ppc_mav.kernels import law
+
+    values = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])
+    centres = rbf_centres(values, 2)
+    vexp = lane_function("vexp")
+    for width in (0.7, 2.0, 5.0):
+        varsigma = RNG.uniform(-6.0, 6.0, size=(400, 1, 2))
+        want = rbf(varsigma, centres, width)[:, 0, :]
+        exponent = -np.sum((varsigma[:, 0, None, :] - centres) ** 2, axis=-1) / width**2
+        scale = -1.0 / (width * width)
+        f = law.rbf_factor.py_func
+        for ex in (np.exp, None):
+            if ex is None:  # the lanes' exp, applied to the same arguments
+                d0 = varsigma[:, 0, 0, None] - centres[:, 0]
+                d1 = varsigma[:, 0, 1, None] - centres[:, 1]
+                g = vexp(((d0 * d0) * scale).ravel()).reshape(d0.shape) * vexp(((d1 * d1) * scale).ravel()).reshape(
+                    d1.shape
+                )
+            else:
+                g = f(varsigma[:, 0, 0, None], centres[:, 0], scale, ex) * f(
+                    varsigma[:, 0, 1, None], centres[:, 1], scale, ex
+                )
+            tiny = want > 1e-290  # normal numbers: below, the results are subnormal or zero together
+            rel = np.abs(g - want)[tiny] / want[tiny] / np.finfo(float).eps
+            assert np.all(rel <= 4.0 * (1.0 + np.abs(exponent[tiny]))), (width, float(rel.max()))
+            assert np.any(rel > 0.0)  # the forms do round differently: the bound is what is tested

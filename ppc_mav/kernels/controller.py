@@ -25,6 +25,7 @@ from .layout import (
     OUT,
     OUT_ROWS,
     SCALAR,
+    SCALARS,
     axis_rows,
     scalar_row,
     state_offsets,
@@ -41,18 +42,21 @@ _Z, _DELTA_HAT, _W_NORM = (
 
 
 @scalar_kernel
-def ppc_step(P, sc, centres, state, t, x, ref, scratch, out):
+def ppc_step(P, sc, grid, state, t, x, ref, scratch, out):
     """One PPC update in place: ``PPCController.step`` for one vehicle.
 
     ``P[AXIS.row, axis]`` and ``sc[SCALAR.name]`` the parameters
-    (:mod:`.layout`), ``centres`` (K, 2) the RBF grid, ``state`` the buffer of
+    (:mod:`.layout`), ``grid`` (2, L) the values of the RBF centre grid on
+    each of its two inputs (the neurons are its L x L points, in
+    ``observer.rbf_centres``' order), ``state`` the buffer of
     :func:`~.layout.state_offsets` (advanced to ``t``), ``x`` (6,) [angles
-    (rad), rates (rad/s)], ``ref`` (3, 3) [yd, yd', yd''], ``scratch`` (3, K + 1),
-    ``out`` the rows of :data:`~.layout.OUT_ROWS`. Returns False when the
-    command or the state is not finite; ``state`` has then moved forward and
-    is the caller's to restore.
+    (rad), rates (rad/s)], ``ref`` (3, 3) [yd, yd', yd''], ``scratch``
+    (3, L^2 + 1 + 2 L), ``out`` the rows of :data:`~.layout.OUT_ROWS`. Returns
+    False when the command or the state is not finite; ``state`` has then
+    moved forward and is the caller's to restore.
     """
-    k = centres.shape[0]
+    side = grid.shape[1]
+    k = side * side
     T0, TP, CL, CU, XH, GM, WW, XR, GR, WR, _end = _offsets(k)
     alpha, theta, cw = sc[SCALAR.alpha], sc[SCALAR.tanh_width], sc[SCALAR.centre_width]
     projection, threshold = sc[SCALAR.projection] > 0.5, sc[SCALAR.projection_threshold]
@@ -61,18 +65,24 @@ def ppc_step(P, sc, centres, state, t, x, ref, scratch, out):
     dt = min(max(t - state[TP], 0.0), sc[SCALAR.max_dt])
     for i in range(XH, XR):  # observer, compensator and weights to t (forward Euler)
         state[i] = L.propagate(state[i], state[i + XR - XH], dt)
-    # observer estimate, eq. (14) read as (15): W^T S + nu tanh(s/theta) + k0 sig(s)
+    # observer estimate, eq. (14) read as (15): W^T S + nu tanh(s/theta) + k0 sig(s),
+    # the Gaussians (11) as products of one factor per input (law.rbf_factor)
+    scale = -1.0 / (cw * cw)
+    f0, f1 = k + 1, k + 1 + side  # where the factors are kept in scratch
     for a in range(3):
         rate = x[3 + a]
         s = rate - state[XH + a]
         scratch[a, k] = s
+        for p in range(side):
+            scratch[a, f0 + p] = L.rbf_factor(rate, grid[0, p], scale, L.exp)
+            scratch[a, f1 + p] = L.rbf_factor(state[XR + a], grid[1, p], scale, L.exp)
         nn = 0.0
-        for q in range(k):
-            d0 = rate - centres[q, 0]
-            d1 = state[XR + a] - centres[q, 1]
-            act = math.exp(-(d0 * d0 + d1 * d1) / (cw * cw))  # observer.rbf, eq. (11)
-            scratch[a, q] = act
-            nn += state[WW + a * k + q] * act
+        for p in range(side):
+            for r in range(side):
+                q = p * side + r
+                act = scratch[a, f0 + p] * scratch[a, f1 + r]
+                scratch[a, q] = act
+                nn += state[WW + a * k + q] * act
         out[OUT.delta_hat, a] = L.disturbance_estimate(nn, s, P[AXIS.nu, a], theta, P[AXIS.k0, a], alpha, L.tanh, L.sig)
     # the law, per axis: funnel, step 1 in closed form, the last step
     tau = t - state[T0]
@@ -131,12 +141,42 @@ def ppc_step(P, sc, centres, state, t, x, ref, scratch, out):
     return True
 
 
+_N_AXIS, _N_SCALAR, _N_OUT = len(AXIS_ROWS), len(SCALARS), len(OUT_ROWS)
+
+
+def workspace_offsets(side, state_size):
+    """Where :class:`CompiledPPC` keeps its arrays in one buffer, for a centre
+    grid of ``side`` values per input: the parameters ``P`` (AXIS rows x 3),
+    ``sc``, the grid (2, side), the scratch (3, side^2 + 1 + 2 side), the
+    outputs (OUT rows x 3), the saved state (``state_size``); and the end. One buffer, so a
+    step entered from Python passes one array for all of them: numba's
+    dispatcher unboxes each array argument, and that cost more than the step.
+    Plain arithmetic: the kernel inlines it, the controller lays out by it."""
+    k = side * side
+    sc = _N_AXIS * 3
+    grid = sc + _N_SCALAR
+    scratch = grid + 2 * side
+    out = scratch + 3 * (k + 1 + 2 * side)
+    saved = out + _N_OUT * 3
+    return 0, sc, grid, scratch, out, saved, saved + state_size
+
+
+_workspace = inline(workspace_offsets)
+
+
 @scalar_kernel
-def _step_in_place(P, sc, centres, state, t, x, ref, scratch, out, saved):
-    """:func:`ppc_step`, putting ``state`` back as it was when the step is not finite."""
+def _step_in_place(work, side, state, t, x, ref):
+    """:func:`ppc_step` on the arrays of ``work`` (:func:`workspace_offsets`),
+    putting ``state`` back as it was when the step is not finite."""
+    o_p, o_sc, o_grid, o_scratch, o_out, o_saved, end = _workspace(side, state.size)
+    P = work[o_p:o_sc].reshape((_N_AXIS, 3))
+    grid = work[o_grid:o_scratch].reshape((2, side))
+    scratch = work[o_scratch:o_out].reshape((3, side * side + 1 + 2 * side))
+    out = work[o_out:o_saved].reshape((_N_OUT, 3))
+    saved = work[o_saved:end]
     for i in range(state.size):
         saved[i] = state[i]
-    ok = ppc_step(P, sc, centres, state, t, x, ref, scratch, out)
+    ok = ppc_step(P, work[o_sc:o_grid], grid, state, t, x, ref, scratch, out)
     if not ok:
         for i in range(state.size):
             state[i] = saved[i]
@@ -189,18 +229,22 @@ class CompiledPPC:
         self._Diagnostics = Diagnostics
         self.reference_controller = PPCController(params, model)  # validation, init's bound scales
         self.params, self.model = params, model
-        rows = axis_rows(params, model.params)
-        self.P = np.zeros((len(AXIS_ROWS), 3))
-        for name, value in rows.items():
+        values = np.asarray(params.observer.centres, dtype=float)
+        self._side = values.size
+        self.k = rbf_centres(values, 2).shape[0]
+        at = workspace_offsets(self._side, state_offsets(self.k)[-1])
+        self._work = np.zeros(at[-1])
+        self.P = self._work[at[0] : at[1]].reshape(_N_AXIS, 3)
+        for name, value in axis_rows(params, model.params).items():
             self.P[getattr(AXIS, name)] = value
-        self.sc = scalar_row(params)
-        self.centres = np.ascontiguousarray(rbf_centres(params.observer.centres, 2))
-        self.k = self.centres.shape[0]
-        self._scratch = np.zeros((3, self.k + 1))
+        self.sc = self._work[at[1] : at[2]]
+        self.sc[:] = scalar_row(params)
+        self.grid = self._work[at[2] : at[3]].reshape(2, self._side)
+        self.grid[:] = values  # the grid of observer.rbf_centres(values, 2): the same values on both inputs
+        self._scratch = self._work[at[3] : at[4]].reshape(3, self.k + 1 + 2 * self._side)
         #: outputs of the last step_into, rows as layout.OUT_ROWS
-        self.out = np.zeros((len(OUT_ROWS), 3))
+        self.out = self._work[at[4] : at[5]].reshape(_N_OUT, 3)
         self.out[[OUT.nan_1, OUT.nan_2]] = np.nan
-        self._saved = np.zeros(state_offsets(self.k)[-1])
 
     def warm_up(self) -> None:
         """One step on a harmless state, so numba compiles (or loads its
@@ -234,7 +278,7 @@ class CompiledPPC:
         st = state.copy()
         xs = np.ascontiguousarray(x, dtype=float).reshape(6)
         ref = np.ascontiguousarray(ref, dtype=float)
-        if ppc_step(self.P, self.sc, self.centres, st.buf, float(t), xs, ref, self._scratch, self.out):
+        if ppc_step(self.P, self.sc, self.grid, st.buf, float(t), xs, ref, self._scratch, self.out):
             rows = self.out.copy()
             return rows[OUT.u], st, self._diagnostics(rows)
         rows = self.out.copy()
@@ -258,9 +302,7 @@ class CompiledPPC:
         """
         if x.shape != (6,) or ref.shape != (3, 3):
             raise ValueError(f"step_into takes x of shape (6,) and ref of shape (3, 3), got {x.shape} and {ref.shape}")
-        return _step_in_place(
-            self.P, self.sc, self.centres, state.buf, float(t), x, ref, self._scratch, self.out, self._saved
-        )
+        return _step_in_place(self._work, self._side, state.buf, float(t), x, ref)
 
     def snapshot(self, state: CompiledPPCState, x: np.ndarray, ref: np.ndarray):
         """The diagnostics of the last successful :meth:`step_into` (a copy)."""

@@ -13,7 +13,7 @@ by :mod:`.law`), called as :func:`ppc_mav.kernels.controller.ppc_step` calls
 it, with the lanes' elementary functions and two changes of evaluation order,
 neither of substance: the observer's Gaussians
 on the centre grid are products of one exponential per grid axis
-(``exp(-(a + b)) = exp(-a) exp(-b)``), and sines of time that every vehicle
+(:func:`.law.rbf_factor`, as in the single-vehicle step), and sines of time that every vehicle
 shares -- the reference's and the disturbance's, when their frequencies and
 phases agree -- are tabulated once per run instead of once per vehicle.
 ``tests/test_compiled.py`` holds the result to the numpy reference, and a
@@ -236,17 +236,15 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
             xhat[a, b] = law.propagate(xhat[a, b], xhr[a, b], tprev[b])
             gam[a, b] = law.propagate(gam[a, b], gamr[a, b], tprev[b])
             s[a, b] = x[3 + a, b] - xhat[a, b]
-    # observer estimate (eq. 14 read as 15), Gaussians separable on the grid;
+    # observer estimate (eq. 14 read as 15), Gaussians separable on the grid (law.rbf_factor);
     # one pass over the weights: propagate, estimate, next rate (eq. 16)
     for b in range(nb):
         ratio[b] = -1.0 / (sc[SCALAR.centre_width, b] * sc[SCALAR.centre_width, b])  # reused below
     for a in range(3):
         for p in range(L):
             for b in range(nb):
-                d = x[3 + a, b] - c0[p, b]
-                g0[p, b] = vexp((d * d) * ratio[b])
-                d = xhr[a, b] - c1[p, b]
-                g1[p, b] = vexp((d * d) * ratio[b])
+                g0[p, b] = law.rbf_factor(x[3 + a, b], c0[p, b], ratio[b], vexp)
+                g1[p, b] = law.rbf_factor(xhr[a, b], c1[p, b], ratio[b], vexp)
         for b in range(nb):
             acc3[b] = 0.0
         for p in range(L):

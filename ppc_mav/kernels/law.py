@@ -75,6 +75,24 @@ globals().update(_compiled(integrators, INTEGRATOR))
 
 
 @inline
+def rbf_factor(x, centre, scale, exp):
+    """One input's factor of an observer neuron's Gaussian, eq. (11):
+    ``exp((x - c)^2 scale)`` with ``scale = -1/b^2``. The neuron on the grid
+    point ``(c0_p, c1_r)`` is the product of two factors,
+
+        S_q = exp(-|varsigma - c_q|^2 / b^2)
+            = exp(-(varsigma_0 - c0_p)^2 / b^2) exp(-(varsigma_1 - c1_r)^2 / b^2),
+
+    so a grid of L x L neurons takes 2 L exponentials, not L^2. The numpy
+    reference (``control.observer.rbf``) evaluates the left side; the two
+    agree to rounding (``tests/test_lanes.py`` measures it). Both compiled
+    kernels evaluate the right side through this function, with their own
+    ``exp``."""
+    d = x - centre
+    return exp((d * d) * scale)
+
+
+@inline
 def exp(x):
     return math.exp(x)
 
