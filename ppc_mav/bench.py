@@ -90,6 +90,7 @@ def batch_throughput(
     *,
     vehicle_steps: float = 4e6,
     numpy_vehicle_steps: float = 2e5,
+    numpy_max_steps: int = 2000,
     repeats: int = 3,
 ) -> list[dict]:
     """Vehicle-steps per second of the batch engines for each N: the compiled
@@ -97,7 +98,9 @@ def batch_throughput(
     sweeps fly) and the plain
     numpy batch, on N copies of ``config`` with the initial attitude spread
     so the vehicles differ. About ``vehicle_steps`` per measurement (fewer
-    for numpy, which is slower), best of ``repeats``."""
+    for numpy, which is slower, and at most ``numpy_max_steps`` steps: one
+    numpy vehicle takes a few hundred microseconds a step, so 2e5 of them
+    alone were a minute of the bench), best of ``repeats``."""
     from .sim import batch_numpy
 
     base = load_scenario(config)
@@ -130,7 +133,7 @@ def batch_throughput(
                 best = min(best, time.perf_counter() - wall0)
             row.update(compiled_steps=steps, compiled_vehicle_steps_per_s=n * steps / best)
             arrays = packed.arrays
-            steps = max(5, int(numpy_vehicle_steps / n))
+            steps = max(5, min(numpy_max_steps, int(numpy_vehicle_steps / n)))
             best = float("inf")
             for _ in range(max(1, repeats - 1)):
                 wall0 = time.perf_counter()

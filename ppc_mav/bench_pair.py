@@ -330,12 +330,25 @@ def format_report(r: dict) -> str:
             f"{r['pair_over_floor'][w]:11.2f} {r['real_time_factor_at_1khz'][w]:12.2f}   {every}"
         )
     ff = r["floor_fast_codec"]
-    lines.append(f"(floor with the fast codec instead of pymavlink, {ff['wait']}: {ff['round_trips_per_s']:.0f} rt/s)")
-    c = r["in_process_us"]
+    paired = r["pair"][ff["wait"]]["steps_per_s"] if ff["wait"] in r["pair"] else None
+    share = f"; the pair ({ff['wait']}) is {paired / ff['round_trips_per_s']:.2f} of it" if paired else ""
     lines.append(
-        "compute per step in one process, us: autopilot {autopilot:.1f} (truth forwarding included); SITL "
-        "state {sitl_state:.1f}, truth {sitl_truth:.1f}, decode {sitl_decode:.1f}, physics {sitl_advance:.1f}".format(
-            **c
-        )
+        f"(floor with the fast codec instead of pymavlink, {ff['wait']}: {ff['round_trips_per_s']:.0f} rt/s{share})"
+    )
+    c = r["in_process_us"]
+    # each part also as its share of one lockstep step of the pair, measured in the same run
+    step_us = 1e6 / paired if paired else None
+    parts = (
+        ("autopilot", "autopilot"),
+        ("SITL state", "sitl_state"),
+        ("truth", "sitl_truth"),
+        ("decode", "sitl_decode"),
+        ("physics", "sitl_advance"),
+    )
+    shown = ", ".join(
+        f"{label} {c[key]:.1f}" + (f" ({c[key] / step_us:.2f})" if step_us else "") for label, key in parts
+    )
+    lines.append(
+        f"compute per step in one process, us (share of a pair step): {shown}; the autopilot's includes truth forwarding"
     )
     return "\n".join(lines)

@@ -8,6 +8,7 @@ import argparse
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 
@@ -86,6 +87,7 @@ def _cmd_bench(args) -> int:
     from .bench_machine import format_machine, load_average, machine
 
     smoke = args.smoke
+    started = time.perf_counter()
     host = machine()
     print(format_machine(host))
     print("(figures taken while others use the machine are pessimistic: the load average is printed with each)")
@@ -154,6 +156,7 @@ def _cmd_bench(args) -> int:
             rows, out / "bench.json", pair=pair_report, batch=batch, machine_info=host, flops=flops, swarm=swarm_report
         )
         print(f"wrote {out / 'bench.json'}")
+    print(f"bench took {time.perf_counter() - started:.0f} s (load {load_average()})")
     return 0
 
 

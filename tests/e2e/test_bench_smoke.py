@@ -43,6 +43,7 @@ def test_bench_smoke_runs_every_measurement_and_writes_them(tmp_path):
     assert pair["pair_over_floor"] and all(v > 0 for v in pair["pair_over_floor"].values())
     assert all(f["round_trips_per_s"] > 0 for f in pair["floor"].values())
     assert "pair/floor" in text
+    assert "bench took" in text  # its own time, for the 5-minute budget
     assert report["machine_info"]["cores"] >= 1 and report["machine_info"]["cpu"]
     for r in report["flops"]:
         assert r["flops_per_vehicle_step"] > 0 and r["gflops"] > 0
