@@ -41,10 +41,10 @@ LANES = 64  #: vehicles per block at most: enough for LLVM's vector loops (4 dou
 #: The block widths the kernel is compiled for. The width is a constant of each
 #: compilation (:func:`lane_tag`), so every loop over the lanes has a trip count
 #: LLVM knows: the loops vectorise without run-time checks and remainders, and
-#: a one-lane block has no loops at all. Measured side by side with a width
-#: read at run time (the kernel before this change), one compiled vehicle
-#: flies several times faster and a block of 64 about twice as fast.
-WIDTHS = (1, 16, LANES)
+#: a one-lane block has no loops at all. Against the width read at run time,
+#: one vehicle's step lost most of its cost, the set-up of its ~150 loops; a
+#: block of 64 gains little: its time is arithmetic.
+WIDTHS = (1, 16, 32, LANES)
 
 
 def block_width(n: int, threads: int) -> int:
