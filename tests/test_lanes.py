@@ -231,3 +231,19 @@ def test_the_separable_gaussians_are_the_references_to_rounding():
             rel = np.abs(g - want)[tiny] / want[tiny] / np.finfo(float).eps
             assert np.all(rel <= 4.0 * (1.0 + np.abs(exponent[tiny]))), (width, float(rel.max()))
             assert np.any(rel > 0.0)  # the forms do round differently: the bound is what is tested
+
+
+@pytest.mark.parametrize("width", [w for w in lanes.WIDTHS if 1 < w < lanes.LANES])
+def test_every_compiled_width_flies_a_vehicle_as_it_flies_alone(monkeypatch, width):
+    """The widths between one lane and LANES are separate compilations too:
+    a vehicle in a block of each (and in its short last block) records what
+    it records alone, bit for bit."""
+    batch = varied(scenario("paper_case2.toml", 0.2), width + 3, seed=3)
+    monkeypatch.setattr(lanes, "block_width", lambda n, threads: width)
+    together = simulate_compiled(batch)
+    monkeypatch.undo()
+    for k in (0, width - 1, width + 2):
+        alone = simulate_compiled([batch[k]])[0]
+        for key in ("y", "u", "z", "delta_hat", "w_norm", "delta_true"):
+            got, want = getattr(together[k].timeseries, key), getattr(alone.timeseries, key)
+            assert np.array_equal(got, want, equal_nan=True), (k, key)
