@@ -1,7 +1,8 @@
 """The batch kernel: blocks of vehicles stepped together, one SIMD lane each.
 
 :mod:`ppc_mav.sim.compiled` packs N scenarios into arrays; this module flies
-them. Vehicles are taken ``LANES`` at a time; a block keeps every quantity as
+them. Vehicles are taken up to ``LANES`` at a time (a block width of
+:data:`WIDTHS`, fixed when the kernel is compiled); a block keeps every quantity as
 an array whose last axis is the lane, and each operation of the closed loop
 -- the observer's Gaussians, the law, the RK4 stages -- is a loop over the
 lanes that LLVM turns into vector instructions (hence :mod:`lanemath` for
