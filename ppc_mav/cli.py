@@ -246,6 +246,8 @@ def _scenario_for(args):
     ap = scenario.autopilot
     if getattr(args, "autostart", None):
         ap = dataclasses.replace(ap, autostart=args.autostart)
+    if getattr(args, "log_dir", None):
+        ap = dataclasses.replace(ap, log_dir=args.log_dir)
     if getattr(args, "no_spin", False):
         ap = dataclasses.replace(ap, spin_us=0.0)
         sitl = dataclasses.replace(sitl, spin_us=0.0)
@@ -321,6 +323,7 @@ def _cmd_sitl(args) -> int:
     if args.count < 1:
         raise SystemExit("ppc-mav sitl: --count must be >= 1")
     extra_ap = (["--autostart", args.autostart] if args.autostart else []) + duration
+    extra_ap += ["--log-dir", args.log_dir] if args.log_dir else []
     if args.no_spin:
         extra += ["--no-spin"]
         extra_ap += ["--no-spin"]
@@ -414,6 +417,7 @@ def _add_pair_options(p, sim: bool = True, autopilot: bool = True):
         p.add_argument(
             "--autostart", choices=("none", "mission", "stabilized"), help="arm and enter this mode at the first state"
         )
+        p.add_argument("--log-dir", help="onboard ULog folder (default: [autopilot] log_dir, ./log)")
     if p.prog.split()[-1] in ("autopilot", "sim"):
         p.add_argument(
             "--no-spin", action="store_true", help="block in select instead of busy-polling when running fast"

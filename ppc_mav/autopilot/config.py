@@ -158,6 +158,16 @@ class AutopilotConfig:
         default=True,
         metadata={"doc": "with a key: reject unsigned and MAVLink 1 frames (else accept them, verify signed ones)"},
     )
+    log_dir: str = field(
+        default="log",
+        metadata={"doc": "onboard ULog folder: files go to LOG_DIR/YYYY-MM-DD/HH_MM_SS.ulg (UTC), as PX4 names them"},
+    )
+    sdlog_mode: int = field(
+        default=0,
+        metadata={
+            "doc": "SDLOG_MODE at boot: -1 never log, 0 from arming to disarming (PX4's default), 1 from boot to the first disarming, 2 from boot to shutdown"
+        },
+    )
     rates: TelemetryRates = field(default_factory=TelemetryRates)
 
     def __post_init__(self):
@@ -176,6 +186,10 @@ class AutopilotConfig:
             raise ValueError(f"gcs_loss_action: must be 0 (warn) or 1 (HOLD), got {self.gcs_loss_action}")
         if self.sim_loss_action not in (0, 1, 2):
             raise ValueError(f"sim_loss_action: must be 0 (warn), 1 (HOLD) or 2 (disarm), got {self.sim_loss_action}")
+        if self.sdlog_mode not in (-1, 0, 1, 2):
+            raise ValueError(f"sdlog_mode: must be -1, 0, 1 or 2 (PX4's SDLOG_MODE), got {self.sdlog_mode}")
+        if not self.log_dir:
+            raise ValueError("log_dir: must not be empty (sdlog_mode = -1 turns logging off)")
         if not 1 <= self.system_id <= 250:
             raise ValueError(f"system_id: must be 1-250, got {self.system_id}")
         for name in (

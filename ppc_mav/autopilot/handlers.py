@@ -55,6 +55,8 @@ class Ground:
     #: PARAM_REQUEST_LIST being answered there (paced by the facade on the wall clock)
     param_lists: dict = field(default_factory=dict)
     setpoint: Setpoint | None = None  #: the last accepted SET_ATTITUDE_TARGET (PX4's offboard topic)
+    #: the onboard logs' protocol server (:class:`~.flightlog.FlightLog`: ``request(link, msg)``), None: no logs
+    logs: object | None = None
 
     def say(self, severity: int, text: str) -> None:
         self.apply([MavlinkLog(severity, text)])
@@ -229,6 +231,12 @@ def _ftp_nak(g: Ground, link: str, msg) -> None:
     g.send(link, g.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), reply))
 
 
+def _log_request(g: Ground, link: str, msg) -> None:
+    """The log protocol (LOG_REQUEST_LIST/DATA/END, LOG_ERASE) to the onboard logs' server."""
+    if g.logs is not None and for_us(g, msg):
+        g.logs.request(link, msg)
+
+
 def _nothing(g: Ground, link: str, msg) -> None:
     """MAVProxy asks for REQUEST_DATA_STREAM; streams are set by SET_MESSAGE_INTERVAL, as on PX4."""
 
@@ -245,6 +253,10 @@ MESSAGES: dict[str, Callable[[Ground, str, object], None]] = {
     "TIMESYNC": _timesync,
     "FILE_TRANSFER_PROTOCOL": _ftp_nak,
     "REQUEST_DATA_STREAM": _nothing,
+    "LOG_REQUEST_LIST": _log_request,
+    "LOG_REQUEST_DATA": _log_request,
+    "LOG_REQUEST_END": _log_request,
+    "LOG_ERASE": _log_request,
 }
 
 

@@ -152,7 +152,8 @@ class Autopilot:
                 self.vehicle.on_wall_tick(now)
                 self.flush()
                 next_wall = now + min(0.1, self.cfg.sim_timeout_s / 2)
-            if self.vehicle.param_lists:  # a parameter list is being streamed: come back for it soon
+            # a parameter list or a log is being streamed: come back for it soon
+            if self.vehicle.param_lists or self.vehicle.flight_log.busy:
                 next_wall = min(next_wall, now + 0.01)
 
     def _spin(self, sim, spin_s: float) -> bool:
@@ -190,6 +191,7 @@ class Autopilot:
         self.flush()
 
     def close(self) -> None:
+        self.vehicle.close()
         for link in self.links.values():
             link.close()
 

@@ -24,6 +24,7 @@ reference, from the moment the mode is entered).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter, deque
 
@@ -45,7 +46,9 @@ from . import ctrlparams, handlers, modes, position_telemetry, telemetry
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
 from .config import AutopilotConfig
+from .flightlog import FlightLog
 from .handlers import PARAM_STREAM_BURST, PARAM_STREAM_HZ, Ground
+from .logger import SDLOG_MODE_SPEC
 from .mixer import QuadMixer, RigMixer
 from .params import INT32, REAL32, ParamSpec, ParamTable
 from .reference import AttitudeReference
@@ -102,6 +105,17 @@ class Vehicle:
             self.kind, ctrl_params, ctrl_params if self.kind == "baseline" else FALLBACK_BASELINE, self.model
         )
         self.params = ParamTable(self._param_specs(), on_change=self._param_changed)
+        # the onboard ULog and the log protocol (PX4's logger and mavlink_log_handler)
+        self.flight_log = FlightLog(
+            cfg.log_dir,
+            self.params["SDLOG_MODE"],
+            self.model.order,
+            self.model.width,
+            self.params.values,
+            dict(self.params.values),  # the defaults: nothing is set yet
+            cfg.system_id,
+            info={"scenario": scenario.run.name},
+        )
         self.airframe = scenario.sitl.airframe
         self.counters = Counter()
         self.commander = Commander(
@@ -149,6 +163,7 @@ class Vehicle:
             now=lambda: self.t,
             preflight=self._preflight,
             one_off=self._one_off,
+            logs=self.flight_log,
         )
 
     # ------------------------------------------------------------------ params
@@ -201,6 +216,7 @@ class Vehicle:
             ParamSpec(
                 "REF_FILT_W", REAL32, self.cfg.ref_filter_rad_s, 0.1, 500.0, "setpoint filter bandwidth", "rad/s"
             ),
+            dataclasses.replace(SDLOG_MODE_SPEC, default=self.cfg.sdlog_mode),
         ]
         if self.kind == "ppc":
             specs += ctrlparams.ppc_specs(self.attitude.ctrl_params)
@@ -219,6 +235,7 @@ class Vehicle:
         elif (name.startswith("PPC_") and name != "PPC_RATE_HZ") or name.startswith("BL_"):
             ctrlparams.check_value(name, value)
             self._apply_controller_params()
+        self.flight_log.parameter(self.t or 0.0, name, value)  # kept: refusals raised above
 
     def _apply_controller_params(self) -> None:
         """Rebuild the controllers from the whole parameter table.
@@ -267,6 +284,10 @@ class Vehicle:
         out, self.outgoing = self.outgoing, []
         return out
 
+    def close(self) -> None:
+        """The end of the process: the onboard log is closed cleanly (its last samples, a sync)."""
+        self.flight_log.close()
+
     def _say(self, log) -> None:
         """A module's :class:`~.topics.MavlinkLog` (None: nothing to say) as a STATUSTEXT."""
         if log is None:
@@ -276,6 +297,7 @@ class Vehicle:
         self.statustext(log.severity, log.text)
 
     def statustext(self, severity: int, text: str) -> None:
+        self.flight_log.statustext(self.t or 0.0, severity, text)
         for chunk in statustext_chunks(text):
             self._broadcast(self.mav.statustext_encode(severity, chunk))
 
@@ -293,6 +315,12 @@ class Vehicle:
                 self.statustext(M.MAV_SEVERITY_ERROR, f"handler error {msg.get_type()}: {type(exc).__name__}")
         if self.param_lists:
             self.pump_params(now_wall)
+        self.pump_logs(now_wall)
+
+    def pump_logs(self, now_wall: float) -> None:
+        """The log protocol's answers due now (paced in :mod:`.flightlog`)."""
+        for link, msg in self.flight_log.pump(now_wall):
+            self._send(link, msg)
 
     def shed(self, what: str, n: int = 1) -> None:
         self.ground.shed(what, n)
@@ -402,6 +430,7 @@ class Vehicle:
             self.reference.start(self.euler[2])
         else:
             self.attitude.disengage()
+        self.flight_log.arming(self.t or 0.0, event.armed)
         self._heartbeat_now()
         return None
 
@@ -411,6 +440,7 @@ class Vehicle:
             self.reference.mode_changed(change.previous, change.current, self.t, self.euler[2])
             if self.armed:
                 self._say(self.attitude.restart_funnel(self.t, self._x(), self._reference()))
+        self.flight_log.mode(self.t or 0.0, change.current)
         self._heartbeat_now()
 
     def _apply(self, events) -> str | None:
@@ -483,15 +513,21 @@ class Vehicle:
             self.sim_sessions += 1
             self.reference.start(self.euler[2])
             if self.sim_sessions == 1:
+                self.flight_log.boot(t, self.mode)
                 self._autostart()
         self._update_reference(dt)
         self.ref = self._reference()  # once per step: the law and the telemetry read it
         att = self.attitude
         if self.armed and att.due(t):
-            log = att.step(t, self._x(), self.ref, self.params["PPC_RATE_HZ"])
+            x = self._x()
+            log = att.step(t, x, self.ref, self.params["PPC_RATE_HZ"])
             if log is not None:
                 self._say(log)
-            self.outputs = self.mixer.mix(att.u, self._thrust())
+            thrust = self._thrust()
+            self.outputs = self.mixer.mix(att.u, thrust)
+            if self.flight_log.logging:
+                diag = att.diag if att.active == "ppc" else None
+                self.flight_log.control_step(t, x, self.ref[0], att.u, diag, self.body_rates, self.outputs, thrust)
         elif not self.armed:
             att.u = np.zeros(3)
             self.outputs = np.zeros(self.mixer.outputs)
@@ -657,6 +693,7 @@ class Vehicle:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
         if self.param_lists:
             self.pump_params(now_wall)
+        self.pump_logs(now_wall)
         if self.t_wall is None or now_wall - self.t_wall < self.cfg.sim_timeout_s:
             return
         if not self.sim_lost_announced:
