@@ -228,11 +228,15 @@ def test_kill_9_of_the_autopilot_leaves_a_readable_log(tmp_path, seed):
     try:
         assert "autopilot sysid" in ap.stdout.readline()  # built and bound: the SITL may start
         sim = _start("sim", instance, "--speed", "1")
-        time.sleep(1.0 + random.Random(seed).uniform(0.5, 2.5))
+        head = sim.stdout.readline()
+        while head.startswith("sitl:") and "lockstep" not in head:  # the physics compiling or loading
+            head = sim.stdout.readline()
+        assert "lockstep" in head, head  # stepping from now on
+        time.sleep(random.Random(seed).uniform(0.5, 2.5))
         os.kill(ap.pid, signal.SIGKILL)
         ap.wait(timeout=10)
         sim.send_signal(signal.SIGTERM)
-        sim_out, _ = sim.communicate(timeout=20)
+        sim_out = head + sim.communicate(timeout=20)[0]
     finally:
         for p in (ap, sim):
             if p is not None and p.poll() is None:
