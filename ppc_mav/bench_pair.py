@@ -26,6 +26,7 @@ import select
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -189,9 +190,12 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_
 CHILD = r"""
 import dataclasses, sys
 from ppc_mav.config import load_scenario
-role, config, instance, seconds, ap_spin, sitl_spin, give_way = sys.argv[1:8]
+role, config, instance, seconds, ap_spin, sitl_spin, give_way, log_dir = sys.argv[1:9]
 s = load_scenario(config)
-s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, autostart="mission", spin_us=float(ap_spin)),
+# onboard logging (SDLOG_MODE 0, into log_dir) only when a folder is given
+logging = dict(log_dir=log_dir, sdlog_mode=0) if log_dir else dict(sdlog_mode=-1)
+s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, autostart="mission", spin_us=float(ap_spin),
+                                                         **logging),
                         sitl=dataclasses.replace(s.sitl, speed=0.0, spin_us=float(sitl_spin)))
 ap = s.autopilot.for_instance(int(instance))
 if role == "autopilot":
@@ -203,9 +207,11 @@ sys.exit(main(s, s.sitl, ap.sim_remote_port, ap.sim_local_port, ap.system_id, du
 """
 
 
-def pair(config: str, seconds: float = 10.0, instance: int = 60, wait: str = "spin+yield") -> dict:
+def pair(config: str, seconds: float = 10.0, instance: int = 60, wait: str = "spin+yield", log_dir: str = "") -> dict:
     """Steps per second of the autopilot and the SITL in lockstep, as fast as
-    possible, both waiting as ``wait`` says (a name in :data:`WAITS`)."""
+    possible, both waiting as ``wait`` says (a name in :data:`WAITS`); the
+    autopilot writes its onboard ULog into ``log_dir`` when one is given
+    (SDLOG_MODE 0), and logs nothing otherwise (SDLOG_MODE -1)."""
     w = WAIT_BY_NAME[wait]
     args = [
         str(Path(config)),
@@ -214,6 +220,7 @@ def pair(config: str, seconds: float = 10.0, instance: int = 60, wait: str = "sp
         str(w.autopilot_spin_us),
         str(w.sitl_spin_us),
         "1" if w.spin_yield else "0",
+        str(log_dir),
     ]
     ap = subprocess.Popen(
         [sys.executable, "-c", CHILD, "autopilot"] + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
@@ -235,6 +242,7 @@ def pair(config: str, seconds: float = 10.0, instance: int = 60, wait: str = "sp
     # (imports, loading the compiled law) is not lockstep throughput
     return {
         "wait": wait,
+        "logging": bool(log_dir),
         "steps": int(m.group(1)),
         "wall_s": float(m.group(2)),
         "steps_per_s": int(steady.group(1)),
@@ -251,7 +259,7 @@ def in_process(config: str, steps: int = 5000) -> dict:
     from sitl.server import Sitl
 
     s = load_scenario(config)
-    s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, autostart="mission"))
+    s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, autostart="mission", sdlog_mode=-1))
     vehicle = Vehicle(s, s.autopilot)
     sim = Sitl(s, s.sitl, 0, 0, s.autopilot.system_id)
     clock = time.perf_counter
@@ -298,10 +306,16 @@ def run(
     floor_runs: dict[str, list] = {w: [] for w in names}
     pair_runs: dict[str, list] = {w: [] for w in names}
     fast_runs = []
+    default = WAITS[-1].name
+    logged_runs: dict[str, list] = {"off": [], "on": []}  # the default wait without and with the onboard ULog
     for _ in range(repeats):
         for name in names:
             floor_runs[name].append(floor(round_trips, wait=name)["round_trips_per_s"])
             pair_runs[name].append(pair(config, seconds, wait=name)["steps_per_s"])
+        # right after the unlogged run of the same round: the two see the same load
+        logged_runs["off"].append(pair_runs[default][-1] if default in names else pair(config, seconds)["steps_per_s"])
+        with tempfile.TemporaryDirectory(prefix="ppc-mav-bench-log-") as log_dir:
+            logged_runs["on"].append(pair(config, seconds, wait=default, log_dir=log_dir)["steps_per_s"])
         fast_runs.append(floor(round_trips, wait=WAITS[-1].name, fast_codec=True)["round_trips_per_s"])
     compute = in_process(config, steps=min(5000, max(200, int(seconds * 1000))))
     floors = {w: {"wait": w, "round_trips_per_s": _median(floor_runs[w]), "all": floor_runs[w]} for w in names}
@@ -313,6 +327,10 @@ def run(
         "floor": floors,
         "pair": pairs,
         "floor_fast_codec": {"wait": WAITS[-1].name, "round_trips_per_s": _median(fast_runs), "all": fast_runs},
+        "pair_onboard_log": {
+            "wait": default,
+            **{k: {"steps_per_s": _median(v), "all": v} for k, v in logged_runs.items()},
+        },
         "pair_over_floor": {w: pairs[w]["steps_per_s"] / floors[w]["round_trips_per_s"] for w in names},
         "real_time_factor_at_1khz": {w: pairs[w]["steps_per_s"] / 1000.0 for w in names},
     }
@@ -331,6 +349,12 @@ def format_report(r: dict) -> str:
         )
     ff = r["floor_fast_codec"]
     lines.append(f"(floor with the fast codec instead of pymavlink, {ff['wait']}: {ff['round_trips_per_s']:.0f} rt/s)")
+    lg = r["pair_onboard_log"]
+    every = ", ".join(f"{a:.0f}/{b:.0f}" for a, b in zip(lg["off"]["all"], lg["on"]["all"]))
+    lines.append(
+        f"pair steps/s, {lg['wait']}, onboard ULog off / on (SDLOG_MODE -1 / 0): "
+        f"{lg['off']['steps_per_s']:.0f} / {lg['on']['steps_per_s']:.0f}   {every}"
+    )
     c = r["in_process_us"]
     lines.append(
         "compute per step in one process, us: autopilot {autopilot:.1f} (truth forwarding included); SITL "
