@@ -2,9 +2,9 @@
 protocol (tests/e2e/log_server.py), with `ppc-mav gcs logs` and with MAVSDK's
 LogFiles plugin; the downloaded file must be byte-identical to the one on disk.
 
-The vehicle itself does not serve its logs yet (the logger and LogServer are
-not wired into ppc_mav/autopilot/vehicle.py); this stand-in runs the same
-LogServer the vehicle will.
+The stand-in runs the same LogServer the vehicle does, over a folder of logs
+made for the test (two in one wall second, one being written, none); the
+vehicle's own log of a real flight is downloaded in test_onboard_log_flight.py.
 """
 
 from __future__ import annotations
