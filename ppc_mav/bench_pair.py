@@ -250,16 +250,18 @@ def pair(config: str, seconds: float = 10.0, instance: int = 60, wait: str = "sp
     }
 
 
-def in_process(config: str, steps: int = 5000) -> dict:
+def in_process(config: str, steps: int = 5000, log_dir: str = "") -> dict:
     """Microseconds per lockstep step of each side's work, both in this one
     process with the datagrams handed over in memory (no sockets, no
-    waiting): what the compute costs, apart from the link."""
+    waiting): what the compute costs, apart from the link; the autopilot
+    writes its onboard ULog into ``log_dir`` when one is given."""
     from ppc_mav.autopilot.vehicle import Vehicle
     from ppc_mav.config import load_scenario
     from sitl.server import Sitl
 
     s = load_scenario(config)
-    s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, autostart="mission", sdlog_mode=-1))
+    logging = {"log_dir": log_dir, "sdlog_mode": 0} if log_dir else {"sdlog_mode": -1}
+    s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, autostart="mission", **logging))
     vehicle = Vehicle(s, s.autopilot)
     sim = Sitl(s, s.sitl, 0, 0, s.autopilot.system_id)
     clock = time.perf_counter
@@ -284,6 +286,7 @@ def in_process(config: str, steps: int = 5000) -> dict:
                 parts[key] += dt
     finally:
         sim.close()
+        vehicle.close()
     return {k: 1e6 * v / steps for k, v in parts.items()}
 
 
@@ -318,6 +321,8 @@ def run(
             logged_runs["on"].append(pair(config, seconds, wait=default, log_dir=log_dir)["steps_per_s"])
         fast_runs.append(floor(round_trips, wait=WAITS[-1].name, fast_codec=True)["round_trips_per_s"])
     compute = in_process(config, steps=min(5000, max(200, int(seconds * 1000))))
+    with tempfile.TemporaryDirectory(prefix="ppc-mav-bench-log-") as log_dir:
+        compute_logged = in_process(config, steps=min(5000, max(200, int(seconds * 1000))), log_dir=log_dir)
     floors = {w: {"wait": w, "round_trips_per_s": _median(floor_runs[w]), "all": floor_runs[w]} for w in names}
     pairs = {w: {"wait": w, "steps_per_s": _median(pair_runs[w]), "all": pair_runs[w]} for w in names}
     return {
@@ -330,6 +335,7 @@ def run(
         "pair_onboard_log": {
             "wait": default,
             **{k: {"steps_per_s": _median(v), "all": v} for k, v in logged_runs.items()},
+            "in_process_autopilot_us": {"off": compute["autopilot"], "on": compute_logged["autopilot"]},
         },
         "pair_over_floor": {w: pairs[w]["steps_per_s"] / floors[w]["round_trips_per_s"] for w in names},
         "real_time_factor_at_1khz": {w: pairs[w]["steps_per_s"] / 1000.0 for w in names},
@@ -353,7 +359,8 @@ def format_report(r: dict) -> str:
     every = ", ".join(f"{a:.0f}/{b:.0f}" for a, b in zip(lg["off"]["all"], lg["on"]["all"]))
     lines.append(
         f"pair steps/s, {lg['wait']}, onboard ULog off / on (SDLOG_MODE -1 / 0): "
-        f"{lg['off']['steps_per_s']:.0f} / {lg['on']['steps_per_s']:.0f}   {every}"
+        f"{lg['off']['steps_per_s']:.0f} / {lg['on']['steps_per_s']:.0f}   {every}; autopilot compute per "
+        f"step in one process {lg['in_process_autopilot_us']['off']:.1f} / {lg['in_process_autopilot_us']['on']:.1f} us"
     )
     c = r["in_process_us"]
     lines.append(
