@@ -24,7 +24,7 @@ from ppc_mav.analysis.metrics import compute_metrics
 from ppc_mav.config import load_scenario
 from ppc_mav.sim.closed_loop import simulate
 
-from .pair import CONFIGS, ROOT, Pair, _instances, wait_for
+from .pair import CONFIGS, ROOT, Pair, _instances, drain, wait_for
 
 pytestmark = pytest.mark.timeout(240)
 CLI = [sys.executable, "-m", "ppc_mav.cli"]
@@ -175,7 +175,10 @@ def test_the_flights_log_downloads_byte_identical_with_gcs_and_mavsdk(tmp_path):
     root = tmp_path / "log"
     with Pair(CONFIG, autostart="mission", extra=["--log-dir", str(root)]) as pair:
         m = pair.connect()
-        time.sleep(2.0)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:  # fly, reading the link: a full socket buffer would drop the replies
+            time.sleep(0.05)
+            drain(m)
         m.mav.param_set_send(
             m.target_system, m.target_component, b"REF_FILT_W", 12.0, mavutil.mavlink.MAV_PARAM_TYPE_REAL32
         )
