@@ -60,6 +60,17 @@ def test_sdlog_mode_is_a_parameter_that_takes_effect_at_the_next_arming(tmp_path
     _arm(g)
     g.states(0.05)
     assert not g.v.flight_log.logging and not (tmp_path / "off").exists()
+    _arm(g, False)
+    assert param_set(g, "SDLOG_MODE", 2, M.MAV_PARAM_TYPE_INT32) == (2, [])
+    _arm(g)
+    g.states(0.05)
+    _arm(g, False)
+    g.states(0.05)
+    assert g.v.flight_log.logging  # 2: from that arming to the end of the process
+    g.v.close()
+    [path] = (tmp_path / "off").glob("*/*.ulg")
+    # opened as at boot (disarmed), then the arming and the disarming
+    assert list(ULog(str(path)).get_dataset("vehicle_status").data["arming_state"]) == [1, 2, 1]
 
 
 def test_the_log_protocol_goes_through_the_handlers_and_is_paced(tmp_path):

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .logger import ControlRecord, LoggerConfig, OnboardLogger
+from .logger import BOOT_TO_DISARM, BOOT_TO_SHUTDOWN, ControlRecord, LoggerConfig, OnboardLogger
 from .logtransfer import LogServer
 
 LOG_DATA_PER_S = 4000.0  #: LOG_DATA (and LOG_ENTRY) messages per wall second, at most
@@ -88,6 +88,10 @@ class FlightLog:
     def arming(self, t: float, armed: bool) -> None:
         if armed and not self.logging and self._mode != self.logger.config.mode:
             self.logger.config = dataclasses.replace(self.logger.config, mode=self._mode)
+            if self._mode in (BOOT_TO_DISARM, BOOT_TO_SHUTDOWN):
+                # the boot these modes start from is past: the file starts here, as if booted now
+                self.logger.has_disarmed = False
+                self.logger.boot(t)
         self.logger.arming(t, armed)
 
     def mode(self, t: float, custom_mode: int) -> None:
