@@ -321,3 +321,78 @@ def test_bench_logger_cost_against_the_control_step(tmp_path):
         f"\nlogger.control_step {logged * 1e6:.1f} us; compiled PPC step {step * 1e6:.1f} us "
         f"(logging adds {100 * logged / step:.0f} % to the law's own cost)"
     )
+
+
+def test_the_vehicles_cheaper_step_writes_the_same_bytes_as_a_control_record(tmp_path, monkeypatch):
+    """``vehicle_step`` (a float64 row per step, encoded a block at a time) against
+    ``control_step(ControlRecord)`` of the same values: the files are byte-identical, with the
+    baseline (no diagnostics) and the PPC law in turn, a change of the number of outputs, a step
+    without body rates, and low-rate messages between the steps (each cuts the block)."""
+    import types
+
+    clock = [0.0]
+    monkeypatch.setattr(lg, "time", types.SimpleNamespace(monotonic=lambda: clock[0]))
+    rng = np.random.default_rng(7)
+    n, m = 2, 3
+
+    def diag():
+        return types.SimpleNamespace(
+            lower=rng.normal(size=m),
+            upper=rng.normal(size=m),
+            z=rng.normal(size=(n, m)),
+            delta_hat=rng.normal(size=(n, m)),
+            w_norm=rng.normal(size=(n, m)),
+            v=rng.normal(size=m),
+            gamma=rng.normal(size=m),
+        )
+
+    steps = []
+    for k in range(1234):
+        outputs = rng.uniform(size=4 if k < 700 else 6)
+        rates = None if k == 900 else rng.normal(size=3)
+        steps.append(
+            (
+                k * 1e-3,
+                rng.normal(size=(n, m)),
+                rng.normal(size=m),
+                rng.normal(size=m),
+                None if 300 <= k < 450 else diag(),
+                rates,
+                outputs,
+                float(rng.uniform()),
+            )
+        )
+
+    def fly(root, cheap):
+        log = lg.OnboardLogger(lg.LoggerConfig(root=root), n, m, {"A": 1.0}, wall_utc=lambda: WALL)
+        log.arming(0.0, True)
+        for k, (t, x, yd, u, d, rates, outputs, thrust) in enumerate(steps):
+            clock[0] = 0.37 * t  # wall-time flushes cut the blocks elsewhere than the simulated ones
+            if cheap:
+                log.vehicle_step(t, x.copy(), yd.copy(), u.copy(), d, rates, outputs, thrust)
+            else:
+                log.control_step(
+                    lg.ControlRecord(
+                        t=t,
+                        x=x,
+                        yd=yd,
+                        u=u,
+                        diag=d,
+                        body_rates=rates,
+                        outputs=outputs,
+                        thrust_body=np.array((0.0, 0.0, -thrust)),
+                    )
+                )
+            if k in (17, 333, 1001):
+                log.statustext(t, 4, f"text at {k}")
+            if k == 512:
+                log.parameter(t, "A", 2.0)
+            if k == 800:
+                log.vehicle_status(t, modes.MODES["AUTO.LOITER"])
+        log.arming(steps[-1][0], False)
+        [path] = root.glob("*/*.ulg")
+        return path.read_bytes()
+
+    old, new = fly(tmp_path / "record", False), fly(tmp_path / "row", True)
+    assert len(old) > 500_000 and old == new
+    assert not ULog(str(next((tmp_path / "row").glob("*/*.ulg")))).file_corruption

@@ -25,9 +25,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import numpy as np
-
-from .logger import BOOT_TO_DISARM, BOOT_TO_SHUTDOWN, ControlRecord, LoggerConfig, OnboardLogger
+from .logger import BOOT_TO_DISARM, BOOT_TO_SHUTDOWN, LoggerConfig, OnboardLogger
 from .logtransfer import LogServer
 
 LOG_DATA_PER_S = 4000.0  #: LOG_DATA (and LOG_ENTRY) messages per wall second, at most
@@ -109,20 +107,7 @@ class FlightLog:
         """One step of the law: ``x`` (2, 3) what it read, ``yd`` (3,) the reference, ``u`` the
         torque (N m), ``diag`` the PPC law's diagnostics (None while the baseline flies),
         ``outputs`` the mixer's, ``thrust`` the collective thrust (fraction; NED: along -z)."""
-        if self.logger.file is None:
-            return
-        self.logger.control_step(
-            ControlRecord(
-                t=t,
-                x=x,
-                yd=yd,
-                u=u,
-                diag=diag,
-                body_rates=body_rates,
-                outputs=outputs,
-                thrust_body=np.array((0.0, 0.0, -thrust)),
-            )
-        )
+        self.logger.vehicle_step(t, x, yd, u, diag, body_rates, outputs, thrust)
 
     # ------------------------------------------------------------------ the log protocol
     def request(self, link: str, msg) -> None:

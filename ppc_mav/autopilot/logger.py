@@ -287,6 +287,7 @@ class OnboardLogger:
         self._next_kick = math.inf
         self._next_wall = math.inf
         self._batch = _Batch({})
+        self._steps: _Steps | None = None
         self.t = 0.0
 
     # ------------------------------------------------------------------ lifecycle
@@ -339,6 +340,8 @@ class OnboardLogger:
         """
         if self.file is None:
             return
+        if self._steps is not None:
+            self._steps.move(self._batch)  # the cheaper path's steps first: the file stays in time order
         ts = _us(rec.t)
         self.t = rec.t
         b = self._batch
@@ -402,6 +405,49 @@ class OnboardLogger:
         if k + 1 >= BATCH or rec.t >= self._next_kick or time.monotonic() >= self._next_wall:
             self._flush_batch(rec.t)
 
+    def vehicle_step(self, t: float, x, yd, u, diag, body_rates, outputs, thrust: float) -> None:
+        """The vehicle's control step, as :meth:`control_step` of the same :class:`ControlRecord`
+        (q, q_d derived, thrust_body = (0, 0, -thrust)) writes it, byte for byte, but cheaper.
+
+        The step costs one ``np.concatenate`` into a row of a preallocated float64 array
+        (:class:`_Steps`); the derived values (e, quaternions, the float32 casts) are
+        computed a block at a time when the block becomes bytes (:meth:`_Steps.move`).
+        A step this path cannot take (another width, no body rates or outputs, more than
+        :data:`MAX_OUTPUTS` outputs) goes the :meth:`control_step` way.
+        """
+        if self.file is None:
+            return
+        s = self._steps
+        if s is None or body_rates is None or outputs is None or len(outputs) != s.n_out:
+            s = self._steps_for(outputs, body_rates)
+            if s is None:
+                self.control_step(
+                    ControlRecord(
+                        t=t,
+                        x=x,
+                        yd=yd,
+                        u=u,
+                        diag=diag,
+                        body_rates=body_rates,
+                        outputs=outputs,
+                        thrust_body=np.array((0.0, 0.0, -thrust)),
+                    )
+                )
+                return
+        s.add(t, x, yd, u, diag, body_rates, outputs, thrust)
+        self.t = t
+        if self._batch.n["ppc_internals"] + s.k >= BATCH or t >= self._next_kick or time.monotonic() >= self._next_wall:
+            self._flush_batch(t)
+
+    def _steps_for(self, outputs, body_rates):
+        """The row buffer for steps with ``len(outputs)`` outputs (None when this path does not fit)."""
+        if self.width != 3 or body_rates is None or outputs is None or len(outputs) > MAX_OUTPUTS:
+            return None
+        if self._steps is not None:
+            self._steps.move(self._batch)  # the steps so far keep their place in the file
+        self._steps = _Steps(self.order, self.width, len(outputs))
+        return self._steps
+
     def parameter(self, t: float, name: str, value) -> None:
         """A parameter changed (logged while a file is open; the table is kept for the next file)."""
         self.params[name] = value
@@ -418,6 +464,8 @@ class OnboardLogger:
     def _flush_batch(self, t: float) -> None:
         """The batched samples to the file (before anything else is written, so the file stays in time order)."""
         b = self._batch
+        if self._steps is not None:
+            self._steps.move(b)
         first_t = float(b.head_t[0]) if b.n.get("ppc_internals") else t
         data = b.take(self._enc, self._ids)
         self._next_kick = t + self.config.flush_sim_s
@@ -429,7 +477,7 @@ class OnboardLogger:
     def _write(self, data: bytes, t: float, samples: int = 1, since: float | None = None) -> None:
         """Hand ``data`` (``samples`` control steps' worth, the first at ``since``) to the file; when
         the file refuses it, count the samples and mark the gap from ``since`` with a dropout."""
-        if samples == 1 and self._batch.pending:
+        if samples == 1 and (self._batch.pending or (self._steps is not None and self._steps.k)):
             self._flush_batch(t)
         f = self.file
         if self._dropped_since is not None:
@@ -507,6 +555,7 @@ class OnboardLogger:
         ).open(head + b"".join(subs))
         self.files.append(path)
         self._batch = _Batch({f.name: f for f in formats})
+        self._steps = None
         self._next_kick = t + self.config.flush_sim_s
         self._next_wall = time.monotonic() + self.config.flush_interval_s
         self._status_key = None
@@ -566,3 +615,119 @@ class _Batch:
                 out.append(enc.data_block(ids[topic], self.rows[topic][:k]))
                 self.n[topic] = 0
         return b"".join(out)
+
+
+def _quats(angles: np.ndarray) -> np.ndarray:
+    """:func:`euler_to_quat` of each row of ``angles`` (k, 3), bit for bit: the same libm
+    ``cos``/``sin`` (``math``'s, not numpy's own) and the same order of the products."""
+    half = (0.5 * angles).ravel().tolist()
+    c = np.array(list(map(math.cos, half))).reshape(-1, 3)
+    s = np.array(list(map(math.sin, half))).reshape(-1, 3)
+    cr, cp, cy = c[:, 0], c[:, 1], c[:, 2]
+    sr, sp, sy = s[:, 0], s[:, 1], s[:, 2]
+    q = np.empty((len(angles), 4))
+    q[:, 0] = cr * cp * cy + sr * sp * sy
+    q[:, 1] = sr * cp * cy - cr * sp * sy
+    q[:, 2] = cr * sp * cy + sr * cp * sy
+    q[:, 3] = cr * cp * sy - sr * sp * cy
+    return q
+
+
+class _Steps:
+    """The vehicle's control steps as they come, one float64 row each, moved into the
+    :class:`_Batch` topics a block at a time (:meth:`move`).
+
+    A row is ``t, active, x (n m), yd, lower, upper, z (n m), delta_hat (n m),
+    w_norm (n m), v, u, gamma, body_rates (3), outputs (n_out), thrust``; while the
+    baseline flies the funnel fields are NaN and ``v`` is ``u``, as
+    :meth:`OnboardLogger.control_step` writes them.
+    """
+
+    def __init__(self, order: int, width: int, n_out: int):
+        n, m = order, width
+        self.n, self.m, self.n_out = n, m, n_out
+        self.width_row = 2 + n * m + m + 2 * m + 3 * n * m + 3 * m + 3 + n_out + 1
+        self.rows = np.empty((BATCH, self.width_row))
+        self.k = 0
+        self._nans = np.full(2 * m + 3 * n * m, math.nan)  # lower, upper, z, delta_hat, w_norm
+        self._nan_m = np.full(m, math.nan)
+
+    def add(self, t, x, yd, u, diag, body_rates, outputs, thrust) -> None:
+        r = self.rows[self.k]
+        r[0] = t
+        if diag is not None:
+            r[1] = 1.0
+            d = diag
+            np.concatenate(
+                (
+                    np.ravel(x),
+                    yd,
+                    d.lower,
+                    d.upper,
+                    d.z.ravel(),
+                    d.delta_hat.ravel(),
+                    d.w_norm.ravel(),
+                    d.v,
+                    u,
+                    d.gamma,
+                    body_rates,
+                    outputs,
+                ),
+                out=r[2:-1],
+            )
+        else:
+            r[1] = 0.0
+            np.concatenate((np.ravel(x), yd, self._nans, u, u, self._nan_m, body_rates, outputs), out=r[2:-1])
+        r[-1] = thrust
+        self.k += 1
+
+    def move(self, b: _Batch) -> None:
+        """The rows so far into ``b``'s topics (after what they hold), and empty."""
+        k = self.k
+        if not k:
+            return
+        n, m = self.n, self.m
+        rows = self.rows[:k]
+        t = rows[:, 0]
+        ts = np.rint(t * 1e6)
+        o = 2
+        x = rows[:, o : o + n * m]
+        o += n * m
+        y, yd = x[:, :m], rows[:, o : o + m]
+        o += m
+        funnel = rows[:, o : o + 2 * m + n * m]  # lower, upper, z
+        o += 2 * m + n * m
+        rest = rows[:, o : o + 2 * n * m + 3 * m]  # delta_hat, w_norm, v, u, gamma
+        o += 2 * n * m + 3 * m
+        rates = rows[:, o : o + 3]
+        o += 3
+        outs = rows[:, o : o + self.n_out]
+
+        j = b.n["ppc_internals"]
+        sl = slice(j, j + k)
+        b.head_ts[sl] = ts
+        b.head_t[sl] = t
+        b.head_active[sl] = rows[:, 1]
+        body = b.body[sl]
+        c = 0
+        for part in (y, yd, y - yd, funnel, x[:, m:], rest):
+            w = part.shape[1]
+            body[:, c : c + w] = part
+            c += w
+        b.n["ppc_internals"] = j + k
+
+        def put(topic, *values):
+            j = b.n[topic]
+            for col, v in zip(b._cols[topic], values):
+                col[j : j + k] = v
+            b.n[topic] = j + k
+
+        put("vehicle_attitude", ts, ts, _quats(y))
+        thrust = np.zeros((k, 3))
+        thrust[:, 2] = -rows[:, -1]
+        put("vehicle_attitude_setpoint", ts, yd[:, 0], yd[:, 1], yd[:, 2], _quats(yd), thrust)
+        put("vehicle_angular_velocity", ts, ts, rates)
+        padded = np.full((k, MAX_OUTPUTS), math.nan)
+        padded[:, : self.n_out] = outs
+        put("actuator_outputs", ts, self.n_out, padded)
+        self.k = 0
