@@ -315,11 +315,16 @@ def test_bench_logger_cost_against_the_control_step(tmp_path):
     log.arming(0.0, True)
     n = 2000
     logged = min(timeit.repeat(lambda: log.control_step(rec), number=n, repeat=7)) / n
+    cheap = (
+        min(timeit.repeat(lambda: log.vehicle_step(0.0, x, r[0], u, diag, x[1], rec.outputs, 0.5), number=n, repeat=7))
+        / n
+    )
     step = min(timeit.repeat(lambda: ctrl.step(state, 1e-3, x, r), number=n, repeat=7)) / n
     log.shutdown()
     print(
-        f"\nlogger.control_step {logged * 1e6:.1f} us; compiled PPC step {step * 1e6:.1f} us "
-        f"(logging adds {100 * logged / step:.0f} % to the law's own cost)"
+        f"\nlogger.control_step {logged * 1e6:.1f} us, logger.vehicle_step (the vehicle's) {cheap * 1e6:.1f} us; "
+        f"compiled PPC step {step * 1e6:.1f} us (the vehicle's logging adds {100 * cheap / step:.0f} % to the "
+        "law's own cost); each with its flushes, block encoding and hand-over to the writer thread"
     )
 
 

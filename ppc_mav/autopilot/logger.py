@@ -33,9 +33,12 @@ clock; two files started in the same wall second (a lockstep flight at a
 high speed-up) get ``_1``, ``_2`` ... appended, where PX4 would overwrite.
 
 Writing never waits for the disk: a record is copied into preallocated
-per-topic arrays; every :data:`BATCH` steps, ``flush_sim_s`` of simulated or
+per-topic arrays whose rows are the 'D' messages themselves (header and
+sample); every :data:`BATCH` steps, ``flush_sim_s`` of simulated or
 ``flush_interval_s`` of wall time they become bytes, one ``tobytes`` per
 topic, and a writer thread moves them to disk (:mod:`ppc_mav.ulog.sink`).
+The vehicle's step (:meth:`OnboardLogger.vehicle_step`) is cheaper still: one
+float64 row per step, the PX4 topics derived from a block of rows at flush.
 When the buffer overflows, samples are dropped and the gap is marked by a
 dropout message ('O') with its length in ms.
 """
@@ -467,7 +470,7 @@ class OnboardLogger:
         if self._steps is not None:
             self._steps.move(b)
         first_t = float(b.head_t[0]) if b.n.get("ppc_internals") else t
-        data = b.take(self._enc, self._ids)
+        data = b.take()
         self._next_kick = t + self.config.flush_sim_s
         self._next_wall = time.monotonic() + self.config.flush_interval_s
         if data:
@@ -554,7 +557,7 @@ class OnboardLogger:
             threaded=self.config.threaded,
         ).open(head + b"".join(subs))
         self.files.append(path)
-        self._batch = _Batch({f.name: f for f in formats})
+        self._batch = _Batch({f.name: f for f in formats}, ids)
         self._steps = None
         self._next_kick = t + self.config.flush_sim_s
         self._next_wall = time.monotonic() + self.config.flush_interval_s
@@ -569,24 +572,40 @@ class OnboardLogger:
             self.file = None
 
 
-class _Batch:
-    """Preallocated sample arrays per topic, turned into 'D' messages a block at a time.
+#: a 'D' message's header before the sample (ULog: uint16 msg_size, uint8 'D', uint16 msg_id)
+_D_HEADER = [("ulog_msg_size", "<u2"), ("ulog_msg_type", "u1"), ("ulog_msg_id", "<u2")]
 
-    ``ppc_internals`` is also seen as (timestamp, t_s, active, body[...]): its
-    doubles are contiguous in the format, so one ``np.concatenate(out=...)``
-    fills a step's row.
+
+class _Batch:
+    """Preallocated 'D' messages per topic, header and sample, turned into bytes a block at a time.
+
+    A row's dtype is the whole message as the file holds it (:data:`_D_HEADER`, then the
+    format's fields packed, little-endian), its header written once here: a block is
+    ``rows[:k].tobytes()``, the same bytes as :meth:`UlogEncoder.data_block` without its copy.
+    ``ppc_internals`` is also seen as (header, timestamp, t_s, active, body[...]): its doubles
+    are contiguous in the format, so one array assignment fills a step's row.
     """
 
-    def __init__(self, formats: dict):
+    def __init__(self, formats: dict, ids: dict | None = None):
         self.formats = formats
-        self.rows = {name: np.zeros(BATCH, dtype=f.dtype) for name, f in formats.items()}
+        self.rows = {}
+        for name, f in formats.items():
+            sample = f.dtype
+            rows = np.zeros(BATCH, dtype=np.dtype(_D_HEADER + sample.descr))
+            assert rows.dtype.itemsize == 5 + sample.itemsize  # packed: no gap anywhere
+            rows["ulog_msg_size"] = sample.itemsize + 2  # msg_size counts msg_id, not itself or 'D'
+            rows["ulog_msg_type"] = ord("D")
+            rows["ulog_msg_id"] = ids[name]
+            self.rows[name] = rows
         self.n = dict.fromkeys(formats, 0)
         self.last_count = 0
         internals = formats.get("ppc_internals")
         if internals is not None:
             doubles = sum(f.count for f in internals.fields[3:])
-            alt = np.dtype([("timestamp", "<u8"), ("t_s", "<f8"), ("active", "u1"), ("body", "<f8", (doubles,))])
-            assert alt.itemsize == internals.dtype.itemsize
+            alt = np.dtype(
+                _D_HEADER + [("timestamp", "<u8"), ("t_s", "<f8"), ("active", "u1"), ("body", "<f8", (doubles,))]
+            )
+            assert alt.itemsize == self.rows["ppc_internals"].dtype.itemsize
             view = self.rows["ppc_internals"].view(alt)
             self.head_ts, self.head_t, self.head_active, self.body = (
                 view["timestamp"],
@@ -607,12 +626,12 @@ class _Batch:
             col[k] = v
         self.n[topic] = k + 1
 
-    def take(self, enc, ids) -> bytes:
+    def take(self) -> bytes:
         out = []
         self.last_count = self.n.get("ppc_internals", 0)
         for topic, k in self.n.items():
             if k:
-                out.append(enc.data_block(ids[topic], self.rows[topic][:k]))
+                out.append(self.rows[topic][:k].tobytes())
                 self.n[topic] = 0
         return b"".join(out)
 
