@@ -640,8 +640,8 @@ def _quats(angles: np.ndarray) -> np.ndarray:
     """:func:`euler_to_quat` of each row of ``angles`` (k, 3), bit for bit: the same libm
     ``cos``/``sin`` (``math``'s, not numpy's own) and the same order of the products."""
     half = (0.5 * angles).ravel().tolist()
-    c = np.array(list(map(math.cos, half))).reshape(-1, 3)
-    s = np.array(list(map(math.sin, half))).reshape(-1, 3)
+    c = np.fromiter(map(math.cos, half), float, len(half)).reshape(-1, 3)
+    s = np.fromiter(map(math.sin, half), float, len(half)).reshape(-1, 3)
     cr, cp, cy = c[:, 0], c[:, 1], c[:, 2]
     sr, sp, sy = s[:, 0], s[:, 1], s[:, 2]
     q = np.empty((len(angles), 4))
@@ -741,10 +741,11 @@ class _Steps:
                 col[j : j + k] = v
             b.n[topic] = j + k
 
-        put("vehicle_attitude", ts, ts, _quats(y))
+        q = _quats(np.concatenate((y, yd)))  # the attitude's, then the setpoint's: one pass of the libm calls
+        put("vehicle_attitude", ts, ts, q[:k])
         thrust = np.zeros((k, 3))
         thrust[:, 2] = -rows[:, -1]
-        put("vehicle_attitude_setpoint", ts, yd[:, 0], yd[:, 1], yd[:, 2], _quats(yd), thrust)
+        put("vehicle_attitude_setpoint", ts, yd[:, 0], yd[:, 1], yd[:, 2], q[k:], thrust)
         put("vehicle_angular_velocity", ts, ts, rates)
         padded = np.full((k, MAX_OUTPUTS), math.nan)
         padded[:, : self.n_out] = outs
