@@ -64,6 +64,8 @@ class Ground:
     #: the last accepted SET_POSITION_TARGET_*, and whether it is newer than the last attitude target
     trajectory_setpoint: TrajectorySetpoint | None = None
     offboard_position: bool = False
+    #: the onboard logs' protocol server (:class:`~.flightlog.FlightLog`: ``request(link, msg)``), None: no logs
+    logs: object | None = None
 
     def say(self, severity: int, text: str) -> None:
         self.apply([MavlinkLog(severity, text)])
@@ -371,6 +373,12 @@ def _mission_message(g: Ground, link: str, msg) -> None:
             g.warn(f"mission_{ev.kind}", f"mission: {ev.detail}"[:50])
 
 
+def _log_request(g: Ground, link: str, msg) -> None:
+    """The log protocol (LOG_REQUEST_LIST/DATA/END, LOG_ERASE) to the onboard logs' server."""
+    if g.logs is not None and for_us(g, msg):
+        g.logs.request(link, msg)
+
+
 def _nothing(g: Ground, link: str, msg) -> None:
     """MAVProxy asks for REQUEST_DATA_STREAM; streams are set by SET_MESSAGE_INTERVAL, as on PX4."""
 
@@ -403,6 +411,10 @@ MESSAGES: dict[str, Callable[[Ground, str, object], None]] = {
         ),
         _mission_message,
     ),
+    "LOG_REQUEST_LIST": _log_request,
+    "LOG_REQUEST_DATA": _log_request,
+    "LOG_REQUEST_END": _log_request,
+    "LOG_ERASE": _log_request,
 }
 
 

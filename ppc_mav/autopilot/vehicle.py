@@ -24,6 +24,7 @@ reference, from the moment the mode is entered).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter, deque
 
@@ -45,8 +46,10 @@ from . import ctrlparams, handlers, modes, position_loop, position_telemetry, te
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
 from .config import AutopilotConfig
+from .flightlog import FlightLog
 from .handlers import PARAM_STREAM_BURST, PARAM_STREAM_HZ, Ground
 from .land_detector import LandDetectorParams, landed_state
+from .logger import SDLOG_MODE_SPEC
 from .mission_protocol import MissionServer
 from .mixer import QuadMixer, RigMixer
 from .navigator import NavigatorParams
@@ -121,6 +124,17 @@ class Vehicle:
         #: PX4's defaults; the rig, which cannot translate, has none of them
         self._mc_defaults = (NavigatorParams(), PositionControlParams(), LandDetectorParams()) if quad else None
         self.params = ParamTable(self._param_specs(), on_change=self._param_changed)
+        # the onboard ULog and the log protocol (PX4's logger and mavlink_log_handler)
+        self.flight_log = FlightLog(
+            cfg.log_dir,
+            self.params["SDLOG_MODE"],
+            self.model.order,
+            self.model.width,
+            self.params.values,
+            dict(self.params.values),  # the defaults: nothing is set yet
+            cfg.system_id,
+            info={"scenario": scenario.run.name},
+        )
         self.counters = Counter()
         self.commander = Commander(
             self.params, self.airframe, cfg.setpoint_min_rate_hz, cfg.offboard_stream_s, self.counters
@@ -183,6 +197,7 @@ class Vehicle:
             position_loop=self.position_loop,
             local_position=lambda: self.local_position,
             mission=self.mission,
+            logs=self.flight_log,
         )
 
     # ------------------------------------------------------------------ params
@@ -235,6 +250,7 @@ class Vehicle:
             ParamSpec(
                 "REF_FILT_W", REAL32, self.cfg.ref_filter_rad_s, 0.1, 500.0, "setpoint filter bandwidth", "rad/s"
             ),
+            dataclasses.replace(SDLOG_MODE_SPEC, default=self.cfg.sdlog_mode),
         ]
         if self.kind == "ppc":
             specs += ctrlparams.ppc_specs(self.attitude.ctrl_params)
@@ -260,6 +276,7 @@ class Vehicle:
             loop.set_params(
                 *position_loop.params_from_values(self.params.values, loop.nav.params, loop.pos_params, loop.ld_params)
             )
+        self.flight_log.parameter(self.t or 0.0, name, value)  # kept: refusals raised above
 
     def _apply_controller_params(self) -> None:
         """Rebuild the controllers from the whole parameter table.
@@ -308,6 +325,10 @@ class Vehicle:
         out, self.outgoing = self.outgoing, []
         return out
 
+    def close(self) -> None:
+        """The end of the process: the onboard log is closed cleanly (its last samples, a sync)."""
+        self.flight_log.close()
+
     def _say(self, log) -> None:
         """A module's :class:`~.topics.MavlinkLog` (None: nothing to say) as a STATUSTEXT."""
         if log is None:
@@ -317,6 +338,7 @@ class Vehicle:
         self.statustext(log.severity, log.text)
 
     def statustext(self, severity: int, text: str) -> None:
+        self.flight_log.statustext(self.t or 0.0, severity, text)
         for chunk in statustext_chunks(text):
             self._broadcast(self.mav.statustext_encode(severity, chunk))
 
@@ -334,6 +356,12 @@ class Vehicle:
                 self.statustext(M.MAV_SEVERITY_ERROR, f"handler error {msg.get_type()}: {type(exc).__name__}")
         if self.param_lists:
             self.pump_params(now_wall)
+        self.pump_logs(now_wall)
+
+    def pump_logs(self, now_wall: float) -> None:
+        """The log protocol's answers due now (paced in :mod:`.flightlog`)."""
+        for link, msg in self.flight_log.pump(now_wall):
+            self._send(link, msg)
 
     def shed(self, what: str, n: int = 1) -> None:
         self.ground.shed(what, n)
@@ -449,6 +477,7 @@ class Vehicle:
                     self.position_loop.start(self.mode, self.local_position or self._still())
         else:
             self.attitude.disengage()
+        self.flight_log.arming(self.t or 0.0, event.armed)
         self._heartbeat_now()
         return None
 
@@ -459,6 +488,7 @@ class Vehicle:
             if self.armed and self._position_controlled():
                 self.position_loop.start(change.current, self.local_position or self._still())
             self._restart_reference()
+        self.flight_log.mode(self.t or 0.0, change.current)
         self._heartbeat_now()
 
     def _restart_reference(self) -> None:
@@ -568,16 +598,22 @@ class Vehicle:
             self.sim_sessions += 1
             self.reference.start(self.euler[2])
             if self.sim_sessions == 1:
+                self.flight_log.boot(t, self.mode)
                 self._autostart()
         self._update_reference(dt)
         self.ref = self._reference()  # once per step: the law and the telemetry read it
         att = self.attitude
         armed = self.commander.armed
         if armed and att.due(t):
-            log = att.step(t, self._x(), self.ref, self.params["PPC_RATE_HZ"])
+            x = self._x()
+            log = att.step(t, x, self.ref, self.params["PPC_RATE_HZ"])
             if log is not None:
                 self._say(log)
-            self.outputs = self.mixer.mix(att.u, self._thrust())
+            thrust = self._thrust()
+            self.outputs = self.mixer.mix(att.u, thrust)
+            if self.flight_log.logging:
+                diag = att.diag if att.active == "ppc" else None
+                self.flight_log.control_step(t, x, self.ref[0], att.u, diag, self.body_rates, self.outputs, thrust)
         elif not armed:
             att.u = np.zeros(3)
             self.outputs = np.zeros(self.mixer.outputs)
@@ -799,6 +835,7 @@ class Vehicle:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
         if self.param_lists:
             self.pump_params(now_wall)
+        self.pump_logs(now_wall)
         if self.t_wall is None or now_wall - self.t_wall < self.cfg.sim_timeout_s:
             return
         if not self.sim_lost_announced:
