@@ -206,14 +206,29 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
     cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
     cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return np.array(
-        (
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        )
+    return np.array(_half_angle_products(cr, sr, cp, sp, cy, sy))
+
+
+def _half_angle_products(cr, sr, cp, sp, cy, sy) -> tuple:
+    """(w, x, y, z) of :func:`euler_to_quat` from the half angles' cosines and
+    sines: floats, or arrays of them (the same products in the same order, so
+    the same bits either way)."""
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
     )
+
+
+def euler_to_quat_rows(angles: np.ndarray) -> np.ndarray:
+    """:func:`euler_to_quat` of each row (roll, pitch, yaw) of ``angles`` (k, 3),
+    as a (k, 4) array, bit for bit: the same libm ``cos``/``sin`` (``math``'s,
+    not numpy's own, which may round otherwise) and the same products."""
+    half = (0.5 * np.asarray(angles, dtype=float)).ravel().tolist()
+    c = np.fromiter(map(math.cos, half), float, len(half)).reshape(-1, 3)
+    s = np.fromiter(map(math.sin, half), float, len(half)).reshape(-1, 3)
+    return np.stack(_half_angle_products(c[:, 0], s[:, 0], c[:, 1], s[:, 1], c[:, 2], s[:, 2]), axis=1)
 
 
 def body_rates_to_euler_rates(euler, omega) -> tuple[float, float, float]:

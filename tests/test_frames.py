@@ -14,6 +14,7 @@ from sitl.frames import (
     dcm_to_quat,
     euler_rates_to_body_rates,
     euler_to_quat,
+    euler_to_quat_rows,
     quat_multiply,
     quat_to_dcm,
     quat_to_euler,
@@ -320,3 +321,12 @@ def test_dcm_to_quat_takes_every_branch_of_shepperds_method(axis):
     q[axis] = 1.0
     r = tuple(tuple(row) for row in quat_to_dcm(q).tolist())
     np.testing.assert_allclose(dcm_to_quat(r), q, atol=1e-15, rtol=0)
+
+
+def test_the_rows_form_of_euler_to_quat_gives_the_same_bits():
+    rng = np.random.default_rng(7)
+    angles = np.concatenate([rng.uniform(-4, 4, (200, 3)), [[0.0, 0.0, 0.0], [-0.0, np.pi, -np.pi]]])
+    rows = euler_to_quat_rows(angles)
+    one_by_one = np.array([euler_to_quat(*a) for a in angles])
+    assert rows.shape == (len(angles), 4)
+    assert rows.tobytes() == one_by_one.tobytes()

@@ -54,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.frames import euler_to_quat
+from sitl.frames import euler_to_quat, euler_to_quat_rows
 
 from ..ulog import encoder as ul
 from ..ulog.encoder import Field, Format, UlogEncoder
@@ -636,22 +636,6 @@ class _Batch:
         return b"".join(out)
 
 
-def _quats(angles: np.ndarray) -> np.ndarray:
-    """:func:`euler_to_quat` of each row of ``angles`` (k, 3), bit for bit: the same libm
-    ``cos``/``sin`` (``math``'s, not numpy's own) and the same order of the products."""
-    half = (0.5 * angles).ravel().tolist()
-    c = np.fromiter(map(math.cos, half), float, len(half)).reshape(-1, 3)
-    s = np.fromiter(map(math.sin, half), float, len(half)).reshape(-1, 3)
-    cr, cp, cy = c[:, 0], c[:, 1], c[:, 2]
-    sr, sp, sy = s[:, 0], s[:, 1], s[:, 2]
-    q = np.empty((len(angles), 4))
-    q[:, 0] = cr * cp * cy + sr * sp * sy
-    q[:, 1] = sr * cp * cy - cr * sp * sy
-    q[:, 2] = cr * sp * cy + sr * cp * sy
-    q[:, 3] = cr * cp * sy - sr * sp * cy
-    return q
-
-
 class _Steps:
     """The vehicle's control steps as they come, one float64 row each, moved into the
     :class:`_Batch` topics a block at a time (:meth:`move`).
@@ -741,7 +725,9 @@ class _Steps:
                 col[j : j + k] = v
             b.n[topic] = j + k
 
-        q = _quats(np.concatenate((y, yd)))  # the attitude's, then the setpoint's: one pass of the libm calls
+        q = euler_to_quat_rows(
+            np.concatenate((y, yd))
+        )  # the attitude's, then the setpoint's: one pass of the libm calls
         put("vehicle_attitude", ts, ts, q[:k])
         thrust = np.zeros((k, 3))
         thrust[:, 2] = -rows[:, -1]
