@@ -654,6 +654,9 @@ def test_offboard_needs_a_second_of_a_two_hertz_stream_not_two_setpoints(tmp_pat
                 mav.set_attitude_target_send(0, pair.sysid, 1, 0b00000111, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
                 time.sleep(0.1)
             early = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
+            # a gap longer than the 2 Hz minimum rate's period: the stream below is a new one, not
+            # the continuation of the two setpoints (else its 0.6 s would count from theirs)
+            time.sleep(0.8)
             with SetpointStream(pair, 20.0):
                 time.sleep(0.6)  # 0.6 s of a 20 Hz stream: still too short
                 short = command_result(conn, SET_MODE, CUSTOM, *modes.decode(OFFBOARD))
