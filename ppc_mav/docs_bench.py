@@ -98,9 +98,9 @@ def step_parts(config: str = PAIR_CONFIG) -> dict:
         link = vehicle.sim_link
         general = Codec(1, 1)
         t, x, ref = vehicle.t, vehicle._x(), vehicle.ref
-        mission_t = t - vehicle.mission_t0
+        mission_t = t - vehicle.reference.mission_t0
         controls = [0.0] * 16
-        ctrl, state = vehicle.ctrl, vehicle.ctrl_state
+        ctrl, state = vehicle.attitude.ctrl, vehicle.attitude.ctrl_state
         schedule = vehicle.schedule
         due_free_t = t  # every stream due at t was taken by the step at t
         u = sim.actuator_in(answer, stamp)
@@ -108,7 +108,7 @@ def step_parts(config: str = PAIR_CONFIG) -> dict:
         parts = {
             "decode_state": _best_us(lambda: link.parse_datagram(data)),
             "decode_state_pymavlink": _best_us(lambda: general.parse_datagram(data)),
-            "mission_reference": _best_us(lambda: vehicle.mission_reference.derivatives2(mission_t)),
+            "mission_reference": _best_us(lambda: vehicle.reference.mission.derivatives2(mission_t)),
             "mission_reference_numpy": _best_us(lambda: s.reference.derivatives(mission_t, 2)),
             "control_law": _best_us(lambda: ctrl.step(state, t, x, ref)),
             "encode_answer": _best_us(lambda: link.encode_hil_actuator_controls(stamp, controls, 129, 0)),

@@ -151,3 +151,15 @@ def test_every_number_regenerates():
     for law in ("projection", "inverse"):
         for k in ("min", "median", "max"):
             assert abs(fresh["rounding"][law][k] - want["rounding"][law][k]) <= df.TOLERANCE["projection_abs_margin"]
+
+
+def test_the_step_parts_measurement_still_reaches_the_vehicle_it_times():
+    """``--bench parts`` times the vehicle's pieces through their attributes;
+    a refactor that moves one must fail here, not at the next regeneration.
+    Only that it runs and gives a time for every piece: not the times."""
+    from ppc_mav import docs_bench
+
+    parts = docs_bench.step_parts()
+    assert parts["law"].endswith(".step")
+    assert set(parts["us"]) >= {"decode_state", "mission_reference", "control_law", "sitl_physics"}
+    assert all(v > 0 for v in parts["us"].values()), parts["us"]
