@@ -12,7 +12,7 @@ from pymavlink import mavutil
 
 from ppc_mav.autopilot import modes
 
-from .pair import answer, command, wait_for
+from .pair import answer, command, drain, wait_for
 
 M = mavutil.mavlink
 pytestmark = pytest.mark.timeout(120)
@@ -130,6 +130,7 @@ def test_offboard_needs_a_running_stream_then_follows_it(gcs):
     for _ in range(40):  # 20 Hz for 2 s: OFFBOARD wants 1 s of stream on the sim clock, which may run slow
         send_setpoint(gcs, roll=0.1)
         time.sleep(0.05)
+        drain(gcs)  # read while streaming: a socket buffer left full drops the mode change's ACK
     acks = command(gcs, M.MAV_CMD_DO_SET_MODE, 129, modes.OFFBOARD, timeout=1.0)
     assert [a.result for a in acks] == [M.MAV_RESULT_ACCEPTED]
     assert heartbeat(gcs, lambda m: m.custom_mode == 393216) is not None
