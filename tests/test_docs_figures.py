@@ -59,17 +59,7 @@ def test_the_stored_timings_say_where_when_and_how():
     m = bench["machine_info"]
     assert m["cpu"] and m["cores"] >= 1
     rendered = {n for page in df.PAGES for n in df.render(page)}
-    for part in (
-        "step_cost",
-        "batch",
-        "pair",
-        "pair_loaded",
-        "parts",
-        "agreement",
-        "failsafes",
-        "actuator_loss",
-        "sweep",
-    ):
+    for part in (p for p in docs_bench.PARTS if p != "times"):  # times: measured on its own, a cold first run
         assert part in bench, part
         when = bench["measured"][part]
         assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", when["date_utc"]), part
