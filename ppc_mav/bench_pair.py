@@ -30,6 +30,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from . import bench_flight as flight
 from .mavlink.codec import Codec
 from .mavlink.fastcodec import LockstepCodec
 
@@ -222,22 +223,16 @@ def pair(config: str, seconds: float = 10.0, instance: int = 60, wait: str = "sp
         "1" if w.spin_yield else "0",
         str(log_dir),
     ]
-    ap = subprocess.Popen(
-        [sys.executable, "-c", CHILD, "autopilot"] + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    sim_text, _ = flight.fly(
+        [[sys.executable, "-c", CHILD, "autopilot"] + args],
+        [sys.executable, "-c", CHILD, "sim"] + args,
+        600.0,
+        f"the pair ({wait})",
     )
-    try:
-        sim = subprocess.run([sys.executable, "-c", CHILD, "sim"] + args, capture_output=True, text=True, timeout=600)
-    finally:
-        ap.terminate()
-        try:
-            _, ap_err = ap.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            ap.kill()
-            _, ap_err = ap.communicate()
-    m = re.search(r"after (\d+) steps in ([\d.]+) s wall \((\d+) steps/s", sim.stderr)
-    steady = re.search(r"steady (\d+) steps/s after the first answer", sim.stderr)
-    if sim.returncode != 0 or m is None or steady is None:
-        raise RuntimeError(f"the pair did not run ({wait}): {sim.stdout}\n{sim.stderr}\nautopilot: {ap_err}")
+    m = re.search(r"after (\d+) steps in ([\d.]+) s wall \((\d+) steps/s", sim_text)
+    steady = re.search(r"steady (\d+) steps/s after the first answer", sim_text)
+    if m is None or steady is None:
+        raise flight.FlightError(f"the pair ({wait}) ran but its SITL printed no step count: {sim_text[-1500:]}")
     # steps_per_s counts from the autopilot's first answer: its start-up
     # (imports, loading the compiled law) is not lockstep throughput
     return {

@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import os
 import re
-import subprocess
 import sys
+import tempfile
 
+from . import bench_flight as flight
+from .bench_flight import FlightError
 from .bench_machine import load_average
 from .launch import host_ranges
 
@@ -33,46 +35,41 @@ SWARM_LINE = re.compile(
 )
 
 
+SWARM_TIMEOUT_S = 120.0  #: the SITL's start-up allowance; 20 s per simulated vehicle-second on top
+
+
 def fly(config: str, count: int, seconds: float, speed: float, instance: int, hosts: int | None = None) -> dict:
     """One swarm flight: the hosts as the launcher starts them, also for K = 1
     (``ppc-mav sim --count K`` and one ``ppc-mav autopilot --count k`` per
     core, :func:`ppc_mav.launch.host_ranges`),
-    every vehicle on its mission; its figures as the SITL reports them."""
+    every vehicle on its mission; its figures as the SITL reports them. As the
+    launcher does, the ports are checked first: a clash names the process
+    holding the port."""
+    from .config import load_scenario
+    from .ports import clash, pair_ports
+
+    scenario = load_scenario(config)
+    taken = clash(lambda i: pair_ports(scenario.autopilot.for_instance(i)), instance, count)
+    if taken:
+        raise FlightError(f"the swarm of {count} cannot start: {taken}")
     base = [sys.executable, "-m", "ppc_mav.cli"]
-    where = [str(config), "--instance", str(instance), "--count", str(count)]
     load = load_average()
-    aps = [
-        subprocess.Popen(
-            base + ["autopilot", str(config), "--instance", str(first), "--count", str(k), "--autostart", "mission"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for first, k in host_ranges(instance, count, hosts or os.cpu_count() or 1)
-    ]
-    try:
-        sim = subprocess.run(
-            base + ["sim"] + where + ["--duration", str(seconds), "--speed", str(speed)],
-            check=False,
-            capture_output=True,
-            text=True,
-            timeout=120 + 20 * seconds * count,
-        )
-    finally:
-        ap_err = ""
-        for ap in aps:
-            ap.terminate()
-            try:
-                ap_err += ap.communicate(timeout=10)[1]
-            except subprocess.TimeoutExpired:
-                ap.kill()
-                ap_err += ap.communicate()[1]
-    found = SWARM_LINE.search(sim.stderr)
-    if sim.returncode != 0 or found is None:
-        raise RuntimeError(f"the swarm of {count} did not run: {sim.stderr[-1500:]}\nautopilot: {ap_err[-1500:]}")
+    sim = base + ["sim", str(config), "--instance", str(instance), "--count", str(count)]
+    sim += ["--duration", str(seconds), "--speed", str(speed)]
+    with tempfile.TemporaryDirectory(prefix="ppc-mav-swarm-logs-") as logs:  # logged as flown, not kept
+        autopilots = [
+            base
+            + ["autopilot", str(config), "--instance", str(first), "--count", str(k), "--autostart", "mission"]
+            + ["--log-dir", logs]
+            for first, k in host_ranges(instance, count, hosts or os.cpu_count() or 1)
+        ]
+        sim_text, _ = flight.fly(autopilots, sim, SWARM_TIMEOUT_S + 20 * seconds * count, f"the swarm of {count}")
+    found = SWARM_LINE.search(sim_text)
+    if found is None:
+        raise FlightError(f"the swarm of {count} ran but its SITL printed no swarm summary: {sim_text[-1500:]}")
     return {
         "count": count,
-        "autopilot_hosts": len(aps),
+        "autopilot_hosts": len(autopilots),
         "speed": speed,
         "seconds": seconds,
         "load_average": load,

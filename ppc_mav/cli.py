@@ -597,6 +597,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .bench_flight import FlightError
     from .config import ConfigError
 
     args = build_parser().parse_args(argv)
@@ -608,6 +609,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ppc-mav: interrupted", file=sys.stderr)
         return 130
+    except FlightError as exc:  # a benchmark flight that did not run: why, and what its processes said
+        print(f"ppc-mav {args.command}: {exc}", file=sys.stderr)
+        return 1
     except OSError as exc:
         if "cannot bind" not in str(exc):
             raise

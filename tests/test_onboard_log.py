@@ -401,3 +401,34 @@ def test_the_vehicles_cheaper_step_writes_the_same_bytes_as_a_control_record(tmp
     old, new = fly(tmp_path / "record", False), fly(tmp_path / "row", True)
     assert len(old) > 500_000 and old == new
     assert not ULog(str(next((tmp_path / "row").glob("*/*.ulg")))).file_corruption
+
+
+def test_two_vehicles_arming_in_the_same_second_into_one_folder_both_log(tmp_path, monkeypatch):
+    """A swarm's vehicles (or two pairs) share a log folder: when another process takes the
+    name log_path chose between its look and the exclusive create, the next name is taken;
+    the arming never fails on it (it did: FileExistsError ended the autopilot)."""
+    first = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, threaded=False), 2, 3, {}, wall_utc=lambda: WALL)
+    second = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path, threaded=False), 2, 3, {}, wall_utc=lambda: WALL)
+    chosen = lg.log_path(tmp_path, lg._dt.datetime.fromtimestamp(WALL, tz=lg._dt.UTC))
+    real = lg.log_path
+    looks = []
+
+    def stale_look(root, utc):  # the first look sees the name free, as the other process had not created it yet
+        looks.append(1)
+        return chosen if len(looks) == 1 else real(root, utc)
+
+    first.arming(1.0, True)
+    monkeypatch.setattr(lg, "log_path", stale_look)
+    second.arming(1.0, True)
+    assert first.logging and second.logging and second.open_error is None
+    assert [p.name for p in first.files + second.files] == ["05_46_40.ulg", "05_46_40_1.ulg"]
+    first.shutdown()
+    second.shutdown()
+
+
+def test_a_log_folder_that_cannot_be_made_is_said_and_the_arming_stands(tmp_path):
+    (tmp_path / "log").write_text("a file where the log folder should be")
+    log = lg.OnboardLogger(lg.LoggerConfig(root=tmp_path / "log", threaded=False), 2, 3, {}, wall_utc=lambda: WALL)
+    log.arming(1.0, True)
+    assert log.armed and not log.logging and log.files == []
+    assert log.open_error.startswith(f"logger: cannot open {tmp_path / 'log'}")

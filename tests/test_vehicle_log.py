@@ -106,3 +106,14 @@ def test_the_log_protocol_goes_through_the_handlers_and_is_paced(tmp_path):
     assert per_second and max(per_second) <= flightlog.LOG_DATA_PER_S + flightlog.LOG_DATA_BURST
     h.send(h.gcs.mav.log_erase_encode(h.v.sysid, 1))
     assert not path.exists()
+
+
+def test_a_log_that_cannot_open_is_said_critical_and_counted_and_the_vehicle_flies(tmp_path):
+    (tmp_path / "log").write_text("a file where the log folder should be")
+    h = Harness(log_dir=str(tmp_path / "log"))
+    h.states(0.05)
+    _arm(h)  # ACCEPTED: the vehicle is armed; only its log is missing, and it says so
+    h.states(0.1)
+    texts = [(m.severity, m.text) for m in h.take("STATUSTEXT")]
+    assert any(sev == M.MAV_SEVERITY_CRITICAL and text.startswith("logger: cannot open") for sev, text in texts), texts
+    assert h.v.armed and h.v.counters["log_open_failed"] == 1

@@ -25,8 +25,11 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from .logger import BOOT_TO_DISARM, BOOT_TO_SHUTDOWN, LoggerConfig, OnboardLogger
 from .logtransfer import LogServer
+from .topics import MavlinkLog
 
 LOG_DATA_PER_S = 4000.0  #: LOG_DATA (and LOG_ENTRY) messages per wall second, at most
 LOG_DATA_BURST = 64  #: ... and at most this many at once (the bucket's depth)
@@ -79,11 +82,17 @@ class FlightLog:
         return self.server.busy
 
     # ------------------------------------------------------------------ the vehicle's events
-    def boot(self, t: float, custom_mode: int) -> None:
+    def _failed(self) -> MavlinkLog | None:
+        """A log that was due and could not be opened, to be said (PX4's logger says it critical)."""
+        error, self.logger.open_error = self.logger.open_error, None
+        return None if error is None else MavlinkLog(mavlink.MAV_SEVERITY_CRITICAL, error, "log_open_failed")
+
+    def boot(self, t: float, custom_mode: int) -> MavlinkLog | None:
         self.logger.vehicle_status(t, custom_mode)
         self.logger.boot(t)
+        return self._failed()
 
-    def arming(self, t: float, armed: bool) -> None:
+    def arming(self, t: float, armed: bool) -> MavlinkLog | None:
         if armed and not self.logging and self._mode != self.logger.config.mode:
             self.logger.config = dataclasses.replace(self.logger.config, mode=self._mode)
             if self._mode in (BOOT_TO_DISARM, BOOT_TO_SHUTDOWN):
@@ -91,6 +100,7 @@ class FlightLog:
                 self.logger.has_disarmed = False
                 self.logger.boot(t)
         self.logger.arming(t, armed)
+        return self._failed()
 
     def mode(self, t: float, custom_mode: int) -> None:
         self.logger.vehicle_status(t, custom_mode)

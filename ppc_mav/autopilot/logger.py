@@ -231,6 +231,9 @@ def _us(t: float) -> int:
     return round(t * 1e6)
 
 
+OPEN_TRIES = 1000  #: names tried for one log before giving up (the ``_1``, ``_2`` ... suffixes)
+
+
 def log_path(root: Path, utc: _dt.datetime) -> Path:
     """PX4's name for a log started at ``utc``, made unique with ``_1``, ``_2`` ..."""
     folder = Path(root) / utc.strftime("%Y-%m-%d")
@@ -279,6 +282,8 @@ class OnboardLogger:
         self._nan_nm = np.full(order * width, math.nan)
         self.file: UlogFile | None = None
         self.files: list[Path] = []
+        #: why the last log could not be opened (None: it opened, or none was due)
+        self.open_error: str | None = None
         self.armed = False
         self.armed_time_us = 0
         self.nav_state = 0
@@ -519,6 +524,7 @@ class OnboardLogger:
     def _start(self, t: float) -> None:
         if self.config.mode == DISABLED or self.file is not None:
             return
+        self.open_error = None
         wall = self.wall_utc()
         utc = _dt.datetime.fromtimestamp(wall, tz=_dt.UTC)
         path = log_path(self.config.root, utc)
@@ -550,12 +556,26 @@ class OnboardLogger:
             ids[fmt.name], a = enc.subscribe(fmt.name)
             subs.append(a)
         self._enc, self._ids = enc, ids
-        self.file = UlogFile(
-            path,
-            flush_interval_s=self.config.flush_interval_s,
-            max_buffer_bytes=self.config.max_buffer_bytes,
-            threaded=self.config.threaded,
-        ).open(head + b"".join(subs))
+        definitions = head + b"".join(subs)
+        for _ in range(OPEN_TRIES):
+            try:
+                self.file = UlogFile(
+                    path,
+                    flush_interval_s=self.config.flush_interval_s,
+                    max_buffer_bytes=self.config.max_buffer_bytes,
+                    threaded=self.config.threaded,
+                ).open(definitions)
+                break
+            except FileExistsError:
+                # another vehicle logging into the same folder (a swarm, a second pair) took this
+                # name between log_path's look and the exclusive create: the next free name
+                path = log_path(self.config.root, utc)
+            except OSError as exc:  # a folder that cannot be made or written: fly on, unlogged, and say so
+                self.open_error = f"logger: cannot open {path}: {exc.strerror or exc}"
+                return
+        else:
+            self.open_error = f"logger: no free log name in {path.parent} after {OPEN_TRIES} tries"
+            return
         self.files.append(path)
         self._batch = _Batch({f.name: f for f in formats}, ids)
         self._steps = None

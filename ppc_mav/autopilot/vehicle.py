@@ -477,7 +477,7 @@ class Vehicle:
                     self.position_loop.start(self.mode, self.local_position or self._still())
         else:
             self.attitude.disengage()
-        self.flight_log.arming(self.t or 0.0, event.armed)
+        self._say(self.flight_log.arming(self.t or 0.0, event.armed))
         self._heartbeat_now()
         return None
 
@@ -598,7 +598,7 @@ class Vehicle:
             self.sim_sessions += 1
             self.reference.start(self.euler[2])
             if self.sim_sessions == 1:
-                self.flight_log.boot(t, self.mode)
+                self._say(self.flight_log.boot(t, self.mode))
                 self._autostart()
         self._update_reference(dt)
         self.ref = self._reference()  # once per step: the law and the telemetry read it

@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -47,6 +48,11 @@ class Pair:
         if autostart:
             cmd += ["--autostart", autostart]
         cmd += extra or []
+        # its onboard ULogs in a folder of its own, removed with the pair (not ./log of whoever runs the tests)
+        self.log_dir = None
+        if "--log-dir" not in cmd:
+            self.log_dir = tempfile.TemporaryDirectory(prefix=f"ppc-mav-pair{self.instance}-")
+            cmd += ["--log-dir", self.log_dir.name]
         self.cmd = cmd
         self.proc = None
         self.sysid = 1 + self.instance
@@ -86,6 +92,9 @@ class Pair:
             os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait()
             raise
+        finally:
+            if self.log_dir is not None and self.proc.poll() is not None:
+                self.log_dir.cleanup()
         return self.proc.returncode
 
     def __enter__(self):
