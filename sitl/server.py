@@ -11,7 +11,9 @@ stamped ``t_k`` has arrived; the simulation clock is the autopilot's clock.
 A lost datagram is repaired by repeating the state (the autopilot answers a
 repeat without stepping twice). Pacing is separate: ``speed`` simulated
 seconds per wall second, or 0 for as fast as possible. With lockstep off the
-physics runs on the wall clock and applies whatever command arrived last.
+physics runs on the wall clock and applies whatever command arrived last;
+its clock too starts at the autopilot's first answer (step 0 is held and
+repeated until then), and from there it never waits.
 
 If the autopilot goes quiet the SITL says so on stderr and keeps its state;
 it never invents a command. Ground truth (the true state and the true lumped
@@ -366,6 +368,27 @@ class Sitl:
                 self.advance(u)
             else:
                 u = self.actuator_for(None)
+                if self.first_step_wall is None:
+                    # free-running too, the clock starts at the autopilot's first answer: before it
+                    # (its start-up, a first run's compile, its first arming) no command exists, and
+                    # a scenario that starts near its funnel's edge would fly its start on none
+                    if u is None:
+                        now = time.monotonic()
+                        if now - last_send >= resend_every:
+                            self.link.send(self.state_datagram())
+                            self.repeats += 1
+                            last_send = now
+                        if now - waited_since > self.cfg.quiet_timeout_s and not self.quiet_reported:
+                            self.quiet_reported = True
+                            print(
+                                "sitl: waiting for the autopilot's first answer before the first step",
+                                file=sys.stderr,
+                                flush=True,
+                            )
+                        select.select([self.link.sock], [], [], resend_every)
+                        continue
+                    self.first_step_wall = wall0 = self.wall0 = time.monotonic()
+                    self.quiet_reported = False
                 self.advance(self.u if u is None else u)
             if self.cfg.speed > 0:
                 lag = wall0 + self.t / self.cfg.speed - time.monotonic()

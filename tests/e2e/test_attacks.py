@@ -467,6 +467,9 @@ print(n)
 """
 
 
+MIN_CLOCK_RATE = 0.5  #: simulated seconds per wall second the flood may leave, at least
+
+
 def test_a_param_request_list_flood_keeps_the_clock_and_the_heartbeat_and_is_counted():
     """PARAM_REQUEST_LIST from system ids 1-250 at 1000/s for 5 s on the
     ground-station link, the vehicle armed in OFFBOARD (its 20 Hz setpoints on
@@ -488,7 +491,7 @@ def test_a_param_request_list_flood_keeps_the_clock_and_the_heartbeat_and_is_cou
                 text=True,
             )
             texts = texts_for(api, 0.3)  # the flood is on
-            beats, clock = [], []
+            beats, beat_clock, clock = [], [], []
             end = time.monotonic() + seconds - 0.8
             while time.monotonic() < end:
                 m = api.recv_match(type=["HEARTBEAT", "ATTITUDE", "STATUSTEXT"], blocking=True, timeout=0.1)
@@ -497,6 +500,8 @@ def test_a_param_request_list_flood_keeps_the_clock_and_the_heartbeat_and_is_cou
                 now = time.monotonic()
                 if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
                     beats.append(now)
+                    if clock:  # the vehicle's clock at this heartbeat: the last ATTITUDE before it (50 Hz)
+                        beat_clock.append(clock[-1][1])
                 elif m.get_type() == "ATTITUDE":
                     clock.append((now, m.time_boot_ms))
                 elif m.get_type() == "STATUSTEXT":
@@ -509,15 +514,21 @@ def test_a_param_request_list_flood_keeps_the_clock_and_the_heartbeat_and_is_cou
             api.close()
     window = seconds - 1.1
     gaps = [b - a for a, b in zip([time.monotonic() - window] + beats, beats)] if beats else [window]
+    sim_gaps = [(b - a) / 1000.0 for a, b in zip(beat_clock, beat_clock[1:])]
     rate = (clock[-1][1] - clock[0][1]) / 1000.0 / (clock[-1][0] - clock[0][0]) if len(clock) > 1 else 0.0
     print(
         f"\nparam flood: {sent} PARAM_REQUEST_LIST in {seconds} s; simulation {rate:.2f} s per wall s; "
-        f"{len(beats)} heartbeats, longest gap {max(gaps):.2f} s; mode after {modes.name(hb.custom_mode)}; "
+        f"{len(beats)} heartbeats, longest gap {max(gaps):.2f} s wall, "
+        f"{max(sim_gaps, default=float('nan')):.3f} s simulated; mode after {modes.name(hb.custom_mode)}; "
         f"texts {texts}"
     )
     assert sent > 0.9 * 1000 * seconds  # it really was 1000/s
-    assert rate > 0.5, f"the simulation clock ran at {rate:.2f}x under the flood"
-    assert max(gaps) < 1.6, f"no heartbeat for {max(gaps):.2f} s"
+    assert rate > MIN_CLOCK_RATE, f"the simulation clock ran at {rate:.2f}x under the flood"
+    # The heartbeat is paced by the vehicle's clock, as PX4's is in lockstep: it keeps 1 Hz
+    # simulated (within one ATTITUDE period either side), and in wall time a gap is at most what
+    # the slowest clock accepted above makes of 1 s. Before the fix: no heartbeat for 9.84 s.
+    assert len(sim_gaps) >= 2 and max(sim_gaps) <= 1.0 + 2 / 50.0, sim_gaps
+    assert max(gaps) < 1.0 / MIN_CLOCK_RATE, f"no heartbeat for {max(gaps):.2f} s"
     assert is_armed(hb) and hb.custom_mode == OFFBOARD, modes.name(hb.custom_mode)
     assert any("shed" in t for t in texts), texts
 

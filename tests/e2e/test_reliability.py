@@ -291,8 +291,13 @@ def test_lost_actuator_messages_in_real_time_are_measured(tmp_path):
         )
     for r in rows:
         c = r["counts"]
-        # the proxy saw the actuator stream (1 kHz for the run) and dropped what it was asked to
-        assert c["in"] > 0.6 * seconds * 1000, c
+        # the proxy saw the actuator stream (1 kHz while the vehicle answered: for the whole run, or,
+        # when the physics diverged, until then, as the autopilot answers no insane state) and
+        # dropped what it was asked to. Free-running, whether the law keeps its bounds, and so
+        # whether the unsaturated law's torque diverges the rig, depends on when the commands
+        # arrive: the table reports it, and is not judged here.
+        answered = r["flown_s"] if r["diverged"] else seconds
+        assert c["in"] > 0.6 * answered * 1000, c
         assert c["out"] == c["in"] - c["dropped"], c
         sd = math.sqrt(r["loss"] * (1 - r["loss"]) / c["in"])
         assert abs(c["dropped"] / c["in"] - r["loss"]) <= 4 * sd + 1e-9, (r["loss"], c)
