@@ -19,6 +19,7 @@ alone stops the pair and the recorder it started.
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -119,6 +120,9 @@ def fly_and_analyse(
     log_path = out / "flight.tlog"
     if log_path.exists():
         log_path.unlink()
+    onboard = out / "log"  # the vehicle's own ULog (PX4's logger), beside the ground's tlog
+    if onboard.exists():
+        shutil.rmtree(onboard)
     recorder = subprocess.Popen(
         _cli("log", "--out", str(log_path), "--instance", str(instance)),
         stdout=subprocess.DEVNULL,
@@ -142,6 +146,8 @@ def fly_and_analyse(
                 "mission",
                 "--duration",
                 str(duration),
+                "--log-dir",
+                str(onboard),
             ),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -191,6 +197,7 @@ def fly_and_analyse(
             "scenario": flight.name,
             "config": flight.config,
             "log": str(log_path),
+            "onboard_logs": [str(p) for p in sorted(onboard.glob("*/*.ulg"))],
             "messages": info.messages,
             "torn_tail": info.torn_tail,
             "events": events.as_dict(),
@@ -262,9 +269,10 @@ def run_demo(
     for r in results:
         m = r["metrics"]
         verdict = "held" if m["funnel_held"] else f"left at t = {m['first_violation_s']:.3f} s"
+        onboard = [str(Path(p).relative_to(r["out"])) for p in m["onboard_logs"]]
         print(
-            f"  {r['out']}/  flight.tlog, metrics.json, timeseries.npz, {len(r['figures'])} figures "
-            f"(prescribed bounds {verdict})"
+            f"  {r['out']}/  flight.tlog, {', '.join(onboard) + ', ' if onboard else ''}metrics.json, "
+            f"timeseries.npz, {len(r['figures'])} figures (prescribed bounds {verdict})"
         )
     failed = [r for r in results if r["problem"]]
     for r in failed:

@@ -48,7 +48,15 @@ def commands(out: Path, instance: int) -> dict[str, tuple[str, list[str]]]:
         ),
         "bench_smoke": ("ppc-mav bench --smoke", PPC + ["bench", "--smoke"]),
         "bench": ("ppc-mav bench", PPC + ["bench"]),
-        "tests": ("python -m pytest -q", [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"]),
+        "tests": (
+            "python -m pytest -q -n auto --ignore=tests/e2e && python -m pytest -q tests/e2e",
+            [
+                "sh",
+                "-c",
+                f"{sys.executable} -m pytest -q -n auto --ignore=tests/e2e -p no:cacheprovider && "
+                f"{sys.executable} -m pytest -q tests/e2e -p no:cacheprovider",
+            ],
+        ),
     }
 
 

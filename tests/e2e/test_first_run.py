@@ -17,6 +17,7 @@ import sys
 import time
 
 import pytest
+from pyulog import ULog
 
 from ppc_mav.analysis.events import read_events
 
@@ -66,6 +67,10 @@ def test_demo_case1_on_an_empty_numba_cache_flies_its_mission_throughout(tmp_pat
     assert events.modes_flown() == ["AUTO.MISSION"], events.lines()
     assert not (events.failsafes or events.fallbacks or events.errors), events.lines()
     assert "modes flown (armed): AUTO.MISSION" in run.stdout and "failsafes and fallbacks: none" in run.stdout
+    # the vehicle's own ULog of the flight beside the tlog (not in ./log), one armed flight
+    [ulog] = (out / "paper_case1" / "log").glob("*/*.ulg")
+    assert str(ulog.relative_to(out / "paper_case1")) in run.stdout
+    assert len(ULog(str(ulog)).get_dataset("ppc_internals").data["timestamp"]) > 1000
 
 
 def test_arm_and_offboard_on_an_empty_numba_cache(tmp_path, monkeypatch):
