@@ -24,6 +24,20 @@ class FlightError(RuntimeError):
     """A benchmark flight that did not run: why, and what its processes printed."""
 
 
+def free_instance(config: str, instance: int, count: int = 1) -> int:
+    """The first instance from ``instance`` on whose ``count`` vehicles' ports are all free
+    (a pair or another bench may hold the wanted ones), as ``ppc-mav sitl`` checks them."""
+    from .config import load_scenario
+    from .ports import free_instance as first_free
+    from .ports import pair_ports
+
+    ap = load_scenario(config).autopilot
+    found = first_free(lambda i: pair_ports(ap.for_instance(i)), instance, count)
+    if found is None:
+        raise FlightError(f"no free UDP ports for {count} vehicle(s) at instances {instance} to {instance + 63}")
+    return found
+
+
 def _text(f, n: int | None = None) -> str:
     f.seek(0)
     text = f.read()

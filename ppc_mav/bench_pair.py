@@ -214,6 +214,7 @@ def pair(config: str, seconds: float = 10.0, instance: int = 60, wait: str = "sp
     autopilot writes its onboard ULog into ``log_dir`` when one is given
     (SDLOG_MODE 0), and logs nothing otherwise (SDLOG_MODE -1)."""
     w = WAIT_BY_NAME[wait]
+    instance = flight.free_instance(str(config), instance)  # another pair or bench may hold these ports
     args = [
         str(Path(config)),
         str(instance),
@@ -302,7 +303,8 @@ def run(
     """Floor and pair for each waiting strategy, ``repeats`` rounds, and the
     fast-codec floor with the default strategy (the last of :data:`WAITS`).
     ``floor[w]`` and ``pair[w]`` hold the medians and, under ``all``, each
-    round's figure. ``instance``: the pair's ports (see :func:`pair`)."""
+    round's figure. ``instance``: the pair's ports, or the first free instance
+    after it (see :func:`pair`)."""
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats!r}")
     names = waits or tuple(w.name for w in WAITS)

@@ -43,15 +43,9 @@ def fly(config: str, count: int, seconds: float, speed: float, instance: int, ho
     (``ppc-mav sim --count K`` and one ``ppc-mav autopilot --count k`` per
     core, :func:`ppc_mav.launch.host_ranges`),
     every vehicle on its mission; its figures as the SITL reports them. As the
-    launcher does, the ports are checked first: a clash names the process
-    holding the port."""
-    from .config import load_scenario
-    from .ports import clash, pair_ports
-
-    scenario = load_scenario(config)
-    taken = clash(lambda i: pair_ports(scenario.autopilot.for_instance(i)), instance, count)
-    if taken:
-        raise FlightError(f"the swarm of {count} cannot start: {taken}")
+    launcher does, the ports are checked first: when another program holds
+    them, the swarm flies on the next instances that are free."""
+    instance = flight.free_instance(config, instance, count)
     base = [sys.executable, "-m", "ppc_mav.cli"]
     load = load_average()
     sim = base + ["sim", str(config), "--instance", str(instance), "--count", str(count)]

@@ -79,14 +79,20 @@ def clash(ports_of, instance: int, count: int = 1) -> str | None:
             if in_use(port):
                 who = holder(port)
                 by = f" by {who}" if who else " (by another process)"
-                free = next(
-                    (
-                        j
-                        for j in range(instance + 1, instance + 64)
-                        if not any(in_use(p) for k in range(j, j + count) for p, _ in ports_of(k))
-                    ),
-                    None,
-                )
+                free = free_instance(ports_of, instance + 1, count)
                 hint = f"; stop that, or use --instance {free}" if free is not None else "; stop that"
                 return f"UDP port {port} ({what}, instance {i}) is in use{by}{hint}"
     return None
+
+
+def free_instance(ports_of, start: int, count: int = 1, span: int = 64) -> int | None:
+    """The first instance ``i`` in ``start .. start + span - 1`` whose ``count``
+    instances ``i .. i + count - 1`` have every port free; None when there is none."""
+    return next(
+        (
+            j
+            for j in range(start, start + span)
+            if not any(in_use(p) for k in range(j, j + count) for p, _ in ports_of(k))
+        ),
+        None,
+    )
