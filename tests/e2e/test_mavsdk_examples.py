@@ -14,8 +14,8 @@ their order and with their waits:
   ``is_home_position_ok`` (and ``is_local_position_ok``, which the offboard
   examples need). The rig, which has no position at all, must never say so.
 
-The flights those examples go on to make (takeoff, goto, mission, offboard
-position) need the position modes; see the closing note of the work.
+and the flight of ``takeoff_and_land.py``: arm, ``action.takeoff()``, ten
+seconds, ``action.land()``, judged from what MAVSDK's own telemetry reports.
 """
 
 from __future__ import annotations
@@ -175,3 +175,126 @@ def test_the_rig_never_claims_a_position():
     with Pair("paper_case1_inverse_law.toml", speed=4.0) as pair:
         states = run(example(pair))
     assert len(states) >= 2 and set(states) == {(False, False, False)}, states
+
+
+def test_takeoff_and_land_example_takes_off_holds_lands_and_disarms(tmp_path):
+    """``takeoff_and_land.py``'s calls in its order: the health wait, ``action.arm()``,
+    ``action.takeoff()``, its ten seconds (of simulation, at SPEED), ``action.land()``;
+    then, as a user does, until the vehicle disarms itself (COM_DISARM_LAND, 2 s after
+    landing). Judged from MAVSDK's telemetry: the flight modes in PX4's order, the height
+    held at MIS_TAKEOFF_ALT (2.5 m, PX4's default) over the hold's second half, in air then
+    landed, and disarmed."""
+    Mode = mavsdk.telemetry.FlightMode
+
+    async def example(pair):
+        drone = await connected(pair)
+        seen = {"height": [], "mode": [], "in_air": [], "armed": []}
+
+        async def watch(name, stream, value):
+            async for v in stream:
+                seen[name].append((time.monotonic(), value(v)))
+
+        t = drone.telemetry
+        watchers = [
+            asyncio.ensure_future(watch("height", t.position(), lambda p: p.relative_altitude_m)),
+            asyncio.ensure_future(watch("mode", t.flight_mode(), lambda m: m)),
+            asyncio.ensure_future(watch("in_air", t.in_air(), bool)),
+            asyncio.ensure_future(watch("armed", t.armed(), bool)),
+        ]
+        marks = {}
+        try:
+            async for h in t.health():
+                if h.is_global_position_ok and h.is_home_position_ok:
+                    break
+            await drone.action.arm()
+            await drone.action.takeoff()
+            marks["takeoff"] = time.monotonic()
+            await asyncio.sleep(10.0 / SPEED)
+            marks["land"] = time.monotonic()
+            await drone.action.land()
+            end = time.monotonic() + 40.0
+            while time.monotonic() < end and not (seen["armed"] and seen["armed"][-1][1] is False):
+                await asyncio.sleep(0.1)
+            await asyncio.sleep(0.5)  # the last telemetry after the disarm
+        finally:
+            for w in watchers:
+                w.cancel()
+            drone._stop_mavsdk_server()
+        return seen, marks
+
+    with Pair(quad_config(tmp_path), speed=SPEED) as pair:
+        seen, marks = run(example(pair), timeout_s=100.0)
+    modes = [m for _, m in seen["mode"]]
+    order = [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
+    hold = [
+        h for t, h in seen["height"] if marks["takeoff"] + 0.5 * (marks["land"] - marks["takeoff"]) < t < marks["land"]
+    ]
+    print(
+        f"\ntakeoff_and_land: modes {[m.name for m in order]}; height over the hold's second half "
+        f"{min(hold, default=float('nan')):.2f} .. {max(hold, default=float('nan')):.2f} m; "
+        f"last height {seen['height'][-1][1]:.2f} m"
+    )
+    # PX4's sequence for these calls: TAKEOFF, then HOLD once at the altitude, then LAND
+    assert [m for m in order if m in (Mode.TAKEOFF, Mode.HOLD, Mode.LAND)][-3:] == [
+        Mode.TAKEOFF,
+        Mode.HOLD,
+        Mode.LAND,
+    ], order
+    assert len(hold) >= 3 and all(abs(h - 2.5) < 0.3 for h in hold), hold
+    assert any(v for _, v in seen["in_air"]) and seen["in_air"][-1][1] is False, seen["in_air"][-5:]
+    assert any(v for _, v in seen["armed"]) and seen["armed"][-1][1] is False, seen["armed"][-5:]
+    assert abs(seen["height"][-1][1]) < 0.3, seen["height"][-3:]
+
+
+def test_goto_example_flies_to_the_location_and_holds_there(tmp_path):
+    """``goto.py``'s calls: the global-position wait, the home's AMSL altitude from
+    ``telemetry.home()``, ``action.arm()``, ``action.takeoff()``, one second, then
+    ``action.goto_location(lat, lon, home AMSL + h, 0)``. The example's target is
+    near PX4's default home; here it is 24 m north and 10 m west of this config's
+    home, 6 m up. Judged from MAVSDK's telemetry: the vehicle reaches it and holds
+    it, in HOLD."""
+    goal_ned = (START[0] + 24.0, START[1] - 10.0, -6.0)
+    lat, lon, _ = HOME.to_global(goal_ned)
+    Mode = mavsdk.telemetry.FlightMode
+
+    async def example(pair):
+        drone = await connected(pair)
+        t = drone.telemetry
+        try:
+            async for h in t.health():
+                if h.is_global_position_ok:
+                    break
+            async for home in t.home():
+                absolute_altitude = home.absolute_altitude_m
+                break
+            await drone.action.arm()
+            await drone.action.takeoff()
+            await asyncio.sleep(1.0)
+            await drone.action.goto_location(lat, lon, absolute_altitude + 6.0, 0.0)
+            track, end = [], time.monotonic() + 45.0
+            async for p in t.position():
+                track.append(
+                    (time.monotonic(), distance_m(p.latitude_deg, p.longitude_deg, lat, lon), p.relative_altitude_m)
+                )
+                there = [r for r in track if r[1] < 1.0 and abs(r[2] - 6.0) < 0.5]
+                if (there and track[-1][0] - there[0][0] > 3.0) or time.monotonic() > end:
+                    break  # there for 3 s of wall, or out of time
+            mode = await anext(aiter(t.flight_mode()))
+        finally:
+            drone._stop_mavsdk_server()
+        return track, mode
+
+    with Pair(quad_config(tmp_path), speed=SPEED) as pair:
+        track, mode = run(example(pair), timeout_s=100.0)
+    arrived = next((k for k, r in enumerate(track) if r[1] < 1.0 and abs(r[2] - 6.0) < 0.5), None)
+    print(
+        f"\ngoto: start {track[0][1]:.1f} m from the goal; arrived after {track[arrived][0] - track[0][0]:.1f} s wall"
+        if arrived is not None
+        else f"\ngoto: never arrived; closest {min(r[1] for r in track):.1f} m"
+    )
+    assert track[0][1] > 20.0  # it did have somewhere to go
+    assert arrived is not None, track[-5:]
+    # held there: every later report within the acceptance radius (PX4's NAV_ACC_RAD is 2 m; the
+    # GNSS noise is 0.3 m, 1 sigma) and the height within 0.5 m
+    assert all(r[1] < 2.0 and abs(r[2] - 6.0) < 0.5 for r in track[arrived:]), track[arrived:]
+    assert mode == Mode.HOLD, mode
