@@ -145,8 +145,8 @@ PARTS = (
     "times",
 )
 #: The commands of the README's Times table (names of ``scripts/first_run_times.py``). Not
-#: ``bench_smoke``: its pair binds instance 60's ports, which another ``ppc-mav bench`` on a
-#: shared machine may hold.
+#: ``bench_smoke`` nor ``tests``: their cold runs take minutes more each, and
+#: ``scripts/first_run_times.py --only bench_smoke tests`` times them the same way.
 TIMES_COMMANDS = ("demo", "run_case1", "run_case2", "sweep")
 #: The sweep whose speed docs/sweeps.md gives (its example).
 SWEEP = "configs/sweep_case1_inertia.toml"
