@@ -54,6 +54,18 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
+def _watch(aps: list[subprocess.Popen], done, within_s: float, exited: str, late: str) -> str | None:
+    """Wait until ``done()``; why not (an autopilot exited ``exited``, or ``late`` after ``within_s``), or None."""
+    deadline = time.monotonic() + within_s
+    while not done():
+        if any(ap.poll() is not None for ap in aps):
+            return f"an autopilot exited {exited}"
+        if time.monotonic() > deadline:
+            return late
+        time.sleep(0.05)
+    return None
+
+
 def fly(autopilots: list[list[str]], sim: list[str], allowance_s: float, what: str) -> tuple[str, str]:
     """Run the ``autopilots`` commands, then ``sim`` to its end; return (the
     SITL's output, the autopilots' error output). Raise :class:`FlightError`
@@ -72,26 +84,22 @@ def fly(autopilots: list[list[str]], sim: list[str], allowance_s: float, what: s
         ]
         proc, failure = None, None
         try:
-            deadline = time.monotonic() + READY_S
-            while not all(READY in _text(out) for out, _ in outs):
-                if any(ap.poll() is not None for ap in aps):
-                    failure = "an autopilot exited before it was listening"
-                    break
-                if time.monotonic() > deadline:
-                    failure = f"an autopilot was not listening after {READY_S:.0f} s"
-                    break
-                time.sleep(0.05)
+            failure = _watch(
+                aps,
+                lambda: all(READY in _text(out) for out, _ in outs),
+                READY_S,
+                "before it was listening",
+                f"an autopilot was not listening after {READY_S:.0f} s",
+            )
             if failure is None:
                 proc = subprocess.Popen(sim, stdout=sim_out, stderr=subprocess.STDOUT, text=True)
-                deadline = time.monotonic() + allowance_s
-                while proc.poll() is None:
-                    if any(ap.poll() is not None for ap in aps):
-                        failure = "an autopilot exited while the SITL ran"
-                        break
-                    if time.monotonic() > deadline:
-                        failure = f"the SITL ran past its allowance of {allowance_s:.0f} s"
-                        break
-                    time.sleep(0.05)
+                failure = _watch(
+                    aps,
+                    lambda: proc.poll() is not None,
+                    allowance_s,
+                    "while the SITL ran",
+                    f"the SITL ran past its allowance of {allowance_s:.0f} s",
+                )
                 if failure is None and proc.returncode != 0:
                     failure = f"the SITL exited with code {proc.returncode}"
         finally:

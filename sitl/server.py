@@ -325,6 +325,23 @@ class Sitl:
         self.k += 1
 
     # ------------------------------------------------------------------
+    def _unanswered(self, now: float, last_send: float, waited_since: float, resend_every: float) -> float:
+        """No answer yet to the state sent: repeat it every ``resend_every`` (a lost
+        datagram is repaired), say once when the wait is long (before the first step
+        that is the autopilot's start-up, not a lost link); returns the last send time."""
+        if now - last_send >= resend_every:
+            self.link.send(self.state_datagram())
+            self.repeats += 1
+            last_send = now
+        if now - waited_since > self.cfg.quiet_timeout_s and not self.quiet_reported:
+            self.quiet_reported = True
+            if self.first_step_wall is None:  # start-up (a first run compiles): not a lost link
+                text = "sitl: waiting for the autopilot's first answer before the first step"
+            else:
+                text = f"sitl: autopilot quiet for {now - waited_since:.1f} s; holding at t = {self.t:.3f} s"
+            print(text, file=sys.stderr, flush=True)
+        return last_send
+
     def run(self, max_steps: int | None = None) -> None:
         wall0 = self.wall0 = time.monotonic()
         self.send_state()
@@ -340,24 +357,7 @@ class Sitl:
                     u = self.actuator_for(self.t_us()) if ready else None
                 now = time.monotonic()
                 if u is None:
-                    if now - last_send >= resend_every:
-                        self.link.send(self.state_datagram())  # repair a lost datagram
-                        self.repeats += 1
-                        last_send = now
-                    if now - waited_since > self.cfg.quiet_timeout_s and not self.quiet_reported:
-                        self.quiet_reported = True
-                        if self.first_step_wall is None:  # start-up (a first run compiles): not a lost link
-                            print(
-                                "sitl: waiting for the autopilot's first answer before the first step",
-                                file=sys.stderr,
-                                flush=True,
-                            )
-                        else:
-                            print(
-                                f"sitl: autopilot quiet for {now - waited_since:.1f} s; holding at t = {self.t:.3f} s",
-                                file=sys.stderr,
-                                flush=True,
-                            )
+                    last_send = self._unanswered(now, last_send, waited_since, resend_every)
                     continue
                 if self.quiet_reported:
                     self.quiet_reported = False
@@ -373,18 +373,7 @@ class Sitl:
                     # (its start-up, a first run's compile, its first arming) no command exists, and
                     # a scenario that starts near its funnel's edge would fly its start on none
                     if u is None:
-                        now = time.monotonic()
-                        if now - last_send >= resend_every:
-                            self.link.send(self.state_datagram())
-                            self.repeats += 1
-                            last_send = now
-                        if now - waited_since > self.cfg.quiet_timeout_s and not self.quiet_reported:
-                            self.quiet_reported = True
-                            print(
-                                "sitl: waiting for the autopilot's first answer before the first step",
-                                file=sys.stderr,
-                                flush=True,
-                            )
+                        last_send = self._unanswered(time.monotonic(), last_send, waited_since, resend_every)
                         select.select([self.link.sock], [], [], resend_every)
                         continue
                     self.first_step_wall = wall0 = self.wall0 = time.monotonic()
