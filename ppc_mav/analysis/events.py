@@ -9,8 +9,8 @@ vehicle's own account from the .tlog (pymavlink's tlog reader, as
   (component 1; ``custom_mode`` decoded as :mod:`ppc_mav.autopilot.modes`);
 - failsafes: the vehicle's STATUSTEXTs that start with "Failsafe" or say a
   link was lost (SITL link, ground station, offboard setpoints);
-- fallbacks: "PPC fault: ...; baseline engaged", the law handing over to the
-  baseline controller;
+- fallbacks: "PPC fault: ...; baseline engaged" (or "Controller fault: ..." for a
+  user's law), the law handing over to the baseline controller;
 - other errors: any further STATUSTEXT of severity CRITICAL or worse.
 
 Each event carries the simulation time of the vehicle's last timed message
@@ -93,7 +93,7 @@ def classify(text: str, severity: int) -> str | None:
     low = text.lower()
     if low.startswith("failsafe") or " lost" in low:
         return "failsafe"
-    if low.startswith("ppc fault") or "baseline engaged" in low:
+    if low.startswith(("ppc fault", "controller fault")) or "baseline engaged" in low:
         return "fallback"
     if severity <= M.MAV_SEVERITY_CRITICAL:
         return "error"

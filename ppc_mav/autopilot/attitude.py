@@ -1,4 +1,11 @@
-"""The attitude controller (PX4's ``mc_att_control``): the paper's PPC law, the baseline as fallback.
+"""The attitude controller (PX4's ``mc_att_control``): the scenario's law, the baseline as fallback.
+
+The scenario's law is the paper's PPC (``[controller] kind = "ppc"``), the
+baseline PID, or a controller of the user's (``"package.module:Class"``,
+:mod:`ppc_mav.config.registry`, docs/extending.md): all three are flown
+through the one protocol, ``init`` / ``step`` (and ``restart_funnel`` where
+the law has a funnel), with :class:`~ppc_mav.control.ppc.Diagnostics` as
+their record.
 
 Each step takes the measurement ``x = [y; y']`` (Euler angles ZYX and their
 rates, (2, 3), rad and rad/s) and the reference ``[yd, yd', yd'']`` (3, 3)
@@ -7,11 +14,11 @@ as arguments and keeps the law's own state; it returns the torque command
 :class:`~.topics.MavlinkLog` for the facade to say. It sends nothing and
 reads no clock.
 
-A fault is a non-finite command, or, for the PPC law, a normalised error
-``z1 = e / rho`` (the paper's transformed error, eq. (8)) that left the open
-interval (-1, 1): the prescribed bounds no longer hold, so the law's
-guarantee is void and the baseline PID flies from that step on. The command
-sent is never NaN.
+A fault is a non-finite command, a step that raised (a user's law), or, for
+the PPC law, a normalised error ``z1 = e / rho`` (the paper's transformed
+error, eq. (8)) that left the open interval (-1, 1): the prescribed bounds no
+longer hold, so the law's guarantee is void and the baseline PID flies from
+that step on. The command sent is never NaN.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
+from ..config.registry import check_first_step, controller_class, is_plugin
 from ..control.baseline import BaselineController, BaselineParams
 from ..kernels.controller import ppc_controller
 from .topics import MavlinkLog
@@ -35,11 +43,16 @@ FALLBACK_BASELINE = BaselineParams(
 
 
 class AttitudeControl:
-    """The laws a flight may use (``"ppc"`` when the scenario has one, ``"baseline"`` always),
-    the one engaged (:attr:`active`, None while disarmed) and its state."""
+    """The laws a flight may use (the scenario's, by its ``kind``, and ``"baseline"`` always),
+    the one engaged (:attr:`active`, None while disarmed) and its state.
+
+    A user's controller (``kind`` ``"package.module:Class"``) is built from
+    ``ctrl_params`` (its ``Params``) and tried for one step on a zero state
+    before it is flown: a :class:`~ppc_mav.config.registry.PluginError`
+    says what does not fit."""
 
     def __init__(self, kind: str, ctrl_params, baseline_params, model):
-        self.kind = kind  #: the scenario's law: "ppc" or "baseline"
+        self.kind = kind  #: the scenario's law: "ppc", "baseline" or "package.module:Class"
         self.ctrl_params = ctrl_params
         self.baseline_params = baseline_params
         self.model = model
@@ -53,16 +66,19 @@ class AttitudeControl:
     def build(self) -> None:
         """(Re)build the laws from :attr:`ctrl_params` and :attr:`baseline_params`;
         an engaged law keeps its state (its parameters change, not its history)."""
-        ppc = None
+        self.controllers = {"baseline": BaselineController(self.baseline_params, self.model)}
         if self.kind == "ppc":
             # compiled where it covers the case (compiled now, not in the middle of arming)
-            ppc = ppc_controller(self.ctrl_params, self.model)
-        self.controllers = {"ppc": ppc, "baseline": BaselineController(self.baseline_params, self.model)}
+            self.controllers["ppc"] = ppc_controller(self.ctrl_params, self.model)
+        elif is_plugin(self.kind):
+            ctrl = controller_class(self.kind)(self.ctrl_params, self.model)
+            check_first_step(ctrl, self.kind, np.zeros((2, 3)), np.zeros((3, 3)))
+            self.controllers[self.kind] = ctrl
         if self.active is not None:
             self.ctrl = self.controllers[self.active]
 
     def set_params(self, ctrl_params, baseline_params) -> None:
-        """New gains from the parameter table (``ctrl_params`` None: the PPC law's unchanged)."""
+        """New gains from the parameter table (``ctrl_params`` None: the scenario's law's unchanged)."""
         if ctrl_params is not None:
             self.ctrl_params = ctrl_params
         self.baseline_params = baseline_params
@@ -86,23 +102,28 @@ class AttitudeControl:
 
     def restart_funnel(self, t: float, x: np.ndarray, ref: np.ndarray) -> MavlinkLog | None:
         """A new reference (a mode change): the funnel starts again from the error now."""
-        if self.active is None:
+        restart = getattr(self.ctrl, "restart_funnel", None)  # a law without a funnel keeps its state
+        if self.active is None or restart is None:
             return None
         try:
-            self.ctrl_state = self.ctrl.restart_funnel(self.ctrl_state, t, x, ref)
+            self.ctrl_state = restart(self.ctrl_state, t, x, ref)
         except ValueError as exc:
             return self._fallback(f"funnel restart failed: {exc}", t, x, ref)
         return None
 
     def step(self, t: float, x: np.ndarray, ref: np.ndarray, rate_hz: float) -> MavlinkLog | None:
         """One step of the engaged law at ``t``; the next is due ``1 / rate_hz`` later."""
-        with np.errstate(all="ignore"):
-            u, state, diag = self.ctrl.step(self.ctrl_state, t, x, ref)
         fault = log = None
-        if not np.all(np.isfinite(u)):
-            fault = "non-finite command"
-        elif self.active == "ppc" and not np.all(np.abs(diag.z[0]) < 1.0):
-            fault = "error left the prescribed bounds"
+        try:
+            with np.errstate(all="ignore"):
+                u, state, diag = self.ctrl.step(self.ctrl_state, t, x, ref)
+        except Exception as exc:  # noqa: BLE001  (a user's law that raises in flight: the baseline takes over)
+            fault = f"{type(exc).__name__} in step"
+        else:
+            if not np.all(np.isfinite(u)):
+                fault = "non-finite command"
+            elif self.active == "ppc" and not np.all(np.abs(diag.z[0]) < 1.0):
+                fault = "error left the prescribed bounds"
         if fault:
             log = self._fallback(fault, t, x, ref)
         else:
@@ -115,9 +136,10 @@ class AttitudeControl:
         self.engage("baseline", t, x, ref)
         u, self.ctrl_state, self.diag = self.ctrl.step(self.ctrl_state, t, x, ref)
         self.u = u if np.all(np.isfinite(u)) else np.zeros(3)
-        return MavlinkLog(M.MAV_SEVERITY_CRITICAL, f"PPC fault: {why}; baseline engaged"[:50], "controller_fault")
+        law = "PPC" if self.kind == "ppc" else "Controller"
+        return MavlinkLog(M.MAV_SEVERITY_CRITICAL, f"{law} fault: {why}; baseline engaged"[:50], "controller_fault")
 
     @property
     def degraded(self) -> bool:
-        """The scenario's PPC law was replaced by the fallback in flight."""
-        return self.active == "baseline" and self.kind == "ppc"
+        """The scenario's law (the PPC or a user's) was replaced by the fallback in flight."""
+        return self.active == "baseline" and self.kind != "baseline"

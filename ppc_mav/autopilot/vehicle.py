@@ -38,6 +38,8 @@ from sitl.frames import (
     wrap_pi,
 )
 
+from ..config.loader import ConfigError
+from ..config.registry import PluginError
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
@@ -115,9 +117,12 @@ class Vehicle:
             raise ValueError("the autopilot flies attitude models: order 2, width 3")
         self.kind = scenario.controller_kind
         ctrl_params = scenario.controller_params
-        self.attitude = AttitudeControl(
-            self.kind, ctrl_params, ctrl_params if self.kind == "baseline" else FALLBACK_BASELINE, self.model
-        )
+        try:
+            self.attitude = AttitudeControl(
+                self.kind, ctrl_params, ctrl_params if self.kind == "baseline" else FALLBACK_BASELINE, self.model
+            )
+        except PluginError as exc:  # a user's controller that does not fit: the key that names it
+            raise ConfigError(f"{scenario.source}: [controller.kind] {exc}") from None
         self.airframe = scenario.sitl.airframe
         quad = self.airframe == "quadrotor"
         #: the multicopter's PX4 parameter groups (navigator, position controller, land detector) with
@@ -207,10 +212,10 @@ class Vehicle:
             ParamSpec(
                 "PPC_CTRL",
                 INT32,
-                0 if self.kind == "ppc" else 1,
+                0 if self.kind != "baseline" else 1,
                 0,
                 1,
-                "attitude law from the next arming: 0 PPC (the paper), 1 baseline PID",
+                "attitude law from the next arming: 0 the scenario's (PPC, or its own), 1 baseline PID",
             ),
             ParamSpec("PPC_RATE_HZ", REAL32, self.scenario.run.control_rate_hz, 1.0, 10000.0, "control rate", "Hz"),
             ParamSpec(
@@ -266,7 +271,7 @@ class Vehicle:
         if name == "REF_FILT_W":
             self.reference.filter.bandwidth = float(value)
         elif name == "PPC_CTRL":
-            if value == 0 and self.kind != "ppc":
+            if value == 0 and self.kind == "baseline":
                 raise ValueError("this scenario has no PPC configuration")
         elif (name.startswith("PPC_") and name != "PPC_RATE_HZ") or name.startswith("BL_"):
             ctrlparams.check_value(name, value)
@@ -463,7 +468,7 @@ class Vehicle:
         if event.armed:
             try:
                 # PPC_CTRL picks the law for the flight; it takes effect at arming
-                law = "ppc" if self.kind == "ppc" and self.params["PPC_CTRL"] == 0 else "baseline"
+                law = self.kind if self.params["PPC_CTRL"] == 0 else "baseline"
                 self.attitude.engage(law, self.t, self._x(), self._reference())
             except ValueError as exc:
                 self.commander.cancel_arming()

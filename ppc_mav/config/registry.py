@@ -17,8 +17,11 @@ Controller protocol (what ``Name`` must be)
 
     ``x`` of shape (n, m), ``ref`` (n + 1, m) (``y_d`` and its derivatives),
     ``u`` (m,), ``diagnostics`` a :class:`ppc_mav.control.ppc.Diagnostics`
-    (NaN where a field means nothing for the law). ``restart_funnel`` is for
-    funnel controllers only.
+    (NaN where a field means nothing for the law). ``restart_funnel(state,
+    t, x, ref) -> state`` is for funnel controllers only: without it a mode
+    change keeps the state. The autopilot flies any controller of an
+    order-2, width-3 model that fits (:func:`check_first_step` tries one
+    step before it is flown).
 
 Airframe protocol
     An object with attributes ``params`` (a dataclass of the
@@ -34,10 +37,12 @@ from __future__ import annotations
 import dataclasses
 import importlib
 
+import numpy as np
+
 from sitl.dynamics import PLANTS
 
 from ..control.baseline import BaselineController
-from ..control.ppc import PPCController
+from ..control.ppc import Diagnostics, PPCController
 
 #: The built-in controllers, by ``[controller] kind``; their parameters have tables of their own name.
 CONTROLLERS = {"ppc": PPCController, "baseline": BaselineController}
@@ -110,3 +115,27 @@ def plant_entry(model: str):
     if not (isinstance(params, type) and dataclasses.is_dataclass(params)):
         raise PluginError(f"{model!r} does not fit the airframe protocol: its 'params' must be a dataclass")
     return entry
+
+
+def check_first_step(ctrl, kind: str, x, ref) -> None:
+    """PluginError unless ``ctrl``'s ``init(0, x, ref)`` and one ``step`` return
+    what the controller protocol says: ``u`` an array of shape (m,) and the
+    diagnostics a :class:`~ppc_mav.control.ppc.Diagnostics` of the protocol's shapes."""
+    x, ref = np.asarray(x, dtype=float), np.asarray(ref, dtype=float)
+    n, m = x.shape
+    misfit = f"{kind!r} does not fit the controller protocol:"
+    try:
+        out = ctrl.step(ctrl.init(0.0, x, ref), 0.001, x, ref)
+    except Exception as exc:  # noqa: BLE001  (the user's code: what it raised, in one line)
+        raise PluginError(f"{misfit} its first step raised {type(exc).__name__}: {exc}") from None
+    if not (isinstance(out, tuple) and len(out) == 3):
+        raise PluginError(f"{misfit} step must return (u, new_state, diagnostics), got {type(out).__name__}")
+    u, _, diag = out
+    if not (isinstance(u, np.ndarray) and u.shape == (m,)):
+        raise PluginError(f"{misfit} step's u must be an array of shape ({m},), got {np.shape(u)}")
+    if not isinstance(diag, Diagnostics):
+        raise PluginError(f"{misfit} step's diagnostics must be a Diagnostics, got {type(diag).__name__}")
+    for name, value in diag._asdict().items():
+        shape = (n, m) if name in ("z", "delta_hat", "w_norm") else (m,)
+        if np.shape(value) != shape:
+            raise PluginError(f"{misfit} Diagnostics.{name} must have shape {shape}, got {np.shape(value)}")
