@@ -19,7 +19,7 @@ from .checks import integer
 
 RightHandSide = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 
-__all__ = ["RightHandSide", "rk4_combine", "rk4_step", "rk4_substeps", "zoh_step"]
+__all__ = ["RightHandSide", "rk4_combine", "rk4_stage", "rk4_step", "rk4_substeps", "zoh_step"]
 
 
 def rk4_combine(x, h, k1, k2, k3, k4):
@@ -28,6 +28,13 @@ def rk4_combine(x, h, k1, k2, k3, k4):
     uses (:func:`rk4_step` on arrays, and through it the rig's compiled
     kernel; the compiled lanes on floats). Plain arithmetic."""
     return ((k2 + k3) * 2.0 + k1 + k4) * (h / 6.0) + x
+
+
+def rk4_stage(x, h, k, c):
+    """The state RK4 takes its next slope at, ``x + (c h) k``: c = 1/2 for
+    k2 and k3, 1 for k4 (:func:`rk4_step` on arrays; the compiled lanes on
+    floats). Plain arithmetic."""
+    return x + (c * h) * k
 
 
 def rk4_step(f: RightHandSide, t: float, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
@@ -51,9 +58,9 @@ def rk4_step(f: RightHandSide, t: float, x: np.ndarray, u: np.ndarray, dt: float
     """
     half = 0.5 * dt
     k1 = f(t, x, u)
-    k2 = f(t + half, x + half * k1, u)
-    k3 = f(t + half, x + half * k2, u)
-    k4 = f(t + dt, x + dt * k3, u)
+    k2 = f(t + half, rk4_stage(x, dt, k1, 0.5), u)
+    k3 = f(t + half, rk4_stage(x, dt, k2, 0.5), u)
+    k4 = f(t + dt, rk4_stage(x, dt, k3, 1.0), u)
     return rk4_combine(x, dt, k1, k2, k3, k4)  # a fresh array: f may hand back arrays it still owns
 
 

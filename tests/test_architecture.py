@@ -159,10 +159,6 @@ LAW_EVALUATORS = (
     + [ROOT / "ppc_mav" / "control" / n for n in ("ppc.py", "saturation.py", "backstepping.py", "observer.py")]
     + [ROOT / "ppc_mav" / "sim" / n for n in ("batch_numpy.py", "compiled.py")]
 )
-#: the lanes' clamped step is still written out (kernels/lanes.py belongs to the
-#: kernels' performance work; the one-line change is ``law.elapsed(t, tprev[b],
-#: sc[SCALAR.max_dt, b], law.minimum, law.maximum)``)
-ELAPSED_WRITTEN_OUT = {KERNELS / "lanes.py"}
 
 
 def code_only(path: Path) -> str:
@@ -200,9 +196,13 @@ def test_the_clips_of_the_law_are_written_once(path):
     """sat(v) (56), h(v) (57) and the clamped step are attitude_law.clip,
     .smooth and .elapsed: an evaluator passes them its min and max (or tanh),
     it does not clip, squash or clamp by itself."""
-    patterns = [r"np\.clip\(", r"min\(\s*max\(\s*\w+,\s*-", r"np\.minimum\(", r"tanh\(\s*\w+\s*/\s*(bound|ub|u_b)\b"]
-    if path not in ELAPSED_WRITTEN_OUT:
-        patterns.append(r"min\(\s*max\(\s*t\s*-")
+    patterns = [
+        r"np\.clip\(",
+        r"min\(\s*max\(\s*\w+,\s*-",
+        r"np\.minimum\(",
+        r"tanh\(\s*\w+\s*/\s*(bound|ub|u_b)\b",
+        r"min\(\s*max\(\s*t\s*-",
+    ]
     found = [hit for pattern in patterns for hit in occurrences(path, pattern)]
     assert not found, f"{found} (call attitude_law's)"
 
@@ -226,6 +226,8 @@ def test_the_rig_kernel_is_the_integrators_loop():
             continue
         text = path.read_text()
         assert not re.search(r"/ ?6\.0\)\s*\+", text), f"{path.relative_to(ROOT)} sums RK4 slopes itself"
+        stage = re.search(r"\+\s*(0\.5\s*\*\s*)?\w+\s*\*\s*k[1-4]\b", text)  # x + h/2 k1 (integrators.rk4_stage)
+        assert not stage, f"{path.relative_to(ROOT)} writes an RK4 stage itself: {stage.group(0)!r}"
 
 
 #: the MAVLink messages' names: a builder of one may carry a rotation word in its name
@@ -309,3 +311,4 @@ def test_the_module_rules_see_what_they_forbid():
     assert "ppc_mav.autopilot.commander" in handlers  # the walker sees the modules' imports
     facade = {m for m, _ in full_imports(AUTOPILOT / "vehicle.py")}
     assert any(_is(m, ("ppc_mav.mavlink.codec",)) for m in facade)
+

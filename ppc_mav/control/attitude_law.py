@@ -163,6 +163,30 @@ def signed_power(s, alpha, power, sign):
     return sign(s) * power(abs(s), alpha)
 
 
+def gaussian(squared_distance, scale, exp):
+    """A neuron's Gaussian activation, eq. (11): S = exp(-|varsigma - c|^2 / b^2)
+    of the squared distance |varsigma - c|^2, as ``exp(squared_distance scale)``
+    with ``scale = -1/b^2`` (the division made once, not per neuron)."""
+    return exp(squared_distance * scale)
+
+
+def rbf_factor(x, centre, scale, exp):
+    """One input's factor of an observer neuron's Gaussian (11): the neuron on
+    the grid point ``(c0_p, c1_r)`` is the product of two,
+
+        S_q = exp(-|varsigma - c_q|^2 / b^2)
+            = exp(-(varsigma_0 - c0_p)^2 / b^2) exp(-(varsigma_1 - c1_r)^2 / b^2),
+
+    with ``scale = -1/b^2``: :func:`gaussian` of one input's squared offset.
+    On the centre grid a grid of L x L neurons then takes 2 L exponentials,
+    not L^2: the compiled kernels evaluate the product, each with its own
+    ``exp``; the numpy reference (``observer.rbf``) takes :func:`gaussian` of
+    the whole squared distance. The two agree to rounding, a few
+    ``|exponent|`` ulp (``tests/test_lanes.py`` measures it)."""
+    d = x - centre
+    return gaussian(d * d, scale, exp)
+
+
 def disturbance_estimate(nn, s, nu, theta, k0, alpha, tanh, sig):
     """Delta_hat = W^T S + nu tanh(s / theta) + k0 sig^alpha(s), eq. (14) read
     as (15) (``observer``'s module docstring); ``nn`` = W^T S, ``sig(s, alpha)``."""

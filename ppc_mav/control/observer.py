@@ -68,10 +68,10 @@ def rbf(varsigma, centres: np.ndarray, width: float):
 
     ``varsigma``: inputs, shape ``(..., m, d)``; ``centres``: ``(K, d)``;
     ``width``: b_j, the same for every neuron. Returns ``(..., m, K)`` with
-    ``S_k = exp(-|varsigma - c_k|^2 / b^2)``.
+    ``S_k = exp(-|varsigma - c_k|^2 / b^2)`` (:func:`.attitude_law.gaussian`).
     """
     diff = varsigma[..., None, :] - centres
-    return np.exp(-np.einsum("...kd,...kd->...k", diff, diff) / (width * width))
+    return law.gaussian(np.einsum("...kd,...kd->...k", diff, diff), -1.0 / (width * width), np.exp)
 
 
 def estimate(s, weights, activations, nu, theta, k0, alpha):

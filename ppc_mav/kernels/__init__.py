@@ -78,6 +78,23 @@ else:  # pragma: no cover
     prange = range
 
 
+def callable_both_ways(f):
+    """Let compiled code call the plain function ``f`` (its own source, compiled
+    and inlined where it is called), while ``f`` stays plain Python for
+    Python callers: for an inner-ring function whose callers are compiled and
+    also run as Python (a compiled function's ``py_func``, given numpy's
+    ``exp``). No-op without numba."""
+    if numba is not None:
+        from numba.extending import overload
+
+        @functools.wraps(f)  # the typing function takes f's arguments by f's names
+        def implementation(*args):
+            return f
+
+        overload(f, inline="always")(implementation)
+    return f
+
+
 # ---------------------------------------------------------------- the cache
 _HERE = Path(__file__).resolve().parent
 

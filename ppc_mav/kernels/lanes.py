@@ -191,15 +191,15 @@ def _rk4(x, u, h, plant, dist, slopes, tag):
     _plant_rate(x, u, plant, d0, k1, tag)
     for i in range(6):
         for b in range(nb):
-            tmp[i, b] = x[i, b] + 0.5 * h * k1[i, b]
+            tmp[i, b] = law.rk4_stage(x[i, b], h, k1[i, b], 0.5)
     _plant_rate(tmp, u, plant, d1, k2, tag)
     for i in range(6):
         for b in range(nb):
-            tmp[i, b] = x[i, b] + 0.5 * h * k2[i, b]
+            tmp[i, b] = law.rk4_stage(x[i, b], h, k2[i, b], 0.5)
     _plant_rate(tmp, u, plant, d1, k3, tag)
     for i in range(6):
         for b in range(nb):
-            tmp[i, b] = x[i, b] + h * k3[i, b]
+            tmp[i, b] = law.rk4_stage(x[i, b], h, k3[i, b], 1.0)
     _plant_rate(tmp, u, plant, d2, k4, tag)
     for i in range(6):
         for b in range(nb):
@@ -231,7 +231,7 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
     # propagate the observer and gamma to t (PPCController.step); the
     # weights are propagated below, in the same pass that uses them
     for b in range(nb):
-        tprev[b] = min(max(t - tprev[b], 0.0), sc[SCALAR.max_dt, b])  # the step; tprev is set to t at the end
+        tprev[b] = law.elapsed(t, tprev[b], sc[SCALAR.max_dt, b], law.minimum, law.maximum)  # set to t at the end
     for a in range(3):
         for b in range(nb):
             xhat[a, b] = law.propagate(xhat[a, b], xhr[a, b], tprev[b])

@@ -23,7 +23,7 @@ from sitl.dynamics import paper_attitude
 from .. import trajectories
 from ..analysis import metrics
 from ..control import attitude_law as law
-from . import inline
+from . import callable_both_ways, inline
 from .lanemath import vpow
 
 #: The inner-ring functions the kernels call, compiled below under the same names.
@@ -46,6 +46,7 @@ LAW = (
     "elapsed",
     "propagate",
     "signed_power",
+    "rbf_factor",
     "disturbance_estimate",
     "observer_rate",
     "weight_rate",
@@ -55,7 +56,7 @@ PLANT = ("known_drift_axis", "acceleration_axis")
 RIG = ("kernel_disturbance", "kernel_derivative", "rk4_zoh_kernel")
 METRICS = ("funnel_margin", "violates", "at_bound", "variation")
 REFERENCE = ("harmonic",)
-INTEGRATOR = ("rk4_combine", "rk4_step", "rk4_substeps")
+INTEGRATOR = ("rk4_combine", "rk4_stage", "rk4_step", "rk4_substeps")
 
 
 def _compiled(module, names, **given):
@@ -74,6 +75,9 @@ def _compiled(module, names, **given):
     return out
 
 
+# rbf_factor calls gaussian, which the numpy reference calls too; compiled
+# rbf_factor inlines it, and rbf_factor.py_func still runs with numpy's exp
+callable_both_ways(law.gaussian)
 globals().update(_compiled(law, LAW))
 globals().update(_compiled(metrics, METRICS))
 globals().update(_compiled(trajectories, REFERENCE))
@@ -85,24 +89,6 @@ globals().update(
         rk4_substeps=rk4_substeps,  # noqa: F821 - compiled above
     )
 )
-
-
-@inline
-def rbf_factor(x, centre, scale, exp):
-    """One input's factor of an observer neuron's Gaussian, eq. (11):
-    ``exp((x - c)^2 scale)`` with ``scale = -1/b^2``. The neuron on the grid
-    point ``(c0_p, c1_r)`` is the product of two factors,
-
-        S_q = exp(-|varsigma - c_q|^2 / b^2)
-            = exp(-(varsigma_0 - c0_p)^2 / b^2) exp(-(varsigma_1 - c1_r)^2 / b^2),
-
-    so a grid of L x L neurons takes 2 L exponentials, not L^2. The numpy
-    reference (``control.observer.rbf``) evaluates the left side; the two
-    agree to rounding (``tests/test_lanes.py`` measures it). Both compiled
-    kernels evaluate the right side through this function, with their own
-    ``exp``."""
-    d = x - centre
-    return exp((d * d) * scale)
 
 
 @inline
