@@ -27,6 +27,8 @@ import numpy as np
 __all__ = [
     "quat_multiply",
     "quat_to_dcm",
+    "quat_body_z",
+    "quat_rate",
     "dcm_to_quat",
     "quat_to_euler",
     "euler_to_quat",
@@ -34,6 +36,7 @@ __all__ = [
     "euler_rates_to_body_rates",
     "wrap_pi",
     "unwrap_angle",
+    "course_over_ground",
     "SINGULARITY_TOLERANCE_RAD",
 ]
 
@@ -103,6 +106,24 @@ def quat_to_dcm(q) -> np.ndarray:
     )
 
 
+def quat_body_z(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
+    """The body z axis (FRD: down) in NED for a unit q: the third column of
+    :func:`quat_to_dcm` with s = 2, ``(2(xz + wy), 2(yz - wx), 1 - 2(x^2 + y^2))``.
+    Floats in, a tuple out (the quadrotor's derivative calls it each stage)."""
+    return 2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy)
+
+
+def quat_rate(qw, qx, qy, qz, wx, wy, wz) -> tuple[float, float, float, float]:
+    """q' = 1/2 q (x) [0, omega] (:func:`quat_multiply`), body rates omega in
+    rad/s (FRD): the attitude kinematics, floats in, a tuple out."""
+    return (
+        0.5 * (-qx * wx - qy * wy - qz * wz),
+        0.5 * (qw * wx + qy * wz - qz * wy),
+        0.5 * (qw * wy + qz * wx - qx * wz),
+        0.5 * (qw * wz + qx * wy - qy * wx),
+    )
+
+
 def dcm_to_quat(r) -> tuple[float, float, float, float]:
     """Quaternion (w, x, y, z) with w >= 0 of a rotation matrix ``r`` (body
     FRD -> world NED, ``r[i][j]``, the inverse of :func:`quat_to_dcm` for a
@@ -145,6 +166,14 @@ def wrap_pi(a):
     r = a - _TWO_PI * np.round(a / _TWO_PI)
     r = np.where(r <= -math.pi, r + _TWO_PI, r)
     return np.where(r > math.pi, r - _TWO_PI, r)
+
+
+def course_over_ground(v_north: float, v_east: float) -> float:
+    """The direction of horizontal motion, rad clockwise from north (toward
+    east), in (-pi, pi]: atan2(v_E, v_N) of an NED velocity (m/s); NaN when
+    the horizontal speed is 0, where no direction is defined. The SITL's
+    HIL_GPS, its GNSS fix and the autopilot's GPS_RAW_INT all take it from here."""
+    return math.atan2(v_east, v_north) if math.hypot(v_north, v_east) > 0.0 else math.nan
 
 
 def unwrap_angle(previous_unwrapped: float, wrapped: float) -> float:

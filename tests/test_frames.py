@@ -330,3 +330,25 @@ def test_the_rows_form_of_euler_to_quat_gives_the_same_bits():
     one_by_one = np.array([euler_to_quat(*a) for a in angles])
     assert rows.shape == (len(angles), 4)
     assert rows.tobytes() == one_by_one.tobytes()
+
+
+def test_the_quadrotors_two_rotation_formulas_are_the_dcm_column_and_the_product():
+    """quat_body_z is quat_to_dcm's third column for a unit q, and quat_rate
+    is 1/2 q (x) [0, omega]: the quadrotor's hot path calls these two forms."""
+    from sitl.frames import quat_body_z, quat_multiply, quat_rate, quat_to_dcm
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        w = rng.normal(size=3) * 3.0
+        np.testing.assert_allclose(quat_body_z(*q), quat_to_dcm(q)[:, 2], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(quat_rate(*q, *w), 0.5 * quat_multiply(q, [0.0, *w]), rtol=0, atol=1e-15)
+
+
+def test_course_over_ground_is_from_north_toward_east_and_nan_when_still():
+    from sitl.frames import course_over_ground
+
+    assert course_over_ground(1.0, 0.0) == 0.0 and course_over_ground(0.0, 2.0) == pytest.approx(math.pi / 2)
+    assert course_over_ground(-1.0, 0.0) == pytest.approx(math.pi) and course_over_ground(0.0, -3.0) < 0.0
+    assert math.isnan(course_over_ground(0.0, 0.0))

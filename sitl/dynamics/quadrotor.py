@@ -73,7 +73,7 @@ import numpy as np
 
 from ..checks import non_negative, positive, positive_triple, readonly
 from ..disturbances import NoDisturbance
-from ..frames import euler_to_quat, quat_to_euler
+from ..frames import euler_to_quat, quat_body_z, quat_rate, quat_to_euler
 
 __all__ = [
     "QuadrotorParams",
@@ -331,9 +331,10 @@ def derivative(
 
     # Specific thrust -T/m along body z, rotated to NED by the third column of R(q).
     f = -(t1 + t2 + t3 + t4) * inv_mass
-    an = f * 2.0 * (qx * qz + qw * qy) - drag * vn
-    ae = f * 2.0 * (qy * qz - qw * qx) - drag * ve
-    ad = g + f * (1.0 - 2.0 * (qx * qx + qy * qy)) - drag * vd
+    zn, ze, zd = quat_body_z(qw, qx, qy, qz)
+    an = f * zn - drag * vn
+    ae = f * ze - drag * ve
+    ad = g + f * zd - drag * vd
 
     if ground and pz >= 0.0 and vd >= 0.0 and ad >= 0.0:
         # Held by the ground: the normal force cancels a_z, friction and the
@@ -354,6 +355,7 @@ def derivative(
         dwy = (ty + jz_jx * wz * wx) * inv_jy
         dwz = (tz + jx_jy * wx * wy) * inv_jz
 
+    dqw, dqx, dqy, dqz = quat_rate(qw, qx, qy, qz, wx, wy, wz)
     return np.array(
         (
             vn,
@@ -362,11 +364,10 @@ def derivative(
             an,
             ae,
             ad,
-            # q' = 1/2 q (x) [0, omega]
-            0.5 * (-qx * wx - qy * wy - qz * wz),
-            0.5 * (qw * wx + qy * wz - qz * wy),
-            0.5 * (qw * wy + qz * wx - qx * wz),
-            0.5 * (qw * wz + qx * wy - qy * wx),
+            dqw,
+            dqx,
+            dqy,
+            dqz,
             dwx,
             dwy,
             dwz,
