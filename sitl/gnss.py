@@ -28,6 +28,7 @@ from functools import cached_property, lru_cache
 import numpy as np
 
 from .checks import integer, non_negative
+from .frames import course_over_ground
 from .geo import MapProjection
 
 # GPS_FIX_TYPE (MAVLink common.xml)
@@ -113,8 +114,8 @@ class GnssFix:
 
     @property
     def course_over_ground_rad(self) -> float:
-        """Direction of motion from north, [0, 2 pi)."""
-        return math.atan2(self.velocity_ned_m_s[1], self.velocity_ned_m_s[0]) % (2.0 * math.pi)
+        """Direction of motion from north, [0, 2 pi) (:func:`.frames.course_over_ground`); NaN when still."""
+        return course_over_ground(self.velocity_ned_m_s[0], self.velocity_ned_m_s[1]) % (2.0 * math.pi)
 
 
 class Gnss:

@@ -312,3 +312,13 @@ def test_the_module_rules_see_what_they_forbid():
     facade = {m for m, _ in full_imports(AUTOPILOT / "vehicle.py")}
     assert any(_is(m, ("ppc_mav.mavlink.codec",)) for m in facade)
 
+
+@pytest.mark.parametrize("path", PROJECT, ids=lambda p: str(p.relative_to(ROOT)))
+def test_course_over_ground_is_computed_in_sitl_frames(path):
+    """The direction of horizontal motion, atan2(v_E, v_N), is sitl.frames.course_over_ground:
+    the SITL's HIL_GPS, its GNSS fix and the autopilot's GPS_RAW_INT call it."""
+    if path == ROOT / "sitl" / "frames.py":
+        return
+    pattern = r"atan2\(\s*(ve|v_e|v_east)\b|atan2\(\s*self\.velocity_ned_m_s\[1\]"
+    found = list(occurrences(path, pattern))
+    assert not found, f"{found} (call sitl.frames.course_over_ground)"

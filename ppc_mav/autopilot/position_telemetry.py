@@ -46,7 +46,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.frames import euler_to_quat
+from sitl.frames import course_over_ground, euler_to_quat
 
 from .topics import (
     BatteryStatus,
@@ -119,7 +119,7 @@ def gps_raw_int(gps: SensorGps):
     vn, ve, _ = gps.velocity_ned_m_s
     has_fix = gps.fix_type >= M.GPS_FIX_TYPE_2D_FIX and math.isfinite(gps.lat_deg)
     speed = math.hypot(vn, ve) if has_fix else math.nan
-    cog = math.atan2(ve, vn) if has_fix and speed > 0.0 else math.nan
+    cog = course_over_ground(vn, ve) if has_fix else math.nan
     return M.MAVLink_gps_raw_int_message(
         int(gps.timestamp_s * 1e6),
         gps.fix_type,

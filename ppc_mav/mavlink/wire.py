@@ -14,6 +14,8 @@ import struct
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.frames import course_over_ground
+
 #: Component id of the SITL's ground-truth messages (HIL_STATE_QUATERNION and
 #: DEBUG_FLOAT_ARRAY 'TRUTH'); the autopilot is component 1 (MAV_COMP_ID_AUTOPILOT1).
 TRUTH_COMPONENT = 200
@@ -160,7 +162,7 @@ def hil_gps_args(
                 UINT16_UNKNOWN, satellites, 0, 0)  # fmt: skip
     vn, ve, vd = (float(v) for v in velocity_ned_m_s)
     speed = math.hypot(vn, ve)
-    cog = (math.degrees(math.atan2(ve, vn)) % 360.0) if speed > 0.0 else math.nan
+    cog = math.degrees(course_over_ground(vn, ve)) % 360.0  # NaN when still
     return (
         time_us,
         fix_type,
