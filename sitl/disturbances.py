@@ -46,6 +46,25 @@ def _same_length(obj: object, names: tuple[str, ...]) -> None:
         raise ValueError(f"{', '.join(names)} must have the same length, got lengths {lengths}")
 
 
+# ------------------------------------------------ one axis, plain arithmetic
+# The classes below evaluate these, and so does the rig's compiled kernel
+# (sitl.dynamics.paper_attitude.kernel_disturbance): its numbers are the
+# classes' by construction.
+def cosine(amplitude: float, frequency_rad_s: float, t: float) -> float:
+    """a cos(w t), rad/s^2 (the paper's roll and yaw terms)."""
+    return amplitude * math.cos(frequency_rad_s * t)
+
+
+def sine(amplitude: float, frequency_rad_s: float, t: float) -> float:
+    """a sin(w t), rad/s^2 (the paper's pitch term)."""
+    return amplitude * math.sin(frequency_rad_s * t)
+
+
+def phased_sine(amplitude: float, frequency_rad_s: float, phase_rad: float, t: float) -> float:
+    """a sin(w t + p), rad/s^2 (one axis of :class:`SinusoidDisturbance`)."""
+    return amplitude * math.sin(frequency_rad_s * t + phase_rad)
+
+
 class Sinusoids(NamedTuple):
     """A time-only disturbance as ``d_j(t) = c_j + sum_h a_jh sin(w_jh t + p_jh)``.
 
@@ -116,7 +135,7 @@ class PaperDisturbance:
         a1, a2, a3 = self.amplitude
         w1, w2, w3 = self.frequency_rad_s
         # Scalar math beats three numpy ufunc calls on a 3-vector in the hot path.
-        return np.array((a1 * math.cos(w1 * t), a2 * math.sin(w2 * t), a3 * math.cos(w3 * t)))
+        return np.array((cosine(a1, w1, t), sine(a2, w2, t), cosine(a3, w3, t)))
 
 
 @dataclass(frozen=True)
@@ -176,8 +195,9 @@ class SinusoidDisturbance:
         return Sinusoids(np.zeros(a.size), a[:, None].copy(), w[:, None].copy(), p[:, None].copy())
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
-        a, w, p = self._arrays
-        return a * np.sin(w * t + p)
+        return np.array(
+            [phased_sine(a, w, p, t) for a, w, p in zip(self.amplitude, self.frequency_rad_s, self.phase_rad)]
+        )
 
 
 DISTURBANCES: dict[str, type] = {

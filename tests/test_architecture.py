@@ -230,6 +230,22 @@ def test_the_rig_kernel_is_the_integrators_loop():
         assert not stage, f"{path.relative_to(ROOT)} writes an RK4 stage itself: {stage.group(0)!r}"
 
 
+def test_the_rig_kernels_disturbance_is_the_disturbance_classes_functions():
+    """The rig kernel's disturbance (paper_attitude.kernel_disturbance) calls
+    the per-axis functions of sitl.disturbances that the classes call, so its
+    numbers equal theirs by construction: it evaluates no sine itself."""
+    kernel = top_level_functions(ROOT / "sitl" / "dynamics" / "paper_attitude.py")["kernel_disturbance"]
+    calls = {n.func.id for n in ast.walk(kernel) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+    methods = [
+        ast.unparse(n.func) for n in ast.walk(kernel) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+    ]
+    assert {"cosine", "sine", "phased_sine"} <= calls and not methods, (calls, methods)
+    classes = ast.parse((ROOT / "sitl" / "disturbances.py").read_text())
+    used = {n.func.id for n in ast.walk(classes) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+    assert {"cosine", "sine", "phased_sine"} <= used
+    assert not re.search(r"np\.(sin|cos)\(", code_only(ROOT / "sitl" / "disturbances.py"))
+
+
 #: the MAVLink messages' names: a builder of one may carry a rotation word in its name
 MAVLINK_MESSAGES = {cls.msgname for cls in mavlink_common.mavlink_map.values()}
 #: names that only a rotation-conversion function has

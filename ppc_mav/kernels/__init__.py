@@ -108,6 +108,7 @@ def _compiled_sources() -> list[Path]:
         root / "ppc_mav" / "analysis" / "metrics.py",
         root / "ppc_mav" / "trajectories.py",
         root / "sitl" / "integrators.py",
+        root / "sitl" / "disturbances.py",
     ]
 
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import types
 
-from sitl import integrators
+from sitl import disturbances, integrators
 from sitl.dynamics import paper_attitude
 
 from .. import trajectories
@@ -78,6 +78,9 @@ def _compiled(module, names, **given):
 # rbf_factor calls gaussian, which the numpy reference calls too; compiled
 # rbf_factor inlines it, and rbf_factor.py_func still runs with numpy's exp
 callable_both_ways(law.gaussian)
+# the rig kernel's disturbance is the disturbance classes' per-axis functions
+for _axis in (disturbances.cosine, disturbances.sine, disturbances.phased_sine):
+    callable_both_ways(_axis)
 globals().update(_compiled(law, LAW))
 globals().update(_compiled(metrics, METRICS))
 globals().update(_compiled(trajectories, REFERENCE))

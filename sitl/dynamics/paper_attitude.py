@@ -22,7 +22,6 @@ Taylor-series jet objects as well as plain vectors.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cached_property
@@ -30,7 +29,15 @@ from functools import cached_property
 import numpy as np
 
 from ..checks import positive_triple, readonly, real
-from ..disturbances import ConstantDisturbance, NoDisturbance, PaperDisturbance, SinusoidDisturbance
+from ..disturbances import (
+    ConstantDisturbance,
+    NoDisturbance,
+    PaperDisturbance,
+    SinusoidDisturbance,
+    cosine,
+    phased_sine,
+    sine,
+)
 from ..integrators import rk4_substeps
 
 __all__ = [
@@ -356,15 +363,16 @@ def kernel_coefficients(plant) -> np.ndarray | None:
 
 def kernel_disturbance(t, coef, j):
     """Axis ``j`` of the disturbance at ``t`` from the table of
-    :func:`kernel_coefficients` (the expression of the plant's disturbance
-    class, rad/s^2). Plain arithmetic, for the compiled kernel."""
+    :func:`kernel_coefficients`, rad/s^2: the per-axis function of
+    :mod:`sitl.disturbances` that the plant's disturbance class evaluates, so
+    the kernel's numbers are the class's by construction. For the compiled kernel."""
     kind = coef[3, j]
     if kind == DISTURBANCE_SIN_PHASE:
-        return coef[5, j] * math.sin(coef[6, j] * t + coef[7, j])
+        return phased_sine(coef[5, j], coef[6, j], coef[7, j], t)
     if kind == DISTURBANCE_COS:
-        return coef[5, j] * math.cos(coef[6, j] * t)
+        return cosine(coef[5, j], coef[6, j], t)
     if kind == DISTURBANCE_SIN:
-        return coef[5, j] * math.sin(coef[6, j] * t)
+        return sine(coef[5, j], coef[6, j], t)
     return coef[4, j]
 
 
