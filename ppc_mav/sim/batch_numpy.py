@@ -105,7 +105,7 @@ def _constants(a: dict) -> dict:
     sc = p.pop("scalars")
     col = {name: sc[:, getattr(SCALAR, name)] for name in SCALARS}
     p["alpha"], p["theta"], cw = col["alpha"][:, None], col["tanh_width"][:, None], col["centre_width"]
-    p["cw2"] = (cw * cw)[:, None, None]
+    p["rbf_scale"] = (-1.0 / (cw * cw))[:, None, None]  # -1/b^2 of attitude_law.gaussian
     p["proj"] = col["projection"] > 0.5
     p["thr2"] = col["projection_threshold"] * col["projection_threshold"]
     p["sat"] = col["saturated"] > 0.5
@@ -139,7 +139,7 @@ def _ppc(p, st, t, x, yd, yd1, yd2):
     s = x2 - xhat
     d0 = x2[:, :, None] - p["cen0"]
     d1 = xhat_rate[:, :, None] - p["cen1"]
-    S = np.exp(-(d0 * d0 + d1 * d1) / p["cw2"])
+    S = law.gaussian(d0 * d0 + d1 * d1, p["rbf_scale"], np.exp)  # eq. (11) on the squared distance, as observer.rbf
     nn = np.einsum("nak,nak->na", W, S)
     dh = law.disturbance_estimate(nn, s, p["nu"], p["theta"], p["k0"], p["alpha"], np.tanh, signed_power)
     # funnel (eq. 25) and step 1, PPCController._chain_two
