@@ -60,7 +60,15 @@ from ppc_mav.kernels import rig_step
 from ppc_mav.mavlink.codec import Codec
 from ppc_mav.mavlink.fastcodec import HIL_ACTUATOR_CONTROLS, LockstepCodec
 from ppc_mav.mavlink.udp import UdpEndpoint
-from ppc_mav.mavlink.wire import TRUTH, TRUTH_COMPONENT, hil_gps_args, hil_sensor_baro_args, pack_floats
+from ppc_mav.mavlink.wire import (
+    TRUTH,
+    TRUTH_COMPONENT,
+    hil_gps_args,
+    hil_sensor_baro_args,
+    pack_floats,
+    sim_time_us,
+    time_boot_ms,
+)
 
 from .airframes import Quadrotor, Rig
 from .gnss import Barometer, Gnss
@@ -162,7 +170,7 @@ class Sitl:
         return self.k * self.dt
 
     def t_us(self, k: int | None = None) -> int:
-        return int(round((self.k if k is None else k) * self.dt * 1e6))
+        return sim_time_us((self.k if k is None else k) * self.dt)
 
     # ------------------------------------------------------------------
     def state_datagram(self) -> bytes:
@@ -175,7 +183,7 @@ class Sitl:
                 measured[3:] += self.noise.sample(self.k)
             if self.delay is not None:
                 measured = self.delay.push(measured)
-        ms = int(self.t * 1000) & 0xFFFFFFFF
+        ms = time_boot_ms(self.t)
         frames = self.fast.encode_attitude(ms, *measured) + self.fast.encode_system_time(self.t_us(), ms)
         pos = self.air.position()
         if pos is not None:

@@ -208,3 +208,44 @@ def test_run_writes_a_verdict_for_a_run_that_diverges_before_its_window(tmp_path
     assert 0.0 < m["diverged_at_s"] < m["transient_s"]
     assert m["rms_error_rad"]["roll"] is None
     assert "diverged at" in proc.stdout
+
+
+def test_the_wire_loop_is_what_the_pairs_autopilot_reads():
+    """``wire=True`` against the autopilot and the SITL themselves, their datagrams handed over
+    in memory: every step the law gets the same time and the same attitude, bit for bit, and
+    the commands agree to the rounding between the autopilot's compiled law and the numpy one."""
+    from ppc_mav.autopilot.vehicle import Vehicle
+    from sitl.server import Sitl
+
+    s = load_scenario(CONFIGS / "paper_case1_inverse_law.toml")
+    s = dataclasses.replace(
+        s,
+        run=dataclasses.replace(s.run, duration_s=0.5, record_every=1, transient_s=0.0),
+        autopilot=dataclasses.replace(s.autopilot, autostart="mission", sdlog_mode=-1),
+    )
+    vehicle, sim = Vehicle(s, s.autopilot), Sitl(s, s.sitl, 0, 0, s.autopilot.system_id)
+    seen = {"t": [], "y": [], "u": []}
+    try:
+        for _ in range(s.run.steps + 1):
+            vehicle.on_sim_datagram(sim.state_datagram(), 0.0)
+            seen["t"].append(vehicle.t)
+            seen["y"].append(vehicle.euler.copy())
+            seen["u"].append(vehicle.attitude.u.copy())
+            answer = [d for link, d in vehicle.take_outgoing() if link == "sim"][-1]
+            sim.advance(sim.actuator_in(answer, sim.t_us()))
+    finally:
+        sim.close()
+    assert vehicle.armed and vehicle.attitude.active == "ppc"
+    wire = simulate(s, wire=True).timeseries
+    assert np.array_equal(wire.t, seen["t"])
+    assert np.array_equal(wire.y, np.array(seen["y"]))
+    assert np.all(wire.y == wire.y.astype(np.float32))  # the angles as ATTITUDE carries them
+    np.testing.assert_allclose(wire.u, np.array(seen["u"]), rtol=1e-9, atol=1e-9)
+    assert not np.array_equal(simulate(s).timeseries.y, wire.y)  # the float64 loop flies another flight
+
+
+def test_the_wire_loop_is_for_the_sitls_rig_only():
+    with pytest.raises(ValueError, match="paper_attitude"):
+        simulate(load_scenario(CONFIGS / "chain3_mimo.toml"), wire=True)
+    with pytest.raises(ValueError, match="numpy engine"):
+        simulate(load_scenario(CONFIGS / "paper_case1.toml"), engine="compiled", wire=True)

@@ -272,3 +272,20 @@ def test_a_signing_codec_signs_the_fast_frames_too():
     from ppc_mav.mavlink.signing import Verifier
 
     assert Verifier(key, require=True).accept(frame)
+
+
+@SETTINGS
+@given(message_strategy())
+def test_as_carried_is_what_the_peer_decodes(message):
+    """fastcodec.as_carried: the fields a peer decodes from the frame, without framing it."""
+    kind, args = message
+    ref = Codec(1, 1)
+    try:
+        data = ref.encode(MESSAGES[kind][1](ref.mav, *args))
+    except Exception as exc:  # noqa: BLE001 - a value the wire cannot carry fails alike
+        with pytest.raises(type(exc)):
+            fastcodec.as_carried(getattr(mavlink, f"MAVLINK_MSG_ID_{kind.upper()}"), *args)
+        return
+    [expected] = as_frames(Codec(1, 1).parse_datagram(data))
+    got = fastcodec.as_carried(getattr(mavlink, f"MAVLINK_MSG_ID_{kind.upper()}"), *args)
+    assert bits(got) == expected[3]  # (msgid, system, component, fields)

@@ -27,6 +27,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl.frames import euler_rates_to_body_rates, euler_to_quat, wrap_pi
 
 from ..mavlink.wire import INTERNALS, INTERNALS_SIZE
+from ..mavlink.wire import time_boot_ms as _ms
 from . import modes
 from .topics import LandedState, VehicleLocalPosition
 
@@ -125,10 +126,6 @@ def statustext_chunks(text: str) -> list[bytes]:
 
 
 # ---------------------------------------------------------------------- builders
-def _ms(t_s: float) -> int:
-    return int(t_s * 1000) & 0xFFFFFFFF
-
-
 def base_mode(armed: bool, custom_mode: int) -> int:
     """HEARTBEAT.base_mode as PX4 sets it: custom mode and stabilize always,
     armed, guided in OFFBOARD, auto in the AUTO modes."""

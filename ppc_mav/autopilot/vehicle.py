@@ -41,7 +41,7 @@ from sitl.frames import (
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
-from ..mavlink.wire import HIL_GPS, HIL_SENSOR, TRUTH_COMPONENT
+from ..mavlink.wire import HIL_GPS, HIL_SENSOR, TRUTH_COMPONENT, sim_time_s
 from . import ctrlparams, handlers, modes, position_loop, position_telemetry, telemetry
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
@@ -716,14 +716,15 @@ class Vehicle:
                 self.counters["sim_rejected:old"] += 1
                 return
             self._new_sim_session()
+        t = sim_time_s(stamp)
         if local is not None:  # the estimate first: a fix is taken where this state is
             ps = self.position_state
-            ps.on_state(stamp * 1e-6, local[1:4], local[4:7], wrap_pi(values[2]))
+            ps.on_state(t, local[1:4], local[4:7], wrap_pi(values[2]))
             if sensors:
                 for f in sensors:
-                    ps.on_sensor_frame(stamp * 1e-6, f.msgid, f.fields)
+                    ps.on_sensor_frame(t, f.msgid, f.fields)
                 self._take_home(ps.home)
-        self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
+        self.on_sim_state(t, values[:3], values[3:], now_wall)
         controls = np.asarray(self.outputs, dtype=float).tolist()
         controls += [0.0] * (16 - len(controls))
         self.last_stamp = stamp

@@ -280,6 +280,15 @@ class LockstepCodec:
         return frames, others
 
 
+def as_carried(msgid: int, *args) -> tuple:
+    """The fields a peer decodes from a lockstep message sent with ``args``
+    (``*_encode`` order): each value packed to its wire type as the encoder
+    packs it (a float field to float32, ...) and read back, in ``fieldnames``
+    order. What the other process sees of a float64 value, without a socket."""
+    spec = SPECS[msgid]
+    return spec.fields(spec.struct.unpack(spec.struct.pack(*spec.wire_values(args))))
+
+
 def frame_of(msg) -> Frame:
     """A pymavlink message of one of the lockstep kinds as a :class:`Frame`."""
     fields = tuple(

@@ -67,6 +67,22 @@ TRUTH = {
 TRUTH_SIZE = 15
 
 
+def sim_time_us(t_s: float) -> int:
+    """SYSTEM_TIME.time_unix_usec of the SITL's state at simulation time ``t_s``:
+    the step's time in microseconds (ATTITUDE's milliseconds are too coarse above 1 kHz)."""
+    return int(round(t_s * 1e6))
+
+
+def time_boot_ms(t_s: float) -> int:
+    """The time_boot_ms of the SITL's state messages at simulation time ``t_s`` (uint32, wraps)."""
+    return int(t_s * 1000) & 0xFFFFFFFF
+
+
+def sim_time_s(time_us: int) -> float:
+    """The simulation time (s) the autopilot reads from a state's SYSTEM_TIME.time_unix_usec."""
+    return time_us * 1e-6
+
+
 def pack_floats(layout: dict, values: dict) -> list[float]:
     """DEBUG_FLOAT_ARRAY.data for ``values`` (name -> sequence) under
     ``layout``: each range filled, the rest NaN, 58 floats."""

@@ -7,6 +7,14 @@ The recorded time series has every signal the analysis and figures use; the
 bounds in it come from the scenario's performance spec, not from the
 controller, so a baseline controller is judged against the same funnel.
 
+``wire=True`` flies the loop as the SITL and the autopilot fly it over their
+lockstep link, without the sockets: the state goes through the MAVLink fields
+that carry it (ATTITUDE's float32 Euler angles and body rates, SYSTEM_TIME's
+microseconds), the law reads what the autopilot reads of them, and the
+command goes back through HIL_ACTUATOR_CONTROLS' float32 controls to the
+SITL's rig. The time series then holds what the autopilot saw (its times and
+angles), which is what its onboard log holds.
+
 Two engines run the same loop: ``"numpy"``, the reference (any plant, order
 and controller), and ``"compiled"`` (:mod:`ppc_mav.sim.compiled`, the paper's
 quadrotor case, about 100 times faster). ``"auto"`` takes the compiled one
@@ -21,11 +29,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sitl.airframes import Rig
+from sitl.frames import body_rates_to_euler_rates
 from sitl.integrators import zoh_step
 
 from ..analysis.timeseries import Timeseries
 from ..config.scenario import Scenario
 from ..control import funnel
+from ..mavlink import fastcodec
+from ..mavlink.wire import sim_time_s, sim_time_us, time_boot_ms
 from . import compiled
 
 
@@ -44,16 +56,24 @@ ENGINES = ("auto", "numpy", "compiled")
 
 
 def simulate(
-    scenario: Scenario, progress: Callable[[int, int], None] | None = None, engine: str = "numpy"
+    scenario: Scenario,
+    progress: Callable[[int, int], None] | None = None,
+    engine: str = "numpy",
+    wire: bool = False,
 ) -> RunResult:
     """Fly ``scenario`` offline; ``progress(done, total)`` is called now and then.
 
     ``engine``: ``"numpy"`` (reference), ``"compiled"`` (raises
     :class:`~ppc_mav.sim.compiled.NotCompilable` with the reason when it does
-    not cover the scenario) or ``"auto"``.
+    not cover the scenario) or ``"auto"``. ``wire``: through the pair's
+    MAVLink fields (module docstring); the numpy engine and the SITL's rig only.
     """
     if engine not in ENGINES:
         raise ValueError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if wire:
+        if engine == "compiled":
+            raise ValueError("wire: the numpy engine only")
+        return _simulate_numpy(scenario, progress, _Wire(scenario))
     if engine != "numpy":
         try:
             return simulate_compiled([scenario], progress=progress)[0]
@@ -63,7 +83,43 @@ def simulate(
     return _simulate_numpy(scenario, progress)
 
 
-def _simulate_numpy(scenario: Scenario, progress) -> RunResult:
+class _Wire:
+    """The pair's lockstep link without sockets, for the SITL's rig (see the module docstring).
+
+    ``plant_x`` is the rig's true state; ``read(k, dt)`` gives what the
+    autopilot reads at step ``k``, ``actuate(t, u)`` steps the rig with what
+    the SITL reads of ``u``."""
+
+    def __init__(self, scenario: Scenario):
+        if scenario.vehicle_model != "paper_attitude":
+            raise ValueError(f"wire: the SITL flies attitude models ('paper_attitude'); got {scenario.vehicle_model!r}")
+        self.rig = Rig(scenario.make_plant(), scenario.make_model(), scenario.initial_state)
+        self.run = scenario.run
+        self.stamp = 0
+
+    def read(self, k: int, dt: float) -> tuple[float, np.ndarray]:
+        """(t, [angles; Euler-angle rates]) as the autopilot's law reads state ``k``."""
+        t = k * dt  # the SITL's clock
+        ms = time_boot_ms(t)
+        euler, body_rates = self.rig.attitude()
+        carried = fastcodec.as_carried(fastcodec.ATTITUDE, ms, *euler.tolist(), *body_rates.tolist())
+        self.stamp = fastcodec.as_carried(fastcodec.SYSTEM_TIME, sim_time_us(t), ms)[0]
+        # the rig's angles arrive unwrapped and move far less than pi a step, so
+        # the autopilot's unwrapping returns them as they came
+        angles, rates = carried[1:4], carried[4:7]
+        return sim_time_s(self.stamp), np.array([angles, body_rates_to_euler_rates(angles, rates)])
+
+    def actuate(self, t: float, u: np.ndarray) -> np.ndarray:
+        """Step the rig from ``t`` with ``u`` as HIL_ACTUATOR_CONTROLS carries it; its state."""
+        controls = [float(c) for c in u] + [0.0] * (16 - len(u))
+        carried = fastcodec.as_carried(fastcodec.HIL_ACTUATOR_CONTROLS, self.stamp, controls, 0, 0)[1]
+        self.rig.advance(
+            t, np.array(carried[: len(u)]), 1.0 / self.run.control_rate_hz, self.run.physics_substeps, True
+        )
+        return self.rig.x
+
+
+def _simulate_numpy(scenario: Scenario, progress, wire: _Wire | None = None) -> RunResult:
     run = scenario.run
     model = scenario.make_model()
     plant = scenario.make_plant()
@@ -86,7 +142,8 @@ def _simulate_numpy(scenario: Scenario, progress) -> RunResult:
     }
     ref = scenario.reference
     x = np.array(scenario.initial_state, dtype=float)
-    state = ctrl.init(0.0, x.reshape(n, m), ref.derivatives(0.0, n))
+    t_law, x_law = wire.read(0, dt) if wire is not None else (0.0, x.reshape(n, m))
+    state = ctrl.init(t_law, x_law, ref.derivatives(t_law, n))
     every = run.record_every
     report = max(1, steps // 100)
     wall0 = time.perf_counter()
@@ -95,15 +152,16 @@ def _simulate_numpy(scenario: Scenario, progress) -> RunResult:
     for k in range(steps + 1):
         t = k * dt
         xs = x.reshape(n, m)
-        r = ref.derivatives(t, n)
-        u, state, diag = ctrl.step(state, t, xs, r)
+        t_law, x_law = wire.read(k, dt) if wire is not None else (t, xs)
+        r = ref.derivatives(t_law, n)
+        u, state, diag = ctrl.step(state, t_law, x_law, r)
         # v as well as u: under saturation the command can be infinite while u is clipped
         if not (np.all(np.isfinite(u)) and np.all(np.isfinite(diag.v)) and np.all(np.isfinite(x))):
             diverged_at = t  # keep what was recorded before; the metrics say so
             break
         if k % every == 0:
-            out["t"][j] = t
-            out["y"][j] = xs[0]
+            out["t"][j] = t_law
+            out["y"][j] = x_law[0]
             out["yd"][j] = r[0]
             out["v"][j] = diag.v
             out["u"][j] = u
@@ -114,7 +172,10 @@ def _simulate_numpy(scenario: Scenario, progress) -> RunResult:
             j += 1
         if k == steps:
             break
-        x = zoh_step(plant.derivative, t, x, u, dt, run.physics_substeps)
+        if wire is not None:
+            x = wire.actuate(t, u)
+        else:
+            x = zoh_step(plant.derivative, t, x, u, dt, run.physics_substeps)
         if progress is not None and k % report == 0:
             progress(k, steps)
     wall = time.perf_counter() - wall0

@@ -99,10 +99,13 @@ def _rel(a: float, b: float) -> float:
 
 
 def test_analyze_of_the_real_autopilots_log_against_the_offline_loop(flight):
-    """Verdict, min margin and peak input equal the offline loop's to 1e-6 relative. The RMS
-    error does not: the pair carries the state as float32 (ATTITUDE), and the steady-state
-    error of this law (1e-8 to 1e-5 rad) is at the float32 resolution of the angles, so the
-    logged RMS error is the offline one to within that resolution, not to 1e-6 relative."""
+    """Against the offline loop flown through the pair's wire (``simulate(wire=True)``: the
+    state as ATTITUDE's float32 fields and SYSTEM_TIME's microseconds, the command as
+    HIL_ACTUATOR_CONTROLS' float32), the log gives the same verdict and the same min margin,
+    peak input and RMS error to 1e-6 relative. Against the float64 loop the verdict, margin
+    and peak input agree as well, but the RMS error does not: this law's steady-state error
+    (1e-8 to 1e-5 rad) is at the float32 resolution of the angles the autopilot is sent;
+    that comparison is printed, and held to the angles' float32 resolution."""
     path, out = flight
     done = subprocess.run(
         CLI + ["analyze", str(path), "--out", str(out / "an"), "--transient", str(TRANSIENT), "--no-figures"],
@@ -116,21 +119,24 @@ def test_analyze_of_the_real_autopilots_log_against_the_offline_loop(flight):
     s = dataclasses.replace(
         s, run=dataclasses.replace(s.run, duration_s=SECONDS, record_every=1, transient_s=TRANSIENT)
     )
-    offline = simulate(s, engine="numpy")
-    want = compute_metrics(offline.timeseries, transient_s=TRANSIENT)
-    assert got["funnel_held"] is want["funnel_held"] is True
-    assert got["steps"] == want["steps"] and got["samples"] == want["steps"] + 1
-    assert _rel(got["min_funnel_margin"], want["min_funnel_margin"]) <= 1e-6
-    report = {"min_margin": _rel(got["min_funnel_margin"], want["min_funnel_margin"])}
-    y = offline.timeseries.y
-    for k, axis in enumerate(("roll", "pitch", "yaw")):
-        assert _rel(got["max_abs_u"][axis], want["max_abs_u"][axis]) <= 1e-6, axis
-        # one float32 step at the largest angle flown: the measurement's rounding
-        resolution = float(np.spacing(np.float32(np.abs(y[:, k]).max())))
-        a, b = got["rms_error_rad"][axis], want["rms_error_rad"][axis]
-        assert abs(a - b) <= resolution, (axis, a, b, resolution)
-        report[f"max_u {axis}"] = _rel(got["max_abs_u"][axis], want["max_abs_u"][axis])
-        report[f"rms {axis}"] = (_rel(a, b), abs(a - b), resolution)
+    report = {}
+    for wire in (True, False):
+        offline = simulate(s, engine="numpy", wire=wire)
+        want = compute_metrics(offline.timeseries, transient_s=TRANSIENT)
+        assert got["funnel_held"] is want["funnel_held"] is True
+        assert got["steps"] == want["steps"] and got["samples"] == want["steps"] + 1
+        rel = {"min_margin": _rel(got["min_funnel_margin"], want["min_funnel_margin"])}
+        y = offline.timeseries.y
+        for k, axis in enumerate(("roll", "pitch", "yaw")):
+            rel[f"max_u {axis}"] = _rel(got["max_abs_u"][axis], want["max_abs_u"][axis])
+            a, b = got["rms_error_rad"][axis], want["rms_error_rad"][axis]
+            rel[f"rms {axis}"] = _rel(a, b)
+            if not wire:  # one float32 step at the largest angle flown: the measurement's rounding
+                resolution = float(np.spacing(np.float32(np.abs(y[:, k]).max())))
+                assert abs(a - b) <= resolution, (axis, a, b, resolution)
+        report["through the wire" if wire else "float64"] = rel
+        limited = rel if wire else {k: v for k, v in rel.items() if not k.startswith("rms")}
+        assert max(limited.values()) <= 1e-6, (wire, rel)
     print("relative differences, the real autopilot's ULog vs the offline loop:", report)
 
 
