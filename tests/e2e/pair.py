@@ -21,6 +21,16 @@ from pymavlink import mavutil
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 _instances = itertools.count(3 + (os.getpid() % 20) * 5)
+_log_dirs: list[tempfile.TemporaryDirectory] = []
+
+
+def log_dir_args() -> list[str]:
+    """``["--log-dir", D]`` for an autopilot a test starts by hand: D a temporary folder
+    removed when the test process ends, so its onboard ULogs do not go to ./log of whoever
+    runs the tests."""
+    d = tempfile.TemporaryDirectory(prefix="ppc-mav-e2e-log-")
+    _log_dirs.append(d)
+    return ["--log-dir", d.name]
 
 
 class Pair:

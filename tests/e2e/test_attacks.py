@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as M
 
 from ppc_mav.autopilot import modes
 
-from .pair import CONFIGS, Pair, _instances, config_with, drain, wait_for
+from .pair import CONFIGS, Pair, _instances, config_with, drain, log_dir_args, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 CLI = [sys.executable, "-m", "ppc_mav.cli"]
@@ -204,7 +204,7 @@ class Split:
 
     def start_autopilot(self):
         self.ap = subprocess.Popen(
-            CLI + ["autopilot", self.ap_config, "--instance", str(self.instance)],
+            CLI + ["autopilot", self.ap_config, "--instance", str(self.instance), *log_dir_args()],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
@@ -799,7 +799,7 @@ def test_broken_configuration_files_get_one_line_naming_file_and_key(tmp_path):
         t0 = time.monotonic()
         try:
             r = subprocess.run(
-                CLI + ["autopilot", str(path), "--instance", str(next(_instances))],
+                CLI + ["autopilot", str(path), "--instance", str(next(_instances)), *log_dir_args()],
                 capture_output=True,
                 text=True,
                 timeout=20,

@@ -21,7 +21,7 @@ from pyulog import ULog
 
 from ppc_mav.analysis.events import read_events
 
-from .pair import CONFIGS, Pair, _instances, alive, child_processes
+from .pair import CONFIGS, Pair, _instances, alive, child_processes, log_dir_args
 
 pytestmark = pytest.mark.timeout(420)
 CLI = [sys.executable, "-m", "ppc_mav.cli"]
@@ -179,7 +179,7 @@ def test_a_port_clash_is_one_line_naming_the_port_its_holder_and_a_free_instance
     squatter.bind(("127.0.0.1", port))
     try:
         for cmd in (
-            ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--duration", "1"],
+            ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--duration", "1", *log_dir_args()],
             ["demo", "--only", "paper_case1", "--seconds", "1"],
         ):
             run = subprocess.run(CLI + cmd + ["--instance", str(instance)], capture_output=True, text=True, timeout=60)

@@ -15,7 +15,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from .pair import CONFIGS, _instances
+from .pair import CONFIGS, _instances, log_dir_args
 
 pytestmark = pytest.mark.timeout(120)
 CLI = [sys.executable, "-m", "ppc_mav.cli"]
@@ -52,6 +52,7 @@ def test_flood_does_not_stop_heartbeat_or_control_loop():
             "mission",
             "--duration",
             str(seconds + 2),
+            *log_dir_args(),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

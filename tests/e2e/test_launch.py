@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from .pair import CONFIGS, Pair, _instances
+from .pair import CONFIGS, Pair, _instances, log_dir_args
 
 pytestmark = pytest.mark.timeout(120)
 CLI = [sys.executable, "-m", "ppc_mav.cli"]
@@ -26,7 +26,10 @@ def test_count_starts_vehicles_with_offset_ports_and_ids(layout):
     next(_instances)
     extra = ["--process-per-vehicle"] if layout == "process-per-vehicle" else []
     proc = subprocess.Popen(
-        CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(first), "--count", "2"] + extra,
+        CLI
+        + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(first), "--count", "2"]
+        + extra
+        + log_dir_args(),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -54,7 +57,7 @@ def test_count_starts_vehicles_with_offset_ports_and_ids(layout):
 
 def test_a_shared_swarm_refuses_free_running_with_one_line():
     proc = subprocess.run(
-        CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--count", "2", "--no-lockstep"],
+        CLI + ["sitl", str(CONFIGS / "paper_case1_inverse_law.toml"), "--count", "2", "--no-lockstep", *log_dir_args()],
         check=False,
         capture_output=True,
         text=True,
@@ -93,6 +96,7 @@ def free_run(tmp_path, config):
         "3",
         "--record",
         str(out),
+        *log_dir_args(),
     ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -16,7 +16,7 @@ import pytest
 from ppc_mav.config import load_scenario
 from ppc_mav.sim.closed_loop import simulate
 
-from .pair import CONFIGS, _instances
+from .pair import CONFIGS, _instances, log_dir_args
 
 pytestmark = pytest.mark.timeout(240)
 CONFIG = "paper_case1_inverse_law.toml"
@@ -41,6 +41,7 @@ def fly(tmp_path, name, speed, seconds):
         str(seconds),
         "--record",
         str(out),
+        *log_dir_args(),
     ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout + proc.stderr

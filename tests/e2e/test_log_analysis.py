@@ -50,6 +50,8 @@ def flight(tmp_path_factory):
             "mission",
             "--duration",
             str(SECONDS),
+            "--log-dir",
+            str(out / "log"),
         ],
         capture_output=True,
         text=True,

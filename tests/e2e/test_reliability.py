@@ -38,6 +38,7 @@ from .pair import (
     child_processes,
     config_with,
     drain,
+    log_dir_args,
     read_with_pymavlink,
     wait_for,
 )
@@ -223,7 +224,7 @@ def fly_with_actuator_loss(tmp_path, loss: float, seconds: float, seed: int) -> 
         )
         assert "listening" in read_line(procs["log"].stderr, 20.0, "the recorder")
         procs["autopilot"] = subprocess.Popen(
-            CLI + ["autopilot", str(config), "--instance", str(i), "--autostart", "mission"],
+            CLI + ["autopilot", str(config), "--instance", str(i), "--autostart", "mission", *log_dir_args()],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
@@ -398,7 +399,9 @@ def test_an_autopilot_and_a_sitl_of_different_airframes_refuse_to_arm():
     instance = next(_instances)
     procs = [
         subprocess.Popen(
-            CLI + [kind, str(CONFIGS / config), "--instance", str(instance)],
+            CLI
+            + [kind, str(CONFIGS / config), "--instance", str(instance)]
+            + (log_dir_args() if kind == "autopilot" else []),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )

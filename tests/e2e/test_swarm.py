@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from .pair import CONFIGS
+from .pair import CONFIGS, log_dir_args
 from .test_ground_clients import mavproxy_session
 
 pytestmark = pytest.mark.timeout(300)
@@ -38,6 +38,7 @@ def sitl(instance: int, count: int, *extra: str) -> list[str]:
         "--count",
         str(count),
         *extra,
+        *log_dir_args(),
     ]
 
 
