@@ -38,7 +38,8 @@ LOG_DATA_BURST = 64  #: ... and at most this many at once (the bucket's depth)
 class FlightLog:
     """``root`` the log folder, ``mode`` SDLOG_MODE at boot, ``params`` and ``defaults`` the
     parameter table's values and defaults (name -> int or float), ``info``/``texts`` extra
-    'I' and 'M' messages for each file (the scenario's name and TOML)."""
+    'I' and 'M' messages for each file (the scenario's name and TOML); ``position``: the vehicle
+    has a position side (GNSS, baro, estimate, battery, land detector), logged as PX4's topics."""
 
     def __init__(
         self,
@@ -51,6 +52,7 @@ class FlightLog:
         system_id: int,
         info: dict | None = None,
         texts: dict | None = None,
+        position: bool = False,
     ):
         self.logger = OnboardLogger(
             LoggerConfig(root=Path(root), mode=int(mode)),
@@ -61,6 +63,7 @@ class FlightLog:
             info=info,
             system_id=system_id,
             texts=texts,
+            position=position,
         )
         self.server = LogServer(root, writing=self.writing)
         self._mode = int(mode)

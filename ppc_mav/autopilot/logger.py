@@ -20,6 +20,24 @@ vehicle_status             timestamp, armed_time, arming_state (1 disarmed, 2 ar
 ppc_internals              see :func:`internals_format`, every control step
 =========================  ============================================================
 
+A vehicle with a position side (the quadrotor; ``position=True``) also logs, each record
+the vehicle's modules publish at most every :data:`POSITION_INTERVAL_S` (PX4's logger
+intervals):
+
+=========================  ============================================================
+vehicle_local_position     x, y, z, vx, vy, vz, ax, ay, az, heading, the four validity
+                           flags, xy_global, z_global, ref_lat, ref_lon, ref_alt; 10 Hz
+vehicle_global_position    lat, lon (deg), alt (AMSL), lat_lon_valid, alt_valid; 5 Hz
+vehicle_gps_position       PX4's sensor_gps: latitude_deg, longitude_deg, altitude_msl_m,
+                           fix_type, eph, epv, hdop, vdop, vel_*, cog_rad, satellites_used;
+                           each fix, at most 10 Hz
+vehicle_air_data           baro_alt_meter, baro_pressure_pa, ambient_temperature; 5 Hz
+battery_status             connected, voltage_v, current_a, discharged_mah, remaining,
+                           cell_count; 5 Hz
+vehicle_land_detected      freefall, ground_contact, maybe_landed, landed; on change
+home_position              lat, lon, alt, x, y, z, yaw, valid_*; on change
+=========================  ============================================================
+
 Parameters: every parameter at the start of the file ('P', with the defaults
 as 'Q'), each change during the flight as a 'P' in the data section (pyulog's
 ``changed_parameters``). STATUSTEXTs go in as logged strings ('L') with the
@@ -120,6 +138,114 @@ VEHICLE_STATUS = Format(
         _f("uint8_t", "component_id"),
     ),
 )
+
+# The multicopter's position side (PX4 msg/*.msg, the fields this vehicle has, PX4's types).
+# Unknown floats are NaN, except where PX4's message says another value (battery: -1).
+VEHICLE_LOCAL_POSITION = Format(
+    "vehicle_local_position",
+    (
+        TS,
+        _f("uint64_t", "timestamp_sample"),
+        _f("bool", "xy_valid"),
+        _f("bool", "z_valid"),
+        _f("bool", "v_xy_valid"),
+        _f("bool", "v_z_valid"),
+        *(_f("float", name) for name in ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "heading")),
+        _f("bool", "xy_global"),
+        _f("bool", "z_global"),
+        _f("double", "ref_lat"),
+        _f("double", "ref_lon"),
+        _f("float", "ref_alt"),
+    ),
+)
+VEHICLE_GLOBAL_POSITION = Format(
+    "vehicle_global_position",
+    (
+        TS,
+        _f("uint64_t", "timestamp_sample"),
+        _f("double", "lat"),
+        _f("double", "lon"),
+        _f("float", "alt"),
+        _f("bool", "lat_lon_valid"),
+        _f("bool", "alt_valid"),
+    ),
+)
+#: PX4's sensor_gps message under the topic name of the fix the vehicle uses (PX4's
+#: ``vehicle_gps_position``, which Flight Review reads)
+VEHICLE_GPS_POSITION = Format(
+    "vehicle_gps_position",
+    (
+        TS,
+        _f("uint64_t", "timestamp_sample"),
+        _f("double", "latitude_deg"),
+        _f("double", "longitude_deg"),
+        _f("double", "altitude_msl_m"),
+        _f("float", "s_variance_m_s"),
+        _f("uint8_t", "fix_type"),
+        *(_f("float", name) for name in ("eph", "epv", "hdop", "vdop")),
+        *(_f("float", name) for name in ("vel_m_s", "vel_n_m_s", "vel_e_m_s", "vel_d_m_s", "cog_rad")),
+        _f("bool", "vel_ned_valid"),
+        _f("uint64_t", "time_utc_usec"),
+        _f("uint8_t", "satellites_used"),
+    ),
+)
+VEHICLE_AIR_DATA = Format(
+    "vehicle_air_data",
+    (
+        TS,
+        _f("uint64_t", "timestamp_sample"),
+        _f("float", "baro_alt_meter"),
+        _f("float", "baro_pressure_pa"),
+        _f("float", "ambient_temperature"),
+    ),
+)
+BATTERY_STATUS = Format(
+    "battery_status",
+    (
+        TS,
+        _f("bool", "connected"),
+        *(_f("float", name) for name in ("voltage_v", "current_a", "discharged_mah", "remaining")),
+        _f("uint8_t", "cell_count"),
+    ),
+)
+VEHICLE_LAND_DETECTED = Format(
+    "vehicle_land_detected",
+    (TS, _f("bool", "freefall"), _f("bool", "ground_contact"), _f("bool", "maybe_landed"), _f("bool", "landed")),
+)
+HOME_POSITION = Format(
+    "home_position",
+    (
+        TS,
+        _f("double", "lat"),
+        _f("double", "lon"),
+        *(_f("float", name) for name in ("alt", "x", "y", "z", "yaw")),
+        _f("bool", "valid_alt"),
+        _f("bool", "valid_hpos"),
+        _f("bool", "valid_lpos"),
+    ),
+)
+POSITION_FORMATS = (
+    VEHICLE_LOCAL_POSITION,
+    VEHICLE_GLOBAL_POSITION,
+    VEHICLE_GPS_POSITION,
+    VEHICLE_AIR_DATA,
+    BATTERY_STATUS,
+    VEHICLE_LAND_DETECTED,
+    HOME_POSITION,
+)
+#: the least time between two samples of a topic, s: PX4's logger defaults
+#: (src/modules/logger/logged_topics.cpp); 0: every new record (the land
+#: detector and home are written when they change)
+POSITION_INTERVAL_S = {
+    "vehicle_local_position": 0.1,
+    "vehicle_global_position": 0.2,
+    "vehicle_gps_position": 0.1,
+    "vehicle_air_data": 0.2,
+    "battery_status": 0.2,
+    "home_position": 0.0,
+}
+#: how often the vehicle offers its position records (the shortest interval above)
+POSITION_POLL_S = 0.1
 
 
 BATCH = 200  #: control steps kept in memory at most before they become bytes (0.2 s at 1 kHz)
@@ -268,8 +394,10 @@ class OnboardLogger:
         component_id: int = 1,
         wall_utc=time.time,
         texts: dict | None = None,
+        position: bool = False,
     ):
         self.config = config
+        self.position = position  #: the vehicle has a position side: its PX4 topics are in the file
         self.order, self.width = order, width
         self.params = dict(params)
         self.defaults = dict(defaults or {})
@@ -297,6 +425,11 @@ class OnboardLogger:
         self._batch = _Batch({})
         self._steps: _Steps | None = None
         self.t = 0.0
+        #: simulation time the vehicle next offers its position records (:meth:`position_records`);
+        #: inf while no file is open or the vehicle has no position
+        self.position_due = math.inf
+        self._last = {}  # topic -> (the record last written, its time)
+        self._landed_key = None
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -468,6 +601,118 @@ class OnboardLogger:
         if self.file is not None:
             self._write(ul.logging(int(severity), _us(t), text), t)
 
+    def position_records(self, t: float, local, global_position, gps, air_data, battery, home, origin=None) -> None:
+        """The vehicle's position-side records at ``t`` (:mod:`.topics`; any may be None) and
+        ``origin``, the local frame's (lat, lon, alt AMSL) once known: each
+        one not written yet goes to its PX4 topic, when :data:`POSITION_INTERVAL_S` has passed
+        since that topic's last sample. The vehicle calls this when ``t >= position_due``
+        (every :data:`POSITION_POLL_S`), so a step costs one comparison."""
+        if self.file is None:
+            return
+        self.position_due = t + POSITION_POLL_S
+        nan = math.nan
+        if local is not None and self._due("vehicle_local_position", local, local.timestamp_s):
+            ts = _us(local.timestamp_s)
+            ref = origin
+            self._add(
+                "vehicle_local_position",
+                t,
+                ts,
+                ts,
+                local.xy_valid,
+                local.z_valid,
+                local.v_xy_valid,
+                local.v_z_valid,
+                *local.position_ned_m,
+                *local.velocity_ned_m_s,
+                *local.acceleration_ned_m_s2,
+                local.heading_rad,
+                ref is not None,
+                ref is not None,
+                nan if ref is None else ref[0],
+                nan if ref is None else ref[1],
+                nan if ref is None else ref[2],
+            )
+        if global_position is not None and self._due(
+            "vehicle_global_position", global_position, global_position.timestamp_s
+        ):
+            g = global_position
+            ts = _us(g.timestamp_s)
+            self._add("vehicle_global_position", t, ts, ts, g.lat_deg, g.lon_deg, g.alt_m, True, True)
+        if gps is not None and self._due("vehicle_gps_position", gps, gps.timestamp_s):
+            ts = _us(gps.timestamp_s)
+            vn, ve, vd = gps.velocity_ned_m_s
+            valid = math.isfinite(vn) and math.isfinite(ve) and math.isfinite(vd)
+            speed = math.hypot(vn, ve)
+            self._add(
+                "vehicle_gps_position",
+                t,
+                ts,
+                ts,
+                gps.lat_deg,
+                gps.lon_deg,
+                gps.alt_m,
+                nan,  # HIL_GPS carries no speed accuracy
+                gps.fix_type,
+                gps.eph_m,
+                gps.epv_m,
+                gps.hdop,
+                gps.vdop,
+                speed,
+                vn,
+                ve,
+                vd,
+                math.atan2(ve, vn) if valid and speed > 0.0 else nan,
+                valid,
+                0,  # the SITL's receiver has no UTC time: PX4's "unavailable"
+                gps.satellites_used,
+            )
+        if air_data is not None and self._due("vehicle_air_data", air_data, air_data.timestamp_s):
+            a = air_data
+            ts = _us(a.timestamp_s)
+            self._add("vehicle_air_data", t, ts, ts, a.baro_alt_m, a.baro_pressure_pa, a.baro_temp_c)
+        if battery is not None and self._due("battery_status", battery, battery.timestamp_s):
+            b = battery
+            self._add(
+                "battery_status",
+                t,
+                _us(b.timestamp_s),
+                True,
+                b.voltage_v,
+                -1.0 if math.isnan(b.current_a) else b.current_a,  # PX4: -1 if unknown
+                b.discharged_mah,
+                -1.0 if math.isnan(b.remaining) else b.remaining,
+                b.cell_count,
+            )
+        if home is not None and self._due("home_position", home, t):
+            self._add(
+                "home_position", t, _us(t), home.lat_deg, home.lon_deg, home.alt_m, *home.position_ned_m,
+                home.yaw_rad, home.valid, home.valid, home.valid,
+            )  # fmt: skip
+
+    def land_detected(self, detected) -> None:
+        """The land detector's stages (:class:`~.topics.VehicleLandDetected`); written when they change."""
+        if self.file is None:
+            return
+        d = detected
+        key = (d.freefall, d.ground_contact, d.maybe_landed, d.landed)
+        if key != self._landed_key:
+            self._landed_key = key
+            self._add("vehicle_land_detected", d.timestamp_s, _us(d.timestamp_s), *key)
+
+    def _due(self, topic: str, record, t: float) -> bool:
+        last = self._last.get(topic)
+        if last is not None and (record is last[0] or t - last[1] < POSITION_INTERVAL_S[topic] - 1e-9):
+            return False
+        self._last[topic] = (record, t)
+        return True
+
+    def _add(self, topic: str, t: float, *values) -> None:
+        """One sample into the batch of ``topic``, written with the next block of steps."""
+        if self._batch.n[topic] >= BATCH:
+            self._flush_batch(t)
+        self._batch.add(topic, *values)
+
     # ------------------------------------------------------------------ inside
     def _flush_batch(self, t: float) -> None:
         """The batched samples to the file (before anything else is written, so the file stays in time order)."""
@@ -537,6 +782,8 @@ class OnboardLogger:
             VEHICLE_STATUS,
             self.internals,
         ]
+        if self.position:
+            formats += POSITION_FORMATS
         info = {
             "sys_name": "PX4",
             "ver_hw": "PPC_MAV_SITL",
@@ -547,6 +794,9 @@ class OnboardLogger:
             "ppc_order": self.order,
             "ppc_width": self.width,
             "log_start_utc_s": int(wall),
+            # PX4's data format 2: sensor_gps positions as degrees and metres in doubles
+            # (Flight Review reads latitude_deg/longitude_deg/altitude_msl_m from 2 on)
+            "ver_data_format": 2,
         }
         info.update(self.extra_info)
         head = enc.begin(_us(t), formats, info, self.params, self.defaults, multi_info=self.texts)
@@ -582,9 +832,12 @@ class OnboardLogger:
         self._next_kick = t + self.config.flush_sim_s
         self._next_wall = time.monotonic() + self.config.flush_interval_s
         self._status_key = None
+        self._last, self._landed_key = {}, None
+        self.position_due = t if self.position else math.inf
         self._status(t)
 
     def _stop(self) -> None:
+        self.position_due = math.inf
         if self.file is not None:
             self._flush_batch(self.t)
             self.file.write(ul.sync())

@@ -134,6 +134,7 @@ class Vehicle:
             dict(self.params.values),  # the defaults: nothing is set yet
             cfg.system_id,
             info={"scenario": scenario.run.name},
+            position=quad,
         )
         self.counters = Counter()
         self.commander = Commander(
@@ -619,6 +620,8 @@ class Vehicle:
             self.outputs = np.zeros(self.mixer.outputs)
         if self.position_state.battery is not None:
             self.position_state.on_step(t, self.outputs, armed)
+        if t >= self.flight_log.logger.position_due:  # inf unless a vehicle with a position is logging
+            self._log_position(t)
         if (
             self.mission._upload is not None
         ):  # (.uploading, inlined on the hot path) an item request unanswered: asked again, or the upload given up
@@ -827,10 +830,27 @@ class Vehicle:
                 # PX4 holds at the takeoff altitude once it is reached
                 loop.reposition = tuple(loop.nav.task.line.target)
                 self._apply(self.commander.enter_mode(HOLD))
+            self.flight_log.logger.land_detected(loop.detected)
             events = self.commander.check_landed(t, loop.detected.landed)
             if events:
                 self._apply(events)
         return None if loop.out is None else np.array(loop.out.euler_rad)
+
+    def _log_position(self, t: float) -> None:
+        """The position side's records to the onboard log (its PX4 topics, at their rates)."""
+        ps = self.position_state
+        e = ps.estimator
+        o = e.origin
+        self.flight_log.logger.position_records(
+            t,
+            e.local,
+            e.global_position,
+            e.gps,
+            e.air_data,
+            ps.battery.status if ps.battery is not None else None,
+            e.home,
+            None if o is None else (o.lat0_deg, o.lon0_deg, o.alt0_m),
+        )
 
     def on_wall_tick(self, now_wall: float) -> None:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
