@@ -481,18 +481,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.set_defaults(func=_cmd_bench)
 
+    from .demo import FLIGHTS, MISSION_MAX_SPEED
+
     demo = sub.add_parser(
         "demo",
-        help="launch the pair, fly two scenarios, record, analyse",
-        description="Launch the SITL pair, fly the paper's Case 1 reference and a step with a wind "
-        "gust on the 6-DOF quadrotor, record each with 'ppc-mav log', analyse the logs, "
-        "and print where the figures and metrics are.",
+        help="launch the pair, fly three scenarios, record, analyse",
+        description="Launch the SITL pair, fly the paper's Case 1 reference, a step with a wind "
+        "gust on the 6-DOF quadrotor, and a takeoff, a four-waypoint mission and a landing on it, "
+        "record each with 'ppc-mav log', analyse the logs, and print where the figures and metrics are.",
     )
     demo.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     demo.add_argument("--instance", type=int, default=0, help="vehicle instance (ports)")
-    demo.add_argument("--speed", type=float, default=0.0, help="pacing; 0 = as fast as possible (default)")
-    demo.add_argument("--seconds", type=float, help="simulated seconds per flight (default: each scenario's duration)")
-    demo.add_argument("--only", choices=("paper_case1", "quad_step_gust"), help="fly one of the two")
+    demo.add_argument(
+        "--speed",
+        type=float,
+        default=0.0,
+        help=f"pacing; 0 = as fast as possible (default); the mission flight, whose ground client runs "
+        f"on the wall clock, at most {MISSION_MAX_SPEED:g}x",
+    )
+    demo.add_argument(
+        "--seconds",
+        type=float,
+        help="simulated seconds per flight (default: each scenario's duration); the mission flight "
+        "flies until it has landed",
+    )
+    demo.add_argument("--only", choices=[f.name for f in FLIGHTS], help="fly one of the three")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.set_defaults(func=_cmd_demo)
 

@@ -34,7 +34,8 @@ ARMED_FLAG = M.MAV_MODE_FLAG_SAFETY_ARMED
 #: what a log's errors are measured against (the PPC internals' yd), said wherever they are printed
 REFERENCE_NOTE = (
     "errors e = attitude - yd, yd the reference the law tracked (the vehicle's filtered setpoint "
-    "in OFFBOARD and HOLD, the mission's reference in AUTO.MISSION), not the raw setpoint stream"
+    "in OFFBOARD and HOLD and, on the quadrotor, the position loop's in its modes; the scenario's "
+    "reference in AUTO.MISSION without a mission uploaded), not the raw setpoint stream"
 )
 
 
@@ -135,13 +136,16 @@ def read_events(path: str | Path) -> FlightEvents:
     return ev
 
 
-def check_flew(ev: FlightEvents, mode: str) -> str | None:
-    """None when the flight flew ``mode`` from arming to the end with no
-    failsafe, fallback or error; otherwise one line saying what it flew instead."""
+def check_flew(ev: FlightEvents, mode: str | list[str]) -> str | None:
+    """None when the flight flew ``mode`` from arming to the end (or, given a
+    list, those modes in that order) with no failsafe, fallback or error;
+    otherwise one line saying what it flew instead."""
     flown = ev.modes_flown()
+    wanted = [mode] if isinstance(mode, str) else list(mode)
     problems = []
-    if flown != [mode]:
-        problems.append(f"flew {' -> '.join(flown) if flown else 'nothing (never armed)'} instead of {mode} throughout")
+    if flown != wanted:
+        claim = f"{mode} throughout" if isinstance(mode, str) else " -> ".join(wanted)
+        problems.append(f"flew {' -> '.join(flown) if flown else 'nothing (never armed)'} instead of {claim}")
     problems += [f"failsafe at {e}" for e in ev.failsafes]
     problems += [f"fallback at {e}" for e in ev.fallbacks]
     problems += [f"error at {e}" for e in ev.errors]

@@ -402,3 +402,62 @@ def write_figures(
         paths.append(_fig_disturbance(ts, out, title, d_subs))
     paths.append(_fig_control(ts, out, title, units, steady_from_s))
     return paths
+
+
+#: the modes of a takeoff-mission-landing flight, shaded in the altitude figure
+_MODE_COLOURS = {
+    "AUTO.TAKEOFF": "tab:green",
+    "AUTO.LOITER": "tab:grey",
+    "AUTO.MISSION": "tab:blue",
+    "AUTO.LAND": "tab:orange",
+}
+
+
+def write_mission_figures(
+    track, items, out_dir: str | PathLike[str], *, title: str, takeoff_alt_m: float, mode_phases: dict
+) -> list[Path]:
+    """The path of a takeoff-mission-landing flight: ``mission_path.png``, top
+    down (east right, north up) with home and each waypoint (numbered, its
+    acceptance radius drawn), and ``mission_altitude.png``, the height above
+    home against time with the modes shaded and MIS_TAKEOFF_ALT and the
+    waypoints' altitudes marked. ``track``: :class:`ppc_mav.analysis.mission.Track`;
+    ``items``: the waypoints uploaded; ``mode_phases``: mode -> (start, end) s,
+    as :func:`ppc_mav.analysis.mission.phases` gives them."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    north, east = track.ned[:, 0], track.ned[:, 1]
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    fig.suptitle(f"{title}: path, top down")
+    ax.plot(east, north, color="tab:blue", linewidth=1.2, label="path (LOCAL_POSITION_NED)")
+    hx, hy = track.home[4], track.home[3]
+    ax.plot(hx, hy, marker="^", markersize=11, color="black", linestyle="none", label="home")
+    for k, item in enumerate(items):
+        n, e = track.local_of(item.lat_deg, item.lon_deg)
+        ax.add_patch(plt.Circle((e, n), item.param2, fill=False, color="tab:red", linewidth=1.0))
+        ax.plot(
+            e, n, marker="o", color="tab:red", linestyle="none", label="waypoint, acceptance radius" if k == 0 else None
+        )
+        ax.annotate(f"{item.seq}", (e, n), textcoords="offset points", xytext=(6, 6), color="tab:red")
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    fig.tight_layout()
+    path_png = out / "mission_path.png"
+    fig.savefig(path_png, dpi=DPI)
+    plt.close(fig)
+
+    fig, axes = _new_figure(1, 1, f"{title}: height above home")
+    ax = axes[0, 0]
+    t = track.t
+    for mode, (t0, t1) in mode_phases.items():
+        ax.axvspan(t0, min(t1, float(t[-1])), color=_MODE_COLOURS.get(mode, "tab:purple"), alpha=0.12, label=mode)
+    _plot(ax, t, track.height(), color="black", linewidth=1.2, label="height (LOCAL_POSITION_NED)")
+    ax.axhline(takeoff_alt_m, color="tab:green", linestyle="--", linewidth=1.0, label="MIS_TAKEOFF_ALT")
+    for alt in sorted({item.alt_m for item in items}):
+        ax.axhline(alt, color="tab:red", linestyle=":", linewidth=1.0, label="waypoint altitude")
+    ax.set_ylabel("height [m]")
+    fig.set_size_inches(_WIDTH_IN + 2.6, _ROW_HEIGHT_IN * 1.6 + 0.6)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")  # beside the plot, off the line
+    return [path_png, _finish(fig, axes, out / "mission_altitude.png", legend_axes=[])]

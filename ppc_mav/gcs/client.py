@@ -66,6 +66,9 @@ RESULT_WORDS = {
     9: "unsupported frame",
 }
 
+#: SYS_STATUS sensor bits that say the global and the local position are valid (PX4 sets them once they are)
+POSITION_SENSORS = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+
 #: SET_ATTITUDE_TARGET.type_mask bits (MAVLink ATTITUDE_TARGET_TYPEMASK)
 IGNORE_BODY_RATES = 0b111
 
@@ -135,6 +138,36 @@ class CommandTimeout(GcsError):
         self.command_name, self.params, self.attempts, self.timeout_s = command_name, params, attempts, timeout_s
         super().__init__(
             f"{command_name}{_fmt_args(params)}: no COMMAND_ACK after {attempts} attempts of {timeout_s:g} s"
+        )
+
+
+class MissionRefused(GcsError):
+    """The vehicle ended a mission upload with a MISSION_ACK other than ACCEPTED (``result``, a MAV_MISSION_RESULT)."""
+
+    def __init__(self, result: int, count: int):
+        self.result, self.count = result, count
+        entry = M.enums["MAV_MISSION_RESULT"].get(int(result))
+        self.result_name = entry.name if entry is not None else str(int(result))
+        super().__init__(f"mission upload of {count} items: the vehicle answered {self.result_name}")
+
+
+class MissionTimeout(GcsError):
+    def __init__(self, count: int, sent: int, timeout_s: float):
+        self.count, self.sent = count, sent
+        what = (
+            "no MISSION_REQUEST for the first item"
+            if sent == 0
+            else f"no request nor MISSION_ACK after item {sent - 1}"
+        )
+        super().__init__(f"mission upload of {count} items: {what} in {timeout_s:g} s")
+
+
+class NoPosition(GcsError):
+    def __init__(self, timeout_s: float, missing: list[str]):
+        self.missing = missing
+        super().__init__(
+            f"no valid position in {timeout_s:g} s: {', '.join(missing)} (PX4 refuses takeoff and missions "
+            "until its GNSS check has passed and home is set)"
         )
 
 
@@ -550,6 +583,100 @@ class Vehicle:
                 for i in sorted(set(range(count)) - set(got)):
                     self.conn.mav.param_request_read_send(self.system_id, self.component_id, b"", i)
         return dict(got[i] for i in sorted(got))
+
+    # -------------------------------------------------------------- position and flight commands
+    def wait_position_ok(self, timeout_s: float = 30.0):
+        """Wait as a PX4 user does before a takeoff or a mission (MAVSDK's health
+        ``is_global_position_ok``, ``is_local_position_ok`` and ``is_home_position_ok``):
+        until SYS_STATUS says the GNSS and the horizontal position are present,
+        enabled and healthy, and a HOME_POSITION has come. Returns that
+        HOME_POSITION; :class:`NoPosition`, naming what is missing, after ``timeout_s``."""
+        wanted = POSITION_SENSORS
+        ok = False
+        home = None
+        deadline = time.monotonic() + timeout_s
+        while not (ok and home is not None):
+            m = self.wait_for(["SYS_STATUS", "HOME_POSITION"], timeout_s=max(0.0, deadline - time.monotonic()))
+            if m is None:
+                missing = ([] if ok else ["SYS_STATUS: GNSS / horizontal position not yet valid"]) + (
+                    [] if home is not None else ["no HOME_POSITION"]
+                )
+                raise NoPosition(timeout_s, missing)
+            if m.get_srcComponent() != self.component_id:
+                continue
+            if m.get_type() == "HOME_POSITION":
+                home = m
+            else:
+                ok = all(
+                    getattr(m, f) & wanted == wanted
+                    for f in (
+                        "onboard_control_sensors_present",
+                        "onboard_control_sensors_enabled",
+                        "onboard_control_sensors_health",
+                    )
+                )
+        return home
+
+    def takeoff(self):
+        """MAV_CMD_NAV_TAKEOFF with every parameter NaN: to MIS_TAKEOFF_ALT above home, here (PX4's AUTO.TAKEOFF)."""
+        return self.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7)
+
+    def land(self):
+        """MAV_CMD_NAV_LAND, here (PX4's AUTO.LAND)."""
+        return self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+
+    def start_mission(self, first: int = 0):
+        """MAV_CMD_MISSION_START from item ``first`` (AUTO.MISSION; PX4 also arms)."""
+        return self.command(M.MAV_CMD_MISSION_START, first, 0)
+
+    def upload_mission(self, items, timeout_s: float = 2.0, retries: int = 3) -> None:
+        """Upload ``items`` (:class:`ppc_mav.autopilot.topics.MissionItem`, ``seq`` 0..n-1
+        in order) as the flight plan, by the mission protocol (mavlink.io):
+        MISSION_COUNT, then each MISSION_REQUEST_INT (or MISSION_REQUEST) the
+        vehicle sends answered with that item as MISSION_ITEM_INT, until its
+        MISSION_ACK. The vehicle re-asks for an item it did not get; this side
+        resends MISSION_COUNT when no first request comes within ``timeout_s``
+        (``retries`` times in all) and gives up when the vehicle falls silent
+        mid-upload for ``timeout_s``.
+
+        Raises:
+            MissionRefused: the MISSION_ACK is not ACCEPTED (an item the vehicle cannot fly, no space, ...).
+            MissionTimeout: no answer.
+            ValueError: the items are not numbered 0..n-1 in order.
+        """
+        from ppc_mav.autopilot.mission_protocol import TYPE_MISSION, message_from_item
+
+        items = list(items)
+        if [it.seq for it in items] != list(range(len(items))):
+            raise ValueError(f"mission items must be numbered 0..{len(items) - 1} in order")
+        count = len(items)
+
+        def for_us(m) -> bool:
+            return (
+                m.get_srcComponent() == self.component_id
+                and m.target_system in (0, SOURCE_SYSTEM)
+                and m.target_component in (0, SOURCE_COMPONENT)
+                and getattr(m, "mission_type", TYPE_MISSION) == TYPE_MISSION
+            )
+
+        self._drain()
+        sent = 0  # items sent at least once
+        for _ in range(max(retries, 1)):
+            self.conn.mav.mission_count_send(self.system_id, self.component_id, count, TYPE_MISSION)
+            deadline = time.monotonic() + timeout_s
+            while (m := self._recv(deadline)) is not None:
+                kind = m.get_type()
+                if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and for_us(m) and 0 <= m.seq < count:
+                    self.conn.mav.send(message_from_item(items[m.seq], self.system_id, self.component_id, m.seq == 0))
+                    sent = max(sent, m.seq + 1)
+                    deadline = time.monotonic() + timeout_s
+                elif kind == "MISSION_ACK" and for_us(m):
+                    if m.type != M.MAV_MISSION_ACCEPTED:
+                        raise MissionRefused(int(m.type), count)
+                    return
+            if sent:
+                break  # the vehicle went quiet mid-upload: a new count would restart it, the caller decides
+        raise MissionTimeout(count, sent, timeout_s)
 
     # -------------------------------------------------------------- setpoints
     def start_stream(self, send, rate_hz: float) -> None:
