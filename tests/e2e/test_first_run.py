@@ -9,6 +9,7 @@ that the compile really happened during the flight's start-up.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -16,7 +17,9 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
+from pymavlink import mavutil
 from pyulog import ULog
 
 from ppc_mav.analysis.events import read_events
@@ -71,6 +74,76 @@ def test_demo_case1_on_an_empty_numba_cache_flies_its_mission_throughout(tmp_pat
     [ulog] = (out / "paper_case1" / "log").glob("*/*.ulg")
     assert str(ulog.relative_to(out / "paper_case1")) in run.stdout
     assert len(ULog(str(ulog)).get_dataset("ppc_internals").data["timestamp"]) > 1000
+
+
+def test_demo_mission_flight_takes_off_passes_its_waypoints_lands_and_says_so(tmp_path):
+    """The demo's third flight, checked from its outputs: the files, the judgement it
+    prints, and the tlog read here on its own (modes, the vehicle's mission, the
+    positions against the waypoints, the landing)."""
+    out = tmp_path / "demo"
+    run = subprocess.run(
+        CLI + ["demo", "--only", "quad_mission", "--out", str(out), "--instance", str(next(_instances)), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    flight = out / "quad_mission"
+    for name in (
+        "flight.tlog",
+        "metrics.json",
+        "mission.json",
+        "timeseries.npz",
+        "mission_path.png",
+        "mission_altitude.png",
+        "fig03_tracking_error.png",
+        "fig04_transformed_error.png",
+    ):
+        assert (flight / name).stat().st_size > 0, name
+    [ulog] = (flight / "log").glob("*/*.ulg")
+    assert str(ulog.relative_to(flight)) in run.stdout
+    assert "modes flown (armed): AUTO.TAKEOFF -> AUTO.LOITER -> AUTO.MISSION -> AUTO.LAND" in run.stdout, run.stdout
+    assert "failsafes and fallbacks: none" in run.stdout
+    for seq in range(4):
+        assert f"waypoint {seq} (" in run.stdout and "passed at t = " in run.stdout, run.stdout
+    assert "landing: disarmed in AUTO.LAND" in run.stdout, run.stdout
+    mission = json.loads((flight / "mission.json").read_text())
+    assert mission["problems"] == [], mission["problems"]
+
+    # the tlog alone, read here
+    events = read_events(flight / "flight.tlog")
+    assert events.modes_flown() == ["AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.LAND"], events.lines()
+    assert not (events.failsafes or events.fallbacks or events.errors), events.lines()
+    conn = mavutil.mavlink_connection(str(flight / "flight.tlog"), dialect="common")
+    pos, totals, reached, armed, ppc, home = [], set(), [], None, [], None
+    while (m := conn.recv_match()) is not None:
+        if m.get_srcComponent() != 1:
+            continue
+        kind = m.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            pos.append((m.x, m.y, m.z))
+        elif kind == "HOME_POSITION":
+            home = (m.x, m.y, m.z)
+        elif kind == "MISSION_CURRENT":
+            totals.add(m.total)
+        elif kind == "MISSION_ITEM_REACHED":
+            reached.append(m.seq)
+        elif kind == "HEARTBEAT":
+            armed = bool(m.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif kind == "NAMED_VALUE_FLOAT" and m.name == "PPC_ACTIVE" and armed:
+            ppc.append(m.value)
+    conn.close()
+    assert totals == {4}, totals  # the vehicle held the four uploaded waypoints
+    assert sorted(set(reached)) == [0, 1, 2, 3], reached
+    p = np.array(pos)
+    heights = home[2] - p[:, 2]
+    assert abs(heights.max() - 4.0) < 0.8 and abs(heights[-1]) < 0.1, (heights.max(), heights[-1])
+    for w in mission["waypoints"]:
+        d = np.hypot(p[:, 0] - w["north_m"], p[:, 1] - w["east_m"])
+        assert d.min() <= w["radius_m"], (w, d.min())
+    corners = [(w["north_m"] - home[0], w["east_m"] - home[1]) for w in mission["waypoints"]]
+    assert np.allclose(corners, [(8, 0), (8, 8), (0, 8), (0, 0)], atol=0.05), corners  # the square, from home
+    assert armed is False and ppc and all(v == 1.0 for v in ppc)
 
 
 def test_arm_and_offboard_on_an_empty_numba_cache(tmp_path, monkeypatch):
