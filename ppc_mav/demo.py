@@ -46,9 +46,12 @@ MISSION_MODES = ["AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.LAND"]
 #: the mission flight's pace at most (x real time): its ground client runs on the wall clock and
 #: sends its heartbeat at 1 Hz, which must stay within COM_DL_LOSS_T (5 s) of simulation time
 MISSION_MAX_SPEED = 3.0
-#: wall seconds the mission flight's client waits for the vehicle at start (the pair may compile
-#: its kernels first) and for each phase of the flight (a loaded machine slows the pair)
-START_TIMEOUT_S, PHASE_TIMEOUT_S = 300.0, 60.0
+#: wall seconds the mission flight's client waits for the vehicle at start (the pair may compile its
+#: kernels first) and for its valid position (10 s of simulation, but a loaded machine slows the pair)
+START_TIMEOUT_S = 300.0
+#: each phase of the mission flight must end within this much of the vehicle's simulated time (the
+#: longest, the mission or the landing, takes a fraction of it), and the vehicle's clock may not stand still for STALL_S of wall time
+PHASE_SIM_S, STALL_S = 60.0, 30.0
 #: simulated seconds the mission flight holds after its takeoff before it starts the mission: the
 #: takeoff ends within NAV_MC_ALT_RAD of MIS_TAKEOFF_ALT, and the hold then climbs the rest of the way
 TAKEOFF_HOLD_S = 2.0
@@ -283,18 +286,30 @@ def fly_mission(flight: DemoFlight, url: str, running: _Running, clock: _LogCloc
 
     with _bar(flight, None, quiet) as bar:
 
-        def wait(v, what: str, done, timeout_s: float = PHASE_TIMEOUT_S, kind=None, cond=lambda m: True):
-            """Read the vehicle until ``done(v)`` (or a ``kind`` message meeting ``cond``); FlightFailed after ``timeout_s``."""
+        def wait(v, what: str, done, kind=None, cond=lambda m: True):
+            """Read the vehicle until ``done(v)`` (or a ``kind`` message meeting ``cond``); FlightFailed
+            after PHASE_SIM_S of the vehicle's own clock, or when that clock stands still for STALL_S."""
             bar.set_postfix_str(what, refresh=False)
-            end = time.monotonic() + timeout_s
+            t0_ms = last_ms = v.attitude.time_boot_ms if v.attitude is not None else None
+            moved = time.monotonic()
             while not done(v):
                 if running.pair.poll() is not None:
                     raise FlightFailed(f"the SITL pair ended while the vehicle was to be {what}")
-                if time.monotonic() >= end:
+                now_ms = v.attitude.time_boot_ms if v.attitude is not None else None
+                if now_ms != last_ms:
+                    last_ms, moved = now_ms, time.monotonic()
+                    t0_ms = now_ms if t0_ms is None else t0_ms
+                late = now_ms is not None and now_ms - t0_ms > PHASE_SIM_S * 1e3
+                if late or time.monotonic() - moved > STALL_S:
                     said = "; ".join(list(v.statustexts)[-3:]) or "nothing"
                     raise FlightFailed(
-                        f"not {what} after {timeout_s:g} s of wall time (mode {v.mode}, "
-                        f"{'armed' if v.armed else 'disarmed'}; it said: {said})"
+                        f"not {what} after "
+                        + (
+                            f"{PHASE_SIM_S:g} s of simulation"
+                            if late
+                            else f"{STALL_S:g} s with the vehicle's clock still"
+                        )
+                        + f" (mode {v.mode}, {'armed' if v.armed else 'disarmed'}; it said: {said})"
                     )
                 if kind is not None:
                     if v.wait_for(kind, cond, timeout_s=0.2) is not None:
@@ -307,7 +322,7 @@ def fly_mission(flight: DemoFlight, url: str, running: _Running, clock: _LogCloc
             bar.set_postfix_str("waiting for the vehicle", refresh=False)
             with Vehicle.connect(url, timeout_s=START_TIMEOUT_S) as v:
                 bar.set_postfix_str("waiting for a valid position and home", refresh=False)
-                home = v.wait_position_ok(timeout_s=PHASE_TIMEOUT_S)
+                home = v.wait_position_ok(timeout_s=START_TIMEOUT_S)
                 takeoff_alt = float(v.get_param("MIS_TAKEOFF_ALT"))
                 alt_rad = float(v.get_param("NAV_MC_ALT_RAD"))
                 items = mission_items(flight.mission, home.latitude * 1e-7, home.longitude * 1e-7)
@@ -317,7 +332,8 @@ def fly_mission(flight: DemoFlight, url: str, running: _Running, clock: _LogCloc
                 v.arm()
                 wait(v, "holding after the takeoff (AUTO.LOITER)", lambda v: v.armed and v.mode == "AUTO.LOITER")
                 # as a user watching the climb does: the hold settled at MIS_TAKEOFF_ALT before the mission
-                v.wait_for("ATTITUDE", timeout_s=PHASE_TIMEOUT_S)
+                if v.wait_for("ATTITUDE", timeout_s=STALL_S) is None:
+                    raise FlightFailed(f"no ATTITUDE from the vehicle in {STALL_S:g} s after its takeoff")
                 settled_ms = v.attitude.time_boot_ms + round(TAKEOFF_HOLD_S * 1e3)
                 wait(
                     v,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -105,7 +106,7 @@ def test_demo_mission_flight_takes_off_passes_its_waypoints_lands_and_says_so(tm
     assert "modes flown (armed): AUTO.TAKEOFF -> AUTO.LOITER -> AUTO.MISSION -> AUTO.LAND" in run.stdout, run.stdout
     assert "failsafes and fallbacks: none" in run.stdout
     for seq in range(4):
-        assert f"waypoint {seq} (" in run.stdout and "passed at t = " in run.stdout, run.stdout
+        assert re.search(rf"^waypoint {seq} \(.*\): passed at t = ", run.stdout, re.M), run.stdout
     assert "landing: disarmed in AUTO.LAND" in run.stdout, run.stdout
     mission = json.loads((flight / "mission.json").read_text())
     assert mission["problems"] == [], mission["problems"]
