@@ -9,6 +9,7 @@ radians here, once. Failures end with exit code 1 and one line on stderr.
     ppc-mav gcs --url udpin:0.0.0.0:14540 hold --roll 10 --seconds 5
     ppc-mav gcs fly csv --file attitude.csv
     ppc-mav gcs param set PPC_K1_R 55
+    ppc-mav gcs mission upload square.waypoints
 
 Beside MAVProxy or QGroundControl, connect to another port than theirs: the
 offboard API port (``--url udpin:0.0.0.0:14540``) or one MAVProxy forwards to
@@ -34,6 +35,7 @@ _EPILOG = """examples:
   ppc-mav gcs fly sine --amplitude-deg 10 --frequency-hz 0.5 --seconds 20
   ppc-mav gcs fly csv --file attitude.csv
   ppc-mav gcs param set PPC_K1_R 55
+  ppc-mav gcs mission upload square.waypoints
 
 Beside MAVProxy or QGroundControl, listen on another port than theirs: the
 offboard API port (--url udpin:0.0.0.0:14540+N) or one MAVProxy forwards to
@@ -134,6 +136,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     _add_flight_options(
         fly, f"how long to fly, s (default: the file's last time for csv, {DEFAULT_SECONDS:g} otherwise)"
     )
+
+    mission = actions.add_parser("mission", help="the flight plan: upload a waypoint file, or clear it")
+    ma = mission.add_subparsers(dest="mission_action", required=True, metavar="upload|clear")
+    up = ma.add_parser(
+        "upload",
+        help="upload FILE by the mission protocol (QGC WPL 110, as MAVProxy's 'wp save' writes it)",
+        description="Upload every item of FILE, the first line's too, as the vehicle's flight plan "
+        "(MISSION_COUNT, MISSION_ITEM_INT per request, MISSION_ACK). Fly it with 'mode MISSION' once armed.",
+    )
+    up.add_argument("file")
+    ma.add_parser("clear", help="clear the flight plan (MISSION_CLEAR_ALL)")
 
     param = actions.add_parser("param", help="read, set or list parameters")
     pa = param.add_subparsers(dest="param_action", required=True, metavar="get|set|list")
@@ -380,6 +393,10 @@ def _run(args) -> int:
             raise UnknownMode(args.name)  # a bad option: said before waiting for any vehicle
     if args.action in ("hold", "fly"):
         stream = build_stream(args)  # a malformed file or option is reported before any MAVLink
+    if args.action == "mission" and args.mission_action == "upload":
+        from .client import load_mission_file
+
+        items = load_mission_file(args.file)  # likewise
     key = None
     if getattr(args, "signing_key", None):
         from ..mavlink.signing import load_key
@@ -418,6 +435,13 @@ def _run(args) -> int:
                 hold_tolerance_deg=HOLD_TOLERANCE_DEG if args.action == "hold" else None,
                 stream_thrust=args.thrust,
             )
+        elif args.action == "mission":
+            if args.mission_action == "upload":
+                v.upload_mission(items)
+                print(f"mission upload: {len(items)} items accepted", flush=True)
+            else:
+                v.clear_mission()
+                print("mission clear: accepted", flush=True)
         elif args.action == "logs":
             from .logs import run as run_logs
 

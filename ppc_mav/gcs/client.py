@@ -21,6 +21,7 @@ streams setpoints or waits for an answer.
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import math
 import socket
@@ -650,15 +651,7 @@ class Vehicle:
         if [it.seq for it in items] != list(range(len(items))):
             raise ValueError(f"mission items must be numbered 0..{len(items) - 1} in order")
         count = len(items)
-
-        def for_us(m) -> bool:
-            return (
-                m.get_srcComponent() == self.component_id
-                and m.target_system in (0, SOURCE_SYSTEM)
-                and m.target_component in (0, SOURCE_COMPONENT)
-                and getattr(m, "mission_type", TYPE_MISSION) == TYPE_MISSION
-            )
-
+        for_us = self._mission_answer
         self._drain()
         sent = 0  # items sent at least once
         for _ in range(max(retries, 1)):
@@ -677,6 +670,32 @@ class Vehicle:
             if sent:
                 break  # the vehicle went quiet mid-upload: a new count would restart it, the caller decides
         raise MissionTimeout(count, sent, timeout_s)
+
+    def clear_mission(self, timeout_s: float = 2.0, retries: int = 3) -> None:
+        """MISSION_CLEAR_ALL of the flight plan, until the vehicle's MISSION_ACK
+        (:class:`MissionRefused` when it is not ACCEPTED, :class:`MissionTimeout` without one)."""
+        from ppc_mav.autopilot.mission_protocol import TYPE_MISSION
+
+        self._drain()
+        for _ in range(max(retries, 1)):
+            self.conn.mav.mission_clear_all_send(self.system_id, self.component_id, TYPE_MISSION)
+            m = self.wait_for("MISSION_ACK", self._mission_answer, timeout_s)
+            if m is not None:
+                if m.type != M.MAV_MISSION_ACCEPTED:
+                    raise MissionRefused(int(m.type), 0)
+                return
+        raise MissionTimeout(0, 0, timeout_s)
+
+    def _mission_answer(self, m) -> bool:
+        """A mission-protocol message from this vehicle's autopilot to this ground station, about the flight plan."""
+        from ppc_mav.autopilot.mission_protocol import TYPE_MISSION
+
+        return (
+            m.get_srcComponent() == self.component_id
+            and m.target_system in (0, SOURCE_SYSTEM)
+            and m.target_component in (0, SOURCE_COMPONENT)
+            and getattr(m, "mission_type", TYPE_MISSION) == TYPE_MISSION
+        )
 
     # -------------------------------------------------------------- setpoints
     def start_stream(self, send, rate_hz: float) -> None:
@@ -717,6 +736,27 @@ class Vehicle:
         self.conn.mav.set_attitude_target_send(
             ms, self.system_id, self.component_id, mask, q, *rates, 0.0 if thrust is None else float(thrust)
         )
+
+
+def load_mission_file(path: str) -> list:
+    """The items of a waypoint file in the QGC WPL format (110, 100 or PB 110: what
+    MAVProxy's ``wp save`` and QGroundControl's ``.waypoints`` export write), read by
+    pymavlink's loader, as :class:`ppc_mav.autopilot.topics.MissionItem` numbered
+    0..n-1 in the file's order. Every line is an item, the first too (PX4 keeps home
+    apart from the mission). :class:`GcsError`, one line, for a file that cannot be read."""
+    from pymavlink import mavwp
+
+    from ppc_mav.autopilot.mission_protocol import item_from_message
+
+    loader = mavwp.MAVWPLoader()
+    try:
+        loader.load(path)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise GcsError(f"{path}: cannot read it: {exc.strerror if isinstance(exc, OSError) else exc}") from None
+    except (mavwp.MAVWPError, ValueError, IndexError) as exc:
+        raise GcsError(f"{path}: not a QGC WPL waypoint file: {exc}") from None
+    items = [item_from_message(loader.wp(i)) for i in range(loader.count())]
+    return [dataclasses.replace(it, seq=i) for i, it in enumerate(items)]
 
 
 def _param_id(m) -> str:

@@ -16,7 +16,7 @@ from pymavlink import mavutil
 
 from ppc_mav.autopilot import modes
 
-from .pair import command
+from .pair import command, drain
 
 M = mavutil.mavlink
 pytestmark = pytest.mark.timeout(120)
@@ -214,3 +214,50 @@ def test_no_vehicle_says_how_to_start_one():
     line = one_line_error(r)
     assert line.startswith(f"ppc-mav gcs: no vehicle on udpin:127.0.0.1:{port}"), line
     assert "start one with 'ppc-mav sitl configs/" in line, line
+
+
+WPL = "QGC WPL 110\n" + "".join(
+    f"{i}\t{int(i == 0)}\t3\t16\t0\t1.5\t0\t0\t{47.397742 + d:.7f}\t8.5455940\t{4 + i}\t1\n"
+    for i, d in enumerate((1e-4, 2e-4, 3e-4))
+)
+
+
+def download(ground) -> list:
+    """The vehicle's flight plan, read on the ground link with pymavlink alone."""
+    drain(ground)
+    ground.mav.mission_request_list_send(ground.target_system, ground.target_component, 0)
+    count = ground.recv_match(type="MISSION_COUNT", blocking=True, timeout=3)
+    assert count is not None
+    items = []
+    for seq in range(count.count):
+        ground.mav.mission_request_int_send(ground.target_system, ground.target_component, seq, 0)
+        item = ground.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=3)
+        assert item is not None and item.seq == seq
+        items.append(item)
+    ground.mav.mission_ack_send(ground.target_system, ground.target_component, M.MAV_MISSION_ACCEPTED, 0)
+    return items
+
+
+def test_mission_upload_of_a_waypoint_file_then_clear(pair, ground, tmp_path):
+    plan = tmp_path / "line.waypoints"
+    plan.write_text(WPL)
+    r = gcs(pair, "mission", "upload", str(plan))
+    assert r.returncode == 0 and r.stdout.strip() == "mission upload: 3 items accepted", (r.stdout, r.stderr)
+    got = download(ground)
+    assert [(m.command, m.frame, m.param2, m.x, m.y, m.z) for m in got] == [
+        (16, 3, 1.5, round((47.397742 + d) * 1e7), 85455940, 4 + i) for i, d in enumerate((1e-4, 2e-4, 3e-4))
+    ]
+    r = gcs(pair, "mission", "clear")
+    assert r.returncode == 0 and r.stdout.strip() == "mission clear: accepted", (r.stdout, r.stderr)
+    assert download(ground) == []
+
+
+def test_mission_upload_refused_or_unreadable_is_one_line(pair, ground, tmp_path):
+    jump = tmp_path / "jump.waypoints"
+    jump.write_text("QGC WPL 110\n0\t1\t2\t177\t0\t1\t0\t0\t0\t0\t0\t1\n")  # DO_JUMP: not flown by this vehicle
+    line = one_line_error(gcs(pair, "mission", "upload", str(jump)))
+    assert line == "ppc-mav gcs: mission upload of 1 items: the vehicle answered MAV_MISSION_UNSUPPORTED", line
+    bad = tmp_path / "notes.txt"
+    bad.write_text("take off, fly north\n")
+    line = one_line_error(gcs(pair, "mission", "upload", str(bad)))
+    assert line.startswith(f"ppc-mav gcs: {bad}: not a QGC WPL waypoint file"), line
