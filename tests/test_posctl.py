@@ -40,6 +40,8 @@ def test_defaults_are_px4s():
         assert getattr(P, names[k]) == v, k
     assert math.degrees(P.tilt_max_rad) == pytest.approx(45.0)
     assert P.with_px4(MPC_TILTMAX_AIR=30).tilt_max_rad == pytest.approx(math.radians(30))
+    assert math.degrees(P.yaw_rate_max_rad_s) == pytest.approx(45.0)  # MPC_YAWRAUTO_MAX, deg/s in PX4
+    assert P.with_px4(MPC_YAWRAUTO_MAX=90).yaw_rate_max_rad_s == pytest.approx(math.radians(90))
     with pytest.raises(ValueError, match="unknown position-control parameter 'MPC_NOPE'"):
         P.with_px4(MPC_NOPE=1)
 
@@ -51,11 +53,27 @@ def test_defaults_are_px4s():
         ({"tilt_max_rad": 2.0}, "MPC_TILTMAX_AIR"),
         ({"xy_p_per_s": -1.0}, "MPC_XY_P"),
         ({"z_vel_p_per_s": math.nan}, "MPC_Z_VEL_P_ACC"),
+        ({"yaw_rate_max_rad_s": 0.0}, "MPC_YAWRAUTO_MAX"),
     ],
 )
 def test_bad_parameters_are_errors_naming_the_px4_parameter(kw, match):
     with pytest.raises(ValueError, match=match):
         pc.PositionControlParams(**kw)
+
+
+def test_the_yaw_setpoint_slews_at_most_the_rate_limit_the_short_way():
+    rate, dt = math.radians(45.0), 0.01
+    assert pc.limit_yaw_rate(math.pi / 2, 0.0, rate, dt) == pytest.approx(rate * dt)
+    assert pc.limit_yaw_rate(-math.pi / 2, 0.0, rate, dt) == pytest.approx(-rate * dt)
+    assert pc.limit_yaw_rate(0.001, 0.0, rate, dt) == 0.001  # within one step: reached
+    # from 170 deg to -170 deg is 20 deg the short way, across +-180
+    got = pc.limit_yaw_rate(math.radians(-170.0), math.radians(170.0), rate, dt)
+    assert got == pytest.approx(math.radians(170.0 + 0.45))
+    assert pc.limit_yaw_rate(1.0, 0.2, rate, 0.0) == 0.2  # no time, no move
+    yaw = 0.0
+    for _ in range(250):  # 2.5 s at 45 deg/s: a 90 deg turn done in 2 s, then held
+        yaw = pc.limit_yaw_rate(math.pi / 2, yaw, rate, dt)
+    assert yaw == pytest.approx(math.pi / 2)
 
 
 def test_at_the_setpoint_it_hovers_level_at_the_hover_thrust():

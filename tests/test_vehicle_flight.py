@@ -143,6 +143,28 @@ def test_offboard_position_targets_fly_and_their_loss_holds_position(quad):
     assert f.ppc_held()
 
 
+def test_an_offboard_yaw_step_turns_at_mpc_yawrauto_max_inside_the_funnel(quad):
+    """MAVSDK's offboard_position_ned.py turns 90 deg in one setpoint. Asked in one
+    step, the paper's yaw error left its funnel at once (PPC fault, then the baseline
+    lost the vehicle); slewed at MPC_YAWRAUTO_MAX the PPC law turns it."""
+    f = quad
+    target = [(0.0, 0.0, -1.5), 0.0]
+    f.stream = lambda: f.gcs.mav.set_position_target_local_ned_encode(
+        0, f.v.sysid, 1, M.MAV_FRAME_LOCAL_NED, POS_YAW, *target[0], 0, 0, 0, 0, 0, 0, target[1], 0.0
+    )
+    f.run(0.3)
+    assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert f.set_mode("OFFBOARD") == M.MAV_RESULT_ACCEPTED
+    f.run(4.0)
+    target[1] = math.pi / 2
+    yaws = []
+    f.run(3.0, until=lambda f: yaws.append(float(f.v.euler[2])) and False)
+    rate = math.radians(f.v.params["MPC_YAWRAUTO_MAX"])
+    assert max(abs(b - a) for a, b in zip(yaws, yaws[1:])) <= 1.2 * rate * 0.01  # sampled every 10 steps
+    assert abs(yaws[-1] - math.pi / 2) < math.radians(1.0) and math.dist(f.v.position, target[0]) < 0.1
+    assert f.ppc_held(), f.texts()
+
+
 def test_position_targets_honour_type_mask_and_frames(quad):
     f = quad
     mav = f.gcs.mav

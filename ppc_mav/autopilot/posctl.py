@@ -41,11 +41,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 
-from sitl.frames import dcm_to_quat, quat_to_euler
+from sitl.frames import dcm_to_quat, quat_to_euler, wrap_pi
 
 from .topics import TrajectorySetpoint, VehicleAttitudeSetpoint, VehicleLocalPosition
 
 G = 9.80665  #: PX4's CONSTANTS_ONE_G, m/s^2
+
+
+#: parameters PX4 gives in degrees (or deg/s) whose fields here are radians
+DEGREES = frozenset({"MPC_TILTMAX_AIR", "MPC_YAWRAUTO_MAX"})
 
 
 def _px4(name: str, doc: str):
@@ -75,6 +79,9 @@ class PositionControlParams:
     thr_hover: float = field(default=0.5, metadata=_px4("MPC_THR_HOVER", "initial hover thrust, normalised"))
     thr_min: float = field(default=0.12, metadata=_px4("MPC_THR_MIN", "minimum collective thrust, normalised"))
     thr_max: float = field(default=1.0, metadata=_px4("MPC_THR_MAX", "maximum collective thrust, normalised"))
+    yaw_rate_max_rad_s: float = field(
+        default=math.radians(45.0), metadata=_px4("MPC_YAWRAUTO_MAX", "yaw setpoint slew limit (PX4: deg/s), rad/s")
+    )
 
     def __post_init__(self):
         for f in fields(self):
@@ -89,6 +96,8 @@ class PositionControlParams:
             raise ValueError(
                 f"MPC_TILTMAX_AIR: must be within (0, 90) deg, got {math.degrees(self.tilt_max_rad):.6g} deg"
             )
+        if self.yaw_rate_max_rad_s <= 0.0:
+            raise ValueError(f"MPC_YAWRAUTO_MAX: must be > 0, got {math.degrees(self.yaw_rate_max_rad_s):.6g} deg/s")
         if not 0.0 < self.thr_min < self.thr_hover < self.thr_max <= 1.0:
             raise ValueError(
                 f"thrust: need 0 < MPC_THR_MIN ({self.thr_min}) < MPC_THR_HOVER ({self.thr_hover}) "
@@ -101,13 +110,13 @@ class PositionControlParams:
         return {f.metadata["px4"]: f.name for f in fields(cls)}
 
     def with_px4(self, **values) -> PositionControlParams:
-        """A copy with some parameters set by their PX4 names (MPC_TILTMAX_AIR in degrees, as PX4)."""
+        """A copy with some parameters set by their PX4 names (:data:`DEGREES` in degrees, as PX4)."""
         names = self.px4_names()
         changes = {}
         for k, v in values.items():
             if k not in names:
                 raise ValueError(f"unknown position-control parameter {k!r}; one of: {', '.join(sorted(names))}")
-            changes[names[k]] = math.radians(v) if k == "MPC_TILTMAX_AIR" else float(v)
+            changes[names[k]] = math.radians(v) if k in DEGREES else float(v)
         return replace(self, **changes)
 
 
@@ -210,6 +219,14 @@ def body_z_to_attitude(body_z, yaw_rad: float) -> tuple[tuple[float, float, floa
     r = ((x_b[0], y_b[0], z_b[0]), (x_b[1], y_b[1], z_b[1]), (x_b[2], y_b[2], z_b[2]))
     q = dcm_to_quat(r)
     return q, quat_to_euler(q)
+
+
+def limit_yaw_rate(yaw_sp: float, yaw_prev: float, max_rate_rad_s: float, dt: float) -> float:
+    """The yaw setpoint moved from the previous one by at most ``max_rate_rad_s * dt``,
+    the short way round (PX4's ``FlightTaskAuto::_limitYawRate`` with MPC_YAWRAUTO_MAX)."""
+    step = max_rate_rad_s * dt
+    d = wrap_pi(yaw_sp - yaw_prev)
+    return wrap_pi(yaw_prev + min(max(d, -step), step))
 
 
 def update(

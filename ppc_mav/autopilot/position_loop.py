@@ -20,6 +20,17 @@ Which setpoint flies, by mode (custom-mode numbers of :mod:`.modes`):
   centred).
 * OFFBOARD with a SET_POSITION_TARGET_* stream: that setpoint.
 
+Whichever flies, its yaw moves at most MPC_YAWRAUTO_MAX (PX4's default,
+45 deg/s) towards the yaw asked for (:func:`~.posctl.limit_yaw_rate`). PX4
+limits so in its auto modes only; in OFFBOARD its yaw setpoint goes to the
+attitude controller in one step, which then turns at up to MC_YAWRATE_MAX
+(200 deg/s). Here the paper's law must keep the yaw error inside its funnel
+(0.1 rad wide in steady state for configs/quad_x_ppc.toml) with this
+airframe's 0.2 N m of yaw torque, and a 90 deg step in offboard left the
+funnel at once (the law faulted and the baseline, its yaw demand clipped with
+roll and pitch in the mixer, lost the vehicle), so the limit holds in
+OFFBOARD too.
+
 Idle on the ground (PX4's takeoff state machine): while landed and no climb
 is asked for, or at "maybe landed" while landing, the motors idle at
 MPC_THR_MIN, level, the integrators reset.
@@ -76,6 +87,7 @@ class PositionLoop:
         self.reposition: tuple | None = None  # DO_REPOSITION's (x, y, z) target for AUTO.LOITER
         self.out: PositionOutput | None = None
         self.last_t: float | None = None
+        self.yaw_sp: float | None = None  # the yaw setpoint flown last, rad (None: none flown yet)
 
     # ------------------------------------------------------------------ parameters
     def set_params(self, nav_params=None, pos_params=None, ld_params=None) -> None:
@@ -116,6 +128,7 @@ class PositionLoop:
         elif mode == ALTCTL:
             self.altitude_hold = (lpos.position_ned_m[2], lpos.heading_rad)
         nav.last_position_sp = None
+        self.yaw_sp = None
 
     def reset(self) -> None:
         """At arming: the integrators from zero, the land detector from landed."""
@@ -123,6 +136,7 @@ class PositionLoop:
         self.ld_state = ldet.LandDetectorState()
         self.detected = VehicleLandDetected(self.detected.timestamp_s, True, True, True)
         self.last_t = None
+        self.yaw_sp = None
 
     def takeoff_done(self, lpos: VehicleLocalPosition) -> bool:
         """The takeoff has reached its altitude (within NAV_MC_ALT_RAD): PX4 then holds (AUTO.LOITER)."""
@@ -165,6 +179,13 @@ class PositionLoop:
         )
         sp = self.setpoint(t, mode, lpos, offboard)
         p = self.pos_params
+        if math.isfinite(sp.yaw_rad):
+            prev = self.yaw_sp if self.yaw_sp is not None else lpos.heading_rad
+            self.yaw_sp = posctl.limit_yaw_rate(sp.yaw_rad, prev, p.yaw_rate_max_rad_s, dt)
+            if self.yaw_sp != sp.yaw_rad:
+                sp = replace(sp, yaw_rad=self.yaw_sp)
+        else:
+            self.yaw_sp = None
         att, self.pc_state, out = posctl.update(p, self.pc_state, lpos, sp, dt)
         thrust = att.collective_thrust
         euler = (att.roll_rad, att.pitch_rad, att.yaw_rad)
@@ -203,7 +224,7 @@ class PositionLoop:
 
 # ---------------------------------------------------------------------- parameters
 #: PX4 parameters whose table value is in degrees (PX4's unit) and field in radians
-DEGREES = {"MPC_TILTMAX_AIR", "LNDMC_ROT_MAX"}
+DEGREES = posctl.DEGREES | {"LNDMC_ROT_MAX"}
 #: PX4's COM_DISARM_LAND default: disarm 2 s after the land detector says landed
 COM_DISARM_LAND_S = 2.0
 
