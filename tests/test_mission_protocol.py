@@ -176,6 +176,18 @@ def test_an_item_the_navigator_cannot_fly_is_refused_and_the_old_mission_kept(ba
     assert link.server.mission == old
 
 
+def test_rtl_in_the_mission_frame_as_mavsdk_sends_it_is_taken():
+    """MAVSDK's set_return_to_launch_after_mission(True) ends the upload with
+    NAV_RETURN_TO_LAUNCH in MAV_FRAME_MISSION, x = y = z = 0: RTL has no position."""
+    link = Link()
+    rtl = M.MAVLink_mission_item_int_message(
+        *VEHICLE, 5, M.MAV_FRAME_MISSION, M.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 1, *[math.nan] * 4, 0, 0, 0
+    )
+    ans = upload(link, items() + [rtl])
+    assert ans[0].get_type() == "MISSION_ACK" and ans[0].type == M.MAV_MISSION_ACCEPTED
+    assert link.server.mission[-1].command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH
+
+
 def test_a_second_ground_station_is_denied_during_an_upload():
     link = Link()
     link.send(M.MAVLink_mission_count_message(*VEHICLE, 2, 0))
@@ -235,3 +247,21 @@ def test_deprecated_mission_item_in_float_degrees_is_taken():
 
 def test_non_mission_messages_are_not_taken():
     assert not MissionServer().on_message(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), 0.0)
+
+
+def test_autopilot_version_claims_mission_int_and_position_targets_but_not_fence_or_rally():
+    """MAVSDK's mission upload ends at once with INT_MESSAGES_NOT_SUPPORTED from a
+    vehicle whose AUTOPILOT_VERSION does not claim MISSION_INT; this vehicle takes
+    MISSION_ITEM_INT and SET_POSITION_TARGET_*, and keeps no geofence or rally points."""
+    from ppc_mav.autopilot.telemetry import autopilot_version
+
+    caps = autopilot_version(1).capabilities
+    for bit in (
+        M.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+        M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+        M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+        M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT,
+    ):
+        assert caps & bit, bit
+    for bit in (M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE, M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY):
+        assert not caps & bit, bit

@@ -47,6 +47,7 @@ from .navigator import (
     DO_CHANGE_SPEED,
     GLOBAL_FRAMES,
     MISSION_FRAME,
+    NAV_RETURN_TO_LAUNCH,
     RELATIVE_FRAMES,
     SUPPORTED_COMMANDS,
 )
@@ -62,8 +63,9 @@ TYPE_MISSION, TYPE_FENCE, TYPE_RALLY, TYPE_ALL = (
     M.MAV_MISSION_TYPE_RALLY,
     M.MAV_MISSION_TYPE_ALL,
 )
-#: items whose position fields are a position (others may use them freely)
-POSITIONAL = frozenset(SUPPORTED_COMMANDS - {DO_CHANGE_SPEED})
+#: items whose position fields are a position (others may use them freely): RTL's are all
+#: empty in the MAVLink spec, and MAVSDK sends it in MAV_FRAME_MISSION, which PX4 takes
+POSITIONAL = frozenset(SUPPORTED_COMMANDS - {DO_CHANGE_SPEED, NAV_RETURN_TO_LAUNCH})
 
 
 @dataclass(frozen=True, slots=True)

@@ -215,11 +215,16 @@ def sys_status(
 
 
 def autopilot_version(sysid: int):
+    """AUTOPILOT_VERSION; its capabilities are what the vehicle does take: MAVSDK
+    refuses to upload a mission to a vehicle that does not claim MISSION_INT."""
     caps = (
         M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
         | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
         | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     )
     version = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
     return M.MAVLink_autopilot_version_message(
