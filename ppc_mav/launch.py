@@ -48,7 +48,8 @@ def describe(scenario, instance: int) -> str:
         f"(e.g. mavproxy.py --master=udpin:0.0.0.0:{ap.gcs_remote_port}), MAVSDK to udpin://0.0.0.0:{ap.api_remote_port}; "
         f"SITL link {ap.sim_remote_port} <-> {ap.sim_local_port}\n"
         "  MAVProxy's 'mode NAME' fails for PX4 vehicles; in MAVProxy type 'long DO_SET_MODE 1 6' (OFFBOARD), "
-        "'long DO_SET_MODE 1 4 3' (HOLD), 'long DO_SET_MODE 1 7' (STABILIZED); or use 'ppc-mav gcs mode NAME'"
+        "'long DO_SET_MODE 1 4 N' (N: 2 TAKEOFF, 3 HOLD, 4 MISSION, 5 RTL, 6 LAND), 'long DO_SET_MODE 1 7' "
+        "(STABILIZED); or use 'ppc-mav gcs mode NAME'"
     )
 
 

@@ -45,7 +45,7 @@ from .pair import Pair, command
 from .test_takeoff_land import Watch
 
 M = mavutil.mavlink
-pytestmark = pytest.mark.timeout(150)
+pytestmark = pytest.mark.timeout(300)  # a loaded machine runs the pair below real time
 HOME = MapProjection()  #: the SITL's home (PX4's default; quad_x_ppc.toml sets none)
 ACCEPT_RADIUS_M = 1.0  #: each waypoint's acceptance radius (MISSION_ITEM param2)
 ALT_RAD_M = 0.8  #: NAV_MC_ALT_RAD, PX4's default: the vertical acceptance
@@ -61,8 +61,10 @@ LISTED = re.compile(r"(\d+) (\d+) (-?\d+\.\d+) (-?\d+\.\d+) (-?\d+\.\d+) p1=")
 class Flight(Watch):
     """The vehicle's telemetry and the SITL's truth, folded into what the tests judge."""
 
-    def __init__(self, conn):
+    def __init__(self, conn, sysid: int):
         super().__init__(conn)
+        self.sysid = sysid
+        self.foreign = 0  #: messages from other systems (another pair's link may reach this port)
         self.truth = None  #: true NED position, m
         self.now = -math.inf  #: simulation time of the last truth, s
         self.track: list[tuple] = []  #: (t, x, y, z) of the truth while armed
@@ -75,6 +77,9 @@ class Flight(Watch):
         self.params: dict[str, float] = {}  #: PARAM_VALUEs seen
 
     def see(self, m) -> None:
+        if m.get_srcSystem() != self.sysid:
+            self.foreign += 1
+            return
         super().see(m)
         kind = m.get_type()
         if kind == "DEBUG_FLOAT_ARRAY" and m.name == "TRUTH" and m.get_srcComponent() == TRUTH_COMPONENT:
@@ -239,7 +244,7 @@ def test_mavproxy_wp_load_list_mission_to_landing_then_takeoff_land_and_rtl(tmp_
         watcher = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=254, dialect="common")
         out_port = watcher.port.getsockname()[1]
         mp = Mavproxy(pair, tmp_path, out_port)
-        w = Flight(watcher)
+        w = Flight(watcher, pair.sysid)
         try:
             assert w.pump(40.0, until=lambda w: w.mode is not None and mp.said("Received")), mp.output()
             assert w.pump(40.0, until=Flight.position_ready), (w.sensors, mp.output())
@@ -266,7 +271,7 @@ def test_mavproxy_wp_load_list_mission_to_landing_then_takeoff_land_and_rtl(tmp_
                 base, main, sub = mavutil.px4_map[name]
                 at = mp.type(f"long DO_SET_MODE {base} {main} {sub}")
                 assert w.pump(10.0, until=lambda w: mp.said("DO_SET_MODE: ACCEPTED", at)), mp.output()
-                assert w.pump(60.0, until=until), (name, w.modes, w.texts[-5:])
+                assert w.pump(60.0, until=until), (name, w.modes, w.said)
 
             def arm():
                 mp.type("arm throttle")
@@ -280,7 +285,7 @@ def test_mavproxy_wp_load_list_mission_to_landing_then_takeoff_land_and_rtl(tmp_
             set_mode("MISSION", until=w.in_mode("AUTO.MISSION"))
             t_arm = time.monotonic()
             arm()
-            assert w.pump(90.0, until=Flight.disarmed), (w.reached, w.texts[-5:])
+            assert w.pump(150.0, until=Flight.disarmed), (w.reached, w.texts[-5:])
             mission_wall = time.monotonic() - t_arm
             mission_track = list(w.track)
             reached = list(w.reached)
@@ -314,7 +319,10 @@ def test_mavproxy_wp_load_list_mission_to_landing_then_takeoff_land_and_rtl(tmp_
     # the mission: each item reached once, in order; each waypoint within its radius, by the truth
     assert [r[0] for r in reached] == [0, 1, 2, 3, 4], reached
     sim = mission_track[-1][0] - mission_track[0][0]
-    print(f"mission: {sim:.1f} s simulated in {mission_wall:.1f} s wall (speed 3 asked); whole test {wall:.1f} s")
+    print(
+        f"mission: {sim:.1f} s simulated in {mission_wall:.1f} s wall (speed 3 asked); "
+        f"whole test {w.now:.1f} s simulated in {wall:.1f} s wall"
+    )
     judge_waypoints(points, reached, mission_track, 3.0)
     top = -min(z for *_, z in mission_track)
     last = mission_track[-1]
@@ -335,6 +343,7 @@ def test_mavproxy_wp_load_list_mission_to_landing_then_takeoff_land_and_rtl(tmp_
         f"TAKEOFF/guided/RTL: {away:.2f} m away at most, top {top:.2f} m; landed {horizontal(down[1:], armed_at):.3f} m"
         f" from where it armed (HOME_POSITION {horizontal(home_ned, armed_at):.3f} m from there)"
     )
+    print(f"messages from other systems on the link, ignored: {w.foreign}")
     assert horizontal(home_ned, armed_at) < 0.1  # home was set at arming
     assert away > 4.5 and 3.6 < top < 4.5
     assert horizontal(down[1:], armed_at) <= LANDED_RADIUS_M and abs(down[3]) < 0.1
@@ -351,8 +360,8 @@ class Gcs(Flight):
     """pymavlink as a ground station's own program: a heartbeat each second
     and, while :attr:`setpoint` is set, a position setpoint every 50 ms."""
 
-    def __init__(self, conn):
-        super().__init__(conn)
+    def __init__(self, conn, sysid: int):
+        super().__init__(conn, sysid)
         self.setpoint = None  #: NED position streamed in OFFBOARD, or None
         self.next_hb = self.next_sp = 0.0
 
@@ -381,7 +390,7 @@ def upload(w: Gcs, items) -> list[int]:
     while time.monotonic() < end:
         w.idle()
         m = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=0.1)
-        if m is None:
+        if m is None or m.get_srcSystem() != w.sysid:
             continue
         if m.get_type() == "MISSION_ACK":
             w.acks.append(m.type)
@@ -405,7 +414,7 @@ def test_pymavlink_four_waypoint_mission_then_offboard_setpoint_loss_holds_posit
 
     # twice real time: the setpoint stream's 50 ms (wall) stays well inside COM_OF_LOSS_T (1 s of simulation)
     with Pair("quad_x_ppc.toml", speed=2.0) as pair:
-        w = Gcs(pair.connect())
+        w = Gcs(pair.connect(), pair.sysid)
         assert w.pump(40.0, until=Flight.position_ready), w.sensors
         asked = upload(w, items)
         assert asked == list(range(len(items))) and w.acks == [M.MAV_MISSION_ACCEPTED], (asked, w.acks)
@@ -415,7 +424,7 @@ def test_pymavlink_four_waypoint_mission_then_offboard_setpoint_loss_holds_posit
         acks = command(w.conn, M.MAV_CMD_MISSION_START, 0, 0)
         assert [a.result for a in acks] == [M.MAV_RESULT_ACCEPTED]
         t_mission = time.monotonic()
-        assert w.pump(60.0, until=lambda w: [r[0] for r in w.reached] == [0, 1, 2, 3, 4]), (w.reached, w.texts)
+        assert w.pump(120.0, until=lambda w: [r[0] for r in w.reached] == [0, 1, 2, 3, 4]), (w.reached, w.texts)
         mission_wall = time.monotonic() - t_mission
         mission_track = list(w.track)
         reached = list(w.reached)
@@ -442,7 +451,10 @@ def test_pymavlink_four_waypoint_mission_then_offboard_setpoint_loss_holds_posit
     wall = time.monotonic() - t_start
 
     sim = mission_track[-1][0] - mission_track[0][0]
-    print(f"\nmission: {sim:.1f} s simulated in {mission_wall:.1f} s wall (speed 2 asked); whole test {wall:.1f} s")
+    print(
+        f"\nmission: {sim:.1f} s simulated in {mission_wall:.1f} s wall (speed 2 asked); "
+        f"whole test {w.now:.1f} s simulated in {wall:.1f} s wall"
+    )
     assert [r[0] for r in reached] == [0, 1, 2, 3, 4]
     judge_waypoints(points, reached, mission_track, 3.0)
     # the setpoint held until COM_OF_LOSS_T ran out, then the failsafe's HOLD where it was
