@@ -119,6 +119,19 @@ def test_takeoff_hold_land_and_disarm_on_the_quadrotor(quad):
     assert f.v.counters["auto_disarm:landed"] == 1 and f.v.counters["controller_fault"] == 0
 
 
+def test_a_takeoff_altitude_below_mis_takeoff_alt_is_raised_to_it_as_px4_does(quad):
+    # MAVProxy's ``takeoff 5`` sends param7 = 5, an altitude AMSL far below home (488 m): PX4
+    # takes off to MIS_TAKEOFF_ALT above home and says so, instead of refusing
+    f = quad
+    f.run(12.0, until=lambda f: f.v.position_state.estimator.local.xy_valid)  # PX4's GNSS check
+    assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert f.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == M.MAV_RESULT_ACCEPTED
+    assert "Using minimum takeoff altitude: 2.50 m" in f.texts()
+    assert f.run(8.0, until=lambda f: f.v.mode == modes.MODES["AUTO.LOITER"])
+    f.run(2.0)
+    assert abs(-f.z - 2.5) < 0.1 and f.ppc_held()
+
+
 def test_offboard_position_targets_fly_and_their_loss_holds_position(quad):
     f = quad
     target = (1.0, -0.5, -1.5)

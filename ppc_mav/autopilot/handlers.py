@@ -553,7 +553,9 @@ def _relative_alt(msg) -> bool:
 
 
 def _nav_takeoff(g: Ground, msg, p):
-    """NAV_TAKEOFF: AUTO.TAKEOFF to param7 (altitude AMSL; NaN: MIS_TAKEOFF_ALT above home)."""
+    """NAV_TAKEOFF: AUTO.TAKEOFF to param7 (altitude AMSL; NaN: MIS_TAKEOFF_ALT above home).
+    An altitude below MIS_TAKEOFF_ALT above home is raised to it, as PX4's navigator does
+    (and says so when it is more than 10 cm below): MAVProxy's ``takeoff 5`` sends 5 m AMSL."""
     why = _no_position(g, "takeoff")
     if why is not None:
         return _refuse(g, "DENIED" if g.position_loop is None else "TEMPORARILY_REJECTED", why)
@@ -563,8 +565,11 @@ def _nav_takeoff(g: Ground, msg, p):
     if math.isfinite(alt):
         home = loop.nav.home
         above_home = alt if _relative_alt(msg) else alt - (loop.nav.projection.alt0_m - home.position_ned_m[2])
-        if above_home <= 0.0:
-            return _refuse(g, "DENIED", f"takeoff to {alt:.1f} m: not above home"[:50])
+        minimum = loop.nav.params.takeoff_alt_m
+        if above_home < minimum:
+            if above_home < minimum - 0.1:
+                g.say(M.MAV_SEVERITY_CRITICAL, f"Using minimum takeoff altitude: {minimum:.2f} m")
+            above_home = None
     loop.takeoff_alt_m = above_home
     return _enter(g, "AUTO.TAKEOFF", "takeoff")
 
