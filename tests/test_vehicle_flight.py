@@ -132,6 +132,23 @@ def test_a_takeoff_altitude_below_mis_takeoff_alt_is_raised_to_it_as_px4_does(qu
     assert abs(-f.z - 2.5) < 0.1 and f.ppc_held()
 
 
+def test_an_arming_on_the_ground_is_not_ended_by_the_land_detector_before_a_takeoff(quad):
+    # PX4 disarms on "landed" (COM_DISARM_LAND) only after a takeoff since the arming: a person who
+    # arms in MAVProxy and then types the takeoff needs more than 2 s
+    f = quad
+    f.run(12.0, until=lambda f: f.v.position_state.estimator.local.xy_valid)  # PX4's GNSS check
+    assert f.set_mode("AUTO.LOITER") == M.MAV_RESULT_ACCEPTED
+    assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    f.run(5.0)
+    assert f.v.armed and f.v.position_loop.detected.landed and f.z > -0.05
+    assert f.v.counters["auto_disarm:landed"] == 0
+    assert f.command(M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == M.MAV_RESULT_ACCEPTED
+    assert f.run(8.0, until=lambda f: f.v.mode == modes.MODES["AUTO.LOITER"])
+    assert f.command(M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+    assert f.run(15.0, until=lambda f: not f.v.armed)  # after the takeoff, landing disarms as before
+    assert f.v.counters["auto_disarm:landed"] == 1
+
+
 def test_offboard_position_targets_fly_and_their_loss_holds_position(quad):
     f = quad
     target = (1.0, -0.5, -1.5)

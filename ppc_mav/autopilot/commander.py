@@ -64,6 +64,7 @@ class Commander:
         #: home: the local origin, at PX4 SITL's default coordinates until a GNSS says otherwise
         self.home = HomePosition(PX4_HOME_LAT_DEG, PX4_HOME_LON_DEG, PX4_HOME_ALT_M)
         self.landed_since: float | None = None  # sim time the land detector first said landed, armed
+        self.taken_off = False  # the land detector has said "not landed" since the arming (PX4's flag)
 
     def new_session(self) -> list:
         """A restarted SITL: disarmed, in the boot mode, every link forgotten."""
@@ -134,6 +135,7 @@ class Commander:
         if why:
             return False, f"PreArm: {why}"[:50], []
         self.armed = True
+        self.taken_off = False
         return True, "Armed" + (" (forced)" if force else ""), [ArmingChange(True)]
 
     def cancel_arming(self) -> None:
@@ -142,10 +144,15 @@ class Commander:
     # ------------------------------------------------------------------ landed: auto-disarm
     def check_landed(self, t: float, landed: bool):
         """COM_DISARM_LAND (PX4): disarm once the land detector has said
-        landed for that long (s); a negative value never disarms. Called only
-        while the position loop flies (docs/vehicle-modules.md says why)."""
+        landed for that long (s), after a takeoff since the arming (PX4's
+        commander: before one, only COM_DISARM_PRFLT would disarm, not
+        modelled); a negative value never disarms. Called only while the
+        position loop flies (docs/vehicle-modules.md says why)."""
         if not self.armed or not landed:
+            self.taken_off = self.taken_off or self.armed
             self.landed_since = None
+            return NOTHING
+        if not self.taken_off:
             return NOTHING
         if self.landed_since is None:
             self.landed_since = t

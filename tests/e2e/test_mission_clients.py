@@ -42,7 +42,6 @@ from ppc_mav.mavlink.wire import TRUTH, TRUTH_COMPONENT
 from sitl.geo import MapProjection
 
 from .pair import Pair, command
-from .test_takeoff_land import Watch
 
 M = mavutil.mavlink
 pytestmark = pytest.mark.timeout(300)  # a loaded machine runs the pair below real time
@@ -58,13 +57,17 @@ LOST = "Failsafe: offboard setpoints lost, HOLD"
 LISTED = re.compile(r"(\d+) (\d+) (-?\d+\.\d+) (-?\d+\.\d+) (-?\d+\.\d+) p1=")
 
 
-class Flight(Watch):
+class Flight:
     """The vehicle's telemetry and the SITL's truth, folded into what the tests judge."""
 
     def __init__(self, conn, sysid: int):
-        super().__init__(conn)
+        self.conn = conn
         self.sysid = sysid
         self.foreign = 0  #: messages from other systems (another pair's link may reach this port)
+        self.armed = None
+        self.mode = None
+        self.texts: list[str] = []
+        self.ppc_active: list[float] = []
         self.truth = None  #: true NED position, m
         self.now = -math.inf  #: simulation time of the last truth, s
         self.track: list[tuple] = []  #: (t, x, y, z) of the truth while armed
@@ -76,13 +79,36 @@ class Flight(Watch):
         self.said: list[tuple] = []  #: (simulation time, STATUSTEXT)
         self.params: dict[str, float] = {}  #: PARAM_VALUEs seen
 
+    def pump(self, seconds: float, until=None) -> bool:
+        """Read for up to ``seconds`` (wall); True once ``until(self)`` holds (with none: at the end)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.idle()
+            m = self.conn.recv_match(blocking=True, timeout=0.05)
+            if m is None:
+                continue
+            self.see(m)
+            if until is not None and until(self):
+                return True
+        return until is None
+
+    def idle(self) -> None:
+        """Called between reads (at least every 50 ms): what a ground program sends on its own clock."""
+
     def see(self, m) -> None:
         if m.get_srcSystem() != self.sysid:
             self.foreign += 1
             return
-        super().see(m)
         kind = m.get_type()
-        if kind == "DEBUG_FLOAT_ARRAY" and m.name == "TRUTH" and m.get_srcComponent() == TRUTH_COMPONENT:
+        if kind == "HEARTBEAT" and m.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
+            self.armed = bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.mode = m.custom_mode
+            name = NAMES.get(self.mode, str(self.mode))
+            if not self.modes or self.modes[-1] != name:
+                self.modes.append(name)
+        elif kind == "NAMED_VALUE_FLOAT" and m.name == "PPC_ACTIVE" and self.armed:
+            self.ppc_active.append(m.value)
+        elif kind == "DEBUG_FLOAT_ARRAY" and m.name == "TRUTH" and m.get_srcComponent() == TRUTH_COMPONENT:
             a, b = TRUTH["position"]
             self.truth, self.now = tuple(m.data[a:b]), m.time_usec * 1e-6
             if self.armed:
@@ -96,13 +122,10 @@ class Flight(Watch):
         elif kind == "MISSION_ACK":
             self.acks.append(m.type)
         elif kind == "STATUSTEXT":
+            self.texts.append(m.text)
             self.said.append((sim_now(self), m.text))
         elif kind == "PARAM_VALUE":
             self.params[m.param_id] = m.param_value
-        elif kind == "HEARTBEAT" and self.mode is not None:
-            name = NAMES.get(self.mode, str(self.mode))
-            if not self.modes or self.modes[-1] != name:
-                self.modes.append(name)
 
     def position_ready(self) -> bool:
         present, health = self.sensors
@@ -300,13 +323,16 @@ def test_mavproxy_wp_load_list_mission_to_landing_then_takeoff_land_and_rtl(tmp_
             set_mode("LAND", until=Flight.disarmed)
             land_track = w.track_since(t0)
 
-            # 3. TAKEOFF, MAVProxy's ``guided`` (DO_REPOSITION) to the first home, then RTL: up to
-            # RTL_RETURN_ALT, back to home -- where this flight armed (PX4 sets home at arming) --, down
+            # 3. MAVProxy's own ``takeoff 5`` (NAV_TAKEOFF, param7 5 m: AMSL for PX4, below home, so
+            # PX4 climbs to MIS_TAKEOFF_ALT and says so), ``guided`` (DO_REPOSITION) to the first
+            # home, then RTL: up to RTL_RETURN_ALT, back to home -- where this flight armed (PX4 sets
+            # home at arming) --, down
             t0, armed_at = sim_now(w), w.truth
-            set_mode("TAKEOFF", until=w.in_mode("AUTO.TAKEOFF"))
             arm()
+            at = mp.type("takeoff 5")
+            assert w.pump(10.0, until=lambda w: mp.said("NAV_TAKEOFF: ACCEPTED", at)), mp.output()
             assert w.pump(30.0, until=w.in_mode("AUTO.LOITER"))
-            home = w.home
+            assert "Using minimum takeoff altitude: 2.50 m" in w.texts, w.texts
             mp.type(f"guided {HOME.lat0_deg:.7f} {HOME.lon0_deg:.7f} 2.5")
             assert w.pump(30.0, until=lambda w: horizontal(w.truth, (0.0, 0.0)) < 0.3), w.texts[-5:]
             set_mode("RTL", until=Flight.disarmed)
@@ -337,7 +363,7 @@ def test_mavproxy_wp_load_list_mission_to_landing_then_takeoff_land_and_rtl(tmp_
     # TAKEOFF, away, then RTL: up to RTL_RETURN_ALT (4 m), back to this flight's home, landed there
     top = -min(z for *_, z in rtl_track)
     down = rtl_track[-1]
-    home_ned = HOME.project(home.latitude * 1e-7, home.longitude * 1e-7)
+    home_ned = HOME.project(w.home.latitude * 1e-7, w.home.longitude * 1e-7)  # the last HOME_POSITION
     away = max(horizontal(p[1:], armed_at) for p in rtl_track)
     print(
         f"TAKEOFF/guided/RTL: {away:.2f} m away at most, top {top:.2f} m; landed {horizontal(down[1:], armed_at):.3f} m"

@@ -35,29 +35,22 @@ class Watch:
     def pump(self, seconds: float, until=None) -> bool:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.idle()
             m = self.conn.recv_match(blocking=True, timeout=0.05)
             if m is None:
                 continue
-            self.see(m)
+            kind = m.get_type()
+            if kind == "LOCAL_POSITION_NED":
+                self.z, self.t = m.z, m.time_boot_ms * 1e-3
+            elif kind == "HEARTBEAT" and m.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
+                self.armed = bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+                self.mode = m.custom_mode
+            elif kind == "STATUSTEXT":
+                self.texts.append(m.text)
+            elif kind == "NAMED_VALUE_FLOAT" and m.name == "PPC_ACTIVE" and self.armed:
+                self.ppc_active.append(m.value)
             if until is not None and until(self):
                 return True
         return until is None
-
-    def idle(self) -> None:
-        """Called between reads (at least every 50 ms): what a test sends on its own clock."""
-
-    def see(self, m) -> None:
-        kind = m.get_type()
-        if kind == "LOCAL_POSITION_NED":
-            self.z, self.t = m.z, m.time_boot_ms * 1e-3
-        elif kind == "HEARTBEAT" and m.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
-            self.armed = bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.mode = m.custom_mode
-        elif kind == "STATUSTEXT":
-            self.texts.append(m.text)
-        elif kind == "NAMED_VALUE_FLOAT" and m.name == "PPC_ACTIVE" and self.armed:
-            self.ppc_active.append(m.value)
 
 
 def one_ack(conn, cmd, *params):
