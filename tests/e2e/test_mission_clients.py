@@ -64,6 +64,7 @@ class Flight:
         self.conn = conn
         self.sysid = sysid
         self.foreign = 0  #: messages from other systems (another pair's link may reach this port)
+        self.foreign_systems: set[int] = set()
         self.armed = None
         self.mode = None
         self.texts: list[str] = []
@@ -98,6 +99,7 @@ class Flight:
     def see(self, m) -> None:
         if m.get_srcSystem() != self.sysid:
             self.foreign += 1
+            self.foreign_systems.add(m.get_srcSystem())
             return
         kind = m.get_type()
         if kind == "HEARTBEAT" and m.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
@@ -369,7 +371,7 @@ def test_mavproxy_wp_load_list_mission_to_landing_then_takeoff_land_and_rtl(tmp_
         f"TAKEOFF/guided/RTL: {away:.2f} m away at most, top {top:.2f} m; landed {horizontal(down[1:], armed_at):.3f} m"
         f" from where it armed (HOME_POSITION {horizontal(home_ned, armed_at):.3f} m from there)"
     )
-    print(f"messages from other systems on the link, ignored: {w.foreign}")
+    print(f"sysid {w.sysid}; messages from other systems on the link, ignored: {w.foreign} {sorted(w.foreign_systems)}")
     assert horizontal(home_ned, armed_at) < 0.1  # home was set at arming
     assert away > 4.5 and 3.6 < top < 4.5
     assert horizontal(down[1:], armed_at) <= LANDED_RADIUS_M and abs(down[3]) < 0.1
