@@ -6,7 +6,8 @@ through the SITL's home, PX4's default).
 
 * MAVProxy, headless, driven on its stdin as a person types: ``wp load`` of a
   QGC WPL 110 file (takeoff, three waypoints, land), ``wp list``, the mission
-  flown to its landing; then TAKEOFF and LAND, TAKEOFF and RTL. MAVProxy's
+  flown to its landing; then TAKEOFF and LAND; then MAVProxy's own ``takeoff``,
+  ``guided`` (DO_REPOSITION) away and RTL back to where it armed. MAVProxy's
   ``mode NAME`` cannot send a mode to any PX4 vehicle (its mode command hands
   pymavlink's PX4 mode table entry, a (base_mode, main, sub) tuple, to
   ``set_mode``, which packs it as a float and fails before anything is sent);
