@@ -9,6 +9,7 @@ import math
 
 import pytest
 
+from ppc_mav.autopilot import estimator
 from ppc_mav.autopilot.battery import SimulatedBattery
 from ppc_mav.autopilot.estimator import Estimator, EstimatorParams, gps_passes, sensor_gps
 from ppc_mav.mavlink.wire import hil_gps_args, hil_gps_values
@@ -97,6 +98,37 @@ def test_the_gnss_checks_are_px4s():
         assert not gps_passes(p, dataclasses.replace(good, **change)), change
     with pytest.raises(ValueError, match="req_gps_h_s"):
         EstimatorParams(req_gps_h_s=-1.0)
+    # EKF2_GPS_CHECK switches the satellite, eph and epv checks off one by one; the 3D fix stays required
+    for change, bit in (({"satellites_used": 5}, 0), ({"eph_m": 3.01}, 2), ({"epv_m": 5.01}, 3)):
+        off = dataclasses.replace(p, gps_check=1023 & ~(1 << bit))
+        assert gps_passes(off, dataclasses.replace(good, **change)), change
+        assert not gps_passes(dataclasses.replace(p, gps_check=1 << bit), dataclasses.replace(good, **change))
+    assert not gps_passes(dataclasses.replace(p, gps_check=0), dataclasses.replace(good, fix_type=2))
+
+
+def test_the_gnss_checks_are_parameters_with_px4s_names_units_and_defaults():
+    from ppc_mav.autopilot.params import INT32, REAL32, ParamSpec, ParamTable
+
+    table = ParamTable(estimator.param_specs(EstimatorParams(), ParamSpec, REAL32, INT32))
+    assert table.values == {
+        "EKF2_GPS_CHECK": 1023,
+        "EKF2_REQ_EPH": 3.0,
+        "EKF2_REQ_EPV": 5.0,
+        "EKF2_REQ_NSATS": 6,
+        "EKF2_REQ_GPS_H": 10.0,
+        "EKF2_NOAID_TOUT": 5_000_000,  # microseconds, as on PX4
+    }
+    assert estimator.params_from_values(table.values, EstimatorParams()) == EstimatorParams()
+    table.set("EKF2_REQ_GPS_H", 2.0)
+    table.set("EKF2_NOAID_TOUT", 1_000_000)
+    table.set("EKF2_REQ_NSATS", 8)
+    p = estimator.params_from_values(table.values, EstimatorParams())
+    assert (p.req_gps_h_s, p.noaid_tout_s, p.req_nsats) == (2.0, 1.0, 8)
+    est = Estimator(p)  # and the estimator applies them: valid after 2 s, not 10 s
+    fly(est, 1.5)
+    assert not est.local.xy_valid
+    fly(est, 1.0, t0=1.5)
+    assert est.local.xy_valid and est.global_position is not None
 
 
 def test_home_moves_at_arming_and_by_set_home():

@@ -36,13 +36,16 @@ state is the SITL's truth), the height reference switching, the GNSS yaw.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from sitl.geo import MapProjection
 
 from .topics import HomePosition, SensorGps, VehicleAirData, VehicleGlobalPosition, VehicleLocalPosition
 
 FIX_3D = 3  # GPS_FIX_TYPE_3D_FIX
+#: EKF2_GPS_CHECK bits this estimator honours (PX4's ``params_gnss.yaml``); PDOP, speed
+#: accuracy, drift and spoofing (bits 1, 4-9) are accepted in the mask and not modelled
+CHECK_NSATS, CHECK_EPH, CHECK_EPV = 1 << 0, 1 << 2, 1 << 3
 
 
 @dataclass(frozen=True)
@@ -54,6 +57,7 @@ class EstimatorParams:
     req_eph_m: float = 3.0  #: EKF2_REQ_EPH
     req_epv_m: float = 5.0  #: EKF2_REQ_EPV
     noaid_tout_s: float = 5.0  #: EKF2_NOAID_TOUT: horizontal stays valid this long without GNSS, s
+    gps_check: int = 1023  #: EKF2_GPS_CHECK: which checks run (bit 0 satellites, 2 eph, 3 epv)
 
     def __post_init__(self):
         for name in ("req_gps_h_s", "req_eph_m", "req_epv_m", "noaid_tout_s"):
@@ -62,6 +66,41 @@ class EstimatorParams:
                 raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
         if not (isinstance(self.req_nsats, int) and 0 <= self.req_nsats <= 255):
             raise ValueError(f"req_nsats: must be an integer 0-255, got {self.req_nsats!r}")
+        if not (isinstance(self.gps_check, int) and 0 <= self.gps_check <= 1023):
+            raise ValueError(f"gps_check: must be a bitmask 0-1023, got {self.gps_check!r}")
+
+
+#: the parameters above by PX4's names: (name, field, integer?, minimum, maximum, unit, scale to
+#: the field), PX4's ranges; EKF2_NOAID_TOUT is in microseconds, as on PX4
+PARAMS = (
+    ("EKF2_GPS_CHECK", "gps_check", True, 0, 1023, "", 1),
+    ("EKF2_REQ_EPH", "req_eph_m", False, 2.0, 100.0, "m", 1.0),
+    ("EKF2_REQ_EPV", "req_epv_m", False, 2.0, 100.0, "m", 1.0),
+    ("EKF2_REQ_NSATS", "req_nsats", True, 4, 12, "", 1),
+    ("EKF2_REQ_GPS_H", "req_gps_h_s", False, 0.1, 300.0, "s", 1.0),
+    ("EKF2_NOAID_TOUT", "noaid_tout_s", True, 500_000, 10_000_000, "us", 1e-6),
+)
+PARAM_NAMES = frozenset(p[0] for p in PARAMS)
+
+
+def param_specs(p: EstimatorParams, spec, real32: int, int32: int) -> list:
+    """The GNSS checks as parameters, PX4's names and defaults (``spec`` builds one)."""
+    out = []
+    for name, fld, integer, lo, hi, unit, scale in PARAMS:
+        value = getattr(p, fld) / scale
+        out.append(
+            spec(name, int32 if integer else real32, round(value) if integer else value, lo, hi, f"PX4's {name}", unit)
+        )
+    return out
+
+
+def params_from_values(values: dict, p: EstimatorParams) -> EstimatorParams:
+    """The estimator's parameters from the table's values; ValueError names what is wrong."""
+    changes = {}
+    for name, fld, integer, _lo, _hi, _unit, scale in PARAMS:
+        v = values[name]
+        changes[fld] = int(v) if scale == 1 and integer else float(v) * scale
+    return replace(p, **changes)
 
 
 def sensor_gps(t: float, fix: dict) -> SensorGps:
@@ -82,13 +121,15 @@ def sensor_gps(t: float, fix: dict) -> SensorGps:
 
 
 def gps_passes(p: EstimatorParams, gps: SensorGps) -> bool:
-    """PX4's GNSS quality checks (EKF2 ``gps_checks``: fix, satellites, eph, epv)."""
+    """PX4's GNSS quality checks (EKF2 ``gps_checks``): a 3D fix always, then
+    satellites, eph and epv where EKF2_GPS_CHECK enables them."""
+    check = p.gps_check
     return (
         gps.fix_type >= FIX_3D
-        and gps.satellites_used >= p.req_nsats
         and math.isfinite(gps.lat_deg)
-        and gps.eph_m <= p.req_eph_m
-        and gps.epv_m <= p.req_epv_m
+        and (not check & CHECK_NSATS or gps.satellites_used >= p.req_nsats)
+        and (not check & CHECK_EPH or gps.eph_m <= p.req_eph_m)
+        and (not check & CHECK_EPV or gps.epv_m <= p.req_epv_m)
     )
 
 
