@@ -79,6 +79,23 @@ class Flight:
     def set_mode(self, name):
         return self.command(M.MAV_CMD_DO_SET_MODE, CUSTOM, *modes.decode(modes.MODES[name]))
 
+    def set_param(self, name, value, param_type=M.MAV_PARAM_TYPE_REAL32):
+        self.send(self.gcs.mav.param_set_encode(self.v.sysid, 1, name.encode(), value, param_type))
+        (echo,) = self.take("PARAM_VALUE")
+        assert echo.param_id == name and echo.param_value == value and not self.take("PARAM_ERROR")
+
+    def position_ok(self) -> bool:
+        """What a PX4 user waits for before a takeoff (MAVSDK's health: global
+        position and home ok): SYS_STATUS says GPS and position control healthy,
+        and HOME_POSITION has come."""
+        bits = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+        status = [m for m in self.inbox if m.get_type() == "SYS_STATUS"]
+        home = any(m.get_type() == "HOME_POSITION" for m in self.inbox)
+        return home and bool(status) and status[-1].onboard_control_sensors_health & bits == bits
+
+    def wait_for_position(self, seconds=15.0):
+        assert self.run(seconds, until=Flight.position_ok), "no valid position"
+
     def take(self, kind):
         got = [m for m in self.inbox if m.get_type() == kind]
         self.inbox = [m for m in self.inbox if m.get_type() != kind]
@@ -97,7 +114,12 @@ class Flight:
 
 @pytest.fixture
 def quad():
+    """The quadrotor, waited on as a PX4 user waits: its position valid and home set.
+    EKF2_REQ_GPS_H is set to 1 s first (a PX4 user may shorten the GNSS wait too);
+    the refusals before the wait are tested with PX4's 10 s."""
     f = Flight()
+    f.set_param("EKF2_REQ_GPS_H", 1.0)
+    f.wait_for_position()
     yield f
     f.close()
 
@@ -330,5 +352,74 @@ def test_the_rig_refuses_position_modes_and_commands_and_says_why():
         f.run(1.0)
         t0 = f.v.reference.mission_t0
         assert f.v.ref == pytest.approx(f.v.reference.mission.derivatives2(f.v.t - t0)) and f.ppc_held()
+    finally:
+        f.close()
+
+
+def test_no_takeoff_before_a_valid_position_as_px4():
+    """PX4's commander before EKF2_REQ_GPS_H (10 s) of good GNSS: armed, the
+    position modes and commands are TEMPORARILY_REJECTED with the reason and
+    "Switching to X is currently not available"; disarmed, the mode change is
+    allowed and the arming refused in it. The paper's reference flight
+    (AUTO.MISSION, no mission) needs no position. Once valid, it flies."""
+    f = Flight()
+    try:
+        lpos = f.v.local_position
+        assert lpos is not None and lpos.z_valid and not lpos.xy_valid
+        assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED  # STABILIZED needs none
+        f.texts()
+        rejected = M.MAV_RESULT_TEMPORARILY_REJECTED
+        assert f.command(M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == rejected
+        assert f.texts() == ["No valid local position estimate", "Switching to Takeoff is currently not available"]
+        for name, spoken, why in (
+            ("POSCTL", "Position", "No valid local position estimate"),
+            ("AUTO.LAND", "Land", "No valid local position estimate"),
+            ("AUTO.LOITER", "Hold", "No valid local position estimate"),
+            ("AUTO.RTL", "Return", "No valid local position estimate"),
+        ):
+            assert f.set_mode(name) == rejected, name
+            assert f.texts() == [why, f"Switching to {spoken} is currently not available"]
+        assert f.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == rejected and f.v.mode == modes.MODES["STABILIZED"]
+        assert f.texts() == ["No valid local position estimate", "Switching to Return is currently not available"]
+        assert f.command(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, 47.3978, 8.5456, NAN) == rejected
+        assert f.texts() == ["No valid global position estimate", "Switching to Hold is currently not available"]
+        f.stream = lambda: f.gcs.mav.set_position_target_local_ned_encode(
+            0, f.v.sysid, 1, M.MAV_FRAME_LOCAL_NED, POS_ONLY, 0.0, 0.0, -2.0, 0, 0, 0, 0, 0, 0, 0.0, 0.0
+        )
+        f.run(0.3)
+        assert f.set_mode("OFFBOARD") == rejected
+        assert f.texts() == ["No valid local position estimate", "Switching to Offboard is currently not available"]
+        f.stream = None
+        # the paper's reference flight flies attitudes: it needs no position
+        assert f.set_mode("AUTO.MISSION") == M.MAV_RESULT_ACCEPTED
+        f.run(0.5)
+        assert f.ppc_held() and f.v.ref == pytest.approx(
+            f.v.reference.mission.derivatives2(f.v.t - f.v.reference.mission_t0)
+        )
+        assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
+        # disarmed, PX4 allows the mode change; the arming in it is refused
+        assert f.command(M.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == M.MAV_RESULT_ACCEPTED
+        assert f.v.mode == modes.MODES["AUTO.TAKEOFF"]
+        f.texts()
+        assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == rejected and not f.v.armed
+        assert f.texts() == ["PreArm: No valid local position estimate"]
+        assert abs(f.z) < 0.01 and f.v.t < 10.0
+        f.wait_for_position()  # as a PX4 user waits
+        assert f.v.t >= f.v.params["EKF2_REQ_GPS_H"]
+        assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert f.run(6.0, until=lambda f: -f.z > 1.0) and f.v.mode == modes.MODES["AUTO.TAKEOFF"]
+    finally:
+        f.close()
+
+
+def test_the_gnss_checks_are_set_from_the_ground_and_applied():
+    f = Flight()
+    try:
+        f.set_param("EKF2_REQ_GPS_H", 1.0)
+        # valid after 1 s of good GNSS (fixes at 10 Hz from the start), not PX4's default 10 s
+        assert f.run(3.0, until=lambda f: f.v.local_position.xy_valid) and f.v.t <= 1.2
+        f.wait_for_position()  # and the ground is told so
+        f.send(f.gcs.mav.param_set_encode(f.v.sysid, 1, b"EKF2_REQ_NSATS", 13, M.MAV_PARAM_TYPE_INT32))
+        assert [e.error for e in f.take("PARAM_ERROR")] == [M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE]  # PX4's 4-12
     finally:
         f.close()

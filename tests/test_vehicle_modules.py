@@ -169,3 +169,52 @@ def test_every_command_is_answered_by_exactly_one_ack(cmd):
     assert len(acks) == 1 and acks[0].command == cmd and acks[0].target_system == 255
     if cmd not in handlers.COMMANDS:
         assert acks[0].result == M.MAV_RESULT_UNSUPPORTED and h.g.counters[f"unsupported_command:{cmd}"] == 1
+
+
+def test_px4s_mode_requirements_on_the_quadrotor():
+    """PX4's mode requirements (ModeUtil/mode_requirements.cpp) on the preflight record:
+    each mode needs what PX4 says, in PX4's words; AUTO.MISSION needs them only with a
+    mission (without, it is the paper's attitude flight); OFFBOARD by its setpoints."""
+    c = Commander(params(), "quadrotor", setpoint_min_rate_hz=2.0, offboard_stream_s=0.0)
+    none = dataclasses.replace(READY, sitl_has_position=True)
+    valid = dataclasses.replace(
+        none,
+        local_position_valid=True,
+        local_velocity_valid=True,
+        local_alt_valid=True,
+        global_position_valid=True,
+        home_valid=True,
+    )
+    local = "No valid local position estimate"
+    for name, why in (
+        ("STABILIZED", None),
+        ("ALTCTL", "No valid altitude estimate"),
+        ("POSCTL", local),
+        ("AUTO.TAKEOFF", local),
+        ("AUTO.LAND", local),
+        ("AUTO.LOITER", local),
+        ("AUTO.RTL", local),
+        ("AUTO.MISSION", None),
+        ("OFFBOARD", None),
+    ):
+        assert c.mode_cannot_run(modes.MODES[name], none) == why, name
+        assert c.mode_cannot_run(modes.MODES[name], valid) is None, name
+    with_mission = dataclasses.replace(none, mission_available=True, local_position_valid=True)
+    assert c.mode_cannot_run(MISSION, with_mission) == "No valid global position estimate"
+    no_home = dataclasses.replace(valid, home_valid=False)
+    assert c.mode_cannot_run(modes.MODES["AUTO.RTL"], no_home) == "Home position not set"
+    assert c.mode_cannot_run(HOLD, no_home) is None
+    velocity = dataclasses.replace(none, offboard_velocity=True)
+    assert c.mode_cannot_run(OFFBOARD, velocity) == "No valid local velocity estimate"
+    # the arming check reads the current mode
+    c.mode = modes.MODES["POSCTL"]
+    assert c.arm(True, pf=none)[:2] == (False, f"PreArm: {local}")
+    assert c.arm(True, force=True, pf=none)[0]  # a forced arm skips it, as on PX4
+    # armed, the switch is refused with PX4's words and the reason as a record
+    assert c.set_mode(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, modes.MODES["AUTO.TAKEOFF"], none) == (
+        "TEMPORARILY_REJECTED",
+        "Switching to Takeoff is currently not available",
+        [MavlinkLog(M.MAV_SEVERITY_CRITICAL, local)],
+    )
+    # on the rig no mode needs a position estimate (its position modes are refused as the rig's)
+    assert commander().mode_cannot_run(HOLD, READY) is None

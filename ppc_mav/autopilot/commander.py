@@ -29,10 +29,40 @@ from .topics import ArmingChange, HomePosition, MavlinkLog, ModeChange, Prefligh
 
 HOLD = modes.MODES["AUTO.LOITER"]
 OFFBOARD = modes.MODES["OFFBOARD"]
+MISSION = modes.MODES["AUTO.MISSION"]
 BOOT_MODE = modes.MODES["STABILIZED"]
 #: arm blockers under which no mode but HOLD (the failsafe's) may be entered: there is no state to fly
 NO_STATE = ("SITL link lost", "SITL physics diverged", "no state from the SITL yet")
 NOTHING: tuple = ()  # "no decision": returned on the hot path without building a list
+
+#: PX4's mode requirements for a multicopter (``ModeUtil/mode_requirements.cpp``), for the
+#: modes that need more than an attitude: local_position covers PX4's relaxed form too (this
+#: estimate has no eph of its own to relax). AUTO.MISSION needs them only with a mission
+#: uploaded: without one it is the paper's attitude reference flight, which needs none.
+_REQUIREMENTS = {
+    "ALTCTL": ("local_alt",),
+    "POSCTL": ("local_position", "local_alt"),
+    "AUTO.TAKEOFF": ("local_position", "local_alt"),
+    "AUTO.LAND": ("local_position", "local_alt"),
+    "AUTO.LOITER": ("local_position", "global_position", "local_alt"),
+    "AUTO.MISSION": ("local_position", "global_position", "local_alt"),
+    "AUTO.RTL": ("local_position", "global_position", "local_alt", "home"),
+}
+REQUIREMENTS = {modes.MODES[k]: v for k, v in _REQUIREMENTS.items()}
+#: each requirement: the PreflightState flag that meets it, and what PX4's mode check says when it fails
+#: (``HealthAndArmingChecks/checks/modeCheck.cpp``, in its order)
+REQUIREMENT_CHECKS = (
+    ("local_position", "local_position_valid", "No valid local position estimate"),
+    ("local_velocity", "local_velocity_valid", "No valid local velocity estimate"),
+    ("global_position", "global_position_valid", "No valid global position estimate"),
+    ("local_alt", "local_alt_valid", "No valid altitude estimate"),
+    ("home", "home_valid", "Home position not set"),
+)
+
+
+def reject_text(custom: int) -> str:
+    """What PX4's commander says when a mode cannot be switched to (``printRejectMode``)."""
+    return f"Switching to {modes.SPOKEN.get(custom, modes.name(custom))} is currently not available"
 
 
 def timed_out(now_s: float, then_s: float, timeout_s: float) -> bool:
@@ -103,7 +133,29 @@ class Commander:
             return "SITL is a quadrotor, not a rig" if pf.sitl_has_position else "SITL is a rig, not a quadrotor"
         if abs(pf.pitch_rad) > math.radians(89.0) and self.airframe == "quadrotor":
             return "pitch near 90 deg: Euler rates undefined"
-        return self._rate_problem(pf.sim_rate_hz)
+        why = self._rate_problem(pf.sim_rate_hz)
+        if why is not None:
+            return why
+        # PX4: a mode that cannot run is an arming check failure in that mode
+        return self.mode_cannot_run(self.mode, pf)
+
+    def mode_cannot_run(self, custom: int, pf: PreflightState) -> str | None:
+        """Why PX4 could not fly ``custom`` now (its mode requirements: the
+        estimate the mode needs is not valid yet), in PX4's words; None when
+        it can. The rig's modes need an attitude only (its position modes are
+        refused by :meth:`position_mode_problem`)."""
+        if self.airframe != "quadrotor":
+            return None
+        needs = REQUIREMENTS.get(custom, ())
+        if custom == MISSION and not pf.mission_available:
+            needs = ()  # the paper's reference flight: attitudes only
+        elif custom == OFFBOARD:
+            # PX4's offboard check: position setpoints need the position, velocity ones the velocity
+            needs = ("local_position",) * pf.offboard_position + ("local_velocity",) * pf.offboard_velocity
+        for need, flag, text in REQUIREMENT_CHECKS:
+            if need in needs and not getattr(pf, flag):
+                return text
+        return None
 
     def _rate_problem(self, sim_hz: float | None) -> str | None:
         """PPC_RATE_HZ against the SITL's step: the law steps at most once per
@@ -172,6 +224,12 @@ class Commander:
         why = self.position_mode_problem(custom, pf)
         if why is not None:
             return "DENIED", why, []
+        # PX4 (UserModeIntention::change): always allowed while disarmed -- arming then fails
+        # in that mode; armed, a mode that cannot run is refused with the reason
+        if self.armed:
+            why = self.mode_cannot_run(custom, pf)
+            if why is not None:
+                return "TEMPORARILY_REJECTED", reject_text(custom), [MavlinkLog(M.MAV_SEVERITY_CRITICAL, why)]
         return "ACCEPTED", "", self.enter_mode(custom)
 
     def position_mode_problem(self, custom: int, pf: PreflightState) -> str | None:

@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as M
 
 from ..mavlink.wire import FORCE_ARM_MAGIC, param_id_bytes, param_name
 from . import modes
-from .commander import Commander
+from .commander import Commander, reject_text
 from .mission_protocol import MissionServer
 from .params import ParamError, ParamTable, decode_value
 from .position_loop import PositionLoop
@@ -109,9 +109,9 @@ def _command_message(g: Ground, link: str, msg) -> None:
 
 def _set_mode_message(g: Ground, link: str, msg) -> None:
     if msg.target_system in (0, g.sysid):
-        _result, why = _set_mode(g, int(msg.base_mode), int(msg.custom_mode))
+        result, why = _set_mode(g, int(msg.base_mode), int(msg.custom_mode))
         if why:
-            g.say(M.MAV_SEVERITY_WARNING, why)
+            g.say(_severity(result), why)
 
 
 def _param_request_list(g: Ground, link: str, msg) -> None:
@@ -337,6 +337,8 @@ def _set_position_target_global_int(g: Ground, link: str, msg) -> None:
     frame = int(msg.coordinate_frame)
     if frame not in GLOBAL_TARGET_FRAMES:
         return _reject_setpoint(g, "frame", f"global target frame {frame} not supported")
+    if not g.preflight().global_position_valid:  # PX4 ignores it without the estimator's global reference
+        return _reject_setpoint(g, "no_global", "GLOBAL_INT target: no valid global position")
     mask = int(msg.type_mask)
     nav = g.position_loop.nav
     x = y = z = NAN
@@ -463,8 +465,13 @@ def _do_set_mode(g: Ground, msg, p):
     base, main, sub = as_int(p[0]), as_int(p[1]), as_int(p[2])
     result, why = _set_mode(g, base, modes.custom_mode(main, sub))
     if why:
-        g.say(M.MAV_SEVERITY_WARNING, why)
+        g.say(_severity(result), why)
     return result, None
+
+
+def _severity(result: str) -> int:
+    """A mode the state does not allow yet is said as PX4's commander says it (critical)."""
+    return M.MAV_SEVERITY_CRITICAL if result == "TEMPORARILY_REJECTED" else M.MAV_SEVERITY_WARNING
 
 
 def _set_mode(g: Ground, base_mode: int, custom: int) -> tuple[str, str]:
@@ -518,6 +525,15 @@ def _no_position(g: Ground, what: str) -> str | None:
     return None
 
 
+def _no_global_position(g: Ground, custom: int) -> tuple | None:
+    """A command given in global coordinates needs the local frame's place on the Earth
+    (PX4: the estimator's global reference): TEMPORARILY_REJECTED until it is valid."""
+    if g.preflight().global_position_valid:
+        return None
+    g.say(M.MAV_SEVERITY_CRITICAL, "No valid global position estimate")
+    return _refuse(g, "TEMPORARILY_REJECTED", reject_text(custom))
+
+
 def _refuse(g: Ground, result: str, why: str):
     g.say(M.MAV_SEVERITY_CRITICAL, why)
     return result, None
@@ -560,6 +576,10 @@ def _nav_takeoff(g: Ground, msg, p):
     loop = g.position_loop
     alt = _global_param(msg, 7)
     above_home = None
+    if math.isfinite(alt) and not _relative_alt(msg):
+        refused = _no_global_position(g, modes.MODES["AUTO.TAKEOFF"])  # an AMSL altitude
+        if refused is not None:
+            return refused
     if math.isfinite(alt):
         home = loop.nav.home
         above_home = alt if _relative_alt(msg) else alt - (loop.nav.projection.alt0_m - home.position_ned_m[2])
@@ -576,6 +596,9 @@ def _reposition(g: Ground, msg, p):
     why = _no_position(g, "reposition")
     if why is not None:
         return _refuse(g, "DENIED" if g.position_loop is None else "TEMPORARILY_REJECTED", why)
+    refused = _no_global_position(g, modes.MODES["AUTO.LOITER"])
+    if refused is not None:
+        return refused
     loop, lpos = g.position_loop, g.local_position()
     nav = loop.nav
     lat, lon, alt = _global_param(msg, 5), _global_param(msg, 6), _global_param(msg, 7)
@@ -619,7 +642,8 @@ def _mission_start(g: Ground, msg, p):
         return result, reply
     ok, why = arm(g, True)
     if not ok:
-        return _refuse(g, "TEMPORARILY_REJECTED", why)
+        g.say(M.MAV_SEVERITY_CRITICAL, why)
+        return _refuse(g, "TEMPORARILY_REJECTED", reject_text(modes.MODES["AUTO.MISSION"]))
     return "ACCEPTED", None
 
 
@@ -650,6 +674,8 @@ def _set_home(g: Ground, msg, p):
     why = _no_position(g, "set home")
     if why is not None:
         return _refuse(g, "DENIED" if g.position_loop is None else "TEMPORARILY_REJECTED", why)
+    if not g.preflight().global_position_valid:  # PX4's home needs the global position
+        return _refuse(g, "TEMPORARILY_REJECTED", "set home refused: no valid global position")
     loop, lpos = g.position_loop, g.local_position()
     proj = loop.nav.projection
     if as_int(p[0]) == 1:

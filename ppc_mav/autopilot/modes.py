@@ -34,6 +34,21 @@ MODES = {
     "AUTO.LAND": custom_mode(AUTO, AUTO_LAND),
 }
 NAMES = {v: k for k, v in MODES.items()}
+#: the names PX4's commander says a mode by (``mode_util::nav_state_names``)
+SPOKEN = {
+    MODES[k]: v
+    for k, v in (
+        ("STABILIZED", "Stabilized"),
+        ("OFFBOARD", "Offboard"),
+        ("AUTO.LOITER", "Hold"),
+        ("AUTO.MISSION", "Mission"),
+        ("ALTCTL", "Altitude"),
+        ("POSCTL", "Position"),
+        ("AUTO.TAKEOFF", "Takeoff"),
+        ("AUTO.RTL", "Return"),
+        ("AUTO.LAND", "Land"),
+    )
+}
 #: the modes that fly the position controller: they need a local position (the quadrotor's)
 #: and refuse on the rig. AUTO.LOITER and AUTO.MISSION hold or fly positions on the
 #: quadrotor and keep their attitude-only meaning on the rig (docs/vehicle-modules.md).

@@ -281,6 +281,16 @@ class PreflightState:
     config_problem: str | None  #: a broken rule between controller parameters
     sitl_has_position: bool  #: the SITL sends a local position (the quadrotor does, the rig does not)
     sim_rate_hz: float | None  #: the SITL's fastest recent step rate, None before two states
+    # the estimate's validity (PX4's failsafe_flags), which the position modes need
+    local_position_valid: bool = False  #: horizontal position (vehicle_local_position.xy_valid)
+    local_velocity_valid: bool = False  #: horizontal velocity (v_xy_valid)
+    local_alt_valid: bool = False  #: height (z_valid)
+    global_position_valid: bool = False  #: the local frame has a place on the Earth
+    home_valid: bool = False  #: home has been set
+    mission_available: bool = False  #: a mission is uploaded (AUTO.MISSION flies it, not the paper's reference)
+    #: what the last offboard setpoint controls: position, velocity (then OFFBOARD needs them valid)
+    offboard_position: bool = False
+    offboard_velocity: bool = False
 
 
 @dataclass(frozen=True, slots=True)

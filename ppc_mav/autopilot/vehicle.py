@@ -42,7 +42,7 @@ from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
 from ..mavlink.wire import HIL_GPS, HIL_SENSOR, TRUTH_COMPONENT
-from . import ctrlparams, handlers, modes, position_loop, position_telemetry, telemetry
+from . import ctrlparams, estimator, handlers, modes, position_loop, position_telemetry, telemetry
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
 from .config import AutopilotConfig
@@ -257,6 +257,8 @@ class Vehicle:
         specs += ctrlparams.baseline_specs(self.attitude.baseline_params)
         if self._mc_defaults is not None:
             specs += position_loop.param_specs(*self._mc_defaults, ParamSpec, REAL32)
+            # EKF2's GNSS checks (the rig has no GNSS)
+            specs += estimator.param_specs(estimator.EstimatorParams(), ParamSpec, REAL32, INT32)
         return specs
 
     def _param_changed(self, name: str, value) -> None:
@@ -271,6 +273,9 @@ class Vehicle:
         elif (name.startswith("PPC_") and name != "PPC_RATE_HZ") or name.startswith("BL_"):
             ctrlparams.check_value(name, value)
             self._apply_controller_params()
+        elif name in estimator.PARAM_NAMES:
+            est = self.position_state.estimator
+            est.p = estimator.params_from_values(self.params.values, est.p)
         elif self.position_loop is not None and position_loop.is_param(name) and name != "COM_DISARM_LAND":
             loop = self.position_loop
             loop.set_params(
@@ -420,6 +425,8 @@ class Vehicle:
         """What the commander's checks read, gathered now from the SITL link and the parameters."""
         steps = [d for d in self.sim_steps_s if d > 0.0]
         finite = bool(np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates)))
+        lpos, est = self.local_position, self.position_state.estimator
+        sp = self.ground.trajectory_setpoint if self.ground.offboard_position else None
         return PreflightState(
             timestamp_s=self.t,
             sim_link_lost=self.sim_lost_announced,
@@ -429,6 +436,14 @@ class Vehicle:
             config_problem=self.config_problem,
             sitl_has_position=self.sim_position_states > 0,
             sim_rate_hz=1.0 / min(steps) if steps else None,
+            local_position_valid=lpos is not None and lpos.xy_valid,
+            local_velocity_valid=lpos is not None and lpos.v_xy_valid,
+            local_alt_valid=lpos is not None and lpos.z_valid,
+            global_position_valid=lpos is not None and est.global_position is not None,
+            home_valid=lpos is not None and est.home is not None,
+            mission_available=self.position_loop is not None and bool(self.position_loop.nav.mission),
+            offboard_position=sp is not None and any(math.isfinite(v) for v in sp.position_ned_m),
+            offboard_velocity=sp is not None and any(math.isfinite(v) for v in sp.velocity_ned_m_s),
         )
 
     def arm_blocker(self) -> str | None:

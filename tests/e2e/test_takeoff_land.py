@@ -3,7 +3,8 @@ UDP), pymavlink as the ground station, on the 6-DOF quadrotor
 (configs/quad_x_ppc.toml): NAV_TAKEOFF climbs to MIS_TAKEOFF_ALT and holds
 there in AUTO.LOITER, NAV_LAND lands, and COM_DISARM_LAND disarms, with the
 paper's PPC law flying the attitude throughout. Altitudes are the vehicle's
-own LOCAL_POSITION_NED."""
+own LOCAL_POSITION_NED. Before the position estimate is valid the takeoff is
+refused, as PX4 refuses it."""
 
 import math
 import time
@@ -31,6 +32,7 @@ class Watch:
         self.mode = None
         self.texts: list[str] = []
         self.ppc_active: list[float] = []
+        self.acks: list = []
 
     def pump(self, seconds: float, until=None) -> bool:
         end = time.monotonic() + seconds
@@ -46,6 +48,8 @@ class Watch:
                 self.mode = m.custom_mode
             elif kind == "STATUSTEXT":
                 self.texts.append(m.text)
+            elif kind == "COMMAND_ACK":
+                self.acks.append(m)
             elif kind == "NAMED_VALUE_FLOAT" and m.name == "PPC_ACTIVE" and self.armed:
                 self.ppc_active.append(m.value)
             if until is not None and until(self):
@@ -64,8 +68,18 @@ def test_takeoff_to_mis_takeoff_alt_hold_land_and_auto_disarm():
     with Pair("quad_x_ppc.toml", speed=2.0) as pair:
         gcs = pair.connect()
         w = Watch(gcs)
-        # LOCAL_POSITION_NED streams once the estimate is valid: PX4's GNSS check (EKF2_REQ_GPS_H, 10 s of
-        # simulated time, 5 s here; more wall time under load)
+        # before the estimate is valid, PX4's commander refuses the takeoff of an armed vehicle, saying why
+        assert one_ack(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED  # STABILIZED
+        # (sent here, not through one_ack: the STATUSTEXTs come before the ACK, as PX4 sends them)
+        gcs.mav.command_long_send(gcs.target_system, gcs.target_component, M.MAV_CMD_NAV_TAKEOFF, 0, *[math.nan] * 7)
+        assert w.pump(5.0, until=lambda w: w.acks), w.texts
+        w.pump(0.5)  # listen on for a second answer
+        assert [(a.command, a.result) for a in w.acks] == [(M.MAV_CMD_NAV_TAKEOFF, M.MAV_RESULT_TEMPORARILY_REJECTED)]
+        said = ["No valid local position estimate", "Switching to Takeoff is currently not available"]
+        assert w.texts[-2:] == said and w.z is None  # no position streamed yet
+        assert one_ack(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
+        # so a PX4 user waits: LOCAL_POSITION_NED streams once the estimate is valid, after PX4's GNSS
+        # check (EKF2_REQ_GPS_H, 10 s of simulated time, 5 s here; more wall time under load)
         assert w.pump(30.0, until=lambda w: w.z is not None) and abs(w.z) < 0.05  # on the ground
         assert one_ack(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
         assert one_ack(gcs, M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == M.MAV_RESULT_ACCEPTED
