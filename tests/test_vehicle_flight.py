@@ -423,3 +423,30 @@ def test_the_gnss_checks_are_set_from_the_ground_and_applied():
         assert [e.error for e in f.take("PARAM_ERROR")] == [M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE]  # PX4's 4-12
     finally:
         f.close()
+
+
+def test_the_frd_and_flu_frames_are_refused_as_px4_refuses_them(quad):
+    """PX4's mavlink_receiver takes SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED and
+    BODY_NED only; BODY_FRD (12), LOCAL_FRD (20) and LOCAL_FLU (21) are dropped with
+    "coordinate frame N unsupported". A stream of them is no stream: OFFBOARD is refused."""
+    f = quad
+    mav = f.gcs.mav
+    before = f.v.ground.trajectory_setpoint
+    for n, frame in enumerate((M.MAV_FRAME_BODY_FRD, M.MAV_FRAME_LOCAL_FRD, M.MAV_FRAME_LOCAL_FLU), start=1):
+        f.send(
+            mav.set_position_target_local_ned_encode(0, f.v.sysid, 1, frame, VEL_ONLY, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0)
+        )
+        assert f.v.counters["setpoint_rejected:frame"] == n
+        assert f.v.ground.trajectory_setpoint is before  # nothing of it was taken
+        f.run(1.0)  # the warning is said at most once a second per kind
+    assert [t for t in f.texts() if "frame" in t] == [
+        "SET_POSITION_TARGET_LOCAL_NED frame 12 unsupported",
+        "SET_POSITION_TARGET_LOCAL_NED frame 20 unsupported",
+        "SET_POSITION_TARGET_LOCAL_NED frame 21 unsupported",
+    ]
+    f.stream = lambda: mav.set_position_target_local_ned_encode(
+        0, f.v.sysid, 1, M.MAV_FRAME_BODY_FRD, VEL_ONLY, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0
+    )
+    f.run(1.0)
+    assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert f.set_mode("OFFBOARD") == M.MAV_RESULT_DENIED and f.v.mode == modes.MODES["STABILIZED"]

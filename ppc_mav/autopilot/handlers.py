@@ -306,13 +306,17 @@ def _set_position_target_local_ned(g: Ground, link: str, msg) -> None:
     common.xml defines them: LOCAL_NED absolute; LOCAL_OFFSET_NED positions
     relative to the vehicle; BODY_NED velocities and accelerations in the
     body frame; BODY_OFFSET_NED both. The body frame is taken rotated by the
-    heading only (a multicopter's, as PX4 does)."""
+    heading only (PX4 rotates by the whole attitude, and takes neither offset
+    frame). Any other frame (BODY_FRD, LOCAL_FRD, LOCAL_FLU, ...) is refused,
+    counted and said, as PX4 refuses it."""
     lpos = _target_common(g, msg, "LOCAL_NED target")
     if lpos is None:
         return
     frame = int(msg.coordinate_frame)
     if frame not in LOCAL_FRAMES:
-        return _reject_setpoint(g, "frame", f"position target frame {frame} not supported")
+        # PX4's mavlink_receiver takes LOCAL_NED and BODY_NED only: BODY_FRD, LOCAL_FRD,
+        # LOCAL_FLU and the rest are dropped with a critical message (its words, in 50 characters)
+        return _reject_setpoint(g, "frame", f"SET_POSITION_TARGET_LOCAL_NED frame {frame} unsupported")
     mask = int(msg.type_mask)
     pos = _masked([msg.x, msg.y, msg.z], mask, _IGNORE_POS)
     vel = _masked([msg.vx, msg.vy, msg.vz], mask, _IGNORE_VEL)
