@@ -27,6 +27,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl.frames import euler_rates_to_body_rates, euler_to_quat, wrap_pi
 
 from ..mavlink.wire import INTERNALS, INTERNALS_SIZE
+from ..mavlink.wire import time_boot_ms as _ms
 from . import modes
 from .topics import LandedState, VehicleLocalPosition
 
@@ -125,10 +126,6 @@ def statustext_chunks(text: str) -> list[bytes]:
 
 
 # ---------------------------------------------------------------------- builders
-def _ms(t_s: float) -> int:
-    return int(t_s * 1000) & 0xFFFFFFFF
-
-
 def base_mode(armed: bool, custom_mode: int) -> int:
     """HEARTBEAT.base_mode as PX4 sets it: custom mode and stabilize always,
     armed, guided in OFFBOARD, auto in the AUTO modes."""
@@ -215,11 +212,16 @@ def sys_status(
 
 
 def autopilot_version(sysid: int):
+    """AUTOPILOT_VERSION; its capabilities are what the vehicle does take: MAVSDK
+    refuses to upload a mission to a vehicle that does not claim MISSION_INT."""
     caps = (
         M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
         | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
         | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     )
     version = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
     return M.MAVLink_autopilot_version_message(

@@ -41,7 +41,7 @@ from sitl.frames import (
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
-from ..mavlink.wire import HIL_GPS, HIL_SENSOR, TRUTH_COMPONENT
+from ..mavlink.wire import HIL_GPS, HIL_SENSOR, TRUTH_COMPONENT, sim_time_s
 from . import ctrlparams, estimator, handlers, modes, position_loop, position_telemetry, telemetry
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
@@ -134,6 +134,7 @@ class Vehicle:
             dict(self.params.values),  # the defaults: nothing is set yet
             cfg.system_id,
             info={"scenario": scenario.run.name},
+            position=quad,
         )
         self.counters = Counter()
         self.commander = Commander(
@@ -634,6 +635,8 @@ class Vehicle:
             self.outputs = np.zeros(self.mixer.outputs)
         if self.position_state.battery is not None:
             self.position_state.on_step(t, self.outputs, armed)
+        if t >= self.flight_log.logger.position_due:  # inf unless a vehicle with a position is logging
+            self._log_position(t)
         if (
             self.mission._upload is not None
         ):  # (.uploading, inlined on the hot path) an item request unanswered: asked again, or the upload given up
@@ -731,14 +734,15 @@ class Vehicle:
                 self.counters["sim_rejected:old"] += 1
                 return
             self._new_sim_session()
+        t = sim_time_s(stamp)
         if local is not None:  # the estimate first: a fix is taken where this state is
             ps = self.position_state
-            ps.on_state(stamp * 1e-6, local[1:4], local[4:7], wrap_pi(values[2]))
+            ps.on_state(t, local[1:4], local[4:7], wrap_pi(values[2]))
             if sensors:
                 for f in sensors:
-                    ps.on_sensor_frame(stamp * 1e-6, f.msgid, f.fields)
+                    ps.on_sensor_frame(t, f.msgid, f.fields)
                 self._take_home(ps.home)
-        self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
+        self.on_sim_state(t, values[:3], values[3:], now_wall)
         controls = np.asarray(self.outputs, dtype=float).tolist()
         controls += [0.0] * (16 - len(controls))
         self.last_stamp = stamp
@@ -841,10 +845,27 @@ class Vehicle:
                 # PX4 holds at the takeoff altitude once it is reached
                 loop.reposition = tuple(loop.nav.task.line.target)
                 self._apply(self.commander.enter_mode(HOLD))
+            self.flight_log.logger.land_detected(loop.detected)
             events = self.commander.check_landed(t, loop.detected.landed)
             if events:
                 self._apply(events)
         return None if loop.out is None else np.array(loop.out.euler_rad)
+
+    def _log_position(self, t: float) -> None:
+        """The position side's records to the onboard log (its PX4 topics, at their rates)."""
+        ps = self.position_state
+        e = ps.estimator
+        o = e.origin
+        self.flight_log.logger.position_records(
+            t,
+            e.local,
+            e.global_position,
+            e.gps,
+            e.air_data,
+            ps.battery.status if ps.battery is not None else None,
+            e.home,
+            None if o is None else (o.lat0_deg, o.lon0_deg, o.alt0_m),
+        )
 
     def on_wall_tick(self, now_wall: float) -> None:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
