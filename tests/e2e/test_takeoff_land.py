@@ -78,6 +78,8 @@ def test_takeoff_to_mis_takeoff_alt_hold_land_and_auto_disarm():
         said = ["No valid local position estimate", "Switching to Takeoff is currently not available"]
         assert w.texts[-2:] == said and w.z is None  # no position streamed yet
         assert one_ack(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
+        assert w.pump(5.0, until=lambda w: w.armed is False)
+        w.ppc_active.clear()  # what the law did on the ground before: not the flight judged below
         # so a PX4 user waits: LOCAL_POSITION_NED streams once the estimate is valid, after PX4's GNSS
         # check (EKF2_REQ_GPS_H, 10 s of simulated time, 5 s here; more wall time under load)
         assert w.pump(30.0, until=lambda w: w.z is not None) and abs(w.z) < 0.05  # on the ground
