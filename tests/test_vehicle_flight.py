@@ -472,3 +472,27 @@ def test_the_frd_and_flu_frames_are_refused_as_px4_refuses_them(quad):
     f.run(1.0)
     assert f.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
     assert f.set_mode("OFFBOARD") == M.MAV_RESULT_DENIED and f.v.mode == modes.MODES["STABILIZED"]
+
+
+def test_mission_start_before_a_valid_position_is_refused_at_its_arming():
+    """PX4's MISSION_START switches to AUTO.MISSION and arms; with a mission uploaded and
+    no position yet the arming fails: TEMPORARILY_REJECTED, the PreArm reason, then
+    "Switching to Mission is currently not available"; nothing armed."""
+    f = Flight()
+    try:
+        item = f.gcs.mav.mission_item_int_encode
+        f.send(f.gcs.mav.mission_count_encode(f.v.sysid, 1, 1, M.MAV_MISSION_TYPE_MISSION))
+        assert [r.seq for r in f.take("MISSION_REQUEST_INT")] == [0]
+        f.send(item(f.v.sysid, 1, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_TAKEOFF, 0, 1,
+                    0, 0, 0, NAN, 0, 0, 2.0, M.MAV_MISSION_TYPE_MISSION))  # fmt: skip
+        assert [a.type for a in f.take("MISSION_ACK")] == [M.MAV_MISSION_ACCEPTED]
+        f.texts()
+        assert f.command(M.MAV_CMD_MISSION_START, 0, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED
+        assert f.texts() == [
+            "Mode STABILIZED -> AUTO.MISSION",  # PX4: the mode change is allowed disarmed, the arming is not
+            "PreArm: No valid local position estimate",
+            "Switching to Mission is currently not available",
+        ]
+        assert not f.v.armed and abs(f.z) < 0.01
+    finally:
+        f.close()
