@@ -43,8 +43,8 @@ from ..config.registry import PluginError
 from ..mavlink.codec import Codec
 from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
-from ..mavlink.wire import HIL_GPS, HIL_SENSOR, TRUTH_COMPONENT
-from . import ctrlparams, handlers, modes, position_loop, position_telemetry, telemetry
+from ..mavlink.wire import HIL_GPS, HIL_SENSOR, TRUTH_COMPONENT, sim_time_s
+from . import ctrlparams, estimator, handlers, modes, position_loop, position_telemetry, telemetry
 from .attitude import FALLBACK_BASELINE, AttitudeControl
 from .commander import Commander
 from .config import AutopilotConfig
@@ -139,6 +139,7 @@ class Vehicle:
             dict(self.params.values),  # the defaults: nothing is set yet
             cfg.system_id,
             info={"scenario": scenario.run.name},
+            position=quad,
         )
         self.counters = Counter()
         self.commander = Commander(
@@ -262,6 +263,8 @@ class Vehicle:
         specs += ctrlparams.baseline_specs(self.attitude.baseline_params)
         if self._mc_defaults is not None:
             specs += position_loop.param_specs(*self._mc_defaults, ParamSpec, REAL32)
+            # EKF2's GNSS checks (the rig has no GNSS)
+            specs += estimator.param_specs(estimator.EstimatorParams(), ParamSpec, REAL32, INT32)
         return specs
 
     def _param_changed(self, name: str, value) -> None:
@@ -276,6 +279,9 @@ class Vehicle:
         elif (name.startswith("PPC_") and name != "PPC_RATE_HZ") or name.startswith("BL_"):
             ctrlparams.check_value(name, value)
             self._apply_controller_params()
+        elif name in estimator.PARAM_NAMES:
+            est = self.position_state.estimator
+            est.p = estimator.params_from_values(self.params.values, est.p)
         elif self.position_loop is not None and position_loop.is_param(name) and name != "COM_DISARM_LAND":
             loop = self.position_loop
             loop.set_params(
@@ -425,6 +431,8 @@ class Vehicle:
         """What the commander's checks read, gathered now from the SITL link and the parameters."""
         steps = [d for d in self.sim_steps_s if d > 0.0]
         finite = bool(np.all(np.isfinite(self.euler)) and np.all(np.isfinite(self.euler_rates)))
+        lpos, est = self.local_position, self.position_state.estimator
+        sp = self.ground.trajectory_setpoint if self.ground.offboard_position else None
         return PreflightState(
             timestamp_s=self.t,
             sim_link_lost=self.sim_lost_announced,
@@ -434,6 +442,14 @@ class Vehicle:
             config_problem=self.config_problem,
             sitl_has_position=self.sim_position_states > 0,
             sim_rate_hz=1.0 / min(steps) if steps else None,
+            local_position_valid=lpos is not None and lpos.xy_valid,
+            local_velocity_valid=lpos is not None and lpos.v_xy_valid,
+            local_alt_valid=lpos is not None and lpos.z_valid,
+            global_position_valid=lpos is not None and est.global_position is not None,
+            home_valid=lpos is not None and est.home is not None,
+            mission_available=self.position_loop is not None and bool(self.position_loop.nav.mission),
+            offboard_position=sp is not None and any(math.isfinite(v) for v in sp.position_ned_m),
+            offboard_velocity=sp is not None and any(math.isfinite(v) for v in sp.velocity_ned_m_s),
         )
 
     def arm_blocker(self) -> str | None:
@@ -624,6 +640,8 @@ class Vehicle:
             self.outputs = np.zeros(self.mixer.outputs)
         if self.position_state.battery is not None:
             self.position_state.on_step(t, self.outputs, armed)
+        if t >= self.flight_log.logger.position_due:  # inf unless a vehicle with a position is logging
+            self._log_position(t)
         if (
             self.mission._upload is not None
         ):  # (.uploading, inlined on the hot path) an item request unanswered: asked again, or the upload given up
@@ -721,14 +739,15 @@ class Vehicle:
                 self.counters["sim_rejected:old"] += 1
                 return
             self._new_sim_session()
+        t = sim_time_s(stamp)
         if local is not None:  # the estimate first: a fix is taken where this state is
             ps = self.position_state
-            ps.on_state(stamp * 1e-6, local[1:4], local[4:7], wrap_pi(values[2]))
+            ps.on_state(t, local[1:4], local[4:7], wrap_pi(values[2]))
             if sensors:
                 for f in sensors:
-                    ps.on_sensor_frame(stamp * 1e-6, f.msgid, f.fields)
+                    ps.on_sensor_frame(t, f.msgid, f.fields)
                 self._take_home(ps.home)
-        self.on_sim_state(stamp * 1e-6, values[:3], values[3:], now_wall)
+        self.on_sim_state(t, values[:3], values[3:], now_wall)
         controls = np.asarray(self.outputs, dtype=float).tolist()
         controls += [0.0] * (16 - len(controls))
         self.last_stamp = stamp
@@ -831,10 +850,27 @@ class Vehicle:
                 # PX4 holds at the takeoff altitude once it is reached
                 loop.reposition = tuple(loop.nav.task.line.target)
                 self._apply(self.commander.enter_mode(HOLD))
+            self.flight_log.logger.land_detected(loop.detected)
             events = self.commander.check_landed(t, loop.detected.landed)
             if events:
                 self._apply(events)
         return None if loop.out is None else np.array(loop.out.euler_rad)
+
+    def _log_position(self, t: float) -> None:
+        """The position side's records to the onboard log (its PX4 topics, at their rates)."""
+        ps = self.position_state
+        e = ps.estimator
+        o = e.origin
+        self.flight_log.logger.position_records(
+            t,
+            e.local,
+            e.global_position,
+            e.gps,
+            e.air_data,
+            ps.battery.status if ps.battery is not None else None,
+            e.home,
+            None if o is None else (o.lat0_deg, o.lon0_deg, o.alt0_m),
+        )
 
     def on_wall_tick(self, now_wall: float) -> None:
         """Without states from the SITL the sim clock stops; say so on the wall clock."""
