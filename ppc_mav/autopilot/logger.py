@@ -72,7 +72,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.frames import euler_to_quat, euler_to_quat_rows
+from sitl.frames import course_over_ground, euler_to_quat, euler_to_quat_rows
 
 from ..ulog import encoder as ul
 from ..ulog.encoder import Field, Format, UlogEncoder
@@ -662,7 +662,7 @@ class OnboardLogger:
                 vn,
                 ve,
                 vd,
-                math.atan2(ve, vn) if valid and speed > 0.0 else nan,
+                course_over_ground(vn, ve) if valid else nan,
                 valid,
                 0,  # the SITL's receiver has no UTC time: PX4's "unavailable"
                 gps.satellites_used,
