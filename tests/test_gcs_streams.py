@@ -354,8 +354,8 @@ def test_set_mode_sends_px4_main_and_sub_modes(name, armed, expected):
 
 def test_unknown_mode_is_refused_before_sending():
     link = ScriptedLink()
-    with pytest.raises(client.UnknownMode, match="ALTCTL"):
-        vehicle(link).set_mode("ALTCTL")
+    with pytest.raises(client.UnknownMode, match="ACRO"):
+        vehicle(link).set_mode("ACRO")
     assert link.sent == [] or all(kind == "heartbeat" for kind, _ in link.sent)
 
 

@@ -96,7 +96,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     actions.add_parser("arm", help="arm (MAV_CMD_COMPONENT_ARM_DISARM 1)")
     actions.add_parser("disarm", help="disarm")
     mode = actions.add_parser(
-        "mode", help="change flight mode: STABILIZED, OFFBOARD, HOLD (AUTO.LOITER), MISSION (AUTO.MISSION)"
+        "mode",
+        help="change flight mode: STABILIZED, OFFBOARD, HOLD (AUTO.LOITER), MISSION (AUTO.MISSION), "
+        "TAKEOFF, LAND, RTL (AUTO.*), POSCTL, ALTCTL",
     )
     mode.add_argument("name")
 
@@ -260,9 +262,25 @@ class _Session:
         except CommandDenied as exc:
             said = self.vehicle.statustexts_since(before)
             why = f" ({'; '.join(said)})" if said else ""
-            raise GcsError(f"{label}: {exc.result_name}{why}") from None
+            err = GcsError(f"{label}: {exc.result_name}{why}")
+            err.result = exc.result  # the MAV_RESULT, for a caller with a fallback
+            raise err from None
         print(f"{label}: {ack_text(ack.result)}", flush=True)
         return ack
+
+    def leave_offboard(self) -> None:
+        """HOLD after a stream. PX4 refuses HOLD (TEMPORARILY_REJECTED) while the vehicle has no
+        valid position, as a quadrotor in its first seconds after boot has none yet: then
+        STABILIZED, which needs none, so the vehicle leaves OFFBOARD either way."""
+        from .client import GcsError, M
+
+        try:
+            self.do("mode HOLD", self.vehicle.set_mode, "HOLD")
+        except GcsError as exc:
+            if getattr(exc, "result", None) != M.MAV_RESULT_TEMPORARILY_REJECTED:
+                raise
+            print(f"{exc}; STABILIZED instead", flush=True)
+            self.do("mode STABILIZED", self.vehicle.set_mode, "STABILIZED")
 
 
 def _fly(
@@ -282,7 +300,7 @@ def _fly(
     missed = None
     from tqdm import tqdm
 
-    from .client import GcsError
+    from .client import CommandDenied, GcsError
 
     v = session.vehicle
     started = [None]  # monotonic time of the switch to OFFBOARD: t = 0 of the stream
@@ -337,7 +355,7 @@ def _fly(
             )
             if hold_tolerance_deg is not None:
                 missed = _missed(a, sp, hold_tolerance_deg)
-        session.do("mode HOLD", v.set_mode, "HOLD")
+        session.leave_offboard()
         stage = "done"
     finally:
         v.stop_stream()
@@ -349,8 +367,12 @@ def _fly(
                 v.disarm()
                 print("disarm: accepted (not flown)", flush=True)
             elif stage == "offboard":
-                v.set_mode("HOLD")
-                print("mode HOLD: accepted (stopped early; still armed)", flush=True)
+                try:
+                    v.set_mode("HOLD")
+                    print("mode HOLD: accepted (stopped early; still armed)", flush=True)
+                except CommandDenied:  # no valid position yet: see leave_offboard
+                    v.set_mode("STABILIZED")
+                    print("mode STABILIZED: accepted (stopped early, HOLD refused; still armed)", flush=True)
         except Exception:
             pass
     if arm:

@@ -51,6 +51,14 @@ MODES = {
     "HOLD": (modes.AUTO, modes.AUTO_LOITER),
     "AUTO.MISSION": (modes.AUTO, modes.AUTO_MISSION),
     "MISSION": (modes.AUTO, modes.AUTO_MISSION),
+    "ALTCTL": (modes.ALTCTL, 0),
+    "POSCTL": (modes.POSCTL, 0),
+    "AUTO.TAKEOFF": (modes.AUTO, modes.AUTO_TAKEOFF),
+    "TAKEOFF": (modes.AUTO, modes.AUTO_TAKEOFF),
+    "AUTO.LAND": (modes.AUTO, modes.AUTO_LAND),
+    "LAND": (modes.AUTO, modes.AUTO_LAND),
+    "AUTO.RTL": (modes.AUTO, modes.AUTO_RTL),
+    "RTL": (modes.AUTO, modes.AUTO_RTL),
 }
 
 #: MAV_RESULT in words (the numbers are MAVLink's; 6 is CANCELLED in current common.xml)

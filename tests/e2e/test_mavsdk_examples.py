@@ -460,7 +460,7 @@ def test_offboard_attitude_example_reaches_each_attitude_then_holds_and_lands(tm
     up = f.between("height", marks[0][1], marks[0][2])
     descent = f.between("height", t_land, math.inf)
     print(
-        f"  height {up[0]:.2f} -> {up[-1]:.2f} m at 70 % thrust; after the land {descent[0]:.2f} -> {descent[-1]:.2f} m"
+        f"  height {up[0]:.2f} -> {up[-1]:.2f} m at 70 % thrust; after the land {descent[0]:.2f} -> {max(descent):.2f} -> {descent[-1]:.2f} m"
     )
     print_ppc("offboard_attitude", log)
     for roll, n, worst, modes in errors:
@@ -468,7 +468,9 @@ def test_offboard_attitude_example_reaches_each_attitude_then_holds_and_lands(tm
     assert up[-1] - up[0] > 1.0, up  # 70 % is well above the hover thrust: it climbs
     assert order[-3:] == [Mode.OFFBOARD, Mode.HOLD, Mode.LAND], order
     assert Mode.HOLD in f.over("mode", t_stop, t_land + 1.0)
-    assert descent[-1] < descent[0] - 0.5, descent  # LAND descends
+    # LAND descends: it first brakes the climb the last setpoint left it in (the height can still
+    # rise after the command), then comes down, so the descent is measured from the highest point
+    assert descent[-1] < max(descent) - 0.5, descent
     assert log["ppc_share"] == 1.0, log["ppc_share"]
 
 
