@@ -24,19 +24,17 @@ paper's PPC law flew every control step (``ppc_internals.active``), with
 from __future__ import annotations
 
 import asyncio
-import json
 import math
 import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
-from pyulog import ULog
 
 from sitl.geo import MapProjection, distance_m
 
+from .onboard_metrics import ppc_log, print_ppc
 from .pair import CONFIGS, Pair
 
 pytestmark = pytest.mark.timeout(120)
@@ -160,29 +158,6 @@ class Flight:
     def stop(self):
         for task in self.tasks:
             task.cancel()
-
-
-def ppc_log(log_root: Path, out: Path) -> dict:
-    """The flight's onboard ULog (one per arming, SDLOG_MODE 0): the share of its
-    control steps the paper's PPC law flew (ppc_internals.active) and
-    ``ppc-mav analyze``'s metrics of them."""
-    logs = sorted(log_root.glob("*/*.ulg"))
-    assert len(logs) == 1, logs
-    active = ULog(str(logs[0]), ["ppc_internals"]).get_dataset("ppc_internals").data["active"]
-    done = subprocess.run(
-        CLI + ["analyze", str(logs[0]), "--out", str(out), "--no-figures"], capture_output=True, text=True, timeout=120
-    )
-    assert done.returncode == 0, done.stdout + done.stderr
-    metrics = json.loads((out / "metrics.json").read_text())
-    return {"steps": len(active), "ppc_share": float((active == 1).mean()), **metrics}
-
-
-def print_ppc(name: str, log: dict):
-    rms = ", ".join(f"{a} {v:.4f}" for a, v in log["rms_error_rad"].items())
-    print(
-        f"{name}: PPC law flew {log['ppc_share']:.1%} of {log['steps']} control steps; funnel held "
-        f"{log['funnel_held']}, min margin {log['min_funnel_margin']:.3f}, tracking RMS (rad) {rms}"
-    )
 
 
 async def wait_for_position_estimate(drone):

@@ -42,6 +42,7 @@ from ppc_mav.autopilot import modes
 from ppc_mav.mavlink.wire import TRUTH, TRUTH_COMPONENT
 from sitl.geo import MapProjection
 
+from .onboard_metrics import ppc_log, ppc_logs, print_ppc
 from .pair import Pair, command
 
 M = mavutil.mavlink
@@ -266,7 +267,7 @@ def test_mavproxy_wp_load_list_mission_to_landing_then_takeoff_land_and_rtl(tmp_
     plan.write_text(wpl_110(items))
     t_start = time.monotonic()
 
-    with Pair("quad_x_ppc.toml", speed=3.0) as pair:
+    with Pair("quad_x_ppc.toml", speed=3.0, extra=["--log-dir", str(tmp_path / "log")]) as pair:
         watcher = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=254, dialect="common")
         out_port = watcher.port.getsockname()[1]
         mp = Mavproxy(pair, tmp_path, out_port)
@@ -382,6 +383,10 @@ def test_mavproxy_wp_load_list_mission_to_landing_then_takeoff_land_and_rtl(tmp_
     assert not any(t.startswith("PPC fault") for t in w.texts)
     assert w.ppc_active and all(v == 1.0 for v in w.ppc_active)  # the paper's law flew throughout
     assert "Detected vehicle" in out
+    # and by the vehicle's own logs, one per arming (mission, takeoff/land, takeoff/RTL), at the control rate
+    for k, log in enumerate(ppc_logs(tmp_path / "log", tmp_path / "an", count=3)):
+        print_ppc(f"MAVProxy flight {k + 1}", log)
+        assert log["ppc_share"] == 1.0, log["ppc_share"]
 
 
 # ---------------------------------------------------------------------- pymavlink
@@ -433,7 +438,7 @@ def upload(w: Gcs, items) -> list[int]:
     raise AssertionError(f"no MISSION_ACK; asked for {asked}")
 
 
-def test_pymavlink_four_waypoint_mission_then_offboard_setpoint_loss_holds_position():
+def test_pymavlink_four_waypoint_mission_then_offboard_setpoint_loss_holds_position(tmp_path):
     rel = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     points = [(6.0, 0.0), (6.0, 6.0), (0.0, 6.0), (0.0, 0.0)]  # NED metres from home; 3 m above it
     items = [(rel, M.MAV_CMD_NAV_TAKEOFF, 0, 0, HOME.lat0_deg, HOME.lon0_deg, 3.0)]
@@ -442,7 +447,7 @@ def test_pymavlink_four_waypoint_mission_then_offboard_setpoint_loss_holds_posit
     t_start = time.monotonic()
 
     # twice real time: the setpoint stream's 50 ms (wall) stays well inside COM_OF_LOSS_T (1 s of simulation)
-    with Pair("quad_x_ppc.toml", speed=2.0) as pair:
+    with Pair("quad_x_ppc.toml", speed=2.0, extra=["--log-dir", str(tmp_path / "log")]) as pair:
         w = Gcs(pair.connect(), pair.sysid)
         assert w.pump(40.0, until=Flight.position_ready), w.sensors
         asked = upload(w, items)
@@ -503,3 +508,6 @@ def test_pymavlink_four_waypoint_mission_then_offboard_setpoint_loss_holds_posit
     assert "Landing detected, disarming" in w.texts
     assert not any(t.startswith("PPC fault") for t in w.texts)
     assert w.ppc_active and all(v == 1.0 for v in w.ppc_active)
+    log = ppc_log(tmp_path / "log", tmp_path / "an")  # and by the vehicle's own log, at the control rate
+    print_ppc("pymavlink flight", log)
+    assert log["ppc_share"] == 1.0, log["ppc_share"]
