@@ -432,3 +432,14 @@ def test_a_log_folder_that_cannot_be_made_is_said_and_the_arming_stands(tmp_path
     log.arming(1.0, True)
     assert log.armed and not log.logging and log.files == []
     assert log.open_error.startswith(f"logger: cannot open {tmp_path / 'log'}")
+
+
+def test_every_mode_the_vehicle_flies_has_its_px4_nav_state():
+    """vehicle_status.nav_state names each of the vehicle's modes by PX4's NAVIGATION_STATE_*
+    (VehicleStatus.msg), so Flight Review does not read a takeoff or a landing as MANUAL (0)."""
+    from ppc_mav.autopilot import modes
+    from ppc_mav.autopilot.logger import NAV_STATE
+
+    px4 = {"STABILIZED": 15, "OFFBOARD": 14, "AUTO.LOITER": 4, "AUTO.MISSION": 3, "ALTCTL": 1, "POSCTL": 2}
+    px4 |= {"AUTO.RTL": 5, "AUTO.TAKEOFF": 17, "AUTO.LAND": 18}
+    assert {name: NAV_STATE.get(custom) for name, custom in modes.MODES.items()} == px4

@@ -99,6 +99,11 @@ NAV_STATE = {
     modes.MODES["OFFBOARD"]: 14,
     modes.MODES["AUTO.LOITER"]: 4,
     modes.MODES["AUTO.MISSION"]: 3,
+    modes.MODES["ALTCTL"]: 1,
+    modes.MODES["POSCTL"]: 2,
+    modes.MODES["AUTO.RTL"]: 5,
+    modes.MODES["AUTO.TAKEOFF"]: 17,
+    modes.MODES["AUTO.LAND"]: 18,
 }
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
 MAX_OUTPUTS = 16  #: actuator_outputs.output[16] in PX4
