@@ -43,23 +43,17 @@ SOURCE_SYSTEM = 255  #: the ground station's system id, as QGroundControl and MA
 SOURCE_COMPONENT = M.MAV_COMP_ID_MISSIONPLANNER  #: 190, a ground station component
 AUTOPILOT_COMPONENT = M.MAV_COMP_ID_AUTOPILOT1
 
-#: flight modes by the names people type, as (main, sub) of PX4's custom mode
-MODES = {
-    "STABILIZED": (modes.STABILIZED, 0),
-    "OFFBOARD": (modes.OFFBOARD, 0),
-    "AUTO.LOITER": (modes.AUTO, modes.AUTO_LOITER),
-    "HOLD": (modes.AUTO, modes.AUTO_LOITER),
-    "AUTO.MISSION": (modes.AUTO, modes.AUTO_MISSION),
-    "MISSION": (modes.AUTO, modes.AUTO_MISSION),
-    "ALTCTL": (modes.ALTCTL, 0),
-    "POSCTL": (modes.POSCTL, 0),
-    "AUTO.TAKEOFF": (modes.AUTO, modes.AUTO_TAKEOFF),
-    "TAKEOFF": (modes.AUTO, modes.AUTO_TAKEOFF),
-    "AUTO.LAND": (modes.AUTO, modes.AUTO_LAND),
-    "LAND": (modes.AUTO, modes.AUTO_LAND),
-    "AUTO.RTL": (modes.AUTO, modes.AUTO_RTL),
-    "RTL": (modes.AUTO, modes.AUTO_RTL),
+#: the short names people type for some of them (PX4's own, as MAVProxy and QGroundControl show them)
+ALIASES = {
+    "HOLD": "AUTO.LOITER",
+    "MISSION": "AUTO.MISSION",
+    "TAKEOFF": "AUTO.TAKEOFF",
+    "LAND": "AUTO.LAND",
+    "RTL": "AUTO.RTL",
 }
+#: flight modes by the names people type, as (main, sub) of PX4's custom mode: the vehicle's own table
+MODES = {name: modes.decode(custom) for name, custom in modes.MODES.items()}
+MODES |= {short: MODES[name] for short, name in ALIASES.items()}
 
 #: MAV_RESULT in words (the numbers are MAVLink's; 6 is CANCELLED in current common.xml)
 RESULT_WORDS = {
