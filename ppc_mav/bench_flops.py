@@ -26,6 +26,7 @@ as one call, apart.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
@@ -35,6 +36,7 @@ from collections import Counter
 
 import numpy as np
 
+from . import kernels
 from .config import load_scenario
 
 ARITHMETIC = ("add", "mul", "div", "sqrt")
@@ -225,7 +227,7 @@ def _float_to_bits(x):
 def counting(fn):
     """The pure-Python source of numba function ``fn``, with every numba
     function it calls replaced by its counting version, ``math`` and ``np`` by
-    counting stand-ins, and numba's prange by range."""
+    counting stand-ins."""
     py = getattr(fn, "py_func", fn)
     g = dict(py.__globals__)
     for name, value in list(g.items()):
@@ -239,7 +241,6 @@ def counting(fn):
             g[name] = _CountedModule(value)  # ``law.harmonic(...)``: the module's kernels, counted
     g["math"] = _counted_math()
     g["np"] = _CountedNumpy()
-    g["_prange"] = range
     return types.FunctionType(py.__code__, g, py.__name__, py.__defaults__, py.__closure__)
 
 
@@ -301,12 +302,9 @@ def count(config: str, n_vehicles: int = 1, steps: int = 1000, windows=None) -> 
         for c in np.linspace(0.5, 1.0, n_vehicles)
     ]
     packed = compiled.pack(scenarios)
-    saved = {name: getattr(lanes, name) for name in ("fly", "fly_serial", "sine_tables")}
     COUNTS.clear()
     MARKS.clear()
-    try:
-        for name, fn in saved.items():
-            setattr(lanes, name, _counted_entry(fn))
+    with counted_kernels():
         # the metrics window from t = 0: every step folds its metrics, the most work a step does
         compiled.run(
             packed,
@@ -317,9 +315,6 @@ def count(config: str, n_vehicles: int = 1, steps: int = 1000, windows=None) -> 
             record=False,
             transient_s=0.0,
         )
-    finally:
-        for name, fn in saved.items():
-            setattr(lanes, name, fn)
     if len(MARKS) != steps + 1:
         raise RuntimeError(
             f"the counter saw {len(MARKS)} step starts of {steps + 1}: "
@@ -345,6 +340,25 @@ def count(config: str, n_vehicles: int = 1, steps: int = 1000, windows=None) -> 
             }
         )
     return out[0] if len(out) == 1 and windows == [(0, steps)] else out
+
+
+@contextlib.contextmanager
+def counted_kernels():
+    """The batch kernel's entry points run counted, on one thread (the
+    per-step snapshots follow one flight in step order, and each counted call
+    writes back whole arrays), while the block lasts."""
+    compiled, lanes = _kernel_modules()
+    saved = {name: getattr(lanes, name) for name in ("fly", "sine_tables")}
+    threads = kernels.threads()
+    kernels.set_threads(1)
+    try:
+        for name, fn in saved.items():
+            setattr(lanes, name, _counted_entry(fn))
+        yield
+    finally:
+        kernels.set_threads(threads)
+        for name, fn in saved.items():
+            setattr(lanes, name, fn)
 
 
 def _counted_entry(fn):

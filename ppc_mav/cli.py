@@ -79,7 +79,7 @@ def _offline_kernels(engine: str) -> tuple:
         return ()
     from .kernels import lanes
 
-    return (lanes.fly_serial, lanes.sine_tables)  # one vehicle, or a sweep worker's one thread
+    return (lanes.fly, lanes.sine_tables)
 
 
 def _cmd_bench(args) -> int:

@@ -4,6 +4,7 @@ compiled kernel, and the count per step does not depend on the run length."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 from ppc_mav import bench_flops
 from ppc_mav.config import load_scenario
 
-compiled, lanes = bench_flops._kernel_modules()
+compiled = bench_flops._kernel_modules()[0]
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="needs numba (the 'fast' extra)")
 CONFIG = "configs/paper_case1.toml"
 
@@ -20,17 +21,10 @@ CONFIG = "configs/paper_case1.toml"
 def _fly(counted: bool, steps: int):
     s = load_scenario(CONFIG)
     packed = compiled.pack([s, dataclasses.replace(s, initial_state=(1.0, -2.0, 3.0, 0.0, 0.0, 0.0))])
-    saved = {n: getattr(lanes, n) for n in ("fly", "sine_tables")}
-    try:
-        if counted:
-            for n, fn in saved.items():
-                setattr(lanes, n, bench_flops._counted_entry(fn))
+    with bench_flops.counted_kernels() if counted else contextlib.nullcontext():
         return compiled.run(
             packed, steps=steps, dt=1e-3, substeps=s.run.physics_substeps, record_every=1, record=False, transient_s=0.0
         )
-    finally:
-        for n, fn in saved.items():
-            setattr(lanes, n, fn)
 
 
 def test_the_counted_source_flies_the_compiled_flight():

@@ -48,15 +48,21 @@ def require() -> None:
         raise NotCompilable("numba is not installed (pip install 'ppc-mav[fast]')")
 
 
+_THREADS = [0]  # set_threads' choice; 0: every core numba is configured for
+
+
 def set_threads(n: int) -> None:
-    """Cores the parallel kernels may use (at most numba's configured maximum); no-op without numba."""
+    """Threads the batch kernel flies its blocks on (at most numba's configured
+    maximum, NUMBA_NUM_THREADS: every core unless set); no-op without numba."""
     if numba is not None:
-        numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+        _THREADS[0] = max(1, min(n, numba.config.NUMBA_NUM_THREADS))
 
 
 def threads() -> int:
-    """Cores the parallel kernels use (1 without numba)."""
-    return numba.get_num_threads() if numba is not None else 1
+    """Threads the batch kernel flies its blocks on (1 without numba)."""
+    if numba is None:
+        return 1
+    return _THREADS[0] or numba.config.NUMBA_NUM_THREADS
 
 
 def _plain(f=None, **_):
@@ -69,13 +75,10 @@ if numba is not None:
     scalar_kernel = numba.njit(cache=True, nogil=True)
     #: a lane kernel: division without Python's zero check, so its loops vectorise
     lane_kernel = numba.njit(cache=True, error_model="numpy", nogil=True)
-    parallel_kernel = numba.njit(cache=True, error_model="numpy", parallel=True)
-    prange = numba.prange
     #: an inner-ring function compiled into its callers (never cached alone)
     inline = numba.njit(inline="always")
 else:  # pragma: no cover
-    scalar_kernel = lane_kernel = parallel_kernel = inline = _plain
-    prange = range
+    scalar_kernel = lane_kernel = inline = _plain
 
 
 def callable_both_ways(f):

@@ -7,7 +7,7 @@ an array whose last axis is the lane, and each operation of the closed loop
 -- the observer's Gaussians, the law, the RK4 stages -- is a loop over the
 lanes that LLVM turns into vector instructions (hence :mod:`lanemath` for
 exp, log, pow and tanh, and ``error_model="numpy"`` so a division carries no
-Python zero check). Blocks run in parallel on every core.
+Python zero check). Blocks run on every core, on threads of their own (:func:`fly`).
 
 The computation is the law of :mod:`ppc_mav.control.attitude_law` (compiled
 by :mod:`.law`), called as :func:`ppc_mav.kernels.controller.ppc_step` calls
@@ -31,21 +31,23 @@ import math
 
 import numpy as np
 
+from . import inline as _inline
 from . import lane_kernel as _kernel
 from . import law
-from . import parallel_kernel as _parallel
-from . import prange as _prange
 from .lanemath import vexp, vtanh
 from .layout import AXIS, MA, MS, SCALAR
 
-LANES = 64  #: vehicles per block at most: enough for LLVM's vector loops (4 doubles x 4 interleaved)
+LANES = 256  #: vehicles per block at most (below)
 #: The block widths the kernel is compiled for. The width is a constant of each
 #: compilation (:func:`lane_tag`), so every loop over the lanes has a trip count
 #: LLVM knows: the loops vectorise without run-time checks and remainders, and
 #: a one-lane block has no loops at all. Against the width read at run time,
-#: one vehicle's step lost most of its cost, the set-up of its ~150 loops; a
-#: block of 64 gains little: its time is arithmetic.
-WIDTHS = (1, 16, 32, LANES)
+#: one vehicle's step lost most of its cost, the set-up of its ~150 loops.
+#: Wider blocks spread each loop's fixed cost over more vehicles: on one core,
+#: 4096 vehicles flew about 1.3 times as fast in blocks of 256 as in blocks of
+#: 64 (and 2.5 times as fast as in blocks of 16; 512 was no faster). A block
+#: of 256 keeps its state, about 0.4 MB, in a core's L2.
+WIDTHS = (1, 16, 32, 64, LANES)
 
 
 def block_width(n: int, threads: int) -> int:
@@ -56,13 +58,25 @@ def block_width(n: int, threads: int) -> int:
     return max(w for w in WIDTHS if w <= max(1, share))
 
 
+TAG_ROW = 16  #: a block's width is carried as rows of this many lanes (lane_tag)
+
+
 def lane_tag(width: int) -> tuple:
     """The argument that carries a block's width into the kernel as its type:
-    a tuple of ``width`` zeros, whose length numba knows at compile time
-    (one compilation per width of :data:`WIDTHS`)."""
+    ``width`` zeros as a tuple of rows of at most :data:`TAG_ROW`, whose
+    lengths numba knows at compile time (one compilation per width of
+    :data:`WIDTHS`; :func:`_width` reads it). Rows, because numba's parallel
+    regions take tuples of at most 100 elements."""
     if width not in WIDTHS:
         raise ValueError(f"block width {width} is not one the kernel is compiled for ({WIDTHS})")
-    return (0,) * width
+    row = min(width, TAG_ROW)
+    return ((0,) * row,) * (width // row)
+
+
+@_inline
+def _width(tag):
+    """The block width :func:`lane_tag` carries: a constant of each compilation."""
+    return len(tag) * len(tag[0])
 
 
 @_kernel
@@ -98,7 +112,7 @@ def _disturbance(k, sub, stage, t, d_off, harmonics, g, dsn, out, tag):
     from the shared sine table when the block shares one (``g >= 0``), else
     each lane's own sines. ``harmonics``: amplitude, frequency, phase, each ``[axis, h, lane]``."""
     da, dw, dp = harmonics
-    nb = len(tag)
+    nb = _width(tag)
     for a in range(3):
         for b in range(nb):
             out[a, b] = d_off[a, b]
@@ -121,7 +135,7 @@ def _reference(k, t, r_off, harmonics, g, tables, ref, tag):
     ra, rw, rp = harmonics
     rsn, rcs = tables
     yd, yd1, yd2 = ref
-    nb = len(tag)
+    nb = _width(tag)
     for a in range(3):
         for b in range(nb):
             yd[a, b] = r_off[a, b]
@@ -172,7 +186,7 @@ def _plant_rate(x, u, plant, d, out, tag):
     """sitl.dynamics.paper_attitude.derivative, eq. (72), for every lane (its
     ``acceleration_axis``); ``plant``: the (gain, drift, gyro) rows ``[axis, lane]``."""
     pg, pd, py = plant
-    for b in range(len(tag)):
+    for b in range(_width(tag)):
         r0, r1, r2 = x[3, b], x[4, b], x[5, b]
         out[0, b], out[1, b], out[2, b] = r0, r1, r2
         out[3, b] = law.acceleration_axis(pg[0, b], u[0, b], r1, r2, pd[0, b], r1, py[0, b], d[0, b])
@@ -187,7 +201,7 @@ def _rk4(x, u, h, plant, dist, slopes, tag):
     step; ``slopes``: the scratch ``(k1, k2, k3, k4, stage state)``."""
     d0, d1, d2 = dist
     k1, k2, k3, k4, tmp = slopes
-    nb = len(tag)
+    nb = _width(tag)
     _plant_rate(x, u, plant, d0, k1, tag)
     for i in range(6):
         for b in range(nb):
@@ -226,7 +240,7 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
     xhat, xhr, W, Wr, gam, gamr, tprev = obs
     dh, v, u, z1, z2, w, lo, hi = out
     g0, g1, s, acc3, ratio = scratch
-    nb = len(tag)
+    nb = _width(tag)
     L = c0.shape[0]
     # propagate the observer and gamma to t (PPCController.step); the
     # weights are propagated below, in the same pass that uses them
@@ -354,7 +368,7 @@ def _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metric
     oy, oyd, ov, ou, oz, odh, own, odt, orec = record
     mf, ma = metrics
     n = X0.shape[0]
-    nb = len(tag)  # the block's width, a constant of this compilation (lane_tag)
+    nb = _width(tag)  # the block's width, a constant of this compilation (lane_tag)
     i0 = blk * nb
     real = min(nb, n - i0)
     idx = np.empty(nb, dtype=np.int64)
@@ -493,7 +507,7 @@ def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA, tag):
     """Fold one recorded sample into every live lane's metrics, as
     ``analysis.metrics.compute_metrics`` reads a time series; lanes with
     ``live`` 0 keep theirs. ``mS[column, lane]``, ``mA[column, axis, lane]``."""
-    nb = len(tag)
+    nb = _width(tag)
     for b in range(nb):
         lv = live[b] > 0.0
         viol = 0.0
@@ -524,10 +538,15 @@ def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA, tag):
         mS[MS.window, b] = n
 
 
-@_parallel
-def fly(tag, vehicles, reference, disturbance, clock, record, metrics):
-    """Fly every vehicle, ``len(tag)`` at a time (``tag``: :func:`lane_tag`),
-    the blocks spread over the cores.
+@_kernel
+def fly(tag, span, vehicles, reference, disturbance, clock, record, metrics):
+    """Fly blocks ``span[0]`` to ``span[1] - 1`` of the vehicles, ``_width(tag)``
+    vehicles a block (``tag``: :func:`lane_tag`). The GIL is released
+    (``nogil``): :func:`ppc_mav.sim.compiled.run` flies the spans of a batch
+    on as many threads as cores, so the blocks share no state and a block's
+    results do not depend on the thread it flies on. (Threads of our own,
+    not numba's parallel pass: that pass took 40 % of the cold compile and
+    cannot carry a block width past 100 lanes into its parallel region.)
 
     ``vehicles``: ``(P, sc, c0, c1, x0)`` per vehicle -- the ``AXIS`` rows
     ``P[i, row, axis]``, the ``SCALAR`` columns, the centre grid's axes, the
@@ -538,17 +557,5 @@ def fly(tag, vehicles, reference, disturbance, clock, record, metrics):
     ``record``: the time series ``(y, yd, v, u, z, delta_hat, w_norm,
     delta_true, recorded)`` (empty second axis: none); ``metrics``: the
     accumulators ``(scalar, per axis)``."""
-    blocks = (vehicles[4].shape[0] + len(tag) - 1) // len(tag)
-    for blk in _prange(blocks):
-        _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metrics)
-
-
-@_kernel
-def fly_serial(tag, vehicles, reference, disturbance, clock, record, metrics):
-    """:func:`fly` on one thread, for a batch that is one block (one vehicle,
-    a sweep worker's one thread): without numba's parallel pass, which costs
-    40 % of :func:`fly`'s compile (CPU seconds, cold cache: 54 against 33 for
-    paper Case 2) and nothing at run time for a single block."""
-    blocks = (vehicles[4].shape[0] + len(tag) - 1) // len(tag)
-    for blk in range(blocks):
+    for blk in range(span[0], span[1]):
         _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metrics)

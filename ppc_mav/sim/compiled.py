@@ -24,6 +24,7 @@ nothing here writes a formula of the law.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -216,10 +217,8 @@ def run(
     )
     threads = kernels.threads()
     width = lanes.block_width(n, threads)
-    # one block, or one thread to run the blocks on: the kernel without the parallel pass
-    fly = lanes.fly if (n > width and threads > 1) else lanes.fly_serial
-    fly(
-        lanes.lane_tag(width),
+    blocks = -(-n // width)
+    args = (
         (P, a["scalars"], c0, c1, a["x0"]),
         (a["r_a"], a["r_w"], a["r_p"], r_group, rsn, rcs),
         (a["d_a"], a["d_w"], a["d_p"], d_group, dsn),
@@ -227,6 +226,15 @@ def run(
         record_arrays,
         (mf, ma),
     )
+    tag = lanes.lane_tag(width)
+    parts = max(1, min(threads, blocks))
+    spans = [(blocks * i // parts, blocks * (i + 1) // parts) for i in range(parts)]
+    if parts == 1:
+        lanes.fly(tag, spans[0], *args)
+    else:  # the kernel releases the GIL: one thread per core, each its own run of blocks
+        with ThreadPoolExecutor(parts) as pool:
+            for job in [pool.submit(lanes.fly, tag, span, *args) for span in spans]:
+                job.result()
     out["t"] = np.arange(nrec) * (record_every * dt)
     out["metrics_scalar"], out["metrics_axis"] = mf, ma
     return out

@@ -5,9 +5,9 @@ and yield ``(chunk index, rows)`` as chunks finish, with a bounded number in
 flight so memory does not grow with the sweep. A run's row depends only on
 the plan and its index, so the engines give identical tables.
 
-Inside each worker the compiled batch engine runs on one thread (numba's
-``prange`` would otherwise start a thread per core in every worker process);
-the parallelism is the workers'.
+Inside each worker the compiled batch engine runs on one thread (it would
+otherwise start a thread per core in every worker process); the parallelism
+is the workers'.
 """
 
 from __future__ import annotations
@@ -115,8 +115,8 @@ def dask(plan, chunks, address: str):
 
     The workers need this project installed (the same version): they import
     :func:`fly_chunk`. Run them one thread each (``dask worker ADDRESS
-    --nthreads 1 --nworkers auto``): numba's thread pool is not meant to be
-    entered from several threads of one process at once.
+    --nthreads 1 --nworkers auto``): the batch kernel's thread count is one
+    setting per process (``kernels.set_threads``), not per thread.
     """
     try:
         from distributed import Client, as_completed
