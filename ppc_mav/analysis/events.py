@@ -101,38 +101,44 @@ def classify(text: str, severity: int) -> str | None:
     return None
 
 
-def read_events(path: str | Path) -> FlightEvents:
-    """The modes, failsafes and fallbacks in the tlog at ``path`` (see the module docstring)."""
+def autopilot_messages(path: str | Path):
+    """The messages the autopilot component sent, in the tlog at ``path``, in
+    order; a garbled record ends them there (as ``read_log`` stops at one)."""
     conn = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
-    ev = FlightEvents()
-    t = None
-    last = None
     try:
         while True:
             try:
                 m = conn.recv_match()
-            except Exception:  # noqa: BLE001  (a garbled record: the account stops there, as read_log does)
-                break
+            except Exception:  # noqa: BLE001  (a garbled record: the account stops there)
+                return
             if m is None:
-                break
-            if m.get_srcComponent() != AUTOPILOT_COMPONENT:
-                continue
-            kind = m.get_type()
-            if kind == "DEBUG_FLOAT_ARRAY":
-                t = m.time_usec * 1e-6
-            elif kind == "ATTITUDE":
-                t = m.time_boot_ms * 1e-3
-            elif kind == "HEARTBEAT" and m.autopilot != M.MAV_AUTOPILOT_INVALID:
-                now = (bool(m.base_mode & ARMED_FLAG), modes.name(int(m.custom_mode)))
-                if now != last:
-                    ev.modes.append((t, *now))
-                    last = now
-            elif kind == "STATUSTEXT":
-                what = classify(m.text, int(m.severity))
-                if what is not None:
-                    getattr(ev, what + "s").append(Event(t, m.text))
+                return
+            if m.get_srcComponent() == AUTOPILOT_COMPONENT:
+                yield m
     finally:
         conn.close()
+
+
+def read_events(path: str | Path) -> FlightEvents:
+    """The modes, failsafes and fallbacks in the tlog at ``path`` (see the module docstring)."""
+    ev = FlightEvents()
+    t = None
+    last = None
+    for m in autopilot_messages(path):
+        kind = m.get_type()
+        if kind == "DEBUG_FLOAT_ARRAY":
+            t = m.time_usec * 1e-6
+        elif kind == "ATTITUDE":
+            t = m.time_boot_ms * 1e-3
+        elif kind == "HEARTBEAT" and m.autopilot != M.MAV_AUTOPILOT_INVALID:
+            now = (bool(m.base_mode & ARMED_FLAG), modes.name(int(m.custom_mode)))
+            if now != last:
+                ev.modes.append((t, *now))
+                last = now
+        elif kind == "STATUSTEXT":
+            what = classify(m.text, int(m.severity))
+            if what is not None:
+                getattr(ev, what + "s").append(Event(t, m.text))
     return ev
 
 

@@ -36,7 +36,7 @@ from pymavlink import mavutil
 from sitl.geo import MapProjection
 
 from ..autopilot.topics import MissionItem
-from .events import AUTOPILOT_COMPONENT, FlightEvents, check_flew
+from .events import FlightEvents, autopilot_messages, check_flew
 
 M = mavutil.mavlink
 ARMED_FLAG = M.MAV_MODE_FLAG_SAFETY_ARMED
@@ -68,42 +68,30 @@ class Track:
 
 
 def read_track(path: str | Path) -> Track:
-    conn = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
     t_list, ned, home = [], [], None
     track = Track(np.zeros(0), np.zeros((0, 3)), None)
     now = None
     armed = False
-    try:
-        while True:
-            try:
-                m = conn.recv_match()
-            except Exception:  # noqa: BLE001  (a garbled record: the track stops there, as read_events does)
-                break
-            if m is None:
-                break
-            if m.get_srcComponent() != AUTOPILOT_COMPONENT:
-                continue
-            kind = m.get_type()
-            if kind == "LOCAL_POSITION_NED":
-                now = m.time_boot_ms * 1e-3
-                t_list.append(now)
-                ned.append((m.x, m.y, m.z))
-            elif kind == "ATTITUDE":
-                now = m.time_boot_ms * 1e-3
-            elif kind == "GLOBAL_POSITION_INT":
-                track.global_positions += 1
-            elif kind == "HOME_POSITION":
-                home = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3, m.x, m.y, m.z)
-            elif kind == "HEARTBEAT" and m.autopilot != M.MAV_AUTOPILOT_INVALID:
-                armed = bool(m.base_mode & ARMED_FLAG)
-            elif kind == "MISSION_ITEM_REACHED":
-                track.reached.append((now, int(m.seq)))
-            elif kind == "EXTENDED_SYS_STATE":
-                track.landed_states.append((now, int(m.landed_state)))
-            elif kind == "NAMED_VALUE_FLOAT" and m.name == "PPC_ACTIVE" and armed:
-                track.ppc_active.append(float(m.value))
-    finally:
-        conn.close()
+    for m in autopilot_messages(path):
+        kind = m.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            now = m.time_boot_ms * 1e-3
+            t_list.append(now)
+            ned.append((m.x, m.y, m.z))
+        elif kind == "ATTITUDE":
+            now = m.time_boot_ms * 1e-3
+        elif kind == "GLOBAL_POSITION_INT":
+            track.global_positions += 1
+        elif kind == "HOME_POSITION":
+            home = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3, m.x, m.y, m.z)
+        elif kind == "HEARTBEAT" and m.autopilot != M.MAV_AUTOPILOT_INVALID:
+            armed = bool(m.base_mode & ARMED_FLAG)
+        elif kind == "MISSION_ITEM_REACHED":
+            track.reached.append((now, int(m.seq)))
+        elif kind == "EXTENDED_SYS_STATE":
+            track.landed_states.append((now, int(m.landed_state)))
+        elif kind == "NAMED_VALUE_FLOAT" and m.name == "PPC_ACTIVE" and armed:
+            track.ppc_active.append(float(m.value))
     track.t = np.array(t_list, dtype=float)
     track.ned = np.array(ned, dtype=float).reshape(-1, 3)
     track.home = home
