@@ -148,6 +148,7 @@ class Sitl:
         self.codec = Codec(system_id, 1)
         self.fast = LockstepCodec(self.codec)  # the state and actuator messages; the rest through self.codec
         self.truth_codec = Codec(system_id, TRUTH_COMPONENT)
+        self.truth_fast = LockstepCodec(self.truth_codec)
         self.noise = (
             RateNoise(sitl_cfg.rate_noise_std_rad_s, sitl_cfg.noise_seed) if sitl_cfg.rate_noise_std_rad_s > 0 else None
         )
@@ -224,7 +225,6 @@ class Sitl:
         return out
 
     def truth_datagram(self) -> bytes:
-        mav = self.truth_codec.mav
         tr = self.air.truth(self.t, self.u)
         data = pack_floats(TRUTH, tr)
         vel_cm = [int(max(-32767, min(32767, round(100 * v)))) for v in tr["velocity"]]
@@ -233,20 +233,11 @@ class Sitl:
             geo = (int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)))
         else:  # the rig has no place on the Earth: lat/lon 0, altitude relative (mm)
             geo = (0, 0, int(round(-1000 * tr["position"][2])))
-        return self.truth_codec.encode(
-            mav.hil_state_quaternion_encode(
-                self.t_us(),
-                [float(v) for v in tr["q"]],
-                *tr["body_rates"],
-                *geo,
-                *vel_cm,
-                0,
-                0,
-                0,
-                0,
-                0,
-            )
-        ) + self.truth_codec.encode(mav.debug_float_array_encode(self.t_us(), b"TRUTH", 1, data))
+        t_us = self.t_us()
+        fast = self.truth_fast
+        return fast.encode_hil_state_quaternion(
+            t_us, [float(v) for v in tr["q"]], *tr["body_rates"], *geo, *vel_cm, 0, 0, 0, 0, 0
+        ) + fast.encode_debug_float_array(t_us, b"TRUTH", 1, data)
 
     def send_state(self) -> None:
         self.link.send(self.state_datagram())

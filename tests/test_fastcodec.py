@@ -289,3 +289,111 @@ def test_as_carried_is_what_the_peer_decodes(message):
     [expected] = as_frames(Codec(1, 1).parse_datagram(data))
     got = fastcodec.as_carried(getattr(mavlink, f"MAVLINK_MSG_ID_{kind.upper()}"), *args)
     assert bits(got) == expected[3]  # (msgid, system, component, fields)
+
+
+# ---------------------------------------------------------------- the carried kinds (the SITL's ground truth)
+QUATERNION = st.lists(ANY_FLOAT, min_size=4, max_size=4)
+DATA = st.lists(ANY_FLOAT, min_size=58, max_size=58)
+CARRIED_MESSAGES = {
+    "hil_state_quaternion": (
+        st.tuples(U64, QUATERNION, *[ANY_FLOAT] * 3, I32, I32, I32, I16, I16, I16, U16, U16, I16, I16, I16),
+        mavlink.MAVLink.hil_state_quaternion_encode,
+    ),
+    "debug_float_array": (
+        st.tuples(U64, st.binary(max_size=10), U16, DATA),
+        mavlink.MAVLink.debug_float_array_encode,
+    ),
+}
+
+
+def carried_strategy():
+    return st.sampled_from(sorted(CARRIED_MESSAGES)).flatmap(lambda k: st.tuples(st.just(k), CARRIED_MESSAGES[k][0]))
+
+
+def encode_carried_both(ref, fast, kind, args):
+    out = []
+    encoder = CARRIED_MESSAGES[kind][1]
+    for f in (lambda: ref.encode(encoder(ref.mav, *args)), lambda: getattr(fast, f"encode_{kind}")(*args)):
+        try:
+            out.append(f())
+        except Exception as exc:  # noqa: BLE001 - the point is that both fail alike
+            out.append(type(exc))
+    return out
+
+
+def test_carried_specs_come_from_the_dialect():
+    for cls in (mavlink.MAVLink_hil_state_quaternion_message, mavlink.MAVLink_debug_float_array_message):
+        spec = fastcodec.CARRIED[cls.id]
+        assert spec.crc_extra == bytes([cls.crc_extra]) and spec.struct.format == cls.unpacker.format
+        assert not spec.decoded and cls.id not in fastcodec.SPECS
+
+
+@SETTINGS
+@given(st.lists(carried_strategy(), min_size=1, max_size=4), U8, U8, U8)
+def test_carried_kinds_encode_byte_identical_to_pymavlink(messages, sysid, compid, seq):
+    ref, fast = pair(sysid, compid, seq)
+    for kind, args in messages:
+        expected, got = encode_carried_both(ref, fast, kind, args)
+        assert got == expected, (kind, args)
+        assert fast.codec.mav.seq == ref.mav.seq
+
+
+def carried_verdict(data):
+    """parse_datagram with CARRIED: a datagram pymavlink takes whole, with nothing rejected, comes back
+    as its frames (fields None); any other gets exactly the verdict it gets without CARRIED."""
+    ref = Codec(1, 1)
+    expected = ref.parse_datagram(data)
+    fast = LockstepCodec(Codec(1, 1))
+    frames, others = fast.parse_datagram(data, fastcodec.CARRIED)
+    assert fast.rejected == ref.rejected
+    if frames and frames[0].fields is None:
+        assert not ref.rejected and not others
+        assert [(f.msgid, f.src_system, f.src_component) for f in frames] == [
+            (m.get_msgId(), m.get_srcSystem(), m.get_srcComponent()) for m in expected
+        ]
+        assert all(f.msgid in fastcodec.CARRIED and f.fields is None for f in frames)
+    else:
+        plain = LockstepCodec(Codec(1, 1))
+        assert [bits(f) for f in frames] == [bits(f) for f in plain.parse_datagram(data)[0]]
+        assert [m.get_type() for m in others] == [m.get_type() for m in plain.parse_datagram(data)[1]]
+    return frames, others
+
+
+@SETTINGS
+@given(st.lists(carried_strategy(), min_size=1, max_size=3), st.data())
+def test_carried_datagrams_whole_or_damaged_get_pymavlinks_verdict(messages, data):
+    ref, fast = pair(compid=200)
+    datagram = bytearray()
+    for kind, args in messages:
+        _, got = encode_carried_both(ref, fast, kind, args)
+        if isinstance(got, bytes):
+            datagram += got
+    if not datagram:
+        return
+    frames, _ = carried_verdict(bytes(datagram))
+    assert frames and all(f.fields is None and f.src_component == 200 for f in frames)
+    for _ in range(data.draw(st.integers(1, 3))):
+        op = data.draw(st.sampled_from(["flip", "cut", "insert", "drop"]))
+        i = data.draw(st.integers(0, len(datagram) - 1)) if datagram else 0
+        if op == "flip" and datagram:
+            datagram[i] ^= data.draw(st.integers(1, 255))
+        elif op == "cut":
+            del datagram[i:]
+        elif op == "insert":
+            datagram[i:i] = data.draw(st.binary(min_size=1, max_size=4))
+        elif op == "drop" and datagram:
+            del datagram[i]
+    carried_verdict(bytes(datagram))
+
+
+def test_a_datagram_mixing_carried_and_lockstep_frames_is_decoded_in_full():
+    _, fast = pair()
+    truth = fast.encode_debug_float_array(1, b"TRUTH", 1, [0.5] * 58)
+    state = fast.encode_system_time(1000, 1)
+    for data in (truth + state, state + truth):
+        frames, others = carried_verdict(data)
+        assert [f.msgid for f in frames] == [fastcodec.SYSTEM_TIME] and [m.get_type() for m in others] == [
+            "DEBUG_FLOAT_ARRAY"
+        ]
+    frames, others = LockstepCodec(Codec(1, 1)).parse_datagram(truth)  # without CARRIED: pymavlink's message
+    assert frames == [] and [m.get_type() for m in others] == ["DEBUG_FLOAT_ARRAY"]

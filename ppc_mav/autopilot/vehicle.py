@@ -41,7 +41,7 @@ from sitl.frames import (
 from ..config.loader import ConfigError
 from ..config.registry import PluginError
 from ..mavlink.codec import Codec
-from ..mavlink.fastcodec import ATTITUDE, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
+from ..mavlink.fastcodec import ATTITUDE, CARRIED, LOCAL_POSITION_NED, SYSTEM_TIME, LockstepCodec
 from ..mavlink.signing import StreamStore, Verifier, load_key
 from ..mavlink.wire import HIL_GPS, HIL_SENSOR, TRUTH_COMPONENT, sim_time_s
 from . import ctrlparams, estimator, handlers, modes, position_loop, position_telemetry, telemetry
@@ -111,6 +111,8 @@ class Vehicle:
         # signed ground link is unsigned (it keeps the SITL's component id)
         self.truth_codec = Codec(cfg.system_id, TRUTH_COMPONENT, sign_key=key) if key else None
         self.sim_link = LockstepCodec(self.sim_codec)  # its state and actuator messages without pymavlink objects
+        # the truth datagrams go on as they came, unless they are signed again: then they are decoded
+        self._carried = CARRIED if self.truth_codec is None else None
         self.mav = self.codec.mav
         self.model = scenario.make_model()
         if self.model.order != 2 or self.model.width != 3:
@@ -680,9 +682,9 @@ class Vehicle:
         microseconds, in time_unix_usec) in one datagram; ground truth in
         datagrams of its own, forwarded unchanged to the ground-station link.
         Answers with HIL_ACTUATOR_CONTROLS stamped with the state's time."""
-        frames, others = self.sim_link.parse_datagram(data)
+        frames, others = self.sim_link.parse_datagram(data, self._carried)
         if (
-            (frames or others)
+            (frames[0].src_component == TRUTH_COMPONENT if frames else others)  # a state's first frame is not
             and all(f.src_component == TRUTH_COMPONENT for f in frames)
             and all(m.get_srcComponent() == TRUTH_COMPONENT for m in others)
         ):

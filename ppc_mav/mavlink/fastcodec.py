@@ -31,6 +31,12 @@ the two on random fields and on damaged frames):
 
 Decoded lockstep messages are :class:`Frame` tuples, not pymavlink objects:
 building those costs more than the decoding.
+
+The SITL's ground truth (:data:`CARRIED`: HIL_STATE_QUATERNION and
+DEBUG_FLOAT_ARRAY, at the truth rate, in datagrams of their own) is framed
+here too, and checked by the same rules when it arrives, but not decoded: the
+autopilot passes those datagrams on whole, and needs to know only that
+pymavlink would take every frame in them and from whom they come.
 """
 
 from __future__ import annotations
@@ -80,9 +86,11 @@ class Frame(NamedTuple):
 class _Spec:
     """Layout of one message, read from its pymavlink class."""
 
-    def __init__(self, cls):
-        if any(t.startswith("char") for t in cls.fieldtypes):  # pymavlink strips their NULs: not done here
-            raise ValueError(f"{cls.msgname}: messages with char fields are not handled here")
+    def __init__(self, cls, decoded: bool = True):
+        if decoded and any(t.startswith("char") for t in cls.fieldtypes):  # pymavlink strips their NULs: not here
+            raise ValueError(f"{cls.msgname}: messages with char fields are not decoded here")
+        #: False: frames of this kind are checked and framed here, never unpacked (``Frame.fields`` None)
+        self.decoded = decoded
         self.msgid = cls.id
         self.name = cls.msgname
         self.crc_extra = bytes([cls.crc_extra])
@@ -98,9 +106,10 @@ class _Spec:
             start = sum(cls.lengths[:order])
             self.slices.append((start, cls.lengths[order]))
         self.identity = all(n == 1 for n in cls.lengths) and list(cls.orders) == list(range(len(cls.orders)))
-        if len(self.slices) < 2:  # itemgetter of one item returns it bare, not in a tuple
-            raise ValueError(f"{cls.msgname}: a message of one field needs its own decoding here")
-        self._getter = itemgetter(*[a if n == 1 else slice(a, a + n) for a, n in self.slices])
+        if decoded:
+            if len(self.slices) < 2:  # itemgetter of one item returns it bare, not in a tuple
+                raise ValueError(f"{cls.msgname}: a message of one field needs its own decoding here")
+            self._getter = itemgetter(*[a if n == 1 else slice(a, a + n) for a, n in self.slices])
         # encoding: wire field j is argument fieldnames.index(ordered_fieldnames[j])
         self.wire = [(cls.fieldnames.index(name), cls.lengths[j] > 1) for j, name in enumerate(cls.ordered_fieldnames)]
         self.encoder = getattr(mavlink.MAVLink, f"{cls.msgname.lower()}_encode")
@@ -136,9 +145,20 @@ SPECS = {
         ),
     )
 }
+#: The SITL's ground truth (HIL_STATE_QUATERNION and DEBUG_FLOAT_ARRAY 'TRUTH', in datagrams of
+#: their own), which the autopilot passes on whole: checked and framed here, never decoded.
+CARRIED = {
+    s.msgid: s
+    for s in (
+        _Spec(cls, decoded=False)
+        for cls in (mavlink.MAVLink_hil_state_quaternion_message, mavlink.MAVLink_debug_float_array_message)
+    )
+}
 _SPEC_ATT, _SPEC_TIME = SPECS[ATTITUDE], SPECS[SYSTEM_TIME]
 _SPEC_POS, _SPEC_HIL = SPECS[LOCAL_POSITION_NED], SPECS[HIL_ACTUATOR_CONTROLS]
 _SPEC_GPS, _SPEC_SENSOR = SPECS[HIL_GPS], SPECS[HIL_SENSOR]
+_SPEC_HSQ = CARRIED[mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION]
+_SPEC_DFA = CARRIED[mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY]
 
 
 class LockstepCodec:
@@ -227,10 +247,40 @@ class LockstepCodec:
         args += (abs_pressure, diff_pressure, pressure_alt, temperature, fields_updated, id)
         return self._encode(_SPEC_SENSOR, args)
 
+    def encode_hil_state_quaternion(
+        self,
+        time_usec,
+        attitude_quaternion,
+        rollspeed,
+        pitchspeed,
+        yawspeed,
+        lat,
+        lon,
+        alt,
+        vx,
+        vy,
+        vz,
+        ind_airspeed,
+        true_airspeed,
+        xacc,
+        yacc,
+        zacc,
+    ) -> bytes:
+        """HIL_STATE_QUATERNION (115): the SITL's true state (a :data:`CARRIED` kind)."""
+        args = (time_usec, attitude_quaternion, rollspeed, pitchspeed, yawspeed, lat, lon, alt, vx, vy, vz)
+        args += (ind_airspeed, true_airspeed, xacc, yacc, zacc)
+        return self._encode(_SPEC_HSQ, args)
+
+    def encode_debug_float_array(self, time_usec, name: bytes, array_id, data) -> bytes:
+        """DEBUG_FLOAT_ARRAY (350): ``name`` as bytes, 58 floats (a :data:`CARRIED` kind)."""
+        return self._encode(_SPEC_DFA, (time_usec, name, array_id, data))
+
     # ------------------------------------------------------------------ decode
-    def decode_fast(self, data) -> list[Frame] | None:
-        """The datagram's frames if it is nothing but good lockstep frames
-        (see the module docstring), else None. Counts nothing."""
+    def decode_fast(self, data, table: dict = SPECS) -> list[Frame] | None:
+        """The datagram's frames if it is nothing but good frames of the kinds
+        in ``table`` (the lockstep ones by default; see the module
+        docstring), else None; a kind that is not ``decoded`` comes with
+        ``fields`` None. Counts nothing."""
         if not self._decode_fast or self.codec.verifier is not None:
             return None
         frames = []
@@ -242,33 +292,42 @@ class LockstepCodec:
             stop = i + HEADER_LEN + plen + CRC_LEN
             if stop > end:
                 return None
-            spec = SPECS.get(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
+            spec = table.get(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
             if spec is None:
                 return None
             crc_at = stop - CRC_LEN
             if _mcrf4xx(data[i + 1 : crc_at] + spec.crc_extra) != data[crc_at] | data[crc_at + 1] << 8:
                 return None
-            start = i + HEADER_LEN
-            if plen >= spec.size:
-                values = spec.struct.unpack_from(data, start)
+            if spec.decoded:
+                start = i + HEADER_LEN
+                if plen >= spec.size:
+                    values = spec.struct.unpack_from(data, start)
+                else:
+                    values = spec.struct.unpack(data[start:crc_at] + spec.zeros[plen:])
+                frames.append(Frame(spec.msgid, data[i + 5], data[i + 6], spec.fields(values)))
             else:
-                values = spec.struct.unpack(data[start:crc_at] + spec.zeros[plen:])
-            frames.append(Frame(spec.msgid, data[i + 5], data[i + 6], spec.fields(values)))
+                frames.append(Frame(spec.msgid, data[i + 5], data[i + 6], None))
             i = stop
         return frames
 
-    def parse_datagram(self, data) -> tuple[list[Frame], list]:
+    def parse_datagram(self, data, carried: dict | None = None) -> tuple[list[Frame], list]:
         """(lockstep frames, other pymavlink messages) of one datagram.
 
         The fast path gives frames only; a datagram it does not take goes
         through ``codec.parse_datagram``, whose lockstep messages are
         converted to frames (so callers see one form) and whose other
-        messages come back as they are.
+        messages come back as they are. With ``carried`` (:data:`CARRIED`),
+        a datagram of nothing but good frames of those kinds comes back as
+        their frames, ``fields`` None: what pymavlink would accept of it, not decoded.
         """
         frames = self.decode_fast(data)
         if frames is not None and frames:
             self.fast_frames += len(frames)
             return frames, []
+        if carried is not None:
+            frames = self.decode_fast(data, carried)
+            if frames:
+                return frames, []
         self.fallback_datagrams += 1
         frames, others = [], []
         for m in self.codec.parse_datagram(data):
