@@ -23,6 +23,8 @@ that step on. The command sent is never NaN.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
@@ -40,6 +42,20 @@ FALLBACK_BASELINE = BaselineParams(
     integrator_limit=(5.0, 5.0, 5.0),
     rate_limit_rad_s=(3.84, 3.84, 3.49),
 )
+
+
+def _all_finite(a) -> bool:
+    """``np.all(np.isfinite(a))``; a float vector (every step's command) without numpy's per-call cost."""
+    if type(a) is np.ndarray and a.ndim == 1 and a.dtype.char == "d":
+        return all(map(math.isfinite, a.tolist()))
+    return bool(np.all(np.isfinite(a)))
+
+
+def _inside_bounds(z1) -> bool:
+    """``np.all(np.abs(z1) < 1.0)``: the normalised errors inside (-1, 1), False for NaN."""
+    if type(z1) is np.ndarray and z1.ndim == 1 and z1.dtype.char == "d":
+        return all(abs(v) < 1.0 for v in z1.tolist())
+    return bool(np.all(np.abs(z1) < 1.0))
 
 
 class AttitudeControl:
@@ -114,15 +130,19 @@ class AttitudeControl:
     def step(self, t: float, x: np.ndarray, ref: np.ndarray, rate_hz: float) -> MavlinkLog | None:
         """One step of the engaged law at ``t``; the next is due ``1 / rate_hz`` later."""
         fault = log = None
+        ctrl = self.ctrl
         try:
-            with np.errstate(all="ignore"):
-                u, state, diag = self.ctrl.step(self.ctrl_state, t, x, ref)
+            if getattr(ctrl, "numpy_free", False):  # no numpy warnings to silence
+                u, state, diag = ctrl.step(self.ctrl_state, t, x, ref)
+            else:
+                with np.errstate(all="ignore"):
+                    u, state, diag = ctrl.step(self.ctrl_state, t, x, ref)
         except Exception as exc:  # noqa: BLE001  (a user's law that raises in flight: the baseline takes over)
             fault = f"{type(exc).__name__} in step"
         else:
-            if not np.all(np.isfinite(u)):
+            if not _all_finite(u):
                 fault = "non-finite command"
-            elif self.active == "ppc" and not np.all(np.abs(diag.z[0]) < 1.0):
+            elif self.active == "ppc" and not _inside_bounds(diag.z[0]):
                 fault = "error left the prescribed bounds"
         if fault:
             log = self._fallback(fault, t, x, ref)

@@ -218,6 +218,11 @@ class CompiledPPC:
     :meth:`step_into` steps a state in place, for callers that keep no old
     states."""
 
+    #: ``step`` raises no numpy floating-point warnings: the compiled step is
+    #: not numpy's, numpy only copies around it, and a non-finite step's
+    #: arithmetic is done with them silenced (callers need not silence them)
+    numpy_free = True
+
     def __init__(self, params, model):
         require()
         if tuple(params.observer.observed) != (False, True) or params.order != 2 or params.width != 3:
@@ -275,15 +280,16 @@ class CompiledPPC:
     def step(self, state: CompiledPPCState, t, x, ref):
         """``(u, new_state, diagnostics)``; ``state`` is not changed. A
         non-finite step returns NaN for ``u`` and the old state."""
-        st = state.copy()
+        buf = state.buf.copy()
         xs = np.ascontiguousarray(x, dtype=float).reshape(6)
         ref = np.ascontiguousarray(ref, dtype=float)
-        if ppc_step(self.P, self.sc, self.grid, st.buf, float(t), xs, ref, self._scratch, self.out):
+        if ppc_step(self.P, self.sc, self.grid, buf, float(t), xs, ref, self._scratch, self.out):
             rows = self.out.copy()
-            return rows[OUT.u], st, self._diagnostics(rows)
+            return rows[OUT.u], CompiledPPCState(buf, self.k), self._diagnostics(rows)
         rows = self.out.copy()
         rows[OUT.z1 : OUT.u + 1] = np.nan
-        rows[OUT.e], rows[OUT.gamma] = xs[:3] - ref[0], st.gam
+        with np.errstate(all="ignore"):  # a non-finite step: numpy's arithmetic on what it left
+            rows[OUT.e], rows[OUT.gamma] = xs[:3] - ref[0], CompiledPPCState(buf, self.k).gam
         return rows[OUT.u], state, self._diagnostics(rows)
 
     def _diagnostics(self, r: np.ndarray):
