@@ -5,7 +5,8 @@ small interface the SITL process steps and reads.
   the rig, 4 normalised motor commands for the quadrotor).
 * ``advance(t, u, dt, substeps, armed)``: one physics step with ``u`` held.
 * ``attitude()``: Euler angles (rad) and FRD body rates (rad/s), what
-  ATTITUDE carries; ``position()``: NED position and velocity, or None.
+  ATTITUDE carries (``attitude_values()``: the same six numbers as floats);
+  ``position()``: NED position and velocity, or None.
 * ``truth(t, u)``: the true state and the true lumped disturbance Delta2 of the
   controller's nominal attitude model, for analysis.
 """
@@ -19,7 +20,7 @@ import numpy as np
 from .checks import integer
 from .dynamics import paper_attitude
 from .dynamics import quadrotor as quad
-from .frames import body_rates_to_euler_rates, euler_rates_to_body_rates, euler_to_quat
+from .frames import body_rates_of, body_rates_to_euler_rates, euler_rates_to_body_rates, euler_to_quat
 from .integrators import zoh_step
 
 
@@ -64,6 +65,10 @@ class Rig:
     def attitude(self):
         x = self.x.tolist()
         return self.x[:3], euler_rates_to_body_rates(x[:3], x[3:])
+
+    def attitude_values(self) -> tuple:
+        x = self.x.tolist()
+        return (x[0], x[1], x[2], *body_rates_of(x[:3], x[3:]))
 
     def position(self):
         return None
@@ -124,6 +129,10 @@ class Quadrotor:
 
     def attitude(self):
         return np.array(quad.QuadrotorPlant.euler(self.x)), np.array(quad.QuadrotorPlant.body_rates(self.x))
+
+    def attitude_values(self) -> tuple:
+        euler, rates = self.attitude()
+        return (*euler.tolist(), *rates.tolist())
 
     def position(self):
         return np.array(quad.QuadrotorPlant.position_ned(self.x)), np.array(quad.QuadrotorPlant.velocity_ned(self.x))

@@ -34,6 +34,7 @@ __all__ = [
     "euler_to_quat",
     "body_rates_to_euler_rates",
     "euler_rates_to_body_rates",
+    "body_rates_of",
     "wrap_pi",
     "unwrap_angle",
     "course_over_ground",
@@ -54,6 +55,8 @@ def _four(name: str, q) -> tuple[float, float, float, float]:
 
 
 def _three(name: str, v) -> tuple[float, float, float]:
+    if type(v) is tuple and len(v) == 3:  # the hot path's form: nothing to convert
+        return v
     items = v.tolist() if isinstance(v, np.ndarray) else list(v)
     if len(items) != 3:
         raise ValueError(f"{name} must have 3 entries, got {v!r}")
@@ -158,7 +161,7 @@ def wrap_pi(a):
     Scalars use ``math.remainder``, which is exact (no rounding beyond that of
     the float 2 pi), so wrap_pi(a) == a for every a already in (-pi, pi].
     """
-    if np.ndim(a) == 0:
+    if isinstance(a, float) or np.ndim(a) == 0:  # a float (numpy's too) without asking numpy
         r = math.remainder(float(a), _TWO_PI)
         # remainder returns [-pi, pi] with ties to even; -pi belongs to +pi here.
         return r + _TWO_PI if r <= -math.pi else r
@@ -304,14 +307,17 @@ def euler_rates_to_body_rates(euler, euler_rates) -> np.ndarray:
     This direction is defined everywhere (no division), so it does not raise;
     at theta = +-pi/2 the matrix is rank 2 and cannot be inverted back.
     """
+    return np.array(body_rates_of(euler, euler_rates))
+
+
+def body_rates_of(euler, euler_rates) -> tuple[float, float, float]:
+    """:func:`euler_rates_to_body_rates` as a tuple of floats (the SITL's state, every step)."""
     phi, theta, _ = _three("euler", euler)
     dphi, dtheta, dpsi = _three("euler_rates", euler_rates)
     sphi, cphi = math.sin(phi), math.cos(phi)
     st, ct = math.sin(theta), math.cos(theta)
-    return np.array(
-        (
-            dphi - st * dpsi,
-            cphi * dtheta + sphi * ct * dpsi,
-            -sphi * dtheta + cphi * ct * dpsi,
-        )
+    return (
+        dphi - st * dpsi,
+        cphi * dtheta + sphi * ct * dpsi,
+        -sphi * dtheta + cphi * ct * dpsi,
     )

@@ -175,11 +175,10 @@ class Sitl:
 
     # ------------------------------------------------------------------
     def state_datagram(self) -> bytes:
-        euler, rates = self.air.attitude()
         if self.noise is None and self.delay is None:
-            measured = euler.tolist() + rates.tolist()
+            measured = self.air.attitude_values()
         else:
-            measured = np.concatenate([euler, rates])
+            measured = np.concatenate(self.air.attitude())
             if self.noise is not None:
                 measured[3:] += self.noise.sample(self.k)
             if self.delay is not None:
@@ -255,7 +254,7 @@ class Sitl:
             time_usec, controls, mode, _ = f.fields
             if stamp is not None and time_usec != stamp:
                 continue
-            if all(math.isfinite(c) for c in controls[:n]):
+            if all(map(math.isfinite, controls[:n])):
                 found = np.array(controls[:n], dtype=float)
                 self.armed = bool(mode & SAFETY_ARMED)
         return found

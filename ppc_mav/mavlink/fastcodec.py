@@ -65,6 +65,8 @@ MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
 HEADER_LEN = mavlink.HEADER_LEN_V2  # 10 bytes, magic included
 CRC_LEN = 2
 _HEADER = struct.Struct("<BBBBBBHB")  # the v2 header after the magic byte, as pymavlink packs it
+#: the whole v2 header as read: magic, length, incompat, compat, seq, system, component, message id (16 + 8 bits)
+_HEADER_IN = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 
 
@@ -83,6 +85,10 @@ class Frame(NamedTuple):
     fields: tuple
 
 
+#: a Frame from its four values, without the NamedTuple constructor's Python-level call (decoding, per frame)
+_new_frame = tuple.__new__
+
+
 class _Spec:
     """Layout of one message, read from its pymavlink class."""
 
@@ -92,6 +98,7 @@ class _Spec:
         #: False: frames of this kind are checked and framed here, never unpacked (``Frame.fields`` None)
         self.decoded = decoded
         self.msgid = cls.id
+        self.id_low, self.id_high = cls.id & 0xFFFF, cls.id >> 16  # the header's two id fields
         self.name = cls.msgname
         self.crc_extra = bytes([cls.crc_extra])
         self.struct = cls.unpacker
@@ -185,15 +192,12 @@ class LockstepCodec:
         mav = self.codec.mav
         if mav.signing.sign_outgoing or _mcrf4xx is None:
             return self.codec.encode(spec.encoder(mav, *args))
-        payload = spec.struct.pack(*spec.wire_values(args))
+        payload = spec.struct.pack(*(args if spec.identity else spec.wire_values(args)))
         if payload[-1] == 0:  # MAVLink 2 drops trailing zeros, keeping at least one byte
             payload = payload.rstrip(b"\x00") or payload[:1]
         seq = mav.seq
         body = (
-            _HEADER.pack(
-                len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, spec.msgid & 0xFFFF, spec.msgid >> 16
-            )
-            + payload
+            _HEADER.pack(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, spec.id_low, spec.id_high) + payload
         )
         mav.seq = (seq + 1) % 256
         return b"\xfd" + body + _CRC.pack(_mcrf4xx(body + spec.crc_extra))
@@ -285,18 +289,21 @@ class LockstepCodec:
             return None
         frames = []
         i, end = 0, len(data)
+        header, crc16, make = _HEADER_IN.unpack_from, _CRC.unpack_from, _new_frame
         while i < end:
-            if data[i] != MAGIC_V2 or i + HEADER_LEN > end or data[i + 2] != 0:
+            if i + HEADER_LEN > end:
                 return None
-            plen = data[i + 1]
+            magic, plen, incompat, _, _, system, component, id_low, id_high = header(data, i)
+            if magic != MAGIC_V2 or incompat != 0:
+                return None
             stop = i + HEADER_LEN + plen + CRC_LEN
             if stop > end:
                 return None
-            spec = table.get(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
+            spec = table.get(id_low | id_high << 16)
             if spec is None:
                 return None
             crc_at = stop - CRC_LEN
-            if _mcrf4xx(data[i + 1 : crc_at] + spec.crc_extra) != data[crc_at] | data[crc_at + 1] << 8:
+            if _mcrf4xx(data[i + 1 : crc_at] + spec.crc_extra) != crc16(data, crc_at)[0]:
                 return None
             if spec.decoded:
                 start = i + HEADER_LEN
@@ -304,9 +311,9 @@ class LockstepCodec:
                     values = spec.struct.unpack_from(data, start)
                 else:
                     values = spec.struct.unpack(data[start:crc_at] + spec.zeros[plen:])
-                frames.append(Frame(spec.msgid, data[i + 5], data[i + 6], spec.fields(values)))
+                frames.append(make(Frame, (spec.msgid, system, component, spec.fields(values))))
             else:
-                frames.append(Frame(spec.msgid, data[i + 5], data[i + 6], None))
+                frames.append(make(Frame, (spec.msgid, system, component, None)))
             i = stop
         return frames
 
