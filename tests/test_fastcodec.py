@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import struct
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -397,3 +398,60 @@ def test_a_datagram_mixing_carried_and_lockstep_frames_is_decoded_in_full():
         ]
     frames, others = LockstepCodec(Codec(1, 1)).parse_datagram(truth)  # without CARRIED: pymavlink's message
     assert frames == [] and [m.get_type() for m in others] == ["DEBUG_FLOAT_ARRAY"]
+
+
+# ---------------------------------------------------------------- any message object (the ground links' telemetry)
+_INT_RANGES = {
+    "int8_t": (-128, 127),
+    "uint8_t": (0, 255),
+    "int16_t": (-32768, 32767),
+    "uint16_t": (0, 65535),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
+
+
+def example_message(cls, rng, zeros=False):
+    """A message of class ``cls`` with values of its fields' types (all zero with ``zeros``)."""
+
+    def value(ftype):
+        if ftype in ("float", "double"):
+            return 0.0 if zeros else float(rng.choice([rng.normal(), math.nan, -0.0, 1e30]))
+        lo, hi = _INT_RANGES[ftype]
+        return 0 if zeros else int(rng.integers(lo, hi, endpoint=True, dtype=np.uint64 if lo == 0 else np.int64))
+
+    args = []
+    for ftype, n in zip(cls.fieldtypes, _array_lengths_by_name(cls)):
+        if ftype == "char":
+            args.append(b"" if zeros else bytes(rng.integers(32, 127, size=int(rng.integers(0, n + 1))).tolist()))
+        elif n:
+            args.append([value(ftype) for _ in range(n)])
+        else:
+            args.append(value(ftype))
+    return cls(*args)
+
+
+def _array_lengths_by_name(cls):
+    return [cls.array_lengths[cls.ordered_fieldnames.index(name)] for name in cls.fieldnames]
+
+
+@pytest.mark.parametrize("zeros", [False, True])
+def test_any_message_encodes_byte_identical_to_pymavlink(zeros):
+    rng = np.random.default_rng(3)
+    ref, fast = pair(sysid=9, compid=1, seq=250)
+    for cls in mavlink.mavlink_map.values():
+        for _ in range(1 if zeros else 3):
+            msg = example_message(cls, rng, zeros)
+            assert fast.encode_message(msg) == ref.encode(msg), cls.msgname
+            assert fast.codec.mav.seq == ref.mav.seq
+
+
+def test_a_signing_codec_encodes_messages_through_pymavlink():
+    key = bytes(range(32))
+    fast = LockstepCodec(Codec(1, 1, sign_key=key))
+    frame = fast.encode_message(mavlink.MAVLink_statustext_message(4, b"hello", 0, 0))
+    from ppc_mav.mavlink.signing import Verifier
+
+    assert frame[2] & 0x01 and Verifier(key, require=True).accept(frame)

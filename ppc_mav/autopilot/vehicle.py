@@ -114,6 +114,7 @@ class Vehicle:
         # the truth datagrams go on as they came, unless they are signed again: then they are decoded
         self._carried = CARRIED if self.truth_codec is None else None
         self.mav = self.codec.mav
+        self.ground_frames = LockstepCodec(self.codec)  # the ground links' frames, without pymavlink's packing
         self.model = scenario.make_model()
         if self.model.order != 2 or self.model.width != 3:
             raise ValueError("the autopilot flies attitude models: order 2, width 3")
@@ -327,10 +328,10 @@ class Vehicle:
 
     # ------------------------------------------------------------------ output
     def _send(self, link: str, msg) -> None:
-        self.outgoing.append((link, self.codec.encode(msg)))
+        self.outgoing.append((link, self.ground_frames.encode_message(msg)))
 
     def _broadcast(self, msg) -> None:
-        frame = self.codec.encode(msg)
+        frame = self.ground_frames.encode_message(msg)
         self.outgoing.append(("gcs", frame))
         self.outgoing.append(("api", frame))
 

@@ -42,7 +42,7 @@ pymavlink would take every frame in them and from whom they come.
 from __future__ import annotations
 
 import struct
-from operator import itemgetter
+from operator import attrgetter, itemgetter
 from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -120,6 +120,14 @@ class _Spec:
         # encoding: wire field j is argument fieldnames.index(ordered_fieldnames[j])
         self.wire = [(cls.fieldnames.index(name), cls.lengths[j] > 1) for j, name in enumerate(cls.ordered_fieldnames)]
         self.encoder = getattr(mavlink.MAVLink, f"{cls.msgname.lower()}_encode")
+        # a message object's fields as its own pack() reads them: char fields from the raw
+        # bytes it was given, an array's first n items
+        names = [f"_{n}_raw" if t.startswith("char") else n for n, t in zip(cls.fieldnames, cls.fieldtypes)]
+        self._attributes = attrgetter(*names) if len(names) > 1 else (lambda msg, name=names[0]: (getattr(msg, name),))
+        self._takes = [
+            (index, itemgetter(*range(cls.lengths[j])) if is_array else None)
+            for j, (index, is_array) in enumerate(self.wire)
+        ]
 
     def fields(self, values: tuple) -> tuple:
         """The unpacked wire values in ``fieldnames`` order, arrays as tuples."""
@@ -136,6 +144,25 @@ class _Spec:
             else:
                 out.append(args[index])
         return tuple(out)
+
+    def message_wire_values(self, msg) -> list:
+        """A pymavlink message object's fields in wire order, arrays spread out, for ``struct``."""
+        args = self._attributes(msg)
+        out = []
+        for index, take in self._takes:
+            if take is None:
+                out.append(args[index])
+            else:
+                out.extend(take(args[index]))
+        return out
+
+
+_BY_CLASS: dict = {}  # the layouts of the message classes encoded so far (encode_message)
+
+
+def _spec_of(cls) -> _Spec:
+    spec = _BY_CLASS[cls] = _Spec(cls, decoded=False)
+    return spec
 
 
 SPECS = {
@@ -192,7 +219,19 @@ class LockstepCodec:
         mav = self.codec.mav
         if mav.signing.sign_outgoing or _mcrf4xx is None:
             return self.codec.encode(spec.encoder(mav, *args))
-        payload = spec.struct.pack(*(args if spec.identity else spec.wire_values(args)))
+        return self._frame(mav, spec, spec.struct.pack(*(args if spec.identity else spec.wire_values(args))))
+
+    def encode_message(self, msg) -> bytes:
+        """Any pymavlink message object, as ``codec.encode(msg)`` frames it (byte for byte), without
+        pymavlink's packing machinery when the codec does not sign."""
+        mav = self.codec.mav
+        if mav.signing.sign_outgoing or _mcrf4xx is None:
+            return self.codec.encode(msg)
+        spec = _BY_CLASS.get(type(msg)) or _spec_of(type(msg))
+        return self._frame(mav, spec, spec.struct.pack(*spec.message_wire_values(msg)))
+
+    def _frame(self, mav, spec: _Spec, payload: bytes) -> bytes:
+        """The MAVLink 2 frame of ``payload`` (a message of kind ``spec``), next sequence number."""
         if payload[-1] == 0:  # MAVLink 2 drops trailing zeros, keeping at least one byte
             payload = payload.rstrip(b"\x00") or payload[:1]
         seq = mav.seq
