@@ -44,6 +44,9 @@ FALLBACK_BASELINE = BaselineParams(
 )
 
 
+_ONE = 1.0
+
+
 def _all_finite(a) -> bool:
     """``np.all(np.isfinite(a))``; a float vector (every step's command) without numpy's per-call cost."""
     if type(a) is np.ndarray and a.ndim == 1 and a.dtype.char == "d":
@@ -54,7 +57,7 @@ def _all_finite(a) -> bool:
 def _inside_bounds(z1) -> bool:
     """``np.all(np.abs(z1) < 1.0)``: the normalised errors inside (-1, 1), False for NaN."""
     if type(z1) is np.ndarray and z1.ndim == 1 and z1.dtype.char == "d":
-        return all(abs(v) < 1.0 for v in z1.tolist())
+        return all(map(_ONE.__gt__, map(abs, z1.tolist())))  # 1 > |z|: abs(z) < 1.0, False for NaN
     return bool(np.all(np.abs(z1) < 1.0))
 
 

@@ -157,12 +157,12 @@ class MissionReference:
         if self._rows is None:
             return self.reference.derivatives(t, 2)
         y, y1, y2 = [], [], []
-        sin, cos = math.sin, math.cos
+        sin, cos, term = math.sin, math.cos, harmonic
         for c, harmonics in self._rows:
             s0 = s1 = s2 = 0.0
             for a, w, p in harmonics:
                 arg = w * t + p
-                d0, d1, d2 = harmonic(a, w, sin(arg), cos(arg))
+                d0, d1, d2 = term(a, w, sin(arg), cos(arg))
                 s0 += d0
                 s1 += d1
                 s2 += d2

@@ -19,6 +19,7 @@ the facade encodes; the position ones are in :mod:`.position_telemetry`.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -126,6 +127,7 @@ def statustext_chunks(text: str) -> list[bytes]:
 
 
 # ---------------------------------------------------------------------- builders
+@functools.lru_cache(maxsize=64)  # in every step's actuator message; a handful of (armed, mode) pairs exist
 def base_mode(armed: bool, custom_mode: int) -> int:
     """HEARTBEAT.base_mode as PX4 sets it: custom mode and stabilize always,
     armed, guided in OFFBOARD, auto in the AUTO modes."""

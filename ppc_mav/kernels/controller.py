@@ -292,10 +292,15 @@ class CompiledPPC:
             rows[OUT.e], rows[OUT.gamma] = xs[:3] - ref[0], CompiledPPCState(buf, self.k).gam
         return rows[OUT.u], state, self._diagnostics(rows)
 
+    #: the output block's rows of Diagnostics' vector fields (e, lower, upper, v, u, gamma)
+    _ROWS = (OUT.e, OUT.lower, OUT.upper, OUT.v, OUT.u, OUT.gamma)
+
     def _diagnostics(self, r: np.ndarray):
         """The :class:`~ppc_mav.control.ppc.Diagnostics` of an output block: views of ``r``."""
-        return self._Diagnostics(
-            r[OUT.e], r[OUT.lower], r[OUT.upper], r[_Z], r[_DELTA_HAT], r[_W_NORM], r[OUT.v], r[OUT.u], r[OUT.gamma]
+        e, lower, upper, v, u, gamma = self._ROWS
+        # the tuple itself, without the NamedTuple constructor's Python-level call (every step)
+        return tuple.__new__(
+            self._Diagnostics, (r[e], r[lower], r[upper], r[_Z], r[_DELTA_HAT], r[_W_NORM], r[v], r[u], r[gamma])
         )
 
     def step_into(self, state: CompiledPPCState, t: float, x: np.ndarray, ref: np.ndarray) -> bool:
