@@ -330,3 +330,33 @@ def test_without_numba_the_vehicle_flies_the_numpy_law(monkeypatch):
     assert isinstance(v.ctrl, PPCController) and v.active == "ppc"
     assert v.counters["controller_fault"] == 0 and np.all(np.isfinite(v.outputs))
     assert v.sim_link.fast_frames > 0
+
+
+def per_link(s, steps, answer_at_once):
+    """Each link's frames, in order, flying the SITL in memory; the lockstep answer
+    handed over at once (as the autopilot process takes it) or through the outgoing frames."""
+    v = Vehicle(s, s.autopilot)
+    sim = Sitl(s, s.sitl, 0, 0, s.autopilot.system_id)
+    frames = {}
+    try:
+        for k in range(steps):
+            handed = []
+            v.on_sim_datagram(sim.state_datagram(), 0.0, handed.append if answer_at_once else None)
+            if k % sim.truth_every == 0:
+                v.on_sim_datagram(sim.truth_datagram(), 0.0, handed.append if answer_at_once else None)
+            out = v.take_outgoing() + [("sim", d) for d in handed]
+            for link, d in out:
+                frames.setdefault(link, []).append(d)
+            sim.advance(sim.actuator_in(frames["sim"][-1], sim.t_us()))
+    finally:
+        sim.close()
+    return frames, v.counters
+
+
+@pytest.mark.parametrize("name", ["paper_case1_inverse_law.toml", "quad_x_ppc.toml"])
+def test_the_answer_handed_over_at_once_changes_no_links_frames(name):
+    s = scenario(name)
+    at_once, counted = per_link(s, 1500, True)
+    queued, counted_queued = per_link(s, 1500, False)
+    assert at_once == queued and counted == counted_queued
+    assert len(at_once["sim"]) == 1500 and at_once["gcs"]  # every step answered; the telemetry and truth went too

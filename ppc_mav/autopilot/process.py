@@ -88,12 +88,19 @@ class Autopilot:
         """Send what the vehicle produced, frames packed into datagrams of at
         most MTU bytes per link, as PX4 does: a ground tool that reads slowly
         then loses nothing to a full socket buffer, which counts datagrams
-        more than bytes."""
+        more than bytes. The SITL link's go first: the SITL waits for its
+        answer, the ground links' telemetry of the step can follow it."""
         out = self.vehicle.take_outgoing()
-        if len(out) == 1:  # a lockstep step's answer alone: one frame, one datagram
+        if not out:  # a lockstep step with no telemetry: its answer went at once
+            return
+        if len(out) == 1:  # one frame, one datagram
             link, data = out[0]
             self.links[link].send(data)
             return
+        self._send_packed([item for item in out if item[0] == "sim"])
+        self._send_packed([item for item in out if item[0] != "sim"])
+
+    def _send_packed(self, out: list[tuple[str, bytes]]) -> None:
         pending: dict[str, bytearray] = {}
         for link, data in out:
             buf = pending.setdefault(link, bytearray())
@@ -141,7 +148,7 @@ class Autopilot:
             now = time.monotonic()
             if sim.sock in ready:
                 for data, _ in sim.receive():
-                    self.vehicle.on_sim_datagram(data, now)
+                    self.vehicle.on_sim_datagram(data, now, sim.send)
                     self.flush()
                 self._check_end()
                 fast = now - last_sim < FAST_STREAM_S
@@ -160,7 +167,7 @@ class Autopilot:
         data = sim.spin_receive(spin_s, self.spin_yield)
         if data is None:
             return False
-        self.vehicle.on_sim_datagram(data, time.monotonic())
+        self.vehicle.on_sim_datagram(data, time.monotonic(), sim.send)  # the answer goes at once
         self.flush()
         self._check_end()
         return True

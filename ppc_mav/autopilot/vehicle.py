@@ -587,10 +587,11 @@ class Vehicle:
         mode = self._ref_mode if self._ref_mode is not None else self._reference_mode()  # kept by each step
         return self.reference.derivatives(mode, self.t)
 
-    def on_sim_state(self, t: float, euler, body_rates, now_wall: float) -> np.ndarray:
+    def on_sim_state(self, t: float, euler, body_rates, now_wall: float, streams: bool = True) -> np.ndarray:
         """One state from the SITL at simulation time ``t``; returns the
         actuator outputs for it (the rig's torques or the quadrotor's motor
-        commands; zeros when disarmed)."""
+        commands; zeros when disarmed). ``streams`` False: the telemetry due
+        is left to the caller (:meth:`_streams`), after the answer."""
         first = self.t is None
         dt = 0.0 if first else max(t - self.t, 0.0)
         self.sim_steps_s.append(dt)
@@ -651,6 +652,12 @@ class Vehicle:
             self.mission.on_tick(t)
             for msg in self.mission.take_outgoing():
                 self._send(self.mission.link, msg)
+        if streams:
+            self._streams(t)
+        return self.outputs
+
+    def _streams(self, t: float) -> None:
+        """The telemetry streams due at ``t``, of the state just taken."""
         for mid in self.schedule.take_due(t):
             msg = self._stream_message(mid)
             if msg is not None:
@@ -661,7 +668,6 @@ class Vehicle:
                 saturation = att.ctrl_params.saturation if ppc_active else None  # a baseline scenario has none
                 for msg in telemetry.headlines(t, ppc_active, att.diag, saturation):
                     self._broadcast(msg)
-        return self.outputs
 
     # ------------------------------------------------------------------ the SITL link
     def _euler_rates(self, angles, rates) -> tuple[float, float, float]:
@@ -678,11 +684,14 @@ class Vehicle:
             side = 1.0 if pitch >= lock else -1.0
             return body_rates_to_euler_rates((angles[0], lock + side * 4 * SINGULARITY_TOLERANCE_RAD, angles[2]), rates)
 
-    def on_sim_datagram(self, data: bytes, now_wall: float) -> None:
+    def on_sim_datagram(self, data: bytes, now_wall: float, answer=None) -> None:
         """State from the SITL: ATTITUDE and SYSTEM_TIME (the step's time in
         microseconds, in time_unix_usec) in one datagram; ground truth in
         datagrams of its own, forwarded unchanged to the ground-station link.
-        Answers with HIL_ACTUATOR_CONTROLS stamped with the state's time."""
+        Answers with HIL_ACTUATOR_CONTROLS stamped with the state's time: in
+        the outgoing ``"sim"`` frames, or, with ``answer`` (a function of the
+        frame), handed to it as soon as it is made, before the step's
+        telemetry is built (the SITL waits for the answer, not for that)."""
         frames, others = self.sim_link.parse_datagram(data, self._carried)
         if (
             (frames[0].src_component == TRUTH_COMPONENT if frames else others)  # a state's first frame is not
@@ -726,7 +735,10 @@ class Vehicle:
             # The SITL repeats a state whose answer it did not get: answer
             # again, without stepping the controller twice.
             self.counters["sim_repeat"] += 1
-            self.outgoing.append(("sim", self.last_actuator))
+            if answer is None:
+                self.outgoing.append(("sim", self.last_actuator))
+            else:
+                answer(self.last_actuator)
             return
         if self.t is None or self.sim_lost_announced:
             why = self.check_sim_peer()
@@ -750,12 +762,16 @@ class Vehicle:
                 for f in sensors:
                     ps.on_sensor_frame(t, f.msgid, f.fields)
                 self._take_home(ps.home)
-        self.on_sim_state(t, values[:3], values[3:], now_wall)
+        self.on_sim_state(t, values[:3], values[3:], now_wall, streams=answer is None)
         controls = np.asarray(self.outputs, dtype=float).tolist()
         controls += [0.0] * (16 - len(controls))
         self.last_stamp = stamp
         self.last_actuator = self.sim_link.encode_hil_actuator_controls(stamp, controls, self._base_mode(), 0)
-        self.outgoing.append(("sim", self.last_actuator))
+        if answer is None:
+            self.outgoing.append(("sim", self.last_actuator))
+        else:
+            answer(self.last_actuator)
+            self._streams(t)
 
     def _new_sim_session(self) -> None:
         """The SITL was lost and its clock restarts near 0: a restarted SITL
