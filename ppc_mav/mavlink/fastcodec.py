@@ -350,7 +350,8 @@ class LockstepCodec:
                     values = spec.struct.unpack_from(data, start)
                 else:
                     values = spec.struct.unpack(data[start:crc_at] + spec.zeros[plen:])
-                frames.append(make(Frame, (spec.msgid, system, component, spec.fields(values))))
+                fields = values if spec.identity else spec._getter(values)  # spec.fields, inlined
+                frames.append(make(Frame, (spec.msgid, system, component, fields)))
             else:
                 frames.append(make(Frame, (spec.msgid, system, component, None)))
             i = stop
