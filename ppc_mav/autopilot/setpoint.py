@@ -131,8 +131,10 @@ class MissionReference:
     expressions and their order are numpy's (each term as it writes it, and
     sums of fewer than 8 terms added left to right from +0.0, as numpy's
     reduction does), so the result is the same bit for bit;
-    ``tests/test_hot_path.py`` compares the two. Any other reference is asked
-    directly.
+    ``tests/test_hot_path.py`` compares the two. The zero terms numpy's
+    arrays pad a shorter row with are left out: with zero amplitude each adds
+    a signed zero, and a sum that starts from +0.0 is never -0.0, so adding
+    one changes no bit. Any other reference is asked directly.
     """
 
     MAX_HARMONICS = 7  # numpy sums 8 or more terms pairwise, in another order
@@ -145,11 +147,12 @@ class MissionReference:
         if isinstance(reference, SumOfSines):
             h = max(len(a) for a in reference.amplitude)
             if h <= self.MAX_HARMONICS:
-                pad = lambda row: [float(v) for v in row] + [0.0] * (h - len(row))
+                # a row keeps one term at least: the channel of an empty row is numpy's zero padding alone
+                terms = lambda row: [float(v) for v in row] or [0.0]
                 phases = reference.phase_rad or [[0.0] * len(a) for a in reference.amplitude]
                 offsets = reference.offset or [0.0] * reference.width
                 self._rows = [
-                    (float(c), list(zip(pad(a), pad(w), pad(p))))
+                    (float(c), list(zip(terms(a), terms(w), terms(p))))
                     for c, a, w, p in zip(offsets, reference.amplitude, reference.frequency_rad_s, phases)
                 ]
 
