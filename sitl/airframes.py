@@ -67,8 +67,8 @@ class Rig:
         return self.x[:3], euler_rates_to_body_rates(x[:3], x[3:])
 
     def attitude_values(self) -> tuple:
-        x = self.x.tolist()
-        return (x[0], x[1], x[2], *body_rates_of(x[:3], x[3:]))
+        roll, pitch, yaw, *rates = self.x.tolist()
+        return (roll, pitch, yaw, *body_rates_of((roll, pitch, yaw), tuple(rates)))
 
     def position(self):
         return None
