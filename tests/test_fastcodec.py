@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import struct
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -289,3 +290,168 @@ def test_as_carried_is_what_the_peer_decodes(message):
     [expected] = as_frames(Codec(1, 1).parse_datagram(data))
     got = fastcodec.as_carried(getattr(mavlink, f"MAVLINK_MSG_ID_{kind.upper()}"), *args)
     assert bits(got) == expected[3]  # (msgid, system, component, fields)
+
+
+# ---------------------------------------------------------------- the carried kinds (the SITL's ground truth)
+QUATERNION = st.lists(ANY_FLOAT, min_size=4, max_size=4)
+DATA = st.lists(ANY_FLOAT, min_size=58, max_size=58)
+CARRIED_MESSAGES = {
+    "hil_state_quaternion": (
+        st.tuples(U64, QUATERNION, *[ANY_FLOAT] * 3, I32, I32, I32, I16, I16, I16, U16, U16, I16, I16, I16),
+        mavlink.MAVLink.hil_state_quaternion_encode,
+    ),
+    "debug_float_array": (
+        st.tuples(U64, st.binary(max_size=10), U16, DATA),
+        mavlink.MAVLink.debug_float_array_encode,
+    ),
+}
+
+
+def carried_strategy():
+    return st.sampled_from(sorted(CARRIED_MESSAGES)).flatmap(lambda k: st.tuples(st.just(k), CARRIED_MESSAGES[k][0]))
+
+
+def encode_carried_both(ref, fast, kind, args):
+    out = []
+    encoder = CARRIED_MESSAGES[kind][1]
+    for f in (lambda: ref.encode(encoder(ref.mav, *args)), lambda: getattr(fast, f"encode_{kind}")(*args)):
+        try:
+            out.append(f())
+        except Exception as exc:  # noqa: BLE001 - the point is that both fail alike
+            out.append(type(exc))
+    return out
+
+
+def test_carried_specs_come_from_the_dialect():
+    for cls in (mavlink.MAVLink_hil_state_quaternion_message, mavlink.MAVLink_debug_float_array_message):
+        spec = fastcodec.CARRIED[cls.id]
+        assert spec.crc_extra == bytes([cls.crc_extra]) and spec.struct.format == cls.unpacker.format
+        assert not spec.decoded and cls.id not in fastcodec.SPECS
+
+
+@SETTINGS
+@given(st.lists(carried_strategy(), min_size=1, max_size=4), U8, U8, U8)
+def test_carried_kinds_encode_byte_identical_to_pymavlink(messages, sysid, compid, seq):
+    ref, fast = pair(sysid, compid, seq)
+    for kind, args in messages:
+        expected, got = encode_carried_both(ref, fast, kind, args)
+        assert got == expected, (kind, args)
+        assert fast.codec.mav.seq == ref.mav.seq
+
+
+def carried_verdict(data):
+    """parse_datagram with CARRIED: a datagram pymavlink takes whole, with nothing rejected, comes back
+    as its frames (fields None); any other gets exactly the verdict it gets without CARRIED."""
+    ref = Codec(1, 1)
+    expected = ref.parse_datagram(data)
+    fast = LockstepCodec(Codec(1, 1))
+    frames, others = fast.parse_datagram(data, fastcodec.CARRIED)
+    assert fast.rejected == ref.rejected
+    if frames and frames[0].fields is None:
+        assert not ref.rejected and not others
+        assert [(f.msgid, f.src_system, f.src_component) for f in frames] == [
+            (m.get_msgId(), m.get_srcSystem(), m.get_srcComponent()) for m in expected
+        ]
+        assert all(f.msgid in fastcodec.CARRIED and f.fields is None for f in frames)
+    else:
+        plain = LockstepCodec(Codec(1, 1))
+        assert [bits(f) for f in frames] == [bits(f) for f in plain.parse_datagram(data)[0]]
+        assert [m.get_type() for m in others] == [m.get_type() for m in plain.parse_datagram(data)[1]]
+    return frames, others
+
+
+@SETTINGS
+@given(st.lists(carried_strategy(), min_size=1, max_size=3), st.data())
+def test_carried_datagrams_whole_or_damaged_get_pymavlinks_verdict(messages, data):
+    ref, fast = pair(compid=200)
+    datagram = bytearray()
+    for kind, args in messages:
+        _, got = encode_carried_both(ref, fast, kind, args)
+        if isinstance(got, bytes):
+            datagram += got
+    if not datagram:
+        return
+    frames, _ = carried_verdict(bytes(datagram))
+    assert frames and all(f.fields is None and f.src_component == 200 for f in frames)
+    for _ in range(data.draw(st.integers(1, 3))):
+        op = data.draw(st.sampled_from(["flip", "cut", "insert", "drop"]))
+        i = data.draw(st.integers(0, len(datagram) - 1)) if datagram else 0
+        if op == "flip" and datagram:
+            datagram[i] ^= data.draw(st.integers(1, 255))
+        elif op == "cut":
+            del datagram[i:]
+        elif op == "insert":
+            datagram[i:i] = data.draw(st.binary(min_size=1, max_size=4))
+        elif op == "drop" and datagram:
+            del datagram[i]
+    carried_verdict(bytes(datagram))
+
+
+def test_a_datagram_mixing_carried_and_lockstep_frames_is_decoded_in_full():
+    _, fast = pair()
+    truth = fast.encode_debug_float_array(1, b"TRUTH", 1, [0.5] * 58)
+    state = fast.encode_system_time(1000, 1)
+    for data in (truth + state, state + truth):
+        frames, others = carried_verdict(data)
+        assert [f.msgid for f in frames] == [fastcodec.SYSTEM_TIME] and [m.get_type() for m in others] == [
+            "DEBUG_FLOAT_ARRAY"
+        ]
+    frames, others = LockstepCodec(Codec(1, 1)).parse_datagram(truth)  # without CARRIED: pymavlink's message
+    assert frames == [] and [m.get_type() for m in others] == ["DEBUG_FLOAT_ARRAY"]
+
+
+# ---------------------------------------------------------------- any message object (the ground links' telemetry)
+_INT_RANGES = {
+    "int8_t": (-128, 127),
+    "uint8_t": (0, 255),
+    "int16_t": (-32768, 32767),
+    "uint16_t": (0, 65535),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
+
+
+def example_message(cls, rng, zeros=False):
+    """A message of class ``cls`` with values of its fields' types (all zero with ``zeros``)."""
+
+    def value(ftype):
+        if ftype in ("float", "double"):
+            return 0.0 if zeros else float(rng.choice([rng.normal(), math.nan, -0.0, 1e30]))
+        lo, hi = _INT_RANGES[ftype]
+        return 0 if zeros else int(rng.integers(lo, hi, endpoint=True, dtype=np.uint64 if lo == 0 else np.int64))
+
+    args = []
+    for ftype, n in zip(cls.fieldtypes, _array_lengths_by_name(cls)):
+        if ftype == "char":
+            args.append(b"" if zeros else bytes(rng.integers(32, 127, size=int(rng.integers(0, n + 1))).tolist()))
+        elif n:
+            args.append([value(ftype) for _ in range(n)])
+        else:
+            args.append(value(ftype))
+    return cls(*args)
+
+
+def _array_lengths_by_name(cls):
+    return [cls.array_lengths[cls.ordered_fieldnames.index(name)] for name in cls.fieldnames]
+
+
+@pytest.mark.parametrize("zeros", [False, True])
+def test_any_message_encodes_byte_identical_to_pymavlink(zeros):
+    rng = np.random.default_rng(3)
+    ref, fast = pair(sysid=9, compid=1, seq=250)
+    for cls in mavlink.mavlink_map.values():
+        for _ in range(1 if zeros else 3):
+            msg = example_message(cls, rng, zeros)
+            assert fast.encode_message(msg) == ref.encode(msg), cls.msgname
+            assert fast.codec.mav.seq == ref.mav.seq
+
+
+def test_a_signing_codec_encodes_messages_through_pymavlink():
+    key = bytes(range(32))
+    fast = LockstepCodec(Codec(1, 1, sign_key=key))
+    frame = fast.encode_message(mavlink.MAVLink_statustext_message(4, b"hello", 0, 0))
+    from ppc_mav.mavlink.signing import Verifier
+
+    assert frame[2] & 0x01 and Verifier(key, require=True).accept(frame)

@@ -218,6 +218,11 @@ class CompiledPPC:
     :meth:`step_into` steps a state in place, for callers that keep no old
     states."""
 
+    #: ``step`` raises no numpy floating-point warnings: the compiled step is
+    #: not numpy's, numpy only copies around it, and a non-finite step's
+    #: arithmetic is done with them silenced (callers need not silence them)
+    numpy_free = True
+
     def __init__(self, params, model):
         require()
         if tuple(params.observer.observed) != (False, True) or params.order != 2 or params.width != 3:
@@ -275,21 +280,27 @@ class CompiledPPC:
     def step(self, state: CompiledPPCState, t, x, ref):
         """``(u, new_state, diagnostics)``; ``state`` is not changed. A
         non-finite step returns NaN for ``u`` and the old state."""
-        st = state.copy()
+        buf = state.buf.copy()
         xs = np.ascontiguousarray(x, dtype=float).reshape(6)
         ref = np.ascontiguousarray(ref, dtype=float)
-        if ppc_step(self.P, self.sc, self.grid, st.buf, float(t), xs, ref, self._scratch, self.out):
+        if ppc_step(self.P, self.sc, self.grid, buf, float(t), xs, ref, self._scratch, self.out):
             rows = self.out.copy()
-            return rows[OUT.u], st, self._diagnostics(rows)
+            return rows[OUT.u], CompiledPPCState(buf, self.k), self._diagnostics(rows)
         rows = self.out.copy()
         rows[OUT.z1 : OUT.u + 1] = np.nan
-        rows[OUT.e], rows[OUT.gamma] = xs[:3] - ref[0], st.gam
+        with np.errstate(all="ignore"):  # a non-finite step: numpy's arithmetic on what it left
+            rows[OUT.e], rows[OUT.gamma] = xs[:3] - ref[0], CompiledPPCState(buf, self.k).gam
         return rows[OUT.u], state, self._diagnostics(rows)
+
+    #: the output block's rows of Diagnostics' vector fields (e, lower, upper, v, u, gamma)
+    _ROWS = (OUT.e, OUT.lower, OUT.upper, OUT.v, OUT.u, OUT.gamma)
 
     def _diagnostics(self, r: np.ndarray):
         """The :class:`~ppc_mav.control.ppc.Diagnostics` of an output block: views of ``r``."""
-        return self._Diagnostics(
-            r[OUT.e], r[OUT.lower], r[OUT.upper], r[_Z], r[_DELTA_HAT], r[_W_NORM], r[OUT.v], r[OUT.u], r[OUT.gamma]
+        e, lower, upper, v, u, gamma = self._ROWS
+        # the tuple itself, without the NamedTuple constructor's Python-level call (every step)
+        return tuple.__new__(
+            self._Diagnostics, (r[e], r[lower], r[upper], r[_Z], r[_DELTA_HAT], r[_W_NORM], r[v], r[u], r[gamma])
         )
 
     def step_into(self, state: CompiledPPCState, t: float, x: np.ndarray, ref: np.ndarray) -> bool:

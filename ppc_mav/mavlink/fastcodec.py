@@ -31,12 +31,18 @@ the two on random fields and on damaged frames):
 
 Decoded lockstep messages are :class:`Frame` tuples, not pymavlink objects:
 building those costs more than the decoding.
+
+The SITL's ground truth (:data:`CARRIED`: HIL_STATE_QUATERNION and
+DEBUG_FLOAT_ARRAY, at the truth rate, in datagrams of their own) is framed
+here too, and checked by the same rules when it arrives, but not decoded: the
+autopilot passes those datagrams on whole, and needs to know only that
+pymavlink would take every frame in them and from whom they come.
 """
 
 from __future__ import annotations
 
 import struct
-from operator import itemgetter
+from operator import attrgetter, itemgetter
 from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -59,6 +65,8 @@ MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
 HEADER_LEN = mavlink.HEADER_LEN_V2  # 10 bytes, magic included
 CRC_LEN = 2
 _HEADER = struct.Struct("<BBBBBBHB")  # the v2 header after the magic byte, as pymavlink packs it
+#: the whole v2 header as read: magic, length, incompat, compat, seq, system, component, message id (16 + 8 bits)
+_HEADER_IN = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 
 
@@ -77,13 +85,20 @@ class Frame(NamedTuple):
     fields: tuple
 
 
+#: a Frame from its four values, without the NamedTuple constructor's Python-level call (decoding, per frame)
+_new_frame = tuple.__new__
+
+
 class _Spec:
     """Layout of one message, read from its pymavlink class."""
 
-    def __init__(self, cls):
-        if any(t.startswith("char") for t in cls.fieldtypes):  # pymavlink strips their NULs: not done here
-            raise ValueError(f"{cls.msgname}: messages with char fields are not handled here")
+    def __init__(self, cls, decoded: bool = True):
+        if decoded and any(t.startswith("char") for t in cls.fieldtypes):  # pymavlink strips their NULs: not here
+            raise ValueError(f"{cls.msgname}: messages with char fields are not decoded here")
+        #: False: frames of this kind are checked and framed here, never unpacked (``Frame.fields`` None)
+        self.decoded = decoded
         self.msgid = cls.id
+        self.id_low, self.id_high = cls.id & 0xFFFF, cls.id >> 16  # the header's two id fields
         self.name = cls.msgname
         self.crc_extra = bytes([cls.crc_extra])
         self.struct = cls.unpacker
@@ -98,12 +113,21 @@ class _Spec:
             start = sum(cls.lengths[:order])
             self.slices.append((start, cls.lengths[order]))
         self.identity = all(n == 1 for n in cls.lengths) and list(cls.orders) == list(range(len(cls.orders)))
-        if len(self.slices) < 2:  # itemgetter of one item returns it bare, not in a tuple
-            raise ValueError(f"{cls.msgname}: a message of one field needs its own decoding here")
-        self._getter = itemgetter(*[a if n == 1 else slice(a, a + n) for a, n in self.slices])
+        if decoded:
+            if len(self.slices) < 2:  # itemgetter of one item returns it bare, not in a tuple
+                raise ValueError(f"{cls.msgname}: a message of one field needs its own decoding here")
+            self._getter = itemgetter(*[a if n == 1 else slice(a, a + n) for a, n in self.slices])
         # encoding: wire field j is argument fieldnames.index(ordered_fieldnames[j])
         self.wire = [(cls.fieldnames.index(name), cls.lengths[j] > 1) for j, name in enumerate(cls.ordered_fieldnames)]
         self.encoder = getattr(mavlink.MAVLink, f"{cls.msgname.lower()}_encode")
+        # a message object's fields as its own pack() reads them: char fields from the raw
+        # bytes it was given, an array's first n items
+        names = [f"_{n}_raw" if t.startswith("char") else n for n, t in zip(cls.fieldnames, cls.fieldtypes)]
+        self._attributes = attrgetter(*names) if len(names) > 1 else (lambda msg, name=names[0]: (getattr(msg, name),))
+        self._takes = [
+            (index, itemgetter(*range(cls.lengths[j])) if is_array else None)
+            for j, (index, is_array) in enumerate(self.wire)
+        ]
 
     def fields(self, values: tuple) -> tuple:
         """The unpacked wire values in ``fieldnames`` order, arrays as tuples."""
@@ -121,6 +145,25 @@ class _Spec:
                 out.append(args[index])
         return tuple(out)
 
+    def message_wire_values(self, msg) -> list:
+        """A pymavlink message object's fields in wire order, arrays spread out, for ``struct``."""
+        args = self._attributes(msg)
+        out = []
+        for index, take in self._takes:
+            if take is None:
+                out.append(args[index])
+            else:
+                out.extend(take(args[index]))
+        return out
+
+
+_BY_CLASS: dict = {}  # the layouts of the message classes encoded so far (encode_message)
+
+
+def _spec_of(cls) -> _Spec:
+    spec = _BY_CLASS[cls] = _Spec(cls, decoded=False)
+    return spec
+
 
 SPECS = {
     s.msgid: s
@@ -136,9 +179,20 @@ SPECS = {
         ),
     )
 }
+#: The SITL's ground truth (HIL_STATE_QUATERNION and DEBUG_FLOAT_ARRAY 'TRUTH', in datagrams of
+#: their own), which the autopilot passes on whole: checked and framed here, never decoded.
+CARRIED = {
+    s.msgid: s
+    for s in (
+        _Spec(cls, decoded=False)
+        for cls in (mavlink.MAVLink_hil_state_quaternion_message, mavlink.MAVLink_debug_float_array_message)
+    )
+}
 _SPEC_ATT, _SPEC_TIME = SPECS[ATTITUDE], SPECS[SYSTEM_TIME]
 _SPEC_POS, _SPEC_HIL = SPECS[LOCAL_POSITION_NED], SPECS[HIL_ACTUATOR_CONTROLS]
 _SPEC_GPS, _SPEC_SENSOR = SPECS[HIL_GPS], SPECS[HIL_SENSOR]
+_SPEC_HSQ = CARRIED[mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION]
+_SPEC_DFA = CARRIED[mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY]
 
 
 class LockstepCodec:
@@ -165,15 +219,24 @@ class LockstepCodec:
         mav = self.codec.mav
         if mav.signing.sign_outgoing or _mcrf4xx is None:
             return self.codec.encode(spec.encoder(mav, *args))
-        payload = spec.struct.pack(*spec.wire_values(args))
+        return self._frame(mav, spec, spec.struct.pack(*(args if spec.identity else spec.wire_values(args))))
+
+    def encode_message(self, msg) -> bytes:
+        """Any pymavlink message object, as ``codec.encode(msg)`` frames it (byte for byte), without
+        pymavlink's packing machinery when the codec does not sign."""
+        mav = self.codec.mav
+        if mav.signing.sign_outgoing or _mcrf4xx is None:
+            return self.codec.encode(msg)
+        spec = _BY_CLASS.get(type(msg)) or _spec_of(type(msg))
+        return self._frame(mav, spec, spec.struct.pack(*spec.message_wire_values(msg)))
+
+    def _frame(self, mav, spec: _Spec, payload: bytes) -> bytes:
+        """The MAVLink 2 frame of ``payload`` (a message of kind ``spec``), next sequence number."""
         if payload[-1] == 0:  # MAVLink 2 drops trailing zeros, keeping at least one byte
             payload = payload.rstrip(b"\x00") or payload[:1]
         seq = mav.seq
         body = (
-            _HEADER.pack(
-                len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, spec.msgid & 0xFFFF, spec.msgid >> 16
-            )
-            + payload
+            _HEADER.pack(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, spec.id_low, spec.id_high) + payload
         )
         mav.seq = (seq + 1) % 256
         return b"\xfd" + body + _CRC.pack(_mcrf4xx(body + spec.crc_extra))
@@ -227,48 +290,91 @@ class LockstepCodec:
         args += (abs_pressure, diff_pressure, pressure_alt, temperature, fields_updated, id)
         return self._encode(_SPEC_SENSOR, args)
 
+    def encode_hil_state_quaternion(
+        self,
+        time_usec,
+        attitude_quaternion,
+        rollspeed,
+        pitchspeed,
+        yawspeed,
+        lat,
+        lon,
+        alt,
+        vx,
+        vy,
+        vz,
+        ind_airspeed,
+        true_airspeed,
+        xacc,
+        yacc,
+        zacc,
+    ) -> bytes:
+        """HIL_STATE_QUATERNION (115): the SITL's true state (a :data:`CARRIED` kind)."""
+        args = (time_usec, attitude_quaternion, rollspeed, pitchspeed, yawspeed, lat, lon, alt, vx, vy, vz)
+        args += (ind_airspeed, true_airspeed, xacc, yacc, zacc)
+        return self._encode(_SPEC_HSQ, args)
+
+    def encode_debug_float_array(self, time_usec, name: bytes, array_id, data) -> bytes:
+        """DEBUG_FLOAT_ARRAY (350): ``name`` as bytes, 58 floats (a :data:`CARRIED` kind)."""
+        return self._encode(_SPEC_DFA, (time_usec, name, array_id, data))
+
     # ------------------------------------------------------------------ decode
-    def decode_fast(self, data) -> list[Frame] | None:
-        """The datagram's frames if it is nothing but good lockstep frames
-        (see the module docstring), else None. Counts nothing."""
+    def decode_fast(self, data, table: dict = SPECS) -> list[Frame] | None:
+        """The datagram's frames if it is nothing but good frames of the kinds
+        in ``table`` (the lockstep ones by default; see the module
+        docstring), else None; a kind that is not ``decoded`` comes with
+        ``fields`` None. Counts nothing."""
         if not self._decode_fast or self.codec.verifier is not None:
             return None
         frames = []
         i, end = 0, len(data)
+        header, crc16, make = _HEADER_IN.unpack_from, _CRC.unpack_from, _new_frame
         while i < end:
-            if data[i] != MAGIC_V2 or i + HEADER_LEN > end or data[i + 2] != 0:
+            if i + HEADER_LEN > end:
                 return None
-            plen = data[i + 1]
+            magic, plen, incompat, _, _, system, component, id_low, id_high = header(data, i)
+            if magic != MAGIC_V2 or incompat != 0:
+                return None
             stop = i + HEADER_LEN + plen + CRC_LEN
             if stop > end:
                 return None
-            spec = SPECS.get(data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16)
+            spec = table.get(id_low | id_high << 16)
             if spec is None:
                 return None
             crc_at = stop - CRC_LEN
-            if _mcrf4xx(data[i + 1 : crc_at] + spec.crc_extra) != data[crc_at] | data[crc_at + 1] << 8:
+            if _mcrf4xx(data[i + 1 : crc_at] + spec.crc_extra) != crc16(data, crc_at)[0]:
                 return None
-            start = i + HEADER_LEN
-            if plen >= spec.size:
-                values = spec.struct.unpack_from(data, start)
+            if spec.decoded:
+                start = i + HEADER_LEN
+                if plen >= spec.size:
+                    values = spec.struct.unpack_from(data, start)
+                else:
+                    values = spec.struct.unpack(data[start:crc_at] + spec.zeros[plen:])
+                fields = values if spec.identity else spec._getter(values)  # spec.fields, inlined
+                frames.append(make(Frame, (spec.msgid, system, component, fields)))
             else:
-                values = spec.struct.unpack(data[start:crc_at] + spec.zeros[plen:])
-            frames.append(Frame(spec.msgid, data[i + 5], data[i + 6], spec.fields(values)))
+                frames.append(make(Frame, (spec.msgid, system, component, None)))
             i = stop
         return frames
 
-    def parse_datagram(self, data) -> tuple[list[Frame], list]:
+    def parse_datagram(self, data, carried: dict | None = None) -> tuple[list[Frame], list]:
         """(lockstep frames, other pymavlink messages) of one datagram.
 
         The fast path gives frames only; a datagram it does not take goes
         through ``codec.parse_datagram``, whose lockstep messages are
         converted to frames (so callers see one form) and whose other
-        messages come back as they are.
+        messages come back as they are. With ``carried`` (:data:`CARRIED`),
+        a datagram of nothing but good frames of those kinds comes back as
+        their frames, ``fields`` None: what pymavlink would accept of it, not decoded.
         """
         frames = self.decode_fast(data)
         if frames is not None and frames:
             self.fast_frames += len(frames)
             return frames, []
+        if carried is not None:
+            frames = self.decode_fast(data, carried)
+            if frames:
+                return frames, []
         self.fallback_datagrams += 1
         frames, others = [], []
         for m in self.codec.parse_datagram(data):
