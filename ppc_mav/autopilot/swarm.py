@@ -56,21 +56,15 @@ class SwarmAutopilot:
                 except InterruptedError:
                     continue
                 now = time.monotonic()
-                answered = []
                 for key, _ in events:
                     ap, name, link = key.data
                     if name == "sim":
                         for data, _ in link.receive():
                             ap.vehicle.on_sim_datagram(data, now)
-                        answered.append(ap)
+                            ap.flush()
+                        ap._check_end()  # --duration: each vehicle ends its own run
                     else:
                         ap._poll_ground(now)  # the same bounded budget per ground link as a lone vehicle
-                # the answers go out together, after every ready state is stepped: the
-                # first wakes the SITL host, and the rest find it awake instead of each
-                # waking it (and being preempted by it) in turn
-                for ap in answered:
-                    ap.flush()
-                    ap._check_end()  # --duration: each vehicle ends its own run
                 if not any(ap.running for ap in self.aps):
                     break
                 if now >= next_wall:
