@@ -157,6 +157,7 @@ class Sitl:
         self.running = True
         self.repeats = 0
         self.quiet_reported = False
+        self.label = "sitl"  #: how this vehicle's lines on the terminal begin (a swarm's name their system id)
         # the applied commands and states, kept only when a record is asked for:
         # an open-ended real-time session must not grow without bound
         self.keep_log = False
@@ -334,9 +335,9 @@ class Sitl:
         if now - waited_since > self.cfg.quiet_timeout_s and not self.quiet_reported:
             self.quiet_reported = True
             if self.first_step_wall is None:  # start-up (a first run compiles): not a lost link
-                text = "sitl: waiting for the autopilot's first answer before the first step"
+                text = f"{self.label}: waiting for the autopilot's first answer before the first step"
             else:
-                text = f"sitl: autopilot quiet for {now - waited_since:.1f} s; holding at t = {self.t:.3f} s"
+                text = f"{self.label}: autopilot quiet for {now - waited_since:.1f} s; holding at t = {self.t:.3f} s"
             print(text, file=sys.stderr, flush=True)
         return last_send
 
@@ -360,7 +361,7 @@ class Sitl:
                 if self.quiet_reported:
                     self.quiet_reported = False
                     if self.first_step_wall is not None:
-                        print(f"sitl: autopilot back at t = {self.t:.3f} s", file=sys.stderr, flush=True)
+                        print(f"{self.label}: autopilot back at t = {self.t:.3f} s", file=sys.stderr, flush=True)
                 if self.first_step_wall is None:
                     self.first_step_wall = time.monotonic()
                 self.advance(u)

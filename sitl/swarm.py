@@ -43,6 +43,7 @@ class SwarmSitl:
         try:
             for local, remote, sysid in links:
                 self.sims.append(Sitl(scenario, sitl_cfg, local, remote, sysid, spin_yield=False))
+                self.sims[-1].label = f"sitl {sysid}"
         except BaseException:
             self.close()
             raise
@@ -54,6 +55,7 @@ class SwarmSitl:
         sel = selectors.DefaultSelector()
         wall0 = self.wall0 = time.monotonic()
         waited = [wall0] * len(sims)  # since when each vehicle waits for its answer
+        sent = [wall0] * len(sims)  # when each vehicle's state went last (resent or not)
         phase = [wall0] * len(sims)  # wall time of each vehicle's paced step 1
         due: list[tuple[float, int]] = []  # (wall time, vehicle) of states held back by the pacing
         live = 0
@@ -79,11 +81,7 @@ class SwarmSitl:
                         continue
                     if s.quiet_reported:
                         s.quiet_reported = False
-                        print(
-                            f"sitl {s.codec.mav.srcSystem}: autopilot back at t = {s.t:.3f} s",
-                            file=sys.stderr,
-                            flush=True,
-                        )
+                        print(f"{s.label}: autopilot back at t = {s.t:.3f} s", file=sys.stderr, flush=True)
                     if s.first_step_wall is None:
                         s.first_step_wall = time.monotonic()
                         if speed > 0:
@@ -102,35 +100,26 @@ class SwarmSitl:
                         heapq.heappush(due, (phase[i] + (s.k - 1) * s.dt / speed, i))
                     else:
                         s.send_state()
-                        waited[i] = time.monotonic()
+                        waited[i] = sent[i] = time.monotonic()
                 now = time.monotonic()
                 while due and due[0][0] <= now:
                     _, i = heapq.heappop(due)
                     sims[i].send_state()
-                    waited[i] = now
+                    waited[i] = sent[i] = now
                 if now >= next_repair:
-                    self._repair(waited, due, now)
+                    self._repair(waited, sent, due, now)
                     next_repair = now + RESEND_S
         finally:
             sel.close()
 
-    def _repair(self, waited, due, now) -> None:
-        """Resend the state of each vehicle whose answer is overdue; report a
-        quiet autopilot once, as the one-vehicle SITL does."""
+    def _repair(self, waited, sent, due, now) -> None:
+        """For each vehicle whose answer is overdue, what the one-vehicle SITL
+        does (``Sitl._unanswered``): resend its state, say once that its
+        autopilot is quiet (or not yet started)."""
         held = {i for _, i in due}
         for i, s in enumerate(self.sims):
-            if i in held or self.end_wall[i] is not None or now - waited[i] < RESEND_S:
-                continue
-            s.link.send(s.state_datagram())
-            s.repeats += 1
-            if now - waited[i] > self.cfg.quiet_timeout_s and not s.quiet_reported:
-                s.quiet_reported = True
-                print(
-                    f"sitl {s.codec.mav.srcSystem}: autopilot quiet for {now - waited[i]:.1f} s; "
-                    f"holding at t = {s.t:.3f} s",
-                    file=sys.stderr,
-                    flush=True,
-                )
+            if i not in held and self.end_wall[i] is None:
+                sent[i] = s._unanswered(now, sent[i], waited[i], RESEND_S)
 
     def close(self) -> None:
         for s in self.sims:
