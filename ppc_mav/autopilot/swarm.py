@@ -60,7 +60,7 @@ class SwarmAutopilot:
                     ap, name, link = key.data
                     if name == "sim":
                         for data, _ in link.receive():
-                            ap.vehicle.on_sim_datagram(data, now)
+                            ap.vehicle.on_sim_datagram(data, now, link.send)  # the answer first, as alone
                             ap.flush()
                         ap._check_end()  # --duration: each vehicle ends its own run
                     else:
