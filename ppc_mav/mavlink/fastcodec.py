@@ -66,7 +66,7 @@ HEADER_LEN = mavlink.HEADER_LEN_V2  # 10 bytes, magic included
 CRC_LEN = 2
 _HEADER = struct.Struct("<BBBBBBHB")  # the v2 header after the magic byte, as pymavlink packs it
 #: the whole v2 header as read: magic, length, incompat, compat, seq, system, component, message id (16 + 8 bits)
-_HEADER_IN = struct.Struct("<BBBBBBBHB")
+_HEADER_IN = struct.Struct("<B" + _HEADER.format.removeprefix("<"))
 _CRC = struct.Struct("<H")
 
 
