@@ -199,17 +199,8 @@ def test_damaged_or_foreign_datagrams_get_pymavlinks_verdict(case):
         assert len(frames) == 2 and LockstepCodec(Codec(1, 1)).decode_fast(data) is None
 
 
-@SETTINGS
-@given(st.lists(message_strategy(), min_size=1, max_size=3), st.data())
-def test_mutated_datagrams_get_pymavlinks_verdict(messages, data):
-    ref, fast = pair()
-    datagram = bytearray()
-    for kind, args in messages:
-        _, got = encode_both(ref, fast, kind, args)
-        if isinstance(got, bytes):
-            datagram += got
-    if not datagram:
-        return
+def damage(data, datagram: bytearray) -> None:
+    """One to three flips, cuts, insertions or drops, drawn by hypothesis, in place."""
     for _ in range(data.draw(st.integers(1, 3))):
         op = data.draw(st.sampled_from(["flip", "cut", "insert", "drop"]))
         i = data.draw(st.integers(0, len(datagram) - 1)) if datagram else 0
@@ -221,6 +212,20 @@ def test_mutated_datagrams_get_pymavlinks_verdict(messages, data):
             datagram[i:i] = data.draw(st.binary(min_size=1, max_size=4))
         elif op == "drop" and datagram:
             del datagram[i]
+
+
+@SETTINGS
+@given(st.lists(message_strategy(), min_size=1, max_size=3), st.data())
+def test_mutated_datagrams_get_pymavlinks_verdict(messages, data):
+    ref, fast = pair()
+    datagram = bytearray()
+    for kind, args in messages:
+        _, got = encode_both(ref, fast, kind, args)
+        if isinstance(got, bytes):
+            datagram += got
+    if not datagram:
+        return
+    damage(data, datagram)
     assert_same_verdict(bytes(datagram))
 
 
@@ -373,17 +378,7 @@ def test_carried_datagrams_whole_or_damaged_get_pymavlinks_verdict(messages, dat
         return
     frames, _ = carried_verdict(bytes(datagram))
     assert frames and all(f.fields is None and f.src_component == 200 for f in frames)
-    for _ in range(data.draw(st.integers(1, 3))):
-        op = data.draw(st.sampled_from(["flip", "cut", "insert", "drop"]))
-        i = data.draw(st.integers(0, len(datagram) - 1)) if datagram else 0
-        if op == "flip" and datagram:
-            datagram[i] ^= data.draw(st.integers(1, 255))
-        elif op == "cut":
-            del datagram[i:]
-        elif op == "insert":
-            datagram[i:i] = data.draw(st.binary(min_size=1, max_size=4))
-        elif op == "drop" and datagram:
-            del datagram[i]
+    damage(data, datagram)
     carried_verdict(bytes(datagram))
 
 

@@ -133,10 +133,13 @@ def test_a_diverging_simulation_is_held_and_reported(capsys):
         sim.close()
 
 
-def test_sitl_waits_for_an_autopilot_that_never_answered_and_holds_its_state():
+def unanswered_sitl(*extra: str, waits: int = 1) -> tuple[int, str]:
+    """What ``ppc-mav sim`` prints with no autopilot at all, until ``waits``
+    lines say it waits for one (the SITL's start, imports and kernel, takes
+    longer on a loaded machine) and a moment after; then SIGTERM."""
     instance = next(_instances)
     sim = subprocess.Popen(
-        CLI + ["sim", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(instance)],
+        CLI + ["sim", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(instance), *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -145,16 +148,19 @@ def test_sitl_waits_for_an_autopilot_that_never_answered_and_holds_its_state():
     reader = threading.Thread(target=lambda: lines.extend(sim.stdout), daemon=True)
     reader.start()
     try:
-        # no autopilot at all; the SITL's start (imports, its kernel) takes longer on a loaded machine
         end = time.monotonic() + 60
-        while time.monotonic() < end and not any("waiting for the autopilot" in ln for ln in lines):
+        while time.monotonic() < end and sum("waiting for the autopilot" in ln for ln in lines) < waits:
             time.sleep(0.1)
         time.sleep(1.0)
     finally:
         sim.send_signal(signal.SIGTERM)
         sim.wait(timeout=10)
         reader.join(timeout=10)
-    out = "".join(lines)
+    return instance, "".join(lines)
+
+
+def test_sitl_waits_for_an_autopilot_that_never_answered_and_holds_its_state():
+    _, out = unanswered_sitl()
     # before the first answer the autopilot is starting (a first run compiles), not lost
     assert "waiting for the autopilot's first answer" in out and "autopilot quiet" not in out, out
     assert "sitl stopped at t = 0.000 s after 0 steps" in out, out
@@ -164,28 +170,8 @@ def test_a_swarm_sitl_waits_for_each_autopilot_as_a_lone_one_does():
     """The swarm SITL repairs and reports an unanswered vehicle as the
     one-vehicle SITL does: the state resent, one line per vehicle saying it
     waits for its autopilot's first answer (a start-up, not a lost link)."""
-    instance = next(_instances)
-    sim = subprocess.Popen(
-        CLI + ["sim", str(CONFIGS / "paper_case1_inverse_law.toml"), "--instance", str(instance), "--count", "2"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    lines = []
-    reader = threading.Thread(target=lambda: lines.extend(sim.stdout), daemon=True)
-    reader.start()
-    try:
-        end = time.monotonic() + 60
-        while time.monotonic() < end and sum("waiting for the autopilot" in ln for ln in lines) < 2:
-            time.sleep(0.1)
-        time.sleep(0.5)
-    finally:
-        sim.send_signal(signal.SIGTERM)
-        sim.wait(timeout=10)
-        reader.join(timeout=10)
-    out = "".join(lines)
-    first, second = instance + 1, instance + 2  # the instances' system ids
-    for sysid in (first, second):
+    instance, out = unanswered_sitl("--count", "2", waits=2)
+    for sysid in (instance + 1, instance + 2):  # the instances' system ids
         assert f"sitl {sysid}: waiting for the autopilot's first answer before the first step" in out, out
         resent = re.search(rf"sitl {sysid}: stopped at t = 0\.000 s after 0 steps \((\d+) repeated states", out)
         assert resent and int(resent.group(1)) > 0, out
