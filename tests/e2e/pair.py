@@ -1,8 +1,8 @@
 """Start the real SITL pair (two processes) for a test and stop it after.
 
 Each test uses its own instance number, so its ports (14550 + i, 18570 + i,
-4560 + 10 i, ...) never collide with another test's or with a pair a
-developer left running on instance 0.
+4560 + 10 i, ...) do not collide with another test's or with a pair a
+developer left running on instance 0 (:func:`_free_instances`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,26 @@ from pymavlink import mavutil
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
-_instances = itertools.count(3 + (os.getpid() % 20) * 5)
+
+
+def _free_instances(start: int):
+    """Instances for this test process, from ``start`` on: only those ``i``
+    with ``i % 20 < 10``, since instance ``i + 10`` streams to 14540 + i + 10,
+    the ground port 14550 + i a test's client of instance ``i`` listens on
+    (two test processes on one machine met that way); and only those whose
+    ports, the pair's and its clients', no other program holds now."""
+    from ppc_mav.autopilot.config import AutopilotConfig
+    from ppc_mav.ports import in_use, pair_ports
+
+    base = AutopilotConfig()
+    for i in itertools.count(start):
+        ap = base.for_instance(i)
+        ports = [p for p, _ in pair_ports(ap)] + [ap.gcs_remote_port, ap.api_remote_port]
+        if i % 20 < 10 and not any(in_use(p) for p in ports):
+            yield i
+
+
+_instances = _free_instances(3 + (os.getpid() % 20) * 5)
 _log_dirs: list[tempfile.TemporaryDirectory] = []
 
 
