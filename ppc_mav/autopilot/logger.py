@@ -256,6 +256,7 @@ POSITION_POLL_S = 0.1
 BATCH = 200  #: control steps kept in memory at most before they become bytes (0.2 s at 1 kHz)
 _NAN3 = (math.nan, math.nan, math.nan)
 _NAN16 = np.full(MAX_OUTPUTS, math.nan)
+_concatenate = np.concatenate
 
 
 def internals_format(order: int, width: int) -> Format:
@@ -918,30 +919,36 @@ class _Steps:
     """The vehicle's control steps as they come, one float64 row each, moved into the
     :class:`_Batch` topics a block at a time (:meth:`move`).
 
-    A row is ``t, active, x (n m), yd, lower, upper, z (n m), delta_hat (n m),
-    w_norm (n m), v, u, gamma, body_rates (3), outputs (n_out), thrust``; while the
-    baseline flies the funnel fields are NaN and ``v`` is ``u``, as
-    :meth:`OnboardLogger.control_step` writes them.
+    A row is ``x (n m), yd, lower, upper, z (n m), delta_hat (n m), w_norm (n m), v, u,
+    gamma, body_rates (3), outputs (n_out)``, filled by one ``np.concatenate`` into a row
+    view made once; the step's time, whether the law's diagnostics came (``active``) and the
+    thrust, plain floats, go to lists. While the baseline flies the funnel fields are NaN
+    and ``v`` is ``u``, as :meth:`OnboardLogger.control_step` writes them.
     """
 
     def __init__(self, order: int, width: int, n_out: int):
         n, m = order, width
         self.n, self.m, self.n_out = n, m, n_out
-        self.width_row = 2 + n * m + m + 2 * m + 3 * n * m + 3 * m + 3 + n_out + 1
+        self.width_row = n * m + m + 2 * m + 3 * n * m + 3 * m + 3 + n_out
         self.rows = np.empty((BATCH, self.width_row))
+        self._row = list(self.rows)  # a view per row, made once: indexing the array each step costs more
         self.k = 0
+        self.t: list[float] = []
+        self.active: list[float] = []
+        self.thrust: list[float] = []
         self._nans = np.full(2 * m + 3 * n * m, math.nan)  # lower, upper, z, delta_hat, w_norm
         self._nan_m = np.full(m, math.nan)
 
     def add(self, t, x, yd, u, diag, body_rates, outputs, thrust) -> None:
-        r = self.rows[self.k]
-        r[0] = t
+        """One step; ``x`` an ndarray (n, m), the rest as :meth:`OnboardLogger.vehicle_step` takes them."""
+        self.t.append(t)
+        self.thrust.append(thrust)
         if diag is not None:
-            r[1] = 1.0
+            self.active.append(1.0)
             d = diag
-            np.concatenate(
+            _concatenate(
                 (
-                    np.ravel(x),
+                    x.ravel(),
                     yd,
                     d.lower,
                     d.upper,
@@ -954,12 +961,11 @@ class _Steps:
                     body_rates,
                     outputs,
                 ),
-                out=r[2:-1],
+                out=self._row[self.k],
             )
         else:
-            r[1] = 0.0
-            np.concatenate((np.ravel(x), yd, self._nans, u, u, self._nan_m, body_rates, outputs), out=r[2:-1])
-        r[-1] = thrust
+            self.active.append(0.0)
+            _concatenate((x.ravel(), yd, self._nans, u, u, self._nan_m, body_rates, outputs), out=self._row[self.k])
         self.k += 1
 
     def move(self, b: _Batch) -> None:
@@ -969,9 +975,9 @@ class _Steps:
             return
         n, m = self.n, self.m
         rows = self.rows[:k]
-        t = rows[:, 0]
+        t = np.array(self.t)
         ts = np.rint(t * 1e6)
-        o = 2
+        o = 0
         x = rows[:, o : o + n * m]
         o += n * m
         y, yd = x[:, :m], rows[:, o : o + m]
@@ -988,7 +994,7 @@ class _Steps:
         sl = slice(j, j + k)
         b.head_ts[sl] = ts
         b.head_t[sl] = t
-        b.head_active[sl] = rows[:, 1]
+        b.head_active[sl] = self.active
         body = b.body[sl]
         c = 0
         for part in (y, yd, y - yd, funnel, x[:, m:], rest):
@@ -1008,10 +1014,13 @@ class _Steps:
         )  # the attitude's, then the setpoint's: one pass of the libm calls
         put("vehicle_attitude", ts, ts, q[:k])
         thrust = np.zeros((k, 3))
-        thrust[:, 2] = -rows[:, -1]
+        thrust[:, 2] = np.negative(self.thrust)
         put("vehicle_attitude_setpoint", ts, yd[:, 0], yd[:, 1], yd[:, 2], q[k:], thrust)
         put("vehicle_angular_velocity", ts, ts, rates)
         padded = np.full((k, MAX_OUTPUTS), math.nan)
         padded[:, : self.n_out] = outs
         put("actuator_outputs", ts, self.n_out, padded)
         self.k = 0
+        self.t.clear()
+        self.active.clear()
+        self.thrust.clear()
