@@ -65,6 +65,12 @@ class FlightLog:
             texts=texts,
             position=position,
         )
+        #: one step of the law, ``control_step(t, x, yd, u, diag, body_rates, outputs, thrust)``:
+        #: ``x`` (2, 3) what it read, ``yd`` (3,) the reference, ``u`` the torque (N m), ``diag``
+        #: the PPC law's diagnostics (None while the baseline flies), ``outputs`` the mixer's,
+        #: ``thrust`` the collective thrust (fraction; NED: along -z). The logger's own method,
+        #: bound here: the step, every control step, costs no forwarding call
+        self.control_step = self.logger.vehicle_step
         self.server = LogServer(root, writing=self.writing)
         self._mode = int(mode)
         self._link = "gcs"  # the link of the last log request: its answers go there
@@ -115,12 +121,6 @@ class FlightLog:
 
     def statustext(self, t: float, severity: int, text: str) -> None:
         self.logger.statustext(t, severity, text)
-
-    def control_step(self, t, x, yd, u, diag, body_rates, outputs, thrust: float) -> None:
-        """One step of the law: ``x`` (2, 3) what it read, ``yd`` (3,) the reference, ``u`` the
-        torque (N m), ``diag`` the PPC law's diagnostics (None while the baseline flies),
-        ``outputs`` the mixer's, ``thrust`` the collective thrust (fraction; NED: along -z)."""
-        self.logger.vehicle_step(t, x, yd, u, diag, body_rates, outputs, thrust)
 
     # ------------------------------------------------------------------ the log protocol
     def request(self, link: str, msg) -> None:
