@@ -557,7 +557,7 @@ class OnboardLogger:
         (q, q_d derived, thrust_body = (0, 0, -thrust)) writes it, byte for byte, but cheaper.
 
         The step costs one ``np.concatenate`` into a row of a preallocated float64 array
-        (:class:`_Steps`); the derived values (e, quaternions, the float32 casts) are
+        (:class:`_Steps`; ``x`` an ndarray, the diagnostics' fields too); the derived values (e, quaternions, the float32 casts) are
         computed a block at a time when the block becomes bytes (:meth:`_Steps.move`).
         A step this path cannot take (another width, no body rates or outputs, more than
         :data:`MAX_OUTPUTS` outputs) goes the :meth:`control_step` way.
