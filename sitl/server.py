@@ -235,9 +235,19 @@ class Sitl:
             geo = (0, 0, int(round(-1000 * tr["position"][2])))
         t_us = self.t_us()
         fast = self.truth_fast
-        return fast.encode_hil_state_quaternion(
-            t_us, [float(v) for v in tr["q"]], *tr["body_rates"], *geo, *vel_cm, 0, 0, 0, 0, 0
-        ) + fast.encode_debug_float_array(t_us, b"TRUTH", 1, data)
+        return fast.encode_carried(
+            M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+            t_us,
+            [float(v) for v in tr["q"]],
+            *tr["body_rates"],
+            *geo,
+            *vel_cm,
+            0,
+            0,
+            0,
+            0,
+            0,
+        ) + fast.encode_carried(M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY, t_us, b"TRUTH", 1, data)
 
     def send_state(self) -> None:
         self.link.send(self.state_datagram())

@@ -50,15 +50,32 @@ def pair(sysid=1, compid=1, seq=0):
     return ref, fast
 
 
-def encode_both(ref, fast, kind, args):
-    """(pymavlink bytes or its exception type, fast bytes or its exception type)."""
+def outcomes(*calls):
+    """What each call returns, or its exception's type."""
     out = []
-    for f in (lambda: ref.encode(MESSAGES[kind][1](ref.mav, *args)), lambda: getattr(fast, f"encode_{kind}")(*args)):
+    for f in calls:
         try:
             out.append(f())
         except Exception as exc:  # noqa: BLE001 - the point is that both fail alike
             out.append(type(exc))
     return out
+
+
+def encode_both(ref, fast, kind, args):
+    """(pymavlink bytes or its exception type, fast bytes or its exception type)."""
+    return outcomes(
+        lambda: ref.encode(MESSAGES[kind][1](ref.mav, *args)), lambda: getattr(fast, f"encode_{kind}")(*args)
+    )
+
+
+def concatenated(both, ref, fast, messages) -> bytearray:
+    """The fast codec's frames of ``messages`` (those it encodes) in one datagram; ``both``: encode_both or the like."""
+    datagram = bytearray()
+    for kind, args in messages:
+        _, got = both(ref, fast, kind, args)
+        if isinstance(got, bytes):
+            datagram += got
+    return datagram
 
 
 def bits(v):
@@ -218,11 +235,7 @@ def damage(data, datagram: bytearray) -> None:
 @given(st.lists(message_strategy(), min_size=1, max_size=3), st.data())
 def test_mutated_datagrams_get_pymavlinks_verdict(messages, data):
     ref, fast = pair()
-    datagram = bytearray()
-    for kind, args in messages:
-        _, got = encode_both(ref, fast, kind, args)
-        if isinstance(got, bytes):
-            datagram += got
+    datagram = concatenated(encode_both, ref, fast, messages)
     if not datagram:
         return
     damage(data, datagram)
@@ -317,14 +330,10 @@ def carried_strategy():
 
 
 def encode_carried_both(ref, fast, kind, args):
-    out = []
-    encoder = CARRIED_MESSAGES[kind][1]
-    for f in (lambda: ref.encode(encoder(ref.mav, *args)), lambda: getattr(fast, f"encode_{kind}")(*args)):
-        try:
-            out.append(f())
-        except Exception as exc:  # noqa: BLE001 - the point is that both fail alike
-            out.append(type(exc))
-    return out
+    msgid = getattr(mavlink, f"MAVLINK_MSG_ID_{kind.upper()}")
+    return outcomes(
+        lambda: ref.encode(CARRIED_MESSAGES[kind][1](ref.mav, *args)), lambda: fast.encode_carried(msgid, *args)
+    )
 
 
 def test_carried_specs_come_from_the_dialect():
@@ -369,11 +378,7 @@ def carried_verdict(data):
 @given(st.lists(carried_strategy(), min_size=1, max_size=3), st.data())
 def test_carried_datagrams_whole_or_damaged_get_pymavlinks_verdict(messages, data):
     ref, fast = pair(compid=200)
-    datagram = bytearray()
-    for kind, args in messages:
-        _, got = encode_carried_both(ref, fast, kind, args)
-        if isinstance(got, bytes):
-            datagram += got
+    datagram = concatenated(encode_carried_both, ref, fast, messages)
     if not datagram:
         return
     frames, _ = carried_verdict(bytes(datagram))
@@ -384,7 +389,7 @@ def test_carried_datagrams_whole_or_damaged_get_pymavlinks_verdict(messages, dat
 
 def test_a_datagram_mixing_carried_and_lockstep_frames_is_decoded_in_full():
     _, fast = pair()
-    truth = fast.encode_debug_float_array(1, b"TRUTH", 1, [0.5] * 58)
+    truth = fast.encode_carried(mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY, 1, b"TRUTH", 1, [0.5] * 58)
     state = fast.encode_system_time(1000, 1)
     for data in (truth + state, state + truth):
         frames, others = carried_verdict(data)

@@ -355,10 +355,6 @@ def _version() -> str:
         return "unknown"
 
 
-def _floats(a) -> list:
-    return a.tolist() if isinstance(a, np.ndarray) else [float(v) for v in a]
-
-
 def _us(t: float) -> int:
     return round(t * 1e6)
 

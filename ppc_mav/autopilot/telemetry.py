@@ -241,7 +241,7 @@ def landed_state(airframe: str, armed: bool, lpos: VehicleLocalPosition) -> Land
     return LandedState.IN_AIR if airborne else LandedState.ON_GROUND
 
 
-def _floats(values) -> list:
+def floats(values) -> list:
     """A float vector's values as floats (an ndarray's without iterating numpy scalars)."""
     if type(values) is np.ndarray and values.dtype.char == "d":
         return values.tolist()
@@ -250,18 +250,18 @@ def _floats(values) -> list:
 
 def attitude(t_s: float, euler, body_rates_rad_s):
     """ATTITUDE: angles wrapped to (-pi, pi], rad; body rates, rad/s."""
-    return M.MAVLink_attitude_message(_ms(t_s), *[wrap_pi(a) for a in _floats(euler)], *body_rates_rad_s)
+    return M.MAVLink_attitude_message(_ms(t_s), *[wrap_pi(a) for a in floats(euler)], *body_rates_rad_s)
 
 
 def attitude_quaternion(t_s: float, euler, body_rates_rad_s):
-    q = euler_to_quat(*[wrap_pi(a) for a in _floats(euler)])
+    q = euler_to_quat(*[wrap_pi(a) for a in floats(euler)])
     return M.MAVLink_attitude_quaternion_message(_ms(t_s), *q, *body_rates_rad_s, [0.0] * 4)
 
 
 def attitude_target(t_s: float, ref, thrust: float):
     """ATTITUDE_TARGET from the reference ``[yd, yd', yd'']`` the law tracks:
     the attitude as a quaternion, the body rates of ``yd'``, the thrust."""
-    yd, yd1 = _floats(ref[0]), _floats(ref[1])
+    yd, yd1 = floats(ref[0]), floats(ref[1])
     q = euler_to_quat(*[wrap_pi(a) for a in yd])
     rates = euler_rates_to_body_rates(tuple(yd), tuple(yd1))
     return M.MAVLink_attitude_target_message(_ms(t_s), 0, q, *rates, thrust)
@@ -281,7 +281,7 @@ def internals(t_s: float, euler, euler_rates, ref, u, diag):
     """DEBUG_FLOAT_ARRAY "PPC": the law's internals (:data:`INTERNALS`); the
     funnel's entries NaN when ``diag`` is None (disarmed, or no PPC law)."""
     data = [math.nan] * 58
-    put = lambda key, values: data.__setitem__(slice(*INTERNALS[key]), _floats(values))
+    put = lambda key, values: data.__setitem__(slice(*INTERNALS[key]), floats(values))
     put("y", euler)
     put("yd", ref[0])
     put("e", euler - ref[0])

@@ -763,12 +763,7 @@ class Vehicle:
                     ps.on_sensor_frame(t, f.msgid, f.fields)
                 self._take_home(ps.home)
         self.on_sim_state(t, values[:3], values[3:], now_wall, answer is None)
-        outputs = self.outputs
-        controls = (
-            outputs.tolist()
-            if type(outputs) is np.ndarray and outputs.dtype.char == "d"
-            else np.asarray(outputs, dtype=float).tolist()
-        )
+        controls = telemetry.floats(self.outputs)
         controls += [0.0] * (16 - len(controls))
         self.last_stamp = stamp
         self.last_actuator = self.sim_link.encode_hil_actuator_controls(stamp, controls, self._base_mode(), 0)

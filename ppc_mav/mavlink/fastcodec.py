@@ -191,8 +191,6 @@ CARRIED = {
 _SPEC_ATT, _SPEC_TIME = SPECS[ATTITUDE], SPECS[SYSTEM_TIME]
 _SPEC_POS, _SPEC_HIL = SPECS[LOCAL_POSITION_NED], SPECS[HIL_ACTUATOR_CONTROLS]
 _SPEC_GPS, _SPEC_SENSOR = SPECS[HIL_GPS], SPECS[HIL_SENSOR]
-_SPEC_HSQ = CARRIED[mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION]
-_SPEC_DFA = CARRIED[mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY]
 
 
 class LockstepCodec:
@@ -290,33 +288,10 @@ class LockstepCodec:
         args += (abs_pressure, diff_pressure, pressure_alt, temperature, fields_updated, id)
         return self._encode(_SPEC_SENSOR, args)
 
-    def encode_hil_state_quaternion(
-        self,
-        time_usec,
-        attitude_quaternion,
-        rollspeed,
-        pitchspeed,
-        yawspeed,
-        lat,
-        lon,
-        alt,
-        vx,
-        vy,
-        vz,
-        ind_airspeed,
-        true_airspeed,
-        xacc,
-        yacc,
-        zacc,
-    ) -> bytes:
-        """HIL_STATE_QUATERNION (115): the SITL's true state (a :data:`CARRIED` kind)."""
-        args = (time_usec, attitude_quaternion, rollspeed, pitchspeed, yawspeed, lat, lon, alt, vx, vy, vz)
-        args += (ind_airspeed, true_airspeed, xacc, yacc, zacc)
-        return self._encode(_SPEC_HSQ, args)
-
-    def encode_debug_float_array(self, time_usec, name: bytes, array_id, data) -> bytes:
-        """DEBUG_FLOAT_ARRAY (350): ``name`` as bytes, 58 floats (a :data:`CARRIED` kind)."""
-        return self._encode(_SPEC_DFA, (time_usec, name, array_id, data))
+    def encode_carried(self, msgid: int, *args) -> bytes:
+        """A :data:`CARRIED` kind (the SITL's truth), ``args`` as pymavlink's
+        ``*_encode`` of that message takes them."""
+        return self._encode(CARRIED[msgid], args)
 
     # ------------------------------------------------------------------ decode
     def decode_fast(self, data, table: dict = SPECS) -> list[Frame] | None:
