@@ -289,7 +289,7 @@ def fly_mission(flight: DemoFlight, url: str, running: _Running, clock: _LogCloc
         def wait(v, what: str, done, kind=None, cond=lambda m: True):
             """Read the vehicle until ``done(v)`` (or a ``kind`` message meeting ``cond``); FlightFailed
             after PHASE_SIM_S of the vehicle's own clock, or when that clock stands still for STALL_S."""
-            bar.set_postfix_str(what, refresh=False)
+            bar.set_postfix_str(f"until it is {what}", refresh=False)  # what is awaited, not yet what is flown
             t0_ms = last_ms = v.attitude.time_boot_ms if v.attitude is not None else None
             moved = time.monotonic()
             while not done(v):
