@@ -55,14 +55,14 @@ def read_line(stream, timeout: float, what: str) -> str:
     return stream.readline()
 
 
-def wait_records(path, n: int, kinds: set[int] = frozenset(), timeout: float = 20.0) -> None:
-    """Until the tlog at ``path`` has ``n`` records, among them the message ids ``kinds``."""
+def wait_records(path, n: int, kinds: set[int] = frozenset(), timeout: float = 20.0) -> int:
+    """Until the tlog at ``path`` has ``n`` records, among them the message ids ``kinds``; how many it had."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if path.exists():
             records, _ = tlog.scan(path.read_bytes())
             if len(records) >= n and kinds <= {tlog.frame_ids(f)[2] for _, f in records}:
-                return
+                return len(records)
         time.sleep(0.1)
     raise TimeoutError(f"{path}: fewer than {n} records with ids {sorted(kinds)} after {timeout} s")
 
@@ -88,7 +88,7 @@ def test_a_signal_stops_pair_and_recorder_and_leaves_complete_logs(tmp_path, how
         )
         line = read_line(recorder.stderr, 20.0, "the recorder")
         assert f"listening on udp 127.0.0.1:{pair.gcs_port}" in line, line
-        wait_records(flight, 300, {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_PARAM_VALUE})
+        seen = wait_records(flight, 300, {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_PARAM_VALUE})
         children = child_processes(pair.proc.pid)
         assert sorted(" autopilot " in c for c in children.values()) == [False, True], children
         if how == "ctrl-c":
@@ -113,7 +113,8 @@ def test_a_signal_stops_pair_and_recorder_and_leaves_complete_logs(tmp_path, how
     records, good = tlog.scan(data)
     assert good == len(data), f"{len(data) - good} bytes of garbage after the last whole record"
     msgs = read_with_pymavlink(flight)
-    assert len(msgs) == len(records) > 300 and "BAD_DATA" not in {m.get_type() for m in msgs}
+    # everything on disk before the signal is still there, and all of it reads
+    assert len(msgs) == len(records) >= seen and "BAD_DATA" not in {m.get_type() for m in msgs}
     assert {"HEARTBEAT", "PARAM_VALUE", "DEBUG_FLOAT_ARRAY"} <= {m.get_type() for m in msgs}
 
     rec = np.load(npz)
