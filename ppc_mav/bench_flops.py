@@ -385,10 +385,18 @@ def _write_back(args, conv) -> None:
 COUNT_STEPS = 1000  #: length of the counted flight (pure Python: about 10 ms a step)
 
 
-def report(config: str, batch_rows: list[dict], peak_gflops: float | None, steps: int = COUNT_STEPS) -> list[dict]:
+def report(
+    config: str,
+    batch_rows: list[dict],
+    peak_gflops: float | None,
+    steps: int = COUNT_STEPS,
+    measured_gflops: float | None = None,
+) -> list[dict]:
     """For each batch size measured (``bench.batch_throughput`` rows, same
     run): the counted flops per vehicle-step, the GFLOP/s that makes at the
-    measured vehicle-steps/s, and its fraction of the machine's peak.
+    measured vehicle-steps/s, and its fraction of the machine's peak: of the
+    textbook formula (``peak_gflops``) and of the FMA throughput measured in
+    the same run (``measured_gflops``, :func:`ppc_mav.bench_machine.measured_peak`).
 
     One counted flight of one vehicle, ``steps`` long. A measured flight at
     most that long is matched by the count over its own steps; a longer one
@@ -419,6 +427,7 @@ def report(config: str, batch_rows: list[dict], peak_gflops: float | None, steps
                 "library_calls_per_vehicle_step": c["library_calls"],
                 "gflops": gflops,
                 "of_peak": gflops / peak_gflops if peak_gflops else None,
+                "of_measured_peak": gflops / measured_gflops if measured_gflops else None,
             }
         )
     return rows
@@ -427,7 +436,7 @@ def report(config: str, batch_rows: list[dict], peak_gflops: float | None, steps
 def format_report(rows: list[dict]) -> str:
     head = (
         f"{'N':>6s} {'counted steps':>14s} {'flops/vehicle-step':>19s} {'(add mul div)':>18s} {'GFLOP/s':>9s} "
-        f"{'of peak':>8s}  libm calls/step at N = 1"
+        f"{'of formula':>10s} {'of measured':>11s}  libm calls/step at N = 1"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -435,15 +444,21 @@ def format_report(rows: list[dict]) -> str:
         calls = ", ".join(
             f"{n.removesuffix('_call')} {v:.1f}" for n, v in sorted(r["library_calls_per_vehicle_step"].items())
         )
-        peak = f"{100 * r['of_peak']:7.2f}%" if r["of_peak"] is not None else "       -"
+        peak = f"{100 * r['of_peak']:9.1f}%" if r["of_peak"] is not None else "         -"
+        got = r.get("of_measured_peak")
+        measured = f"{100 * got:10.1f}%" if got is not None else "          -"
         w = "{}-{}".format(*r["counted_window"])
         lines.append(
             f"{r['n_vehicles']:6d} {w:>14s} {r['flops_per_vehicle_step']:19.1f} "
-            f"{k['add']:6.0f} {k['mul']:5.0f} {k['div']:5.0f} {r['gflops']:9.3f} {peak}  {calls or '-'}"
+            f"{k['add']:6.0f} {k['mul']:5.0f} {k['div']:5.0f} {r['gflops']:9.3f} {peak} {measured}  {calls or '-'}"
         )
     lines.append(
         "flops counted by running the kernel's source on counting floats (not hardware counters: none here); "
         "see ppc_mav/bench_flops.py"
+    )
+    lines.append(
+        "of formula: of the textbook peak above; of measured: of the fused multiply-adds measured in this run "
+        "(the kernels form no FMAs: each multiply and add is rounded, as in the numpy reference)"
     )
     lines.append(
         "(the libm calls fill the sine tables, one per run and shared by every vehicle that flies the same "

@@ -5,15 +5,20 @@ Peak (GFLOP/s) = cores x SIMD width in doubles x 2 if the CPU has FMA x clock
 (avx512f: 8 doubles, avx: 4, else sse2: 2), ``fma`` in ``flags``, and the
 clock as ``cpuinfo_max_freq`` when the kernel exposes it, else the largest
 ``cpu MHz`` listed (a virtual machine often reports only that). This is the
-textbook peak of one FMA pipe per core; a CPU with two FMA pipes (or one
-that splits 256-bit operations in two halves, as AMD's Zen 1 does) differs
-by that factor, and the report says which formula it used.
+textbook peak of one FMA pipe per core at the listed clock; a CPU with two
+FMA pipes, or one that boosts past that clock, does more (AMD's Zen 5 about
+three times as much), one that splits 256-bit operations in two halves (Zen 1)
+less. So the limit the batch kernel is held against is also measured, in the
+same run: :func:`measured_peak` times :func:`ppc_mav.kernels.probe.fma_chains`
+on one thread per core.
 """
 
 from __future__ import annotations
 
 import os
 import platform
+import threading
+import time
 from pathlib import Path
 
 
@@ -32,7 +37,8 @@ def _cpuinfo() -> list[dict[str, str]]:
     return cpus
 
 
-def machine() -> dict:
+def machine(measure: bool = True) -> dict:
+    """The CPU, its textbook peak and (``measure``) its measured FMA throughput."""
     cpus = _cpuinfo()
     first = cpus[0] if cpus else {}
     flags = set(first.get("flags", "").split())
@@ -61,6 +67,39 @@ def machine() -> dict:
         "peak_gflops": peak,
         "peak_formula": f"{cores} cores x {width} doubles ({simd}) x {fma} (FMA) x "
         f"{(mhz or 0) / 1000:.3f} GHz ({clock_from})",
+        "measured_peak": measured_peak(cores) if measure else None,
+    }
+
+
+def measured_peak(threads: int | None = None, n: int = 512, reps: int = 60000, repeats: int = 5) -> dict | None:
+    """GFLOP/s of fused multiply-adds on ``threads`` threads (default: one per
+    core), best of ``repeats``; None without numba. About 15 ms a repeat."""
+    from .kernels import probe
+
+    if probe.fma_chains is None:
+        return None
+    threads = threads or os.cpu_count() or 1
+    arrays = [[[0.5] * n for _ in range(probe.CHAINS)] for _ in range(threads)]
+    import numpy as np
+
+    arrays = [[np.array(a) for a in group] for group in arrays]
+    probe.fma_chains(*arrays[0], 1, 0.999, 5e-4)  # load (or compile) first
+    best = float("inf")
+    for _ in range(repeats):
+        jobs = [threading.Thread(target=probe.fma_chains, args=(*group, reps, 0.999, 5e-4)) for group in arrays]
+        start = time.perf_counter()
+        for job in jobs:
+            job.start()
+        for job in jobs:
+            job.join()
+        best = min(best, time.perf_counter() - start)
+    gflops = threads * probe.FLOPS_PER_VISIT * n * reps / best / 1e9
+    return {
+        "gflops": gflops,
+        "threads": threads,
+        "per_thread_gflops": gflops / threads,
+        "method": f"{probe.CHAINS} x {probe.DEPTH} fused multiply-adds per element of L1-resident arrays, "
+        "one thread per core (ppc_mav/kernels/probe.py)",
     }
 
 
@@ -71,7 +110,15 @@ def load_average() -> str:
 
 def format_machine(m: dict) -> str:
     peak = f"{m['peak_gflops']:.1f} GFLOP/s" if m["peak_gflops"] else "unknown"
-    return (
+    text = (
         f"machine: {m['cpu']}, {m['cores']} cores, load average {load_average()} (1, 5, 15 min), "
-        f"Python {m['python']}\ndouble-precision peak {peak} = {m['peak_formula']}"
+        f"Python {m['python']}\ndouble-precision peak by the textbook formula {peak} = {m['peak_formula']}"
     )
+    got = m.get("measured_peak")
+    if got:
+        text += (
+            f"\nmeasured in this run: {got['gflops']:.1f} GFLOP/s of fused multiply-adds on {got['threads']} threads "
+            f"({got['per_thread_gflops']:.1f} a thread; "
+            f"{got['gflops'] / m['peak_gflops'] if m['peak_gflops'] else 0:.2f}x the formula)"
+        )
+    return text

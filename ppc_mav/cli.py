@@ -114,11 +114,12 @@ def _cmd_bench(args) -> int:
         print()
         print(f"batch engines, N vehicles at once (vehicle-steps per second; load {load_average()}):")
         print(format_batch(batch))
-        flops = flop_report(args.config, batch, host["peak_gflops"])
+        measured = (host.get("measured_peak") or {}).get("gflops")
+        flops = flop_report(args.config, batch, host["peak_gflops"], measured_gflops=measured)
         print()
         print(
-            f"the batch kernel against the machine's peak ({host['peak_gflops'] or 0:.1f} GFLOP/s; "
-            f"load {load_average()}):"
+            f"the batch kernel against the machine's peak ({host['peak_gflops'] or 0:.1f} GFLOP/s by the formula, "
+            f"{measured or 0:.1f} measured; load {load_average()}):"
         )
         print(format_flops(flops))
     if args.pair or (not only and not args.no_pair):

@@ -51,3 +51,26 @@ def test_a_counted_float_counts_each_operation():
     assert float(y) == pytest.approx(1.5)
     assert bench_flops.COUNTS == {"mul": 1, "add": 2, "div": 1}
     assert float(bench_flops.Counted(1.0) / 0.0) == float("inf")
+
+
+def test_the_fma_probe_computes_its_recurrence_and_reports_both_peaks():
+    from ppc_mav import bench_machine
+    from ppc_mav.kernels import probe
+
+    arrays = [np.linspace(0.1, 0.9, 16) + k for k in range(probe.CHAINS)]
+    want = [a.copy() for a in arrays]
+    for _ in range(3 * probe.DEPTH):  # 3 passes of DEPTH multiply-adds, in plain numpy
+        want = [w * 0.999 + 5e-4 for w in want]
+    probe.fma_chains(*arrays, 3, 0.999, 5e-4)
+    for got, ref in zip(arrays, want, strict=True):
+        np.testing.assert_allclose(got, ref, rtol=1e-14)  # fused or not, the same recurrence
+    peak = bench_machine.measured_peak(threads=1, n=64, reps=50, repeats=1)
+    assert peak["threads"] == 1 and peak["gflops"] > 0
+    host = {**bench_machine.machine(measure=False), "measured_peak": peak}
+    text = bench_machine.format_machine(host)
+    assert "textbook formula" in text and "measured in this run" in text
+    rows = [{"n_vehicles": 1, "flight_steps": 10, "counted_window": [0, 10], "vehicle_steps_per_s": 1e5}]
+    rows[0].update(flops_per_vehicle_step=3000.0, by_kind={"add": 1, "mul": 1, "div": 1, "sqrt": 0})
+    rows[0].update(library_calls_per_vehicle_step={}, gflops=0.3, of_peak=0.003, of_measured_peak=0.0015)
+    line = bench_flops.format_report(rows).splitlines()[2]
+    assert "0.3%" in line and "0.1%" in line  # both fractions printed
