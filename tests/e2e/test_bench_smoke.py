@@ -23,6 +23,7 @@ def test_bench_smoke_runs_every_measurement_and_writes_them(tmp_path):
     for heading in (
         "machine: ",
         "double-precision peak",
+        "measured in this run: ",
         "one offline closed-loop step",
         "batch engines, N vehicles at once",
         "the batch kernel against the machine's peak",
@@ -45,8 +46,9 @@ def test_bench_smoke_runs_every_measurement_and_writes_them(tmp_path):
     assert "pair/floor" in text
     assert "bench took" in text  # its own time, for the 5-minute budget
     assert report["machine_info"]["cores"] >= 1 and report["machine_info"]["cpu"]
+    assert report["machine_info"]["measured_peak"]["gflops"] > 0  # the limit, measured in the same run
     for r in report["flops"]:
-        assert r["flops_per_vehicle_step"] > 0 and r["gflops"] > 0
+        assert r["flops_per_vehicle_step"] > 0 and r["gflops"] > 0 and r["of_measured_peak"] > 0
     swarm = report["swarm"]
     assert [r["count"] for r in swarm["rows"]][:1] == [1]
     assert all(r["vehicle_steps_per_s"] > 0 for r in swarm["rows"]) and swarm["reference"]["vehicle_steps_per_s"] > 0
