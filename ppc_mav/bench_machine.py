@@ -6,8 +6,8 @@ Peak (GFLOP/s) = cores x SIMD width in doubles x 2 if the CPU has FMA x clock
 clock as ``cpuinfo_max_freq`` when the kernel exposes it, else the largest
 ``cpu MHz`` listed (a virtual machine often reports only that). This is the
 textbook peak of one FMA pipe per core at the listed clock; a CPU with two
-FMA pipes, or one that boosts past that clock, does more (AMD's Zen 5 about
-three times as much), one that splits 256-bit operations in two halves (Zen 1)
+FMA pipes, or one that boosts past that clock, does more (an AMD Zen 5 here
+2.2 to 3 times as much), one that splits 256-bit operations in two halves (Zen 1)
 less. So the limit the batch kernel is held against is also measured, in the
 same run: :func:`measured_peak` times :func:`ppc_mav.kernels.probe.fma_chains`
 on one thread per core.

@@ -3,7 +3,7 @@
 A textbook peak (cores x SIMD width x 2 x clock) misses how many FMA pipes a
 core has and the clock it really runs at: on a 2-core AMD EPYC of family 26
 (Zen 5: two 512-bit FMA pipes a core, boosting well past the clock
-``/proc/cpuinfo`` lists) it is a third of what the core does. So the batch
+``/proc/cpuinfo`` lists) the cores did 2.2 to 3 times that. So the batch
 kernel's GFLOP/s are also given as a fraction of what this loop achieves in
 the same run: independent chains of multiply-adds on arrays that stay in the
 L1 cache, fused (``fastmath={"contract"}``: a * x + b becomes one FMA; no
