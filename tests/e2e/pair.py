@@ -22,21 +22,36 @@ ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 
 
+#: instances the helper hands out, 0..239: the system id, 1 + instance, must stay within
+#: MAVLink's 1..250, also for a test that flies a few vehicles from its instance on
+INSTANCES = 240
+
+
 def _free_instances(start: int):
-    """Instances for this test process, from ``start`` on: only those ``i``
-    with ``i % 20 < 10``, since instance ``i + 10`` streams to 14540 + i + 10,
-    the ground port 14550 + i a test's client of instance ``i`` listens on
-    (two test processes on one machine met that way); and only those whose
-    ports, the pair's and its clients', no other program holds now."""
+    """Instances for this test process, from ``start`` on and round again
+    from 0 (a whole e2e run takes about a hundred; one that ran past 249
+    gave its vehicles system id 251, which the autopilot refuses): only those
+    ``i`` with ``i % 20 < 10``, since instance ``i + 10`` streams to 14540 +
+    i + 10, the ground port 14550 + i a test's client of instance ``i``
+    listens on (two test processes on one machine met that way); and only
+    those whose ports, the pair's and its clients', no other program holds
+    now (an instance whose pair has stopped is free again)."""
     from ppc_mav.autopilot.config import AutopilotConfig
     from ppc_mav.ports import in_use, pair_ports
 
     base = AutopilotConfig()
-    for i in itertools.count(start):
+    idle = 0
+    for n in itertools.count():
+        i = (start + n) % INSTANCES
         ap = base.for_instance(i)
         ports = [p for p, _ in pair_ports(ap)] + [ap.gcs_remote_port, ap.api_remote_port]
         if i % 20 < 10 and not any(in_use(p) for p in ports):
+            idle = 0
             yield i
+        else:
+            idle += 1
+            if idle > INSTANCES:
+                raise RuntimeError(f"no instance below {INSTANCES} has all its UDP ports free")
 
 
 _instances = _free_instances(3 + (os.getpid() % 20) * 5)

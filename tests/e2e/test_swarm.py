@@ -21,8 +21,9 @@ from .test_ground_clients import mavproxy_session
 
 pytestmark = pytest.mark.timeout(300)
 CONFIG = str(CONFIGS / "paper_case1_inverse_law.toml")
-# Instances above the range the Pair helper draws from (3 + 5 * (pid % 20) ...),
-# 16 wide per test process, below the 210.. that `ppc-mav bench --swarm` flies on.
+# 16 instances per test process, below the 210.. that `ppc-mav bench --swarm` flies on.
+# The Pair helper hands out instances in 0..239 too, but only those whose ports
+# nobody holds, so never one of a swarm that is flying.
 _base = 120 + (os.getpid() % 5) * 18
 
 
