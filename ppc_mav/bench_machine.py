@@ -21,6 +21,8 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 
 def _cpuinfo() -> list[dict[str, str]]:
     try:
@@ -73,16 +75,13 @@ def machine(measure: bool = True) -> dict:
 
 def measured_peak(threads: int | None = None, n: int = 512, reps: int = 60000, repeats: int = 5) -> dict | None:
     """GFLOP/s of fused multiply-adds on ``threads`` threads (default: one per
-    core), best of ``repeats``; None without numba. About 15 ms a repeat."""
+    core), best of ``repeats``; None without numba. About 20 ms a repeat."""
     from .kernels import probe
 
     if probe.fma_chains is None:
         return None
     threads = threads or os.cpu_count() or 1
-    arrays = [[[0.5] * n for _ in range(probe.CHAINS)] for _ in range(threads)]
-    import numpy as np
-
-    arrays = [[np.array(a) for a in group] for group in arrays]
+    arrays = [[np.full(n, 0.5) for _ in range(probe.CHAINS)] for _ in range(threads)]
     probe.fma_chains(*arrays[0], 1, 0.999, 5e-4)  # load (or compile) first
     best = float("inf")
     for _ in range(repeats):
