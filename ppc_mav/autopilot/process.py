@@ -88,19 +88,15 @@ class Autopilot:
         """Send what the vehicle produced, frames packed into datagrams of at
         most MTU bytes per link, as PX4 does: a ground tool that reads slowly
         then loses nothing to a full socket buffer, which counts datagrams
-        more than bytes. The SITL link's go first: the SITL waits for its
-        answer, the ground links' telemetry of the step can follow it."""
+        more than bytes. (The lockstep answer is not among them: the vehicle
+        hands it to the SITL link's ``send`` as soon as it is made.)"""
         out = self.vehicle.take_outgoing()
-        if not out:  # a lockstep step with no telemetry: its answer went at once
+        if not out:  # a lockstep step with no telemetry due
             return
         if len(out) == 1:  # one frame, one datagram
             link, data = out[0]
             self.links[link].send(data)
             return
-        self._send_packed([item for item in out if item[0] == "sim"])
-        self._send_packed([item for item in out if item[0] != "sim"])
-
-    def _send_packed(self, out: list[tuple[str, bytes]]) -> None:
         pending: dict[str, bytearray] = {}
         for link, data in out:
             buf = pending.setdefault(link, bytearray())

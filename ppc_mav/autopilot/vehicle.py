@@ -692,6 +692,7 @@ class Vehicle:
         the outgoing ``"sim"`` frames, or, with ``answer`` (a function of the
         frame), handed to it as soon as it is made, before the step's
         telemetry is built (the SITL waits for the answer, not for that)."""
+        send = answer if answer is not None else self._queue_answer
         frames, others = self.sim_link.parse_datagram(data, self._carried)
         if (
             (frames[0].src_component == TRUTH_COMPONENT if frames else others)  # a state's first frame is not
@@ -735,10 +736,7 @@ class Vehicle:
             # The SITL repeats a state whose answer it did not get: answer
             # again, without stepping the controller twice.
             self.counters["sim_repeat"] += 1
-            if answer is None:
-                self.outgoing.append(("sim", self.last_actuator))
-            else:
-                answer(self.last_actuator)
+            send(self.last_actuator)
             return
         if self.t is None or self.sim_lost_announced:
             why = self.check_sim_peer()
@@ -762,16 +760,17 @@ class Vehicle:
                 for f in sensors:
                     ps.on_sensor_frame(t, f.msgid, f.fields)
                 self._take_home(ps.home)
-        self.on_sim_state(t, values[:3], values[3:], now_wall, answer is None)
+        self.on_sim_state(t, values[:3], values[3:], now_wall, streams=False)
         controls = telemetry.floats(self.outputs)
         controls += [0.0] * (16 - len(controls))
         self.last_stamp = stamp
         self.last_actuator = self.sim_link.encode_hil_actuator_controls(stamp, controls, self._base_mode(), 0)
-        if answer is None:
-            self.outgoing.append(("sim", self.last_actuator))
-        else:
-            answer(self.last_actuator)
-            self._streams(t)
+        send(self.last_actuator)
+        self._streams(t)
+
+    def _queue_answer(self, frame: bytes) -> None:
+        """An answer with no ``answer`` function to take it: in the outgoing frames of the SITL link."""
+        self.outgoing.append(("sim", frame))
 
     def _new_sim_session(self) -> None:
         """The SITL was lost and its clock restarts near 0: a restarted SITL
