@@ -307,6 +307,17 @@ class Sitl:
                 return u
         return None
 
+    def answered(self) -> None:
+        """The autopilot answered the state sent: say it is back if it was
+        reported quiet (not at its first answer, which ends a start-up wait),
+        and note the wall time of the first answer."""
+        if self.quiet_reported:
+            self.quiet_reported = False
+            if self.first_step_wall is not None:
+                print(f"{self.label}: autopilot back at t = {self.t:.3f} s", file=sys.stderr, flush=True)
+        if self.first_step_wall is None:
+            self.first_step_wall = time.monotonic()
+
     def advance(self, u: np.ndarray) -> None:
         self.u = u
         if self.keep_log:
@@ -368,12 +379,7 @@ class Sitl:
                 if u is None:
                     last_send = self._unanswered(now, last_send, waited_since, resend_every)
                     continue
-                if self.quiet_reported:
-                    self.quiet_reported = False
-                    if self.first_step_wall is not None:
-                        print(f"{self.label}: autopilot back at t = {self.t:.3f} s", file=sys.stderr, flush=True)
-                if self.first_step_wall is None:
-                    self.first_step_wall = time.monotonic()
+                self.answered()
                 self.advance(u)
             else:
                 u = self.actuator_for(None)

@@ -79,17 +79,14 @@ class SwarmSitl:
                     u = s.actuator_for(s.t_us())
                     if u is None:
                         continue
-                    if s.quiet_reported:
-                        s.quiet_reported = False
-                        print(f"{s.label}: autopilot back at t = {s.t:.3f} s", file=sys.stderr, flush=True)
-                    if s.first_step_wall is None:
-                        s.first_step_wall = time.monotonic()
-                        if speed > 0:
-                            # start on the swarm's common tick grid (at most one step late), so
-                            # every vehicle's state falls due at the same instants: one wake-up
-                            # a step for all K in each process, not one per vehicle
-                            tick = s.dt / speed
-                            phase[i] = wall0 + math.ceil((s.first_step_wall - wall0) / tick) * tick
+                    first = s.first_step_wall is None
+                    s.answered()  # as the one-vehicle SITL: "back" after a quiet spell, the first answer's time
+                    if first and speed > 0:
+                        # start on the swarm's common tick grid (at most one step late), so
+                        # every vehicle's state falls due at the same instants: one wake-up
+                        # a step for all K in each process, not one per vehicle
+                        tick = s.dt / speed
+                        phase[i] = wall0 + math.ceil((s.first_step_wall - wall0) / tick) * tick
                     s.advance(u)
                     if max_steps is not None and s.k >= max_steps:
                         self.end_wall[i] = time.monotonic()
