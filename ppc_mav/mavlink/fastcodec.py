@@ -120,14 +120,11 @@ class _Spec:
         # encoding: wire field j is argument fieldnames.index(ordered_fieldnames[j])
         self.wire = [(cls.fieldnames.index(name), cls.lengths[j] > 1) for j, name in enumerate(cls.ordered_fieldnames)]
         self.encoder = getattr(mavlink.MAVLink, f"{cls.msgname.lower()}_encode")
-        # a message object's fields as its own pack() reads them: char fields from the raw
-        # bytes it was given, an array's first n items
+        # a message object's fields as its pack() reads them: char fields from the raw bytes
+        # it was given, an array field's first lengths[j] items (the argument may be longer)
         names = [f"_{n}_raw" if t.startswith("char") else n for n, t in zip(cls.fieldnames, cls.fieldtypes)]
         self._attributes = attrgetter(*names) if len(names) > 1 else (lambda msg, name=names[0]: (getattr(msg, name),))
-        self._takes = [
-            (index, itemgetter(*range(cls.lengths[j])) if is_array else None)
-            for j, (index, is_array) in enumerate(self.wire)
-        ]
+        self._arrays = [(index, cls.lengths[j]) for j, (index, is_array) in enumerate(self.wire) if is_array]
 
     def fields(self, values: tuple) -> tuple:
         """The unpacked wire values in ``fieldnames`` order, arrays as tuples."""
@@ -145,16 +142,14 @@ class _Spec:
                 out.append(args[index])
         return tuple(out)
 
-    def message_wire_values(self, msg) -> list:
+    def message_wire_values(self, msg) -> tuple:
         """A pymavlink message object's fields in wire order, arrays spread out, for ``struct``."""
         args = self._attributes(msg)
-        out = []
-        for index, take in self._takes:
-            if take is None:
-                out.append(args[index])
-            else:
-                out.extend(take(args[index]))
-        return out
+        if self._arrays:
+            args = list(args)
+            for index, n in self._arrays:
+                args[index] = args[index][:n]
+        return self.wire_values(args)
 
 
 _BY_CLASS: dict = {}  # the layouts of the message classes encoded so far (encode_message)
