@@ -58,25 +58,19 @@ def block_width(n: int, threads: int) -> int:
     return max(w for w in WIDTHS if w <= max(1, share))
 
 
-TAG_ROW = 16  #: a block's width is carried as rows of this many lanes (lane_tag)
-
-
 def lane_tag(width: int) -> tuple:
     """The argument that carries a block's width into the kernel as its type:
-    ``width`` zeros as a tuple of rows of at most :data:`TAG_ROW`, whose
-    lengths numba knows at compile time (one compilation per width of
-    :data:`WIDTHS`; :func:`_width` reads it). Rows, because numba's parallel
-    regions take tuples of at most 100 elements."""
+    a tuple of ``width`` zeros, whose length numba knows at compile time (one
+    compilation per width of :data:`WIDTHS`; :func:`_width` reads it)."""
     if width not in WIDTHS:
         raise ValueError(f"block width {width} is not one the kernel is compiled for ({WIDTHS})")
-    row = min(width, TAG_ROW)
-    return ((0,) * row,) * (width // row)
+    return (0,) * width
 
 
 @_inline
 def _width(tag):
     """The block width :func:`lane_tag` carries: a constant of each compilation."""
-    return len(tag) * len(tag[0])
+    return len(tag)
 
 
 @_kernel
