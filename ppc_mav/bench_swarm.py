@@ -49,13 +49,14 @@ def fly(config: str, count: int, seconds: float, speed: float, instance: int, ho
     base = [sys.executable, "-m", "ppc_mav.cli"]
     load = load_average()
     sim = base + ["sim", str(config), "--instance", str(instance), "--count", str(count)]
-    sim += ["--duration", str(seconds), "--speed", str(speed)]
+    ranges = host_ranges(instance, count, hosts or os.cpu_count() or 1)
+    sim += ["--duration", str(seconds), "--speed", str(speed), "--autopilot-hosts", str(len(ranges))]
     with tempfile.TemporaryDirectory(prefix="ppc-mav-swarm-logs-") as logs:  # logged as flown, not kept
         autopilots = [
             base
             + ["autopilot", str(config), "--instance", str(first), "--count", str(k), "--autostart", "mission"]
             + ["--log-dir", logs]
-            for first, k in host_ranges(instance, count, hosts or os.cpu_count() or 1)
+            for first, k in ranges
         ]
         sim_text, _ = flight.fly(autopilots, sim, SWARM_TIMEOUT_S + 20 * seconds * count, f"the swarm of {count}")
     found = SWARM_LINE.search(sim_text)

@@ -284,13 +284,19 @@ def _cmd_sim(args) -> int:
             raise SystemExit("ppc-mav sim: --count must be >= 1")
         from sitl.swarm import main as swarm_main
 
+        from .launch import host_ranges
+
         aps = [scenario.autopilot.for_instance(i) for i in range(args.instance, args.instance + args.count)]
+        if args.autopilot_hosts is not None and args.autopilot_hosts < 1:
+            raise SystemExit("ppc-mav sim: --autopilot-hosts must be >= 1")
+        hosts = args.autopilot_hosts or min(os.cpu_count() or 1, args.count)
         return swarm_main(
             scenario,
             scenario.sitl,
             [(a.sim_remote_port, a.sim_local_port, a.system_id) for a in aps],
             duration_s=args.duration,
             record=args.record,
+            hosts=[k for _, k in host_ranges(args.instance, args.count, hosts)],
         )
     ap = scenario.autopilot.for_instance(args.instance)
     actuator = scenario.sitl.actuator_port + 10 * args.instance if scenario.sitl.actuator_port else None
@@ -427,6 +433,13 @@ def _add_pair_options(p, sim: bool = True, autopilot: bool = True):
             "--no-spin", action="store_true", help="block in select instead of busy-polling when running fast"
         )
         p.add_argument("--count", type=int, help="host K vehicles (instances N..N+K-1) in this one process")
+    if p.prog.split()[-1] == "sim":
+        p.add_argument(
+            "--autopilot-hosts",
+            type=int,
+            help="with --count: the autopilot processes flying the K vehicles, split as ppc-mav sitl splits them "
+            "(default: one per core); each one's states go in one datagram a step",
+        )
 
 
 def build_parser() -> argparse.ArgumentParser:

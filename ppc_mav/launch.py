@@ -87,7 +87,8 @@ def run_pair(
         if shared:  # one SITL process for all K; the autopilots in ``autopilot_hosts`` processes
             for first, k in host_ranges(instance, count, autopilot_hosts):
                 procs.append(subprocess.Popen(child_commands(config, first, extra_sim, extra_ap, k)[0]))
-            procs.append(subprocess.Popen(child_commands(config, instance, extra_sim, extra_ap, count)[1]))
+            hosts = ["--autopilot-hosts", str(autopilot_hosts)]  # the SITL sends each host its states in one datagram
+            procs.append(subprocess.Popen(child_commands(config, instance, extra_sim + hosts, extra_ap, count)[1]))
         while not stopping["flag"]:
             dead = [p for p in procs if p.poll() is not None]
             if dead:

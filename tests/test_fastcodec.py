@@ -455,3 +455,28 @@ def test_a_signing_codec_encodes_messages_through_pymavlink():
     from ppc_mav.mavlink.signing import Verifier
 
     assert frame[2] & 0x01 and Verifier(key, require=True).accept(frame)
+
+
+def test_by_system_cuts_a_datagram_where_the_sender_changes():
+    a, b = LockstepCodec(Codec(7, 1)), LockstepCodec(Codec(9, 1, sign_key=bytes(range(32))))
+    a1 = a.encode_attitude(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0) + a.encode_system_time(1, 1)
+    b1 = b.encode_system_time(2, 2)  # signed: 13 bytes more than its length says
+    a2 = a.encode_system_time(3, 3)
+    assert fastcodec.by_system(a1 + b1 + a2) == [(7, a1), (9, b1), (7, a2)]
+    whole = a1 + a2
+    (run,) = fastcodec.by_system(whole)
+    assert run == (7, whole) and run[1] is whole  # one sender: the datagram itself, not a copy
+    for frames in (fastcodec.by_system(a1 + b1), fastcodec.by_system(b1 + a1)):
+        assert b"".join(f for _, f in frames) in (a1 + b1, b1 + a1)
+
+
+@pytest.mark.parametrize("cut", [b"", b"\xfd", b"garbage", "truncated", "v1"])
+def test_by_system_gives_none_for_what_is_not_whole_v2_frames(cut):
+    frames = LockstepCodec(Codec(7, 1)).encode_system_time(1, 1)
+    if cut == "truncated":
+        data = frames + frames[:-1]
+    elif cut == "v1":  # a frame behind the MAVLink 1 marker
+        data = frames + bytes([mavlink.PROTOCOL_MARKER_V1]) + frames[1:]
+    else:
+        data = frames + cut if cut else cut
+    assert fastcodec.by_system(data) is None

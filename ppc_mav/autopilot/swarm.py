@@ -23,7 +23,14 @@ import signal
 import sys
 import time
 
+from ..mavlink.fastcodec import by_system
 from .process import Autopilot
+
+#: Answers per datagram on the SITL link when one datagram brings several
+#: vehicles' states. Fewer means more system calls; more means the SITL waits
+#: longer for its first answers of a tick and the processes overlap less
+#: (answers held to the end of a whole round lost 15 % of a 32-swarm's rate).
+ANSWER_CHUNK = 4
 
 
 class SwarmAutopilot:
@@ -37,6 +44,8 @@ class SwarmAutopilot:
         except BaseException:
             self.close()
             raise
+        #: each vehicle by its system id: the SITL link carries several vehicles' frames in a datagram
+        self.by_system = {ap.vehicle.sysid: ap for ap in self.aps}
         self.running = True
 
     def describe(self) -> str:
@@ -60,9 +69,7 @@ class SwarmAutopilot:
                     ap, name, link = key.data
                     if name == "sim":
                         for data, _ in link.receive():
-                            ap.vehicle.on_sim_datagram(data, now, link.send)  # the answer first, as alone
-                            ap.flush()
-                        ap._check_end()  # --duration: each vehicle ends its own run
+                            self._on_sim_datagram(ap, link, data, now)
                     else:
                         ap._poll_ground(now)  # the same bounded budget per ground link as a lone vehicle
                 if not any(ap.running for ap in self.aps):
@@ -74,6 +81,37 @@ class SwarmAutopilot:
                     next_wall = now + wall_every
         finally:
             sel.close()
+
+    def _on_sim_datagram(self, ap, link, data: bytes, now: float) -> None:
+        """One datagram on ``ap``'s SITL link. It may carry the states of
+        several of this host's vehicles (the swarm SITL sends one datagram
+        per host and tick, :mod:`sitl.swarm`): each vehicle gets its own
+        frames, in order, and the answers go back on the link the states came
+        in on, :data:`ANSWER_CHUNK` vehicles to a datagram, so the SITL can
+        step the first vehicles while this host works on the rest. A
+        vehicle's state is handled exactly as when it comes alone; frames of
+        a system this host does not fly are dropped and counted
+        (``sim_rejected:other_system``) on the receiving vehicle."""
+        runs = by_system(data)
+        if runs is None or (len(runs) == 1 and runs[0][0] == ap.vehicle.sysid):
+            ap.vehicle.on_sim_datagram(data, now, link.send)  # the answer first, as alone
+            ap.flush()
+            ap._check_end()  # --duration: each vehicle ends its own run
+            return
+        answers: list[bytes] = []
+        for system, frames in runs:
+            target = self.by_system.get(system)
+            if target is None:
+                ap.vehicle.counters["sim_rejected:other_system"] += 1
+                continue
+            target.vehicle.on_sim_datagram(frames, now, answers.append)
+            if len(answers) >= ANSWER_CHUNK:
+                link.send(b"".join(answers))
+                answers.clear()
+            target.flush()
+            target._check_end()
+        if answers:
+            link.send(b"".join(answers))
 
     def close(self) -> None:
         for ap in self.aps:

@@ -356,6 +356,39 @@ class LockstepCodec:
         return frames, others
 
 
+_SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+
+
+def by_system(data: bytes) -> list[tuple[int, bytes]] | None:
+    """A datagram of MAVLink 2 frames cut where the sending system changes:
+    ``(system id, bytes)`` of each run of consecutive frames, in order; a
+    datagram from one system comes back whole, not copied. None when it is
+    not a series of whole v2 frames (a v1 frame, garbage, a truncated
+    frame): the caller takes it whole, and its own parser judges it. Only
+    the headers' lengths are read here; CRCs and signatures are the
+    receiver's to check. The swarm's SITL link carries the states (and
+    answers) of several vehicles in one datagram this way."""
+    runs: list[tuple[int, bytes]] = []
+    i, end, start, current = 0, len(data), 0, -1
+    while i < end:
+        if i + HEADER_LEN > end or data[i] != MAGIC_V2:
+            return None
+        system = data[i + 5]
+        stop = i + HEADER_LEN + data[i + 1] + CRC_LEN + (_SIGNATURE_LEN if data[i + 2] & _IFLAG_SIGNED else 0)
+        if stop > end:
+            return None
+        if system != current:
+            if current >= 0:
+                runs.append((current, data[start:i]))
+            start, current = i, system
+        i = stop
+    if current < 0:
+        return None
+    runs.append((current, data if start == 0 else data[start:]))
+    return runs
+
+
 def as_carried(msgid: int, *args) -> tuple:
     """The fields a peer decodes from a lockstep message sent with ``args``
     (``*_encode`` order): each value packed to its wire type as the encoder

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -134,3 +135,81 @@ def test_mavproxy_and_mavsdk_fly_a_vehicle_in_the_middle_of_a_16_swarm(tmp_path)
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
         time.sleep(0.1)
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "ppc_mav.cli", *args]
+
+
+def _swarm_line(stderr: str) -> re.Match:
+    line = re.search(r"sitl swarm: (\d+) vehicles.*; ([\d.]+) state datagrams per vehicle-step(.*)", stderr)
+    assert line is not None, stderr
+    return line
+
+
+def test_each_autopilot_host_gets_one_datagram_of_states_a_step():
+    first = _base + 4
+    run = subprocess.run(
+        # in real time: the states of a tick go out together (as fast as possible, two vehicles of a
+        # host whose first answers came apart are stepped apart, in datagrams of their own)
+        sitl(first, 4, "--autostart", "mission", "--speed", "1", "--duration", "1", "--autopilot-hosts", "2"),
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=200,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    for sysid in range(first + 1, first + 5):
+        assert f"sitl {sysid}: stopped at t = 1.000 s after 1000 steps" in run.stderr, run.stderr
+    # two hosts of two vehicles: a datagram per host and step is half a datagram per vehicle-step
+    # (the SITL's own repairs of a late answer are not among them)
+    assert 0.49 < float(_swarm_line(run.stderr).group(2)) <= 0.51, run.stderr
+
+
+def test_a_sitl_told_the_wrong_hosts_finds_each_vehicles_host_from_its_answers():
+    """The SITL believes one host flies all four vehicles; two do. The states it
+    sends the first host for the second's vehicles are dropped there; its repair
+    resends them on each vehicle's own link, the second host answers there,
+    and after three such steps those vehicles' states go on their own links."""
+    first = _base + 4
+    logs = log_dir_args()
+    common = ["--autostart", "mission", "--duration", "1", *logs]
+    hosts = [
+        subprocess.Popen(
+            _cli("autopilot", CONFIG, "--instance", str(i), "--count", "2", *common),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in (first, first + 2)
+    ]
+    try:
+        sim = subprocess.run(
+            _cli("sim", CONFIG, "--instance", str(first), "--count", "4", "--autopilot-hosts", "1")
+            + ["--speed", "0", "--duration", "1"],
+            check=False,
+            capture_output=True,
+            text=True,
+            timeout=200,
+        )
+    finally:
+        for h in hosts:  # the SITL's end is the run's; the launcher stops the hosts then, and so does this
+            h.send_signal(signal.SIGTERM)
+        for h in hosts:
+            try:
+                h.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                h.kill()
+                h.wait()
+    assert sim.returncode == 0, sim.stderr
+    for sysid in range(first + 1, first + 5):
+        assert f"sitl {sysid}: stopped at t = 1.000 s after 1000 steps" in sim.stderr, sim.stderr
+        # not a vehicle flown by its repairs, one step each RESEND_S (0.05x real time)
+        factor = float(re.search(rf"sitl {sysid}: stopped .*, ([\d.]+)x real time after", sim.stderr).group(1))
+        assert factor > 0.5, sim.stderr
+    # the first host's states in one datagram a step, the second host's on each vehicle's own link
+    # (it answers where it was asked): 3 datagrams for 4 vehicle-steps
+    assert 0.74 < float(_swarm_line(sim.stderr).group(2)) <= 0.76, sim.stderr
+    assert "not in the swarm" not in sim.stderr, sim.stderr
+    for sysid in (first + 3, first + 4):
+        assert f"sitl {sysid}: its autopilot answers only on the vehicle's own link" in sim.stderr, sim.stderr
