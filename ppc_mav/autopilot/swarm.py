@@ -5,9 +5,11 @@ id, parameters, failsafes, counters, mission), its own ground-station, offboard
 API and SITL sockets on its instance's ports, its own flush into datagrams --
 so a ground station or MAVSDK that connects to one vehicle of the swarm meets
 exactly what it meets with a vehicle flown alone. Only the wait is shared: one
-``selectors`` (epoll) wait over every link, answering each datagram on the
-vehicle whose socket it came in on. Nothing passes between vehicles; they
-share the process, not any state.
+``selectors`` (epoll) wait over every link. A ground datagram goes to the
+vehicle whose socket it came in on; a SITL datagram may carry the states of
+several of this host's vehicles, and each vehicle gets its own frames, told
+apart by system id (:meth:`SwarmAutopilot._on_sim_datagram`). Nothing passes
+between vehicles; they share the process, not any state.
 
 No busy-polling: with K vehicles in one process there is nearly always
 another datagram ready, and a spinning host would take the core its SITL
