@@ -253,10 +253,16 @@ def test_a_fast_lockstep_flight_is_flushed_by_simulated_time_too(tmp_path):
     z = np.zeros(3)
     for k in range(1001):  # 1 simulated s, in a fraction of a wall second
         log.control_step(lg.ControlRecord(t=k * 1e-3, x=np.zeros((2, 3)), yd=z, u=z))
+    # the writer may take the kicks' data in more than one write: read until all of it is on
+    # disk, or until a deadline far shorter than the 60 s wall-clock flush
     deadline = time.monotonic() + 5.0
-    while path.stat().st_size == head and time.monotonic() < deadline:
+    on_disk = [0.0]
+    while time.monotonic() < deadline:
+        if path.stat().st_size > head:
+            on_disk = ULog(str(path)).get_dataset("ppc_internals").data["t_s"]
+            if on_disk[-1] > 1.0 - 0.2:
+                break
         time.sleep(0.01)
-    on_disk = ULog(str(path)).get_dataset("ppc_internals").data["t_s"]
     # what waits in memory is less than flush_sim_s of simulated time, 60 s of wall flush or not
     assert on_disk[-1] > 1.0 - 0.2, on_disk[-1]
     log.shutdown()
