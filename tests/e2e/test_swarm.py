@@ -186,7 +186,7 @@ def test_a_sitl_told_the_wrong_hosts_finds_each_vehicles_host_from_its_answers()
     try:
         sim = subprocess.run(
             _cli("sim", CONFIG, "--instance", str(first), "--count", "4", "--autopilot-hosts", "1")
-            + ["--speed", "0", "--duration", "1"],
+            + ["--speed", "1", "--duration", "1"],  # in real time: a host's states of a tick go together
             check=False,
             capture_output=True,
             text=True,
@@ -208,8 +208,8 @@ def test_a_sitl_told_the_wrong_hosts_finds_each_vehicles_host_from_its_answers()
         factor = float(re.search(rf"sitl {sysid}: stopped .*, ([\d.]+)x real time after", sim.stderr).group(1))
         assert factor > 0.5, sim.stderr
     # the first host's states in one datagram a step, the second host's on each vehicle's own link
-    # (it answers where it was asked): 3 datagrams for 4 vehicle-steps
-    assert 0.74 < float(_swarm_line(sim.stderr).group(2)) <= 0.76, sim.stderr
+    # (it answers where it was asked): 3 datagrams for 4 vehicle-steps, give or take the start
+    assert 0.70 < float(_swarm_line(sim.stderr).group(2)) <= 0.80, sim.stderr
     assert "not in the swarm" not in sim.stderr, sim.stderr
     for sysid in (first + 3, first + 4):
         assert f"sitl {sysid}: its autopilot answers only on the vehicle's own link" in sim.stderr, sim.stderr
