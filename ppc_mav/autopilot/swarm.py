@@ -29,10 +29,13 @@ from ..mavlink.fastcodec import by_system
 from .process import Autopilot
 
 #: Answers per datagram on the SITL link when one datagram brings several
-#: vehicles' states. Fewer means more system calls; more means the SITL waits
-#: longer for its first answers of a tick and the processes overlap less
-#: (answers held to the end of a whole round lost 15 % of a 32-swarm's rate).
-ANSWER_CHUNK = 4
+#: vehicles' states. Fewer means the SITL can step the first vehicles sooner,
+#: but wakes more often: each wake-up of the SITL takes a core from the hosts.
+#: At 32 vehicles on 2 cores (16 per host), 16 to a datagram ran 23852-24890
+#: vehicle-steps/s at 64-66 us CPU per vehicle-step against 20344-21993 and
+#: 74-81 us with 4 (alternated, three rounds); at 16 vehicles the two were
+#: within the noise.
+ANSWER_CHUNK = 16
 
 
 class SwarmAutopilot:
@@ -89,8 +92,7 @@ class SwarmAutopilot:
         several of this host's vehicles (the swarm SITL sends one datagram
         per host and tick, :mod:`sitl.swarm`): each vehicle gets its own
         frames, in order, and the answers go back on the link the states came
-        in on, :data:`ANSWER_CHUNK` vehicles to a datagram, so the SITL can
-        step the first vehicles while this host works on the rest. A
+        in on, at most :data:`ANSWER_CHUNK` vehicles to a datagram. A
         vehicle's state is handled exactly as when it comes alone; frames of
         a system this host does not fly are dropped and counted
         (``sim_rejected:other_system``) on the receiving vehicle."""
