@@ -19,7 +19,6 @@ factors are pessimistic.
 
 from __future__ import annotations
 
-import os
 import re
 import sys
 import tempfile
@@ -27,7 +26,7 @@ import tempfile
 from . import bench_flight as flight
 from .bench_flight import FlightError
 from .bench_machine import load_average
-from .launch import host_ranges
+from .launch import autopilot_hosts, host_ranges
 
 HOLDS = 0.98  #: a swarm "holds real time" when its slowest vehicle runs at least this fast
 SWARM_LINE = re.compile(
@@ -49,7 +48,7 @@ def fly(config: str, count: int, seconds: float, speed: float, instance: int, ho
     base = [sys.executable, "-m", "ppc_mav.cli"]
     load = load_average()
     sim = base + ["sim", str(config), "--instance", str(instance), "--count", str(count)]
-    ranges = host_ranges(instance, count, hosts or os.cpu_count() or 1)
+    ranges = host_ranges(instance, count, autopilot_hosts(count, hosts))
     sim += ["--duration", str(seconds), "--speed", str(speed), "--autopilot-hosts", str(len(ranges))]
     with tempfile.TemporaryDirectory(prefix="ppc-mav-swarm-logs-") as logs:  # logged as flown, not kept
         autopilots = [

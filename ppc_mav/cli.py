@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -284,12 +283,12 @@ def _cmd_sim(args) -> int:
             raise SystemExit("ppc-mav sim: --count must be >= 1")
         from sitl.swarm import main as swarm_main
 
-        from .launch import host_ranges
+        from .launch import autopilot_hosts, host_ranges
 
         aps = [scenario.autopilot.for_instance(i) for i in range(args.instance, args.instance + args.count)]
         if args.autopilot_hosts is not None and args.autopilot_hosts < 1:
             raise SystemExit("ppc-mav sim: --autopilot-hosts must be >= 1")
-        hosts = args.autopilot_hosts or min(os.cpu_count() or 1, args.count)
+        hosts = autopilot_hosts(args.count, args.autopilot_hosts)
         return swarm_main(
             scenario,
             scenario.sitl,
@@ -313,7 +312,7 @@ def _cmd_sim(args) -> int:
 
 
 def _cmd_sitl(args) -> int:
-    from .launch import run_pair
+    from .launch import autopilot_hosts, run_pair
 
     scenario = _scenario_for(args)  # validates the file before any process starts
     extra = []
@@ -347,7 +346,7 @@ def _cmd_sitl(args) -> int:
         extra_ap,
         grace_s=120.0 if args.record else 3.0,
         shared=shared,
-        autopilot_hosts=args.autopilot_hosts or min(os.cpu_count() or 1, args.count),
+        autopilot_hosts=autopilot_hosts(args.count, args.autopilot_hosts),
     )
 
 

@@ -10,6 +10,7 @@ dies, the others are stopped too and the exit code says so.
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -27,6 +28,11 @@ def child_commands(
         base + ["autopilot", config, "--instance", str(instance)] + many + list(extra_ap),
         base + ["sim", config, "--instance", str(instance)] + many + extra_sim,
     ]
+
+
+def autopilot_hosts(count: int, asked: int | None = None) -> int:
+    """How many autopilot processes share a swarm of ``count``: ``asked``, or one per core."""
+    return asked or min(os.cpu_count() or 1, count)
 
 
 def host_ranges(instance: int, count: int, hosts: int) -> list[tuple[int, int]]:
