@@ -251,6 +251,10 @@ class Sitl:
 
     def send_state(self) -> None:
         self.link.send(self.state_datagram())
+        self.send_truth()
+
+    def send_truth(self) -> None:
+        """Ground truth, in datagrams of its own on this vehicle's link, at the steps it is due."""
         if self.k % self.truth_every == 0:
             self.link.send(self.truth_datagram())
 

@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from ppc_mav.mavlink.fastcodec import by_system
+from ppc_mav.mavlink.udp import packed
 
 from .server import Sitl
 
@@ -135,18 +136,11 @@ class SwarmSitl:
         for j in vehicles:
             s = sims[j]
             out.setdefault(route[j], []).append(s.state_datagram())
-            if s.k % s.truth_every == 0:
-                s.link.send(s.truth_datagram())
+            s.send_truth()
         for i, states in out.items():
-            link, buf = sims[i].link, b""
-            for data in states:
-                if buf and len(buf) + len(data) > DATAGRAM_BYTES:
-                    link.send(buf)
-                    self.state_datagrams += 1
-                    buf = b""
-                buf += data
-            link.send(buf)
-            self.state_datagrams += 1
+            for data in packed(states, DATAGRAM_BYTES):
+                sims[i].link.send(data)
+                self.state_datagrams += 1
 
     def run(self, max_steps: int | None = None) -> None:
         sims, speed = self.sims, self.cfg.speed

@@ -17,7 +17,7 @@ import signal
 import sys
 import time
 
-from ..mavlink.udp import UdpEndpoint, port_owner_uid
+from ..mavlink.udp import UdpEndpoint, packed, port_owner_uid
 from .config import AutopilotConfig
 from .vehicle import Vehicle
 
@@ -97,16 +97,12 @@ class Autopilot:
             link, data = out[0]
             self.links[link].send(data)
             return
-        pending: dict[str, bytearray] = {}
+        frames: dict[str, list[bytes]] = {}
         for link, data in out:
-            buf = pending.setdefault(link, bytearray())
-            if buf and len(buf) + len(data) > MTU:
-                self.links[link].send(bytes(buf))
-                buf.clear()
-            buf += data
-        for link, buf in pending.items():
-            if buf:
-                self.links[link].send(bytes(buf))
+            frames.setdefault(link, []).append(data)
+        for link, each in frames.items():
+            for data in packed(each, MTU):
+                self.links[link].send(data)
 
     def run(self) -> None:
         """Wait in ``select``; but while the SITL runs faster than real time

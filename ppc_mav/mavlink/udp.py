@@ -96,6 +96,20 @@ class UdpEndpoint:
         self.sock.close()
 
 
+def packed(frames, limit: int) -> list[bytes]:
+    """``frames`` joined, in order, into datagrams of at most ``limit`` bytes
+    (a frame longer than that goes alone)."""
+    out, buf = [], bytearray()
+    for data in frames:
+        if buf and len(buf) + len(data) > limit:
+            out.append(bytes(buf))
+            buf.clear()
+        buf += data
+    if buf:
+        out.append(bytes(buf))
+    return out
+
+
 def port_owner_uid(port: int, path: str = "/proc/net/udp") -> int | None:
     """The user id owning the IPv4 UDP socket bound to ``port`` on loopback
     or any address, from the kernel's socket table (Linux); None when no
