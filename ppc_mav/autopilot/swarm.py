@@ -97,25 +97,22 @@ class SwarmAutopilot:
         a system this host does not fly are dropped and counted
         (``sim_rejected:other_system``) on the receiving vehicle."""
         runs = by_system(data)
-        if runs is None or (len(runs) == 1 and runs[0][0] == ap.vehicle.sysid):
-            ap.vehicle.on_sim_datagram(data, now, link.send)  # the answer first, as alone
-            ap.flush()
-            ap._check_end()  # --duration: each vehicle ends its own run
-            return
+        if runs is None:  # not clean v2 frames: the link's own vehicle judges it, as alone
+            runs = ((ap.vehicle.sysid, data),)
         answers: list[bytes] = []
-        for system, frames in runs:
+        last = len(runs) - 1
+        for n, (system, frames) in enumerate(runs):
             target = self.by_system.get(system)
             if target is None:
                 ap.vehicle.counters["sim_rejected:other_system"] += 1
-                continue
-            target.vehicle.on_sim_datagram(frames, now, answers.append)
-            if len(answers) >= ANSWER_CHUNK:
-                link.send(b"".join(answers))
+            else:
+                target.vehicle.on_sim_datagram(frames, now, answers.append)
+            if answers and (n == last or len(answers) >= ANSWER_CHUNK):
+                link.send(b"".join(answers))  # the answers before the step's telemetry, as alone
                 answers.clear()
-            target.flush()
-            target._check_end()
-        if answers:
-            link.send(b"".join(answers))
+            if target is not None:
+                target.flush()
+                target._check_end()  # --duration: each vehicle ends its own run
 
     def close(self) -> None:
         for ap in self.aps:
