@@ -17,8 +17,9 @@ What it is not: the compiled code may do fewer operations (LLVM folds
 constants and shares common subexpressions) or more (spare lanes of a short
 block, a vectorised remainder); so GFLOP/s from this count is the rate of the
 source's arithmetic. Additions, subtractions, multiplications, divisions and
-square roots count one flop each (an FMA the compiler forms counts two, as
-the two operations of the source it came from); comparisons, min/max, abs
+square roots count one flop each; a fused multiply-add the source asks for
+(``lanemath.fma``, in the elementary functions' polynomials) counts two, a
+multiply and an add, and is also counted apart; comparisons, min/max, abs
 and negation are counted apart, as not arithmetic; a library call left in
 the source (``math.sin`` of the reference when it is not tabulated) counts
 as one call, apart.
@@ -223,6 +224,12 @@ def _float_to_bits(x):
     return struct.unpack("<q", struct.pack("<d", float(_v(x))))[0]
 
 
+def _fused(a, b, c):
+    """``lanemath.fma`` counted: a multiply and an add, one FMA instruction."""
+    COUNTS["fma"] += 1
+    return a * b + c
+
+
 @functools.cache
 def counting(fn):
     """The pure-Python source of numba function ``fn``, with every numba
@@ -235,6 +242,8 @@ def counting(fn):
             g[name] = _bits_to_float
         elif name in ("_f2i",):
             g[name] = _float_to_bits
+        elif name == "fma":  # lanemath.fma, an intrinsic with no Python source
+            g[name] = _fused
         elif hasattr(value, "py_func"):
             g[name] = _Lazy(value, step_mark=name == STEP_FUNCTION)
         elif isinstance(value, types.ModuleType) and value.__name__.startswith("ppc_mav.kernels."):
@@ -334,6 +343,7 @@ def count(config: str, n_vehicles: int = 1, steps: int = 1000, windows=None) -> 
                 "window_steps": [k0, k1],
                 "flops_per_vehicle_step": flops,
                 "by_kind": {k: per.get(k, 0.0) for k in ARITHMETIC},
+                "fused": per.get("fma", 0.0),  # multiply-adds among them, each one instruction
                 "library_calls": {k: v for k, v in per.items() if k.endswith("_call")},
                 "not_arithmetic": {k: per.get(k, 0.0) for k in ("compare", "neg", "abs")},
                 "method": "kernel source run on counting floats (ppc_mav/bench_flops.py)",
@@ -424,6 +434,7 @@ def report(
                 "vehicle_steps_per_s": rate,
                 "flops_per_vehicle_step": c["flops_per_vehicle_step"],
                 "by_kind": c["by_kind"],
+                "fused_per_vehicle_step": c["fused"],
                 "library_calls_per_vehicle_step": c["library_calls"],
                 "gflops": gflops,
                 "of_peak": gflops / peak_gflops if peak_gflops else None,
@@ -435,7 +446,7 @@ def report(
 
 def format_report(rows: list[dict]) -> str:
     head = (
-        f"{'N':>6s} {'counted steps':>14s} {'flops/vehicle-step':>19s} {'(add mul div)':>18s} {'GFLOP/s':>9s} "
+        f"{'N':>6s} {'counted steps':>14s} {'flops/vehicle-step':>19s} {'(add mul div fma)':>24s} {'GFLOP/s':>9s} "
         f"{'of formula':>10s} {'of measured':>11s}  libm calls/step at N = 1"
     )
     lines = [head, "-" * len(head)]
@@ -450,7 +461,8 @@ def format_report(rows: list[dict]) -> str:
         w = "{}-{}".format(*r["counted_window"])
         lines.append(
             f"{r['n_vehicles']:6d} {w:>14s} {r['flops_per_vehicle_step']:19.1f} "
-            f"{k['add']:6.0f} {k['mul']:5.0f} {k['div']:5.0f} {r['gflops']:9.3f} {peak} {measured}  {calls or '-'}"
+            f"{k['add']:6.0f} {k['mul']:5.0f} {k['div']:5.0f} {r.get('fused_per_vehicle_step', 0.0):5.0f} "
+            f"{r['gflops']:9.3f} {peak} {measured}  {calls or '-'}"
         )
     lines.append(
         "flops counted by running the kernel's source on counting floats (not hardware counters: none here); "
@@ -458,7 +470,8 @@ def format_report(rows: list[dict]) -> str:
     )
     lines.append(
         "of formula: of the textbook peak above; of measured: of the fused multiply-adds measured in this run "
-        "(the kernels form no FMAs: each multiply and add is rounded, as in the numpy reference)"
+        "(fma: the multiply-adds among them fused into one instruction, in the elementary functions' "
+        "polynomials; the law's own multiplies and adds are each rounded, as in the numpy reference)"
     )
     lines.append(
         "(the libm calls fill the sine tables, one per run and shared by every vehicle that flies the same "

@@ -18,6 +18,18 @@ Gaussians, funnel decays and fractional powers); NaN in gives NaN out.
 Every lane computes exactly the same operations whether it lands in a vector
 register or in the scalar remainder, so a vehicle's trajectory does not
 depend on its position in the batch.
+
+The polynomials are evaluated with fused multiply-adds (:func:`fma`, one
+rounding for ``a * b + c``), asked for by name, operation by operation: an
+explicit ``llvm.fma`` is one instruction in a vector register and in a lane
+alike, and the worst errors against the library are what they were unfused
+(in ``tests/test_lanes.py``'s samples: exp 2, log 1, tanh 3, pow 29 ulp). The law's own
+arithmetic, written in the inner ring, is not fused. Letting the compiler
+fuse everywhere instead (``fastmath={"contract"}``) made 4096 vehicles about a
+quarter faster, but it rounds the law differently from the numpy reference it
+is held to: on the saturated case the observer's estimate left the
+reference's tolerance (``tests/test_batch_numpy.py``: 1.02e-5 relative against
+1e-5; the loop's signals 3.7e-9 against 1.8e-11 unfused).
 """
 
 from __future__ import annotations
@@ -25,6 +37,7 @@ from __future__ import annotations
 import math
 
 try:
+    import llvmlite.ir
     import numba
     from numba import types
     from numba.extending import intrinsic
@@ -60,6 +73,18 @@ if numba is not None:
 
         return types.int64(types.float64), codegen
 
+    @intrinsic
+    def fma(typingctx, a, b, c):
+        """``a * b + c`` rounded once: ``llvm.fma.f64``, the machine's FMA instruction
+        (vectorised with the loop around it)."""
+
+        def codegen(context, builder, signature, args):
+            double = context.get_value_type(types.float64)
+            fnty = llvmlite.ir.FunctionType(double, [double, double, double])
+            return builder.call(builder.module.declare_intrinsic("llvm.fma", [double], fnty), args)
+
+        return types.float64(types.float64, types.float64, types.float64), codegen
+
     _inline = numba.njit(inline="always", cache=True)
 else:  # pragma: no cover
 
@@ -69,28 +94,28 @@ else:  # pragma: no cover
     def _i2f(x):
         raise RuntimeError("numba is not installed")
 
-    _f2i = _i2f
+    _f2i = fma = _i2f
 
 
 @_inline
 def vexp(x):
     xc = min(max(x, _EXP_LO), _EXP_HI)
-    kf = xc * _INV_LN2 + _MAGIC
+    kf = fma(xc, _INV_LN2, _MAGIC)
     n = kf - _MAGIC  # round(x / ln 2), exactly
-    r = (xc - n * _LN2_HI) - n * _LN2_LO  # |r| <= ln2 / 2
+    r = fma(-n, _LN2_LO, fma(-n, _LN2_HI, xc))  # |r| <= ln2 / 2 (n ln2_hi is exact)
     # 1 + r + r^2/2 + r^3 T(r): Horner for the three leading terms (they set the
     # rounding), Estrin's scheme for the tail T, so the dependency chain is five
     # multiply-adds deep instead of twelve and the loop over lanes is not
     # latency-bound
     r2 = r * r
     r4 = r2 * r2
-    t01 = 1.6666666666666666e-01 + r * 4.1666666666666664e-02
-    t23 = 8.3333333333333332e-03 + r * 1.3888888888888889e-03
-    t45 = 1.9841269841269841e-04 + r * 2.4801587301587302e-05
-    t67 = 2.7557319223985893e-06 + r * 2.7557319223985888e-07
-    t89 = 2.5052108385441720e-08 + r * 2.0876756987868100e-09
-    tail = (t01 + r2 * t23) + r4 * ((t45 + r2 * t67) + r4 * t89)
-    p = 1.0 + r * (1.0 + r * (0.5 + r * tail))
+    t01 = fma(r, 4.1666666666666664e-02, 1.6666666666666666e-01)
+    t23 = fma(r, 1.3888888888888889e-03, 8.3333333333333332e-03)
+    t45 = fma(r, 2.4801587301587302e-05, 1.9841269841269841e-04)
+    t67 = fma(r, 2.7557319223985888e-07, 2.7557319223985893e-06)
+    t89 = fma(r, 2.0876756987868100e-09, 2.5052108385441720e-08)
+    tail = fma(r4, fma(r4, t89, fma(r2, t67, t45)), fma(r2, t23, t01))
+    p = fma(r, fma(r, fma(r, tail, 0.5), 1.0), 1.0)
     y = p * _i2f((_f2i(kf) - _MAGIC_BITS + 1023) << 52)
     y = 0.0 if x < _EXP_LO else y
     return x if x != x else y  # noqa: PLR0124 - NaN test that vectorises
@@ -109,28 +134,18 @@ def vlog(x):
     ef = float(e) + (1.0 if big else 0.0) - (54.0 if small else 0.0)
     s = (m - 1.0) / (m + 1.0)  # |s| <= 0.1716
     s2 = s * s
-    q = s2 * (
-        1.0 / 3.0
-        + s2
-        * (
-            1.0 / 5.0
-            + s2
-            * (
-                1.0 / 7.0
-                + s2
-                * (
-                    1.0 / 9.0
-                    + s2
-                    * (
-                        1.0 / 11.0
-                        + s2
-                        * (1.0 / 13.0 + s2 * (1.0 / 15.0 + s2 * (1.0 / 17.0 + s2 * (1.0 / 19.0 + s2 * (1.0 / 21.0)))))
-                    )
-                )
-            )
-        )
-    )
-    y = ef * _LN2_HI + (2.0 * s + (2.0 * s * q + ef * _LN2_LO))
+    # 2 atanh(s) = 2 (s + s^3/3 + s^5/5 + ...): q = s^2/3 + s^4/5 + ... + s^20/21, by Horner
+    h = fma(s2, 1.0 / 21.0, 1.0 / 19.0)
+    h = fma(s2, h, 1.0 / 17.0)
+    h = fma(s2, h, 1.0 / 15.0)
+    h = fma(s2, h, 1.0 / 13.0)
+    h = fma(s2, h, 1.0 / 11.0)
+    h = fma(s2, h, 1.0 / 9.0)
+    h = fma(s2, h, 1.0 / 7.0)
+    h = fma(s2, h, 1.0 / 5.0)
+    h = fma(s2, h, 1.0 / 3.0)
+    q = s2 * h
+    y = fma(ef, _LN2_HI, 2.0 * s + fma(2.0 * s, q, ef * _LN2_LO))
     y = -math.inf if x == 0.0 else y
     y = math.nan if x < 0.0 else y
     y = math.inf if x == math.inf else y
@@ -158,10 +173,10 @@ def vexpm1_small(y):
     y2 = y * y
     y4 = y2 * y2
     y8 = y4 * y4
-    d0 = ((_F4 + y * _F5) + y2 * (_F6 + y * _F7)) + y4 * ((_F8 + y * _F9) + y2 * (_F10 + y * _F11))
-    d1 = ((_F12 + y * _F13) + y2 * (_F14 + y * _F15)) + y4 * ((_F16 + y * _F17) + y2 * _F18)
-    tail = d0 + y8 * d1
-    return y * (1.0 + y * (0.5 + y * (1.6666666666666666e-01 + y * tail)))
+    d0 = fma(y4, fma(y2, fma(y, _F11, _F10), fma(y, _F9, _F8)), fma(y2, fma(y, _F7, _F6), fma(y, _F5, _F4)))
+    d1 = fma(y4, fma(y2, _F18, fma(y, _F17, _F16)), fma(y2, fma(y, _F15, _F14), fma(y, _F13, _F12)))
+    tail = fma(y8, d1, d0)
+    return y * fma(y, fma(y, fma(y, tail, 1.6666666666666666e-01), 0.5), 1.0)
 
 
 @_inline
