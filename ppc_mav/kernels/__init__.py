@@ -115,9 +115,29 @@ def _compiled_sources() -> list[Path]:
     ]
 
 
+def _cache_dir() -> Path:
+    """Where numba caches this package's kernels: the first of numba's own
+    cache locators that applies, as numba picks it (``NUMBA_CACHE_DIR`` when it
+    is set, else ``__pycache__`` beside the source when writable, else the
+    user-wide cache); the in-tree ``__pycache__`` if numba's internals moved."""
+    try:
+        from numba.core import caching
+
+        impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # its name in older numba
+        for locator in impl._locator_classes:
+            found = locator.from_function(_cache_dir, str(_HERE / "lanes.py"))
+            if found is not None:
+                return Path(found.get_cache_path())
+    except (ImportError, AttributeError, OSError):
+        pass
+    return _HERE / "__pycache__"
+
+
 def _drop_stale_cache() -> None:
-    """Remove this package's numba cache when a compiled source changed since it was written."""
-    cache = _HERE / "__pycache__"
+    """Remove this package's numba cache when a compiled source changed since
+    it was written. numba itself checks only the hash of the file a kernel is
+    written in, not of the sources inlined into it (the law, lanemath)."""
+    cache = _cache_dir()
     digest = hashlib.sha256()
     for path in _compiled_sources():
         digest.update(path.read_bytes() if path.exists() else b"")
