@@ -20,6 +20,16 @@ phases agree -- are tabulated once per run instead of once per vehicle.
 ``tests/test_compiled.py`` holds the result to the numpy reference, and a
 vehicle's trajectory does not depend on the batch it flies in.
 
+The parts of a step (:func:`_reference`, :func:`_disturbance`, :func:`_ppc`,
+:func:`_rk4`, :func:`_plant_rate`, :func:`_metrics`) are inlined into the
+block's loop (``inline="always"``), not called. Called, each passed every
+array as a dozen fields, and the compiler, seeing one part at a time, could
+not know that the block's scratch arrays never overlap (the likely reasons;
+what was measured is the cost): one vehicle's step took about twice as long (1.32-1.40 against 0.68-0.75 us on a
+2-core AMD EPYC, alternated), 4096 vehicles about a tenth longer, and the
+cold compile of the one-lane kernel about 4 s less (9.5 against 13.6 s); the
+results are bit for bit the same.
+
 Besides optional time series, the kernel accumulates each vehicle's metrics
 as it flies (the funnel margin, violations, windowed RMS error, effort,
 saturation), so a sweep of thousands of runs records nothing per step.
@@ -100,7 +110,7 @@ def sine_tables(r_w, r_p, d_w, d_p, steps, dt, substeps, rsn, rcs, dsn):
                             dsn[g, k, sub, stage, a, h] = math.sin(d_w[g, a, h] * tt + d_p[g, a, h])
 
 
-@_kernel
+@_inline
 def _disturbance(k, sub, stage, t, d_off, harmonics, g, dsn, out, tag):
     """The disturbance of every lane at a stage time, into ``out[axis, lane]``:
     from the shared sine table when the block shares one (``g >= 0``), else
@@ -120,7 +130,7 @@ def _disturbance(k, sub, stage, t, d_off, harmonics, g, dsn, out, tag):
                     out[a, b] += da[a, h, b] * math.sin(dw[a, h, b] * t + dp[a, h, b])
 
 
-@_kernel
+@_inline
 def _reference(k, t, r_off, harmonics, g, tables, ref, tag):
     """y_d and its first two derivatives for every lane (``trajectories.SumOfSines.derivatives``),
     from the shared sine table when the block shares one (``g >= 0``).
@@ -175,7 +185,7 @@ def _shared_group(groups, idx, table_rows):
     return g
 
 
-@_kernel
+@_inline
 def _plant_rate(x, u, plant, d, out, tag):
     """sitl.dynamics.paper_attitude.derivative, eq. (72), for every lane (its
     ``acceleration_axis``); ``plant``: the (gain, drift, gyro) rows ``[axis, lane]``."""
@@ -188,7 +198,7 @@ def _plant_rate(x, u, plant, d, out, tag):
         out[5, b] = law.acceleration_axis(pg[2, b], u[2, b], r0, r1, pd[2, b], r2, py[2, b], d[2, b])
 
 
-@_kernel
+@_inline
 def _rk4(x, u, h, plant, dist, slopes, tag):
     """sitl.integrators.rk4_step with the input held, every lane; ``d0, d1,
     d2`` (``dist``) the disturbance at the start, middle and end of the
@@ -214,7 +224,7 @@ def _rk4(x, u, h, plant, dist, slopes, tag):
             x[i, b] = law.rk4_combine(x[i, b], h, k1[i, b], k2[i, b], k3[i, b], k4[i, b])
 
 
-@_kernel
+@_inline
 def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
     """One PPC update for every lane: the law of :mod:`ppc_mav.control.attitude_law`
     through :mod:`.law`, as :func:`.controller.ppc_step` calls it, with the lanes'
@@ -496,7 +506,7 @@ def _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metric
                 ma[i0 + b, a, c] = mA[c, a, b]
 
 
-@_kernel
+@_inline
 def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA, tag):
     """Fold one recorded sample into every live lane's metrics, as
     ``analysis.metrics.compute_metrics`` reads a time series; lanes with
