@@ -22,13 +22,13 @@ vehicle's trajectory does not depend on the batch it flies in.
 
 The parts of a step (:func:`_reference`, :func:`_disturbance`, :func:`_ppc`,
 :func:`_rk4`, :func:`_plant_rate`, :func:`_metrics`) are inlined into the
-block's loop (``inline="always"``), not called. Called, each passed every
+block's loop (``inline="always"``), not called. Called, each was passed every
 array as a dozen fields, and the compiler, seeing one part at a time, could
 not know that the block's scratch arrays never overlap (the likely reasons;
-what was measured is the cost): one vehicle's step took about twice as long (1.32-1.40 against 0.68-0.75 us on a
-2-core AMD EPYC, alternated), 4096 vehicles about a tenth longer, and the
-cold compile of the one-lane kernel about 4 s less (9.5 against 13.6 s); the
-results are bit for bit the same.
+what was measured is the cost). Called, one vehicle's step took about twice
+as long (1.32-1.40 against 0.68-0.75 us on a 2-core AMD EPYC, alternated) and
+4096 vehicles about a tenth longer; the one-lane kernel's cold compile took
+9.5 s instead of 13.6. The results are bit for bit the same.
 
 Besides optional time series, the kernel accumulates each vehicle's metrics
 as it flies (the funnel margin, violations, windowed RMS error, effort,
