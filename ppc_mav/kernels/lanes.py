@@ -346,9 +346,9 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
             ub = sc[SCALAR.bound, b]
             u[a, b] = law.saturate(va, ub) if sc[SCALAR.saturated, b] > 0.5 else va
     # rates for the next propagation (observer 14, adaptive law 16, eq. 61)
-    saturating = False
+    saturating = 0  # lanes with saturation: a count, so the loop vectorises (an ``or`` would branch per lane)
     for b in range(nb):
-        saturating = saturating or sc[SCALAR.saturated, b] > 0.5
+        saturating += 1 if sc[SCALAR.saturated, b] > 0.5 else 0
     for a in range(3):
         b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
         for b in range(nb):
@@ -449,12 +449,14 @@ def _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metric
         # retire a lane whose command or state is not finite (x - x is NaN
         # exactly for NaN and infinity, so one vector loop finds them); the
         # commanded v too: under saturation it can be infinite while u is not
+        bad = 0  # lanes not finite, counted in the same vector loop: the per-lane look below only then
         for b in range(nb):
             c = 0.0
             for a in range(3):
                 c += (u[a, b] - u[a, b]) + (v[a, b] - v[a, b]) + (x[a, b] - x[a, b]) + (x[3 + a, b] - x[3 + a, b])
             check[b] = c
-        for b in range(real):
+            bad += 1 if c != 0.0 else 0
+        for b in range(real if bad else 0):
             if live[b] > 0.0 and check[b] != 0.0:
                 live[b] = 0.0
                 orec[i0 + b] = j
