@@ -68,19 +68,38 @@ def block_width(n: int, threads: int) -> int:
     return max(w for w in WIDTHS if w <= max(1, share))
 
 
-def lane_tag(width: int) -> tuple:
-    """The argument that carries a block's width into the kernel as its type:
-    a tuple of ``width`` zeros, whose length numba knows at compile time (one
-    compilation per width of :data:`WIDTHS`; :func:`_width` reads it)."""
+def lane_tag(width: int, side: int) -> tuple:
+    """The argument that carries a block's width, and the side of its vehicles'
+    observer grid, into the kernel as its type: tuples of ``width`` and of
+    ``side`` zeros, whose lengths numba knows at compile time (one compilation
+    per width of :data:`WIDTHS` and grid side flown; :func:`_width` and
+    :func:`_side` read them).
+
+    The side is a constant so the weight pass can step a lane through one row
+    of the grid inside the loop over lanes: with the row's length known, the
+    compiler unrolls it and the loop keeps the lane's running sum and
+    parameters in registers instead of loading them again for every weight
+    (4096 vehicles 3.00-3.24e7 against 2.67-3.05e7 vehicle-steps/s, one
+    vehicle 0.56-0.67 against 0.71-0.74 us a step, alternated; bit for bit the
+    same). Every configuration shipped has a side of 5: another side compiles
+    once more."""
     if width not in WIDTHS:
         raise ValueError(f"block width {width} is not one the kernel is compiled for ({WIDTHS})")
-    return (0,) * width
+    if side < 1:
+        raise ValueError(f"an observer grid needs at least one centre a side, got {side}")
+    return (0,) * width, (0,) * side
 
 
 @_inline
 def _width(tag):
     """The block width :func:`lane_tag` carries: a constant of each compilation."""
-    return len(tag)
+    return len(tag[0])
+
+
+@_inline
+def _side(tag):
+    """The observer grid's side :func:`lane_tag` carries: a constant of each compilation."""
+    return len(tag[1])
 
 
 @_kernel
@@ -245,7 +264,7 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
     dh, v, u, z1, z2, w, lo, hi = out
     g0, g1, s, acc3, ratio = scratch
     nb = _width(tag)
-    L = c0.shape[0]
+    L = _side(tag)  # c0.shape[0], as a constant
     # propagate the observer and gamma to t (PPCController.step); the
     # weights are propagated below, in the same pass that uses them
     for b in range(nb):
@@ -266,15 +285,19 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
                 g1[p, b] = law.rbf_factor(xhr[a, b], c1[p, b], ratio[b], vexp)
         for b in range(nb):
             acc3[b] = 0.0
-        for p in range(L):
-            for r in range(L):
-                q = p * L + r
-                for b in range(nb):
-                    wq = law.propagate(W[a, q, b], Wr[a, q, b], tprev[b])
-                    sq = g0[p, b] * g1[r, b]
+        for p in range(L):  # a row of the grid a lane at a time: the sum runs over q = p L + r in order
+            for b in range(nb):
+                acc = acc3[b]
+                g0p, dtp, sa = g0[p, b], tprev[b], s[a, b]
+                learn, kappa = P[AXIS.learn, a, b], P[AXIS.kappa, a, b]
+                for r in range(L):
+                    q = p * L + r
+                    wq = law.propagate(W[a, q, b], Wr[a, q, b], dtp)
+                    sq = g0p * g1[r, b]
                     W[a, q, b] = wq
-                    acc3[b] += wq * sq
-                    Wr[a, q, b] = law.weight_rate(P[AXIS.learn, a, b], sq, s[a, b], P[AXIS.kappa, a, b], wq)
+                    acc += wq * sq
+                    Wr[a, q, b] = law.weight_rate(learn, sq, sa, kappa, wq)
+                acc3[b] = acc
         for b in range(nb):
             dh[a, b] = law.disturbance_estimate(
                 acc3[b],
@@ -378,7 +401,7 @@ def _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metric
     idx = np.empty(nb, dtype=np.int64)
     for b in range(nb):
         idx[b] = min(i0 + b, n - 1)  # a short last block repeats its last vehicle in the spare lanes
-    L = C0.shape[1]
+    L = _side(tag)  # C0.shape[1], as a constant
     K = L * L
     P = np.empty((Pall.shape[1], 3, nb))
     sc = np.empty((SCall.shape[1], nb))
@@ -547,7 +570,8 @@ def _metrics(t, in_window, live, x, yd, z1, u, v, sc, mS, mA, tag):
 @_kernel
 def fly(tag, span, vehicles, reference, disturbance, clock, record, metrics):
     """Fly blocks ``span[0]`` to ``span[1] - 1`` of the vehicles, ``_width(tag)``
-    vehicles a block (``tag``: :func:`lane_tag`). The GIL is released
+    vehicles a block, each with an observer grid of ``_side(tag)`` centres a
+    side (``tag``: :func:`lane_tag`). The GIL is released
     (``nogil``): :func:`ppc_mav.sim.compiled.run` flies the spans of a batch
     on as many threads as cores, so the blocks share no state and a block's
     results do not depend on the thread it flies on. (Threads of our own,

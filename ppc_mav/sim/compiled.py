@@ -226,7 +226,7 @@ def run(
         record_arrays,
         (mf, ma),
     )
-    tag = lanes.lane_tag(width)
+    tag = lanes.lane_tag(width, c0.shape[1])
     parts = max(1, min(threads, blocks))
     spans = [(blocks * i // parts, blocks * (i + 1) // parts) for i in range(parts)]
     if parts == 1:
