@@ -140,30 +140,6 @@ def test_file_sink_buffers_and_refuses_when_full(tmp_path):
         UlogFile(tmp_path / "x.ulg").open(b"")
 
 
-def test_a_kick_writes_on_the_callers_thread_until_a_write_is_slow(tmp_path, monkeypatch):
-    """While writes are quick a kick writes at once on the caller's thread (the
-    writer, on a long interval, never ran); once one is slower than the limit,
-    kicks wake the writer instead, and nothing is lost or reordered."""
-    from ppc_mav.ulog import sink
-
-    path = tmp_path / "x.ulg"
-    f = UlogFile(path, flush_interval_s=60.0).open(b"head")
-    f.write(b"one")
-    f.kick()
-    assert path.read_bytes() == b"headone" and f.inline  # at once: no wait for the writer
-    monkeypatch.setattr(sink, "INLINE_WRITE_S", -1.0)  # every write is now "slow"
-    f.write(b"two")
-    f.kick()
-    assert path.read_bytes() == b"headonetwo" and not f.inline  # written, and the next kick goes to the writer
-    f.write(b"three")
-    f.kick()
-    deadline = time.monotonic() + 2.0
-    while path.stat().st_size < len(b"headonetwothree") and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert path.read_bytes() == b"headonetwothree"
-    f.close()
-
-
 def test_the_writer_thread_flushes_within_its_interval(tmp_path):
     f = UlogFile(tmp_path / "x.ulg", flush_interval_s=0.05).open(b"head")
     f.write(b"data")

@@ -15,30 +15,13 @@ is a readable ULog, at worst with its last message cut, which readers skip.
 When the buffer holds more than ``max_buffer_bytes`` (the disk cannot keep
 up), further messages are refused and counted; the logger marks the gap with
 a dropout message, as PX4 does when its buffer overflows.
-
-A hand-over asked for between the writer's rounds (:meth:`UlogFile.kick`: the
-logger's flush by simulated time) is written on the caller's thread while
-writes are quick, and left to the writer once one took longer than
-:data:`INLINE_WRITE_S`. In CPython, waking the writer is not free: it needs
-the interpreter lock back, and the control thread waited for the hand-offs
-about a millisecond a wake on a 2-core VM (the vehicle's in-process lockstep
-step took 30-33 us with a wake per 0.2 s of simulated time, 26.6-27.0 us with
-the write on the control thread, 22.3-22.6 unlogged: ``bench_pair.in_process``),
-far more than the 30-40 us the write itself takes. A write that outlasts the limit (a slow or stalled disk) sends
-every later kick to the writer, so a stall costs the control thread at most one
-slow write; a failing write is counted as before.
 """
 
 from __future__ import annotations
 
 import os
 import threading
-import time
 from pathlib import Path
-
-#: a kicked write on the caller's thread that takes longer than this sends the
-#: later kicks to the writer thread (the disk is slow: the control thread must not wait)
-INLINE_WRITE_S = 0.002
 
 
 class UlogFile:
@@ -60,8 +43,6 @@ class UlogFile:
         self._buf: list[bytes] = []
         self._buffered = 0
         self._lock = threading.Lock()
-        self._io = threading.Lock()  # held across a swap and its write, so the file keeps the order
-        self.inline = threaded  #: kicks write on the caller's thread (until one write is slow)
         self._wake = threading.Event()
         self._closed = False
         self._fd: int | None = None
@@ -98,20 +79,11 @@ class UlogFile:
         return True
 
     def kick(self) -> None:
-        """Hand what is buffered to the kernel now: on the caller's thread while
-        writes are quick (and the writer is not mid-write), else by waking the writer."""
-        if not self.threaded:
-            self.flush()
-        elif self.inline and self._io.acquire(blocking=False):
-            try:
-                t0 = time.monotonic()
-                self._flush_locked()
-                if time.monotonic() - t0 > INLINE_WRITE_S:
-                    self.inline = False
-            finally:
-                self._io.release()
-        else:
+        """Ask the writer to flush now (cheap: sets an event; no system call on the caller's thread)."""
+        if self.threaded:
             self._wake.set()
+        else:
+            self.flush()
 
     @property
     def buffered_bytes(self) -> int:
@@ -119,10 +91,6 @@ class UlogFile:
 
     def flush(self) -> None:
         """Hand everything buffered to the kernel now (on the caller's thread)."""
-        with self._io:
-            self._flush_locked()
-
-    def _flush_locked(self) -> None:
         with self._lock:
             chunks, self._buf, self._buffered = self._buf, [], 0
         if chunks:
