@@ -10,8 +10,9 @@ L1 cache, fused (``fastmath={"contract"}``: a * x + b becomes one FMA; no
 other fast-math licence), one thread per core.
 
 Nothing here is the law's arithmetic: the kernels themselves are compiled
-without contraction (each multiply and add rounded, as the numpy reference
-rounds them).
+without contraction (the law's every multiply and add rounded, as the numpy
+reference rounds them); only the polynomials of their exp and log ask for
+FMAs, by name (``lanemath.fma``).
 """
 
 from __future__ import annotations
