@@ -27,8 +27,9 @@ array as a dozen fields, and the compiler, seeing one part at a time, could
 not know that the block's scratch arrays never overlap (the likely reasons;
 what was measured is the cost). Called, one vehicle's step took about twice
 as long (1.32-1.40 against 0.68-0.75 us on a 2-core AMD EPYC, alternated) and
-4096 vehicles about a tenth longer; the one-lane kernel's cold compile took
-9.5 s instead of 13.6. The results are bit for bit the same.
+4096 vehicles about a tenth longer; a one-vehicle flight's first, cold call
+(the compile included) took 9.5 s instead of 13.6. The results are bit for
+bit the same.
 
 Besides optional time series, the kernel accumulates each vehicle's metrics
 as it flies (the funnel margin, violations, windowed RMS error, effort,
