@@ -11,12 +11,17 @@ Python zero check). Blocks run on every core, on threads of their own (:func:`fl
 
 The computation is the law of :mod:`ppc_mav.control.attitude_law` (compiled
 by :mod:`.law`), called as :func:`ppc_mav.kernels.controller.ppc_step` calls
-it, with the lanes' elementary functions and two changes of evaluation order,
-neither of substance: the observer's Gaussians
+it, with the lanes' elementary functions and three changes of evaluation order,
+none of substance: the observer's Gaussians
 on the centre grid are products of one exponential per grid axis
-(:func:`.law.rbf_factor`, as in the single-vehicle step), and sines of time that every vehicle
+(:func:`.law.rbf_factor`, as in the single-vehicle step); sines of time that every vehicle
 shares -- the reference's and the disturbance's, when their frequencies and
-phases agree -- are tabulated once per run instead of once per vehicle.
+phases agree -- are tabulated once per run instead of once per vehicle; and
+the observer's weights are propagated to the next step's time at the end of
+the pass that computes their rates, not at the start of the next step (the
+same operations on the same values, bit for bit: the rates then need no array
+of their own, and 4096 vehicles flew about a tenth faster: 0.96-1.22x,
+in six runs side by side on one core each).
 ``tests/test_compiled.py`` holds the result to the numpy reference, and a
 vehicle's trajectory does not depend on the batch it flies in.
 
@@ -245,7 +250,7 @@ def _rk4(x, u, h, plant, dist, slopes, tag):
 
 
 @_inline
-def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
+def _ppc(t, t_next, P, sc, grid, x, ref, obs, out, scratch, tag):
     """One PPC update for every lane: the law of :mod:`ppc_mav.control.attitude_law`
     through :mod:`.law`, as :func:`.controller.ppc_step` calls it, with the lanes'
     elementary functions and two choices of evaluation order (module docstring).
@@ -256,19 +261,23 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
     not finite is the caller's to retire: nothing here stops on it.
 
     ``grid`` the centre grid's two axes ``(c0, c1)``; ``ref`` ``(yd, yd', yd'')``;
-    ``obs`` the controller state ``(xhat, xhat_rate, W, W_rate, gamma,
-    gamma_rate, t_prev)`` (advanced to ``t``); ``out`` receives ``(delta_hat,
-    v, u, z1, z2, w, lower, upper)``; ``scratch`` ``(g0, g1, s, acc3, ratio)``."""
+    ``obs`` the controller state ``(xhat, xhat_rate, W, gamma, gamma_rate,
+    t_prev)`` (advanced to ``t``; the weights ``W`` come in already propagated
+    to ``t`` and leave propagated to ``t_next``, the next step's time);
+    ``out`` receives ``(delta_hat, v, u, z1, z2, w, lower, upper)``;
+    ``scratch`` ``(g0, g1, s, acc3, ratio, ahead)``."""
     c0, c1 = grid
     yd, yd1, yd2 = ref
-    xhat, xhr, W, Wr, gam, gamr, tprev = obs
+    xhat, xhr, W, gam, gamr, tprev = obs
     dh, v, u, z1, z2, w, lo, hi = out
-    g0, g1, s, acc3, ratio = scratch
+    g0, g1, s, acc3, ratio, ahead = scratch
     nb = _width(tag)
     L = _side(tag)  # c0.shape[0], as a constant
     # propagate the observer and gamma to t (PPCController.step); the
-    # weights are propagated below, in the same pass that uses them
+    # weights were propagated to t by the step before, at the end of its pass
     for b in range(nb):
+        # the next step's elapsed time, as it will compute it (its t_prev is this t)
+        ahead[b] = law.elapsed(t_next, t, sc[SCALAR.max_dt, b], law.minimum, law.maximum)
         tprev[b] = law.elapsed(t, tprev[b], sc[SCALAR.max_dt, b], law.minimum, law.maximum)  # set to t at the end
     for a in range(3):
         for b in range(nb):
@@ -276,7 +285,10 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
             gam[a, b] = law.propagate(gam[a, b], gamr[a, b], tprev[b])
             s[a, b] = x[3 + a, b] - xhat[a, b]
     # observer estimate (eq. 14 read as 15), Gaussians separable on the grid (law.rbf_factor);
-    # one pass over the weights: propagate, estimate, next rate (eq. 16)
+    # one pass over the weights: estimate, rate (eq. 16), propagate to the next step's time.
+    # PPCController.step propagates at the start of the next step instead: the same
+    # operations on the same values, but the rates need no array of their own (the
+    # pass read and wrote two arrays of 75 a lane; it now reads and writes one)
     for b in range(nb):
         ratio[b] = -1.0 / (sc[SCALAR.centre_width, b] * sc[SCALAR.centre_width, b])  # reused below
     for a in range(3):
@@ -289,15 +301,14 @@ def _ppc(t, P, sc, grid, x, ref, obs, out, scratch, tag):
         for p in range(L):  # a row of the grid a lane at a time: the sum runs over q = p L + r in order
             for b in range(nb):
                 acc = acc3[b]
-                g0p, dtp, sa = g0[p, b], tprev[b], s[a, b]
+                g0p, dtn, sa = g0[p, b], ahead[b], s[a, b]
                 learn, kappa = P[AXIS.learn, a, b], P[AXIS.kappa, a, b]
                 for r in range(L):
                     q = p * L + r
-                    wq = law.propagate(W[a, q, b], Wr[a, q, b], dtp)
+                    wq = W[a, q, b]
                     sq = g0p * g1[r, b]
-                    W[a, q, b] = wq
                     acc += wq * sq
-                    Wr[a, q, b] = law.weight_rate(learn, sq, sa, kappa, wq)
+                    W[a, q, b] = law.propagate(wq, law.weight_rate(learn, sq, sa, kappa, wq), dtn)
                 acc3[b] = acc
         for b in range(nb):
             dh[a, b] = law.disturbance_estimate(
@@ -427,14 +438,15 @@ def _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metric
     dg = _shared_group(dgrp, idx, dsn.shape[0])
     xhat = x[3:6].copy()
     xhr, gam, gamr = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
-    W, Wr = np.zeros((3, K, nb)), np.zeros((3, K, nb))
+    W = np.zeros((3, K, nb))  # the weights, propagated to the next step's time (_ppc)
     g0, g1 = np.zeros((L, nb)), np.zeros((L, nb))
     tprev = np.zeros(nb)
     s, dh, v, u = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
     z1, z2, w = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
     lo, hi = np.zeros((3, nb)), np.zeros((3, nb))
     yd, yd1, yd2 = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
-    acc3, ratio = np.zeros(nb), np.zeros(nb)
+    acc3, ratio, ahead = np.zeros(nb), np.zeros(nb), np.zeros(nb)
+    wn = np.zeros((3, nb))  # the weights' norms at a recorded step
     k1, k2, k3, k4, tmp = (
         np.zeros((6, nb)),
         np.zeros((6, nb)),
@@ -444,9 +456,9 @@ def _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metric
     )
     d0, d1, d2 = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
     grid, ref = (c0, c1), (yd, yd1, yd2)
-    obs = (xhat, xhr, W, Wr, gam, gamr, tprev)
+    obs = (xhat, xhr, W, gam, gamr, tprev)
     law_out = (dh, v, u, z1, z2, w, lo, hi)
-    law_scratch = (g0, g1, s, acc3, ratio)
+    law_scratch = (g0, g1, s, acc3, ratio, ahead)
     live = np.zeros(nb)  # 1.0 while the lane's vehicle flies; spare lanes of a short block never count
     live[:real] = 1.0
     check = np.zeros(nb)
@@ -469,7 +481,14 @@ def _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metric
     for k in range(steps + 1):
         t = k * dt
         _reference(k, t, r_off, (ra, rw, rp), rg, (rsn, rcs), ref, tag)
-        _ppc(t, P, sc, grid, x, ref, obs, law_out, law_scratch, tag)
+        if record and k % every == 0:  # |W| at t: before the pass moves the weights on to the next step's time
+            for a in range(3):
+                for b in range(nb):
+                    acc = 0.0
+                    for q in range(K):
+                        acc += W[a, q, b] * W[a, q, b]
+                    wn[a, b] = math.sqrt(acc)
+        _ppc(t, (k + 1) * dt, P, sc, grid, x, ref, obs, law_out, law_scratch, tag)
         # retire a lane whose command or state is not finite (x - x is NaN
         # exactly for NaN and infinity, so one vector loop finds them); the
         # commanded v too: under saturation it can be infinite while u is not
@@ -504,10 +523,7 @@ def _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metric
                         oz[i, j, 0, a] = z1[a, b]
                         oz[i, j, 1, a] = z2[a, b]
                         odh[i, j, a] = dh[a, b]
-                        acc = 0.0
-                        for q in range(K):
-                            acc += W[a, q, b] * W[a, q, b]
-                        own[i, j, a] = math.sqrt(acc)
+                        own[i, j, a] = wn[a, b]
                         b0, b1 = (1, 2) if a == 0 else ((2, 0) if a == 1 else (0, 1))
                         odt[i, j, a] = k1[3 + a, b] - (
                             P[AXIS.m_gain, a, b] * u[a, b]
