@@ -8,11 +8,11 @@ differently built llvmlite). These functions are range reduction plus a
 polynomial, branch-free, so the loop vectorises; on one core they cost a
 quarter of the library's ``exp``.
 
-Accuracy (``tests/test_lanemath.py`` measures it against ``math``): ``vexp``
-within 1 ulp on [-708, 709]; ``vlog`` within 1 ulp on normal numbers;
-``vpow(x, a) = vexp(a vlog x)`` within ``(1 + |a log x|)`` ulp; ``vtanh``
-within 2 ulp. Outside [-708, 709] ``vexp`` returns 0 below and the value at
-709 above (the kernel never asks for more: its arguments are negative
+Accuracy: ``tests/test_lanes.py`` measures it against numpy, and the worst
+errors in its samples are exp 2, log 1, tanh 3 and pow 29 ulp (``vpow(x, a) =
+vexp(a vlog x)``, whose error grows with ``|a log x|``). ``vtanh`` takes one
+division: ``m / (m + 2)`` with ``m = exp(2|x|) - 1``. Outside [-708, 709]
+``vexp`` returns 0 below and the value at 709 above (the kernel never asks for more: its arguments are negative
 Gaussians, funnel decays and fractional powers); NaN in gives NaN out.
 
 Every lane computes exactly the same operations whether it lands in a vector
@@ -22,9 +22,8 @@ depend on its position in the batch.
 The polynomials are evaluated with fused multiply-adds (:func:`fma`, one
 rounding for ``a * b + c``), asked for by name, operation by operation: an
 explicit ``llvm.fma`` is one instruction in a vector register and in a lane
-alike, and the worst errors against the library are what they were unfused
-(in ``tests/test_lanes.py``'s samples: exp 2, log 1, tanh 3, pow 29 ulp). The law's own
-arithmetic, written in the inner ring, is not fused. Letting the compiler
+alike, and the worst errors against the library are what they were unfused.
+The law's own arithmetic, written in the inner ring, is not fused. Letting the compiler
 fuse everywhere instead (``fastmath={"contract"}``) made 4096 vehicles about a
 quarter faster, but it rounds the law differently from the numpy reference it
 is held to: on the saturated case the observer's estimate left the
@@ -182,9 +181,11 @@ def vexpm1_small(y):
 @_inline
 def vtanh(x):
     ax = abs(x)
-    em1 = vexpm1_small(min(2.0 * ax, 1.0))
-    near = em1 / (em1 + 2.0)  # accurate where 1 - 2/(e + 1) would cancel
-    far = 1.0 - 2.0 / (vexp(2.0 * ax) + 1.0)
-    t = near if ax < 0.5 else far
+    # tanh |x| = m / (m + 2) with m = exp(2|x|) - 1: from the series where the
+    # subtraction would cancel, from exp beyond (there m >= e - 1); one division
+    near = vexpm1_small(min(2.0 * ax, 1.0))
+    far = vexp(2.0 * ax) - 1.0
+    m = near if ax < 0.5 else far
+    t = m / (m + 2.0)
     t = -t if x < 0.0 else t
     return x if x != x else t  # noqa: PLR0124 - NaN test that vectorises
