@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -41,10 +41,17 @@ __all__ = ["NotCompilable", "Packed", "available", "empty_record", "pack", "run"
 
 @dataclass(frozen=True)
 class Packed:
-    """Per-vehicle parameters as arrays with a leading axis of N vehicles."""
+    """Per-vehicle parameters as arrays with a leading axis of N vehicles,
+    and what :func:`run` derives from them (:func:`_derive`), made once here
+    rather than at every run: a sweep or a bench flies one pack many times."""
 
     arrays: dict
     n_vehicles: int
+    derived: dict = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        if self.derived is None:
+            object.__setattr__(self, "derived", _derive(self.arrays))
 
 
 def _harmonics(rows_a, rows_w, rows_p, offset, m=3):
@@ -119,6 +126,23 @@ def pack(scenarios) -> Packed:
     return Packed(arrays=arrays, n_vehicles=len(scenarios))
 
 
+def _derive(a: dict) -> dict:
+    """The kernel's per-axis parameter block, the centre grids' axes, and the
+    vehicles' groups of shared reference and disturbance frequencies."""
+    c0, c1 = _grid_axes(a["centres"])
+    r_first, r_group = _groups(a["r_w"], a["r_p"])
+    d_first, d_group = _groups(a["d_w"], a["d_p"])
+    return {
+        "P": np.ascontiguousarray(np.stack([a[name] for name in AXIS_ROWS], axis=1)),
+        "c0": c0,
+        "c1": c1,
+        "r_first": r_first,
+        "r_group": r_group,
+        "d_first": d_first,
+        "d_group": d_group,
+    }
+
+
 #: Sine tables larger than this (bytes) are not built; the kernel then
 #: evaluates the sines per vehicle, as it must when every vehicle has its own.
 TABLE_BYTES = 256 * 2**20
@@ -187,10 +211,9 @@ def run(
     nrec = steps // record_every + 1
     kept = nrec if record else 0
     out = empty_record(n, kept)
-    P = np.ascontiguousarray(np.stack([a[name] for name in AXIS_ROWS], axis=1))
-    c0, c1 = _grid_axes(a["centres"])
-    r_first, r_group = _groups(a["r_w"], a["r_p"])
-    d_first, d_group = _groups(a["d_w"], a["d_p"])
+    pre = packed.derived
+    P, c0, c1 = pre["P"], pre["c0"], pre["c1"]
+    r_first, r_group, d_first, d_group = pre["r_first"], pre["r_group"], pre["d_first"], pre["d_group"]
     hr, hd = a["r_w"].shape[2], a["d_w"].shape[2]
     if 2 * 8 * r_first.size * (steps + 1) * 3 * hr > TABLE_BYTES:
         r_first = r_first[:0]
