@@ -53,16 +53,18 @@ from . import law
 from .lanemath import vexp, vtanh
 from .layout import AXIS, MA, MS, SCALAR
 
-LANES = 256  #: vehicles per block at most (below)
+LANES = 128  #: vehicles per block at most (below)
 #: The block widths the kernel is compiled for. The width is a constant of each
 #: compilation (:func:`lane_tag`), so every loop over the lanes has a trip count
 #: LLVM knows: the loops vectorise without run-time checks and remainders, and
 #: a one-lane block has no loops at all. Against the width read at run time,
 #: one vehicle's step lost most of its cost, the set-up of its ~150 loops.
-#: Wider blocks spread each loop's fixed cost over more vehicles: on one core,
-#: 4096 vehicles flew about 1.3 times as fast in blocks of 256 as in blocks of
-#: 64 (and 2.5 times as fast as in blocks of 16; 512 was no faster). A block
-#: of 256 keeps its state, about 0.4 MB, in a core's L2.
+#: Wider blocks spread each loop's fixed cost over more vehicles, narrower ones
+#: keep more of a block's state near the core. On one core of a 2-core AMD
+#: EPYC, 4096 vehicles in blocks of 128 flew 1.00-1.12 times as fast as in
+#: blocks of 256 (four runs, side by side), 1.00-1.17 times as in blocks of 64,
+#: and blocks of 96, 192 and 512 were no faster; 256 had been the best while the
+#: weights' rates had an array of their own (1.3 times 64; 16 was 2.5 times slower).
 WIDTHS = (1, 16, 32, 64, LANES)
 
 
