@@ -12,8 +12,9 @@ Accuracy: ``tests/test_lanes.py`` measures it against numpy, and the worst
 errors in its samples are exp 2, log 1, tanh 3 and pow 29 ulp (``vpow(x, a) =
 vexp(a vlog x)``, whose error grows with ``|a log x|``). ``vtanh`` takes one
 division: ``m / (m + 2)`` with ``m = exp(2|x|) - 1``. Outside [-708, 709]
-``vexp`` returns 0 below and the value at 709 above (the kernel never asks for more: its arguments are negative
-Gaussians, funnel decays and fractional powers); NaN in gives NaN out.
+``vexp`` returns 0 below and the value at 709 above (the kernel never asks
+for more: its arguments are negative Gaussians, funnel decays and fractional
+powers); NaN in gives NaN out.
 
 Every lane computes exactly the same operations whether it lands in a vector
 register or in the scalar remainder, so a vehicle's trajectory does not
@@ -23,8 +24,8 @@ The polynomials are evaluated with fused multiply-adds (:func:`fma`, one
 rounding for ``a * b + c``), asked for by name, operation by operation: an
 explicit ``llvm.fma`` is one instruction in a vector register and in a lane
 alike, and the worst errors against the library are what they were unfused.
-The law's own arithmetic, written in the inner ring, is not fused. Letting the compiler
-fuse everywhere instead (``fastmath={"contract"}``) made 4096 vehicles about a
+The law's own arithmetic, written in the inner ring, is not fused. Letting
+the compiler fuse everywhere instead (``fastmath={"contract"}``) made 4096 vehicles about a
 quarter faster, but it rounds the law differently from the numpy reference it
 is held to: on the saturated case the observer's estimate left the
 reference's tolerance (``tests/test_batch_numpy.py``: 1.02e-5 relative against

@@ -255,7 +255,7 @@ def _rk4(x, u, h, plant, dist, slopes, tag):
 def _ppc(t, t_next, P, sc, grid, x, ref, obs, out, scratch, tag):
     """One PPC update for every lane: the law of :mod:`ppc_mav.control.attitude_law`
     through :mod:`.law`, as :func:`.controller.ppc_step` calls it, with the lanes'
-    elementary functions and two choices of evaluation order (module docstring).
+    elementary functions and three choices of evaluation order (module docstring).
 
     ``P[row, axis, lane]`` holds the per-axis parameters (``AXIS`` rows);
     ``sc[row, lane]`` the ``SCALAR`` columns. A batch's funnel starts at
