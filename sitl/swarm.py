@@ -16,7 +16,8 @@ one after the other, and each keeps real time from its first answer on).
 A tick's states for one autopilot host go out in one datagram, on the link of
 the host's first vehicle (:class:`SwarmSitl`), and a host answers several
 vehicles to a datagram (at most ``ppc_mav.autopilot.swarm.ANSWER_CHUNK``):
-about one send each way per host and tick instead of one per vehicle. The frames in a datagram are told apart by system id.
+about one send each way per host and tick instead of one per vehicle. The
+frames in a datagram are told apart by system id.
 
 The wait is ``selectors`` (epoll) rather than busy-polling: with many
 vehicles per core there is always another answer to read, and a spinning

@@ -262,13 +262,14 @@ def _ppc(t, t_next, P, sc, grid, x, ref, obs, out, scratch, tag):
     ``t = 0``, so the time since it started is ``t``. A lane whose result is
     not finite is the caller's to retire: nothing here stops on it.
 
-    ``grid`` the centre grid's two axes ``(c0, c1)``; ``ref`` ``(yd, yd', yd'')``;
+    ``grid`` the centre grid's two axes and each lane's Gaussian scale
+    ``-1/b^2`` ``(c0, c1, scale)``; ``ref`` ``(yd, yd', yd'')``;
     ``obs`` the controller state ``(xhat, xhat_rate, W, gamma, gamma_rate,
     t_prev)`` (advanced to ``t``; the weights ``W`` come in already propagated
     to ``t`` and leave propagated to ``t_next``, the next step's time);
     ``out`` receives ``(delta_hat, v, u, z1, z2, w, lower, upper)``;
     ``scratch`` ``(g0, g1, s, acc3, ratio, ahead)``."""
-    c0, c1 = grid
+    c0, c1, scale = grid
     yd, yd1, yd2 = ref
     xhat, xhr, W, gam, gamr, tprev = obs
     dh, v, u, z1, z2, w, lo, hi = out
@@ -291,13 +292,11 @@ def _ppc(t, t_next, P, sc, grid, x, ref, obs, out, scratch, tag):
     # PPCController.step propagates at the start of the next step instead: the same
     # operations on the same values, but the rates need no array of their own (the
     # pass read and wrote two arrays of 75 a lane; it now reads and writes one)
-    for b in range(nb):
-        ratio[b] = -1.0 / (sc[SCALAR.centre_width, b] * sc[SCALAR.centre_width, b])  # reused below
     for a in range(3):
         for p in range(L):
             for b in range(nb):
-                g0[p, b] = law.rbf_factor(x[3 + a, b], c0[p, b], ratio[b], vexp)
-                g1[p, b] = law.rbf_factor(xhr[a, b], c1[p, b], ratio[b], vexp)
+                g0[p, b] = law.rbf_factor(x[3 + a, b], c0[p, b], scale[b], vexp)
+                g1[p, b] = law.rbf_factor(xhr[a, b], c1[p, b], scale[b], vexp)
         for b in range(nb):
             acc3[b] = 0.0
         for p in range(L):  # a row of the grid a lane at a time: the sum runs over q = p L + r in order
@@ -457,7 +456,10 @@ def _fly_block(blk, tag, vehicles, reference, disturbance, clock, record, metric
         np.zeros((6, nb)),
     )
     d0, d1, d2 = np.zeros((3, nb)), np.zeros((3, nb)), np.zeros((3, nb))
-    grid, ref = (c0, c1), (yd, yd1, yd2)
+    scale = np.empty(nb)  # the Gaussians' -1/b^2 (law.rbf_factor), a constant of each lane's vehicle
+    for b in range(nb):
+        scale[b] = -1.0 / (sc[SCALAR.centre_width, b] * sc[SCALAR.centre_width, b])
+    grid, ref = (c0, c1, scale), (yd, yd1, yd2)
     obs = (xhat, xhr, W, gam, gamr, tprev)
     law_out = (dh, v, u, z1, z2, w, lo, hi)
     law_scratch = (g0, g1, s, acc3, ratio, ahead)

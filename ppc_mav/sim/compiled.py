@@ -23,9 +23,10 @@ nothing here writes a formula of the law.
 
 from __future__ import annotations
 
+import functools
 import math
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -42,16 +43,16 @@ __all__ = ["NotCompilable", "Packed", "available", "empty_record", "pack", "run"
 @dataclass(frozen=True)
 class Packed:
     """Per-vehicle parameters as arrays with a leading axis of N vehicles,
-    and what :func:`run` derives from them (:func:`_derive`), made once here
-    rather than at every run: a sweep or a bench flies one pack many times."""
+    and what :func:`run` derives from them (:func:`_derive`), made at the
+    first run rather than at every run: a sweep or a bench flies one pack
+    many times, and the numpy batch, which reads only ``arrays``, none."""
 
     arrays: dict
     n_vehicles: int
-    derived: dict = field(default=None, repr=False, compare=False)
 
-    def __post_init__(self):
-        if self.derived is None:
-            object.__setattr__(self, "derived", _derive(self.arrays))
+    @functools.cached_property
+    def derived(self) -> dict:
+        return _derive(self.arrays)
 
 
 def _harmonics(rows_a, rows_w, rows_p, offset, m=3):
