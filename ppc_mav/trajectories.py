@@ -32,6 +32,28 @@ def harmonic(amplitude, omega, sn, cs):
     return amplitude * sn, amplitude * omega * cs, -amplitude * omega * omega * sn
 
 
+def harmonic_sums(rows, t, out):
+    """``[y, y', y'']`` of sums of sines at ``t``, into ``out`` ((3, m)):
+    channel ``i`` is ``rows[i] = (offset, n, a_1, w_1, p_1, ..., a_n, w_n,
+    p_n)`` (a row may run on past its n terms), ``y_i = offset + sum_j a_j
+    sin(w_j t + p_j)``. Each sum starts from +0.0 and adds its terms in order,
+    the offset last. Plain arithmetic over indexable rows, written once: the
+    autopilot's mission reference runs it compiled (lists as plain Python)."""
+    for i in range(len(rows)):
+        row = rows[i]
+        s0 = s1 = s2 = 0.0
+        for j in range(int(row[1])):
+            a, w = row[2 + 3 * j], row[3 + 3 * j]
+            arg = w * t + row[4 + 3 * j]
+            d0, d1, d2 = harmonic(a, w, math.sin(arg), math.cos(arg))
+            s0 += d0
+            s1 += d1
+            s2 += d2
+        out[0][i] = s0 + row[0]
+        out[1][i] = s1
+        out[2][i] = s2
+
+
 def _sine_derivatives(t, amplitude, frequency, phase, order):
     """d^k/dt^k a sin(w t + p) = a w^k sin(w t + p + k pi/2), rows k = 0..order."""
     k = np.arange(order + 1).reshape((-1,) + (1,) * np.ndim(amplitude))

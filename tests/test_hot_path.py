@@ -80,6 +80,63 @@ def test_a_non_finite_step_into_changes_no_state():
     assert np.array_equal(st.propagated, before.propagated)
 
 
+def _attitude_pair(name):
+    from ppc_mav.autopilot.attitude import FALLBACK_BASELINE, AttitudeControl
+
+    s = load_scenario(CONFIGS / name)
+    r0 = s.reference.derivatives(0.0, 2)
+    x = r0[:2].copy()  # on the reference: the law stays engaged while the tests move about it
+    pair = [AttitudeControl("ppc", s.controller_params, FALLBACK_BASELINE, s.make_model()) for _ in range(2)]
+    for att in pair:
+        att.engage("ppc", 0.0, x, r0)
+    return s, x, pair
+
+
+def _same_attitude(a, b, k):
+    assert a.active == b.active and a.next_control_t == b.next_control_t, k
+    assert a.u.tobytes() == b.u.tobytes(), k
+    for field in a.diag._fields:
+        assert np.asarray(getattr(a.diag, field)).tobytes() == np.asarray(getattr(b.diag, field)).tobytes(), (field, k)
+    assert a.ctrl_state.buf.tobytes() == b.ctrl_state.buf.tobytes(), k
+
+
+@needs_numba
+@pytest.mark.parametrize("name", ["paper_case1.toml", "paper_case2.toml", "paper_case1_inverse_law.toml"])
+def test_the_hot_step_is_step_bit_for_bit(name):
+    s, _, (hot, plain) = _attitude_pair(name)
+    assert hot._checked is not None  # the compiled step-and-check is what is tried
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        t = k * 1e-3
+        r = s.reference.derivatives(t, 2)
+        x6 = np.ascontiguousarray((r[:2] + rng.normal(0.0, 0.01, size=(2, 3))).reshape(6))
+        assert hot.step_hot(t, x6, r, 1000.0) is None
+        assert plain.step(t, x6.reshape(2, 3).copy(), r, 1000.0) is None
+        _same_attitude(hot, plain, k)
+
+
+@needs_numba
+@pytest.mark.parametrize("fault", ["left the bounds", "not finite"])
+def test_a_hot_step_that_faults_is_steps_fault(fault):
+    s, x, (hot, plain) = _attitude_pair("paper_case1_inverse_law.toml")
+    for k in range(20):
+        t = k * 1e-3
+        r = s.reference.derivatives(t, 2)
+        hot.step_hot(t, np.ascontiguousarray(x.reshape(6)), r, 1000.0)
+        plain.step(t, x.copy(), r, 1000.0)
+    bad = x.copy()
+    if fault == "not finite":
+        bad[1, 0] = math.nan
+    else:
+        bad[0, 2] += 100.0  # far outside the yaw funnel
+    r = s.reference.derivatives(0.02, 2)
+    log_hot = hot.step_hot(0.02, np.ascontiguousarray(bad.reshape(6)), r, 1000.0)
+    log_plain = plain.step(0.02, bad.copy(), r, 1000.0)
+    assert log_hot is not None and log_hot == log_plain and hot.active == "baseline" == plain.active
+    assert hot.u.tobytes() == plain.u.tobytes() and hot.next_control_t == plain.next_control_t
+    assert hot._checked is None  # the baseline has no compiled step-and-check
+
+
 CompiledPPCStateFields = ("t0", "c_lower", "c_upper", "xhat", "xhat_rate", "W", "W_rate", "gam", "gam_rate", "t_prev")
 
 
@@ -106,10 +163,13 @@ def test_mission_reference_is_sum_of_sines_bit_for_bit():
         refs.append(SumOfSines(amp, freq, phase, offset))
     refs.append(SumOfSines(((0.0,), (0.0, 0.0), (-0.0,)), ((0.0,), (1.0, 2.0), (3.0,))))  # signed zeros
     for ref in refs:
-        fast = MissionReference(ref)
-        for t in [0.0, 1e-9, 0.001, 1.234, 500.5, *rng.uniform(0.0, 1000.0, 30)]:
-            want, got = ref.derivatives(float(t), 2), fast.derivatives2(float(t))
-            assert got.shape == want.shape and got.tobytes() == want.tobytes(), (ref, t)
+        # compiled (harmonic_sums in numba) and plain Python over lists: both numpy's bits
+        pair = (MissionReference(ref), MissionReference(ref, compiled=False))
+        assert (pair[0]._kernel is not None) == kernels.available() and pair[1]._kernel is None
+        for fast in pair:
+            for t in [0.0, 1e-9, 0.001, 1.234, 500.5, *rng.uniform(0.0, 1000.0, 30)]:
+                want, got = ref.derivatives(float(t), 2), fast.derivatives2(float(t))
+                assert got.shape == want.shape and got.tobytes() == want.tobytes(), (ref, t, fast._kernel)
 
 
 def test_mission_reference_asks_other_references_directly():

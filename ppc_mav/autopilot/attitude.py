@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import common as M
 from ..config.registry import check_first_step, controller_class, is_plugin
 from ..control.baseline import BaselineController, BaselineParams
 from ..kernels.controller import ppc_controller
+from ..kernels.layout import OUT
 from .topics import MavlinkLog
 
 #: default baseline used as the fallback when the scenario flies the PPC law
@@ -77,6 +78,7 @@ class AttitudeControl:
         self.model = model
         self.active: str | None = None
         self.ctrl = self.ctrl_state = None
+        self._checked = None  #: the engaged compiled PPC's step_checked (the hot path), else None
         self.u = np.zeros(3)  #: the last torque command, N m
         self.diag = None  #: the engaged law's diagnostics of the last step
         self.next_control_t = 0.0  #: simulation time the next step is due, s
@@ -95,6 +97,7 @@ class AttitudeControl:
             self.controllers[self.kind] = ctrl
         if self.active is not None:
             self.ctrl = self.controllers[self.active]
+            self._checked = self._hot(self.active)
 
     def set_params(self, ctrl_params, baseline_params) -> None:
         """New gains from the parameter table (``ctrl_params`` None: the scenario's law's unchanged)."""
@@ -110,10 +113,16 @@ class AttitudeControl:
         self.ctrl_state = ctrl.init(t, x, ref)
         self.ctrl = ctrl
         self.active = which
+        self._checked = self._hot(which)
         self.next_control_t = t
+
+    def _hot(self, which: str):
+        """The compiled step-and-check of law ``which`` (the PPC compiled), else None."""
+        return getattr(self.ctrl, "step_checked", None) if which == "ppc" else None
 
     def disengage(self) -> None:
         self.active = None
+        self._checked = None
         self.u = np.zeros(3)
 
     def due(self, t: float) -> bool:
@@ -153,6 +162,21 @@ class AttitudeControl:
             self.u, self.ctrl_state, self.diag = u, state, diag
         self.next_control_t = t + 1.0 / rate_hz
         return log
+
+    def step_hot(self, t: float, x6: np.ndarray, ref: np.ndarray, rate_hz: float) -> MavlinkLog | None:
+        """:meth:`step` on the autopilot's hot path: ``x6`` (6,) [angles;
+        rates] and ``ref`` (3, 3), both contiguous float64. With the compiled
+        PPC engaged, the step and :meth:`step`'s checks are one compiled call
+        that moves the law's state in place (the same numbers as :meth:`step`,
+        bit for bit); a fault, or any other law, goes through :meth:`step`."""
+        checked = self._checked
+        if checked is not None and checked(self.ctrl_state, t, x6, ref) == 0:
+            ctrl = self.ctrl
+            rows = ctrl.out.copy()
+            self.u, self.diag = rows[OUT.u], ctrl._diagnostics(rows)
+            self.next_control_t = t + 1.0 / rate_hz
+            return None
+        return self.step(t, x6.reshape(2, 3), ref, rate_hz)
 
     def _fallback(self, why: str, t: float, x: np.ndarray, ref: np.ndarray) -> MavlinkLog:
         """Controller fault: the baseline flies from here; the command is never NaN."""

@@ -207,7 +207,8 @@ def controller_kernels() -> tuple:
         return ()
     from ..kernels import controller
 
-    return (controller.ppc_step,)  # what CompiledPPC.step, the vehicle's one path, runs
+    # what CompiledPPC.step and the hot path's step_checked run, and the mission reference
+    return (controller.ppc_step, controller._step_checked, controller.mission_reference)
 
 
 def main(scenario, cfg: AutopilotConfig, spin_yield: bool = True, stop_at_s: float | None = None) -> int:

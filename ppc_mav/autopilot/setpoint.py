@@ -27,6 +27,7 @@ import numpy as np
 
 from sitl.frames import body_rates_to_euler_rates, quat_to_euler, unwrap_angle
 
+from .. import kernels
 from ..mavlink.wire import (
     IGNORE_ATTITUDE,
     IGNORE_PITCH_RATE,
@@ -34,7 +35,7 @@ from ..mavlink.wire import (
     IGNORE_THRUST,
     IGNORE_YAW_RATE,
 )
-from ..trajectories import harmonic
+from ..trajectories import harmonic_sums
 
 
 @dataclass
@@ -126,11 +127,12 @@ class MissionReference:
     control step of AUTO.MISSION: [yd, yd', yd''], (3, m), rad.
 
     A :class:`~ppc_mav.trajectories.SumOfSines` with fewer than 8 harmonics per
-    channel is evaluated here in plain floats: its numpy form costs about
-    10 us a step, nearly all per-call overhead on (m, h) arrays. The
-    expressions and their order are numpy's (each term as it writes it, and
-    sums of fewer than 8 terms added left to right from +0.0, as numpy's
-    reduction does), so the result is the same bit for bit;
+    channel is evaluated by :func:`~ppc_mav.trajectories.harmonic_sums`,
+    compiled when numba is installed (plain Python over lists otherwise): its
+    numpy form costs about 10 us a step, nearly all per-call overhead on
+    (m, h) arrays. The expressions and their order are numpy's (each term as
+    it writes it, and sums of fewer than 8 terms added left to right from
+    +0.0, as numpy's reduction does), so the result is the same bit for bit;
     ``tests/test_hot_path.py`` compares the two. The zero terms numpy's
     arrays pad a shorter row with are left out: with zero amplitude each adds
     a signed zero, and a sum that starts from +0.0 is never -0.0, so adding
@@ -139,11 +141,11 @@ class MissionReference:
 
     MAX_HARMONICS = 7  # numpy sums 8 or more terms pairwise, in another order
 
-    def __init__(self, reference):
+    def __init__(self, reference, compiled: bool = True):
         from ..trajectories import SumOfSines
 
         self.reference = reference
-        self._rows = None
+        self._rows = self._packed = self._kernel = None
         if isinstance(reference, SumOfSines):
             h = max(len(a) for a in reference.amplitude)
             if h <= self.MAX_HARMONICS:
@@ -151,25 +153,28 @@ class MissionReference:
                 terms = lambda row: [float(v) for v in row] or [0.0]
                 phases = reference.phase_rad or [[0.0] * len(a) for a in reference.amplitude]
                 offsets = reference.offset or [0.0] * reference.width
-                self._rows = [
-                    (float(c), list(zip(terms(a), terms(w), terms(p))))
-                    for c, a, w, p in zip(offsets, reference.amplitude, reference.frequency_rad_s, phases)
-                ]
+                # harmonic_sums' rows: (offset, n, a_1, w_1, p_1, ...)
+                self._rows = []
+                for c, amp, w, p in zip(offsets, reference.amplitude, reference.frequency_rad_s, phases):
+                    row = [float(c), 0.0]
+                    for term in zip(terms(amp), terms(w), terms(p)):
+                        row += term
+                    row[1] = float((len(row) - 2) // 3)
+                    self._rows.append(row)
+                if compiled and kernels.available():
+                    from ..kernels.controller import mission_reference
+
+                    size = max(len(r) for r in self._rows)
+                    self._packed = np.array([r + [0.0] * (size - len(r)) for r in self._rows])
+                    self._kernel = mission_reference
+                    self.derivatives2(0.0)  # compiled (or loaded) now, not at the first state
 
     def derivatives2(self, t: float) -> np.ndarray:
         if self._rows is None:
             return self.reference.derivatives(t, 2)
-        y, y1, y2 = [], [], []
-        sin, cos, term = math.sin, math.cos, harmonic
-        for c, harmonics in self._rows:
-            s0 = s1 = s2 = 0.0
-            for a, w, p in harmonics:
-                arg = w * t + p
-                d0, d1, d2 = term(a, w, sin(arg), cos(arg))
-                s0 += d0
-                s1 += d1
-                s2 += d2
-            y.append(s0 + c)
-            y1.append(s1)
-            y2.append(s2)
-        return np.array((y, y1, y2))
+        out = np.empty((3, len(self._rows)))
+        if self._kernel is not None:
+            self._kernel(self._packed, float(t), out)
+        else:
+            harmonic_sums(self._rows, t, out)
+        return out

@@ -630,15 +630,16 @@ class Vehicle:
         att = self.attitude
         armed = self.commander.armed
         if armed and att.due(t):
-            x = self._x()
-            log = att.step(t, x, self.ref, self.params["PPC_RATE_HZ"])
+            log = att.step_hot(t, self._x6, self.ref, self.params["PPC_RATE_HZ"])
             if log is not None:
                 self._say(log)
             thrust = self._thrust()
             self.outputs = self.mixer.mix(att.u, thrust)
             if self.flight_log.logging:
                 diag = att.diag if att.active == "ppc" else None
-                self.flight_log.control_step(t, x, self.ref[0], att.u, diag, self.body_rates, self.outputs, thrust)
+                self.flight_log.control_step(
+                    t, self._x(), self.ref[0], att.u, diag, self.body_rates, self.outputs, thrust
+                )
         elif not armed:
             att.u = np.zeros(3)
             self.outputs = np.zeros(self.mixer.outputs)

@@ -183,6 +183,30 @@ def _step_in_place(work, side, state, t, x, ref):
     return ok
 
 
+@scalar_kernel
+def _step_checked(work, side, state, t, x, ref):
+    """:func:`_step_in_place` and then the funnel check of
+    :meth:`~ppc_mav.autopilot.attitude.AttitudeControl.step`: 0 stepped, 1
+    not finite, 2 a normalised error outside (-1, 1) (NaN too). On 1 and 2
+    ``state`` is as it was."""
+    if not _step_in_place(work, side, state, t, x, ref):
+        return 1
+    o_out, o_saved = _workspace(side, state.size)[4:6]
+    for a in range(3):
+        if not abs(work[o_out + OUT.z1 * 3 + a]) < 1.0:
+            for i in range(state.size):
+                state[i] = work[o_saved + i]
+            return 2
+    return 0
+
+
+@scalar_kernel
+def mission_reference(rows, t, out):
+    """``trajectories.harmonic_sums`` compiled: the autopilot's AUTO.MISSION
+    reference (:class:`~ppc_mav.autopilot.setpoint.MissionReference`)."""
+    L.harmonic_sums(rows, t, out)
+
+
 @functools.cache
 def _views(k: int) -> tuple:
     """``(name, slice, shape)`` of every named view of a state buffer for ``k`` neurons."""
@@ -257,9 +281,11 @@ class CompiledPPC:
         x = np.zeros((2, 3))
         ref = np.zeros((3, 3))
         try:
-            self.step(self.init(0.0, x, ref), 0.001, x, ref)
+            state = self.init(0.0, x, ref)
         except ValueError:
-            pass  # an initial bound that excludes zero error: nothing to warm
+            return  # an initial bound that excludes zero error: nothing to warm
+        self.step(state, 0.001, x, ref)
+        self.step_checked(state, 0.001, np.zeros(6), ref)  # the autopilot's hot path
 
     def init(self, t, x, ref) -> CompiledPPCState:
         ref_state = self.reference_controller.init(t, x, ref)
@@ -314,6 +340,13 @@ class CompiledPPC:
         if x.shape != (6,) or ref.shape != (3, 3):
             raise ValueError(f"step_into takes x of shape (6,) and ref of shape (3, 3), got {x.shape} and {ref.shape}")
         return _step_in_place(self._work, self._side, state.buf, float(t), x, ref)
+
+    def step_checked(self, state: CompiledPPCState, t: float, x: np.ndarray, ref: np.ndarray) -> int:
+        """:meth:`step_into` with the autopilot's funnel check in the same
+        compiled call: 0 stepped (the outputs in :attr:`out`), 1 not finite,
+        2 a normalised error outside (-1, 1); ``state`` moves only on 0.
+        ``x``, ``ref`` as :meth:`step_into` takes them (unchecked: the hot path's)."""
+        return _step_checked(self._work, self._side, state.buf, t, x, ref)
 
     def snapshot(self, state: CompiledPPCState, x: np.ndarray, ref: np.ndarray):
         """The diagnostics of the last successful :meth:`step_into` (a copy)."""

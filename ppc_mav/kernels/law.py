@@ -55,7 +55,7 @@ PLANT = ("known_drift_axis", "acceleration_axis")
 #: the rig's RK4 of the paper's plant (:func:`ppc_mav.kernels.rig_step`)
 RIG = ("kernel_disturbance", "kernel_derivative", "rk4_zoh_kernel")
 METRICS = ("funnel_margin", "violates", "at_bound", "variation")
-REFERENCE = ("harmonic",)
+REFERENCE = ("harmonic", "harmonic_sums")
 INTEGRATOR = ("rk4_combine", "rk4_stage", "rk4_step", "rk4_substeps")
 
 
