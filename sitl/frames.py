@@ -21,6 +21,7 @@ numpy's per-call overhead on tiny arrays would dominate.
 from __future__ import annotations
 
 import math
+from math import fmod
 
 import numpy as np
 
@@ -158,17 +159,35 @@ def dcm_to_quat(r) -> tuple[float, float, float, float]:
 def wrap_pi(a):
     """Angle a (rad) wrapped into (-pi, pi]; a float for a scalar, a new ndarray for an array.
 
-    Scalars use ``math.remainder``, which is exact (no rounding beyond that of
-    the float 2 pi), so wrap_pi(a) == a for every a already in (-pi, pi].
+    Scalars use :func:`wrap_pi_float`, which is exact (no rounding beyond that
+    of the float 2 pi), so wrap_pi(a) == a for every a already in (-pi, pi].
     """
     if isinstance(a, float) or np.ndim(a) == 0:  # a float (numpy's too) without asking numpy
-        r = math.remainder(float(a), _TWO_PI)
-        # remainder returns [-pi, pi] with ties to even; -pi belongs to +pi here.
-        return r + _TWO_PI if r <= -math.pi else r
+        return wrap_pi_float(float(a))
     a = np.asarray(a, dtype=float)
     r = a - _TWO_PI * np.round(a / _TWO_PI)
     r = np.where(r <= -math.pi, r + _TWO_PI, r)
     return np.where(r > math.pi, r - _TWO_PI, r)
+
+
+def wrap_pi_float(a: float) -> float:
+    """:func:`wrap_pi` of one float, in plain arithmetic (the compiled
+    kernels inline it): ``math.remainder(a, 2 pi)``, the IEEE remainder (in
+    [-pi, pi], the quotient rounded half to even), built from ``fmod``, then
+    -pi moved to +pi. Both are exact, so the two agree bit for bit
+    (``tests/test_frames.py``); non-finite ``a`` fails as ``math.fmod`` does."""
+    r = fmod(a, _TWO_PI)  # exact: a - trunc(a / 2 pi) 2 pi, |r| < 2 pi
+    m = abs(r)
+    # past half the divisor, or on it with an odd quotient (fmod by 4 pi tells): the next quotient
+    if m > math.pi or (m == math.pi and abs(fmod(a, 2.0 * _TWO_PI)) != m):
+        r -= math.copysign(_TWO_PI, r)  # exact (Sterbenz): pi <= |r| < 2 pi
+    return r + _TWO_PI if r <= -math.pi else r
+
+
+def unwrapped(previous: float, wrapped: float) -> float:
+    """``previous + wrap_pi(wrapped - previous)`` of finite floats, in plain
+    arithmetic (:func:`unwrap_angle` checks its arguments first)."""
+    return previous + wrap_pi_float(wrapped - previous)
 
 
 def course_over_ground(v_north: float, v_east: float) -> float:
@@ -192,7 +211,7 @@ def unwrap_angle(previous_unwrapped: float, wrapped: float) -> float:
     a = float(wrapped)
     if not (math.isfinite(prev) and math.isfinite(a)):
         raise ValueError(f"angles must be finite, got previous_unwrapped={previous_unwrapped!r}, wrapped={wrapped!r}")
-    return prev + wrap_pi(a - prev)
+    return unwrapped(prev, a)
 
 
 def quat_to_euler(q) -> tuple[float, float, float]:
@@ -285,14 +304,27 @@ def body_rates_to_euler_rates(euler, omega) -> tuple[float, float, float]:
     phi, theta, _ = _three("euler", euler)
     p, q, r = _three("omega", omega)
     ct = math.cos(theta)
-    if abs(ct) < math.sin(SINGULARITY_TOLERANCE_RAD):
+    if gimbal_locked(ct):
         raise ValueError(
             f"euler pitch {theta!r} rad is within {SINGULARITY_TOLERANCE_RAD} rad of +-pi/2, "
             "where the 3-2-1 Euler-rate map is singular"
         )
+    return euler_rate_map(phi, theta, ct, p, q, r)
+
+
+def gimbal_locked(cos_pitch: float) -> bool:
+    """|cos(pitch)| < sin(:data:`SINGULARITY_TOLERANCE_RAD`): where
+    :func:`body_rates_to_euler_rates` is not defined. Plain arithmetic."""
+    return abs(cos_pitch) < math.sin(SINGULARITY_TOLERANCE_RAD)
+
+
+def euler_rate_map(phi: float, theta: float, cos_theta: float, p: float, q: float, r: float):
+    """:func:`body_rates_to_euler_rates` of floats away from gimbal lock, with
+    ``cos_theta`` = cos(theta) already taken. Plain arithmetic: the compiled
+    kernels inline it."""
     sphi, cphi = math.sin(phi), math.cos(phi)
     q_r = sphi * q + cphi * r  # the body-rate part along the yaw gimbal
-    return p + math.tan(theta) * q_r, cphi * q - sphi * r, q_r / ct
+    return p + math.tan(theta) * q_r, cphi * q - sphi * r, q_r / cos_theta
 
 
 def euler_rates_to_body_rates(euler, euler_rates) -> np.ndarray:

@@ -20,6 +20,7 @@ from sitl.frames import (
     quat_to_euler,
     unwrap_angle,
     wrap_pi,
+    wrap_pi_float,
 )
 
 PI = math.pi
@@ -262,6 +263,29 @@ def test_wrap_pi_table(a, expected):
     assert isinstance(got, float)
     assert got == pytest.approx(expected, abs=1e-13)
     assert -PI < got <= PI
+
+
+def _wrap_by_remainder(a: float) -> float:
+    r = math.remainder(a, 2 * PI)  # exact, ties to the even quotient
+    return r + 2 * PI if r <= -PI else r
+
+
+def test_wrap_pi_float_is_the_ieee_remainder_bit_for_bit():
+    """The scalar wrap is built from fmod (which compiled code has) and must be
+    math.remainder's exact result, halfway cases (odd multiples of pi) included."""
+    rng = np.random.default_rng(0)
+    values = [*rng.uniform(-50.0, 50.0, 20000), *rng.normal(0.0, 1e6, 2000), *rng.normal(0.0, 1e-300, 100)]
+    values += [k * PI for k in range(-300, 301)] + [q * 2 * PI + PI for q in range(-300, 300)]
+    values += [math.nextafter(k * PI, d) for k in range(-60, 61) for d in (-math.inf, math.inf)]
+    values += [0.0, -0.0, 5e-324, -5e-324, 1e308, -1e308]
+    halfway = [v for v in values if abs(math.fmod(v, 2 * PI)) == PI]
+    assert len(halfway) >= 8  # the tie-breaking branch is exercised (exact odd multiples of pi are few), both parities
+    assert {round(v / (2 * PI) - 0.5) % 2 for v in halfway} == {0, 1}
+    for v in values:
+        assert wrap_pi_float(float(v)).hex() == _wrap_by_remainder(float(v)).hex(), v
+    with pytest.raises(ValueError):
+        wrap_pi_float(math.inf)
+    assert math.isnan(wrap_pi_float(math.nan))
 
 
 def test_wrap_pi_arrays_agree_with_scalars():

@@ -150,6 +150,36 @@ def test_step_into_names_a_wrong_shape():
         ctrl.step_into(st, 0.001, x, np.zeros((3, 3)))
 
 
+# ---------------------------------------------------------------- the measurement of an ATTITUDE
+@needs_numba
+def test_the_compiled_measurement_is_the_plain_one_bit_for_bit():
+    from ppc_mav.kernels.controller import measured_state
+    from sitl.frames import body_rates_to_euler_rates, unwrap_angle, wrap_pi
+
+    rng = np.random.default_rng(4)
+    prev = np.array([0.3, -0.2, 3.0])
+    out = np.empty(9)
+    crossed = 0
+    for k in range(3000):
+        # wrapped angles as ATTITUDE carries them, the yaw turning fast enough to cross +-pi often
+        true = prev + rng.normal(0.0, 0.4, 3) + np.array([0.0, 0.0, 0.9])
+        wrapped = tuple(wrap_pi(float(a)) for a in true)
+        rates = tuple(rng.normal(0.0, 2.0, 3).tolist())
+        first = k % 500 == 0
+        assert measured_state(prev, first, *wrapped, *rates, out) == 0
+        angles = wrapped if first else tuple(unwrap_angle(p, a) for p, a in zip(prev.tolist(), wrapped))
+        want = angles + body_rates_to_euler_rates(angles, rates) + rates
+        assert out.tobytes() == np.array(want).tobytes(), k
+        crossed += abs(wrapped[2] - wrap_pi(float(prev[2]))) > math.pi
+        prev = out[:3].copy()
+    assert crossed > 100
+    # what it leaves to the plain path, writing nothing
+    for bad in ((0.0, math.pi / 2, 0.0, 0.1, 0.2, 0.3), (0.0, math.nan, 0.0, 0.0, 0.0, 0.0), (0.0,) * 5 + (math.inf,)):
+        out[:] = 7.0
+        assert measured_state(prev, False, *bad, out) == 1 and np.all(out == 7.0), bad
+    assert measured_state(np.array([math.nan, 0.0, 0.0]), False, *(0.0,) * 6, out) == 1
+
+
 # ---------------------------------------------------------------- the mission reference
 def test_mission_reference_is_sum_of_sines_bit_for_bit():
     rng = np.random.default_rng(2)

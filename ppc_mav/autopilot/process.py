@@ -207,8 +207,8 @@ def controller_kernels() -> tuple:
         return ()
     from ..kernels import controller
 
-    # what CompiledPPC.step and the hot path's step_checked run, and the mission reference
-    return (controller.ppc_step, controller._step_checked, controller.mission_reference)
+    # what CompiledPPC.step and the hot path's step_checked run, the mission reference and the measurement
+    return (controller.ppc_step, controller._step_checked, controller.mission_reference, controller.measured_state)
 
 
 def main(scenario, cfg: AutopilotConfig, spin_yield: bool = True, stop_at_s: float | None = None) -> int:

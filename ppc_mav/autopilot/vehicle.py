@@ -38,6 +38,7 @@ from sitl.frames import (
     wrap_pi,
 )
 
+from .. import kernels
 from ..config.loader import ConfigError
 from ..config.registry import PluginError
 from ..mavlink.codec import Codec
@@ -73,7 +74,6 @@ TAKEOFF, HOLD = modes.MODES["AUTO.TAKEOFF"], modes.MODES["AUTO.LOITER"]
 POSITION_RATE_HZ = 100.0
 NEW_SESSION_START_US = 1_000_000  # a lost SITL whose clock comes back below this (us) restarted
 SANE_STATE = 1e4  # |angle| (rad) or |rate| (rad/s) beyond this is garbage, not a state
-_TWO_PI = 2.0 * math.pi
 #: the signing rejection kinds (ppc_mav.mavlink.signing.Verifier) as the STATUSTEXT names them
 SIGNING_LABEL = {
     "unsigned": "unsigned",
@@ -87,6 +87,17 @@ SIGNING_LABEL = {
 
 
 POSITION_STREAMS_IDS = frozenset(POSITION_STREAMS.values())
+
+
+def _measured_state():
+    """:func:`~ppc_mav.kernels.controller.measured_state`, compiled or loaded
+    from the cache now (one call on a zero state), or None without numba."""
+    if not kernels.available():
+        return None
+    from ..kernels.controller import measured_state
+
+    measured_state(np.zeros(3), True, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.empty(9))
+    return measured_state
 
 
 class Vehicle:
@@ -174,6 +185,8 @@ class Vehicle:
         self.euler = np.zeros(3)  # unwrapped
         self.euler_rates = np.zeros(3)
         self.body_rates = np.zeros(3)
+        self._x6 = np.zeros(6)  # the law's measurement: euler and euler_rates are views of it
+        self._measured = _measured_state()  # compiled (loaded now), or None: the plain path
         self.ref = np.zeros((3, 3))  # [yd, yd', yd''] of the current step
         self.sim_lost_announced = False
         self.sim_fault: str | None = None  # the SITL reported its physics broken (diverged)
@@ -596,24 +609,16 @@ class Vehicle:
         dt = 0.0 if first else max(t - self.t, 0.0)
         self.sim_steps_s.append(dt)
         angles = (float(euler[0]), float(euler[1]), float(euler[2]))
-        if not first:
-            # unwrap_angle(prev, a) = prev + wrap_pi(a - prev), written out for
-            # plain floats: this runs every step (the library function checks
-            # its arguments and handles arrays, three times the cost)
-            unwrapped = []
-            for prev, a in zip(self.euler.tolist(), angles):
-                d = a - prev
-                if not math.isfinite(d):
-                    unwrapped.append(unwrap_angle(prev, a))  # raises, saying which angle is not finite
-                    continue
-                r = math.remainder(d, _TWO_PI)
-                unwrapped.append(prev + (r + _TWO_PI if r <= -math.pi else r))
-            angles = tuple(unwrapped)
         rates = (float(body_rates[0]), float(body_rates[1]), float(body_rates[2]))
-        # one array for the state the law reads; euler and euler_rates are views of it
-        self._x6 = np.array(angles + self._euler_rates(angles, rates))
-        self.euler, self.euler_rates = self._x6[:3], self._x6[3:]
-        self.body_rates = np.array(rates)
+        # one array: the state the law reads (euler, euler_rates), then the body rates
+        measured = np.empty(9)
+        if self._measured is None or self._measured(self.euler, first, *angles, *rates, measured):
+            # the plain path: no numba, or a value the compiled one leaves to it (not finite, gimbal lock)
+            if not first:
+                angles = tuple(unwrap_angle(prev, a) for prev, a in zip(self.euler.tolist(), angles))
+            measured[:] = angles + self._euler_rates(angles, rates) + rates
+        self._x6 = measured[:6]
+        self.euler, self.euler_rates, self.body_rates = measured[:3], measured[3:6], measured[6:]
         self.t, self.t_wall = t, now_wall
         if self.sim_lost_announced:
             self.sim_lost_announced = False

@@ -112,6 +112,7 @@ def _compiled_sources() -> list[Path]:
         root / "ppc_mav" / "trajectories.py",
         root / "sitl" / "integrators.py",
         root / "sitl" / "disturbances.py",
+        root / "sitl" / "frames.py",
     ]
 
 

@@ -201,6 +201,32 @@ def _step_checked(work, side, state, t, x, ref):
 
 
 @scalar_kernel
+def measured_state(prev, first, roll, pitch, yaw, p, q, r, out):
+    """The law's measurement of one ATTITUDE, into ``out`` (9,): the angles
+    unwrapped against ``prev`` (3,, the last measurement's; as they come on
+    the ``first``), their rates from the body rates ``p, q, r``, then the
+    body rates. 0, or 1 with ``out`` not written when a value is not finite
+    or the pitch is at gimbal lock: the caller's plain path says which."""
+    for v in (roll, pitch, yaw, p, q, r):
+        if not math.isfinite(v):
+            return 1
+    if first:
+        a0, a1, a2 = roll, pitch, yaw
+    else:
+        for i in range(3):
+            if not math.isfinite(prev[i]):
+                return 1
+        a0, a1, a2 = L.unwrapped(prev[0], roll), L.unwrapped(prev[1], pitch), L.unwrapped(prev[2], yaw)
+    ct = math.cos(a1)
+    if L.gimbal_locked(ct):
+        return 1
+    d0, d1, d2 = L.euler_rate_map(a0, a1, ct, p, q, r)
+    out[0], out[1], out[2], out[3], out[4], out[5] = a0, a1, a2, d0, d1, d2
+    out[6], out[7], out[8] = p, q, r
+    return 0
+
+
+@scalar_kernel
 def mission_reference(rows, t, out):
     """``trajectories.harmonic_sums`` compiled: the autopilot's AUTO.MISSION
     reference (:class:`~ppc_mav.autopilot.setpoint.MissionReference`)."""

@@ -17,7 +17,9 @@ from __future__ import annotations
 import math
 import types
 
-from sitl import disturbances, integrators
+import numpy as np
+
+from sitl import disturbances, frames, integrators
 from sitl.dynamics import paper_attitude
 
 from .. import trajectories
@@ -57,6 +59,8 @@ RIG = ("kernel_disturbance", "kernel_derivative", "rk4_zoh_kernel")
 METRICS = ("funnel_margin", "violates", "at_bound", "variation")
 REFERENCE = ("harmonic", "harmonic_sums")
 INTEGRATOR = ("rk4_combine", "rk4_stage", "rk4_step", "rk4_substeps")
+#: the autopilot's measurement of an ATTITUDE (:func:`ppc_mav.kernels.controller.measured_state`)
+FRAMES = ("wrap_pi_float", "unwrapped", "gimbal_locked", "euler_rate_map")
 
 
 def _compiled(module, names, **given):
@@ -85,6 +89,7 @@ globals().update(_compiled(law, LAW))
 globals().update(_compiled(metrics, METRICS))
 globals().update(_compiled(trajectories, REFERENCE))
 globals().update(_compiled(integrators, INTEGRATOR))
+globals().update(_compiled(frames, FRAMES, fmod=np.fmod))  # math.fmod is not in numba; np.fmod is the same exact fmod
 globals().update(
     _compiled(
         paper_attitude,
