@@ -34,17 +34,22 @@ class Rig:
     (the SITL passes numba's where numba is installed). It is used when the
     plant's disturbance has a kernel form and gives the numpy path's numbers
     bit for bit; otherwise, or without it, the numpy path steps the plant.
+    ``within_kernel``: the same step with the SITL's divergence test and the
+    next ATTITUDE's values in one call
+    (:func:`ppc_mav.kernels.rig.rig_step_within`), for :meth:`advance_within`.
     """
 
     inputs = 3
 
-    def __init__(self, plant, model, initial_state, step_kernel=None):
+    def __init__(self, plant, model, initial_state, step_kernel=None, within_kernel=None):
         self.plant, self.model = plant, model
         self.x = np.array(initial_state, dtype=float)
         coef = paper_attitude.kernel_coefficients(plant) if step_kernel is not None else None
         self.step_kernel = step_kernel if coef is not None else None
+        self.within_kernel = within_kernel if self.step_kernel is not None else None
         self._coef = coef
         self._checked = None  # the (dt, substeps) last validated
+        self._values = (None, ())  # (the state, its attitude_values) of the last advance_within
 
     def advance(self, t, u, dt, substeps, armed):
         if not armed:
@@ -53,20 +58,43 @@ class Rig:
         if self.step_kernel is None:
             self.x = zoh_step(self.plant.derivative, t, self.x, u, dt, substeps)
             return
+        self._check(dt, substeps)
+        out = np.empty(6)
+        self.step_kernel(float(t), self.x, u, float(dt), int(substeps), self._coef, out)
+        self.x = out
+
+    def _check(self, dt, substeps) -> None:
         if self._checked != (dt, substeps):  # zoh_step's checks, once per value
             if not (dt > 0.0 and math.isfinite(dt)):
                 raise ValueError(f"dt must be finite and > 0, got {dt!r}")
             integer("substeps", substeps, 1)
             self._checked = (dt, substeps)
-        out = np.empty(6)
-        self.step_kernel(float(t), self.x, u, float(dt), int(substeps), self._coef, out)
-        self.x = out
+
+    def advance_within(self, t, u, dt, substeps, armed, limit) -> bool | None:
+        """:meth:`advance`, kept only when every value of the new state is
+        within ``limit`` in magnitude (False for NaN): whether it was. None
+        without ``within_kernel``: nothing done (the caller steps and tests)."""
+        if self.within_kernel is None:
+            return None
+        if not armed:
+            return all(abs(v) < limit for v in self.x.tolist())
+        self._check(dt, substeps)
+        out = np.empty(12)
+        u = np.asarray(u[:3], dtype=float)
+        if not self.within_kernel(float(t), self.x, u, float(dt), int(substeps), self._coef, float(limit), out):
+            return False
+        self.x = out[:6]
+        self._values = (self.x, tuple(out[6:].tolist()))
+        return True
 
     def attitude(self):
         x = self.x.tolist()
         return self.x[:3], euler_rates_to_body_rates(x[:3], x[3:])
 
     def attitude_values(self) -> tuple:
+        of, values = self._values
+        if of is self.x:  # advance_within made them
+            return values
         roll, pitch, yaw, *rates = self.x.tolist()
         return (roll, pitch, yaw, *body_rates_of((roll, pitch, yaw), tuple(rates)))
 

@@ -346,6 +346,11 @@ def body_rates_of(euler, euler_rates) -> tuple[float, float, float]:
     """:func:`euler_rates_to_body_rates` as a tuple of floats (the SITL's state, every step)."""
     phi, theta, _ = _three("euler", euler)
     dphi, dtheta, dpsi = _three("euler_rates", euler_rates)
+    return body_rate_map(phi, theta, dphi, dtheta, dpsi)
+
+
+def body_rate_map(phi: float, theta: float, dphi: float, dtheta: float, dpsi: float):
+    """:func:`body_rates_of` of floats. Plain arithmetic: the compiled kernels inline it."""
     sphi, cphi = math.sin(phi), math.cos(phi)
     st, ct = math.sin(theta), math.cos(theta)
     return (

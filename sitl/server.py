@@ -56,7 +56,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
-from ppc_mav.kernels import rig_step
+from ppc_mav.kernels import rig_step, rig_step_within
 from ppc_mav.mavlink.codec import Codec
 from ppc_mav.mavlink.fastcodec import HIL_ACTUATOR_CONTROLS, LockstepCodec
 from ppc_mav.mavlink.udp import UdpEndpoint
@@ -117,14 +117,15 @@ class Sitl:
                 scenario.wind,
             )
         else:
-            self.air = Rig(scenario.make_plant(), self.model, scenario.initial_state, step_kernel=compiled_rig_kernel())
+            kernels = dict(step_kernel=compiled_rig_kernel(), within_kernel=rig_step_within())
+            self.air = Rig(scenario.make_plant(), self.model, scenario.initial_state, **kernels)
             if self.air.step_kernel is not None:  # compile (or load the cache) now, not at the first step
                 from ppc_mav.firstrun import compiling
 
-                with compiling("sitl", "rig physics", (self.air.step_kernel,)):
-                    Rig(
-                        scenario.make_plant(), self.model, scenario.initial_state, step_kernel=self.air.step_kernel
-                    ).advance(0.0, np.zeros(3), self.dt, 1, True)
+                with compiling("sitl", "rig physics", (self.air.step_kernel, kernels["within_kernel"])):
+                    warm = Rig(scenario.make_plant(), self.model, scenario.initial_state, **kernels)
+                    warm.advance(0.0, np.zeros(3), self.dt, 1, True)
+                    warm.advance_within(0.0, np.zeros(3), self.dt, 1, True, DIVERGED)
         self.gnss = self.baro = None  # the quadrotor's sensors; the rig has none
         if sitl_cfg.airframe == "quadrotor":
             rate = scenario.run.control_rate_hz
@@ -328,12 +329,16 @@ class Sitl:
             self.actuator_log.append(u.copy())
             self.state_log.append(self.air.state())
         if self.diverged_at is None:
-            before = self.air.state()
-            self.air.advance(self.t, u, self.dt, self.substeps, self.armed)
-            # False for NaN too: this also catches a non-finite state
-            if not all(abs(v) < DIVERGED for v in self.air.x.tolist()):
-                # Keep the last sane state rather than send garbage or crash.
-                self.air.x = before
+            step = getattr(self.air, "advance_within", None)
+            within = step(self.t, u, self.dt, self.substeps, self.armed, DIVERGED) if step is not None else None
+            if within is None:  # step, and test here
+                before = self.air.state()
+                self.air.advance(self.t, u, self.dt, self.substeps, self.armed)
+                # False for NaN too: this also catches a non-finite state
+                within = all(abs(v) < DIVERGED for v in self.air.x.tolist())
+                if not within:
+                    self.air.x = before  # keep the last sane state rather than send garbage or crash
+            if not within:
                 self.diverged_at = self.t
                 self.diverged_frame = self.codec.encode(
                     self.codec.mav.heartbeat_encode(

@@ -308,6 +308,30 @@ def test_compiled_rig_gives_the_numpy_trajectory(disturbance):
     assert worst == 0.0  # in fact the same operations in the same order: identical
 
 
+@needs_numba
+@pytest.mark.parametrize("disturbance", DISTURBANCES, ids=lambda d: type(d).__name__)
+def test_the_rig_step_with_its_divergence_test_is_the_plain_step_bit_for_bit(disturbance):
+    from ppc_mav.kernels import rig_step_within
+    from sitl.server import DIVERGED
+
+    plant = pa.PaperAttitudePlant(pa.AttitudeParams(rotor_speed_sum_rad_s=1.0), disturbance)
+    x0 = [4.5, 4.5, 9.0, 0.1, -0.2, 0.3]
+    plain = Rig(plant, None, x0, step_kernel=compiled_rig_kernel())
+    fused = Rig(plant, None, x0, step_kernel=compiled_rig_kernel(), within_kernel=rig_step_within())
+    rng = np.random.default_rng(5)
+    for k in range(600):
+        u, substeps, armed = rng.normal(0.0, 0.05, 3), 1 + k % 3, k % 50 != 0
+        plain.advance(k * 1e-3, u, 1e-3, substeps, armed)
+        assert fused.advance_within(k * 1e-3, u, 1e-3, substeps, armed, DIVERGED) is True
+        assert fused.x.tobytes() == plain.x.tobytes(), k
+        assert fused.attitude_values() == plain.attitude_values(), k
+    # a step past the limit is not taken: the state stays, and says so
+    before = fused.x.copy()
+    assert fused.advance_within(0.6, np.full(3, 1e12), 1e-3, 1, True, DIVERGED) is False
+    assert fused.x.tobytes() == before.tobytes() and fused.attitude_values() == plain.attitude_values()
+    assert Rig(plant, None, x0, step_kernel=compiled_rig_kernel()).advance_within(0.0, u, 1e-3, 1, True, 1.0) is None
+
+
 def test_rig_without_a_kernel_form_uses_numpy():
     plant = pa.PaperAttitudePlant(pa.AttitudeParams(), lambda t, x: np.array([0.1 * t, 0.0, 0.0]))
     assert pa.kernel_coefficients(plant) is None

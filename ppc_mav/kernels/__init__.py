@@ -168,3 +168,14 @@ def rig_step():
     from .rig import rig_step as kernel
 
     return kernel
+
+
+@functools.cache
+def rig_step_within():
+    """:func:`.rig.rig_step_within` (the rig's step, its divergence test and
+    its ATTITUDE values in one call), or None without numba."""
+    if numba is None:
+        return None
+    from .rig import rig_step_within as kernel
+
+    return kernel

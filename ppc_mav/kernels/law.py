@@ -59,8 +59,9 @@ RIG = ("kernel_disturbance", "kernel_derivative", "rk4_zoh_kernel")
 METRICS = ("funnel_margin", "violates", "at_bound", "variation")
 REFERENCE = ("harmonic", "harmonic_sums")
 INTEGRATOR = ("rk4_combine", "rk4_stage", "rk4_step", "rk4_substeps")
-#: the autopilot's measurement of an ATTITUDE (:func:`ppc_mav.kernels.controller.measured_state`)
-FRAMES = ("wrap_pi_float", "unwrapped", "gimbal_locked", "euler_rate_map")
+#: the autopilot's measurement of an ATTITUDE (:func:`ppc_mav.kernels.controller.measured_state`) and the
+#: rig's (:func:`ppc_mav.kernels.rig.rig_step_within`)
+FRAMES = ("wrap_pi_float", "unwrapped", "gimbal_locked", "euler_rate_map", "body_rate_map")
 
 
 def _compiled(module, names, **given):
