@@ -80,9 +80,22 @@ class AttitudeControl:
         self.ctrl = self.ctrl_state = None
         self._checked = None  #: the engaged compiled PPC's step_checked (the hot path), else None
         self.u = np.zeros(3)  #: the last torque command, N m
-        self.diag = None  #: the engaged law's diagnostics of the last step
+        self._diag = None
+        self._pending = None  # (controller, output rows) of a hot step whose diagnostics are not built yet
         self.next_control_t = 0.0  #: simulation time the next step is due, s
         self.build()
+
+    @property
+    def diag(self):
+        """The engaged law's diagnostics of the last step (a hot step's are built when first read)."""
+        pending = self._pending
+        if pending is not None:
+            self._diag, self._pending = pending[0]._diagnostics(pending[1]), None
+        return self._diag
+
+    @diag.setter
+    def diag(self, value) -> None:
+        self._diag, self._pending = value, None
 
     def build(self) -> None:
         """(Re)build the laws from :attr:`ctrl_params` and :attr:`baseline_params`;
@@ -173,7 +186,7 @@ class AttitudeControl:
         if checked is not None and checked(self.ctrl_state, t, x6, ref) == 0:
             ctrl = self.ctrl
             rows = ctrl.out.copy()
-            self.u, self.diag = rows[OUT.u], ctrl._diagnostics(rows)
+            self.u, self._pending = rows[OUT.u], (ctrl, rows)  # the diagnostics when first read
             self.next_control_t = t + 1.0 / rate_hz
             return None
         return self.step(t, x6.reshape(2, 3), ref, rate_hz)

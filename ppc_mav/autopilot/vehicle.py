@@ -603,8 +603,10 @@ class Vehicle:
     def on_sim_state(self, t: float, euler, body_rates, now_wall: float, streams: bool = True) -> np.ndarray:
         """One state from the SITL at simulation time ``t``; returns the
         actuator outputs for it (the rig's torques or the quadrotor's motor
-        commands; zeros when disarmed). ``streams`` False: the telemetry due
-        is left to the caller (:meth:`_streams`), after the answer."""
+        commands; zeros when disarmed). ``streams`` False: what does not make
+        the outputs (the onboard log's records, the battery, the mission
+        upload's clock, the telemetry due) is left to the caller
+        (:meth:`_after_outputs`), after the answer."""
         first = self.t is None
         dt = 0.0 if first else max(t - self.t, 0.0)
         self.sim_steps_s.append(dt)
@@ -634,20 +636,30 @@ class Vehicle:
         self.ref = self._reference()  # once per step: the law and the telemetry read it
         att = self.attitude
         armed = self.commander.armed
+        self._stepped = (armed, None)  # armed, and the control step's thrust when this state had one
         if armed and att.due(t):
             log = att.step_hot(t, self._x6, self.ref, self.params["PPC_RATE_HZ"])
             if log is not None:
                 self._say(log)
             thrust = self._thrust()
+            self._stepped = (armed, thrust)
             self.outputs = self.mixer.mix(att.u, thrust)
-            if self.flight_log.logging:
-                diag = att.diag if att.active == "ppc" else None
-                self.flight_log.control_step(
-                    t, self._x(), self.ref[0], att.u, diag, self.body_rates, self.outputs, thrust
-                )
         elif not armed:
             att.u = np.zeros(3)
             self.outputs = np.zeros(self.mixer.outputs)
+        if streams:
+            self._after_outputs(t)
+        return self.outputs
+
+    def _after_outputs(self, t: float) -> None:
+        """The rest of a state's step once its outputs are made (and answered):
+        the control step's log record, the battery, the mission upload's
+        clock, the telemetry due. None of it changes the outputs."""
+        armed, thrust = self._stepped
+        if thrust is not None and self.flight_log.logging:
+            att = self.attitude
+            diag = att.diag if att.active == "ppc" else None
+            self.flight_log.control_step(t, self._x(), self.ref[0], att.u, diag, self.body_rates, self.outputs, thrust)
         if self.position_state.battery is not None:
             self.position_state.on_step(t, self.outputs, armed)
         if t >= self.flight_log.logger.position_due:  # inf unless a vehicle with a position is logging
@@ -658,9 +670,7 @@ class Vehicle:
             self.mission.on_tick(t)
             for msg in self.mission.take_outgoing():
                 self._send(self.mission.link, msg)
-        if streams:
-            self._streams(t)
-        return self.outputs
+        self._streams(t)
 
     def _streams(self, t: float) -> None:
         """The telemetry streams due at ``t``, of the state just taken."""
@@ -772,7 +782,7 @@ class Vehicle:
         self.last_stamp = stamp
         self.last_actuator = self.sim_link.encode_hil_actuator_controls(stamp, controls, self._base_mode(), 0)
         send(self.last_actuator)
-        self._streams(t)
+        self._after_outputs(t)
 
     def _queue_answer(self, frame: bytes) -> None:
         """An answer with no ``answer`` function to take it: in the outgoing frames of the SITL link."""
