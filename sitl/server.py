@@ -165,6 +165,7 @@ class Sitl:
         self.actuator_log = []
         self.state_log = []
         self.diverged_at = None
+        self._advance_within = getattr(self.air, "advance_within", None)  # the rig's step-and-test, if it has one
         self.armed = False  # from the autopilot's actuator messages
         self.first_step_wall = None  # wall time of the first step, after the autopilot first answered
 
@@ -270,8 +271,10 @@ class Sitl:
             time_usec, controls, mode, _ = f.fields
             if stamp is not None and time_usec != stamp:
                 continue
-            if all(map(math.isfinite, controls[:n])):
-                found = np.array(controls[:n], dtype=float)
+            c = controls[:n]
+            # float32 fields: their sum cannot overflow, so it is finite exactly when all are
+            if math.isfinite(sum(c)):
+                found = np.array(c, dtype=float)
                 self.armed = bool(mode & SAFETY_ARMED)
         return found
 
@@ -329,7 +332,7 @@ class Sitl:
             self.actuator_log.append(u.copy())
             self.state_log.append(self.air.state())
         if self.diverged_at is None:
-            step = getattr(self.air, "advance_within", None)
+            step = self._advance_within
             within = step(self.t, u, self.dt, self.substeps, self.armed, DIVERGED) if step is not None else None
             if within is None:  # step, and test here
                 before = self.air.state()

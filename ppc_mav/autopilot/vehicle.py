@@ -607,15 +607,21 @@ class Vehicle:
         the outputs (the onboard log's records, the battery, the mission
         upload's clock, the telemetry due) is left to the caller
         (:meth:`_after_outputs`), after the answer."""
+        e, w = euler, body_rates
+        values = (float(e[0]), float(e[1]), float(e[2]), float(w[0]), float(w[1]), float(w[2]))
+        return self._on_state(t, values, now_wall, streams)
+
+    def _on_state(self, t: float, values: tuple, now_wall: float, streams: bool) -> np.ndarray:
+        """:meth:`on_sim_state` of ``values``, ATTITUDE's six as floats (roll,
+        pitch, yaw, rad; body rates, rad/s)."""
         first = self.t is None
         dt = 0.0 if first else max(t - self.t, 0.0)
         self.sim_steps_s.append(dt)
-        angles = (float(euler[0]), float(euler[1]), float(euler[2]))
-        rates = (float(body_rates[0]), float(body_rates[1]), float(body_rates[2]))
         # one array: the state the law reads (euler, euler_rates), then the body rates
         measured = np.empty(9)
-        if self._measured is None or self._measured(self.euler, first, *angles, *rates, measured):
+        if self._measured is None or self._measured(self.euler, first, *values, measured):
             # the plain path: no numba, or a value the compiled one leaves to it (not finite, gimbal lock)
+            angles, rates = values[:3], values[3:]
             if not first:
                 angles = tuple(unwrap_angle(prev, a) for prev, a in zip(self.euler.tolist(), angles))
             measured[:] = angles + self._euler_rates(angles, rates) + rates
@@ -776,7 +782,7 @@ class Vehicle:
                 for f in sensors:
                     ps.on_sensor_frame(t, f.msgid, f.fields)
                 self._take_home(ps.home)
-        self.on_sim_state(t, values[:3], values[3:], now_wall, streams=False)
+        self._on_state(t, values, now_wall, False)
         controls = telemetry.floats(self.outputs)
         controls += [0.0] * (16 - len(controls))
         self.last_stamp = stamp
