@@ -71,11 +71,13 @@ def step_parts(config: str = PAIR_CONFIG) -> dict:
     step of each side in the loop (:func:`ppc_mav.bench_pair.in_process`)."""
     import numpy as np
 
+    from sitl.frames import body_rates_to_euler_rates, unwrap_angle
     from sitl.server import Sitl
 
     from .autopilot.vehicle import Vehicle
     from .bench_pair import in_process
     from .config import load_scenario
+    from .kernels.controller import measured_state
     from .mavlink.codec import Codec
 
     path = str(ROOT / config)
@@ -105,12 +107,25 @@ def step_parts(config: str = PAIR_CONFIG) -> dict:
         due_free_t = t  # every stream due at t was taken by the step at t
         u = sim.actuator_in(answer, stamp)
         truth_us = _best_us(sim.truth_datagram) / sim.truth_every
+        # the measurement of the next state, against the one taken (what the step does with a new ATTITUDE)
+        values = tuple(float(v) for v in vehicle.euler.tolist() + vehicle.body_rates.tolist())
+        prev, measured = vehicle.euler.copy(), np.empty(9)
+        x6, hot = np.ascontiguousarray(x.reshape(6)), state.copy()
+
+        def measure_plain():
+            angles = tuple(unwrap_angle(a, b) for a, b in zip(prev.tolist(), values[:3]))
+            return angles + body_rates_to_euler_rates(angles, values[3:]) + values[3:]
+
         parts = {
             "decode_state": _best_us(lambda: link.parse_datagram(data)),
             "decode_state_pymavlink": _best_us(lambda: general.parse_datagram(data)),
+            "measurement": _best_us(lambda: measured_state(prev, False, *values, measured)),
+            "measurement_plain": _best_us(measure_plain),
             "mission_reference": _best_us(lambda: vehicle.reference.mission.derivatives2(mission_t)),
             "mission_reference_numpy": _best_us(lambda: s.reference.derivatives(mission_t, 2)),
-            "control_law": _best_us(lambda: ctrl.step(state, t, x, ref)),
+            # the hot path's call: in place, the funnel check in it (the same t: no time passes between calls)
+            "control_law": _best_us(lambda: ctrl.step_checked(hot, t, x6, ref)),
+            "control_law_functional": _best_us(lambda: ctrl.step(state, t, x, ref)),
             "encode_answer": _best_us(lambda: link.encode_hil_actuator_controls(stamp, controls, 129, 0)),
             "encode_answer_pymavlink": _best_us(
                 lambda: general.encode(general.mav.hil_actuator_controls_encode(stamp, controls, 129, 0))
@@ -121,7 +136,7 @@ def step_parts(config: str = PAIR_CONFIG) -> dict:
             "sitl_truth_per_step": truth_us,
             "sitl_physics": _best_us(lambda: sim.advance(u), calls=500),
         }
-        law = f"{type(ctrl).__name__}.step"
+        law = f"{type(ctrl).__name__}.step_checked"
         if sim.diverged_at is not None or not np.all(np.isfinite(sim.air.state())):
             # a held state would time the diverged path, not the physics
             raise RuntimeError(f"the rig diverged while its physics was timed ({config}, constant input)")
@@ -547,9 +562,12 @@ def render_sitl_parts(d: dict) -> str:
         f"| autopilot, whole step (in the loop) | {w['autopilot']:.1f} | |",
         f"| decode ATTITUDE + SYSTEM_TIME | {u['decode_state']:.2f} (`fastcodec`) | "
         f"{u['decode_state_pymavlink']:.1f} (pymavlink) |",
-        f"| mission reference | {u['mission_reference']:.2f} (plain floats, same bits) | "
+        f"| measurement: angles unwrapped, Euler rates | {u['measurement']:.2f} (compiled, same bits) | "
+        f"{u['measurement_plain']:.2f} (plain floats) |",
+        f"| mission reference | {u['mission_reference']:.2f} (`harmonic_sums` compiled, same bits) | "
         f"{u['mission_reference_numpy']:.1f} (numpy) |",
-        f"| control law call | {u['control_law']:.2f} (`{s['law']}`) | |",
+        f"| control law call, funnel check | {u['control_law']:.2f} (`{s['law']}`, in place) | "
+        f"{u['control_law_functional']:.2f} (`step`, a new state) |",
         f"| encode HIL_ACTUATOR_CONTROLS | {u['encode_answer']:.2f} (`fastcodec`) | "
         f"{u['encode_answer_pymavlink']:.1f} (pymavlink) |",
         f"| telemetry schedule, nothing due | {u['telemetry_nothing_due']:.2f} | |",
@@ -557,18 +575,19 @@ def render_sitl_parts(d: dict) -> str:
         f"{w['sitl_state'] + w['sitl_truth'] + w['sitl_decode'] + w['sitl_advance']:.1f} | |",
         f"| SITL: state datagram | {u['sitl_state_datagram']:.2f} | |",
         f"| SITL: decode the answer | {u['sitl_decode_answer']:.2f} | |",
-        f"| SITL: rig physics (RK4, numba) | {u['sitl_physics']:.2f} ({w['sitl_advance']:.1f} in the loop) | |",
+        f"| SITL: rig step, divergence test, next ATTITUDE's values (numba) | {u['sitl_physics']:.2f} "
+        f"({w['sitl_advance']:.1f} in the loop) | |",
         f"| SITL: ground truth, per step | {u['sitl_truth_per_step']:.2f} | |",
     ]
-    named = sum(u[k] for k in ("decode_state", "mission_reference", "control_law", "encode_answer"))
+    named = sum(u[k] for k in ("decode_state", "measurement", "mission_reference", "control_law", "encode_answer"))
     named += u["telemetry_nothing_due"]
     p = d["pair"]
     default = p["pair"]["spin+yield"]["steps_per_s"]
     lines += [
         "",
         f"The pieces named take {named:.1f} us of the autopilot's {w['autopilot']:.1f}; the other "
-        f"{w['autopilot'] - named:.1f} us are the rest of its step (the checks of each state, unwrapping, the "
-        f"Euler-rate map, the failsafe checks, the telemetry streams due -- 50 Hz ATTITUDE, "
+        f"{w['autopilot'] - named:.1f} us are the rest of its step (the checks of each state, the failsafe "
+        f"checks, the mixer, the telemetry streams due -- 50 Hz ATTITUDE, "
         f"ATTITUDE_QUATERNION and the internals -- and the truth it forwards), not timed one by one here. "
         f"Both sides' compute in one process is "
         f"{w['autopilot'] + w['sitl_state'] + w['sitl_truth'] + w['sitl_decode'] + w['sitl_advance']:.0f} us "

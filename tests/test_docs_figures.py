@@ -150,6 +150,6 @@ def test_the_step_parts_measurement_still_reaches_the_vehicle_it_times():
     from ppc_mav import docs_bench
 
     parts = docs_bench.step_parts()
-    assert parts["law"].endswith(".step")
-    assert set(parts["us"]) >= {"decode_state", "mission_reference", "control_law", "sitl_physics"}
+    assert parts["law"].endswith(".step_checked")  # the hot path's call, what the pair runs
+    assert set(parts["us"]) >= {"decode_state", "measurement", "mission_reference", "control_law", "sitl_physics"}
     assert all(v > 0 for v in parts["us"].values()), parts["us"]
