@@ -82,7 +82,12 @@ def run(
     progress=None,
 ) -> dict:
     """Rows for K = 1, 2, 4, ... up to ``max_count``; stops doubling after the
-    first K well below real time (the next would only be slower)."""
+    first K well below real time (the next would only be slower). The swarms
+    start at ``instance``, or lower when the largest would run past the last
+    system id."""
+    from .config import load_scenario
+
+    instance = max(0, min(instance, load_scenario(config).autopilot.last_instance() - max_count + 1))
     reference = fly(config, 1, seconds, 0.0, instance, hosts)
     if progress:
         progress(

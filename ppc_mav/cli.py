@@ -86,11 +86,19 @@ def _cmd_bench(args) -> int:
     from .bench_machine import format_machine, load_average, machine
 
     smoke = args.smoke
+    only = args.swarm or args.pair  # run just those
+    if (args.swarm or (not only and not args.no_swarm)) and not smoke:  # before minutes of other figures
+        from .config import load_scenario
+
+        most = load_scenario(args.pair_config).autopilot.last_instance() + 1
+        if not 1 <= args.swarm_max <= most:
+            raise SystemExit(
+                f"ppc-mav bench: --swarm-max must be 1-{most} (the vehicles' system ids), got {args.swarm_max}"
+            )
     started = time.perf_counter()
     host = machine()
     print(format_machine(host))
     print("(figures taken while others use the machine are pessimistic: the load average is printed with each)")
-    only = args.swarm or args.pair  # run just those
     rows, batch, flops, pair_report, swarm_report = [], None, None, None, None
     if not only:
         seconds = 0.05 if smoke else args.seconds
@@ -257,6 +265,24 @@ def _scenario_for(args):
     return dataclasses.replace(scenario, sitl=sitl, autopilot=ap)
 
 
+def _check_instances(prog: str, scenario, first: int, count: int) -> None:
+    """One line and exit when vehicles ``first .. first + count - 1`` cannot
+    all have a system id (the scenario's ``system_id`` plus the instance)."""
+    ap = scenario.autopilot
+    last = first + count - 1
+    if first < 0 or last > ap.last_instance():
+        ids = (
+            f"system id {ap.system_id + first}"
+            if count == 1
+            else f"system ids {ap.system_id + first} to {ap.system_id + last}"
+        )
+        which = f"instance {first}" if count == 1 else f"instances {first} to {last}"
+        raise SystemExit(
+            f"ppc-mav {prog}: {which} would have {ids}; with system_id {ap.system_id} the instances go from 0 "
+            f"to {ap.last_instance()}"
+        )
+
+
 def _cmd_autopilot(args) -> int:
     from .autopilot.process import main as autopilot_main
 
@@ -264,6 +290,7 @@ def _cmd_autopilot(args) -> int:
     if args.count is not None:  # one process hosting K vehicles (ppc_mav/autopilot/swarm.py)
         if args.count < 1:
             raise SystemExit("ppc-mav autopilot: --count must be >= 1")
+        _check_instances("autopilot", scenario, args.instance, args.count)
         from .autopilot.swarm import main as swarm_main
 
         return swarm_main(
@@ -271,6 +298,7 @@ def _cmd_autopilot(args) -> int:
             [scenario.autopilot.for_instance(i) for i in range(args.instance, args.instance + args.count)],
             stop_at_s=args.duration,
         )
+    _check_instances("autopilot", scenario, args.instance, 1)
     return autopilot_main(scenario, scenario.autopilot.for_instance(args.instance), stop_at_s=args.duration)
 
 
@@ -281,6 +309,7 @@ def _cmd_sim(args) -> int:
     if args.count is not None:  # one process stepping K airframes (sitl/swarm.py)
         if args.count < 1:
             raise SystemExit("ppc-mav sim: --count must be >= 1")
+        _check_instances("sim", scenario, args.instance, args.count)
         from sitl.swarm import main as swarm_main
 
         from .launch import autopilot_hosts, host_ranges
@@ -297,6 +326,7 @@ def _cmd_sim(args) -> int:
             record=args.record,
             hosts=[k for _, k in host_ranges(args.instance, args.count, hosts)],
         )
+    _check_instances("sim", scenario, args.instance, 1)
     ap = scenario.autopilot.for_instance(args.instance)
     actuator = scenario.sitl.actuator_port + 10 * args.instance if scenario.sitl.actuator_port else None
     return sitl_main(
@@ -331,6 +361,7 @@ def _cmd_sitl(args) -> int:
         extra += ["--record", args.record]
     if args.count < 1:
         raise SystemExit("ppc-mav sitl: --count must be >= 1")
+    _check_instances("sitl", scenario, args.instance, args.count)
     extra_ap = (["--autostart", args.autostart] if args.autostart else []) + duration
     extra_ap += ["--log-dir", args.log_dir] if args.log_dir else []
     if args.no_spin:

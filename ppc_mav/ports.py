@@ -87,12 +87,14 @@ def clash(ports_of, instance: int, count: int = 1) -> str | None:
 
 def free_instance(ports_of, start: int, count: int = 1, span: int = 64) -> int | None:
     """The first instance ``i`` in ``start .. start + span - 1`` whose ``count``
-    instances ``i .. i + count - 1`` have every port free; None when there is none."""
-    return next(
-        (
-            j
-            for j in range(start, start + span)
-            if not any(in_use(p) for k in range(j, j + count) for p, _ in ports_of(k))
-        ),
-        None,
-    )
+    instances ``i .. i + count - 1`` have every port free; None when there is
+    none. ``ports_of`` raising ValueError ends the search: an instance past
+    the last one a configuration allows (its system id), and all after it."""
+    for j in range(start, start + span):
+        try:
+            ports = [p for k in range(j, j + count) for p, _ in ports_of(k)]
+        except ValueError:
+            return None
+        if not any(in_use(p) for p in ports):
+            return j
+    return None

@@ -269,3 +269,38 @@ def test_cli_process_exit_code(tmp_path):
     assert err.count("\n") == 0, proc.stderr
     assert str(path) in err and "plant.disturbance" in err
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["sitl", "--instance", "240", "--count", "20"], "instances 240 to 259 would have system ids 241 to 260"),
+        (["sitl", "--count", "300"], "instances 0 to 299 would have system ids 1 to 300"),
+        (["sim", "--instance", "250"], "instance 250 would have system id 251"),
+        (["autopilot", "--instance", "-1"], "instance -1 would have system id 0"),
+        (["autopilot", "--instance", "200", "--count", "64"], "instances 200 to 263"),
+    ],
+)
+def test_instances_past_the_last_system_id_are_one_line(argv, says, capsys):
+    """A swarm too large for MAVLink's system ids is said before any process or socket starts."""
+    config = str(ROOT / "configs" / "paper_case1_inverse_law.toml")
+    with pytest.raises(SystemExit) as exc:
+        cli.main([argv[0], config, *argv[1:]])
+    text = str(exc.value.code)
+    assert says in text and "the instances go from 0 to 249" in text and "\n" not in text
+
+
+def test_the_bench_refuses_a_swarm_past_the_system_ids_before_measuring(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["bench", "--swarm", "--swarm-max", "400"])
+    assert str(exc.value.code) == "ppc-mav bench: --swarm-max must be 1-250 (the vehicles' system ids), got 400"
+    assert "machine:" not in capsys.readouterr().out  # nothing measured first
+
+
+def test_the_free_port_search_stops_at_the_last_system_id():
+    from ppc_mav.ports import free_instance, pair_ports
+
+    ap = load_scenario(ROOT / "configs" / "paper_case1_inverse_law.toml").autopilot
+    assert free_instance(lambda i: pair_ports(ap.for_instance(i)), 240, count=20) is None
+    found = free_instance(lambda i: pair_ports(ap.for_instance(i)), 200, count=4)
+    assert found is not None and found + 3 <= ap.last_instance()

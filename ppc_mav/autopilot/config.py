@@ -52,6 +52,8 @@ def _port(name, value):
         raise ValueError(f"{name}: must be a UDP port 1-65535, got {value!r}")
 
 
+#: the largest vehicle system id (the ids above it are left to ground stations: MAVProxy and QGroundControl are 255)
+MAX_SYSTEM_ID = 250
 MAX_STREAM_HZ = 10000.0  # no stream faster than the fastest control rate
 
 
@@ -202,8 +204,8 @@ class AutopilotConfig:
             raise ValueError(f"sdlog_mode: must be -1, 0, 1 or 2 (PX4's SDLOG_MODE), got {self.sdlog_mode}")
         if not self.log_dir:
             raise ValueError("log_dir: must not be empty (sdlog_mode = -1 turns logging off)")
-        if not 1 <= self.system_id <= 250:
-            raise ValueError(f"system_id: must be 1-250, got {self.system_id}")
+        if not 1 <= self.system_id <= MAX_SYSTEM_ID:
+            raise ValueError(f"system_id: must be 1-{MAX_SYSTEM_ID}, got {self.system_id}")
         for name in (
             "offboard_loss_timeout_s",
             "gcs_loss_timeout_s",
@@ -233,6 +235,11 @@ class AutopilotConfig:
                 load_key(self.signing_key_file)
             except ValueError as exc:
                 raise ValueError(f"signing_key_file: {exc}") from None
+
+    def last_instance(self) -> int:
+        """The largest instance :meth:`for_instance` can make: its system id
+        ``system_id + i`` must stay within 1-:data:`MAX_SYSTEM_ID`."""
+        return MAX_SYSTEM_ID - self.system_id
 
     def for_instance(self, i: int) -> AutopilotConfig:
         from dataclasses import replace
