@@ -119,12 +119,12 @@ class Sitl:
         else:
             kernels = dict(step_kernel=compiled_rig_kernel(), within_kernel=rig_step_within())
             self.air = Rig(scenario.make_plant(), self.model, scenario.initial_state, **kernels)
-            if self.air.step_kernel is not None:  # compile (or load the cache) now, not at the first step
+            if self.air.within_kernel is not None:  # compile (or load the cache) now, not at the first step
                 from ppc_mav.firstrun import compiling
 
-                with compiling("sitl", "rig physics", (self.air.step_kernel, kernels["within_kernel"])):
+                # the step with its divergence test is the one advance() runs here: only it is compiled
+                with compiling("sitl", "rig physics", (self.air.within_kernel,)):
                     warm = Rig(scenario.make_plant(), self.model, scenario.initial_state, **kernels)
-                    warm.advance(0.0, np.zeros(3), self.dt, 1, True)
                     warm.advance_within(0.0, np.zeros(3), self.dt, 1, True, DIVERGED)
         self.gnss = self.baro = None  # the quadrotor's sensors; the rig has none
         if sitl_cfg.airframe == "quadrotor":

@@ -13,7 +13,8 @@ this package compiles it:
   controller, the autopilot's hot path;
 - :mod:`.lanes`, :mod:`.lanemath`: the SIMD batch kernel and the
   vectorisable exp, log, pow and tanh it needs;
-- :func:`rig_step`: the SITL's RK4 of the paper's plant.
+- :func:`rig_step`, :func:`rig_step_within`: the SITL's RK4 of the paper's plant (the
+  second with its divergence test and the next ATTITUDE's values).
 
 numba caches compiled code beside each kernel's source and checks only that
 file's time stamp, not those of the inner-ring functions inlined into it; so
