@@ -521,8 +521,9 @@ def render_sitl_pair_prose(d: dict) -> str:
             f"wants, and waits its turn for it"
         )
     text += (
-        f". In select the pair cannot run faster than its floor, "
-        f"{f['select']['round_trips_per_s'] / 1000:.1f}x real time here. Fastest first, the pair ran "
+        f". In select those wake-ups set the pace: the pair ran at "
+        f"{p['pair']['select']['steps_per_s'] / f['select']['round_trips_per_s']:.2f} of that floor, "
+        f"{p['pair']['select']['steps_per_s'] / 1000:.1f}x real time here. Fastest first, the pair ran "
         + ", ".join(
             f"{WAIT_LABELS[w].replace(' (default)', '')} ({p['pair'][w]['steps_per_s']:.0f} steps/s)" for w in _rank(p)
         )
