@@ -185,7 +185,8 @@ class Vehicle:
         self.euler = np.zeros(3)  # unwrapped
         self.euler_rates = np.zeros(3)
         self.body_rates = np.zeros(3)
-        self._x6 = np.zeros(6)  # the law's measurement: euler and euler_rates are views of it
+        self._x6 = np.zeros(6)  # the law's measurement [euler; euler_rates] of the last state
+        self._stepped = (False, None)  # armed, and the control step's thrust, of the last state
         self._measured = _measured_state()  # compiled (loaded now), or None: the plain path
         self.ref = np.zeros((3, 3))  # [yd, yd', yd''] of the current step
         self.sim_lost_announced = False

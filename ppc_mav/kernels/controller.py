@@ -203,10 +203,10 @@ def _step_checked(work, side, state, t, x, ref):
 @scalar_kernel
 def measured_state(prev, first, roll, pitch, yaw, p, q, r, out):
     """The law's measurement of one ATTITUDE, into ``out`` (9,): the angles
-    unwrapped against ``prev`` (3,, the last measurement's; as they come on
-    the ``first``), their rates from the body rates ``p, q, r``, then the
-    body rates. 0, or 1 with ``out`` not written when a value is not finite
-    or the pitch is at gimbal lock: the caller's plain path says which."""
+    unwrapped against ``prev`` (3,), the last measurement's (taken as they
+    come on the ``first``), their rates from the body rates ``p, q, r``, then
+    the body rates. 0, or 1 with ``out`` not written when a value is not
+    finite or the pitch is at gimbal lock: the caller's plain path says which."""
     for v in (roll, pitch, yaw, p, q, r):
         if not math.isfinite(v):
             return 1
