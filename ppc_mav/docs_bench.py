@@ -71,7 +71,6 @@ def step_parts(config: str = PAIR_CONFIG) -> dict:
     step of each side in the loop (:func:`ppc_mav.bench_pair.in_process`)."""
     import numpy as np
 
-    from sitl.frames import body_rates_to_euler_rates, unwrap_angle
     from sitl.server import Sitl
 
     from .autopilot.vehicle import Vehicle
@@ -111,16 +110,11 @@ def step_parts(config: str = PAIR_CONFIG) -> dict:
         values = tuple(float(v) for v in vehicle.euler.tolist() + vehicle.body_rates.tolist())
         prev, measured = vehicle.euler.copy(), np.empty(9)
         x6, hot = np.ascontiguousarray(x.reshape(6)), state.copy()
-
-        def measure_plain():
-            angles = tuple(unwrap_angle(a, b) for a, b in zip(prev.tolist(), values[:3]))
-            return angles + body_rates_to_euler_rates(angles, values[3:]) + values[3:]
-
         parts = {
             "decode_state": _best_us(lambda: link.parse_datagram(data)),
             "decode_state_pymavlink": _best_us(lambda: general.parse_datagram(data)),
             "measurement": _best_us(lambda: measured_state(prev, False, *values, measured)),
-            "measurement_plain": _best_us(measure_plain),
+            "measurement_plain": _best_us(lambda: vehicle._measure_plain(False, values)),
             "mission_reference": _best_us(lambda: vehicle.reference.mission.derivatives2(mission_t)),
             "mission_reference_numpy": _best_us(lambda: s.reference.derivatives(mission_t, 2)),
             # the hot path's call: in place, the funnel check in it (the same t: no time passes between calls)

@@ -24,6 +24,19 @@ from .frames import body_rates_of, body_rates_to_euler_rates, euler_rates_to_bod
 from .integrators import zoh_step
 
 
+def advance_within(air, t, u, dt, substeps, armed, limit) -> bool:
+    """``air.advance``, kept only when every value of the new state is within
+    ``limit`` in magnitude (False for NaN, so a non-finite state fails too):
+    whether it was. The SITL's divergence test, for any airframe; the rig
+    with a compiled step does it in the same call (:meth:`Rig.advance_within`)."""
+    before = air.state()
+    air.advance(t, u, dt, substeps, armed)
+    if all(abs(v) < limit for v in air.x.tolist()):
+        return True
+    air.x = before
+    return False
+
+
 class Rig:
     """The paper's attitude model (72)-(74) as a rotation-only test rig.
 
@@ -70,14 +83,11 @@ class Rig:
             integer("substeps", substeps, 1)
             self._checked = (dt, substeps)
 
-    def advance_within(self, t, u, dt, substeps, armed, limit) -> bool | None:
-        """:meth:`advance`, kept only when every value of the new state is
-        within ``limit`` in magnitude (False for NaN): whether it was. None
-        without ``within_kernel``: nothing done (the caller steps and tests)."""
-        if self.within_kernel is None:
-            return None
-        if not armed:
-            return all(abs(v) < limit for v in self.x.tolist())
+    def advance_within(self, t, u, dt, substeps, armed, limit) -> bool:
+        """:func:`advance_within`; with ``within_kernel``, the step, the test
+        and the next ATTITUDE's values are one compiled call."""
+        if self.within_kernel is None or not armed:
+            return advance_within(self, t, u, dt, substeps, armed, limit)
         self._check(dt, substeps)
         out = np.empty(12)
         u = np.asarray(u[:3], dtype=float)
@@ -154,6 +164,9 @@ class Quadrotor:
         torque = (self.alloc @ quad.motor_thrusts(self.x, self.p))[1:]
         nominal = self.model.input_matrix() @ torque + self.model.drift(2, after)
         self._delta2 = (after - before) / dt - nominal
+
+    def advance_within(self, t, u, dt, substeps, armed, limit) -> bool:
+        return advance_within(self, t, u, dt, substeps, armed, limit)
 
     def attitude(self):
         return np.array(quad.QuadrotorPlant.euler(self.x)), np.array(quad.QuadrotorPlant.body_rates(self.x))

@@ -165,7 +165,6 @@ class Sitl:
         self.actuator_log = []
         self.state_log = []
         self.diverged_at = None
-        self._advance_within = getattr(self.air, "advance_within", None)  # the rig's step-and-test, if it has one
         self.armed = False  # from the autopilot's actuator messages
         self.first_step_wall = None  # wall time of the first step, after the autopilot first answered
 
@@ -331,29 +330,22 @@ class Sitl:
         if self.keep_log:
             self.actuator_log.append(u.copy())
             self.state_log.append(self.air.state())
-        if self.diverged_at is None:
-            step = self._advance_within
-            within = step(self.t, u, self.dt, self.substeps, self.armed, DIVERGED) if step is not None else None
-            if within is None:  # step, and test here
-                before = self.air.state()
-                self.air.advance(self.t, u, self.dt, self.substeps, self.armed)
-                # False for NaN too: this also catches a non-finite state
-                within = all(abs(v) < DIVERGED for v in self.air.x.tolist())
-                if not within:
-                    self.air.x = before  # keep the last sane state rather than send garbage or crash
-            if not within:
-                self.diverged_at = self.t
-                self.diverged_frame = self.codec.encode(
-                    self.codec.mav.heartbeat_encode(
-                        M.MAV_TYPE_GENERIC, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_EMERGENCY
-                    )
+        # a step past DIVERGED is not taken: the last sane state is kept rather than send garbage or crash
+        if self.diverged_at is None and not self.air.advance_within(
+            self.t, u, self.dt, self.substeps, self.armed, DIVERGED
+        ):
+            self.diverged_at = self.t
+            self.diverged_frame = self.codec.encode(
+                self.codec.mav.heartbeat_encode(
+                    M.MAV_TYPE_GENERIC, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_EMERGENCY
                 )
-                print(
-                    f"sitl: the physics diverged at t = {self.t:.3f} s (|state| > {DIVERGED:g}); "
-                    "holding the last finite state",
-                    file=sys.stderr,
-                    flush=True,
-                )
+            )
+            print(
+                f"sitl: the physics diverged at t = {self.t:.3f} s (|state| > {DIVERGED:g}); "
+                "holding the last finite state",
+                file=sys.stderr,
+                flush=True,
+            )
         self.k += 1
 
     # ------------------------------------------------------------------

@@ -329,7 +329,11 @@ def test_the_rig_step_with_its_divergence_test_is_the_plain_step_bit_for_bit(dis
     before = fused.x.copy()
     assert fused.advance_within(0.6, np.full(3, 1e12), 1e-3, 1, True, DIVERGED) is False
     assert fused.x.tobytes() == before.tobytes() and fused.attitude_values() == plain.attitude_values()
-    assert Rig(plant, None, x0, step_kernel=compiled_rig_kernel()).advance_within(0.0, u, 1e-3, 1, True, 1.0) is None
+    # without the fused kernel the same contract holds, by stepping and then testing
+    alone = Rig(plant, None, x0, step_kernel=compiled_rig_kernel())
+    assert alone.within_kernel is None
+    assert alone.advance_within(0.0, u, 1e-3, 1, True, 1.0) is False and alone.x.tolist() == x0
+    assert alone.advance_within(0.0, u, 1e-3, 1, True, DIVERGED) is True and alone.x.tolist() != x0
 
 
 def test_rig_without_a_kernel_form_uses_numpy():

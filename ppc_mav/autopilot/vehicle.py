@@ -621,11 +621,8 @@ class Vehicle:
         # one array: the state the law reads (euler, euler_rates), then the body rates
         measured = np.empty(9)
         if self._measured is None or self._measured(self.euler, first, *values, measured):
-            # the plain path: no numba, or a value the compiled one leaves to it (not finite, gimbal lock)
-            angles, rates = values[:3], values[3:]
-            if not first:
-                angles = tuple(unwrap_angle(prev, a) for prev, a in zip(self.euler.tolist(), angles))
-            measured[:] = angles + self._euler_rates(angles, rates) + rates
+            # no numba, or a value the compiled path leaves to the plain one (not finite, gimbal lock)
+            measured[:] = self._measure_plain(first, values)
         self._x6 = measured[:6]
         self.euler, self.euler_rates, self.body_rates = measured[:3], measured[3:6], measured[6:]
         self.t, self.t_wall = t, now_wall
@@ -693,6 +690,15 @@ class Vehicle:
                     self._broadcast(msg)
 
     # ------------------------------------------------------------------ the SITL link
+    def _measure_plain(self, first: bool, values: tuple) -> tuple:
+        """``measured_state`` without numba: the angles of ``values`` unwrapped
+        against the last state's (raising, saying which, when one is not
+        finite), their Euler rates, then the body rates; nine floats."""
+        angles, rates = values[:3], values[3:]
+        if not first:
+            angles = tuple(unwrap_angle(prev, a) for prev, a in zip(self.euler.tolist(), angles))
+        return angles + self._euler_rates(angles, rates) + rates
+
     def _euler_rates(self, angles, rates) -> tuple[float, float, float]:
         """Euler-angle rates of a state; at pitch +-90 deg (gimbal lock) they
         are undefined, so they are taken just short of it and the state
