@@ -8,32 +8,58 @@ before it starts (``ppc_mav.autopilot.process``, ``sitl.server``), and a
 user waiting for it should be told why nothing moves: :func:`compiling`
 prints one line when the work takes longer than a cache load does.
 
-The estimates are wall seconds of a cold compile on the 2-core development
-machine, from the "compiled in N s" lines these processes print (they only
-set the user's expectation; nothing waits on them): the controller 6-24 s
-and the rig 3-6 s (shared machine, light to heavy load), the offline engine
-33 CPU seconds for its one-vehicle kernel.
+The estimates are wall seconds of a cold compile, measured:
+``python scripts/first_run_times.py --estimates`` runs the README's commands
+with an empty cache, reads back the "compiled in N s" lines their processes
+print (:func:`compile_times`) and writes the longest of each kind into
+``first_compile.json`` beside this module, with the machine they came from.
+They only set the user's expectation; nothing waits on them.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import re
 import sys
 import threading
 import time
+from pathlib import Path
 
 #: seconds of work after which it is a compile, not a cache load, when the cache cannot be looked at
 SAY_AFTER_S = 1.0
 #: a cached kernel that takes this long is being compiled again (a load takes 0.1-3 s on a busy machine)
 STALE_AFTER_S = 8.0
 
-#: cold-compile estimates, s, 2 cores (see the module docstring)
-ESTIMATE_S = {
-    "controller": 15,
-    "rig physics": 5,
-    "offline engine": 40,
-}
+#: the measured cold-compile seconds of each kind (see the module docstring)
+ESTIMATES_FILE = Path(__file__).with_name("first_compile.json")
+#: the estimate of a kind the file does not hold, s
+UNKNOWN_ESTIMATE_S = 30
+
+#: the line :meth:`Announcer.done` prints after a compile; :func:`compile_times` reads it back
+DONE_LINE = "{who}: {what} compiled in {seconds:.0f} s (cached for the next runs)"
+_DONE = re.compile(r"^[^:\n]+: (?P<what>[^\n]+?) compiled in (?P<s>\d+) s \(cached for the next runs\)$", re.M)
+
+
+def compile_times(text: str) -> dict[str, int]:
+    """The compile seconds of each kind (``"controller"``, ...) in ``text``,
+    the output of processes that print :data:`DONE_LINE`; the longest where
+    a kind compiled more than once."""
+    out: dict[str, int] = {}
+    for m in _DONE.finditer(text):
+        out[m["what"]] = max(out.get(m["what"], 0), int(m["s"]))
+    return out
+
+
+def estimate_s(what: str) -> int:
+    """Seconds a cold compile of ``what`` takes, as last measured (``UNKNOWN_ESTIMATE_S`` if never)."""
+    try:
+        seconds = json.loads(ESTIMATES_FILE.read_text())["seconds"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return UNKNOWN_ESTIMATE_S
+    value = seconds.get(what) if isinstance(seconds, dict) else None
+    return max(1, int(value)) if isinstance(value, (int, float)) else UNKNOWN_ESTIMATE_S
 
 
 def cached(kernels) -> bool | None:
@@ -60,7 +86,7 @@ class Announcer:
     def _say(self) -> None:
         self.said.set()
         print(
-            f"{self.who}: compiling the {self.what}, first run only: about {ESTIMATE_S.get(self.what, 30)} s",
+            f"{self.who}: compiling the {self.what}, first run only: about {estimate_s(self.what)} s",
             file=self.out,
             flush=True,
         )
@@ -83,7 +109,7 @@ class Announcer:
             self.timer.cancel()
         if self.said.is_set():
             print(
-                f"{self.who}: {self.what} compiled in {time.monotonic() - self.t0:.0f} s (cached for the next runs)",
+                DONE_LINE.format(who=self.who, what=self.what, seconds=time.monotonic() - self.t0),
                 file=self.out,
                 flush=True,
             )
