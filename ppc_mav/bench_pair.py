@@ -13,8 +13,13 @@ gives the median of each and every value measured. The floor waits exactly as th
 responder as the autopilot (busy-poll up to its ``spin_us``), the driver as
 the SITL (up to its ``spin_us``), then block in ``select``. One more floor,
 labelled as such, uses this project's fast codec instead of pymavlink: what
-the link costs with the codec the pair itself uses. Last, :func:`in_process`
-times each side's compute per step with no link at all.
+the link costs with the codec the pair itself uses. :func:`least` runs the
+least a lockstep pair could do over that link: the fast codec and the
+compiled kernels of one step (measurement, reference, law with its check,
+physics with its divergence test) and nothing else, no commander, checks or
+telemetry: how near the floor a pair of Python processes can come with
+these kernels. Last, :func:`in_process` times each side's compute per step
+with no link at all.
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 from . import bench_flight as flight
 from .mavlink.codec import Codec
@@ -106,6 +113,123 @@ def _wait(sock, spin_s: float, give_way: bool) -> bytes:
                 raise TimeoutError("the floor responder did not answer")
         elif give_way:
             os.sched_yield()
+
+
+LEAST = r"""
+import dataclasses, os, select, socket, sys, time
+import numpy as np
+from ppc_mav.autopilot.vehicle import Vehicle
+from ppc_mav.config import load_scenario
+from ppc_mav.kernels.controller import measured_state
+from ppc_mav.kernels.layout import OUT
+from ppc_mav.mavlink.wire import sim_time_s
+config, port, peer, spin_s, give_way = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]) * 1e-6, sys.argv[5] == "1"
+s = load_scenario(config)
+s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, autostart="mission", sdlog_mode=-1))
+v = Vehicle(s, s.autopilot)  # the first state arms it in AUTO.MISSION: the law engaged, the reference running
+fast, att, mission = v.sim_link, v.attitude, v.reference.mission
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); sock.bind(("127.0.0.1", port)); sock.setblocking(False)
+clock = time.perf_counter
+def wait():
+    end = clock() + spin_s
+    while True:
+        try:
+            return sock.recvfrom(65535)[0]
+        except BlockingIOError:
+            pass
+        if clock() >= end:
+            select.select([sock], [], [])
+        elif give_way:
+            os.sched_yield()
+first = True
+while True:
+    data = wait()
+    frames = fast.decode_fast(data)
+    if not frames:
+        break
+    attitude, stamp = frames[0].fields, frames[1].fields[0]  # ATTITUDE, SYSTEM_TIME
+    u = [0.0, 0.0, 0.0]
+    if first:
+        v.on_sim_datagram(data, 0.0, lambda frame: None)
+        prev, t0, first = v.euler, v.reference.mission_t0, False
+    else:
+        t = sim_time_s(stamp)
+        m = np.empty(9)
+        if measured_state(prev, False, *attitude[1:7], m) == 0:
+            prev = m[:3]
+            if att.ctrl.step_checked(att.ctrl_state, t, m[:6], mission.derivatives2(t - t0)) == 0:
+                u = att.ctrl.out[OUT.u].tolist()
+    sock.sendto(fast.encode_hil_actuator_controls(stamp, u + [0.0] * 13, 129, 0), ("127.0.0.1", peer))
+"""
+
+
+def least(config: str, steps: int = 5000, wait: str = "spin+yield") -> dict:
+    """Steps per second of the least lockstep pair (see the module
+    docstring), waiting as ``wait`` says: this process as the SITL (the
+    scenario's rig, stepped by the compiled RK4 with the divergence test,
+    its ATTITUDE and SYSTEM_TIME encoded by the fast codec), a child as the
+    autopilot (the compiled measurement, mission reference and PPC step with
+    its funnel check; the answer encoded by the fast codec). No ground
+    truth, commander, datagram checks or telemetry. The rig only: ValueError
+    for a scenario with another airframe."""
+    from sitl.server import DIVERGED, Sitl
+
+    from .config import load_scenario
+    from .mavlink.wire import sim_time_us, time_boot_ms
+
+    s = load_scenario(config)
+    if s.sitl.airframe != "rig":
+        raise ValueError(f"least: {config} flies the {s.sitl.airframe}; the least pair is the rig's")
+    w = WAIT_BY_NAME[wait]
+    sim = Sitl(s, s.sitl, 0, 0, s.autopilot.system_id)  # its airframe and codec; its own socket is not used
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setblocking(False)
+    port, peer = sock.getsockname()[1], _free_udp_port()
+    child = subprocess.Popen(
+        [sys.executable, "-c", LEAST, str(config), str(peer), str(port), str(w.autopilot_spin_us),
+         "1" if w.spin_yield else "0"]
+    )  # fmt: skip
+    air, fast, dt, spin_s = sim.air, sim.fast, sim.dt, w.sitl_spin_us * 1e-6
+    started = time.perf_counter()
+    try:
+        u = np.zeros(air.inputs)
+        idle = 0
+        t0 = None
+        for k in range(steps + 200):
+            if k == 200:
+                t0 = time.perf_counter()  # after a warm-up
+            t_us, ms = sim_time_us(k * dt), time_boot_ms(k * dt)
+            frame = fast.encode_attitude(ms, *air.attitude_values()) + fast.encode_system_time(t_us, ms)
+            sock.sendto(frame, ("127.0.0.1", peer))
+            while True:
+                try:
+                    data = _wait(sock, spin_s, w.spin_yield)
+                except TimeoutError:
+                    # the child loads the vehicle and its kernels before it binds: the first state again
+                    if k > 0 or time.perf_counter() - started > 120.0:
+                        raise
+                    sock.sendto(frame, ("127.0.0.1", peer))
+                    continue
+                frames = fast.decode_fast(data)
+                if frames and frames[0].fields[0] == t_us:
+                    u = np.array(frames[0].fields[1][: air.inputs])
+                    idle += not u.any()  # zeros: the law did not step (its first state, or a fault)
+                    break
+            if not air.advance_within(k * dt, u, dt, sim.substeps, True, DIVERGED):
+                raise RuntimeError(f"least: the rig diverged at t = {k * dt:.3f} s")
+        wall = time.perf_counter() - t0
+    finally:
+        sock.sendto(b"x", ("127.0.0.1", peer))  # garbage: the child stops
+        try:
+            child.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            child.kill()
+        sock.close()
+        sim.close()
+    if idle > 1:  # what is measured must be a law flying the rig, not a child answering zeros
+        raise RuntimeError(f"least: the law answered zeros at {idle} of {steps + 200} steps")
+    return {"wait": wait, "steps": steps, "steps_per_s": steps / wall}
 
 
 def _free_udp_port() -> int:
@@ -310,7 +434,10 @@ def run(
     names = waits or tuple(w.name for w in WAITS)
     floor_runs: dict[str, list] = {w: [] for w in names}
     pair_runs: dict[str, list] = {w: [] for w in names}
-    fast_runs = []
+    from .config import load_scenario
+
+    fast_runs, least_runs = [], []
+    least_too = load_scenario(config).sitl.airframe == "rig"  # the least pair is the rig's
     default = WAITS[-1].name
     logged_runs: dict[str, list] = {"off": [], "on": []}  # the default wait without and with the onboard ULog
     for _ in range(repeats):
@@ -326,6 +453,8 @@ def run(
                 pair(config, seconds, instance=instance, wait=default, log_dir=log_dir)["steps_per_s"]
             )
         fast_runs.append(floor(round_trips, wait=WAITS[-1].name, fast_codec=True)["round_trips_per_s"])
+        if least_too:  # right after the floor it is held against
+            least_runs.append(least(config, steps=round_trips, wait=WAITS[-1].name)["steps_per_s"])
     compute = in_process(config, steps=min(5000, max(200, int(seconds * 1000))))
     with tempfile.TemporaryDirectory(prefix="ppc-mav-bench-log-") as log_dir:
         compute_logged = in_process(config, steps=min(5000, max(200, int(seconds * 1000))), log_dir=log_dir)
@@ -338,6 +467,9 @@ def run(
         "floor": floors,
         "pair": pairs,
         "floor_fast_codec": {"wait": WAITS[-1].name, "round_trips_per_s": _median(fast_runs), "all": fast_runs},
+        "least": {"wait": WAITS[-1].name, "steps_per_s": _median(least_runs), "all": least_runs}
+        if least_runs
+        else None,
         "pair_onboard_log": {
             "wait": default,
             **{k: {"steps_per_s": _median(v), "all": v} for k, v in logged_runs.items()},
@@ -365,6 +497,14 @@ def format_report(r: dict) -> str:
     lines.append(
         f"(floor with the fast codec instead of pymavlink, {ff['wait']}: {ff['round_trips_per_s']:.0f} rt/s{share})"
     )
+    lp = r.get("least")  # absent for a quadrotor scenario, and from measurements taken before it
+    if lp:
+        every = ", ".join(f"{f:.0f}/{p:.0f}" for f, p in zip(ff["all"], lp["all"]))
+        lines.append(
+            f"(the least pair, the fast codec and the compiled kernels of a step alone, no commander, checks or "
+            f"telemetry, {lp['wait']}: {lp['steps_per_s']:.0f} steps/s, {lp['steps_per_s'] / ff['round_trips_per_s']:.2f} "
+            f"of that floor   {every})"
+        )
     lg = r.get("pair_onboard_log")  # absent from measurements taken before the onboard log
     if lg is not None:
         every = ", ".join(f"{a:.0f}/{b:.0f}" for a, b in zip(lg["off"]["all"], lg["on"]["all"]))

@@ -44,6 +44,9 @@ def test_bench_smoke_runs_every_measurement_and_writes_them(tmp_path):
     assert pair["pair_over_floor"] and all(v > 0 for v in pair["pair_over_floor"].values())
     assert all(f["round_trips_per_s"] > 0 for f in pair["floor"].values())
     assert "pair/floor" in text
+    # the least pair flew the law on its steps (it raises when it answers zeros) and is held to the same floor
+    assert pair["least"]["steps_per_s"] > 0 and len(pair["least"]["all"]) == len(pair["floor_fast_codec"]["all"])
+    assert "the least pair, the fast codec and the compiled kernels of a step alone" in text
     assert "bench took" in text  # its own time, for the 5-minute budget
     assert report["machine_info"]["cores"] >= 1 and report["machine_info"]["cpu"]
     assert report["machine_info"]["measured_peak"]["gflops"] > 0  # the limit, measured in the same run
