@@ -540,6 +540,17 @@ def render_sitl_pair_prose(d: dict) -> str:
         f"{fast['round_trips_per_s']:.0f} round trips/s ({fast['wait']}), {_us(fast['round_trips_per_s']):.0f} us "
         f"a round trip: what the loopback link and the waiting cost without pymavlink."
     )
+    least, default = p.get("least"), fast["wait"]  # least: absent from measurements taken before it
+    if least:
+        text += (
+            f" Over it the pair ({default}) did {p['pair'][default]['steps_per_s'] / fast['round_trips_per_s']:.2f} "
+            f"of the floor, and the least pair, which runs only the fast codec and the compiled kernels of a step "
+            f"(measurement, reference, the law with its funnel check, the physics with its divergence test: "
+            f"`bench_pair.least`), {least['steps_per_s']:.0f} steps/s, "
+            f"{least['steps_per_s'] / fast['round_trips_per_s']:.2f} of it. What the pair adds to the least is the "
+            f"vehicle's own per-step Python around those kernels: the datagram checks, the commander's failsafe "
+            f"checks, the mode's dispatch, the ground truth and the telemetry."
+        )
     return text
 
 
