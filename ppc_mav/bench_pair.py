@@ -61,16 +61,10 @@ WAITS = (
 )
 WAIT_BY_NAME = {w.name: w for w in WAITS}
 
-RESPONDER = r"""
-import os, select, socket, sys, time
-from ppc_mav.mavlink.codec import Codec
-from ppc_mav.mavlink.fastcodec import LockstepCodec, SYSTEM_TIME
-port, peer, spin_s = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]) * 1e-6
-give_way, fast = sys.argv[4] == "1", sys.argv[5] == "1"
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", port)); s.setblocking(False)
-c = Codec(1, 1)
-f = LockstepCodec(c)
-controls = [0.0] * 16
+#: How the children below wait for the next datagram on their socket ``s``:
+#: busy-poll up to ``spin_s``, yielding the core with ``give_way``, then block
+#: in select, as the autopilot does.
+CHILD_WAIT = r"""
 clock = time.perf_counter
 def wait():
     end = clock() + spin_s
@@ -83,6 +77,22 @@ def wait():
             select.select([s], [], [])
         elif give_way:
             os.sched_yield()
+"""
+
+RESPONDER = (
+    r"""
+import os, select, socket, sys, time
+from ppc_mav.mavlink.codec import Codec
+from ppc_mav.mavlink.fastcodec import LockstepCodec, SYSTEM_TIME
+port, peer, spin_s = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]) * 1e-6
+give_way, fast = sys.argv[4] == "1", sys.argv[5] == "1"
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", port)); s.setblocking(False)
+c = Codec(1, 1)
+f = LockstepCodec(c)
+controls = [0.0] * 16
+"""
+    + CHILD_WAIT
+    + r"""
 while True:
     data = wait()
     if fast:
@@ -98,6 +108,7 @@ while True:
     stamp = [m for m in msgs if m.get_type() == "SYSTEM_TIME"][0].time_unix_usec
     s.sendto(c.encode(c.mav.hil_actuator_controls_encode(stamp, controls, 129, 0)), ("127.0.0.1", peer))
 """
+)
 
 
 def _wait(sock, spin_s: float, give_way: bool) -> bytes:
@@ -115,7 +126,18 @@ def _wait(sock, spin_s: float, give_way: bool) -> bytes:
             os.sched_yield()
 
 
-LEAST = r"""
+def _send_first_again(sock, frame, peer, k, started, patience_s) -> None:
+    """No answer to step ``k``'s ``frame`` within :func:`_wait`'s timeout.
+    The first can go out before a child still starting (a loaded machine)
+    has bound its port: it is sent again, for ``patience_s`` from
+    ``started``; past that, or at a later step, the TimeoutError goes on."""
+    if k > 0 or time.perf_counter() - started > patience_s:
+        raise
+    sock.sendto(frame, ("127.0.0.1", peer))
+
+
+LEAST = (
+    r"""
 import dataclasses, os, select, socket, sys, time
 import numpy as np
 from ppc_mav.autopilot.vehicle import Vehicle
@@ -124,23 +146,14 @@ from ppc_mav.kernels.controller import measured_state
 from ppc_mav.kernels.layout import OUT
 from ppc_mav.mavlink.wire import sim_time_s
 config, port, peer, spin_s, give_way = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]) * 1e-6, sys.argv[5] == "1"
-s = load_scenario(config)
-s = dataclasses.replace(s, autopilot=dataclasses.replace(s.autopilot, autostart="mission", sdlog_mode=-1))
-v = Vehicle(s, s.autopilot)  # the first state arms it in AUTO.MISSION: the law engaged, the reference running
+scenario = load_scenario(config)
+ap = dataclasses.replace(scenario.autopilot, autostart="mission", sdlog_mode=-1)
+v = Vehicle(dataclasses.replace(scenario, autopilot=ap), ap)  # the first state arms it in AUTO.MISSION: the law engaged, the reference running
 fast, att, mission = v.sim_link, v.attitude, v.reference.mission
-sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); sock.bind(("127.0.0.1", port)); sock.setblocking(False)
-clock = time.perf_counter
-def wait():
-    end = clock() + spin_s
-    while True:
-        try:
-            return sock.recvfrom(65535)[0]
-        except BlockingIOError:
-            pass
-        if clock() >= end:
-            select.select([sock], [], [])
-        elif give_way:
-            os.sched_yield()
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", port)); s.setblocking(False)
+"""
+    + CHILD_WAIT
+    + r"""
 first = True
 while True:
     data = wait()
@@ -159,8 +172,9 @@ while True:
             prev = m[:3]
             if att.ctrl.step_checked(att.ctrl_state, t, m[:6], mission.derivatives2(t - t0)) == 0:
                 u = att.ctrl.out[OUT.u].tolist()
-    sock.sendto(fast.encode_hil_actuator_controls(stamp, u + [0.0] * 13, 129, 0), ("127.0.0.1", peer))
+    s.sendto(fast.encode_hil_actuator_controls(stamp, u + [0.0] * 13, 129, 0), ("127.0.0.1", peer))
 """
+)
 
 
 def least(config: str, steps: int = 5000, wait: str = "spin+yield") -> dict:
@@ -205,11 +219,8 @@ def least(config: str, steps: int = 5000, wait: str = "spin+yield") -> dict:
             while True:
                 try:
                     data = _wait(sock, spin_s, w.spin_yield)
-                except TimeoutError:
-                    # the child loads the vehicle and its kernels before it binds: the first state again
-                    if k > 0 or time.perf_counter() - started > 120.0:
-                        raise
-                    sock.sendto(frame, ("127.0.0.1", peer))
+                except TimeoutError:  # the child loads a vehicle and its kernels before it binds
+                    _send_first_again(sock, frame, peer, k, started, 120.0)
                     continue
                 frames = fast.decode_fast(data)
                 if frames and frames[0].fields[0] == t_us:
@@ -285,11 +296,7 @@ def floor(round_trips: int = 5000, port: int = 4700, wait: str = "select", fast_
                 try:
                     data = _wait(sock, spin_s, w.spin_yield)
                 except TimeoutError:
-                    # the first ping can go out before a slow-starting responder
-                    # has bound its port (a loaded machine): send it again, for a while
-                    if k > 0 or time.perf_counter() - started > 60.0:
-                        raise
-                    sock.sendto(frame, ("127.0.0.1", peer))
+                    _send_first_again(sock, frame, peer, k, started, 60.0)
                     continue
                 if fast_codec:
                     frames = fast.decode_fast(data)
