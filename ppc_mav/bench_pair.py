@@ -436,13 +436,13 @@ def run(
     ``floor[w]`` and ``pair[w]`` hold the medians and, under ``all``, each
     round's figure. ``instance``: the pair's ports, or the first free instance
     after it (see :func:`pair`)."""
+    from .config import load_scenario
+
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats!r}")
     names = waits or tuple(w.name for w in WAITS)
     floor_runs: dict[str, list] = {w: [] for w in names}
     pair_runs: dict[str, list] = {w: [] for w in names}
-    from .config import load_scenario
-
     fast_runs, least_runs = [], []
     least_too = load_scenario(config).sitl.airframe == "rig"  # the least pair is the rig's
     default = WAITS[-1].name

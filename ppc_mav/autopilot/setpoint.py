@@ -156,11 +156,8 @@ class MissionReference:
                 # harmonic_sums' rows: (offset, n, a_1, w_1, p_1, ...)
                 self._rows = []
                 for c, amp, w, p in zip(offsets, reference.amplitude, reference.frequency_rad_s, phases):
-                    row = [float(c), 0.0]
-                    for term in zip(terms(amp), terms(w), terms(p)):
-                        row += term
-                    row[1] = float((len(row) - 2) // 3)
-                    self._rows.append(row)
+                    harmonics = list(zip(terms(amp), terms(w), terms(p)))
+                    self._rows.append([float(c), float(len(harmonics))] + [v for h3 in harmonics for v in h3])
                 if compiled and kernels.available():
                     from ..kernels.controller import mission_reference
 
